@@ -1,0 +1,150 @@
+"""The SVBRDF texture layout of SPEC section 2: read and write multi-channel OpenEXR.
+
+A parameter set ("params") is a dict of arrays over texels, rows top to bottom as in
+the BTF's images:
+
+=========  ===========  =======================================================
+key        shape        EXR channels
+=========  ===========  =======================================================
+kd         (H, W, 3)    kd.R kd.G kd.B   diffuse albedo, linear RGB
+ks         (H, W, 3)    ks.R ks.G ks.B   specular albedo, linear RGB
+basis      (H, W, 4)    basis.x .y .z .w unit Hamilton quaternion of [t b n]
+sigma      (H, W, 2)    sigma.x sigma.y  SGGX standard deviations along t, b
+psnr       (H, W)       psnr             angular-domain PSNR of the fit, dB
+=========  ===========  =======================================================
+
+Any other key becomes extra channels with dotted names: a 2-D array ``name`` is the
+channel ``name``; a 3-D array ``(H, W, C)`` gets the channels ``name.0 ... name.C-1``
+unless ``name`` is in :data:`COMPONENTS`. Reading groups dotted channels back the same way.
+
+Files are written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+__all__ = ["COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError"]
+
+#: Component suffixes of the grouped channels.
+COMPONENTS = {
+    "kd": ("R", "G", "B"),
+    "ks": ("R", "G", "B"),
+    "basis": ("x", "y", "z", "w"),
+    "sigma": ("x", "y"),
+    "stderr_kd": ("R", "G", "B"),
+    "stderr_ks": ("R", "G", "B"),
+    "stderr_sigma": ("x", "y"),
+    "stderr_angle": ("t", "b", "n"),
+}
+
+#: Keys every texture of the output contract has.
+REQUIRED = ("kd", "ks", "basis", "sigma", "psnr")
+
+
+class TextureError(ValueError):
+    """A texture file or parameter set that does not follow the layout."""
+
+
+def channel_names(key, arr):
+    """EXR channel names for parameter ``key`` holding ``arr``."""
+    arr = np.asarray(arr)
+    if arr.ndim == 2:
+        return [key]
+    comps = COMPONENTS.get(key, tuple(str(i) for i in range(arr.shape[-1])))
+    if len(comps) != arr.shape[-1]:
+        raise TextureError(f"parameter {key!r} has {arr.shape[-1]} components, expected {len(comps)}")
+    return [f"{key}.{c}" for c in comps]
+
+
+def write_texture(path, params, half=(), attributes=None, require=REQUIRED):
+    """Write a parameter set to a multi-channel OpenEXR file, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.exr``; written as ``path + '.tmp-<pid>'`` and renamed.
+    params : dict of ndarray
+        ``(H, W)`` or ``(H, W, C)`` arrays, see the module docstring.
+    half : iterable of str
+        Keys to store as half floats (default: everything float32).
+    attributes : dict, optional
+        Extra string attributes for the header (provenance, state name, ...).
+    require : iterable of str
+        Keys that must be present (default: the output contract, :data:`REQUIRED`).
+    """
+    path = Path(path)
+    missing = [k for k in require if k not in params]
+    if missing:
+        raise TextureError(f"{path}: missing parameters {missing}")
+    shape = None
+    channels = {}
+    for key in sorted(params):
+        arr = np.asarray(params[key])
+        if arr.ndim not in (2, 3):
+            raise TextureError(f"{path}: parameter {key!r} must be (H, W) or (H, W, C), got {arr.shape}")
+        if shape is None:
+            shape = arr.shape[:2]
+        elif arr.shape[:2] != shape:
+            raise TextureError(f"{path}: parameter {key!r} has size {arr.shape[:2]}, others {shape}")
+        dt = np.float16 if key in half else np.float32
+        names = channel_names(key, arr)
+        planes = [arr] if arr.ndim == 2 else [arr[..., i] for i in range(arr.shape[-1])]
+        for name, plane in zip(names, planes):
+            channels[name] = np.ascontiguousarray(plane, dtype=dt)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for k, v in (attributes or {}).items():
+        header[str(k)] = str(v)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}.exr")
+    try:
+        with OpenEXR.File(header, channels) as f:
+            f.write(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def read_texture(path, require=REQUIRED):
+    """Read a texture written by :func:`write_texture` (or any EXR of that layout).
+
+    Returns a dict of float32 arrays (``(H, W)`` or ``(H, W, C)``), grouped by the part of
+    the channel name before the last dot, components in the :data:`COMPONENTS` order.
+    Raises :class:`TextureError` naming the file for a missing, unreadable or incomplete file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise TextureError(f"{path}: no such texture file")
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            chans = {name: np.asarray(ch.pixels) for name, ch in f.channels().items()}
+            header = dict(f.header())
+    except Exception as exc:  # the OpenEXR bindings raise RuntimeError / ValueError
+        raise TextureError(f"{path}: not a readable OpenEXR file ({exc})") from exc
+    groups: dict[str, dict[str, np.ndarray]] = {}
+    for name, arr in chans.items():
+        key, _, comp = name.rpartition(".")
+        if not key:
+            key, comp = name, ""
+        groups.setdefault(key, {})[comp] = arr.astype(np.float32)
+    out = {}
+    for key, comps in groups.items():
+        if list(comps) == [""]:
+            out[key] = comps[""]
+            continue
+        order = COMPONENTS.get(key)
+        if order is None or set(order) != set(comps):
+            order = sorted(comps, key=lambda c: (not c.isdigit(), int(c) if c.isdigit() else 0, c))
+        out[key] = np.stack([comps[c] for c in order], axis=-1)
+    missing = [k for k in require if k not in out]
+    if missing:
+        raise TextureError(f"{path}: missing channels for {missing}")
+    out_attrs = {k: v for k, v in header.items() if isinstance(v, str)}
+    if out_attrs:
+        out["_attributes"] = out_attrs
+    return out
