@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 CORES  ?= 2
 
-.PHONY: run test test-fast venv bench clean
+.PHONY: run test test-fast venv sysdeps bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,16 @@ run: venv
 	$(BIN)/snakemake --cores $(CORES) --workflow-profile workflow/profiles/default
 	$(BIN)/snakemake --cores $(CORES) --workflow-profile workflow/profiles/default --report results/report.html
 
-test: venv
+# System packages some tests need (headless Chromium for the viewer test). Installed when
+# running as root with apt; otherwise those tests skip with a reason. The SLURM test installs
+# munge and slurm itself.
+sysdeps:
+	@if [ ! -x /usr/bin/chromium ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "installing chromium for the browser test"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	fi
+
+test: venv sysdeps
 	$(BIN)/python -m pytest
 
 test-fast: venv

@@ -23,6 +23,19 @@ Degenerate cases, and what is returned there
   division-free form ``sx^3 sy^3 / (pi Q^2)``; ``Q`` is clamped at ``TINY`` so a
   degenerate ellipsoid gives a finite (possibly zero) value, never Inf/NaN.
 * Both directions exactly grazing: the denominator of eq. 5 is clamped at ``TINY``.
+
+Derivatives (:func:`specular_gradient`, :func:`eval_brdf_gradient`)
+-------------------------------------------------------------------
+With respect to a LOCAL rotation ``R' = R expm([omega]_x)`` at ``omega = 0`` (the columns
+turn about the basis' own ``t, b, n``), ``sx``, ``sy``, ``ks`` and ``kd``. For a fit
+parameterised by a rotation vector ``v`` around an initial basis, ``R(v) = R0 expm([v]_x)``,
+chain with :func:`so3_right_jacobian`: ``d/dv = d/domega (at R(v)) @ J_r(v)``.
+
+Sampling (:func:`sample_specular`, :func:`pdf_specular`)
+--------------------------------------------------------
+SGGX visible normals (Heitz et al. 2015) reflected about ``wi``; the pdf
+``D(h) / (4 sigma(wi))`` is per steradian of ``wo`` over the whole sphere; samples below
+the horizon are returned (the BRDF is 0 there).
 """
 
 from __future__ import annotations
@@ -48,6 +61,14 @@ __all__ = [
     "interpolate_params",
     "luminance",
     "LUMINANCE_WEIGHTS",
+    "so3_hat",
+    "so3_exp",
+    "so3_right_jacobian",
+    "specular_gradient",
+    "eval_brdf_gradient",
+    "sample_visible_normal",
+    "sample_specular",
+    "pdf_specular",
 ]
 
 #: Smallest positive value used to guard denominators (documented at each use).
@@ -389,3 +410,261 @@ def interpolate_params(a, b, t):
         "kd": (1 - tb) * np.asarray(a["kd"]) + tb * np.asarray(b["kd"]),
     }
     return out
+
+
+# --------------------------------------------------------------------------- derivatives
+#
+# The rotation is perturbed LOCALLY: R' = R expm([omega]_x), i.e. the columns of R turn
+# about the basis' own t, b, n axes. Then R'^T w = R^T w + (R^T w) x omega + O(omega^2),
+# so a scalar g of the local components w_l = R^T w has d g / d omega = grad(g) x w_l.
+
+
+def so3_hat(v):
+    """Skew matrix ``[v]_x`` with ``[v]_x u = v x u``; ``(..., 3) -> (..., 3, 3)``."""
+    v = np.asarray(v)
+    z = np.zeros_like(v[..., 0])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1),
+                     np.stack([-y, x, z], -1)], -2)
+
+
+def _so3_coeffs(v):
+    th2 = np.sum(np.asarray(v, dtype=np.float64) ** 2, axis=-1)
+    th = np.sqrt(th2)
+    small = th < 1e-4  # guard: the closed forms lose precision; use their Taylor series
+    ts = np.where(small, 1.0, th)
+    a = np.where(small, 1 - th2 / 6, np.sin(ts) / ts)
+    b = np.where(small, 0.5 - th2 / 24, (1 - np.cos(ts)) / ts ** 2)
+    c = np.where(small, 1 / 6 - th2 / 120, (ts - np.sin(ts)) / ts ** 3)
+    return a, b, c
+
+
+def so3_exp(v):
+    """Rotation matrix ``expm([v]_x)`` of a rotation vector (Rodrigues), ``(..., 3) -> (..., 3, 3)``."""
+    a, b, _ = _so3_coeffs(v)
+    K = so3_hat(np.asarray(v, dtype=np.float64))
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def so3_right_jacobian(v):
+    """Right Jacobian ``J_r(v)`` of SO(3), ``(..., 3) -> (..., 3, 3)``.
+
+    ``expm([v + d]_x) = expm([v]_x) expm([J_r(v) d]_x) + O(d^2)``, so for a parameterisation
+    ``R(v) = R0 expm([v]_x)`` the derivative of any ``g`` is ``dg/dv = dg/domega @ J_r(v)``,
+    with ``dg/domega`` the local-rotation gradient evaluated at ``R(v)``
+    (:func:`specular_gradient`). ``J_r(v) = I - (1-cos t)/t^2 [v]_x + (t - sin t)/t^3 [v]_x^2``.
+    """
+    _, b, c = _so3_coeffs(v)
+    K = so3_hat(np.asarray(v, dtype=np.float64))
+    return np.eye(3) - b[..., None, None] * K + c[..., None, None] * (K @ K)
+
+
+def specular_gradient(wi, wo, basis, sigma_xy, ior=None):
+    """Specular lobe of eq. 5 (``ks = 1``) and its derivatives.
+
+    Parameters
+    ----------
+    wi, wo : array_like, shape (..., 3)   unit directions, local frame
+    basis : shape (..., 4) or (..., 3, 3)
+    sigma_xy : shape (..., 2)
+    ior : float, optional   dielectric Fresnel factor (it depends on neither R nor sigma)
+
+    Returns
+    -------
+    f : ndarray, shape (...)   as :func:`eval_specular`
+    grad : ndarray, shape (..., 5)
+        ``d f / d(omega_t, omega_b, omega_n, sx, sy)`` with the local rotation
+        ``R' = R expm([omega]_x)`` at ``omega = 0``. 0 where ``f`` is the documented zero
+        (below the horizon). Where a guard clamps (``Q^2`` or the denominator at ``TINY``)
+        the clamp's derivative, 0, is used.
+    """
+    wi = np.asarray(wi, dtype=np.float64)
+    wo = np.asarray(wo, dtype=np.float64)
+    R = np.asarray(_basis_matrix(basis), dtype=np.float64)
+    sig = np.asarray(sigma_xy, dtype=np.float64)
+    sx, sy = sig[..., 0], sig[..., 1]
+    sx2, sy2 = sx * sx, sy * sy
+    ci, co = wi[..., 2], wo[..., 2]
+    h = normalize(wi + wo)
+    m = _local(h, R)
+    a = _local(wi, R)
+    b = _local(wo, R)
+    # D and its derivatives (Q^2 clamp as in ndf)
+    q = sy2 * m[..., 0] ** 2 + sx2 * m[..., 1] ** 2 + sx2 * sy2 * m[..., 2] ** 2
+    q2 = np.maximum(q * q, TINY)
+    D = (sx2 * sx) * (sy2 * sy) / (np.pi * q2)
+    dD_dq = np.where(q * q > TINY, -2.0 * D / np.where(q != 0, q, 1.0), 0.0)
+    grad_q = 2.0 * np.stack([sy2 * m[..., 0], sx2 * m[..., 1], sx2 * sy2 * m[..., 2]], -1)
+    dD_dw = dD_dq[..., None] * np.cross(grad_q, m)
+    dD_dsx = 3 * sx2 * sy2 * sy / (np.pi * q2) + dD_dq * 2 * sx * (m[..., 1] ** 2 + sy2 * m[..., 2] ** 2)
+    dD_dsy = 3 * sx2 * sx * sy2 / (np.pi * q2) + dD_dq * 2 * sy * (m[..., 0] ** 2 + sx2 * m[..., 2] ** 2)
+
+    # sigma(w) and its derivatives (guard: sigma = 0 only for a needle seen end-on)
+    def _sig(w):
+        s = np.sqrt(sx2 * w[..., 0] ** 2 + sy2 * w[..., 1] ** 2 + w[..., 2] ** 2)
+        sg = np.maximum(s, TINY)[..., None]
+        g = np.stack([sx2 * w[..., 0], sy2 * w[..., 1], w[..., 2]], -1) / sg
+        return s, np.cross(g, w), sx * w[..., 0] ** 2 / sg[..., 0], sy * w[..., 1] ** 2 / sg[..., 0]
+
+    si, dsi_dw, dsi_dsx, dsi_dsy = _sig(a)
+    so, dso_dw, dso_dsx, dso_dsy = _sig(b)
+    den = 4.0 * (so * ci + si * co)
+    live = den >= TINY  # guard: both directions grazing -> value D / TINY, derivative 0
+    den_g = np.maximum(den, TINY)
+    f = D / den_g
+    ddw = 4.0 * (dso_dw * ci[..., None] + dsi_dw * co[..., None])
+    ddsx = 4.0 * (dso_dsx * ci + dsi_dsx * co)
+    ddsy = 4.0 * (dso_dsy * ci + dsi_dsy * co)
+    gw = (dD_dw - f[..., None] * ddw) / den_g[..., None]
+    gsx = (dD_dsx - f * ddsx) / den_g
+    gsy = (dD_dsy - f * ddsy) / den_g
+    grad = np.concatenate([gw, gsx[..., None], gsy[..., None]], -1)
+    grad = np.where(live[..., None], grad, 0.0)
+    if ior is not None:
+        F = fresnel_dielectric(np.sum(h * wi, axis=-1), ior)
+        f = f * F
+        grad = grad * F[..., None]
+    above = (ci > 0) & (co > 0)
+    return np.where(above, f, 0.0), np.where(above[..., None], grad, 0.0)
+
+
+def eval_brdf_gradient(wi, wo, quat_xyzw, sigma_xy, ks, kd, ior=None):
+    """The BRDF of eq. 5 and its derivatives with respect to the fit parameters.
+
+    Arguments as :func:`eval_brdf` (``ks``, ``kd`` of shape ``(..., C)``, any ``C``).
+
+    Returns
+    -------
+    f : ndarray, shape (..., C)   as :func:`eval_brdf` (float64)
+    grad : ndarray, shape (..., C, 7)
+        For channel ``c``: ``[df/domega_t, df/domega_b, df/domega_n, df/dsx, df/dsy,
+        df/dks_c, df/dkd_c]`` with the local rotation ``R' = R expm([omega]_x)``
+        (see :func:`specular_gradient`): the first five are ``ks_c`` times the specular
+        gradient, ``df/dks_c`` is the specular value, ``df/dkd_c = 1/pi``; all 0 below
+        the horizon. Same layout as :func:`pilefit.kernels.eval_brdf_batch_grad`.
+    """
+    check_directions(wi, wo)
+    ks = np.asarray(ks, dtype=np.float64)
+    kd = np.asarray(kd, dtype=np.float64)
+    spec, g = specular_gradient(wi, wo, quat_xyzw, sigma_xy, ior)
+    above = (np.asarray(wi)[..., 2] > 0) & (np.asarray(wo)[..., 2] > 0)
+    f = ks * spec[..., None] + np.where(above[..., None], kd / np.pi, 0.0)
+    shape = np.broadcast_shapes(f.shape, kd.shape)
+    f = np.broadcast_to(f, shape)
+    geo = ks[..., None] * g[..., None, :]
+    dks = np.broadcast_to(spec[..., None], shape)
+    dkd = np.broadcast_to(np.where(above[..., None], 1.0 / np.pi, 0.0), shape)
+    geo = np.broadcast_to(geo, shape + (5,))
+    grad = np.concatenate([geo, dks[..., None], dkd[..., None]], -1)
+    return np.array(f), grad
+
+
+# --------------------------------------------------------------------------- sampling
+#
+# Visible normals of the SGGX (Heitz et al. 2015, sec. 5 and supplemental). The SGGX
+# ellipsoid is E = {x : x^T S x <= 1} = S^(-1/2) B (B the unit ball); its normal at
+# x = S^(-1/2) u (|u| = 1) is proportional to S^(1/2) u, and the lines parallel to wi
+# through E map to lines parallel to v = S^(1/2) wi through B. A point uniform on the
+# disk of B seen along v, lifted to the hemisphere of B facing v, is therefore a point
+# uniform on E's projected area seen along wi, and m = normalize(S^(1/2) u) is
+# distributed as the visible normals D_wi(m) = max(0, wi.m) D(m) / sigma(wi).
+# (This uses the symmetric square root R diag(sx, sy, 1) R^T in place of the
+# supplemental's Cholesky-like factor of S projected onto a frame around wi; both map the
+# disk sample to the same distribution, which the tests check by a chi-square test.)
+
+
+def _frame_around(v):
+    """Two unit vectors completing the unit ``v`` (..., 3) to a right-handed frame.
+
+    Branch-free construction (Duff et al. 2017), valid for every unit ``v``."""
+    sgn = np.where(v[..., 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (sgn + v[..., 2])
+    b = v[..., 0] * v[..., 1] * a
+    e1 = np.stack([1 + sgn * v[..., 0] ** 2 * a, sgn * b, -sgn * v[..., 0]], -1)
+    e2 = np.stack([b, sgn + v[..., 1] ** 2 * a, -v[..., 1]], -1)
+    return e1, e2
+
+
+def sample_visible_normal(wi, basis, sigma_xy, u1, u2):
+    """Sample a micro-normal ``m`` from the visible-normal distribution of the SGGX.
+
+    Parameters
+    ----------
+    wi : array_like, shape (..., 3)   unit direction (any hemisphere)
+    basis : shape (..., 4) or (..., 3, 3);  sigma_xy : shape (..., 2), both ``> 0``
+    u1, u2 : array_like, shape (...)   uniform numbers in [0, 1)
+
+    Returns
+    -------
+    m : ndarray, shape (..., 3), unit, with ``m.wi >= 0``, distributed with density
+        ``max(0, wi.m) D(m) / sigma(wi)`` over the solid angle of ``m``.
+    """
+    wi = np.asarray(wi, dtype=np.float64)
+    R = np.asarray(_basis_matrix(basis), dtype=np.float64)
+    sig = np.asarray(sigma_xy, dtype=np.float64)
+    lam = np.concatenate([sig, np.ones(sig.shape[:-1] + (1,))], -1)
+    # S^(1/2) x = R diag(sx, sy, 1) R^T x
+    def sqrt_s(x):
+        return np.einsum("...ik,...k->...i", R, lam * _local(x, R))
+    v = normalize(sqrt_s(wi))  # guard: zero only for a needle (sx = 0) seen end-on
+    e1, e2 = _frame_around(v)
+    # uniform disk sample (polar map), lifted to the hemisphere facing v
+    r = np.sqrt(np.asarray(u1, dtype=np.float64))
+    phi = 2.0 * np.pi * np.asarray(u2, dtype=np.float64)
+    d1, d2 = r * np.cos(phi), r * np.sin(phi)
+    d3 = np.sqrt(np.maximum(1.0 - d1 * d1 - d2 * d2, 0.0))
+    u = d1[..., None] * e1 + d2[..., None] * e2 + d3[..., None] * v
+    return normalize(sqrt_s(u))
+
+
+def pdf_specular(wi, wo, basis, sigma_xy):
+    """Density of :func:`sample_specular`: ``D(h) / (4 sigma(wi))`` per steradian of ``wo``.
+
+    Defined over the whole sphere of ``wo`` (it integrates to 1 there), ``h = normalize(wi + wo)``;
+    ``0`` for ``wo = -wi`` (guard: no half vector). Shapes ``(..., 3) -> (...)``.
+    """
+    wi = np.asarray(wi, dtype=np.float64)
+    wo = np.asarray(wo, dtype=np.float64)
+    hs = wi + wo
+    ok = np.linalg.norm(hs, axis=-1) > 0
+    h = normalize(hs)
+    s = np.maximum(projected_area(wi, basis, sigma_xy), TINY)  # guard: needle seen end-on
+    return np.where(ok, ndf(h, basis, sigma_xy) / (4.0 * s), 0.0)
+
+
+def sample_specular(wi, basis, sigma_xy, u1, u2):
+    """Importance-sample ``wo`` for the specular lobe of eq. 5 (SGGX visible normals).
+
+    A visible normal ``m`` is drawn (:func:`sample_visible_normal`) and ``wi`` is reflected
+    about it, ``wo = 2 (wi.m) m - wi``. This is the SGGX specular phase function; the
+    eq. 5 lobe ``D / (4 (sigma_o cos_i + sigma_i cos_o))`` differs from it by the factor
+    ``sigma_i cos_o / (sigma_o cos_i + sigma_i cos_o)`` in ``(0, 1)`` at ``cos_o > 0``, so
+    the weight ``f cos_o / pdf`` of a sample is bounded by ``ks`` (zero-variance for a lobe
+    that is ``D/(4 sigma_i)`` itself).
+
+    Parameters
+    ----------
+    wi : array_like, shape (..., 3)   unit direction towards the light, ``wi.z > 0``
+    basis : shape (..., 4) or (..., 3, 3);  sigma_xy : shape (..., 2)
+    u1, u2 : array_like, shape (...)   uniform numbers in [0, 1)
+
+    Returns
+    -------
+    wo : ndarray, shape (..., 3), unit. It may lie below the horizon (``wo.z <= 0``):
+        such a sample is returned as is, and the BRDF is the documented 0 there, so it
+        contributes nothing (it is not re-drawn; the probability of that is the lost
+        fraction ``1 - integral over the upper hemisphere of pdf``).
+    pdf : ndarray, shape (...)
+        ``D(h) / (4 sigma(wi))`` with respect to the solid angle of ``wo`` on the whole
+        sphere (:func:`pdf_specular`).
+
+    Raises
+    ------
+    ValueError
+        If ``wi`` contains NaN / Inf.
+    """
+    check_directions(wi)
+    wi = np.asarray(wi, dtype=np.float64)
+    m = sample_visible_normal(wi, basis, sigma_xy, u1, u2)
+    wo = normalize(2.0 * np.sum(wi * m, axis=-1, keepdims=True) * m - wi)
+    return wo, pdf_specular(wi, wo, basis, sigma_xy)

@@ -28,7 +28,10 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-__all__ = ["COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError"]
+__all__ = [
+    "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
+    "save_params", "load_params",
+]
 
 #: Component suffixes of the grouped channels.
 COMPONENTS = {
@@ -147,4 +150,53 @@ def read_texture(path, require=REQUIRED):
     out_attrs = {k: v for k, v in header.items() if isinstance(v, str)}
     if out_attrs:
         out["_attributes"] = out_attrs
+    return out
+
+
+def save_params(path, params):
+    """Save a parameter set (or any dict of arrays) to ``.npz``, atomically.
+
+    Written as ``path + '.tmp-<pid>.npz'`` and renamed, so a killed writer never leaves a
+    file that looks finished. Keys starting with ``_`` (attributes) are skipped.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.npz``.
+    params : dict of array_like
+        Arrays over texels (``(H, W, ...)`` or ``(N, ...)``), see docs/developing.md.
+    """
+    path = Path(path)
+    arrays = {k: np.asarray(v) for k, v in params.items() if not str(k).startswith("_")}
+    bad = [k for k, v in arrays.items() if v.dtype == object]
+    if bad:
+        raise TextureError(f"{path}: parameters {bad} are not numeric arrays")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}.npz")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def load_params(path, require=()):
+    """Load a parameter set written by :func:`save_params`: a dict of arrays.
+
+    Raises :class:`TextureError` naming the file if it is missing, not an ``.npz``, or lacks
+    one of the keys in ``require``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise TextureError(f"{path}: no such parameter file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files}
+    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError
+        raise TextureError(f"{path}: not a readable .npz parameter file ({exc})") from exc
+    missing = [k for k in require if k not in out]
+    if missing:
+        raise TextureError(f"{path}: missing parameters {missing}")
     return out

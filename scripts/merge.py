@@ -1,0 +1,12 @@
+"""Rule merge: place the tiles of one state into the full texture (per-texel fits: seam-free)."""
+import sys
+
+sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
+
+from pilefit.textures import load_params, save_params
+from pilefit.tiles import merge_tiles
+
+width, height = snakemake.params.size
+parts = [(tile, load_params(path)) for tile, path in zip(snakemake.params.tiles, snakemake.input)]
+save_params(snakemake.output[0], merge_tiles(parts, width, height, where=snakemake.output[0]))
+print(f"merged {len(parts)} tiles into {width}x{height} texels")

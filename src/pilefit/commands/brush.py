@@ -1,0 +1,36 @@
+"""``pilefit brush``: apply a recorded stroke list to the eight state textures.
+
+The stroke file format is documented in :mod:`pilefit.brush`. The output texture holds the
+blended ``kd``, ``ks``, ``basis``, ``sigma`` and the final stretch field (channels
+``stretch.0``, ``stretch.1``).
+"""
+
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser("brush", help="apply a recorded stroke list to the eight brushing states",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("states", nargs="+", help="the eight state textures in state order, or a results dir")
+    p.add_argument("--strokes", required=True, help="stroke list (JSON, see pilefit.brush)")
+    p.add_argument("-o", "--output", required=True, help="output texture (.exr)")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    import numpy as np
+
+    from ..brush import brush_states, initial_stretch, load_states, read_strokes
+    from ..textures import write_texture
+
+    doc = read_strokes(args.strokes)
+    states, paths = load_states(args.states)
+    params, V = brush_states(states, doc)
+    out = {k: params[k] for k in ("kd", "ks", "basis", "sigma")}
+    out["stretch"] = V
+    write_texture(args.output, out, require=(), attributes={"pilefit": "brush", "strokes": args.strokes})
+    V0 = initial_stretch(V.shape[:2], doc["initial_state"])
+    moved = int(np.sum(np.any(np.abs(V - V0) > 1e-9, axis=-1)))
+    print(f"{len(doc['strokes'])} strokes on {V.shape[1]}x{V.shape[0]} texels ({moved} changed) "
+          f"-> {args.output}")
+    return 0

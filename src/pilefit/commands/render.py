@@ -1,0 +1,109 @@
+"""``pilefit render``: render an SVBRDF texture to a PNG (flat patch, sphere or mesh).
+
+By default the flat patch as the BTF saw it (orthographic, one texel per pixel), radiance
+``f cos_i`` for a unit-irradiance directional light. With ``--btf`` the PNG shows the fitted
+render, the measured BTF image and an error image side by side (figures 8, 9).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _angles(text):
+    try:
+        t, p = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected THETA,PHI in degrees, got {text!r}") from None
+    return t, p
+
+
+def register(sub):
+    p = sub.add_parser("render", help="render an SVBRDF texture (and compare it with a measured BTF)",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("texture", help="SVBRDF texture (.exr, layout of SPEC 2)")
+    p.add_argument("-o", "--output", required=True, help="output PNG")
+    p.add_argument("--light", default="0,0", metavar="THETA,PHI",
+                   help="direction to the light, degrees (default 0,0)")
+    p.add_argument("--view", default="0,0", metavar="THETA,PHI",
+                   help="direction to the camera, degrees (default 0,0)")
+    p.add_argument("--btf", help="measured BTF: write rendered | measured | error; directions are "
+                                 "snapped to the nearest measured ones")
+    p.add_argument("--interpolate", action="store_true",
+                   help="with --btf: interpolate the measurement at the exact directions (BTFInterpolator) "
+                        "instead of snapping both to the nearest measured ones")
+    p.add_argument("--geometry", choices=("plane", "sphere", "mesh"), default="plane")
+    p.add_argument("--mesh", help="UV-mapped mesh file readable by PyVista (with --geometry mesh)")
+    p.add_argument("--point-light", metavar="X,Y,Z", help="point light position instead of --light "
+                                                          "(sphere / mesh; intensity --intensity)")
+    p.add_argument("--intensity", type=float, default=1.0)
+    p.add_argument("--environment", help="lat-long environment map (.exr with R, G, B or .npy (H, W, 3))")
+    p.add_argument("--size", type=int, default=512, help="image side for sphere / mesh (default 512)")
+    p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops (default 0)")
+    p.add_argument("--tonemap", choices=("clamp", "reinhard"), default="clamp")
+    p.set_defaults(func=run)
+
+
+def _environment(path):
+    path = Path(path)
+    if path.suffix == ".npy":
+        try:
+            return np.load(path)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: not a readable .npy environment map ({exc})") from None
+    from ..textures import read_texture
+
+    ch = read_texture(path, require=())
+    ch.pop("_attributes", None)
+    if all(k in ch for k in "RGB"):
+        return np.stack([ch["R"], ch["G"], ch["B"]], -1)
+    for v in ch.values():
+        if v.ndim == 3 and v.shape[-1] >= 3:
+            return v[..., :3]
+    raise ValueError(f"{path}: environment map needs R, G, B channels")
+
+
+def run(args):
+    from .. import render
+    from ..textures import read_texture
+
+    params = read_texture(args.texture, require=("kd", "ks", "basis", "sigma"))
+    wi = render.direction(*_angles(args.light))
+    wo = render.direction(*_angles(args.view))
+    if args.btf:
+        from ..btf import read_btf
+
+        with read_btf(args.btf) as btf:
+            res = render.render_comparison(params, btf, wi, wo, interpolate=args.interpolate)
+        render.write_png(args.output, render.comparison_image(res, args.exposure))
+        print(f"light #{res['light_index']} view #{res['view_index']}: rmse {res['rmse']:.5g} "
+              f"-> {args.output}")
+        return 0
+    if args.geometry == "plane":
+        img = render.render_flat(params, wi, wo)
+    else:
+        light = wi
+        if args.point_light:
+            try:
+                pos = [float(v) for v in args.point_light.split(",")]
+            except ValueError:
+                raise ValueError(f"--point-light expects X,Y,Z, got {args.point_light!r}") from None
+            light = {"position": pos, "intensity": args.intensity}
+        env = _environment(args.environment) if args.environment else None
+        if args.geometry == "sphere":
+            img, _ = render.render_sphere(params, light, wo, args.size, env)
+        else:
+            if not args.mesh:
+                raise ValueError("--geometry mesh needs --mesh FILE")
+            import pyvista as pv
+
+            try:
+                mesh = pv.read(args.mesh)
+            except Exception as exc:  # PyVista raises many types for unreadable files
+                raise ValueError(f"{args.mesh}: not a readable mesh ({exc})") from None
+            img, _ = render.render_mesh(params, mesh, light, wo, args.size, env)
+    render.write_png(args.output, render.tonemap(img, args.exposure, args.tonemap))
+    print(f"{args.output}: {img.shape[1]}x{img.shape[0]}, max radiance {float(img.max()):.4g}")
+    return 0

@@ -1,0 +1,255 @@
+"""Array-level fitting of eq. 5 to light-view pairs (eq. 13-15): :func:`fit_pairs`.
+
+Everything here is a pure function on arrays ``(N, P, ...)`` -- N texels, P pairs each.
+The file-level wrappers (:func:`pilefit.fit.fit_tile`) only gather pairs and call this.
+
+Quantities reported per texel
+-----------------------------
+* ``rmse`` = sqrt(mean over the texel's P pairs and C = 3 RGB channels of
+  (measured - model)^2), where *measured* are the BTF values as stored, ``f cos_i``
+  (SPEC 3), and the model is ``f_eq5 cos_i``. In luminance mode the model is the RGB
+  reconstruction (luminance fit times chromaticity), compared with measured RGB.
+* ``psnr`` = 20 log10(max / rmse), max = the texel's largest measured value over its pairs
+  and channels (dB). A perfect fit is capped at 200 dB.
+* standard errors from the Gauss-Newton covariance ``s^2 (J^T J)^+`` of all parameters
+  (``s^2`` = residual sum of squares / (P C - n_params)); a parameter the data do not
+  determine (e.g. the rotation about n of an isotropic texel, or the geometry when
+  ``ks = 0``) gets ``inf``.
+* ``valid = 0`` for a texel with a non-finite value or direction, no positive value, or
+  fewer than 12 pairs above the horizon. Its parameters are the documented fallback
+  ``kd = ks = 0``, identity basis, ``sigma = (1, 1)``, ``psnr = rmse = 0``, stderr 0, and
+  its neighbours are unaffected (texels are independent).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import kernels
+from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
+from . import lm
+
+__all__ = ["fit_pairs", "validate_pairs", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
+           "MIN_PAIRS", "PSNR_CAP"]
+
+MIN_PAIRS = 12
+PSNR_CAP = 200.0
+
+
+def apply_threads(options):
+    """Set numba's thread count from ``options['threads']`` (0: leave numba's default)."""
+    n = int(options.get("threads", 0) or 0)
+    if n > 0:
+        import numba
+
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+
+
+def validate_pairs(wi, wo, values):
+    """Per-texel validity mask, shape ``(N,)`` (see the module docstring)."""
+    finite = (np.isfinite(values).all(axis=(1, 2)) & np.isfinite(wi).all(axis=(1, 2))
+              & np.isfinite(wo).all(axis=(1, 2)))
+    with np.errstate(invalid="ignore"):
+        positive = np.nanmax(np.where(np.isfinite(values), values, -np.inf).reshape(len(values), -1),
+                             axis=1) > 0
+        above = ((wi[..., 2] > 0) & (wo[..., 2] > 0)).sum(axis=1) >= MIN_PAIRS
+    return finite & positive & above
+
+
+def luminance_split(values):
+    """Luminance ``(N, P, 1)`` and the texel's mean chromaticity ``(N, 3)``.
+
+    chromaticity_c = sum_p y_c / sum_p Y, so that ``luminance(chroma) = 1`` and
+    ``rgb ~ Y * chroma`` (the authors' luminance + chromaticity mode). Guard: a texel with
+    zero total luminance gets chroma (1, 1, 1).
+    """
+    Y = values @ LUMINANCE_WEIGHTS
+    tot = Y.sum(axis=1)
+    chroma = values.sum(axis=1) / np.where(tot > 0, tot, 1.0)[:, None]
+    chroma[~(tot > 0)] = 1.0
+    return Y[..., None], chroma
+
+
+def psnr_rmse(measured, model):
+    """Per-texel ``(psnr dB, rmse)`` over pairs and channels of ``(N, P, C)`` arrays."""
+    err = measured.astype(np.float64) - model
+    rmse = np.sqrt(np.mean(err * err, axis=(1, 2)))
+    peak = np.max(measured, axis=(1, 2)).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        psnr = 20 * np.log10(peak / rmse)
+    psnr = np.where(rmse > 0, psnr, PSNR_CAP)
+    return np.minimum(np.nan_to_num(psnr, nan=0.0, neginf=0.0), PSNR_CAP), rmse
+
+
+def gauss_newton_stderr(JtJ, rss, dof):
+    """Standard errors ``sqrt(diag(s^2 (J^T J)^+))``, ``s^2 = rss / dof``.
+
+    ``JtJ`` (N, n, n). Directions with eigenvalue below ``1e-10`` of the largest are
+    unidentified: every parameter with weight on them gets ``inf``.
+    """
+    JtJ = np.asarray(JtJ)
+    n = JtJ.shape[-1]
+    d = np.sqrt(np.maximum(np.einsum("nii->ni", JtJ), 1e-300))
+    Js = JtJ / d[:, :, None] / d[:, None, :]  # Jacobi scaling for a meaningful threshold
+    lam, V = np.linalg.eigh(Js)
+    lmax = np.maximum(lam[:, -1:], 1e-300)
+    good = lam > 1e-10 * lmax
+    inv = np.where(good, 1.0 / np.where(good, lam, 1.0), 0.0)
+    var = np.einsum("nik,nk,nik->ni", V, inv, V) / (d * d)
+    weight_bad = np.einsum("nik,nk->ni", V * V, (~good).astype(float))
+    s2 = (rss / max(dof, 1))[:, None]
+    se = np.sqrt(np.maximum(var * s2, 0))
+    se[weight_bad > 1e-6] = np.inf
+    se[np.einsum("nii->ni", JtJ) <= 0] = np.inf
+    assert se.shape[-1] == n
+    return se
+
+
+def _state_from_init(init, N):
+    basis = np.broadcast_to(np.asarray(init["basis"], dtype=np.float64), (N, 4))
+    sigma = np.broadcast_to(np.asarray(init["sigma"], dtype=np.float64), (N, 2))
+    R = quat_to_matrix(basis)
+    x0 = np.empty((N, 11))
+    x0[:, :2] = np.log(np.clip(sigma, 1e-12, None))
+    x0[:, 2:] = R.reshape(N, 9)
+    return x0
+
+
+def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
+    """Fit eq. 5 to each texel's pairs with the solver of ``options['solver']``.
+
+    Parameters
+    ----------
+    wi, wo : ndarray, shape (N, P, 3)
+        Unit light / view directions of each texel's pairs (local frame).
+    values : ndarray, shape (N, P, 3)
+        Measured BTF values, ``f cos_i`` (linear RGB).
+    init : dict
+        Initial geometry: ``basis`` (N, 4) quaternions and ``sigma`` (N, 2) (from
+        :func:`pilefit.fit.initial_guess`); ks, kd are not needed (variable projection).
+    options : dict
+        Resolved options (:func:`pilefit.fit.options.resolve_options`).
+    progress : callable(done, total), optional
+    tie : ``'anisotropic'`` (eq. 5, 5 geometric parameters) or ``'isotropic'``
+        (``sigma_x = sigma_y``, 3 geometric parameters; LM only)
+
+    Returns
+    -------
+    dict of arrays over texels (N, ...): kd, ks (N, 3), basis (N, 4), sigma (N, 2), psnr,
+    rmse, iterations, converged, valid, model (N,), stderr_kd, stderr_ks (N, 3),
+    stderr_sigma (N, 2), stderr_angle (N, 3).
+    """
+    wi = np.asarray(wi)
+    wo = np.asarray(wo)
+    values = np.asarray(values)
+    if wi.ndim != 3 or wi.shape[-1] != 3 or wo.shape != wi.shape:
+        raise ValueError(f"wi and wo must both have shape (N, P, 3), got {wi.shape} and {wo.shape}")
+    if values.shape[:2] != wi.shape[:2] or values.shape[-1] != 3:
+        raise ValueError(f"values must have shape (N, P, 3) matching wi {wi.shape}, got {values.shape}")
+    if options.get("fresnel_ior") is not None:
+        raise ValueError("option 'fresnel_ior': a Fresnel factor is not supported by the solvers")
+    apply_threads(options)
+    N, P, _ = wi.shape
+    dtype = np.float32 if options["dtype"] == "float32" else np.float64
+    valid = validate_pairs(wi, wo, values)
+    # sanitise invalid texels so no kernel sees NaN (their results are replaced anyway)
+    wi_c = np.where(valid[:, None, None], wi, np.array([0, 0, 1.0])).astype(dtype)
+    wo_c = np.where(valid[:, None, None], wo, np.array([0, 0, 1.0])).astype(dtype)
+    vals = np.where(valid[:, None, None], values, 0.0)
+    if options["mode"] == "luminance":
+        y, chroma = luminance_split(vals)
+    else:
+        y, chroma = vals, None
+    y = y.astype(dtype)
+    C = y.shape[-1]
+    x0 = _state_from_init(init, N)
+    lo, hi = np.log(options["sigma_bounds"])
+    x0[:, :2] = np.clip(x0[:, :2], lo, hi)
+    if tie == "isotropic":
+        x0[:, :2] = x0[:, :2].mean(axis=1, keepdims=True)
+
+    solver = options["solver"]
+    if solver == "lm":
+        x = x0.copy()
+        ks = np.zeros((N, C))
+        kd = np.zeros((N, C))
+        cost = np.zeros(N)
+        iters = np.zeros(N, dtype=np.int64)
+        status = np.zeros(N, dtype=np.int64)
+        T = lm.ISOTROPIC if tie == "isotropic" else lm.ANISOTROPIC
+        lm.fit_batch(wi_c, wo_c, y, x0, valid, T, options["max_iterations"], options["ftol"],
+                     options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status)
+        converged = status > 0
+    elif solver.startswith("nlopt:"):
+        from .nlopt_solver import fit_nlopt
+
+        if tie != "anisotropic":
+            raise ValueError("the isotropic model is fitted by the 'lm' solver only")
+        x, ks, kd, cost, iters, converged = fit_nlopt(wi_c, wo_c, y, x0, valid, options, progress)
+    else:
+        raise ValueError(f"option 'solver': unknown solver {solver!r}")
+
+    if tie == "isotropic":
+        x[:, :2] = x[:, :2].mean(axis=1, keepdims=True)  # exact already; guard round-off
+    out = _finish(wi_c, wo_c, values, y, chroma, valid, x, ks, kd, iters, converged)
+    out["model"][:] = np.where(out["valid"] > 0, 1.0 if tie == "isotropic" else 2.0, 0.0)
+    return out
+
+
+def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged):
+    """Assemble the params dict: PSNR/RMSE on RGB, standard errors, fallbacks."""
+    N, P, _ = wi.shape
+    C = y.shape[-1]
+    R = x[:, 2:].reshape(N, 3, 3)
+    sigma = np.exp(x[:, :2])
+    # Gauss-Newton covariance of the fitted quantities (channels as fitted)
+    JtJ = np.zeros((N, 5 + 2 * C, 5 + 2 * C))
+    lm.normal_matrix_full(wi, wo, y, x, ks, kd, valid, JtJ)
+    model_y = kernels.eval_brdf_batch(wi.astype(np.float64), wo.astype(np.float64), R, sigma, ks, kd)
+    ci = np.clip(wi[..., 2].astype(np.float64), 0, None)[..., None]
+    model_y *= ci
+    rss = np.sum((y - model_y) ** 2, axis=(1, 2))
+    se = np.zeros((N, 5 + 2 * C))
+    if valid.any():
+        se[valid] = gauss_newton_stderr(JtJ[valid], rss[valid], P * C - (5 + 2 * C))
+    se_ks = se[:, 5::2]
+    se_kd = se[:, 6::2]
+    if chroma is not None:  # luminance + chromaticity: rgb = Y-fit * chroma
+        ks_rgb, kd_rgb = ks * chroma, kd * chroma
+        se_ks, se_kd = se_ks * chroma, se_kd * chroma
+        model_rgb = model_y * chroma[:, None, :]
+    else:
+        ks_rgb, kd_rgb = ks, kd
+        model_rgb = model_y
+    psnr, rmse = psnr_rmse(np.where(valid[:, None, None], values, 0.0), model_rgb)
+    out = {
+        "kd": kd_rgb,
+        "ks": ks_rgb,
+        "basis": matrix_to_quat(R),
+        "sigma": sigma,
+        "psnr": psnr,
+        "rmse": rmse,
+        "iterations": iters.astype(np.float64),
+        "converged": converged.astype(np.float64),
+        "valid": valid.astype(np.float64),
+        "model": np.full(N, 2.0),
+        "stderr_kd": se_kd,
+        "stderr_ks": se_ks,
+        "stderr_sigma": sigma * se[:, 3:5],  # sigma = exp(u): d sigma = sigma du
+        "stderr_angle": se[:, 0:3],
+    }
+    return apply_fallback(out, valid)
+
+
+def apply_fallback(params, valid):
+    """Replace the parameters of invalid texels by the documented fallback (in place)."""
+    bad = ~np.asarray(valid, dtype=bool)
+    if not bad.any():
+        return params
+    fallback = {"kd": 0.0, "ks": 0.0, "sigma": 1.0, "psnr": 0.0, "rmse": 0.0, "iterations": 0.0,
+                "converged": 0.0, "valid": 0.0, "model": 0.0, "stderr_kd": 0.0, "stderr_ks": 0.0,
+                "stderr_sigma": 0.0, "stderr_angle": 0.0}
+    for k, v in fallback.items():
+        params[k][bad] = v
+    params["basis"][bad] = np.array([0, 0, 0, 1.0])
+    return params

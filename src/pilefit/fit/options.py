@@ -1,0 +1,189 @@
+"""Every knob of the per-texel fit, its default, and the presets ``fast``, ``balanced``, ``accurate``.
+
+:func:`resolve_options` is the one place where options are merged and validated; every
+other function of :mod:`pilefit.fit` takes the resolved dict.
+
+Knobs
+-----
+n_pairs : int
+    Light-view pairs per texel used by the least squares (SPEC 4: the paper used random
+    64 x 64 = 4096 subsets). ``0`` means all pairs.
+ndf_resolution : int
+    Side of the parabolic NDF map of eq. 8 (paper: 64).
+ndf_samples : int
+    Stratified Monte Carlo samples of ``wi`` per map cell for the integral of eq. 7.
+solver : str
+    ``'lm'`` (batched Levenberg-Marquardt, numba, variable projection of ks, kd) or
+    ``'nlopt:ALGORITHM'`` with an nlopt algorithm name, e.g. ``'nlopt:LD_LBFGS'``
+    (analytic gradient) or ``'nlopt:LN_BOBYQA'`` (derivative-free).
+max_iterations : int
+    Iteration cap of the solver (LM iterations; nlopt function evaluations are capped at
+    ``20 * max_iterations``).
+ftol, xtol, gtol : float
+    Relative cost reduction, relative step and gradient tolerances (MINPACK meaning).
+mode : str
+    ``'rgb'`` fits kd, ks per channel with one shared geometry; ``'luminance'`` fits the
+    luminance and rescales kd, ks by the texel's mean chromaticity (the authors' tools).
+dtype : str
+    ``'float64'`` or ``'float32'``: storage of the pairs (arithmetic is float64).
+model_selection : str
+    ``'none'`` (always the anisotropic eq. 5), ``'bic'`` (lowest Bayesian information
+    criterion among diffuse / isotropic / anisotropic) or ``'psnr_target'`` (the simplest
+    model reaching ``psnr_target``).
+psnr_target : float
+    dB, used by ``model_selection='psnr_target'``.
+fresnel_ior : float or None
+    Must be ``None`` (F = 1, as the authors rendered); a dielectric Fresnel factor is
+    not supported by the compiled kernels and is rejected with a ValueError.
+seed : int
+    Seed of every random choice; combined with the texel's (x, y) so results do not
+    depend on the tile size.
+sigma_bounds : (float, float)
+    Lower and upper bound of the fitted SGGX standard deviations (log-parameterised).
+chunk_texels : int
+    Texels processed per chunk by the file-level wrappers (bounds peak memory).
+threads : int
+    numba threads (0: numba's default).
+"""
+
+from __future__ import annotations
+
+import copy
+
+__all__ = ["DEFAULTS", "PRESETS", "resolve_options", "parse_override"]
+
+DEFAULTS = {
+    "n_pairs": 4096,
+    "ndf_resolution": 64,
+    "ndf_samples": 4,
+    "solver": "lm",
+    "max_iterations": 200,
+    "ftol": 1e-10,
+    "xtol": 1e-10,
+    "gtol": 1e-12,
+    "mode": "rgb",
+    "dtype": "float64",
+    "model_selection": "none",
+    "psnr_target": 30.0,
+    "fresnel_ior": None,
+    "seed": 0,
+    "sigma_bounds": (1e-3, 1e3),
+    "chunk_texels": 1024,
+    "threads": 0,
+}
+
+PRESETS = {
+    "fast": {"n_pairs": 1024, "ndf_resolution": 32, "ndf_samples": 2, "max_iterations": 50,
+             "ftol": 1e-6, "xtol": 1e-8, "dtype": "float32"},
+    "balanced": {},
+    "accurate": {"n_pairs": 0, "ndf_resolution": 64, "ndf_samples": 16, "max_iterations": 1024,
+                 "ftol": 1e-14, "xtol": 1e-14},
+}
+
+_CHOICES = {
+    "mode": ("rgb", "luminance"),
+    "dtype": ("float64", "float32"),
+    "model_selection": ("none", "bic", "psnr_target"),
+}
+
+
+def _check_solver(value):
+    if value == "lm":
+        return value
+    if isinstance(value, str) and value.startswith("nlopt:"):
+        import nlopt
+
+        name = value.split(":", 1)[1]
+        if not hasattr(nlopt, name):
+            raise ValueError(f"option 'solver': unknown nlopt algorithm {name!r}")
+        return value
+    raise ValueError(f"option 'solver': expected 'lm' or 'nlopt:ALGORITHM', got {value!r}")
+
+
+def _as_type(key, value, proto):
+    """Coerce ``value`` to the type of the default ``proto``; ValueError naming ``key``."""
+    try:
+        if key == "fresnel_ior":
+            if value is None or (isinstance(value, str) and value.lower() in ("none", "null", "")):
+                return None
+            raise ValueError("a Fresnel factor is not supported by the compiled kernels; use None")
+        if isinstance(proto, bool):
+            if isinstance(value, str):
+                return value.lower() in ("1", "true", "yes")
+            return bool(value)
+        if isinstance(proto, int):
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError("not an integer")
+            return int(value)
+        if isinstance(proto, float):
+            return float(value)
+        if isinstance(proto, tuple):
+            if isinstance(value, str):
+                value = [v for v in value.replace("(", "").replace(")", "").split(",") if v.strip()]
+            vals = tuple(float(v) for v in value)
+            if len(vals) != len(proto):
+                raise ValueError(f"expected {len(proto)} numbers")
+            return vals
+        return str(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"option {key!r}: bad value {value!r} ({exc})") from None
+
+
+def parse_override(text):
+    """``'key=value'`` (from ``--set``) -> ``(key, value string)``; ValueError if malformed."""
+    if "=" not in text:
+        raise ValueError(f"--set expects key=value, got {text!r}")
+    k, v = text.split("=", 1)
+    return k.strip(), v.strip()
+
+
+def resolve_options(preset=None, overrides=None):
+    """Merge ``DEFAULTS``, a preset and overrides into a validated options dict.
+
+    Parameters
+    ----------
+    preset : str or None
+        One of ``PRESETS`` (``None`` = ``'balanced'``).
+    overrides : dict or iterable of 'key=value' strings, optional
+        Values may be strings (as from the command line); they are coerced to the type
+        of the default.
+
+    Returns
+    -------
+    dict with exactly the keys of ``DEFAULTS``.
+
+    Raises
+    ------
+    ValueError
+        Unknown preset, unknown key or bad value (the message names the key).
+    """
+    name = "balanced" if preset is None else preset
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    opts = copy.deepcopy(DEFAULTS)
+    opts.update(PRESETS[name])
+    if overrides is None:
+        overrides = {}
+    if not isinstance(overrides, dict):
+        overrides = dict(parse_override(s) for s in overrides)
+    for key, value in overrides.items():
+        if key not in DEFAULTS:
+            raise ValueError(f"unknown option {key!r}; known: {sorted(DEFAULTS)}")
+        opts[key] = _as_type(key, value, DEFAULTS[key]) if key != "solver" else value
+    opts["solver"] = _check_solver(opts["solver"])
+    for key, choices in _CHOICES.items():
+        if opts[key] not in choices:
+            raise ValueError(f"option {key!r}: expected one of {choices}, got {opts[key]!r}")
+    for key in ("ndf_resolution", "ndf_samples", "max_iterations", "chunk_texels"):
+        if opts[key] < 1:
+            raise ValueError(f"option {key!r} must be >= 1, got {opts[key]}")
+    for key in ("n_pairs", "threads", "seed"):
+        if opts[key] < 0:
+            raise ValueError(f"option {key!r} must be >= 0, got {opts[key]}")
+    for key in ("ftol", "xtol", "gtol"):
+        if not opts[key] >= 0:
+            raise ValueError(f"option {key!r} must be >= 0, got {opts[key]}")
+    lo, hi = opts["sigma_bounds"]
+    if not (0 < lo < hi):
+        raise ValueError(f"option 'sigma_bounds' must satisfy 0 < lo < hi, got {opts['sigma_bounds']}")
+    return opts

@@ -1,0 +1,88 @@
+"""Model selection per texel: diffuse only, isotropic, or the anisotropic eq. 5.
+
+Candidates (``model`` channel codes of ``docs/developing.md``):
+
+* 0 diffuse only: ``f = kd / pi`` (``kd`` by non-negative linear least squares, ``C``
+  parameters); basis identity, sigma (1, 1), ks 0.
+* 1 isotropic: ``sigma_x = sigma_y`` (the rotation about n drops out; 3 geometric
+  parameters + ``2 C``), refined by LM from the anisotropic solution.
+* 2 anisotropic eq. 5 (5 + ``2 C`` parameters), the solution passed in.
+
+Criteria (``options['model_selection']``):
+
+* ``'bic'``: lowest ``BIC = n ln(RSS / n) + k ln n`` with ``n = P * 3`` RGB values;
+* ``'psnr_target'``: the simplest model whose PSNR reaches ``options['psnr_target']``
+  (the anisotropic model when none does).
+
+Unfitted parameters of a simpler model get standard error 0. (The optional second
+specular lobe is not implemented.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .core import fit_pairs, psnr_rmse, validate_pairs
+
+__all__ = ["fit_diffuse", "bic", "select_models", "N_PARAMS"]
+
+
+def fit_diffuse(wi, wo, values):
+    """Diffuse-only fit ``values ~ kd cos_i / pi``: returns params dict over texels (N, ...)."""
+    wi = np.nan_to_num(np.asarray(wi, dtype=np.float64))
+    wo = np.nan_to_num(np.asarray(wo, dtype=np.float64))
+    valid = validate_pairs(wi, wo, values)
+    y = np.nan_to_num(np.asarray(values, dtype=np.float64))
+    N, P, C = y.shape
+    b = np.clip(wi[..., 2], 0, None) * (wo[..., 2] > 0) / np.pi
+    bb = np.maximum((b * b).sum(1), 1e-300)  # guard: no pair above the horizon
+    kd = np.maximum(np.einsum("np,npc->nc", b, y) / bb[:, None], 0)
+    model = b[..., None] * kd[:, None, :]
+    psnr, rmse = psnr_rmse(y, model)
+    rss = ((y - model) ** 2).sum(axis=1)
+    se = np.sqrt(rss / max(P - 1, 1) / bb[:, None])
+    z = np.zeros((N, 3))
+    out = {"kd": kd, "ks": z.copy(), "basis": np.tile([0, 0, 0, 1.0], (N, 1)),
+           "sigma": np.ones((N, 2)), "psnr": psnr, "rmse": rmse, "iterations": np.zeros(N),
+           "converged": np.ones(N), "valid": valid.astype(float), "model": np.zeros(N),
+           "stderr_kd": se, "stderr_ks": z.copy(), "stderr_sigma": np.zeros((N, 2)),
+           "stderr_angle": z.copy()}
+    return out
+
+
+#: free parameters of each model for C fitted channels
+N_PARAMS = {0: lambda C: C, 1: lambda C: 3 + 2 * C, 2: lambda C: 5 + 2 * C}
+
+
+def bic(rmse, n_values, k):
+    """``n ln(RSS/n) + k ln n`` with ``RSS = n rmse^2`` (guard: RSS floored at 1e-300)."""
+    rss = np.maximum(np.asarray(rmse, dtype=np.float64) ** 2 * n_values, 1e-300)
+    return n_values * np.log(rss / n_values) + k * np.log(n_values)
+
+
+def select_models(wi, wo, values, aniso, options):
+    """Choose per texel among diffuse, isotropic and ``aniso`` (a :func:`fit_pairs` result).
+
+    Returns a new params dict (N, ...) whose ``model`` records the choice.
+    """
+    N, P, _ = np.shape(values)
+    C = 1 if options["mode"] == "luminance" else 3
+    cands = {0: fit_diffuse(wi, wo, values),
+             1: fit_pairs(wi, wo, values, {"basis": aniso["basis"], "sigma": aniso["sigma"]},
+                          dict(options, solver="lm"), tie="isotropic"),
+             2: aniso}
+    if options["model_selection"] == "bic":
+        score = np.stack([bic(cands[m]["rmse"], P * 3, N_PARAMS[m](C)) for m in (0, 1, 2)], 1)
+        choice = np.argmin(score, axis=1)
+    elif options["model_selection"] == "psnr_target":
+        ok = np.stack([cands[m]["psnr"] >= options["psnr_target"] for m in (0, 1, 2)], 1)
+        choice = np.where(ok.any(1), np.argmax(ok, axis=1), 2)
+    else:
+        raise ValueError(f"option 'model_selection': unknown {options['model_selection']!r}")
+    out = {k: np.array(v, copy=True) for k, v in aniso.items()}
+    for m in (0, 1):
+        sel = (choice == m) & (aniso["valid"] > 0)
+        for k in out:
+            out[k][sel] = cands[m][k][sel]
+    out["model"] = np.where(aniso["valid"] > 0, choice, 0).astype(np.float64)
+    return out

@@ -1,0 +1,136 @@
+// pilefit viewer: shared GLSL (WebGL2 / GLSL ES 3.00), prepended to render.glsl and params.glsl.
+//
+// A second implementation, on the GPU, of
+//   * eq. 5 of Velinov & Hullin 2016 with F = 1 (pilefit.kernels.specular_value, SPEC 1):
+//       f = ks D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o)) + kd / pi,
+//       D in the division-free form sx^3 sy^3 / (pi Q^2), Q = sy^2 m_t^2 + sx^2 m_b^2 + sx^2 sy^2 m_n^2;
+//   * the state blend of pilefit.brush.blend_states / pilefit.model.interpolate_params
+//     (nearest symmetry variant, slerp on the basis, linear on kd, ks, sigma);
+//   * the edits of pilefit.brush.edit_params.
+// tests/test_viewer.py checks both against the Python code.
+
+const float PI = 3.14159265358979;
+const float TINY = 1e-30;
+const int NSTATES = 8;
+
+uniform highp sampler2DArray uStateA;   // layer k: kd.rgb, sigma.x of state k
+uniform highp sampler2DArray uStateB;   // ks.rgb, sigma.y
+uniform highp sampler2DArray uStateC;   // basis quaternion (x, y, z, w)
+uniform highp sampler2D uStretch;       // rg: stretch vector (x right, y toward row 0)
+uniform ivec2 uTexSize;                 // (W, H)
+uniform vec2 uViewport;                 // framebuffer size, pixels
+uniform vec3 uKdTint;
+uniform vec3 uKsTint;
+uniform float uSmoothness;
+uniform float uAnisotropy;
+
+// Texel under this fragment: the texture fills the viewport, row 0 at the top.
+ivec2 fragTexel() {
+    int c = int(floor(gl_FragCoord.x / uViewport.x * float(uTexSize.x)));
+    int r = uTexSize.y - 1 - int(floor(gl_FragCoord.y / uViewport.y * float(uTexSize.y)));
+    return clamp(ivec2(c, r), ivec2(0), uTexSize - 1);
+}
+
+// Rotation with columns t, b, n of a Hamilton quaternion (x, y, z, w) (pilefit.model.quat_to_matrix).
+mat3 quatToMatrix(vec4 q) {
+    q = normalize(q);
+    float x = q.x, y = q.y, z = q.z, w = q.w;
+    return mat3(1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w), 2.0 * (x * z - y * w),
+                2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * w),
+                2.0 * (x * z + y * w), 2.0 * (y * z - x * w), 1.0 - 2.0 * (x * x + y * y));
+}
+
+vec4 quatMul(vec4 a, vec4 b) {
+    return vec4(a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
+                a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
+                a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w,
+                a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z);
+}
+
+// Symmetry variant of q (same S) nearest to ref, sign matched (pilefit.model.align_quaternion).
+vec4 alignQuat(vec4 q, vec4 ref) {
+    vec4 best = q;
+    float bd = dot(q, ref);
+    vec4 v[3];
+    v[0] = quatMul(q, vec4(1.0, 0.0, 0.0, 0.0));
+    v[1] = quatMul(q, vec4(0.0, 1.0, 0.0, 0.0));
+    v[2] = quatMul(q, vec4(0.0, 0.0, 1.0, 0.0));
+    for (int i = 0; i < 3; ++i) {
+        float d = dot(v[i], ref);
+        if (abs(d) > abs(bd)) { best = v[i]; bd = d; }
+    }
+    return bd < 0.0 ? -best : best;
+}
+
+// pilefit.model.slerp; nearly equal rotations fall back to normalised lerp (0/0 guard).
+vec4 slerpQuat(vec4 q0, vec4 q1, float t) {
+    float d = dot(q0, q1);
+    if (d < 0.0) { q1 = -q1; d = -d; }
+    float th = acos(clamp(d, -1.0, 1.0));
+    float s = sin(th);
+    float w0 = 1.0 - t, w1 = t;
+    if (s >= 1e-6) { w0 = sin((1.0 - t) * th) / s; w1 = sin(t * th) / s; }
+    return normalize(w0 * q0 + w1 * q1);
+}
+
+struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; };
+
+Params stateParams(ivec2 tx, int k) {
+    vec4 a = texelFetch(uStateA, ivec3(tx, k), 0);
+    vec4 b = texelFetch(uStateB, ivec3(tx, k), 0);
+    Params p;
+    p.kd = a.rgb; p.ks = b.rgb; p.sigma = vec2(a.a, b.a);
+    p.q = texelFetch(uStateC, ivec3(tx, k), 0);
+    return p;
+}
+
+// Blend of the two states around the stretch angle (pilefit.brush.stretch_to_states):
+// state k was brushed toward 180 + 45 k degrees.
+Params blendedParams(ivec2 tx) {
+    vec2 V = texelFetch(uStretch, tx, 0).rg;
+    float a = (V.x == 0.0 && V.y == 0.0) ? 0.0 : degrees(atan(V.y, V.x));  // guard: atan(0, 0)
+    float s = mod(a - 180.0, 360.0) / (360.0 / float(NSTATES));
+    float fk = floor(s);
+    float t = s - fk;
+    int k0 = int(fk) % NSTATES;  // guard: mod may round up to 360
+    int k1 = (k0 + 1) % NSTATES;
+    Params pa = stateParams(tx, k0);
+    Params pb = stateParams(tx, k1);
+    Params p;
+    p.q = slerpQuat(pa.q, alignQuat(pb.q, pa.q), t);
+    p.sigma = mix(pa.sigma, pb.sigma, t);
+    p.kd = mix(pa.kd, pb.kd, t);
+    p.ks = mix(pa.ks, pb.ks, t);
+    return p;
+}
+
+// pilefit.brush.edit_params: tints, sigma scale, shrink the smaller sigma.
+Params editParams(Params p) {
+    p.kd *= uKdTint;
+    p.ks *= uKsTint;
+    p.sigma *= uSmoothness;
+    if (p.sigma.x <= p.sigma.y) p.sigma.x *= uAnisotropy; else p.sigma.y *= uAnisotropy;
+    return p;
+}
+
+// Eq. 5 specular lobe, ks = F = 1; 0 below the horizon (pilefit.kernels.specular_value).
+float specularValue(vec3 wi, vec3 wo, mat3 R, float sx, float sy) {
+    if (!(wi.z > 0.0 && wo.z > 0.0)) return 0.0;
+    vec3 h = normalize(wi + wo);
+    vec3 m = h * R;  // R^T h
+    float sx2 = sx * sx, sy2 = sy * sy;
+    float q = sy2 * m.x * m.x + sx2 * m.y * m.y + sx2 * sy2 * m.z * m.z;
+    float D = (sx2 * sx) * (sy2 * sy) / (PI * max(q * q, TINY));  // guard: degenerate ellipsoid
+    vec3 a = wi * R;
+    vec3 b = wo * R;
+    float si = sqrt(sx2 * a.x * a.x + sy2 * a.y * a.y + a.z * a.z);
+    float so = sqrt(sx2 * b.x * b.x + sy2 * b.y * b.y + b.z * b.z);
+    return D / max(4.0 * (so * wi.z + si * wo.z), TINY);  // guard: both grazing
+}
+
+// Reflected radiance f cos_i for a unit-irradiance directional light (pilefit.render.render_flat).
+vec3 radiance(Params p, vec3 wi, vec3 wo) {
+    if (!(wi.z > 0.0 && wo.z > 0.0)) return vec3(0.0);
+    float s = specularValue(wi, wo, quatToMatrix(p.q), p.sigma.x, p.sigma.y);
+    return (p.ks * s + p.kd / PI) * wi.z;
+}

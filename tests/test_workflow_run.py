@@ -1,0 +1,150 @@
+"""End-to-end runs of the workflow on the tiny config (slow: each run fits 2 states of 16 x 16).
+
+* a full run (textures, previews, diagnostics, renders, the HTML report);
+* the same textures for another tile size (seam-free merge);
+* changing a fitting knob re-runs only the jobs that read it;
+* SIGKILL in the middle, then a rerun: only unfinished jobs rerun, identical outputs.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from test_workflow import SNAKEFILE, SNAKEMAKE, TINY, job_counts, snakemake, write_config
+
+pytestmark = pytest.mark.slow
+
+STATES = ("center_left", "top_right")
+
+
+def textures(workdir):
+    from pilefit.textures import read_texture
+
+    out = {}
+    for s in STATES:
+        t = read_texture(Path(workdir) / "results" / "synthetic" / "svbrdf" / f"{s}.exr")
+        t.pop("_attributes", None)
+        out[s] = t
+    return out
+
+
+def assert_same_textures(a, b):
+    for s in STATES:
+        assert sorted(a[s]) == sorted(b[s])
+        for key in a[s]:
+            np.testing.assert_array_equal(a[s][key], b[s][key], err_msg=f"{s} {key}")
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """The tiny config run to completion (tiles of 8), plus its report."""
+    d = tmp_path_factory.mktemp("full")
+    cfg = write_config(d / "config.yaml")
+    snakemake(d, "--cores", "2", "--workflow-profile", str(SNAKEFILE.parent / "workflow/profiles/default"),
+              configfile=cfg)
+    snakemake(d, "--cores", "1", "--report", "results/report.html", configfile=cfg)
+    return d, cfg
+
+
+def test_full_run_outputs(full_run):
+    d, _ = full_run
+    res = d / "results" / "synthetic"
+    tex = textures(d)
+    for s in STATES:
+        t = tex[s]
+        assert t["kd"].shape == (16, 16, 3) and t["basis"].shape == (16, 16, 4) and t["sigma"].shape == (16, 16, 2)
+        for key in ("kd", "ks", "basis", "sigma", "psnr"):
+            assert np.isfinite(t[key]).all(), key
+        np.testing.assert_allclose(np.linalg.norm(t["basis"], axis=-1), 1.0, atol=1e-5)
+        assert (t["sigma"][..., 0] <= t["sigma"][..., 1] + 1e-6).all()  # sorted by post-processing
+        assert np.median(t["psnr"]) > 20.0  # the synthetic data follow the model
+        for f in ("svbrdf/{s}.png", "diagnostics/{s}/psnr.png", "diagnostics/{s}/glyphs.png",
+                  "diagnostics/{s}/tangents.png", "diagnostics/{s}/before_after.png", "diagnostics/{s}/histograms.png",
+                  "diagnostics/{s}/errors.png", "diagnostics/{s}/errors.tsv", "diagnostics/{s}/render.png",
+                  "post/{s}.json"):
+            p = res / f.format(s=s)
+            assert p.is_file() and p.stat().st_size > 0, p
+        assert (res / "diagnostics" / s / "psnr.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # intermediate fits are temporary; nothing half-written is left behind
+    assert not list((res / "tiles").rglob("*.fit.npz"))
+    assert not [p for p in res.rglob("*") if ".tmp-" in p.name]
+    report = (d / "results" / "report.html").read_text(errors="replace")
+    for word in ("PSNR maps", "SGGX ellipsoid glyphs", "Tangent fields", "Textures", "Renders"):
+        assert word in report
+
+
+def test_rerun_is_a_no_op(full_run):
+    d, cfg = full_run
+    proc = snakemake(d, "-n", "--cores", "2", configfile=cfg)
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+
+def test_same_textures_for_another_tile_size(full_run, tmp_path):
+    d, _ = full_run
+    cfg = write_config(tmp_path / "config.yaml", tile_size=16, outputs=["textures"])
+    snakemake(tmp_path, "--cores", "2", configfile=cfg)
+    assert_same_textures(textures(d), textures(tmp_path))
+
+
+def test_changing_a_knob_reruns_only_what_reads_it(full_run, tmp_path):
+    d, _ = full_run
+    conf = yaml.safe_load(TINY.read_text())
+    # a least-squares knob: the tiles are re-fitted, NDF and initial guess are kept
+    cfg = tmp_path / "fit.yaml"
+    cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], "max_iterations": 7}}))
+    counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+    assert counts["fit_tile"] == 8 and counts["merge"] == 2 and counts["export_texture"] == 2
+    assert "ndf" not in counts and "initial_guess" not in counts and "synthesize" not in counts
+    # an NDF knob: everything from the NDF on
+    cfg = tmp_path / "ndf.yaml"
+    cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], "ndf_samples": 3}}))
+    counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+    assert counts["ndf"] == 8 and counts["initial_guess"] == 8 and counts["fit_tile"] == 8
+    assert "synthesize" not in counts
+    # a diagnostics knob: only the figures that read it
+    cfg = tmp_path / "diag.yaml"
+    cfg.write_text(yaml.safe_dump({**conf, "diagnostics": {"glyph_stride": 2}}))
+    counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+    assert set(counts) == {"ellipsoid_glyphs", "tangent_field", "all"}
+    # a speed knob: nothing
+    cfg = tmp_path / "speed.yaml"
+    cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], "chunk_texels": 7}}))
+    assert "Nothing to be done" in snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout
+
+
+def test_sigkill_then_rerun(full_run, tmp_path):
+    d, _ = full_run
+    cfg = write_config(tmp_path / "config.yaml", outputs=["textures"])
+    cmd = [str(SNAKEMAKE), "--snakefile", str(SNAKEFILE), "--directory", str(tmp_path), "--configfile",
+           str(cfg), "--cores", "2"]
+    log = open(tmp_path / "first.log", "w")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    tiles = tmp_path / "results" / "synthetic" / "tiles"
+    deadline = time.time() + 300
+    try:  # wait until some tiles are done and others are not
+        while time.time() < deadline and proc.poll() is None:
+            if len(list(tiles.rglob("*.init.npz"))) >= 3:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run ended before it could be killed"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        log.close()
+    done_before = {p.name for p in tiles.rglob("*.ndf.npz")}
+    assert done_before
+    snakemake(tmp_path, "--unlock", configfile=cfg)
+    second = snakemake(tmp_path, "--cores", "2", "--rerun-incomplete", configfile=cfg)
+    counts = job_counts(second.stdout + second.stderr)
+    assert "synthesize" not in counts  # finished before the kill
+    assert counts.get("ndf", 0) <= 8 - len(done_before) + 2  # only unfinished ones (plus those killed mid-write)
+    assert not [p for p in (tmp_path / "results").rglob("*") if ".tmp-" in p.name]
+    assert_same_textures(textures(d), textures(tmp_path))

@@ -1,0 +1,284 @@
+# Helpers shared by every stage: config validation, datasets, states, the tile grid
+# (computed at parse time), fitting options per stage, and the target lists.
+import copy
+import re
+from pathlib import Path
+
+import numpy as np
+from snakemake.exceptions import WorkflowError
+from snakemake.utils import validate
+
+from pilefit import tiles as pilefit_tiles
+from pilefit.states import STATES, brushing_direction
+
+# Keys the user actually wrote under `fit:` (before the schema fills in the library defaults):
+# only these override the preset.
+FIT_OVERRIDE_KEYS = sorted((config.get("fit") or {}).keys()) if isinstance(config.get("fit"), dict) else []
+
+
+
+def check_config(conf, schema_path):
+    """Validate ``conf`` against the schema; a WorkflowError listing every bad key, one per line."""
+    import jsonschema
+    import yaml
+
+    with open(schema_path) as f:
+        schema = yaml.safe_load(f)
+    validator = jsonschema.Draft202012Validator(schema)
+    problems = []
+    for err in sorted(validator.iter_errors(conf), key=lambda e: list(map(str, e.absolute_path))):
+        key = ".".join(str(p) for p in err.absolute_path) or "(top level)"
+        problems.append(f"  {key}: {err.message}")
+    if problems:
+        raise WorkflowError("invalid config (schema workflow/schemas/config.schema.yaml):\n" + "\n".join(problems))
+
+
+SCHEMA = workflow.source_path("../schemas/config.schema.yaml")
+check_config(config, SCHEMA)
+validate(config, SCHEMA)  # fills in the defaults
+
+
+wildcard_constraints:
+    dataset=r"[A-Za-z0-9_.-]+",
+    state="|".join(STATES),
+    tile=r"x\d+y\d+w\d+h\d+",
+    region=r"x\d+y\d+w\d+h\d+",
+
+
+# ---------------------------------------------------------------------------------------------
+# states and datasets
+
+STATES_RUN = [s for s in STATES if s in config["states"]]  # authors' order whatever the config's
+
+
+def dataset_kind(dataset):
+    """'synthetic' or 'btf'."""
+    return "synthetic" if "synthetic" in config["datasets"][dataset] else "btf"
+
+
+def dataset_states(dataset):
+    """States fitted for ``dataset``: the configured states (a btf dataset must provide them all)."""
+    return STATES_RUN
+
+
+def state_direction(dataset, state):
+    """Brushing direction (x, y) of ``state``: the config's for imported files, else the name's."""
+    entry = config["datasets"][dataset].get("btf", {}).get(state, {})
+    d = entry.get("direction")
+    return [float(v) for v in (d if d is not None else brushing_direction(state))]
+
+
+def _check_btf_datasets():
+    """Parse-time checks of imported datasets: files exist, states covered, same directions.
+
+    Raises a WorkflowError naming the key or the file, so a bad config stops before any job.
+    """
+    headers = {}
+    for name, ds in config["datasets"].items():
+        if "btf" not in ds:
+            continue
+        missing = [s for s in STATES_RUN if s not in ds["btf"]]
+        if missing:
+            raise WorkflowError(
+                f"invalid config: datasets.{name}.btf has no file for the state(s) {', '.join(missing)}"
+            )
+        from pilefit.btf import read_btf
+
+        ref = None
+        for state in STATES_RUN:
+            path = Path(ds["btf"][state]["path"])
+            key = f"datasets.{name}.btf.{state}.path"
+            if not path.is_file():
+                raise WorkflowError(f"invalid config: {key}: no such file {path}")
+            try:
+                btf = read_btf(path)
+            except ValueError as exc:
+                raise WorkflowError(f"invalid config: {key}: {exc}") from None
+            lights, views = np.asarray(btf.lights), np.asarray(btf.views)
+            if ref is None:
+                ref = (state, path, btf.width, btf.height, lights, views)
+            else:
+                rstate, rpath, rw, rh, rl, rv = ref
+                if (btf.width, btf.height) != (rw, rh):
+                    raise WorkflowError(
+                        f"invalid config: {path} ({state}) is {btf.width}x{btf.height} texels, "
+                        f"{rpath} ({rstate}) is {rw}x{rh}"
+                    )
+                if lights.shape != rl.shape or views.shape != rv.shape or not (
+                    np.allclose(lights, rl, atol=1e-6) and np.allclose(views, rv, atol=1e-6)
+                ):
+                    raise WorkflowError(
+                        f"invalid config: {path} ({state}) has other light/view directions than "
+                        f"{rpath} ({rstate}); all states of a dataset must share one sampling"
+                    )
+        headers[name] = (ref[2], ref[3])
+    return headers
+
+
+BTF_SIZES = _check_btf_datasets()
+
+
+def dataset_size(dataset):
+    """(width, height) in texels: from the config for the synthetic dataset, else the header."""
+    ds = config["datasets"][dataset]
+    if "synthetic" in ds:
+        return ds["synthetic"]["width"], ds["synthetic"]["height"]
+    return BTF_SIZES[dataset]
+
+
+# ---------------------------------------------------------------------------------------------
+# the tile grid
+
+def parse_tile(name):
+    """(x0, y0, w, h) of a tile or region name such as ``x0016y0000w16h16``."""
+    try:
+        return pilefit_tiles.parse_tile(name)
+    except ValueError as exc:
+        raise WorkflowError(str(exc)) from None
+
+
+def tiles(dataset):
+    """Tile names covering ``dataset`` row by row (pilefit.tiles.tile_grid)."""
+    width, height = dataset_size(dataset)
+    return [pilefit_tiles.tile_name(t) for t in pilefit_tiles.tile_grid(width, height, config["tile_size"])]
+
+
+def tiles_overlapping(dataset, region):
+    """Tiles that share a texel with a region name; an error if the region leaves the image."""
+    x0, y0, w, h = parse_tile(region)
+    width, height = dataset_size(dataset)
+    if x0 + w > width or y0 + h > height:
+        raise WorkflowError(f"region {region} is outside the {width}x{height} texels of dataset {dataset}")
+    grid = [parse_tile(t) for t in tiles(dataset)]
+    return [pilefit_tiles.tile_name(t) for t in pilefit_tiles.overlapping(grid, (x0, y0, w, h))]
+
+
+# ---------------------------------------------------------------------------------------------
+# fitting options: preset + the user's overrides, split by the stage that reads them, so that a
+# changed knob changes the params (and re-runs the jobs) of that stage and the stages after it only
+
+
+def fit_options():
+    from pilefit.fit import options as fit_opts
+
+    overrides = {k: config["fit"][k] for k in FIT_OVERRIDE_KEYS}
+    try:
+        return fit_opts.resolve_options(config["preset"], overrides)
+    except ValueError as exc:
+        raise WorkflowError(f"invalid config: fit: {exc}") from None
+
+
+# Which knobs each stage reads (checked against pilefit.fit's code): the NDF map (eq. 7-8,
+# fit/ndf.py) reads its own knobs and the seed; the initial guess (eq. 9-12, fit/init.py) adds
+# the pairs it draws; the least squares reads everything. Knobs that change only speed or memory
+# are left out, so changing them re-runs nothing. The library's own grouping (options.STAGES) wins.
+STAGE_KNOBS = {
+    "ndf": ("ndf_resolution", "ndf_samples", "seed"),
+    "init": ("n_pairs",),
+}
+PERFORMANCE_KNOBS = ("threads", "chunk_texels")
+
+
+def stage_options(stage):
+    """Resolved options a stage ('ndf', 'init', 'fit') and the stages before it depend on.
+
+    A sorted plain dict; these are the stage's ``params``, so Snakemake re-runs its jobs
+    (and the jobs after them) when one of them changes, and only then.
+    """
+    from pilefit.fit import options as fit_opts
+
+    opts = fit_options()
+    groups = getattr(fit_opts, "STAGES", None) or STAGE_KNOBS
+    if stage == "fit":
+        keys = set(opts) - set(PERFORMANCE_KNOBS)
+    else:
+        keys = set(groups["ndf"]) | (set(groups["init"]) if stage == "init" else set())
+    return {k: _plain(opts[k]) for k in sorted(keys)}
+
+
+def _plain(v):
+    """Options as YAML/JSON-friendly values (params are compared across runs)."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in sorted(v.items())}
+    return v
+
+
+# ---------------------------------------------------------------------------------------------
+# rule helpers
+
+
+def dataset_names_regex(kind):
+    names = [re.escape(d) for d in config["datasets"] if dataset_kind(d) == kind]
+    return "|".join(names) if names else "(?!)"  # (?!) never matches
+
+
+def btf_of(wc):
+    return f"results/{wc.dataset}/btf/{wc.state}.btf"
+
+
+def report_png(kind, category, caption):
+    return report(
+        f"results/{{dataset}}/diagnostics/{{state}}/{kind}.png",
+        caption=f"../report/{caption}.rst",
+        category=category,
+        subcategory="{dataset}",
+        labels={"dataset": "{dataset}", "state": "{state}", "figure": kind},
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# targets
+
+
+def res(dataset, *parts):
+    return str(Path("results", dataset, *parts))
+
+
+def textures_targets():
+    return [res(d, "svbrdf", f"{s}.exr") for d in config["datasets"] for s in dataset_states(d)]
+
+
+def previews_targets():
+    return [res(d, "svbrdf", f"{s}.png") for d in config["datasets"] for s in dataset_states(d)]
+
+
+DIAG_PER_STATE = ["psnr", "glyphs", "tangents", "before_after", "histograms"]
+
+
+def diagnostics_targets():
+    out = []
+    for d in config["datasets"]:
+        for s in dataset_states(d):
+            out += [res(d, "diagnostics", s, f"{kind}.png") for kind in DIAG_PER_STATE]
+            if dataset_kind(d) == "synthetic":
+                out += [res(d, "diagnostics", s, "errors.png"), res(d, "diagnostics", s, "errors.tsv")]
+    return out
+
+
+def renders_targets():
+    return [res(d, "diagnostics", s, "render.png") for d in config["datasets"] for s in dataset_states(d)]
+
+
+OUTPUT_TARGETS = {
+    "textures": textures_targets,
+    "previews": previews_targets,
+    "diagnostics": diagnostics_targets,
+    "renders": renders_targets,
+}
+
+
+def all_targets():
+    out = []
+    for kind in config["outputs"]:
+        out += OUTPUT_TARGETS[kind]()
+    return out
+
+
+def threads_for(kind):
+    return config["threads"][kind]

@@ -1,0 +1,86 @@
+# Stage 3: merge the tiles of a state into one parameter set, then post-process (section 4.3)
+# every state and align the states with each other.
+
+
+rule merge:
+    """Place every tile's texels at their position: per-texel fits make this seam-free."""
+    input:
+        lambda wc: expand(
+            "results/{dataset}/tiles/{state}/{tile}.fit.npz",
+            dataset=wc.dataset,
+            state=wc.state,
+            tile=tiles(wc.dataset),
+        ),
+    output:
+        "results/{dataset}/fit/{state}.npz",
+    params:
+        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input],
+        size=lambda wc: dataset_size(wc.dataset),
+        # provenance, and the trigger that re-fits the (temporary) tiles when a knob changes
+        options=stage_options("fit"),
+    log:
+        "results/{dataset}/logs/merge/{state}.log",
+    benchmark:
+        "results/{dataset}/benchmarks/merge/{state}.tsv"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/merge.py"
+
+
+rule postprocess:
+    """Sort and flip the bases of every state, then align the states (all states in one job)."""
+    input:
+        expand("results/{{dataset}}/fit/{state}.npz", state=STATES_RUN),
+    output:
+        post=expand("results/{{dataset}}/post/{state}.npz", state=STATES_RUN),
+        report=expand("results/{{dataset}}/post/{state}.json", state=STATES_RUN),
+    params:
+        states=STATES_RUN,
+        directions=lambda wc: [state_direction(wc.dataset, s) for s in STATES_RUN],
+        post=config["post"],
+    log:
+        "results/{dataset}/logs/postprocess.log",
+    benchmark:
+        "results/{dataset}/benchmarks/postprocess.tsv"
+    threads: threads_for("other")
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/postprocess.py"
+
+
+rule region:
+    """A target for part of a state: the fitted texels of a region, fitting only the tiles it touches."""
+    input:
+        lambda wc: expand(
+            "results/{dataset}/tiles/{state}/{tile}.fit.npz",
+            dataset=wc.dataset,
+            state=wc.state,
+            tile=tiles_overlapping(wc.dataset, wc.region),
+        ),
+    output:
+        "results/{dataset}/region/{state}/{region}.exr",
+    params:
+        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input],
+        region=lambda wc: parse_tile(wc.region),
+        options=stage_options("fit"),
+    log:
+        "results/{dataset}/logs/region/{state}/{region}.log",
+    benchmark:
+        "results/{dataset}/benchmarks/region/{state}/{region}.tsv"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/region.py"
