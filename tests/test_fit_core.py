@@ -233,3 +233,35 @@ def test_model_selection_bic(options):
 def test_bad_input_raises(options):
     with pytest.raises(ValueError, match="shape"):
         fit_pairs(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), {}, options)
+
+
+@pytest.mark.parametrize("solver", ["nlopt:LD_SLSQP", "nlopt:LN_BOBYQA", "nlopt:LD_LBFGS"])
+def test_nlopt_solvers_reach_the_lm_minimum(recovery, options, solver):
+    gt, wi, wo, vals, clean, init, out = recovery
+    sl = slice(0, 6)
+    r = fit_pairs(wi[sl], wo[sl], vals[sl], {k: v[sl] for k, v in init.items()}, dict(options, solver=solver))
+    assert np.all(np.isfinite(r["psnr"]))
+    # SLSQP (analytic gradient) and BOBYQA (derivative-free) reach the LM's PSNR; L-BFGS
+    # stops early on some texels (nlopt roundoff), so only most of them
+    close = np.abs(r["psnr"] - out["psnr"][sl]) < 0.05
+    assert close.mean() >= (0.6 if solver.endswith("LBFGS") else 1.0), (r["psnr"], out["psnr"][sl])
+
+
+def test_nlopt_gradient_matches_finite_differences(recovery):
+    from pilefit.fit import lm
+    from pilefit.fit.core import _state_from_init
+    from pilefit.fit.nlopt_solver import _objective
+
+    gt, wi, wo, vals, *_ = recovery
+    x0 = _state_from_init(gt, len(wi))
+    data = lm._texel_data(wi[0], wo[0], vals[0], -7.0, 7.0)
+    R0 = x0[0, 2:].reshape(3, 3).copy()
+    p = np.array([0.1, -0.2, 0.3, x0[0, 0] + 0.1, x0[0, 1] - 0.1])
+    g = np.empty(5)
+    _objective(R0, p, data, True, g)
+    fd = np.empty(5)
+    for k in range(5):
+        e = np.zeros(5)
+        e[k] = 1e-6
+        fd[k] = (_objective(R0, p + e, data, False, g.copy()) - _objective(R0, p - e, data, False, g.copy())) / 2e-6
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-9 * np.abs(fd).max())

@@ -87,7 +87,7 @@ def test_ndf_normalisation_monte_carlo(sig):
         assert err < 0.01 * est
 
 
-def test_ndf_integral_over_sphere_isotropic_is_4():
+def test_isotropic_ndf_is_one_over_pi():
     assert np.allclose(M.ndf(unit(np.array([0.3, 0.1, -0.5])), [0, 0, 0, 1], [1, 1]), 1 / np.pi)
 
 

@@ -193,19 +193,20 @@ def stage_options(stage):
         keys = set(opts) - set(PERFORMANCE_KNOBS)
     else:
         keys = set(groups["ndf"]) | (set(groups["init"]) if stage == "init" else set())
-    return {k: _plain(opts[k]) for k in sorted(keys)}
+    return {k: plain(opts[k]) for k in sorted(keys)}
 
 
-def _plain(v):
-    """Options as YAML/JSON-friendly values (params are compared across runs)."""
+def plain(v):
+    """Plain values with dicts sorted by key: Snakemake compares params across runs by their
+    text, so a config written in another key order must give the same params."""
     if isinstance(v, np.ndarray):
         return v.tolist()
     if isinstance(v, (np.floating, np.integer)):
         return v.item()
     if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
+        return [plain(x) for x in v]
     if isinstance(v, dict):
-        return {k: _plain(x) for k, x in sorted(v.items())}
+        return {k: plain(x) for k, x in sorted(v.items())}
     return v
 
 

@@ -7,7 +7,7 @@ rule synthesize:
         btf="results/{dataset}/btf/{state}.btf",
         truth="results/{dataset}/btf/truth/{state}.exr",
     params:
-        synthetic=lambda wc: config["datasets"][wc.dataset]["synthetic"],
+        synthetic=lambda wc: plain(config["datasets"][wc.dataset]["synthetic"]),
     log:
         "results/{dataset}/logs/synthesize/{state}.log",
     benchmark:

@@ -42,7 +42,7 @@ rule postprocess:
     params:
         states=STATES_RUN,
         directions=lambda wc: [state_direction(wc.dataset, s) for s in STATES_RUN],
-        post=config["post"],
+        post=plain(config["post"]),
     log:
         "results/{dataset}/logs/postprocess.log",
     benchmark:

@@ -11,12 +11,12 @@ Value convention: stored values are ``f cos(theta_i)`` unless ``BTF.cosine_divid
 """
 
 from .directions import DOME1_RINGS, dome1_directions, from_spherical, stereographic, to_spherical
-from .dfmf import BTF, BTFError, COLOUR_MODELS, btf_header, read_btf, to_brdf, write_btf
+from .dfmf import BTF, BTFError, COLOUR_MODELS, btf_header, read_btf, to_brdf, write_btf, write_btf_factors
 from .interp import BTFInterpolator, interpolate_values
 
 __all__ = [
     "DOME1_RINGS", "dome1_directions", "from_spherical", "to_spherical", "stereographic",
-    "BTF", "BTFError", "COLOUR_MODELS", "read_btf", "write_btf", "btf_header", "to_brdf",
+    "BTF", "BTFError", "COLOUR_MODELS", "read_btf", "write_btf", "write_btf_factors", "btf_header", "to_brdf",
     "BTFInterpolator", "interpolate_values",
     "synthesize_dataset", "render_btf_values", "synthetic_params", "DEFAULT_EFFECTS", "CLEAN_EFFECTS",
 ]

@@ -935,6 +935,11 @@ EXACT_SVD_MAX = 1024
 
 
 def _factorise_exact(src, path):
+    """Full-rank SVD of each ``B_c`` through the small Gram matrix (``min(rows, cols)`` square).
+
+    Components with a singular value below ``1e-7 s_max`` are dropped (float32 storage
+    cannot hold them anyway), so a rank-deficient matrix gets fewer components.
+    """
     C, rows, cols = src.C, src.rows, src.W * src.H
     if min(rows, cols) > EXACT_SVD_MAX:
         return _factorise_lossless(src, path)
@@ -944,8 +949,16 @@ def _factorise_exact(src, path):
             B[c, t] = blk[c]
     out = []
     for c in range(C):
-        u, s, vt = np.linalg.svd(B[c], full_matrices=False)
-        out.append((s, vt.T, u * s))
+        if cols <= rows:
+            ub, s, vt = _svd_wide(B[c])  # B = ub s vt: SxV = ub s, U = vt^T
+            sxv, u = ub * s, vt.T
+        else:
+            ub, s, vt = _svd_wide(B[c].T)  # B^T = ub s vt: U = ub, SxV = vt^T s
+            sxv, u = vt.T * s, ub
+        if len(s) == 0:  # all-zero channel
+            out.append((np.zeros(1), np.zeros((rows, 1)), np.zeros((cols, 1))))
+            continue
+        out.append((s, u, sxv))
     return out
 
 
@@ -1019,6 +1032,38 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
         factors = _factorise_exact(src, path)
     else:
         factors = _factorise_multipass(src, path, int(n_components), oversample, power_iterations, rng)
+    write_btf_factors(path, lights, views, width, height, factors, colour_model=colour_model,
+                      scalar=scalar, cosine_divided=cosine_divided, rotations=rotations, metadata=metadata)
+    return {"path": str(path), "singular_values": [np.asarray(f[0]) for f in factors]}
+
+
+def write_btf_factors(path, lights, views, width, height, factors, colour_model=0, scalar="float",
+                      cosine_divided=False, rotations=None, metadata=None):
+    """Write given factors as a DFMF file, atomically (the last step of :func:`write_btf`).
+
+    Parameters
+    ----------
+    factors : list of 3 tuples ``(s (K,), U (L V, K), SxV (W H, K))``, one per channel, in
+        the decorrelated space of ``colour_model``; ``value_c = SxV_c[y W + x] . U_c[v L + l]``.
+    Other parameters as :func:`write_btf`.
+    """
+    path = Path(path)
+    lights = np.asarray(lights, dtype=np.float64)
+    views = np.asarray(views, dtype=np.float64)
+    L, V = len(lights), len(views)
+    rows, cols = L * V, int(width) * int(height)
+    if scalar not in _SCALAR_NAMES:
+        raise BTFError(f"{path}: scalar must be 'half', 'float' or 'double', not {scalar!r}")
+    ssize = _SCALAR_NAMES[scalar]
+    if colour_model not in (0, 11):
+        raise BTFError(f"{path}: the writer supports colour models 0 and 11, not {colour_model}")
+    if len(factors) != 3:
+        raise BTFError(f"{path}: need factors for 3 channels, got {len(factors)}")
+    for c, (s, U, SxV) in enumerate(factors):
+        k = len(s)
+        if np.shape(U) != (rows, k) or np.shape(SxV) != (cols, k) or k < 1:
+            raise BTFError(f"{path}: channel {c} factors have shapes {np.shape(s)}, {np.shape(U)}, "
+                           f"{np.shape(SxV)}; expected (K,), ({rows}, K), ({cols}, K)")
     K = max(len(f[0]) for f in factors)
     dt = _SCALARS[ssize]
     names = ["R", "G", "B"] if colour_model == 0 else ["logY", "U/Y", "V/Y"]
@@ -1042,4 +1087,4 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
     finally:
         if tmp.exists():
             tmp.unlink()
-    return {"path": str(path), "singular_values": [np.asarray(f[0]) for f in factors]}
+    return path

@@ -240,12 +240,12 @@ class BTFInterpolator:
 
 
 @njit(cache=True, parallel=True)
-def _interp_kernel(values, vi, li, w, shared):
+def _interp_kernel(values, vi, li, w, step):
     N, V, L, C = values.shape
     P = vi.shape[1]
     out = np.zeros((N, P, C), np.float32)
     for n in prange(N):
-        m = 0 if shared else n
+        m = n * step  # step 0: weights shared by all texels
         for p in range(P):
             for j in range(9):
                 a = vi[m, p, j]
@@ -291,5 +291,6 @@ def interpolate_values(values, view_idx, light_idx, weights):
     if shared:
         vi, li, w = vi[None], li[None], w[None]
     out = _interp_kernel(np.ascontiguousarray(values), np.ascontiguousarray(vi, dtype=np.int32),
-                         np.ascontiguousarray(li, dtype=np.int32), np.ascontiguousarray(w), shared)
+                         np.ascontiguousarray(li, dtype=np.int32), np.ascontiguousarray(w),
+                         0 if shared else 1)
     return out[0] if single else out

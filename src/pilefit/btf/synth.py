@@ -69,6 +69,9 @@ DEFAULT_EFFECTS = dict(noise=0.01, noise_floor=2e-4, shadowing=0.5, interreflect
 CLEAN_EFFECTS = dict(noise=0.01, noise_floor=0.0, shadowing=0.0, interreflection=0.0,
                      parallax=0.0, compression=None)
 
+#: Every effect off: a missing key in an ``effects`` dict means this.
+_OFF = dict(noise=0.0, noise_floor=0.0, shadowing=0.0, interreflection=0.0, parallax=0.0, compression=None)
+
 _KEYS = set(DEFAULT_EFFECTS)
 _SHADOW_MU0 = 0.15
 
@@ -77,7 +80,7 @@ _CHROMA = np.array([1.49, 0.90, 0.59])
 
 
 def _effects(effects):
-    eff = dict(DEFAULT_EFFECTS if effects is None else CLEAN_EFFECTS)
+    eff = dict(DEFAULT_EFFECTS if effects is None else _OFF)
     if effects is not None:
         unknown = set(effects) - _KEYS
         if unknown:
@@ -189,9 +192,33 @@ def _gauss2(key):
 
 
 @njit(cache=True, parallel=True)
-def _render_kernel(R, sig, ks, kd, lights, views, src, tex_id, cosine_divided,
+def _specular_table(R, sig, lights, views):
+    """Stage 1: the eq. 5 specular lobe (ks = 1) of every texel and pair, (M, V, L) float32.
+
+    One :func:`pilefit.kernels.specular_value` call per (texel, view, light); the parallax
+    shift and the truth both read this table, so no pair is evaluated twice.
+    """
+    M = R.shape[0]
+    V, L = views.shape[0], lights.shape[0]
+    out = np.empty((M, V, L), np.float32)  # float32: the values are stored as float32 anyway
+    for m in prange(M):
+        Rm = R[m]
+        sx, sy = sig[m, 0], sig[m, 1]
+        for v in range(V):
+            for l in range(L):
+                out[m, v, l] = specular_value(lights[l, 0], lights[l, 1], lights[l, 2],
+                                              views[v, 0], views[v, 1], views[v, 2], Rm, sx, sy)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
                    noise, floor, shadowing, interrefl, seed):
-    """values (N, V, L, C) float32 and, per texel, the squared error and max against the model."""
+    """Stage 2: values (C, N, V, L) float32 and, per texel, the squared error and max against eq. 5.
+
+    Texel ``n`` (parameters at row ``n``) seen from view ``v`` shows texel ``src[v, n]``
+    (parallax); its truth is its own eq. 5 value.
+    """
     N = src.shape[1]
     V, L, C = views.shape[0], lights.shape[0], ks.shape[1]
     out = np.empty((C, N, V, L), np.float32)  # channel-major: the writer's layout
@@ -200,27 +227,25 @@ def _render_kernel(R, sig, ks, kd, lights, views, src, tex_id, cosine_divided,
     inv_pi = 1.0 / math.pi
     useed = np.uint64(seed) * np.uint64(0x2545F4914F6CDD1D)
     for n in prange(N):
+        acc = 0.0
+        top = 0.0
         for v in range(V):
             m = src[v, n]
-            Rm = R[m]
-            sx, sy = sig[m, 0], sig[m, 1]
             wox, woy, woz = views[v, 0], views[v, 1], views[v, 2]
-            go = 1.0 - shadowing * math.exp(-max(woz, 0.0) / 0.15)
+            go = 1.0 - shadowing * math.exp(-max(woz, 0.0) / _SHADOW_MU0)
             for l in range(L):
                 wix, wiy, wiz = lights[l, 0], lights[l, 1], lights[l, 2]
                 above = wiz > 0.0 and woz > 0.0
-                s = specular_value(wix, wiy, wiz, wox, woy, woz, Rm, sx, sy)
-                # the texel's own (unshifted) model value, for the truth PSNR
-                s_own = s if m == n else specular_value(wix, wiy, wiz, wox, woy, woz, R[n],
-                                                        sig[n, 0], sig[n, 1])
+                s = spec[m, v, l]
+                s_own = spec[n, v, l]
                 cosf = 1.0 if cosine_divided else max(wiz, 0.0)
-                gi = 1.0 - shadowing * math.exp(-max(wiz, 0.0) / 0.15)
+                gi = 1.0 - shadowing * math.exp(-max(wiz, 0.0) / _SHADOW_MU0)
                 lobe = (1.0 + wix * wox + wiy * woy + wiz * woz) * 0.5 * inv_pi
                 base = np.uint64(((tex_id[n] * V + v) * L + l) * C)
                 for c in range(C):
                     f = 0.0
                     f_true = 0.0
-                    if above:
+                    if above:  # eq. 5: f = ks spec + kd / pi; 0 below the horizon
                         f_true = ks[n, c] * s_own + kd[n, c] * inv_pi
                         f = ks[m, c] * s + kd[m, c] * inv_pi
                         if shadowing > 0.0 or interrefl > 0.0:
@@ -231,9 +256,10 @@ def _render_kernel(R, sig, ks, kd, lights, views, src, tex_id, cosine_divided,
                         val = val * (1.0 + noise * n1) + floor * n2
                     out[c, n, v, l] = val
                     d = val - f_true * cosf
-                    sse[n] += d * d
-                    if val > vmax[n]:
-                        vmax[n] = val
+                    acc += d * d
+                    top = max(top, val)
+        sse[n] = acc
+        vmax[n] = top
     return out, sse, vmax
 
 
@@ -293,8 +319,8 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
     remap = np.empty(len(used), np.int64)
     remap[order] = np.arange(len(used))
     sel = used[order]
-    vals, sse, vmax = _render_kernel(np.ascontiguousarray(R[sel]), np.ascontiguousarray(sig[sel]),
-                                     np.ascontiguousarray(ks[sel]), np.ascontiguousarray(kd[sel]),
+    spec = _specular_table(np.ascontiguousarray(R[sel]), np.ascontiguousarray(sig[sel]), lights, views)
+    vals, sse, vmax = _render_kernel(spec, np.ascontiguousarray(ks[sel]), np.ascontiguousarray(kd[sel]),
                                      lights, views, np.ascontiguousarray(remap[srcc]),
                                      tex.astype(np.int64), bool(cosine_divided), eff["noise"],
                                      eff["noise_floor"], eff["shadowing"], eff["interreflection"],

@@ -58,5 +58,6 @@ def run(args):
     v = params["valid"] > 0
     med = float(np.median(params["psnr"][v])) if v.any() else float("nan")
     print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, "
-          f"ndf {timings['ndf']:.1f} s, init {timings['init']:.1f} s, fit {timings['fit']:.1f} s")
+          f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
+          f"fit {timings['fit']:.1f} s")
     return 0

@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import kernels
-from ..model import matrix_to_quat, normalize, quat_to_matrix
+from ..model import matrix_to_quat, normalize
 from . import lm
 from .ndf import cell_solid_angle, map_directions
 
@@ -77,28 +76,21 @@ def axes_from_ndf(ndf):
 def linear_albedo(wi, wo, values, basis, sigma):
     """ks, kd >= 0 per channel by linear least squares for a fixed geometry.
 
-    ``values`` (N, P, C) are measured ``f cos_i``; model ``(ks spec + kd/pi) cos_i``.
-    Returns ``ks, kd`` (N, C).
+    ``wi, wo`` (N, P, 3), ``values`` (N, P, C) measured ``f cos_i``; model
+    ``(ks spec + kd/pi) cos_i``; ``basis`` (N, 4), ``sigma`` (N, 2). Returns ``ks, kd``
+    (N, C). Texels with non-finite data get 0 (no crash).
     """
-    wi = np.nan_to_num(np.asarray(wi, dtype=np.float64))  # guard: invalid texels, no crash
-    wo = np.nan_to_num(np.asarray(wo, dtype=np.float64))
-    values = np.nan_to_num(np.asarray(values, dtype=np.float64))
+    from .core import _state_from_init, validate_pairs
+
+    wi = np.asarray(wi)
+    wo = np.asarray(wo)
+    values = np.asarray(values)
     N, P, C = values.shape
-    R = quat_to_matrix(np.broadcast_to(basis, (N, 4)))
-    ones = np.ones((N, 1))
-    s = kernels.eval_brdf_batch(wi, wo, R, np.broadcast_to(sigma, (N, 2)).astype(np.float64),
-                                ones, np.zeros((N, 1)))[..., 0]
-    ci = np.clip(wi[..., 2], 0, None) * (wo[..., 2] > 0)
-    a = s * ci
-    b = ci / np.pi
-    aa, ab, bb = (a * a).sum(1), (a * b).sum(1), (b * b).sum(1)
-    ay = np.einsum("np,npc->nc", a, values)
-    by = np.einsum("np,npc->nc", b, values)
+    ok = validate_pairs(wi, wo, values)
+    x = _state_from_init({"basis": basis, "sigma": sigma}, N)
     ks = np.zeros((N, C))
     kd = np.zeros((N, C))
-    for n in range(N):
-        for c in range(C):
-            ks[n, c], kd[n, c] = lm.nnls2(aa[n], ab[n], bb[n], ay[n, c], by[n, c])
+    lm.albedo_batch(wi, wo, values, x, ok, ks, kd)
     return ks, kd
 
 

@@ -52,7 +52,7 @@ from numba import njit, prange
 
 from ..kernels import so3_exp_nb, specular_grad, specular_value
 
-__all__ = ["lm_start", "lm_propose", "lm_judge", "lm_accepted", "lm_running", "LM_STATE", "nnls2", "fit_texel", "fit_batch", "ANISOTROPIC", "ISOTROPIC", "normal_matrix_full", "STATUS_NAMES"]
+__all__ = ["lm_start", "lm_propose", "lm_judge", "lm_accepted", "lm_running", "LM_STATE", "nnls2", "fit_texel", "fit_batch", "albedo_batch", "ANISOTROPIC", "ISOTROPIC", "normal_matrix_full", "STATUS_NAMES"]
 
 STATUS_NAMES = {1: "ftol", 2: "xtol", 3: "gtol", 4: "fatol", 0: "max_iterations", -1: "failed"}
 _INV_PI = 1.0 / math.pi
@@ -514,6 +514,21 @@ def fit_batch(wi, wo, y, x0, active, T, max_iter, ftol, xtol, gtol, lo, hi,
         cost_out[n] = cost
         iter_out[n] = it
         status_out[n] = st
+
+
+@njit(cache=True, parallel=True)
+def albedo_batch(wi, wo, y, x, active, ks_out, kd_out):
+    """ks, kd >= 0 per channel by linear least squares for fixed geometries ``x`` (N, 11).
+
+    The variable-projection step alone (:func:`nnls2` on the Gram sums), in parallel.
+    """
+    N = wi.shape[0]
+    for n in prange(N):
+        if not active[n]:
+            continue
+        data = _texel_data(wi[n], wo[n], y[n], 0.0, 0.0)
+        aa, ab, ay = _linear_sums(x[n], wi[n], wo[n], y[n], data[3])
+        _cost_from_sums(aa, ab, data[4], ay, data[5], data[6], ks_out[n], kd_out[n])
 
 
 @njit(cache=True, parallel=True)

@@ -167,13 +167,18 @@ def estimate_ndf(btf, x0, y0, w, h, options, interpolator=None):
     wi, wo, cell, vi, li, wt = _samples_and_weights(interpolator, R, options["ndf_samples"],
                                                     options["seed"])
     cosi = np.where(wo[:, 2] > 0, wi[:, 2], 0.0)
+    if not btf.cosine_divided:
+        # f = value / cos(light vertex): fold the division into the weights, so the block
+        # is decoded as stored (guard: a light at or below the horizon gets weight 0)
+        cl = np.asarray(btf.lights, dtype=np.float64)[li, 2]
+        wt = np.where(cl > 0, wt / np.where(cl > 0, cl, 1.0), 0.0)
     counts = np.maximum(np.bincount(cell, minlength=R * R), 1).astype(np.float64)
     out = np.zeros((h * w, R, R))
     # chunks of whole rows bound the memory of the decoded block (N x V x L x C floats)
     rows_per_chunk = max(1, min(h, options["chunk_texels"] // 4 // max(w, 1)))
     for r0 in range(0, h, rows_per_chunk):
         hh = min(rows_per_chunk, h - r0)
-        blk = btf.block(x0, y0 + r0, w, hh, brdf=True)
+        blk = btf.block(x0, y0 + r0, w, hh)
         blk = blk.reshape(hh * w, *blk.shape[2:])
         lum = np.ascontiguousarray(blk @ LUMINANCE_WEIGHTS.astype(np.float32))
         sums = _ndf_kernel(lum, vi, li, wt, cosi, cell, R * R)

@@ -107,7 +107,7 @@ def fit_nlopt(wi, wo, y, x0, valid, options, progress=None):
         try:
             opt.optimize(p0)
             code = opt.last_optimize_result()
-        except (nlopt.RoundoffLimited, RuntimeError, ValueError):  # guard: keep the best point
+        except Exception:  # nlopt's failures (roundoff, generic runtime_error): keep the best point
             code = nlopt.FAILURE
         p = best[1] if best[1] is not None else p0
         _state(R0, p, x[n])

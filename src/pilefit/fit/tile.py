@@ -81,25 +81,31 @@ def fit_btf(btf, options, tile=32, progress=None, region=None):
     """Fit a whole BTF (or a region ``(x0, y0, w, h)``): NDF, initial guess and fit per tile.
 
     Returns ``(params, timings)``: params of ``(H, W, ...)`` arrays, timings a dict of
-    seconds spent in ``ndf``, ``init`` and ``fit`` (each including its reading and decoding
-    of the BTF).
+    seconds spent in ``ndf`` (including decoding the BTF blocks), ``pairs`` (reading the
+    tile's pairs, once for the init and the fit), ``init`` and ``fit``. Peak memory grows
+    with ``tile``: the pairs of one tile are held at once (about 150 MB for 32 x 32 texels
+    and 4096 pairs).
     """
     X0, Y0, W, H = (0, 0, btf.width, btf.height) if region is None else region
     out = None
-    timings = {"ndf": 0.0, "init": 0.0, "fit": 0.0}
+    timings = {"ndf": 0.0, "pairs": 0.0, "init": 0.0, "fit": 0.0}
     done = 0
     for (x, y, w, h) in tile_grid(W, H, tile):
         x, y = x + X0, y + Y0
         t0 = time.perf_counter()
         nd = estimate_ndf(btf, x, y, w, h, options)
         t1 = time.perf_counter()
-        init = initial_guess(nd, btf, x, y, w, h, options)
+        pairs = read_pairs(btf, x, y, w, h, options)  # read once, for the init and the fit
         t2 = time.perf_counter()
-        res = fit_tile(btf, x, y, w, h, init, options)
+        init = initial_guess(nd, None, x, y, w, h, options,
+                             pairs=tuple(a.reshape(h, w, *a.shape[1:]) for a in pairs))
         t3 = time.perf_counter()
+        res = fit_tile(btf, x, y, w, h, init, options, pairs=pairs)
+        t4 = time.perf_counter()
         timings["ndf"] += t1 - t0
-        timings["init"] += t2 - t1
-        timings["fit"] += t3 - t2
+        timings["pairs"] += t2 - t1
+        timings["init"] += t3 - t2
+        timings["fit"] += t4 - t3
         if out is None:
             out = {k: np.zeros((H, W) + v.shape[2:], v.dtype) for k, v in res.items()}
         for k, v in res.items():
