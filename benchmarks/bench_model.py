@@ -12,7 +12,8 @@ All paths evaluate the same per-texel pairs (luminance, C = 1) in one process, s
   interpreter, helpers included).
 
 Targets (issue 2): compiled >= 50 M evaluations/s/core value only, >= 10 M with all derivatives.
-The machine may be shared: the load average is printed with the results.
+The machine may be shared: the load average is printed with the results, and every rate is
+given both per wall-clock second and per CPU second of this (single-threaded) process.
 """
 
 from __future__ import annotations
@@ -30,13 +31,17 @@ from pilefit import model as M
 
 
 def best_rate(fn, n_evals, repeat):
-    """Evaluations per second of the fastest of ``repeat`` runs of ``fn()``."""
-    best = np.inf
+    """Evaluations per second of the fastest of ``repeat`` runs of ``fn()``: (wall clock, CPU time).
+
+    The CPU-time rate (``time.process_time``, this process only; every path runs on one
+    thread) is what one core delivers while it runs, even when the shared machine is loaded."""
+    best_w = best_c = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return n_evals / best
+        best_w = min(best_w, time.perf_counter() - t0)
+        best_c = min(best_c, time.process_time() - c0)
+    return np.array([n_evals / best_w, n_evals / max(best_c, 1e-9)])
 
 
 def make_inputs(n_texels, n_pairs, seed=0):
@@ -115,24 +120,28 @@ def main(argv=None):
         ("python", "value+grad"): (lambda: python_loop(x, npy, True, kpy), npy),
     }
     # interleaved rounds, best time per path: a load change on the shared machine hits all paths
-    rates = {k: 0.0 for k in runs}
+    rates = {k: np.zeros(2) for k in runs}
     for _ in range(args.repeat):
         for k, (fn, cnt) in runs.items():
-            rates[k] = max(rates[k], best_rate(fn, cnt, 1))
+            rates[k] = np.maximum(rates[k], best_rate(fn, cnt, 1))
     load1 = os.getloadavg()
 
     print(f"eq. 5 BRDF evaluations per second, 1 core (numba threads = {numba.get_num_threads()}), "
           f"{args.texels} texels x {args.pairs} pairs, float64, luminance (C = 1)")
     print(f"load average before / after: {load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'path':<10}{'value (M/s)':>14}{'value+grad (M/s)':>20}")
+    print("M evaluations/s; 'wall' = wall clock, 'cpu' = per CPU-second of this process")
+    print(f"{'path':<10}{'value wall':>12}{'value cpu':>12}{'grad wall':>12}{'grad cpu':>12}")
     for p in ("compiled", "numpy", "python"):
-        print(f"{p:<10}{rates[p, 'value'] / 1e6:>14.3f}{rates[p, 'value+grad'] / 1e6:>20.3f}")
+        v, g = rates[p, "value"] / 1e6, rates[p, "value+grad"] / 1e6
+        print(f"{p:<10}{v[0]:>12.3f}{v[1]:>12.3f}{g[0]:>12.3f}{g[1]:>12.3f}")
     for kind in ("value", "value+grad"):
-        c = rates["compiled", kind]
-        print(f"ratio compiled/numpy ({kind}): {c / rates['numpy', kind]:8.1f}   "
-              f"compiled/python: {c / rates['python', kind]:8.1f}")
-    print(f"targets: value >= 50 M/s: {'met' if rates['compiled', 'value'] >= 50e6 else 'NOT met'}; "
-          f"value+grad >= 10 M/s: {'met' if rates['compiled', 'value+grad'] >= 10e6 else 'NOT met'}")
+        c = rates["compiled", kind][1]
+        print(f"ratio (cpu) compiled/numpy ({kind}): {c / rates['numpy', kind][1]:8.1f}   "
+              f"compiled/python: {c / rates['python', kind][1]:8.1f}")
+    for kind, target in (("value", 50e6), ("value+grad", 10e6)):
+        w, c = rates["compiled", kind]
+        print(f"target {kind} >= {target / 1e6:.0f} M/s/core: wall {'met' if w >= target else 'NOT met'}, "
+              f"cpu {'met' if c >= target else 'NOT met'}")
     return rates
 
 

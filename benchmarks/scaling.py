@@ -45,9 +45,10 @@ def worker(job):
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if job.get("start_at"):  # concurrent jobs start together
         time.sleep(max(0.0, job["start_at"] - time.time()))
-    t0 = time.perf_counter()
+    t_start = time.time()
+    t0, c0 = time.perf_counter(), time.process_time()
     params, timings = fit_btf(btf, opts, tile=job["tile"], region=tuple(job["region"]))
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     t_end = time.time()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     traced = float("nan")
@@ -58,14 +59,15 @@ def worker(job):
         traced_s = time.perf_counter() - t1
         traced = tracemalloc.get_traced_memory()[1] / 2 ** 20
         tracemalloc.stop()
-    print(json.dumps({"seconds": dt, "base_mib": base, "peak_mib": peak, "traced_mib": traced,
+    print(json.dumps({"seconds": dt, "cpu_s": dc, "base_mib": base, "peak_mib": peak, "traced_mib": traced,
                       "traced_s": traced_s if job.get("trace", True) else float("nan"),
-                      "t_end": t_end, "timings": timings, "psnr_median": float(
+                      "t_start": t_start, "t_end": t_end, "timings": timings, "psnr_median": float(
                           __import__("numpy").median(params["psnr"]))}))
 
 
 def spawn(job, threads=1):
-    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, str(HERE / "scaling.py"), "--worker", json.dumps(job)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
@@ -92,9 +94,10 @@ def run(cfg, out):
     def record(kind, texels, tile, res, jobs=1, threads=1, **extra):
         r = {"kind": kind, "texels": texels, "tile": tile, "jobs": jobs, "threads": threads,
              "seconds": res["seconds"], "ms_per_texel": 1e3 * res["seconds"] / texels,
+             "cpu_ms_per_texel": 1e3 * res["cpu_s"] / texels if "cpu_s" in res else float("nan"),
              "base_mib": res["base_mib"], "peak_mib": res["peak_mib"],
              "fit_mib": res["peak_mib"] - res["base_mib"], "traced_mib": res.get("traced_mib", float("nan")),
-             "preset": base["preset"], **extra}
+             "preset": base["preset"], "load": os.getloadavg()[0], **extra}
         rows.append(r)
         print(f"[scaling] {kind:<10} texels {texels:5d} tile {tile:3d} jobs {jobs} threads {threads}: "
               f"{r['seconds']:.2f} s, {r['ms_per_texel']:.2f} ms/texel, peak {r['peak_mib']:.0f} MiB "
@@ -116,11 +119,11 @@ def run(cfg, out):
     h -= h % 2
     one = collect(spawn(dict(base, tile=16, region=[0, 0, w, h])))
     r1 = record("parallel", w * h, 16, one, jobs=1)
-    start = time.time() + 8.0  # both workers have loaded their kernels by then
+    start = time.time() + 15.0  # both workers have loaded their kernels by then (else: wall from the first start)
     procs = [spawn(dict(base, tile=16, region=[0, k * h // 2, w, h // 2], start_at=start, trace=False))
              for k in range(2)]
     res2 = [collect(p) for p in procs]
-    wall = max(r["t_end"] for r in res2) - start
+    wall = max(r["t_end"] for r in res2) - min(r["t_start"] for r in res2)
     two = {"seconds": wall, "base_mib": max(r["base_mib"] for r in res2), "peak_mib": max(r["peak_mib"] for r in res2)}
     r2 = record("parallel", w * h, 16, two, jobs=2, speedup=r1["seconds"] / wall)
     thr = collect(spawn(dict(base, tile=16, region=[0, 0, w, h], threads=2), threads=2))
@@ -130,9 +133,10 @@ def run(cfg, out):
     return rows
 
 
-COLUMNS = ["kind", "texels", "tile", "jobs", "threads", "seconds", "ms_per_texel", "peak_mib", "fit_mib",
+COLUMNS = ["kind", "texels", "tile", "jobs", "threads", "seconds", "ms_per_texel", "cpu_ms_per_texel", "peak_mib", "fit_mib",
            "traced_mib", "speedup", "overhead"]
-HEADERS = ["measurement", "texels", "tile", "jobs", "numba threads", "wall s", "ms/texel", "peak RSS MiB",
+HEADERS = ["measurement", "texels", "tile", "jobs", "numba threads", "wall s", "wall ms/texel", "CPU ms/texel",
+           "peak RSS MiB",
            "RSS above base MiB", "traced NumPy peak MiB", "speed-up vs 1 job", "tracemalloc time overhead"]
 
 
@@ -143,7 +147,9 @@ def doc_section(rows):
             "Fresh subprocess per measurement (`benchmarks/scaling.py`), realistic synthetic data; *peak RSS* is "
             "the process's `ru_maxrss` (includes Python, NumPy, numba and the compiled kernels, *base*), "
             "*RSS above base* what the fit added to it (0 where the fit stayed below the peak of loading the kernels), *traced NumPy peak* the tracemalloc peak of the same fit run again. The 2-job row runs two processes at once on half the rows each "
-            "(wall time until both finish); the machine has 2 cores shared with other work.", "",
+            "(wall time until both finish). Wall times depend on the other jobs sharing the machine's 2 cores (the "
+            f"1-minute load average was {min(r['load'] for r in rows):.1f}-{max(r['load'] for r in rows):.1f} "
+            "during these runs); the CPU time per texel does not.", "",
             bench.markdown_table(rows, COLUMNS, HEADERS)]
 
 

@@ -125,13 +125,19 @@ def run(cfg, out, cases=CASES):
         path = make_rendered(out / "data" / f"stability-{case}-{size}-seed{seed}", truth, CLEAN_EFFECTS, seed, dirs)
         btf = read_btf(path)
         row, p = run_point(btf, truth, opts, "lm", NDFCache(), case, size, size)
+        # which axes are defined: S isotropic in the t-b plane (needle, isotropic_0.5) has no
+        # tangent, S isotropic in the b-n plane (pancake, sy = 1) no normal, S = I neither,
+        # ks = 0 no geometry at all; the SGGX error (symmetry invariant) is shown for every case
         geom = case != "ks0"
-        aniso = case not in ("isotropic", "isotropic_0.5")
+        has_t = geom and case not in ("needle", "isotropic", "isotropic_0.5")
+        has_n = geom and case not in ("pancake", "isotropic")
         r = {"case": case, "texels": size * size, "converged_share": row["converged_share"],
              "valid_share": float(np.mean(p["valid"] > 0)), "finite_share": row["finite_share"],
              "model_finite": model_finite(truth), "psnr_median": row["psnr_median"], "psnr_p5": row["psnr_p5"],
-             "normal_deg": row["normal_deg_median"] if geom else float("nan"),
-             "tangent_deg": row["tangent_deg_median"] if geom and aniso else float("nan"),
+             "truth_psnr": row["truth_psnr_median"],
+             "sggx_rel": row["sggx_rel_median"] if geom else float("nan"),
+             "normal_deg": row["normal_deg_median"] if has_n else float("nan"),
+             "tangent_deg": row["tangent_deg_median"] if has_t else float("nan"),
              "sigma_rel": row["sigma_rel_median"] if geom else float("nan"),
              "ks_rel": row["ks_rel_median"] if geom else float(np.median(np.linalg.norm(p["ks"], axis=-1))),
              "kd_rel": row["kd_rel_median"], "ms_per_texel": row["ms_per_texel"]}
@@ -142,8 +148,9 @@ def run(cfg, out, cases=CASES):
 
 
 COLUMNS = ["case", "texels", "converged_share", "valid_share", "finite_share", "model_finite", "psnr_median",
-           "psnr_p5", "normal_deg", "tangent_deg", "sigma_rel", "ks_rel", "kd_rel"]
+           "psnr_p5", "truth_psnr", "sggx_rel", "normal_deg", "tangent_deg", "sigma_rel", "ks_rel", "kd_rel"]
 HEADERS = ["extreme", "texels", "converged", "valid", "outputs finite", "eq. 5 finite", "PSNR med", "PSNR p5",
+           "truth PSNR",
            "normal deg", "tangent deg", "sigma rel", "ks rel (ks0: abs ks)", "kd rel"]
 
 
@@ -153,9 +160,13 @@ def doc_section(rows):
             "Each extreme on a small block rendered with eq. 5 + 1 % noise, fitted with the `balanced` preset "
             "(`benchmarks/stability.py`). *converged*: the LM stopped on a tolerance; *outputs finite*: every "
             "output map is finite (standard errors may be `inf` by design where a parameter is unidentified); "
-            "*eq. 5 finite*: the model at exactly grazing / horizon pairs with the case's parameters. nan "
-            "in an error column: not meaningful for that case (no tangent for isotropic S, no geometry for ks = 0; "
-            "for ks = 0 the ks column is the fitted |ks|, which should be ~0).", "",
+            "*eq. 5 finite*: the model at exactly grazing / horizon pairs with the case's parameters. *truth PSNR*: "
+            "the fitted model against the true one over all pairs (`pilefit.bench.appearance_error`); *S rel*: "
+            "relative error of the trace-normalised SGGX matrix (`pilefit.bench.sggx_error`, invariant to every "
+            "symmetry of eq. 5, including the scale relabelling of the normal). nan in an error column: the axis is "
+            "undefined for that case (no tangent when S is isotropic about n, no normal when S is isotropic in the "
+            "b-n plane, no geometry for ks = 0; there the ks column is the fitted |ks|, which should be ~0). "
+            "Errors are medians over texels, angles in degrees.", "",
             bench.markdown_table(rows, COLUMNS, HEADERS)]
 
 

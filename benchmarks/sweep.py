@@ -9,7 +9,8 @@ One command produces everything (tables, Pareto plot, docs/speed-accuracy.md)::
 Each sweep point is one set of fitting options (``pilefit.fit.resolve_options``) applied to one
 dataset: the NDF (eq. 7-8), the initial guess (eq. 9-12) and the solver (eq. 13-15), exactly the
 stages of :func:`pilefit.fit.fit_btf`, run with one numba thread (``NUMBA_NUM_THREADS=1``, set
-before numba is imported) so the time is per core. The NDF maps depend only on
+before numba is imported) and timed by the process's CPU time, so the time is per core and
+does not depend on the other jobs on the machine. The NDF maps depend only on
 ``(ndf_resolution, ndf_samples, seed)``: they are computed once per dataset and setting, timed,
 and that time (per texel) is charged to every point using them. Peak memory is the
 ``tracemalloc`` peak (NumPy allocations; numba's internal scratch is not traced) over the point.
@@ -26,7 +27,8 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: time per core
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numba / NumPy are imported: one core per point
 
 import argparse
 import contextlib
@@ -121,14 +123,14 @@ class NDFCache:
     def get(self, key, btf, w, h, opts):
         k = (key, opts["ndf_resolution"], opts["ndf_samples"], opts["seed"], w, h)
         if k not in self.maps:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             nd = estimate_ndf(btf, 0, 0, w, h, opts)
-            dt = time.perf_counter() - t0
+            dt, dc = time.perf_counter() - t0, time.process_time() - c0
             tracemalloc.start()
             estimate_ndf(btf, 0, 0, w, h, opts)
             peak = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
-            self.maps[k] = (nd, dt / (w * h), peak)
+            self.maps[k] = (nd, dc / (w * h), peak, dt / (w * h))
         return self.maps[k]
 
 
@@ -150,21 +152,26 @@ def _memory_key(key, opts, solver, w, rows):
     return (key, solver.split(":")[0], opts["n_pairs"], opts["dtype"], opts["mode"], w, rows)
 
 
-def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=None):
+def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=None, repeat=1):
     """Fit the block ``(0, 0, w, rows)`` with ``opts`` and measure it.
 
     ``solver``: ``'lm'``, ``'nlopt:NAME'`` (both through :func:`pilefit.fit.fit_pairs`) or
-    ``'scipy'`` (:func:`pilefit.bench.fit_pairs_scipy`). The timed run is not traced (tracemalloc
+    ``'scipy'`` (:func:`pilefit.bench.fit_pairs_scipy`). Time is the process's CPU time
+    (one thread: the wall time the point takes on an idle core, insensitive to other jobs on
+    the machine; the wall time is kept as ``wall_ms_per_texel``). The timed run is not traced (tracemalloc
     slows Python code); the peak memory comes from a second, traced run, done once per
     memory-relevant setting (solver kind, n_pairs, dtype, mode; the NDF stage's traced peak is
     kept by the cache) and remembered in the dict ``memory``. Returns ``(metrics row, params)``.
     """
     rows = h if rows is None else min(rows, h)
-    nd, ndf_per_texel, ndf_peak = ndf_cache.get(key, btf, w, h, opts)
+    nd, ndf_per_texel, ndf_peak, ndf_wall = ndf_cache.get(key, btf, w, h, opts)
     n = w * rows
-    t0 = time.perf_counter()
-    p = _fit_block(btf, nd, opts, solver, w, rows)
-    fit_s = time.perf_counter() - t0
+    fit_wall = fit_s = float("inf")
+    for _ in range(max(1, repeat)):  # the fastest of `repeat` runs: the least disturbed by other jobs
+        t0, c0 = time.perf_counter(), time.process_time()
+        p = _fit_block(btf, nd, opts, solver, w, rows)
+        fit_wall = min(fit_wall, time.perf_counter() - t0)
+        fit_s = min(fit_s, time.process_time() - c0)
     mk = _memory_key(key, opts, solver, w, rows)
     if memory is None or mk not in memory:
         tracemalloc.start()
@@ -179,6 +186,7 @@ def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=
     row = bench.point_metrics(p, tr, ndf_per_texel * n + fit_s, n, peak, threads=1)
     row["texels"] = n
     row["ndf_ms_per_texel"] = 1e3 * ndf_per_texel
+    row["wall_ms_per_texel"] = 1e3 * (ndf_wall * n + fit_wall) / n
     return row, p
 
 
@@ -226,11 +234,6 @@ def sweep_points(cfg):
     return out
 
 
-def options_text(opts, solver):
-    keys = ("n_pairs", "ndf_resolution", "ndf_samples", "max_iterations", "ftol", "xtol", "dtype", "mode")
-    return f"solver={solver} " + " ".join(f"{k}={opts[k]}" for k in keys)
-
-
 def run_sweep(cfg, out, data):
     """Run every point on every dataset; write ``sweep.csv``; return the rows."""
     rows = []
@@ -257,14 +260,15 @@ def run_sweep(cfg, out, data):
                     runs.append((LM_SUBSET, "lm", sub_rows))
             for label, sv, nrows in runs:
                 t0 = time.perf_counter()
-                row, _ = run_point(btf, truth, opts, sv, cache, name, size, size, rows=nrows, memory=memory)
+                row, _ = run_point(btf, truth, opts, sv, cache, name, size, size, rows=nrows, memory=memory,
+                                   repeat=cfg.get("repeat", 1) if sv == "lm" else 1)
                 row = {"dataset": name, "label": label, "axis": pt["axis"], "solver": sv,
                        **{k: opts[k] for k in ("n_pairs", "ndf_resolution", "ndf_samples", "max_iterations",
                                                "ftol", "xtol", "gtol", "dtype", "mode")},
                        "subset": nrows is not None, **row}
                 rows.append(row)
                 print(f"[{name}] {label:<28} {row['ms_per_texel']:9.2f} ms/texel  "
-                      f"psnr {row['psnr_median']:6.2f}/{row['psnr_p5']:6.2f}  "
+                      f"psnr {row['psnr_median']:6.2f}/{row['psnr_p5']:6.2f} truth {row['truth_psnr_median']:6.2f}  "
                       f"normal {row['normal_deg_median']:.3f} deg  ({time.perf_counter() - t0:.1f} s)", flush=True)
     bench.write_csv(rows, out / "sweep.csv")
     return rows
@@ -272,10 +276,12 @@ def run_sweep(cfg, out, data):
 
 LM_SUBSET = "solver=lm (subset)"
 
-SWEEP_COLUMNS = ["label", "solver", "ms_per_texel", "peak_mib", "psnr_median", "psnr_p5", "normal_deg_median",
+SWEEP_COLUMNS = ["label", "solver", "ms_per_texel", "peak_mib", "psnr_median", "psnr_p5", "truth_psnr_median",
+                 "appearance_err_median", "sggx_rel_median", "normal_deg_median",
                  "tangent_deg_median", "sigma_rel_median", "ks_rel_median", "kd_rel_median", "converged_share",
                  "finite_share"]
-SWEEP_HEADERS = ["point", "solver", "ms/texel/core", "peak MiB", "PSNR med", "PSNR p5", "normal deg",
+SWEEP_HEADERS = ["point", "solver", "ms/texel/core", "peak MiB", "PSNR med", "PSNR p5", "truth PSNR",
+                 "appearance err", "S rel", "normal deg",
                  "tangent deg", "sigma rel", "ks rel", "kd rel", "converged", "finite"]
 
 
@@ -343,25 +349,37 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
 
     L = ["# Speed and accuracy", "",
          f"Produced by `{command}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
-         f"machine: {os.cpu_count()} cores shared with other jobs, so times are indicative to ~20 %).", "",
+         f"machine: {os.cpu_count()} cores shared with other jobs).", "",
          "Every point fits the same texels through the three stages of `pilefit.fit.fit_btf` (NDF "
-         "eq. 7-8, initial guess eq. 9-12, least squares eq. 13-15) with one numba thread: "
-         "*ms/texel/core* is wall time x cores / texels (untraced run). *Peak MiB* is the tracemalloc peak "
+         "eq. 7-8, initial guess eq. 9-12, least squares eq. 13-15) with one numba / BLAS thread: "
+         "*ms/texel/core* is the process's CPU time per texel (untraced run; with one thread this is the "
+         "wall time on an idle core; the machine's load from other jobs makes the wall time, kept as "
+         "`wall_ms_per_texel` in `sweep.csv`, up to ~3x longer). *Peak MiB* is the tracemalloc peak "
          "(NumPy allocations; numba's scratch is not traced) of a second run with the same memory-relevant "
-         "settings. PSNR is the angular PSNR per texel (median and 5th percentile, dB). "
-         "Errors against the ground truth are medians over texels of "
+         "settings. *PSNR med / p5*: the angular PSNR per texel over the pairs it was fitted to (median and "
+         "5th percentile, dB). *appearance err*: median over texels of RMSE(fitted model - true model) / "
+         "max(true model) over all 151 x 151 pairs, both rendered with eq. 5 (`pilefit.bench.appearance_error`); "
+         "*truth PSNR* = -20 log10 of it: the accuracy a user sees, independent of the pairs used. *S rel*: "
+         "median relative error of the trace-normalised SGGX matrix (`pilefit.bench.sggx_error`, blind to "
+         "the model's symmetries). Other errors against the ground truth are medians over texels of "
          "`pilefit.diagnostics.parameter_errors` (normal and tangent angles in degrees, relative errors "
          "of sigma, ks, kd). Every point fits all "
          f"{cfg['size']}x{cfg['size']} texels of its dataset except the per-texel solvers (nlopt, scipy).", ""]
     if sweep_rows:
         err = cfg["pareto"]["error"]
+        # the plot travels with the report (benchmarks/out is not committed)
+        plot_name = Path(doc_path).stem + "-pareto.png"
+        import shutil
+
+        tmp = Path(doc_path).with_name(f".{plot_name}.tmp")
+        shutil.copyfile(out / "pareto.png", tmp)
+        os.replace(tmp, Path(doc_path).with_name(plot_name))
         sub_n = max(1, cfg["per_texel_solver_texels"] // cfg["size"]) * cfg["size"]
         L += ["Datasets: **clean** -- synthetic fabric, eq. 5 + 1 % noise; **realistic** -- the same fabric "
               "with noise, shadowing, interreflection, parallax and 64-component DFMF compression "
               "(`DEFAULT_EFFECTS`); **real** -- a crop of the real Alcantara fits "
               f"(`{cfg['real_fit']}`), rendered with eq. 5 + 1 % noise.", "",
-              "![Pareto plot](../benchmarks/out/pareto.png)" if out.resolve() == (ROOT / "benchmarks" / "out").resolve()
-              else f"Pareto plot: `{out / 'pareto.png'}`", ""]
+              f"![Pareto plot: time against {err}]({plot_name})", ""]
         for name in dict.fromkeys(r["dataset"] for r in sweep_rows):
             rs = [dict(r, label=("**" + r["label"] + "**") if r.get("pareto") else
                        (r["label"] + (" *subset*" if r["subset"] else "")))
@@ -377,11 +395,11 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
                   f"with e* the smallest error measured, `accurate` is the cheapest point reaching e*, "
                   f"`balanced` the cheapest within {cfg['pareto']['balanced_factor']} e*, `fast` the cheapest "
                   f"within {cfg['pareto']['fast_factor']} e*.", "",
-                  "| preset | point | measured ms/texel/core | PSNR med / p5 | normal deg | PRESETS entry |",
-                  "|---|---|---|---|---|---|"]
+                  "| preset | point | measured ms/texel/core | PSNR med / p5 | truth PSNR | normal deg | PRESETS entry |",
+                  "|---|---|---|---|---|---|---|"]
             for k, r in choice.items():
                 L.append(f"| {k} | {r['label']} | {r['ms_per_texel']:.3g} | {r['psnr_median']:.1f} / "
-                         f"{r['psnr_p5']:.1f} | {r['normal_deg_median']:.3g} | "
+                         f"{r['psnr_p5']:.1f} | {r['truth_psnr_median']:.1f} | {r['normal_deg_median']:.3g} | "
                          f"`{json.dumps(preset_overrides(r, DEFAULTS))}` |")
             L += ["", f"Current `pilefit.fit.PRESETS`: `{json.dumps(PRESETS)}`", ""]
     if check_rows:
@@ -390,9 +408,11 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
               "the sweep used seed "
               f"{cfg['seed']}), each preset of `pilefit.fit.PRESETS`, checked against its documented claims "
               "`pilefit.bench.PRESET_CLAIMS` (also `tests/test_bench.py::test_presets_meet_claims`).", "",
-              bench.markdown_table(check_rows, ["preset", "dataset", "ms_per_texel", "psnr_median", "psnr_p5", "normal_deg_median",
+              bench.markdown_table(check_rows, ["preset", "dataset", "ms_per_texel", "psnr_median", "psnr_p5",
+                                                "truth_psnr_median", "normal_deg_median",
                                                 "tangent_deg_median", "sigma_rel_median", "finite_share", "claims"],
-                                   ["preset", "data", "ms/texel/core", "PSNR med", "PSNR p5", "normal deg", "tangent deg",
+                                   ["preset", "data", "ms/texel/core", "PSNR med", "PSNR p5", "truth PSNR",
+                                    "normal deg", "tangent deg",
                                     "sigma rel", "finite", "claims"]),
               "Claims (`PRESET_CLAIMS`):", ""]
         for k, v in bench.PRESET_CLAIMS.items():
@@ -408,6 +428,26 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
 
         L += scaling.doc_section(scale_rows)
     bench.write_text_atomic(doc_path, "\n".join(L) + "\n")
+
+
+def read_rows(path):
+    """Rows of a CSV written by :func:`pilefit.bench.write_csv`, numbers and booleans parsed back."""
+    import csv
+
+    def parse(v):
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            return int(v)
+        except ValueError:
+            pass
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    with open(path, newline="") as fh:
+        return [{k: parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
 def load_config(path, quick):
@@ -434,7 +474,9 @@ def main(argv=None):
     ap.add_argument("--docs", default=None, help="markdown report (default: docs/speed-accuracy.md, "
                                                  "or OUT/speed-accuracy.md with --quick)")
     ap.add_argument("--quick", action="store_true", help="small version (~1-2 min)")
-    ap.add_argument("--only", action="append", choices=["sweep", "check", "stability", "scaling"])
+    ap.add_argument("--only", action="append", choices=["data", "sweep", "check", "stability", "scaling"],
+                    help="run only these parts (repeatable); 'data' only renders the datasets; the report "
+                         "keeps the other parts' last results from OUT")
     a = ap.parse_args(argv)
     cfg = load_config(a.config, a.quick)
     out = Path(a.out)
@@ -445,6 +487,13 @@ def main(argv=None):
         " --quick" if a.quick else "")
     t0 = time.perf_counter()
     summary = {"config": {k: v for k, v in cfg.items() if not k.startswith("_")}}
+    if parts == ["data"]:
+        datasets(cfg, out, cfg["datasets"])
+        for kind, eff in (("clean", CLEAN_EFFECTS), ("realistic", None)):
+            make_synthetic(out / "data" / f"check-{kind}-{cfg['check_size']}-seed{cfg['test_seed']}",
+                           cfg["check_size"], cfg["test_seed"], cfg["state"], eff)
+        print(f"datasets under {out / 'data'}")
+        return 0
     sweep_rows, choice, check_rows, stab_rows, scale_rows = [], None, [], [], []
     if "sweep" in parts:
         data = datasets(cfg, out, cfg["datasets"])
@@ -452,19 +501,28 @@ def main(argv=None):
         choice = analyse(cfg, sweep_rows, out)
         summary["choice"] = {k: {"label": r["label"], "options": preset_overrides(r, resolve_options("balanced")),
                                  "ms_per_texel": r["ms_per_texel"]} for k, r in (choice or {}).items()}
+    elif (out / "sweep.csv").exists():  # the report keeps the parts not rerun (--only)
+        sweep_rows = read_rows(out / "sweep.csv")
+        choice = analyse(cfg, sweep_rows, out)
     if "check" in parts:
         check_rows = check_presets(cfg, out, cfg["test_seed"])
         bench.write_csv(check_rows, out / "presets_check.csv")
+    elif (out / "presets_check.csv").exists():
+        check_rows = read_rows(out / "presets_check.csv")
     if "stability" in parts:
         import stability
 
         stab_rows = stability.run(cfg, out)
         bench.write_csv(stab_rows, out / "stability.csv")
+    elif (out / "stability.csv").exists():
+        stab_rows = read_rows(out / "stability.csv")
     if "scaling" in parts:
         import scaling
 
         scale_rows = scaling.run(cfg, out)
         bench.write_csv(scale_rows, out / "scaling.csv")
+    elif (out / "scaling.csv").exists():
+        scale_rows = read_rows(out / "scaling.csv")
     summary["seconds"] = time.perf_counter() - t0
     bench.write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
     write_docs(cfg, out, doc, command, sweep_rows, choice, check_rows, stab_rows, scale_rows)

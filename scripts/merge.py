@@ -7,6 +7,6 @@ from pilefit.textures import load_params, save_params
 from pilefit.tiles import merge_tiles
 
 width, height = snakemake.params.size
-parts = [(tile, load_params(path)) for tile, path in zip(snakemake.params.tiles, snakemake.input)]
+parts = [(tile, load_params(path)) for tile, path in zip(snakemake.params.tiles, snakemake.input.fits)]
 save_params(snakemake.output[0], merge_tiles(parts, width, height, where=snakemake.output[0]))
 print(f"merged {len(parts)} tiles into {width}x{height} texels")

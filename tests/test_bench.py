@@ -97,8 +97,49 @@ def test_point_metrics_against_truth():
     assert row["psnr_median"] == 30.0 and row["converged_share"] == 1.0 and row["finite_share"] == 1.0
     assert row["ks_rel_median"] == pytest.approx(0.1, rel=1e-5)
     assert row["normal_deg_median"] < 1e-3 and row["sigma_rel_median"] < 1e-6
+    assert 0 < row["appearance_err_median"] < 0.1 and row["truth_psnr_median"] > 20
     with pytest.raises(ValueError):
         bench.point_metrics(fit, truth, seconds=0.0, n_texels=8)
+
+
+def test_appearance_error_closed_form():
+    """With the geometry exact and ks, kd scaled by (1 + e), the error is e exactly; 0 for the truth."""
+    rng = np.random.default_rng(3)
+    truth = _params(4, rng)
+    assert np.all(bench.appearance_error(truth, truth) == 0)
+    fit = dict(truth, ks=truth["ks"] * 1.05, kd=truth["kd"] * 1.05)
+    err = bench.appearance_error(fit, truth)
+    assert err.shape == (4, 1)
+    # RMSE(0.05 v) / max(v) = 0.05 rms(v) / max(v): compare with a direct NumPy evaluation of eq. 5
+    from pilefit.btf import dome1_directions
+    from pilefit.model import eval_brdf
+
+    d = dome1_directions()
+    wi = np.repeat(d, len(d), axis=0)
+    wo = np.tile(d, (len(d), 1))
+    v = eval_brdf(wi, wo, truth["basis"][0, 0], truth["sigma"][0, 0], truth["ks"][0, 0], truth["kd"][0, 0])
+    v = v * wi[:, 2:3]
+    np.testing.assert_allclose(err[0, 0], 0.05 * np.sqrt(np.mean(v ** 2)) / v.max(), rtol=1e-6)
+    zero = dict(truth, ks=np.zeros_like(truth["ks"]), kd=np.zeros_like(truth["kd"]))
+    assert np.all(bench.appearance_error(zero, zero) == 0)  # guard: no 0 / 0
+
+
+def test_sggx_error_symmetries():
+    """0 for every symmetry of S (sign flips, t-b exchange, the scale relabelling of the normal)."""
+    from pilefit.model import matrix_to_quat
+
+    rng = np.random.default_rng(4)
+    t = _params(1, rng)
+    R = __import__("pilefit.model", fromlist=["quat_to_matrix"]).quat_to_matrix(t["basis"])
+    sx, sy = t["sigma"][..., 0], t["sigma"][..., 1]
+    flip = matrix_to_quat(R * np.array([-1, -1, 1.0]))  # t, b -> -t, -b
+    swap = matrix_to_quat(R[..., [1, 0, 2]] * np.array([1, 1, -1.0]))  # exchange t and b (proper rotation)
+    relabel = matrix_to_quat(R[..., [1, 2, 0]])  # (b, n, t), a cyclic (proper) permutation
+    for basis, sigma in ((flip, t["sigma"]), (swap, t["sigma"][..., ::-1]),
+                         (relabel, np.stack([sy / sx, 1 / sx], -1))):
+        assert bench.sggx_error(dict(t, basis=basis, sigma=sigma), t).max() < 1e-9
+    other = dict(t, sigma=t["sigma"] * 1.1)
+    assert bench.sggx_error(other, t).min() > 1e-3
 
 
 def test_check_claims():

@@ -1,7 +1,6 @@
 """Bonn DFMF reader and writer (SPEC 3): round trips, an independent decoder, bad files, fuzzing."""
 
 import math
-import os
 import struct
 
 import numpy as np
@@ -401,3 +400,46 @@ def test_fuzz_truncated_and_bit_flipped(tmp_path, good_file):
         btf.close()
         outcomes["ok"] += 1
     assert outcomes["error"] > 100 and outcomes["ok"] > 10
+
+
+def test_fmf_variant(tmp_path):
+    """An FMF06FC file (one matrix, rows = channel-fastest C L V) built by hand from the layout."""
+    d = small_dirs()[:7]
+    L = V = 7
+    W, H, K = 3, 2, 4
+    rng = np.random.default_rng(8)
+    U = rng.random((3 * L * V, K)).astype("<f4")
+    SxV = rng.random((W * H, K)).astype("<f4")
+    good = tmp_path / "g.btf"
+    write_btf(good, smooth_values(H, W, L, V), d, d, rotations=None)
+    data = good.read_bytes()
+    head_end = _section_offsets(data)["dfmf header"]
+    body = data[10:head_end]  # common header, directions, size, rotation count
+    fmf = (b"!FMF06FCR" + body + struct.pack("<IBIII", K, 4, K, 3 * L * V, W * H)
+           + np.ones(K, "<f4").tobytes() + U.tobytes() + SxV.tobytes())
+    p = _write(tmp_path, "f.btf", fmf)
+    b = read_btf(p)
+    assert b.format == "FMF" and b.components == [K]
+    ref = (SxV.astype(np.float64) @ U.T.astype(np.float64)).reshape(H, W, V, L, 3)
+    np.testing.assert_allclose(b.block(0, 0, W, H), ref, rtol=1e-5)
+    np.testing.assert_allclose(b.image(3, 5), ref[:, :, 3, 5], rtol=1e-5)
+    wi, wo, val = b.pairs(0, 0, W, H, n_pairs=10, seed=0)
+    rows = b.pair_indices(1, 1, 10, 0)
+    np.testing.assert_allclose(val[1, 1], ref[1, 1].reshape(-1, 3)[rows], rtol=1e-5)
+    with pytest.raises(BTFError, match="truncated|length"):
+        read_btf(_write(tmp_path, "t.btf", fmf[:-5]))
+
+
+@pytest.mark.parametrize("hw", [(2, 3), (6, 9)])  # cols < rows and cols > rows (25 lights x 1 view)
+def test_lossless_without_svd(tmp_path, monkeypatch, hw):
+    import pilefit.btf.dfmf as dfmf
+
+    monkeypatch.setattr(dfmf, "EXACT_SVD_MAX", 2)  # force the trivial exact factorisation
+    d = small_dirs()
+    H, W = hw
+    v = smooth_values(H, W, 25, 1, hdr=True)
+    write_btf(tmp_path / "l.btf", v, d, d[:1])
+    b = read_btf(tmp_path / "l.btf")
+    assert b.components == [min(H * W, 25)] * 3
+    np.testing.assert_allclose(b.block(0, 0, W, H), v, rtol=1e-6)
+    np.testing.assert_allclose(spec_decode(tmp_path / "l.btf")[4], v, rtol=1e-6)

@@ -53,7 +53,6 @@ def test_compiled_locator_matches_scipy(tri):
 
 
 def test_outside_hull_clamps_to_rim(tri):
-    d = dome1_directions()
     rim = set(range(151 - 24, 151))
     th = np.radians(np.linspace(75.5, 90, 20))
     w = from_spherical(th, np.radians(3.75 + np.zeros(20)))  # between two rim directions
@@ -71,7 +70,6 @@ def test_outside_hull_clamps_to_rim(tri):
     assert np.all(np.isfinite(ww))
     with pytest.raises(ValueError):
         tri.weights(np.array([[np.nan, 0, 1]]))
-    _ = d
 
 
 def test_nine_terms_and_application():

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pilefit.btf import dome1_directions, read_btf, write_btf
-from pilefit.btf.synth import (CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values,
-                               synthesize_dataset, synthetic_params)
+from pilefit.btf.synth import (CLEAN_EFFECTS, DEFAULT_EFFECTS, fits_to_params, parallax_offsets,
+                               render_btf_values, synthesize_dataset, synthetic_params, write_rendered_btf)
 from pilefit.model import eval_brdf, luminance, quat_to_matrix
 from pilefit.states import STATES, brushing_direction
 
@@ -153,9 +153,7 @@ def test_real_fits_through_writer_and_reader(tmp_path, alcantara_fits):
     K = 32 components and read back: the decoded values reproduce eq. 5 within the
     truncation error, which is at most 1.05 x the Eckart-Young optimum for K = 32 and, for
     this 16 x 16 crop, below 2 % relative RMSE; with K = full rank, to float precision."""
-    z = np.load(alcantara_fits["top_left"])
-    sl = (slice(40, 56), slice(60, 76))
-    params = {"kd": z["kd"][sl], "ks": z["ks"][sl], "basis": z["quat_xyzw"][sl], "sigma": z["sigma_xy"][sl]}
+    params = fits_to_params(alcantara_fits["top_left"], crop=(60, 40, 16, 16))
     d = dome1_directions()
     vals, _ = render_btf_values(params, d, d, effects={})
     ref = eq5_values(params, d, d)
@@ -173,3 +171,14 @@ def test_real_fits_through_writer_and_reader(tmp_path, alcantara_fits):
     write_btf(tmp_path / "f.btf", vals, d, d, n_components=None)
     full = read_btf(tmp_path / "f.btf").block(0, 0, 16, 16)
     np.testing.assert_allclose(full, ref, rtol=1e-4, atol=1e-5 * ref.max())
+
+
+def test_write_rendered_btf_in_memory_and_by_blocks(tmp_path, dirs):
+    p = synthetic_params(10, 7, "bottom_left", seed=4)
+    eff = dict(CLEAN_EFFECTS, parallax=0.5)
+    a = write_rendered_btf(tmp_path / "a.btf", p, dirs, dirs, eff, seed=2, n_components=20)
+    b = write_rendered_btf(tmp_path / "b.btf", p, dirs, dirs, eff, seed=2, n_components=20, max_bytes=0)
+    np.testing.assert_allclose(b["psnr"], a["psnr"], rtol=1e-5)
+    va = read_btf(tmp_path / "a.btf").block(0, 0, 10, 7)
+    vb = read_btf(tmp_path / "b.btf").block(0, 0, 10, 7)
+    np.testing.assert_allclose(vb, va, rtol=1e-3, atol=1e-4 * np.abs(va).max())

@@ -74,3 +74,20 @@ def test_cli_writes_a_texture(dataset, tmp_path, capsys):
     assert "texels" in capsys.readouterr().err
     assert main(["fit", str(dataset / "center_right.btf"), "-o", str(out), "--set", "bogus=1"]) == 2
     assert main(["fit", str(tmp_path / "missing.btf"), "-o", str(out)]) == 2
+
+
+def test_fused_ndf_kernel_matches_the_interpolator(dataset, opts):
+    """estimate_ndf (fused gather, cosine folded into the weights) against the BTF package's
+    own interpolate_values on f followed by the NumPy estimator ndf_accumulate."""
+    from pilefit.btf import BTFInterpolator, interpolate_values, read_btf
+    from pilefit.fit.ndf import ndf_accumulate, ndf_sample_pairs
+
+    btf = read_btf(dataset / "center_right.btf")
+    R = opts["ndf_resolution"]
+    nd = estimate_ndf(btf, 1, 1, 3, 2, opts)
+    wi, wo, cell = ndf_sample_pairs(R, opts["ndf_samples"], opts["seed"])
+    ip = BTFInterpolator(btf.lights, btf.views)
+    blk = btf.block(1, 1, 3, 2, brdf=True).reshape(6, len(btf.views), len(btf.lights), -1)
+    f = interpolate_values(blk, *ip.weights(wi, wo))
+    ref = ndf_accumulate(f, wi, wo, cell, R).reshape(2, 3, R, R)
+    np.testing.assert_allclose(nd, ref, rtol=2e-4, atol=1e-7 * ref.max())

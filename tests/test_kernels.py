@@ -101,6 +101,12 @@ def test_bad_input_raises(batch):
         K.eval_brdf_batch(bad, wo, R, sigma, ks, kd)
     with pytest.raises(ValueError, match="NaN"):
         K.eval_brdf_batch_grad(wi, bad, R, sigma, ks, kd)
+    bad = wo.copy()
+    bad[-1, -1, 2] = -np.inf  # even below the horizon (where the value would be the documented 0)
+    with pytest.raises(ValueError, match="Inf"):
+        K.eval_brdf_batch(wi, bad, R, sigma, ks, kd)
+    with pytest.raises(ValueError, match="Inf"):
+        K.eval_brdf_batch_grad(bad, wo, R, sigma, ks, kd)
     with pytest.raises(ValueError, match="sigma"):
         K.eval_brdf_batch(wi, wo, R, sigma[:-1], ks, kd)
     with pytest.raises(ValueError, match="R must"):

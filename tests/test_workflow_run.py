@@ -148,3 +148,18 @@ def test_sigkill_then_rerun(full_run, tmp_path):
     assert counts.get("ndf", 0) <= 8 - len(done_before) + 2  # only unfinished ones (plus those killed mid-write)
     assert not [p for p in (tmp_path / "results").rglob("*") if ".tmp-" in p.name]
     assert_same_textures(textures(d), textures(tmp_path))
+
+
+def test_upstream_change_reaches_the_merge_through_temporary_tiles(full_run):
+    # a partial run (e.g. a region target) may have refreshed an initial guess and consumed the
+    # temporary fit already: the merged state must still be found out of date
+    d, cfg = full_run
+    init = d / "results" / "synthetic" / "tiles" / "top_right" / "x0000y0000w8h8.init.npz"
+    st = init.stat()
+    try:
+        os.utime(init, (st.st_atime, time.time() + 5))
+        counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+        assert counts["fit_tile"] == 1 and counts["merge"] == 1 and "ndf" not in counts
+    finally:
+        os.utime(init, (st.st_atime, st.st_mtime))
+    assert "Nothing to be done" in snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout

@@ -1,8 +1,9 @@
 """The tiny config on a real single-node SLURM cluster on localhost (SPEC section 7).
 
 The test installs munge and SLURM from Debian's packages when they are missing (needs root and
-apt-get; it is skipped otherwise), writes a slurm.conf for one node on localhost into a
-temporary directory (``SLURM_CONF``), starts munged (unless one runs), slurmctld and slurmd,
+apt-get; it is skipped otherwise), writes a slurm.conf for one node on localhost to
+/etc/slurm/slurm.conf (only if no other one is there; removed afterwards; state and logs in a
+temporary directory), starts munged (unless one runs), slurmctld and slurmd,
 runs the workflow with ``--workflow-profile workflow/profiles/slurm`` (``--executor slurm``),
 checks that the textures equal those of a local run, and stops exactly the daemons it started.
 """
@@ -65,13 +66,23 @@ def _munge_ok():
         return False
 
 
+#: Where srun inside a job finds the config: the executor's job step drops ``SLURM_CONF`` from
+#: the environment of srun, so the file must be at Debian's default path.
+SYSTEM_CONF = Path("/etc/slurm/slurm.conf")
+MARKER = "# written by pilefit's tests/test_workflow_slurm.py; removed when the test ends"
+
+
 def _slurm_conf(d, node):
     mem_mb = int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20 * 0.8)
     cpus = os.cpu_count() or 1
     for sub in ("state", "spool"):
         (d / sub).mkdir(parents=True, exist_ok=True)
-    conf = d / "slurm.conf"
+    conf = SYSTEM_CONF
+    if conf.exists() and MARKER not in conf.read_text(errors="replace"):
+        pytest.skip(f"{conf} exists (a real SLURM configuration): not touching it")
+    conf.parent.mkdir(parents=True, exist_ok=True)
     conf.write_text(f"""\
+{MARKER}
 ClusterName=pilefit-test
 SlurmctldHost={node}(127.0.0.1)
 SlurmUser=root
@@ -138,6 +149,8 @@ def slurm_cluster(tmp_path_factory):
             raise AssertionError(f"SLURM did not start:\n{logs}") from None
         yield env
     finally:
+        if conf.exists() and MARKER in conf.read_text(errors="replace"):
+            conf.unlink()
         for p in reversed(started):  # only the daemons this fixture started, by their handle
             p.terminate()
             try:

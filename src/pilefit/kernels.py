@@ -272,14 +272,8 @@ def specular_grad(wix, wiy, wiz, wox, woy, woz, R, sx, sy, grad):
     return f
 
 
-@njit(cache=True, fastmath=False)
-def _check_finite(a):
-    """True if no element of ``a`` is NaN or +-Inf (branch-free, so the loop vectorises)."""
-    flat = a.ravel()
-    bad = False
-    for i in range(flat.size):
-        bad |= not (abs(flat[i]) <= 1.7976931348623157e308)  # NaN compares False
-    return not bad
+#: Largest finite float64; ``not abs(x) <= _FMAX`` is True exactly for NaN and +-Inf.
+_FMAX = 1.7976931348623157e308
 
 
 @njit(cache=True, fastmath=False)
@@ -293,8 +287,6 @@ def _check_shapes(wi, wo, R, sigma, ks, kd):
         raise ValueError("eval_brdf_batch: sigma must have shape (N, 2)")
     if ks.shape[0] != N or kd.shape[0] != N or ks.shape[1] != kd.shape[1]:
         raise ValueError("eval_brdf_batch: ks and kd must both have shape (N, C)")
-    if not (_check_finite(wi) and _check_finite(wo)):
-        raise ValueError("eval_brdf_batch: a direction contains NaN or Inf")
 
 
 def _check_ndim(wi, wo, R, sigma, ks, kd):
@@ -328,6 +320,7 @@ def eval_brdf_batch_nb(wi, wo, R, sigma, ks, kd):
     _check_shapes(wi, wo, R, sigma, ks, kd)
     N, P, C = wi.shape[0], wi.shape[1], ks.shape[1]
     out = np.empty((N, P, C), dtype=wi.dtype)
+    bad = np.zeros(N, dtype=np.bool_)
     for n in prange(N):
         r00, r01, r02 = float(R[n, 0, 0]), float(R[n, 0, 1]), float(R[n, 0, 2])
         r10, r11, r12 = float(R[n, 1, 0]), float(R[n, 1, 1]), float(R[n, 1, 2])
@@ -338,18 +331,24 @@ def eval_brdf_batch_nb(wi, wo, R, sigma, ks, kd):
         c = (sx2 * sx) * (sy2 * sy) / math.pi
         # Branch-free inner loop (LLVM vectorises it): the lobe is computed for every pair
         # and replaced by the documented 0 below the horizon by a select.
+        # NaN / Inf check folded into the same pass: the sum of the six components is
+        # finite iff all are (|w| ~ 1; a component beyond 1e307 also counts as bad).
         spec = np.empty(P)
+        nonfinite = False
         for p in range(P):
-            wiz = float(wi[n, p, 2])
-            woz = float(wo[n, p, 2])
-            s = _spec_core(float(wi[n, p, 0]), float(wi[n, p, 1]), wiz,
-                           float(wo[n, p, 0]), float(wo[n, p, 1]), woz,
+            wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
+            wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
+            nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
+            s = _spec_core(wix, wiy, wiz, wox, woy, woz,
                            r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c)
             spec[p] = s if (wiz > 0.0) & (woz > 0.0) else 0.0
+        bad[n] = nonfinite
         for p in range(P):
             above = (wi[n, p, 2] > 0.0) & (wo[n, p, 2] > 0.0)
             for ch in range(C):
                 out[n, p, ch] = ks[n, ch] * spec[p] + (kd[n, ch] * _INV_PI if above else 0.0)
+    if bad.any():
+        raise ValueError("eval_brdf_batch: a direction contains NaN or Inf")
     return out
 
 
@@ -360,6 +359,7 @@ def eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd):
     N, P, C = wi.shape[0], wi.shape[1], ks.shape[1]
     out = np.empty((N, P, C), dtype=wi.dtype)
     grad = np.empty((N, P, C, 7))
+    bad = np.zeros(N, dtype=np.bool_)
     for n in prange(N):
         r00, r01, r02 = float(R[n, 0, 0]), float(R[n, 0, 1]), float(R[n, 0, 2])
         r10, r11, r12 = float(R[n, 1, 0]), float(R[n, 1, 1]), float(R[n, 1, 2])
@@ -368,12 +368,13 @@ def eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd):
         sy = float(sigma[n, 1])
         # branch-free inner loop (vectorised); below the horizon a select gives the zeros
         g = np.empty((6, P))
+        nonfinite = False
         for p in range(P):
-            wiz = float(wi[n, p, 2])
-            woz = float(wo[n, p, 2])
+            wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
+            wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
+            nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
             f, g0, g1, g2, g3, g4 = _spec_grad_core(
-                float(wi[n, p, 0]), float(wi[n, p, 1]), wiz, float(wo[n, p, 0]), float(wo[n, p, 1]), woz,
-                r00, r01, r02, r10, r11, r12, r20, r21, r22, sx, sy)
+                wix, wiy, wiz, wox, woy, woz, r00, r01, r02, r10, r11, r12, r20, r21, r22, sx, sy)
             above = (wiz > 0.0) & (woz > 0.0)
             g[0, p] = f if above else 0.0
             g[1, p] = g0 if above else 0.0
@@ -381,6 +382,7 @@ def eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd):
             g[3, p] = g2 if above else 0.0
             g[4, p] = g3 if above else 0.0
             g[5, p] = g4 if above else 0.0
+        bad[n] = nonfinite
         for p in range(P):
             above = (wi[n, p, 2] > 0.0) & (wo[n, p, 2] > 0.0)
             s = g[0, p]
@@ -391,6 +393,8 @@ def eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd):
                     grad[n, p, c, j] = k * g[j + 1, p]
                 grad[n, p, c, 5] = s
                 grad[n, p, c, 6] = _INV_PI if above else 0.0
+    if bad.any():
+        raise ValueError("eval_brdf_batch_grad: a direction contains NaN or Inf")
     return out, grad
 
 

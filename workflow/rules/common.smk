@@ -223,6 +223,11 @@ def btf_of(wc):
     return f"results/{wc.dataset}/btf/{wc.state}.btf"
 
 
+def tile_files(wc, kind, names):
+    """The ``kind`` ('ndf', 'init', 'fit') files of the tiles ``names`` of a state."""
+    return [f"results/{wc.dataset}/tiles/{wc.state}/{t}.{kind}.npz" for t in names]
+
+
 def report_png(kind, category, caption):
     return report(
         f"results/{{dataset}}/diagnostics/{{state}}/{kind}.png",

@@ -5,16 +5,14 @@
 rule merge:
     """Place every tile's texels at their position: per-texel fits make this seam-free."""
     input:
-        lambda wc: expand(
-            "results/{dataset}/tiles/{state}/{tile}.fit.npz",
-            dataset=wc.dataset,
-            state=wc.state,
-            tile=tiles(wc.dataset),
-        ),
+        fits=lambda wc: tile_files(wc, "fit", tiles(wc.dataset)),
+        # not read: the persistent initial guesses make a change upstream of the temporary fits
+        # visible to Snakemake (a partial run may have re-fitted and deleted them already)
+        inits=lambda wc: tile_files(wc, "init", tiles(wc.dataset)),
     output:
         "results/{dataset}/fit/{state}.npz",
     params:
-        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input],
+        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input.fits],
         size=lambda wc: dataset_size(wc.dataset),
         # provenance, and the trigger that re-fits the (temporary) tiles when a knob changes
         options=stage_options("fit"),
@@ -60,16 +58,12 @@ rule postprocess:
 rule region:
     """A target for part of a state: the fitted texels of a region, fitting only the tiles it touches."""
     input:
-        lambda wc: expand(
-            "results/{dataset}/tiles/{state}/{tile}.fit.npz",
-            dataset=wc.dataset,
-            state=wc.state,
-            tile=tiles_overlapping(wc.dataset, wc.region),
-        ),
+        fits=lambda wc: tile_files(wc, "fit", tiles_overlapping(wc.dataset, wc.region)),
+        inits=lambda wc: tile_files(wc, "init", tiles_overlapping(wc.dataset, wc.region)),
     output:
         "results/{dataset}/region/{state}/{region}.exr",
     params:
-        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input],
+        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input.fits],
         region=lambda wc: parse_tile(wc.region),
         options=stage_options("fit"),
     log:

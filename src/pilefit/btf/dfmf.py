@@ -35,7 +35,6 @@ texel ``(x, y)`` is column ``x`` of row ``y``.
 
 from __future__ import annotations
 
-import math
 import mmap
 import os
 import struct
@@ -287,19 +286,23 @@ def _encode_colour(rgb, model):
 # --------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath={"reassoc", "contract"})
 def _gather_pairs(U, S, rows):
-    """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, n, k]``; U (C, R, K), S (C, N, K)."""
+    """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, n, k]``; U (C, R, K), S (C, N, K) float32.
+
+    float32 dot products over K (reassociated so they vectorise, as BLAS would).
+    """
     C, _, K = U.shape
     N, P = rows.shape
     out = np.empty((N, P, C), np.float32)
     for n in prange(N):
-        for p in range(P):
-            r = rows[n, p]
-            for c in range(C):
-                acc = 0.0
+        for c in range(C):
+            s = S[c, n]
+            for p in range(P):
+                u = U[c, rows[n, p]]
+                acc = np.float32(0.0)
                 for k in range(K):
-                    acc += U[c, r, k] * S[c, n, k]
+                    acc += u[k] * s[k]
                 out[n, p, c] = acc
     return out
 
@@ -980,8 +983,9 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
     lights, views : array_like (L, 3), (V, 3)   unit directions, local frame.
     n_components : int or None
         K per channel. None (or ``>= min(L V, W H)``): lossless, full rank: the exact SVD
-        (LAPACK) up to ``min(L V, W H) = EXACT_SVD_MAX``, beyond that the trivial exact
-        factorisation ``U = I`` / ``SxV = I`` (as large as the data). Otherwise a randomised SVD (Halko et al. 2011, ``oversample`` extra
+        (through the small Gram matrix) up to ``min(L V, W H) = EXACT_SVD_MAX``, beyond
+        that the trivial exact factorisation ``U = I`` or ``SxV = I`` (as large as the
+        data). Otherwise a randomised SVD (Halko et al. 2011, ``oversample`` extra
         columns, ``power_iterations`` subspace iterations), seeded by ``seed``.
     colour_model : 0 or 11   plain RGB, or btflib's log-YUV (luminance below 0 is raised to 0).
     scalar : 'half', 'float' or 'double'   storage of S, U and SxV.

@@ -59,6 +59,8 @@ __all__ = [
     "render_btf_values",
     "synthesize_dataset",
     "parallax_offsets",
+    "write_rendered_btf",
+    "fits_to_params",
 ]
 
 #: Realistic default: every effect on, DFMF compressed to 64 components.
@@ -160,6 +162,11 @@ def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg
     }
 
 
+def _shadow_factor(mu, shadowing):
+    """Shadowing / masking factor ``g(mu) = 1 - shadowing exp(-mu / 0.15)``, ``mu = max(cos, 0)``."""
+    return 1.0 - shadowing * np.exp(-np.maximum(np.asarray(mu, dtype=np.float64), 0.0) / _SHADOW_MU0)
+
+
 def parallax_offsets(views, parallax):
     """Texel offsets (dcol, drow) of each view for a parallax of ``parallax`` texels per unit tan.
 
@@ -213,7 +220,7 @@ def _specular_table(R, sig, lights, views):
 
 @njit(cache=True, parallel=True)
 def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
-                   noise, floor, shadowing, interrefl, seed):
+                   noise, floor, shadowing, interrefl, seed, g_light, g_view):
     """Stage 2: values (C, N, V, L) float32 and, per texel, the squared error and max against eq. 5.
 
     Texel ``n`` (parameters at row ``n``) seen from view ``v`` shows texel ``src[v, n]``
@@ -232,14 +239,14 @@ def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
         for v in range(V):
             m = src[v, n]
             wox, woy, woz = views[v, 0], views[v, 1], views[v, 2]
-            go = 1.0 - shadowing * math.exp(-max(woz, 0.0) / _SHADOW_MU0)
+            go = g_view[v]
             for l in range(L):
                 wix, wiy, wiz = lights[l, 0], lights[l, 1], lights[l, 2]
                 above = wiz > 0.0 and woz > 0.0
                 s = spec[m, v, l]
                 s_own = spec[n, v, l]
                 cosf = 1.0 if cosine_divided else max(wiz, 0.0)
-                gi = 1.0 - shadowing * math.exp(-max(wiz, 0.0) / _SHADOW_MU0)
+                gi = g_light[l]
                 lobe = (1.0 + wix * wox + wiy * woy + wiz * woz) * 0.5 * inv_pi
                 base = np.uint64(((tex_id[n] * V + v) * L + l) * C)
                 for c in range(C):
@@ -324,7 +331,8 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
                                      lights, views, np.ascontiguousarray(remap[srcc]),
                                      tex.astype(np.int64), bool(cosine_divided), eff["noise"],
                                      eff["noise_floor"], eff["shadowing"], eff["interreflection"],
-                                     int(seed))
+                                     int(seed), _shadow_factor(lights[:, 2], eff["shadowing"]),
+                                     _shadow_factor(views[:, 2], eff["shadowing"]))
     C = ks.shape[1]
     rmse = np.sqrt(sse / (len(views) * len(lights) * C))
     with np.errstate(divide="ignore"):
@@ -333,6 +341,58 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
     vals = np.moveaxis(vals.reshape(C, h, w, len(views), len(lights)), 0, -1)  # a view
     return (vals,
             psnr.reshape(h, w).astype(np.float32))
+
+
+def fits_to_params(fits, crop=None):
+    """A params dict from a fit file of ``shared/data/alcantara-fits`` (or its loaded dict).
+
+    Maps ``quat_xyzw`` -> ``basis`` and ``sigma_xy`` -> ``sigma``; ``crop`` is
+    ``(x0, y0, w, h)`` or None. Arrays are float32 (H, W, ...).
+    """
+    z = np.load(fits) if isinstance(fits, (str, Path)) else fits
+    keys = {"kd": "kd", "ks": "ks", "basis": "quat_xyzw" if "quat_xyzw" in z else "basis",
+            "sigma": "sigma_xy" if "sigma_xy" in z else "sigma"}
+    out = {}
+    for k, src in keys.items():
+        a = np.asarray(z[src], dtype=np.float32)
+        if crop is not None:
+            x0, y0, w, h = crop
+            a = a[y0:y0 + h, x0:x0 + w]
+        out[k] = a
+    return out
+
+
+def write_rendered_btf(path, params, lights=None, views=None, effects=None, seed=0, n_components=64,
+                       max_bytes=2 << 30, **write_kw):
+    """Render ``params`` (:func:`render_btf_values`) and write them as a DFMF file.
+
+    Renders in memory when the values fit in ``max_bytes`` (float32), else hands
+    :func:`write_btf` a callable that renders 32 x 32 blocks on demand (each pass of the
+    randomised SVD renders them again), so any image size works, e.g. the full
+    150 x 150 real fits. ``effects['compression']`` is ignored: ``n_components`` decides.
+    Returns :func:`write_btf`'s dict plus ``psnr`` (H, W) of the values against eq. 5.
+    """
+    lights = dome1_directions() if lights is None else np.asarray(lights, dtype=np.float64)
+    views = dome1_directions() if views is None else np.asarray(views, dtype=np.float64)
+    H, W = np.shape(params["kd"])[:2]
+    cos_div = bool(write_kw.get("cosine_divided", False))
+    nbytes = H * W * len(lights) * len(views) * 3 * 4
+    if nbytes <= max_bytes:
+        vals, psnr = render_btf_values(params, lights, views, effects, seed=seed, cosine_divided=cos_div)
+        res = write_btf(path, vals, lights, views, n_components=n_components, **write_kw)
+    else:
+        psnr = np.zeros((H, W), np.float32)
+
+        def block(x0, y0, w, h):
+            v, p = render_btf_values(params, lights, views, effects, seed=seed, cosine_divided=cos_div,
+                                     region=(x0, y0, w, h))
+            psnr[y0:y0 + h, x0:x0 + w] = p
+            return v
+
+        res = write_btf(path, block, lights, views, n_components=n_components, width=W, height=H,
+                        block_size=32, **write_kw)
+    res["psnr"] = psnr
+    return res
 
 
 def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effects=None,

@@ -3,6 +3,19 @@
 Everything here is a pure function on arrays ``(N, P, ...)`` -- N texels, P pairs each.
 The file-level wrappers (:func:`pilefit.fit.fit_tile`) only gather pairs and call this.
 
+Parameterisation (both solvers)
+-------------------------------
+* rotation: LM updates a LOCAL rotation ``R <- R expm([omega]_x)`` re-centred after every
+  accepted step; nlopt uses a rotation vector about the initial basis (right Jacobian in
+  the gradient). No Euler angles, no gimbal lock.
+* scale fixed: sigma along n is 1; ``sigma_x, sigma_y`` are log-parameters (positive by
+  construction) clipped to ``options['sigma_bounds']``.
+* ks, kd >= 0: eliminated by variable projection, each channel's 2 x 2 non-negative
+  least squares solved in closed form for the current geometry.
+* ``mode='rgb'``: one geometry, ks and kd per RGB channel. ``mode='luminance'``: fit the
+  luminance (Rec. 709 weights), then ks, kd = luminance values x the texel's mean
+  chromaticity (the authors' tools).
+
 Quantities reported per texel
 -----------------------------
 * ``rmse`` = sqrt(mean over the texel's P pairs and C = 3 RGB channels of

@@ -49,7 +49,9 @@ def axes_from_ndf(ndf):
     # top eigenvector of T restricted to the plane perpendicular to w_z
     dw = cell_solid_angle(R)
     Dm = np.maximum(ndf, 0) * dw
-    T = np.einsum("nrs,rsk,rsl->nkl", Dm, m, m)
+    mf = m.reshape(-1, 3)
+    Dmf = Dm.reshape(N, -1)
+    T = (Dmf @ (mf[:, :, None] * mf[:, None, :]).reshape(-1, 9)).reshape(N, 3, 3)
     Pz = np.eye(3)[None] - wz[:, :, None] * wz[:, None, :]
     lam, V = np.linalg.eigh(Pz @ T @ Pz)
     wx = V[:, :, -1]
@@ -61,11 +63,10 @@ def axes_from_ndf(ndf):
     M = np.stack([wx, wy, wz], axis=-1)  # columns t, b, n
     # eq. 12
     Sv = np.empty((N, 3))
-    mf = m.reshape(-1, 3)
-    for c0 in range(0, N, 256):  # chunks bound the (chunk, R*R) temporaries
+    for c0 in range(0, N, 256):  # chunks bound the (chunk, R*R, 3) temporaries
         sl = slice(c0, c0 + 256)
-        proj = np.abs(np.einsum("ck,nkl->ncl", mf, M[sl]))  # |axis . m| per cell
-        Sv[sl] = np.einsum("nc,ncl->nl", Dm[sl].reshape(len(M[sl]), -1), proj)
+        proj = np.abs(mf[None] @ M[sl])  # |axis . m| per cell
+        Sv[sl] = (Dmf[sl, None, :] @ proj)[:, 0]
     empty = ~(Sv[:, 2] > 0)
     sigma = Sv[:, :2] / np.where(empty, 1.0, Sv[:, 2])[:, None]
     sigma[empty] = 1.0

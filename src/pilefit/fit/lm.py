@@ -15,7 +15,9 @@ Two layers:
               x[:] = xt; lm_accepted(fs, linearize(x, JtJ, g), ftol)
 
   (reverse communication, not function arguments, because numba cannot cache functions
-  that take other compiled functions as arguments). The More-Garbow-Hillstrom tests
+  that take other compiled functions as arguments). The eq. 5 driver evaluates the trial
+  point with ``linearize`` directly (one pass with derivatives instead of a value pass and,
+  when accepted, a derivative pass). The More-Garbow-Hillstrom tests
   (``tests/test_lm_mgh.py``) drive the same four functions.
 * the eq. 5 problem, one texel per call, and :func:`fit_batch`, which runs all texels of
   a tile in parallel (``prange``).
@@ -449,6 +451,8 @@ def fit_texel(wi, wo, y, x0, T, max_iter, ftol, xtol, gtol, lo, hi, x_out, ks_ou
     xt = np.empty(11)
     JtJ5 = np.zeros((5, 5))
     g5 = np.zeros(5)
+    JtJ5t = np.zeros((5, 5))
+    g5t = np.zeros(5)
     JtJ = np.zeros((k, k))
     g = np.zeros(k)
     scale = np.zeros(k)
@@ -465,11 +469,15 @@ def fit_texel(wi, wo, y, x0, T, max_iter, ftol, xtol, gtol, lo, hi, x_out, ks_ou
                 s += T[i, a] * dx[a]
             dx5[i] = s
         _brdf_retract(x, dx5, data, xt)
-        if lm_judge(fs, _brdf_cost(xt, data)):
+        # the trial point is linearised at once: most steps are accepted, and one pass
+        # with derivatives is cheaper than a value pass followed by a derivative pass
+        ct = _brdf_linearize(xt, data, JtJ5t, g5t)
+        if lm_judge(fs, ct):
             x[:] = xt
-            cost = _brdf_linearize(x, data, JtJ5, g5)
+            JtJ5[:, :] = JtJ5t
+            g5[:] = g5t
             _reduce(T, JtJ5, g5, JtJ, g)
-            lm_accepted(fs, cost, ftol)
+            lm_accepted(fs, ct, ftol)
     x_out[:] = x
     aa, ab, ay = _linear_sums(x, wi, wo, y, data[3])
     cost = _cost_from_sums(aa, ab, data[4], ay, data[5], data[6], ks_out, kd_out)
