@@ -26,7 +26,10 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+import sys
+
+if "numba" not in sys.modules:  # one core, as the sweep
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import argparse
 import sys
@@ -150,8 +153,7 @@ def run(cfg, out, cases=CASES):
 COLUMNS = ["case", "texels", "converged_share", "valid_share", "finite_share", "model_finite", "psnr_median",
            "psnr_p5", "truth_psnr", "sggx_rel", "normal_deg", "tangent_deg", "sigma_rel", "ks_rel", "kd_rel"]
 HEADERS = ["extreme", "texels", "converged", "valid", "outputs finite", "eq. 5 finite", "PSNR med", "PSNR p5",
-           "truth PSNR",
-           "normal deg", "tangent deg", "sigma rel", "ks rel (ks0: abs ks)", "kd rel"]
+           "truth PSNR", "S rel", "normal deg", "tangent deg", "sigma rel", "ks rel (ks0: abs ks)", "kd rel"]
 
 
 def doc_section(rows):

@@ -63,5 +63,6 @@ quick:                   # --quick: ~1-2 minutes
     dtype: [float32]
     mode: [luminance]
   combos: [{label: "preset fast", preset: fast}]
+  pareto: {dataset: realistic, error: appearance_err_median, fast_factor: 10.0, balanced_factor: 3.0}
   stability: {size: 3, seed: 3}
   scaling: {tiles: [4, 8], texels: [16, 64], data_size: 8, preset: fast}

@@ -210,6 +210,8 @@ def test_sweep_quick_smoke(tmp_path):
     assert all(float(r["finite_share"]) == 1.0 for r in rows)
     clean = [r for r in rows if r["dataset"] == "clean" and r["label"] == "baseline"][0]
     assert float(clean["psnr_median"]) > 35 and float(clean["normal_deg_median"]) < 1.0
+    assert float(clean["truth_psnr_median"]) > 50 and float(clean["ms_per_texel"]) > 0
+    assert any(r["pareto"] == "True" for r in rows)
     stab = list(csv.DictReader(open(tmp_path / "stability.csv")))
     assert len(stab) == 7 and all(float(s["finite_share"]) == 1.0 for s in stab)
     doc = (tmp_path / "speed-accuracy.md").read_text()

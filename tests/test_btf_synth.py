@@ -62,6 +62,8 @@ def test_clean_data_is_the_model_plus_noise(dirs):
     v, psnr = render_btf_values(p, dirs, dirs, effects=dict(CLEAN_EFFECTS), seed=4)
     r = (v / np.where(ref > 0, ref, np.nan) - 1)[ref > 1e-6]
     assert abs(np.mean(r)) < 5e-4 and abs(np.std(r) - 0.01) < 5e-4
+    z = r / 0.01  # Gaussian: 4.55 % beyond 2 sigma, kurtosis 3
+    assert 0.040 < np.mean(np.abs(z) > 2) < 0.051 and abs(np.mean(z ** 4) - 3) < 0.15
     assert np.all(v[ref == 0] == 0)  # relative noise only: zeros stay zeros
     assert np.all(np.isfinite(psnr)) and 30 < np.median(psnr) < 60
     # reproducible and independent of the region rendered
@@ -145,6 +147,10 @@ def test_cli_synth(tmp_path):
     assert (b.width, b.height, len(b.lights)) == (4, 3, 151)
     assert b.components == [12, 12, 12]  # lossless: full rank = number of texels
     assert (tmp_path / "c" / "truth" / "top_left.exr").is_file()
+    # defaults: every effect, K = 64 (capped by the 6 texels: full rank)
+    assert main(["synth", str(tmp_path / "d"), "--width", "3", "--height", "2", "--states", "top_left"]) == 0
+    meta = json.loads((tmp_path / "d" / "dataset.json").read_text())
+    assert meta["effects"] == DEFAULT_EFFECTS
 
 
 @pytest.mark.slow

@@ -36,11 +36,15 @@ def textures(workdir):
     return out
 
 
-def assert_same_textures(a, b):
+def assert_same_textures(a, b, rtol=0.0):
+    """Same channels; values equal (bit for bit unless ``rtol``)."""
     for s in STATES:
         assert sorted(a[s]) == sorted(b[s])
         for key in a[s]:
-            np.testing.assert_array_equal(a[s][key], b[s][key], err_msg=f"{s} {key}")
+            if rtol:
+                np.testing.assert_allclose(a[s][key], b[s][key], rtol=rtol, atol=1e-7, err_msg=f"{s} {key}")
+            else:
+                np.testing.assert_array_equal(a[s][key], b[s][key], err_msg=f"{s} {key}")
 
 
 @pytest.fixture(scope="module")
@@ -88,10 +92,13 @@ def test_rerun_is_a_no_op(full_run):
 
 
 def test_same_textures_for_another_tile_size(full_run, tmp_path):
+    # every texel is fitted on its own, seeded by its position: a merge has no seams. The fitter's
+    # batched float32 arithmetic may round a texel's albedo differently in a batch of another
+    # size (seen: 1 ulp, 2.4e-7, on one texel of 512): allowed, anything larger is a seam.
     d, _ = full_run
     cfg = write_config(tmp_path / "config.yaml", tile_size=16, outputs=["textures"])
     snakemake(tmp_path, "--cores", "2", configfile=cfg)
-    assert_same_textures(textures(d), textures(tmp_path))
+    assert_same_textures(textures(d), textures(tmp_path), rtol=1e-6)
 
 
 def test_changing_a_knob_reruns_only_what_reads_it(full_run, tmp_path):
@@ -151,15 +158,21 @@ def test_sigkill_then_rerun(full_run, tmp_path):
 
 
 def test_upstream_change_reaches_the_merge_through_temporary_tiles(full_run):
-    # a partial run (e.g. a region target) may have refreshed an initial guess and consumed the
-    # temporary fit already: the merged state must still be found out of date
+    # a partial run (e.g. a region target) may have refreshed an initial guess with new content
+    # and consumed the temporary fit already: the merged state must still be found out of date
+    from pilefit.textures import load_params, save_params
+
     d, cfg = full_run
     init = d / "results" / "synthetic" / "tiles" / "top_right" / "x0000y0000w8h8.init.npz"
-    st = init.stat()
+    st, original = init.stat(), init.read_bytes()
     try:
+        params = load_params(init)
+        save_params(init, dict(params, ks=params["ks"] * 1.01))
         os.utime(init, (st.st_atime, time.time() + 5))
         counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
         assert counts["fit_tile"] == 1 and counts["merge"] == 1 and "ndf" not in counts
     finally:
+        init.write_bytes(original)
         os.utime(init, (st.st_atime, st.st_mtime))
+    # same content again (Snakemake compares checksums of small inputs): up to date
     assert "Nothing to be done" in snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout

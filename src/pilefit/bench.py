@@ -377,6 +377,7 @@ def pareto_plot(groups, path, xlabel="ms per texel per core", ylabel="error", la
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     n = len(groups)
     fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.5), squeeze=False)
@@ -395,9 +396,11 @@ def pareto_plot(groups, path, xlabel="ms per texel per core", ylabel="error", la
             ax.scatter([c[i]], [e[i]], s=80, facecolors="none", edgecolors=f"C{k + 1}", linewidths=2,
                        label=f"preset {name}")
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # no overlapping minor labels
         ok = e[np.isfinite(e)]
-        if ok.size and ok.min() > 0 and ok.max() / ok.min() > 20:
+        if ok.size and ok.min() > 0 and ok.max() / ok.min() > 3:
             ax.set_yscale("log")
+            ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.set_title(title)

@@ -190,12 +190,20 @@ def _splitmix(x):
 
 @njit(cache=True, inline="always")
 def _gauss2(key):
-    """Two independent standard normal numbers from a 64-bit key (Box-Muller on one hash)."""
-    a = _splitmix(key)
-    u1 = ((a >> np.uint64(32)) + np.uint64(1)) * (1.0 / 4294967297.0)  # (0, 1)
-    u2 = (a & np.uint64(0xFFFFFFFF)) * (1.0 / 4294967296.0)           # [0, 1)
-    r = math.sqrt(-2.0 * math.log(u1))
-    return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+    """Two independent standard normal numbers from a 64-bit key.
+
+    Marsaglia's polar method on hashed uniforms (no sin / cos): ``(u, v)`` uniform in the
+    square, rejected outside the unit disk (21 %), rehashing the key for each try.
+    """
+    h = key
+    while True:
+        h = _splitmix(h)
+        u = ((h >> np.uint64(32)) + np.uint64(1)) * (2.0 / 4294967297.0) - 1.0  # (-1, 1)
+        v = ((h & np.uint64(0xFFFFFFFF)) + np.uint64(1)) * (2.0 / 4294967297.0) - 1.0
+        q = u * u + v * v
+        if 0.0 < q < 1.0:
+            f = math.sqrt(-2.0 * math.log(q) / q)
+            return u * f, v * f
 
 
 @njit(cache=True, parallel=True)

@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 
 
+_DEFAULT = object()  # "--compression not given" (None means lossless)
+
+
 def _k(text):
     if text.lower() in ("none", "off", "0"):
         return None
@@ -36,7 +39,7 @@ def register(sub):
                    help=f"interreflection strength (default {DEFAULT_EFFECTS['interreflection']})")
     p.add_argument("--parallax", type=float, default=None,
                    help=f"misregistration, texels per unit tan(theta_o) (default {DEFAULT_EFFECTS['parallax']})")
-    p.add_argument("--compression", type=_k, default="__default__",
+    p.add_argument("--compression", type=_k, default=_DEFAULT,
                    help=f"DFMF components K, or 'none' for lossless (default {DEFAULT_EFFECTS['compression']})")
     p.add_argument("--colour-model", type=int, choices=(0, 11), default=0)
     p.add_argument("--scalar", choices=("half", "float", "double"), default="float")
@@ -51,7 +54,7 @@ def run(args):
         v = getattr(args, key)
         if v is not None:
             eff[key] = v
-    if args.compression != "__default__":
+    if args.compression is not _DEFAULT:
         eff["compression"] = args.compression
     res = synthesize_dataset(args.out_dir, width=args.width, height=args.height, states=args.states,
                              seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar)
