@@ -92,7 +92,9 @@ def python_loop(x, n, grad, kpy):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--texels", type=int, default=256)
+    ap.add_argument("--texels", type=int, default=32,
+                    help="texels, 4096 pairs each by default (32: ~6 MB of directions; raise it to "
+                         "measure the memory-bound streaming case)")
     ap.add_argument("--pairs", type=int, default=4096)
     ap.add_argument("--python-evals", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=4)

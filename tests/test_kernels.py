@@ -258,3 +258,16 @@ def test_compiled_cores_callable_from_numba(batch):
     out, grad = user(wi, wo, R, sigma, ks, kd)
     np.testing.assert_array_equal(out, K.eval_brdf_batch(wi, wo, R, sigma, ks, kd))
     np.testing.assert_array_equal(grad, K.eval_brdf_batch_grad(wi, wo, R, sigma, ks, kd)[1])
+
+
+def test_luminance_path_matches_rgb_path(batch):
+    """C = 1 takes the fused loop, C = 3 the two-pass loop: same numbers."""
+    wi, wo, q, R, sigma, ks, kd = batch
+    rgb = K.eval_brdf_batch(wi, wo, R, sigma, ks, kd)
+    for c in range(3):
+        lum = K.eval_brdf_batch(wi, wo, R, sigma, ks[:, c:c + 1].copy(), kd[:, c:c + 1].copy())
+        np.testing.assert_array_equal(lum[..., 0], rgb[..., c])
+    bad = wi.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        K.eval_brdf_batch(bad, wo, R, sigma, ks[:, :1].copy(), kd[:, :1].copy())

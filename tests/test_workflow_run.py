@@ -92,13 +92,12 @@ def test_rerun_is_a_no_op(full_run):
 
 
 def test_same_textures_for_another_tile_size(full_run, tmp_path):
-    # every texel is fitted on its own, seeded by its position: a merge has no seams. The fitter's
-    # batched float32 arithmetic may round a texel's albedo differently in a batch of another
-    # size (seen: 1 ulp, 2.4e-7, on one texel of 512): allowed, anything larger is a seam.
+    # every texel is fitted on its own, seeded by its position: the merge has no seams and the
+    # textures are the same bit for bit whatever the tile size
     d, _ = full_run
     cfg = write_config(tmp_path / "config.yaml", tile_size=16, outputs=["textures"])
     snakemake(tmp_path, "--cores", "2", configfile=cfg)
-    assert_same_textures(textures(d), textures(tmp_path), rtol=1e-6)
+    assert_same_textures(textures(d), textures(tmp_path))
 
 
 def test_changing_a_knob_reruns_only_what_reads_it(full_run, tmp_path):
@@ -170,7 +169,9 @@ def test_upstream_change_reaches_the_merge_through_temporary_tiles(full_run):
         save_params(init, dict(params, ks=params["ks"] * 1.01))
         os.utime(init, (st.st_atime, time.time() + 5))
         counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
-        assert counts["fit_tile"] == 1 and counts["merge"] == 1 and "ndf" not in counts
+        # the state's fits are temporary, so all 4 of its tiles are fitted again, nothing else
+        assert counts["fit_tile"] == 4 and counts["merge"] == 1
+        assert "ndf" not in counts and "initial_guess" not in counts
     finally:
         init.write_bytes(original)
         os.utime(init, (st.st_atime, st.st_mtime))

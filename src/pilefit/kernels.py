@@ -333,20 +333,31 @@ def eval_brdf_batch_nb(wi, wo, R, sigma, ks, kd):
         # and replaced by the documented 0 below the horizon by a select.
         # NaN / Inf check folded into the same pass: the sum of the six components is
         # finite iff all are (|w| ~ 1; a component beyond 1e307 also counts as bad).
-        spec = np.empty(P)
         nonfinite = False
-        for p in range(P):
-            wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
-            wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
-            nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
-            s = _spec_core(wix, wiy, wiz, wox, woy, woz,
-                           r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c)
-            spec[p] = s if (wiz > 0.0) & (woz > 0.0) else 0.0
+        if C == 1:  # luminance: one fused pass
+            k0 = float(ks[n, 0])
+            d0 = float(kd[n, 0]) * _INV_PI
+            for p in range(P):
+                wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
+                wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
+                nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
+                s = _spec_core(wix, wiy, wiz, wox, woy, woz,
+                               r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c)
+                out[n, p, 0] = k0 * s + d0 if (wiz > 0.0) & (woz > 0.0) else 0.0
+        else:  # the lobe once per pair, then the channels
+            spec = np.empty(P)
+            for p in range(P):
+                wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
+                wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
+                nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
+                s = _spec_core(wix, wiy, wiz, wox, woy, woz,
+                               r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c)
+                spec[p] = s if (wiz > 0.0) & (woz > 0.0) else 0.0
+            for p in range(P):
+                above = (wi[n, p, 2] > 0.0) & (wo[n, p, 2] > 0.0)
+                for ch in range(C):
+                    out[n, p, ch] = ks[n, ch] * spec[p] + (kd[n, ch] * _INV_PI if above else 0.0)
         bad[n] = nonfinite
-        for p in range(P):
-            above = (wi[n, p, 2] > 0.0) & (wo[n, p, 2] > 0.0)
-            for ch in range(C):
-                out[n, p, ch] = ks[n, ch] * spec[p] + (kd[n, ch] * _INV_PI if above else 0.0)
     if bad.any():
         raise ValueError("eval_brdf_batch: a direction contains NaN or Inf")
     return out
