@@ -92,12 +92,13 @@ def python_loop(x, n, grad, kpy):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--texels", type=int, default=32,
-                    help="texels, 4096 pairs each by default (32: ~6 MB of directions; raise it to "
+    ap.add_argument("--texels", type=int, default=16,
+                    help="texels, 4096 pairs each by default (16: 1.5 MB of directions, L2-resident as in a "
+                         "per-texel fit that revisits its pairs every iteration; raise it, e.g. 256, to "
                          "measure the memory-bound streaming case)")
     ap.add_argument("--pairs", type=int, default=4096)
     ap.add_argument("--python-evals", type=int, default=10_000)
-    ap.add_argument("--repeat", type=int, default=4)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     numba.set_num_threads(1)
     x = make_inputs(args.texels, args.pairs)
@@ -121,11 +122,13 @@ def main(argv=None):
         ("python", "value"): (lambda: python_loop(x, npy, False, kpy), npy),
         ("python", "value+grad"): (lambda: python_loop(x, npy, True, kpy), npy),
     }
-    # interleaved rounds, best time per path: a load change on the shared machine hits all paths
+    # interleaved rounds, best time per path: a load change on the shared machine hits all
+    # paths; within a round each path runs 3 times back to back (its data warm in cache, as in
+    # a fit that revisits a texel's pairs every iteration)
     rates = {k: np.zeros(2) for k in runs}
     for _ in range(args.repeat):
         for k, (fn, cnt) in runs.items():
-            rates[k] = np.maximum(rates[k], best_rate(fn, cnt, 1))
+            rates[k] = np.maximum(rates[k], best_rate(fn, cnt, 3))
     load1 = os.getloadavg()
 
     print(f"eq. 5 BRDF evaluations per second, 1 core (numba threads = {numba.get_num_threads()}), "

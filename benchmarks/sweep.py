@@ -303,7 +303,8 @@ def analyse(cfg, rows, out):
         for r, f in zip(rs, fronts[name]):
             r["pareto"] = bool(f)
         if name == cfg["pareto"]["dataset"]:
-            idx = bench.choose_presets(c, e, cfg["pareto"]["fast_factor"], cfg["pareto"]["balanced_factor"])
+            idx = bench.choose_presets(c, e, cfg["pareto"]["fast_factor"], cfg["pareto"]["balanced_factor"],
+                                       cfg["pareto"].get("accurate_factor", 1.0))
             marks[name] = idx
             choice = {k: rs[i] for k, i in idx.items()}
     bench.pareto_plot(groups, out / "pareto.png", ylabel=f"{err} (lower is better)", labels=labels, marks=marks)
@@ -395,7 +396,8 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
         if choice:
             L += ["## Presets", "",
                   f"Chosen on the **{cfg['pareto']['dataset']}** data from the front of time against {err}: "
-                  f"with e* the smallest error measured, `accurate` is the cheapest point reaching e*, "
+                  f"with e* the smallest error measured, `accurate` is the cheapest point within "
+                  f"{cfg['pareto'].get('accurate_factor', 1.0)} e*, "
                   f"`balanced` the cheapest within {cfg['pareto']['balanced_factor']} e*, `fast` the cheapest "
                   f"within {cfg['pareto']['fast_factor']} e*.", "",
                   "| preset | point | measured ms/texel/core | PSNR med / p5 | truth PSNR | normal deg | PRESETS entry |",

@@ -42,6 +42,7 @@ pareto:
   error: appearance_err_median   # RMSE of the fitted vs the true model over all 22801 pairs / max
   fast_factor: 10.0      # fast: cheapest within 20 dB of the best truth PSNR
   balanced_factor: 3.0   # balanced: cheapest within 9.5 dB
+  accurate_factor: 1.05  # accurate: cheapest within 0.4 dB of the best (timing and MC noise)
 stability:
   size: 6                # texels per side of each extreme case
   seed: 3

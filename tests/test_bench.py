@@ -50,6 +50,8 @@ def test_choose_presets_rule():
     idx = bench.choose_presets(c, e, fast_factor=2.0, balanced_factor=1.1)
     assert idx == {"fast": 1, "balanced": 2, "accurate": 3}
     assert c[idx["fast"]] <= c[idx["balanced"]] <= c[idx["accurate"]]
+    # a tolerance on the accurate end takes the cheaper of two points 5 % apart in error
+    assert bench.choose_presets(c, e, 2.0, 1.1, accurate_factor=1.06)["accurate"] == 2
     with pytest.raises(ValueError):
         bench.choose_presets(c, e, fast_factor=1.0, balanced_factor=1.5)
     with pytest.raises(ValueError, match="no point"):

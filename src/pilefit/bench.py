@@ -262,26 +262,27 @@ def pareto_front(cost, error):
     return front
 
 
-def choose_presets(cost, error, fast_factor=2.0, balanced_factor=1.1):
+def choose_presets(cost, error, fast_factor=2.0, balanced_factor=1.1, accurate_factor=1.0):
     """Pick ``fast``, ``balanced`` and ``accurate`` among the Pareto-optimal points.
 
     Rule (stated in ``docs/speed-accuracy.md``): with ``e*`` the smallest error measured,
-    ``accurate`` is the point of error ``e*`` (the cheapest one if tied), ``balanced`` the
-    cheapest front point with error ``<= balanced_factor e*``, ``fast`` the cheapest front point
-    with error ``<= fast_factor e*``. So ``cost(fast) <= cost(balanced) <= cost(accurate)``.
+    ``accurate`` is the cheapest front point with error ``<= accurate_factor e*`` (1: the point
+    of error ``e*``; slightly above 1 tolerates measurement noise), ``balanced`` the cheapest
+    front point with error ``<= balanced_factor e*``, ``fast`` the cheapest front point with
+    error ``<= fast_factor e*``. So ``cost(fast) <= cost(balanced) <= cost(accurate)``.
 
     Parameters
     ----------
     cost, error : arrays (n,)   NaN points are ignored.
-    fast_factor, balanced_factor : float >= 1.
+    fast_factor >= balanced_factor >= accurate_factor >= 1.
 
     Returns
     -------
     dict ``{"fast": i, "balanced": j, "accurate": k}`` of indices into the arrays.
     """
-    if not (fast_factor >= balanced_factor >= 1.0):
-        raise ValueError(f"choose_presets: need fast_factor >= balanced_factor >= 1, got "
-                         f"{fast_factor}, {balanced_factor}")
+    if not (fast_factor >= balanced_factor >= accurate_factor >= 1.0):
+        raise ValueError(f"choose_presets: need fast_factor >= balanced_factor >= accurate_factor >= 1, got "
+                         f"{fast_factor}, {balanced_factor}, {accurate_factor}")
     c = np.asarray(cost, dtype=np.float64)
     e = np.asarray(error, dtype=np.float64)
     front = pareto_front(c, e)
@@ -295,7 +296,7 @@ def choose_presets(cost, error, fast_factor=2.0, balanced_factor=1.1):
         return int(cand[np.argmin(c[cand])])
 
     return {"fast": cheapest(fast_factor * best), "balanced": cheapest(balanced_factor * best),
-            "accurate": cheapest(best)}
+            "accurate": cheapest(accurate_factor * best)}
 
 
 def check_claims(row, claims):

@@ -51,7 +51,10 @@ def axes_from_ndf(ndf):
     Dm = np.maximum(ndf, 0) * dw
     mf = m.reshape(-1, 3)
     Dmf = Dm.reshape(N, -1)
-    T = (Dmf @ (mf[:, :, None] * mf[:, None, :]).reshape(-1, 9)).reshape(N, 3, 3)
+    # einsum, not a BLAS matrix product: gemm's blocking depends on the number of rows,
+    # so a texel's result would depend on the tile it is fitted in (last bits, amplified
+    # by the non-linear fit); einsum reduces each texel's row in a fixed order.
+    T = np.einsum("np,pk->nk", Dmf, (mf[:, :, None] * mf[:, None, :]).reshape(-1, 9)).reshape(N, 3, 3)
     Pz = np.eye(3)[None] - wz[:, :, None] * wz[:, None, :]
     lam, V = np.linalg.eigh(Pz @ T @ Pz)
     wx = V[:, :, -1]
