@@ -2,7 +2,7 @@
 speed-up from 1 to 2 parallel jobs.
 
 Every measurement is a fresh subprocess (``--worker``) so its peak resident memory
-(``ru_maxrss``) belongs to that fit alone; each worker first loads the compiled kernels on one
+(``VmHWM``) belongs to that fit alone; each worker first loads the compiled kernels on one
 texel (not timed) and records its resident memory then (``base MiB``), so ``peak - base`` is the
 memory the fit itself added. Workers fit with ``scaling.preset`` and one numba thread unless
 stated. Data: the realistic synthetic dataset of ``scaling.data_size`` texels per side.
@@ -31,9 +31,24 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
+def peak_rss_mib():
+    """Peak resident memory of this process, MiB: ``VmHWM`` of ``/proc/self/status``.
+
+    (``ru_maxrss`` is not used: Linux carries it over ``execve``, so a worker started by a big
+    parent would report the parent's peak.) NaN where /proc is unavailable.
+    """
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
 def worker(job):
     """Fit ``job['region']`` of ``job['btf']``; print a JSON line of seconds and memory."""
-    import resource
     import tracemalloc
 
     from pilefit.btf import read_btf
@@ -42,7 +57,7 @@ def worker(job):
     btf = read_btf(job["btf"])
     opts = resolve_options(job["preset"], {"threads": job["threads"], "seed": job["seed"]})
     fit_btf(btf, opts, tile=1, region=(0, 0, 1, 1))  # load the compiled kernels (not timed)
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    base = peak_rss_mib()
     if job.get("start_at"):  # concurrent jobs start together
         time.sleep(max(0.0, job["start_at"] - time.time()))
     t_start = time.time()
@@ -50,7 +65,7 @@ def worker(job):
     params, timings = fit_btf(btf, opts, tile=job["tile"], region=tuple(job["region"]))
     dt, dc = time.perf_counter() - t0, time.process_time() - c0
     t_end = time.time()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak = peak_rss_mib()
     traced = float("nan")
     if job.get("trace", True):  # the same fit again under tracemalloc: NumPy peak, and its overhead
         tracemalloc.start()
@@ -145,7 +160,7 @@ def doc_section(rows):
 
     return ["## Scaling", "",
             "Fresh subprocess per measurement (`benchmarks/scaling.py`), realistic synthetic data; *peak RSS* is "
-            "the process's `ru_maxrss` (includes Python, NumPy, numba and the compiled kernels, *base*), "
+            "the process's peak resident memory `VmHWM` (includes Python, NumPy, numba and the compiled kernels, *base*), "
             "*RSS above base* what the fit added to it (0 where the fit stayed below the peak of loading the kernels), *traced NumPy peak* the tracemalloc peak of the same fit run again. The 2-job row runs two processes at once on half the rows each "
             "(wall time until both finish). Wall times depend on the other jobs sharing the machine's 2 cores (the "
             f"1-minute load average was {min(r['load'] for r in rows):.1f}-{max(r['load'] for r in rows):.1f} "

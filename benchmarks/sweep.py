@@ -406,7 +406,12 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
                 L.append(f"| {k} | {r['label']} | {r['ms_per_texel']:.3g} | {r['psnr_median']:.1f} / "
                          f"{r['psnr_p5']:.1f} | {r['truth_psnr_median']:.1f} | {r['normal_deg_median']:.3g} | "
                          f"`{json.dumps(preset_overrides(r, DEFAULTS))}` |")
-            L += ["", f"Current `pilefit.fit.PRESETS`: `{json.dumps(PRESETS)}`", ""]
+            L += ["", f"`pilefit.fit.PRESETS` now: `{json.dumps(PRESETS)}`. Rows labelled `preset NAME` in the "
+                  "sweep tables measured the presets as they were when the sweep ran:", ""]
+            for r in sweep_rows:
+                if r["dataset"] == cfg["pareto"]["dataset"] and r["label"].startswith("preset "):
+                    L.append(f"- `{r['label']}`: `{json.dumps(preset_overrides(r, DEFAULTS))}`")
+            L.append("")
     if check_rows:
         L += ["## Presets on unseen data", "",
               f"Clean and realistic synthetic data of seed {cfg['test_seed']} ({cfg['check_size']}x{cfg['check_size']} texels; "

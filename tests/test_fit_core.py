@@ -12,20 +12,13 @@ import numpy as np
 import pytest
 
 from pilefit.fit import axes_from_ndf, fit_pairs, ndf_from_function, psnr_rmse, resolve_options
+from pilefit.btf import dome1_directions
 from pilefit.fit.select import select_models
 from pilefit.model import eval_brdf, matrix_to_quat, normalize, quat_to_matrix
 
-RINGS = [(0, 1, 0), (11, 6, 15), (23.5, 12, 0), (30, 12, 15), (37.5, 12, 0), (45, 18, 0),
-         (52.5, 18, 7.5), (60, 24, 0), (67.5, 24, 7.5), (75, 24, 0)]
-
-
 def dome():
-    d = []
-    for th, cnt, off in RINGS:
-        for k in range(cnt):
-            t, p = np.radians(th), np.radians(off + k * 360 / cnt)
-            d.append([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
-    return np.array(d)
+    """The 151 Bonn Dome 1 directions."""
+    return dome1_directions()
 
 
 def random_params(N, rng, sig_range=(0.15, 0.9), tilt=25):

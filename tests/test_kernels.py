@@ -5,6 +5,7 @@ import pytest
 from numba import njit
 
 from pilefit import kernels as K
+from pilefit.btf import dome1_directions
 from pilefit import model as M
 
 
@@ -180,14 +181,7 @@ def test_batch_lanes_below_horizon_stay_zero_not_nan():
 
 def dome_directions():
     """The 151 Bonn 'Dome 1' directions (SPEC 3), unit vectors."""
-    rings = [(0, 1, 0), (11, 6, 15), (23.5, 12, 0), (30, 12, 15), (37.5, 12, 0), (45, 18, 0),
-             (52.5, 18, 7.5), (60, 24, 0), (67.5, 24, 7.5), (75, 24, 0)]
-    out = []
-    for th, cnt, off in rings:
-        for k in range(cnt):
-            t, p = np.deg2rad(th), np.deg2rad(off + k * 360 / cnt)
-            out.append([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
-    return np.array(out)
+    return dome1_directions()
 
 
 def test_real_alcantara_fits_kernels_match_model(alcantara_fits):

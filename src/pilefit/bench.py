@@ -35,27 +35,33 @@ __all__ = [
 #: ``clean`` (eq. 5 + 1 % noise, :data:`pilefit.btf.CLEAN_EFFECTS`) and ``realistic`` (every effect
 #: of :data:`pilefit.btf.DEFAULT_EFFECTS`), on a synthetic seed the presets were not tuned on.
 #: Keys: bounds on the metrics of :func:`point_metrics` (``<metric>_min`` / ``<metric>_max``):
-#: median / 5th-percentile angular PSNR (dB), median normal and tangent errors (degrees), median
-#: relative sigma error, share of texels with finite outputs. Set from the measured sweep
+#: median PSNR against the true model over all pairs, median / 5th-percentile angular PSNR of the
+#: fitted pairs (dB), median normal and tangent errors (degrees), median relative sigma error,
+#: share of texels with finite outputs. On ``realistic`` data the parallax of grazing views
+#: (``DEFAULT_EFFECTS``) limits every preset to ~21 dB against the truth and ~12-20 degrees of
+#: normal error, so the claims there are about robustness, not precision. Set from the measured sweep
 #: (``docs/speed-accuracy.md``) with a safety margin; checked by ``tests/test_bench.py``.
 PRESET_CLAIMS = {
     "fast": {
-        "clean": {"psnr_median_min": 45.0, "psnr_p5_min": 40.0, "normal_deg_median_max": 0.2,
-                  "tangent_deg_median_max": 0.5, "sigma_rel_median_max": 0.01, "finite_share_min": 1.0},
-        "realistic": {"psnr_median_min": 20.0, "psnr_p5_min": 16.0, "normal_deg_median_max": 25.0,
-                      "sigma_rel_median_max": 0.35, "finite_share_min": 1.0},
+        "clean": {"truth_psnr_median_min": 60.0, "psnr_median_min": 45.0, "psnr_p5_min": 40.0,
+                  "normal_deg_median_max": 0.2, "tangent_deg_median_max": 0.3,
+                  "sigma_rel_median_max": 0.01, "finite_share_min": 1.0},
+        "realistic": {"truth_psnr_median_min": 17.0, "psnr_median_min": 19.0, "psnr_p5_min": 15.0,
+                      "normal_deg_median_max": 25.0, "sigma_rel_median_max": 0.45, "finite_share_min": 1.0},
     },
     "balanced": {
-        "clean": {"psnr_median_min": 45.0, "psnr_p5_min": 40.0, "normal_deg_median_max": 0.1,
-                  "tangent_deg_median_max": 0.3, "sigma_rel_median_max": 0.005, "finite_share_min": 1.0},
-        "realistic": {"psnr_median_min": 20.0, "psnr_p5_min": 16.0, "normal_deg_median_max": 25.0,
-                      "sigma_rel_median_max": 0.35, "finite_share_min": 1.0},
+        "clean": {"truth_psnr_median_min": 72.0, "psnr_median_min": 45.0, "psnr_p5_min": 40.0,
+                  "normal_deg_median_max": 0.05, "tangent_deg_median_max": 0.1,
+                  "sigma_rel_median_max": 0.003, "finite_share_min": 1.0},
+        "realistic": {"truth_psnr_median_min": 17.0, "psnr_median_min": 20.0, "psnr_p5_min": 15.0,
+                      "normal_deg_median_max": 25.0, "sigma_rel_median_max": 0.45, "finite_share_min": 1.0},
     },
     "accurate": {
-        "clean": {"psnr_median_min": 45.0, "psnr_p5_min": 40.0, "normal_deg_median_max": 0.1,
-                  "tangent_deg_median_max": 0.3, "sigma_rel_median_max": 0.005, "finite_share_min": 1.0},
-        "realistic": {"psnr_median_min": 20.0, "psnr_p5_min": 16.0, "normal_deg_median_max": 25.0,
-                      "sigma_rel_median_max": 0.35, "finite_share_min": 1.0},
+        "clean": {"truth_psnr_median_min": 80.0, "psnr_median_min": 45.0, "psnr_p5_min": 40.0,
+                  "normal_deg_median_max": 0.03, "tangent_deg_median_max": 0.05,
+                  "sigma_rel_median_max": 0.002, "finite_share_min": 1.0},
+        "realistic": {"truth_psnr_median_min": 17.0, "psnr_median_min": 20.0, "psnr_p5_min": 15.0,
+                      "normal_deg_median_max": 25.0, "sigma_rel_median_max": 0.45, "finite_share_min": 1.0},
     },
 }
 

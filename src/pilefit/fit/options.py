@@ -72,12 +72,13 @@ DEFAULTS = {
     "threads": 0,
 }
 
+#: Chosen from the measured Pareto front of time against accuracy (benchmarks/sweep.py,
+#: docs/speed-accuracy.md); their documented accuracy is pilefit.bench.PRESET_CLAIMS.
 PRESETS = {
-    "fast": {"n_pairs": 1024, "ndf_resolution": 32, "ndf_samples": 2, "max_iterations": 50,
-             "ftol": 1e-6, "xtol": 1e-8, "dtype": "float32"},
+    "fast": {"n_pairs": 256, "ndf_resolution": 16, "ndf_samples": 1, "max_iterations": 25,
+             "ftol": 1e-6, "dtype": "float32"},
     "balanced": {},
-    "accurate": {"n_pairs": 0, "ndf_resolution": 64, "ndf_samples": 16, "max_iterations": 1024,
-                 "ftol": 1e-14, "xtol": 1e-14},
+    "accurate": {"n_pairs": 0},
 }
 
 _CHOICES = {
