@@ -4,8 +4,8 @@ import sys
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 
 import json
-import os
 
+from pilefit.atomic import write_text
 from pilefit.post import align_states, postprocess_state
 from pilefit.textures import load_params, save_params
 
@@ -21,7 +21,4 @@ if conf["align_states"] and len(states) > 1:
     done = align_states(done, order=states)
 for state, out, rep in zip(states, snakemake.output.post, snakemake.output.report):
     save_params(out, done[state])
-    tmp = f"{rep}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(reports[state], f, indent=1, default=float)
-    os.replace(tmp, rep)
+    write_text(rep, json.dumps(reports[state], indent=1, default=float))

@@ -154,3 +154,29 @@ def test_raw_header_channel_list_sorted_and_typed(tmp_path):
                                                    ("sigma", "xy")) for c in cs} | {"psnr"}
     types = dict(chl)
     assert types["psnr"] == 1 and types["basis.x"] == 2
+
+
+def test_atomic_path_renames_on_success_and_cleans_up_on_failure(tmp_path):
+    import os
+    import stat
+
+    from pilefit.atomic import atomic_path
+
+    target = tmp_path / "sub" / "out.png"
+    with atomic_path(target) as tmp:
+        assert tmp.suffix == ".png" and tmp.parent == target.parent
+        tmp.write_text("done")
+    assert target.read_text() == "done"
+    mode = stat.S_IMODE(os.stat(target).st_mode)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask  # ordinary permissions, not mkstemp's 0600
+    failed = tmp_path / "failed.exr"
+    try:
+        with atomic_path(failed) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("writer died")
+    except RuntimeError:
+        pass
+    assert not failed.exists()
+    assert list(tmp_path.iterdir()) == [tmp_path / "sub"]

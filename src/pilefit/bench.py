@@ -20,10 +20,10 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_path, write_text
 
 __all__ = [
     "PRESET_CLAIMS", "ERROR_KEYS", "psnr_stats", "all_finite", "sggx_error", "appearance_error", "point_metrics", "pareto_front",
@@ -349,11 +349,7 @@ def markdown_table(rows, columns, headers=None):
 
 def write_text_atomic(path, text):
     """Write ``text`` to ``path`` through a temporary name and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_text(path, text)
 
 
 def write_csv(rows, path, columns=None):
@@ -414,12 +410,9 @@ def pareto_plot(groups, path, xlabel="ms per texel per core", ylabel="error", la
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _scipy_state(p, R0, C):

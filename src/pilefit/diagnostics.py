@@ -18,12 +18,11 @@ benchmarks reuse: angle errors modulo the model's symmetries and relative errors
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from pilefit.atomic import atomic_path
 from pilefit.model import eval_brdf, luminance, quat_to_matrix
 
 __all__ = [
@@ -93,16 +92,8 @@ def _frames(params, where="params"):
 def _atomic_write(path, write):
     """Call ``write(tmp_path)`` then rename to ``path``; the temporary is removed on failure."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.png", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        write(str(tmp))
     return path
 
 

@@ -34,12 +34,12 @@ object toward the camera / light.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 
+from .atomic import atomic_path
 from .kernels import quat_to_matrix_into, specular_value
 from .model import luminance
 
@@ -482,14 +482,8 @@ def write_png(path, rgb8):
     rgb8 = np.asarray(rgb8)
     if rgb8.dtype != np.uint8 or rgb8.ndim != 3 or rgb8.shape[2] not in (3, 4):
         raise ValueError(f"{path}: expected an (H, W, 3) uint8 image, got {rgb8.dtype} {rgb8.shape}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}.png")
-    try:
+    with atomic_path(path) as tmp:
         Image.fromarray(rgb8).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 # --------------------------------------------------------------------------- fitted vs measured

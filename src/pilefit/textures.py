@@ -22,11 +22,12 @@ Files are written under a temporary name and renamed when complete.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
+
+from .atomic import atomic_path
 
 __all__ = [
     "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
@@ -70,7 +71,7 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED):
     Parameters
     ----------
     path : str or Path
-        Output ``.exr``; written as ``path + '.tmp-<pid>'`` and renamed.
+        Output ``.exr``; written under a temporary name (:func:`pilefit.atomic.atomic_path`) and renamed.
     params : dict of ndarray
         ``(H, W)`` or ``(H, W, C)`` arrays, see the module docstring.
     half : iterable of str
@@ -102,15 +103,8 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED):
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in (attributes or {}).items():
         header[str(k)] = str(v)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}.exr")
-    try:
-        with OpenEXR.File(header, channels) as f:
-            f.write(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:
+        f.write(str(tmp))
 
 
 def read_texture(path, require=REQUIRED):
@@ -156,8 +150,8 @@ def read_texture(path, require=REQUIRED):
 def save_params(path, params):
     """Save a parameter set (or any dict of arrays) to ``.npz``, atomically.
 
-    Written as ``path + '.tmp-<pid>.npz'`` and renamed, so a killed writer never leaves a
-    file that looks finished. Keys starting with ``_`` (attributes) are skipped.
+    Written under a temporary name (:func:`pilefit.atomic.atomic_path`) and renamed, so a
+    killed writer never leaves a file that looks finished. Keys starting with ``_`` (attributes) are skipped.
 
     Parameters
     ----------
@@ -171,15 +165,8 @@ def save_params(path, params):
     bad = [k for k, v in arrays.items() if v.dtype == object]
     if bad:
         raise TextureError(f"{path}: parameters {bad} are not numeric arrays")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}.npz")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
 
 
 def load_params(path, require=()):

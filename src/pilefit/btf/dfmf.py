@@ -36,13 +36,13 @@ texel ``(x, y)`` is column ``x`` of row ``y``.
 from __future__ import annotations
 
 import mmap
-import os
 import struct
 from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 
+from ..atomic import atomic_path
 from .directions import from_spherical, to_spherical
 
 __all__ = [
@@ -973,7 +973,7 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
     Parameters
     ----------
     path : str or Path
-        Output file; written as ``<path>.tmp-<pid>`` and renamed when complete.
+        Output file; written under a temporary name (:func:`pilefit.atomic.atomic_path`) and renamed when complete.
     values : ndarray (H, W, V, L, C), or callable, or iterable
         The BTF values (``f cos_i`` unless ``cosine_divided``), linear RGB (C = 3).
         A callable ``values(x0, y0, w, h) -> (h, w, V, L, C)`` is called once per block and
@@ -1010,7 +1010,6 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
         raise BTFError(f"{path}: the writer supports colour models 0 and 11, not {colour_model}")
     if scalar not in _SCALAR_NAMES:
         raise BTFError(f"{path}: scalar must be 'half', 'float' or 'double', not {scalar!r}")
-    ssize = _SCALAR_NAMES[scalar]
     if isinstance(values, np.ndarray) or (not callable(values) and hasattr(values, "__array__")):
         values = np.asarray(values)
         if values.ndim != 5 or values.shape[2:4] != (V, L) or values.shape[4] != 3:
@@ -1073,9 +1072,7 @@ def write_btf_factors(path, lights, views, width, height, factors, colour_model=
     names = ["R", "G", "B"] if colour_model == 0 else ["logY", "U/Y", "V/Y"]
     head = _header_bytes(lights, views, width, height, cosine_divided, rotations, names, metadata or {})
     head += struct.pack("<Ii3f9f", K, colour_model, 0.0, 0.0, 0.0, *np.eye(3).ravel())
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(head)
             for c, (s, U, SxV) in enumerate(factors):
@@ -1087,8 +1084,4 @@ def write_btf_factors(path, lights, views, width, height, factors, colour_model=
                         raise BTFError(f"{path}: channel {c} {name} do not fit in {scalar} "
                                        f"(max |value| {np.max(np.abs(arr)):.3g})")
                     fh.write(memoryview(a).cast("B"))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path

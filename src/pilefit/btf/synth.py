@@ -46,6 +46,7 @@ import numpy as np
 from numba import njit, prange
 from scipy.ndimage import gaussian_filter
 
+from ..atomic import write_text
 from ..kernels import specular_value
 from ..model import luminance, matrix_to_quat, normalize, quat_to_matrix
 from ..states import STATES, brushing_direction, state_index
@@ -451,7 +452,5 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
         rec[s] = {"btf": str(btf_path), "truth": str(truth)}
     summary = {"states": rec, "width": width, "height": height, "seed": seed, "effects": eff,
                "seconds": time.perf_counter() - t0}
-    tmp = out / f".dataset.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(out / "dataset.json")
+    write_text(out / "dataset.json", json.dumps(summary, indent=2))
     return summary
