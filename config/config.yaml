@@ -10,7 +10,7 @@ datasets:
   #     ...
 states: [center_left, bottom_left, bottom_center, bottom_right, center_right, top_right, top_center, top_left]
 tile_size: 32
-preset: fast
+preset: balanced   # fast | balanced | accurate: measured in docs/speed-accuracy.md
 # fit:            # overrides of the preset, keys of pilefit.fit.options.DEFAULTS, e.g.
 #   pairs: 1024
 outputs: [textures, previews, diagnostics, renders]
