@@ -189,3 +189,34 @@ def test_psnr_without_data_texels(truth, tmp_path):
     with pytest.raises(ValueError, match="no finite"):
         D.plot_psnr_map(p, tmp_path / "d.png")
     assert not (tmp_path / "d.png").exists()
+
+
+def test_parameter_errors_see_through_the_scale_relabelling():
+    """A fit that carries the unit sigma on its tangent (same S up to scale) has zero error."""
+    from pilefit.diagnostics import parameter_errors
+    from pilefit.model import eval_brdf, matrix_to_quat, normalize, quat_to_matrix
+
+    rng = np.random.default_rng(3)
+    H, W = 4, 5
+    q = normalize(rng.normal(size=(H, W, 4)))
+    sig = rng.uniform(0.2, 0.9, size=(H, W, 2))
+    ks = rng.uniform(0.1, 1, size=(H, W, 3))
+    kd = rng.uniform(0.0, 0.1, size=(H, W, 3))
+    truth = {"basis": q, "sigma": sig, "ks": ks, "kd": kd}
+    R = quat_to_matrix(q)
+    t, b, n = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+    relabelled = {"basis": matrix_to_quat(np.stack([b, n, t], -1)),
+                  "sigma": np.stack([sig[..., 1] / sig[..., 0], 1 / sig[..., 0]], -1), "ks": ks, "kd": kd}
+    # the two describe the same BRDF
+    wi = normalize(rng.normal(size=(H, W, 3)) * [1, 1, 0] + [0, 0, 1.5])
+    wo = normalize(rng.normal(size=(H, W, 3)) * [1, 1, 0] + [0, 0, 1.2])
+    np.testing.assert_allclose(eval_brdf(wi, wo, q, sig, ks, kd),
+                               eval_brdf(wi, wo, relabelled["basis"], relabelled["sigma"], ks, kd), rtol=1e-10)
+    err = parameter_errors(relabelled, truth)
+    assert np.max(err["normal_deg"]) < 1e-5
+    assert np.max(err["tangent_deg"]) < 1e-5
+    assert np.max(err["sigma_rel"]) < 1e-10
+    # a genuinely wrong normal is still reported: the basis turned by 20 degrees about b
+    c, s_ = np.cos(np.radians(20)), np.sin(np.radians(20))
+    tilted = dict(truth, basis=matrix_to_quat(np.stack([c * t - s_ * n, b, s_ * t + c * n], -1)))
+    np.testing.assert_allclose(parameter_errors(tilted, truth)["normal_deg"], 20.0, atol=1e-6)

@@ -114,11 +114,39 @@ def _save(fig, path, dpi=100):
 # --------------------------------------------------------------------------- numbers
 
 
+def _nearest_scale_relabelling(R, sigma, n_ref):
+    """Equivalent basis and sigmas of the same ``S`` (up to scale) whose unit axis is nearest ``n_ref``.
+
+    ``S = R diag(sx^2, sy^2, 1) R^T`` divided by ``sx^2`` is ``[b n t] diag((sy/sx)^2, 1/sx^2, 1)
+    [b n t]^T`` (a cyclic, hence proper, relabelling); divided by ``sy^2`` it is ``[n t b]
+    diag(1/sy^2, (sx/sy)^2, 1) [n t b]^T``. Eq. 5 is scale invariant, so all three describe the
+    same BRDF with the same ks. ``R`` (..., 3, 3), ``sigma`` (..., 2), ``n_ref`` (..., 3).
+    Guard: a zero sigma cannot carry the unit scale, so that relabelling is never chosen.
+    """
+    sx, sy = sigma[..., 0], sigma[..., 1]
+    t, b, n = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cands = [
+            (np.stack([t, b, n], -1), np.stack([sx, sy], -1), np.abs(np.sum(n * n_ref, -1))),
+            (np.stack([b, n, t], -1), np.stack([sy / sx, 1 / sx], -1),
+             np.where(sx > 0, np.abs(np.sum(t * n_ref, -1)), -1.0)),
+            (np.stack([n, t, b], -1), np.stack([1 / sy, sx / sy], -1),
+             np.where(sy > 0, np.abs(np.sum(b * n_ref, -1)), -1.0)),
+        ]
+    k = np.argmax(np.stack([c[2] for c in cands], -1), axis=-1)
+    R_out = np.choose(k[..., None, None], [c[0] for c in cands])
+    s_out = np.choose(k[..., None], [c[1] for c in cands])
+    return R_out, s_out
+
+
 def parameter_errors(params, truth, floor=1e-6):
     """Per-texel errors of fitted parameters against a ground truth, modulo the model's symmetries.
 
     The SGGX matrix ``S = R diag(sx^2, sy^2, 1) R^T`` (eq. 5) does not change under ``t ~ -t``,
-    ``n ~ -n``, and the exchange of ``t`` and ``b`` together with ``sx`` and ``sy``. The fit's
+    ``n ~ -n``, and the exchange of ``t`` and ``b`` together with ``sx`` and ``sy``; and eq. 5
+    depends on ``S`` only up to scale, so the fit may carry its unit standard deviation on any
+    axis: the fit is first rewritten with the unit axis nearest the true normal
+    (:func:`_nearest_scale_relabelling`, ``S`` and the BRDF unchanged). The fit's
     axes are paired with the truth's by the order of the standard deviations: where
     ``(sx - sy)`` and ``(sx_true - sy_true)`` have opposite signs the fit's ``b`` and swapped
     sigma are compared with the truth's ``t`` and sigma (``swapped`` is True there). For a
@@ -146,6 +174,7 @@ def parameter_errors(params, truth, floor=1e-6):
     R, Rt = _frames(params, "params"), _frames(truth, "truth")
     s = _get(params, "sigma", shape, 2)
     st = _get(truth, "sigma", shape, 2, "truth")
+    R, s = _nearest_scale_relabelling(R, s, Rt[..., :, 2])
     swapped = (s[..., 0] - s[..., 1]) * (st[..., 0] - st[..., 1]) < 0
     axis = np.where(swapped[..., None], R[..., :, 1], R[..., :, 0])
     s_pair = np.where(swapped[..., None], s[..., ::-1], s)
