@@ -16,21 +16,12 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from pilefit.bench import best_time
 from pilefit.btf import dome1_directions, read_btf, write_btf_factors
-
-
-def _best(fn, repeat):
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main(argv=None):
@@ -54,9 +45,9 @@ def main(argv=None):
         b.pairs(0, 0, 2, 2, args.pairs, 0)  # compile and warm the caches
         b.block(0, 0, 2, 2)
         n_blk = 32 * 32
-        t_pairs = _best(lambda: b.pairs(0, 0, 32, 32, args.pairs, seed=1), args.repeat)
-        t_block = _best(lambda: b.block(0, 0, 32, 32), args.repeat)
-        t_whole = _best(lambda: b.block(0, 0, args.size, args.size), max(1, args.repeat - 1))
+        t_pairs = best_time(lambda: b.pairs(0, 0, 32, 32, args.pairs, seed=1), args.repeat)
+        t_block = best_time(lambda: b.block(0, 0, 32, 32), args.repeat)
+        t_whole = best_time(lambda: b.block(0, 0, args.size, args.size), max(1, args.repeat - 1))
         print(f"file: {args.size}x{args.size} texels, 151x151 directions, K={args.k}, half; "
               f"{path.stat().st_size / 2**20:.1f} MiB")
         print(f"{'decoder':<36}{'seconds':>10}{'texels/s':>12}{'pairs/s':>14}")

@@ -20,21 +20,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 import numba
 import numpy as np
 
 from pilefit import brush, model, render
-
-
-def best(fn, repeat=3):
-    t = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
+from pilefit.bench import best_time as best
 
 
 def numpy_segment(V, p0, p1, radius):

@@ -51,6 +51,7 @@ SHARED_FITS = ROOT.parent / "shared" / "data" / "alcantara-fits"
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from pilefit import bench  # noqa: E402
+from pilefit.atomic import write_text  # noqa: E402
 from pilefit.btf import CLEAN_EFFECTS, DEFAULT_EFFECTS, read_btf  # noqa: E402
 from pilefit.fit import estimate_ndf, fit_pairs, initial_guess, read_pairs, resolve_options  # noqa: E402
 
@@ -437,7 +438,7 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
         import scaling
 
         L += scaling.doc_section(scale_rows)
-    bench.write_text_atomic(doc_path, "\n".join(L) + "\n")
+    write_text(doc_path, "\n".join(L) + "\n")
 
 
 def read_rows(path):
@@ -534,7 +535,7 @@ def main(argv=None):
     elif (out / "scaling.csv").exists():
         scale_rows = read_rows(out / "scaling.csv")
     summary["seconds"] = time.perf_counter() - t0
-    bench.write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
+    write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
     write_docs(cfg, out, doc, command, sweep_rows, choice, check_rows, stab_rows, scale_rows)
     print(f"wrote {doc} and {out} in {summary['seconds']:.0f} s")
     if any(r["claims"] != "pass" for r in check_rows):

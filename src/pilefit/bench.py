@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import time
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from .atomic import atomic_path, write_text
 
 __all__ = [
     "PRESET_CLAIMS", "ERROR_KEYS", "psnr_stats", "all_finite", "sggx_error", "appearance_error", "point_metrics", "pareto_front",
-    "choose_presets", "check_claims", "markdown_table", "write_text_atomic", "write_csv",
+    "choose_presets", "check_claims", "markdown_table", "write_csv", "best_time",
     "pareto_plot", "fit_pairs_scipy",
 ]
 
@@ -67,6 +68,16 @@ PRESET_CLAIMS = {
 
 #: Parameter-error maps of :func:`pilefit.diagnostics.parameter_errors` summarised per point.
 ERROR_KEYS = ("normal_deg", "tangent_deg", "sigma_rel", "ks_rel", "kd_rel")
+
+
+def best_time(fn, repeat=3):
+    """Shortest wall time of ``repeat`` calls of ``fn()``, seconds (the least disturbed run)."""
+    best = math.inf
+    for _ in range(max(1, int(repeat))):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def psnr_stats(psnr, valid=None):
@@ -347,11 +358,6 @@ def markdown_table(rows, columns, headers=None):
     return "\n".join(out) + "\n"
 
 
-def write_text_atomic(path, text):
-    """Write ``text`` to ``path`` through a temporary name and ``os.replace``."""
-    write_text(path, text)
-
-
 def write_csv(rows, path, columns=None):
     """Write rows (list of dicts) as CSV (atomic); ``columns`` default: union of keys in order."""
     if columns is None:
@@ -363,7 +369,7 @@ def write_csv(rows, path, columns=None):
     w.writeheader()
     for r in rows:
         w.writerow({k: r.get(k, "") for k in columns})
-    write_text_atomic(path, buf.getvalue())
+    write_text(path, buf.getvalue())
 
 
 def pareto_plot(groups, path, xlabel="ms per texel per core", ylabel="error", labels=None, marks=None):

@@ -912,6 +912,15 @@ def _factorise_single_pass(values, src, path, K, rng):
     return out
 
 
+def _gather(src, path, dtype):
+    """All of the writer's value passes in one array ``(C, texels, rows)`` of ``dtype``."""
+    B = np.zeros((src.C, src.W * src.H, src.rows), dtype)
+    for t, blk in src.passes(path):
+        for c in range(src.C):
+            B[c, t] = blk[c]
+    return B
+
+
 def _factorise_lossless(src, path):
     """An exact factorisation without an SVD: ``SxV = B`` and ``U = I`` (or the transpose).
 
@@ -920,10 +929,7 @@ def _factorise_lossless(src, path):
     the "singular values" are 1 (the layout does not require orthonormal factors).
     """
     C, rows, cols = src.C, src.rows, src.W * src.H
-    B = np.zeros((C, cols, rows), np.float32)
-    for t, blk in src.passes(path):
-        for c in range(C):
-            B[c, t] = blk[c]
+    B = _gather(src, path, np.float32)
     out = []
     for c in range(C):
         if cols <= rows:  # B = I @ B^T^T: SxV = I (cols x cols), U = B^T (rows x cols)
@@ -946,10 +952,7 @@ def _factorise_exact(src, path):
     C, rows, cols = src.C, src.rows, src.W * src.H
     if min(rows, cols) > EXACT_SVD_MAX:
         return _factorise_lossless(src, path)
-    B = np.zeros((C, cols, rows), np.float64)
-    for t, blk in src.passes(path):
-        for c in range(C):
-            B[c, t] = blk[c]
+    B = _gather(src, path, np.float64)
     out = []
     for c in range(C):
         if cols <= rows:
