@@ -6,5 +6,5 @@ sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 from pilefit.textures import load_params, write_texture
 
 params = load_params(snakemake.input[0])
-write_texture(snakemake.output[0], params, attributes=snakemake.params.attributes)
+write_texture(snakemake.output[0], params, attributes=snakemake.params.attributes, bases="canonical")
 print(f"wrote {snakemake.output[0]}: {sorted(params)}")

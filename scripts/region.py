@@ -8,4 +8,4 @@ from pilefit.tiles import crop_region
 
 parts = [(tile, load_params(path)) for tile, path in zip(snakemake.params.tiles, snakemake.input.fits)]
 params = crop_region(parts, snakemake.params.region, where=snakemake.output[0])
-write_texture(snakemake.output[0], params, attributes={"region": snakemake.wildcards.region})
+write_texture(snakemake.output[0], params, attributes={"region": snakemake.wildcards.region}, bases="raw")

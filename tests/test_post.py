@@ -95,9 +95,13 @@ def assert_same_appearance(a, b, rtol=2e-5):
     wi, wo = random_pairs(np.asarray(a["basis"]).shape[:2], 6)
     fa, fb = brdf(a, wi, wo), brdf(b, wi, wo)
     np.testing.assert_allclose(fb, fa, rtol=rtol, atol=1e-12)
-    np.testing.assert_allclose(sggx_matrix(np.asarray(b["basis"], np.float64), np.asarray(b["sigma"], np.float64)),
-                               sggx_matrix(np.asarray(a["basis"], np.float64), np.asarray(a["sigma"], np.float64)),
-                               atol=1e-5 * max(1.0, float(np.max(a["sigma"])) ** 2))
+    # S up to scale (eq. 5 does not see the scale; the canonical form moves the unit axis to the
+    # one nearest +z): compare S / det(S)^(1/3)
+    def unit_det(p):
+        S = sggx_matrix(np.asarray(p["basis"], np.float64), np.asarray(p["sigma"], np.float64))
+        return S / np.cbrt(np.linalg.det(S))[..., None, None]
+
+    np.testing.assert_allclose(unit_det(b), unit_det(a), atol=1e-5 * max(1.0, float(np.max(a["sigma"])) ** 2))
 
 
 # --------------------------------------------------------------------------- single steps

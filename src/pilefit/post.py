@@ -11,6 +11,9 @@ symmetries, so ``S`` -- and the rendered appearance -- is unchanged.
 
 Within a state (:func:`postprocess_state`):
 
+0. Canonical unit axis (:func:`relabel_unit_axis`): eq. 5 depends on ``S`` only up to scale,
+   so the fit may carry its unit standard deviation on any of the three axes; the basis is
+   relabelled cyclically (a proper rotation) so that ``n`` is the axis nearest ``+z``.
 1. ``n`` up: a texel whose ``n`` points below the surface is turned 180 degrees about ``t``
    (``b, n -> -b, -n``). ``n ~ -n`` is a symmetry of ``S``; keeping ``n.z >= 0`` makes the
    quaternions of neighbouring texels comparable.
@@ -52,9 +55,13 @@ from pilefit.model import align_quaternion, normalize, quat_multiply, quat_to_ma
 from pilefit.states import STATES
 
 __all__ = [
+    "CYCLE",
+    "relabel_unit_axis",
+    "canonical_form",
     "TURN_T",
     "TURN_N",
     "QUARTER_N",
+    "is_canonical",
     "normal_up",
     "sort_basis",
     "tangents",
@@ -71,6 +78,8 @@ __all__ = [
     "postprocess_state",
     "align_states",
     "state_alignment",
+    "postprocess_states",
+    "POST_DEFAULTS",
     "tangent_smoothness",
 ]
 
@@ -82,6 +91,8 @@ TURN_T = symmetry_variants(np.array([0.0, 0.0, 0.0, 1.0]))[1]
 TURN_N = symmetry_variants(np.array([0.0, 0.0, 0.0, 1.0]))[3]
 #: 90 degrees about n: (t, b, n) -> (b, -t, n); used with sx <-> sy exchanged.
 QUARTER_N = np.array([0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)])
+#: 120 degrees about (1, 1, 1): (t, b, n) -> (b, n, t), a cyclic (proper) relabelling of the axes.
+CYCLE = np.array([0.5, 0.5, 0.5, 0.5])
 
 
 # --------------------------------------------------------------------------- validation
@@ -146,6 +157,86 @@ def _normal_up(q):
     """Array step of :func:`normal_up`: (q, the mask of turned texels)."""
     down = quat_to_matrix(q)[..., 2, 2] < 0
     return _apply(q, TURN_T, down), down
+
+
+def relabel_unit_axis(R, sigma, n_ref):
+    """Equivalent basis and sigmas of the same ``S`` (up to scale) whose unit axis is nearest ``n_ref``.
+
+    ``S = R diag(sx^2, sy^2, 1) R^T`` divided by ``sx^2`` is ``[b n t] diag((sy/sx)^2, 1/sx^2, 1)
+    [b n t]^T`` (a cyclic, hence proper, relabelling); divided by ``sy^2`` it is ``[n t b]
+    diag(1/sy^2, (sx/sy)^2, 1) [n t b]^T``. Eq. 5 is scale invariant (``D(cS) = sqrt(c) D(S)``
+    and ``sigma`` scales the same way), so all three describe the same BRDF with the same
+    ``ks``. The candidate whose unit axis has the largest ``|n . n_ref|`` is returned; ties
+    keep the input.
+
+    Parameters
+    ----------
+    R : ndarray (..., 3, 3), columns ``t, b, n``
+    sigma : ndarray (..., 2), standard deviations along ``t``, ``b``
+    n_ref : array_like (3,) or (..., 3)
+
+    Returns
+    -------
+    R_out (..., 3, 3), sigma_out (..., 2), k (...) int: 0 unchanged, 1 ``[b n t]``, 2 ``[n t b]``.
+
+    Guard: a zero (or non-positive) sigma cannot carry the unit scale, so that relabelling is
+    never chosen.
+    """
+    sx, sy = sigma[..., 0], sigma[..., 1]
+    t, b, n = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cands = [
+            (R, sigma, np.abs(np.sum(n * n_ref, -1))),
+            (np.stack([b, n, t], -1), np.stack([sy / sx, 1 / sx], -1),
+             np.where(sx > 0, np.abs(np.sum(t * n_ref, -1)), -1.0)),
+            (np.stack([n, t, b], -1), np.stack([1 / sy, sx / sy], -1),
+             np.where(sy > 0, np.abs(np.sum(b * n_ref, -1)), -1.0)),
+        ]
+    k = np.argmax(np.stack([c[2] for c in cands], -1), axis=-1)
+    R_out = np.choose(k[..., None, None], [c[0] for c in cands])
+    s_out = np.choose(k[..., None], [c[1] for c in cands])
+    return R_out, s_out, k
+
+
+def _relabel_up(q, s):
+    """Array step 0 of :func:`postprocess_state`: the unit axis nearest ``+z``.
+
+    Works on quaternions: ``[b n t] = R P`` with ``P`` the 120-degree turn :data:`CYCLE`, so
+    ``q' = q * CYCLE`` (or its inverse for ``[n t b]``); untouched texels keep their bits.
+    Returns (q, sigma, the mask of relabelled texels).
+    """
+    _, s_new, k = relabel_unit_axis(quat_to_matrix(q), s, np.array([0.0, 0.0, 1.0]))
+    inverse = CYCLE * np.array([-1.0, -1.0, -1.0, 1.0])
+    q = _apply(_apply(q, CYCLE, k == 1), inverse, k == 2)
+    s = np.where((k > 0)[..., None], s_new, s)
+    return q, s, k > 0
+
+
+def canonical_form(params):
+    """The canonical basis of every texel, without the orientation of the field.
+
+    ``n`` is the axis nearest ``+z`` (:func:`relabel_unit_axis`), ``n.z >= 0``
+    (:func:`normal_up`), ``sx <= sy`` (:func:`sort_basis`). ``S`` is unchanged up to the
+    scale eq. 5 does not see. Returns a new params dict.
+    """
+    q, s = _check_params(params)
+    q, s, _ = _relabel_up(q, s)
+    q, _ = _normal_up(q)
+    q, s, _ = _sort(q, s)
+    return _out(params, q, s)
+
+
+def is_canonical(params, atol=1e-5):
+    """Boolean (H, W): the texel's basis is in the canonical form of :func:`canonical_form`.
+
+    ``atol`` absorbs float32 storage: ``sx <= sy + atol``, ``n.z >= -atol`` and no other axis
+    is nearer ``+z`` than ``n`` by more than ``atol``.
+    """
+    q, s = _check_params(params)
+    R = quat_to_matrix(q)
+    z = np.abs(R[..., 2, :])
+    return ((s[..., 0] <= s[..., 1] + atol) & (R[..., 2, 2] >= -atol)
+            & (z[..., 2] + atol >= np.maximum(z[..., 0], z[..., 1])))
 
 
 def sort_basis(params):
@@ -458,7 +549,7 @@ def tangent_smoothness(basis, valid=None):
 def postprocess_state(params, preferred_direction=None, method="tree"):
     """Post-process the fitted bases of one brushing state (paper section 4.3, SPEC 5).
 
-    Steps: ``n`` up, :func:`sort_basis`, orientation of the tangent field (``method``), optional
+    Steps: the unit axis nearest ``+z`` (:func:`relabel_unit_axis`), ``n`` up, :func:`sort_basis`, orientation of the tangent field (``method``), optional
     turn of the whole field toward ``preferred_direction``, quaternion signs toward the mean
     rotation. Only symmetries of ``S`` are applied: ``sigma`` changes only by the exchange of
     the sort, ``kd``/``ks``/everything else is passed through.
@@ -495,7 +586,7 @@ def postprocess_state(params, preferred_direction=None, method="tree"):
     -------
     params : dict, the post-processed parameters (same dtypes).
     report : dict with ``before`` / ``after`` (:func:`tangent_smoothness`), ``method``,
-        ``normals_flipped``, ``swapped``, ``flipped`` (shares of texels), ``regions`` (count),
+        ``relabelled``, ``normals_flipped``, ``swapped``, ``flipped`` (shares of texels), ``regions`` (count),
         ``dominant`` (3-vector, after orientation), ``preferred`` (2-vector or None).
     """
     if method not in ("dominant", "regions", "tree"):
@@ -504,6 +595,7 @@ def postprocess_state(params, preferred_direction=None, method="tree"):
     valid = _valid_mask(params, q.shape[:2])
     before = tangent_smoothness(q, valid)
 
+    q, s, relabelled = _relabel_up(q, s)
     q, down = _normal_up(q)
     q, s, swap = _sort(q, s)
 
@@ -535,6 +627,7 @@ def postprocess_state(params, preferred_direction=None, method="tree"):
         "method": method,
         "before": before,
         "after": tangent_smoothness(out["basis"], valid),
+        "relabelled": float(relabelled.mean()),
         "normals_flipped": float(down.mean()),
         "swapped": float(swap.mean()),
         "flipped": float(flip.mean()),
@@ -637,3 +730,46 @@ def state_alignment(params_by_state, order=STATES):
             "mean_angle_deg": float(np.degrees(np.mean(2 * np.arccos(np.clip(np.abs(dq), 0, 1))))),
         }
     return res
+
+
+#: Options of :func:`postprocess_states` (the pipeline's ``post:`` config section).
+POST_DEFAULTS = {"method": "tree", "preferred_direction": True, "align_states": True}
+
+
+def postprocess_states(params_by_state, directions=None, options=None, order=STATES):
+    """Section 4.3 for a set of states: :func:`postprocess_state` each, then :func:`align_states`.
+
+    The one entry point of the pipeline's ``postprocess`` rule and of ``pilefit post`` /
+    ``pilefit fit``, so every texture pilefit writes has the same canonical form.
+
+    Parameters
+    ----------
+    params_by_state : dict state name -> params (``basis`` (H, W, 4), ``sigma`` (H, W, 2), ...)
+    directions : dict state name -> 2D brushing direction ``(x, y)`` (texture frame), optional;
+        used when ``options["preferred_direction"]`` is true (a state without one keeps the
+        orientation of its largest region).
+    options : dict, optional
+        ``method`` ({"tree", "regions", "dominant"}), ``preferred_direction`` (bool),
+        ``align_states`` (bool); defaults :data:`POST_DEFAULTS`.
+    order : sequence of state names for the alignment across states. States not in ``order``
+        are post-processed but not aligned.
+
+    Returns
+    -------
+    done : dict state -> params; reports : dict state -> report of :func:`postprocess_state`.
+    """
+    opts = dict(POST_DEFAULTS)
+    unknown = set(options or {}) - set(opts)
+    if unknown:
+        raise ValueError(f"unknown post-processing options {sorted(unknown)}; expected {sorted(opts)}")
+    opts.update(options or {})
+    directions = directions or {}
+    done, reports = {}, {}
+    for state, params in params_by_state.items():
+        preferred = directions.get(state) if opts["preferred_direction"] else None
+        done[state], reports[state] = postprocess_state(params, preferred_direction=preferred,
+                                                        method=opts["method"])
+    aligned = [s for s in order if s in done]
+    if opts["align_states"] and len(aligned) > 1:
+        done.update(align_states({s: done[s] for s in aligned}, order=aligned))
+    return done, reports

@@ -17,7 +17,10 @@ Any other key becomes extra channels with dotted names: a 2-D array ``name`` is 
 channel ``name``; a 3-D array ``(H, W, C)`` gets the channels ``name.0 ... name.C-1``
 unless ``name`` is in :data:`COMPONENTS`. Reading groups dotted channels back the same way.
 
-Files are written under a temporary name and renamed when complete.
+Every file's header records the layout version and the conventions (:data:`CONVENTIONS`:
+frame, quaternion order, units) and, when the writer states it, whether the bases are in the
+canonical form of :func:`pilefit.post.canonical_form` (``pilefit.bases``: ``canonical`` or
+``raw``). Files are written under a temporary name and renamed when complete.
 """
 
 from __future__ import annotations
@@ -28,11 +31,35 @@ import numpy as np
 import OpenEXR
 
 from .atomic import atomic_path
+from .post import is_canonical
 
 __all__ = [
     "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
-    "save_params", "load_params",
+    "save_params", "load_params", "LAYOUT_VERSION", "CONVENTIONS", "BASES",
 ]
+
+#: Version of the channel layout and conventions below (header attribute ``pilefit.layout``).
+LAYOUT_VERSION = "2"
+
+#: Header attributes every texture carries: how to read the channels without the code.
+CONVENTIONS = {
+    "pilefit.layout": LAYOUT_VERSION,
+    "pilefit.frame": "tangent frame: x along the columns (right), y toward row 0 (up), z out of the "
+                     "surface; rows top to bottom as in the BTF images",
+    "pilefit.quaternion": "basis = unit Hamilton quaternion (x, y, z, w) of the rotation whose columns "
+                          "are t, b, n (fiber tangent, bitangent, microflake normal)",
+    "pilefit.model": "f(wi, wo) = ks D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o)) + kd / pi, "
+                     "SGGX S = R diag(sigma.x^2, sigma.y^2, 1) R^T",
+    "pilefit.units": "kd, ks: linear RGB albedo (f in 1/sr); sigma: SGGX standard deviations along t, b "
+                     "(1 along n, dimensionless); psnr: dB; stderr_angle: radians",
+}
+
+#: Values of the ``pilefit.bases`` header attribute.
+BASES = {
+    "canonical": "canonical: n is the axis nearest +z with n.z >= 0, sigma.x <= sigma.y, tangents "
+                 "oriented consistently within the state and aligned across states",
+    "raw": "raw: the solver's bases, not post-processed (any of the equivalent labellings of S)",
+}
 
 #: Component suffixes of the grouped channels.
 COMPONENTS = {
@@ -65,7 +92,7 @@ def channel_names(key, arr):
     return [f"{key}.{c}" for c in comps]
 
 
-def write_texture(path, params, half=(), attributes=None, require=REQUIRED):
+def write_texture(path, params, half=(), attributes=None, require=REQUIRED, bases=None):
     """Write a parameter set to a multi-channel OpenEXR file, atomically.
 
     Parameters
@@ -80,11 +107,23 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED):
         Extra string attributes for the header (provenance, state name, ...).
     require : iterable of str
         Keys that must be present (default: the output contract, :data:`REQUIRED`).
+    bases : {"canonical", "raw", None}
+        Recorded as ``pilefit.bases`` (:data:`BASES`). ``"canonical"`` is checked per texel
+        (:func:`pilefit.post.is_canonical` on the valid texels) and refused if it does not hold.
     """
     path = Path(path)
     missing = [k for k in require if k not in params]
     if missing:
         raise TextureError(f"{path}: missing parameters {missing}")
+    if bases is not None and bases not in BASES:
+        raise TextureError(f"{path}: bases must be one of {sorted(BASES)}, got {bases!r}")
+    if bases == "canonical":
+        ok = is_canonical(params)
+        if "valid" in params:
+            ok |= np.asarray(params["valid"]) == 0
+        if not ok.all():
+            raise TextureError(f"{path}: {int((~ok).sum())} texels are not in the canonical form "
+                               "(run the post-processing first, or write them as raw)")
     shape = None
     channels = {}
     for key in sorted(params):
@@ -101,7 +140,8 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED):
         for name, plane in zip(names, planes):
             channels[name] = np.ascontiguousarray(plane, dtype=dt)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    for k, v in (attributes or {}).items():
+    for k, v in {**CONVENTIONS, **({"pilefit.bases": BASES[bases]} if bases else {}),
+                 **(attributes or {})}.items():
         header[str(k)] = str(v)
     with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:
         f.write(str(tmp))

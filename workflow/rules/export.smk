@@ -1,4 +1,6 @@
-# Stage 4: the SVBRDF texture of SPEC section 2 per state, and a PNG preview for the report.
+# Stage 4: the SVBRDF texture per state (layout: docs/textures.md), and a PNG preview for the report.
+
+import json
 
 
 rule export_texture:
@@ -7,7 +9,9 @@ rule export_texture:
     output:
         "results/{dataset}/svbrdf/{state}.exr",
     params:
-        attributes=lambda wc: {"dataset": wc.dataset, "state": wc.state, "preset": config["preset"]},
+        attributes=lambda wc: {"pilefit.dataset": wc.dataset, "pilefit.state": wc.state, "pilefit.preset": config["preset"],
+                               "pilefit.options": json.dumps(plain(fit_options()), sort_keys=True),
+                               "pilefit.post": json.dumps(plain(config["post"]), sort_keys=True)},
     log:
         "results/{dataset}/logs/export/{state}.log",
     benchmark:

@@ -19,10 +19,12 @@ definitions:
         description: path of the state's DFMF .btf file (relative to the working directory)
       direction:
         type: array
-        description: brushing direction (x, y) in the texture frame; default that of the state's name
+        description: brushing direction (x, y) in the texture frame, not both zero; default that of the state's name
         items: {type: number}
         minItems: 2
         maxItems: 2
+        # a zero vector has no direction: rejected here, before any job, not after the fit
+        not: {items: {const: 0}}
   dataset:
     type: object
     additionalProperties: false

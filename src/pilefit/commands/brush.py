@@ -14,6 +14,7 @@ def register(sub):
     p.add_argument("states", nargs="+", help="the eight state textures in state order, or a results dir")
     p.add_argument("--strokes", required=True, help="stroke list (JSON, see pilefit.brush)")
     p.add_argument("-o", "--output", required=True, help="output texture (.exr)")
+    p.add_argument("--dataset", help="with the pipeline's results folder: which dataset (when it holds several)")
     p.set_defaults(func=run)
 
 
@@ -21,14 +22,18 @@ def run(args):
     import numpy as np
 
     from ..brush import brush_states, initial_stretch, load_states, read_strokes
+    from ..post import canonical_form
     from ..textures import write_texture
 
     doc = read_strokes(args.strokes)
-    states, paths = load_states(args.states)
+    states, paths = load_states(args.states, dataset=args.dataset)
     params, V = brush_states(states, doc)
-    out = {k: params[k] for k in ("kd", "ks", "basis", "sigma")}
+    # the blend of canonical states, relabelled per texel where the slerp left another axis
+    # nearest +z (S unchanged), so the output has the canonical form of every pilefit texture
+    out = canonical_form({k: params[k] for k in ("kd", "ks", "basis", "sigma")})
     out["stretch"] = V
-    write_texture(args.output, out, require=(), attributes={"pilefit": "brush", "strokes": args.strokes})
+    write_texture(args.output, out, require=(), attributes={"pilefit": "brush", "strokes": args.strokes},
+                  bases="canonical")
     V0 = initial_stretch(V.shape[:2], doc["initial_state"])
     moved = int(np.sum(np.any(np.abs(V - V0) > 1e-9, axis=-1)))
     print(f"{len(doc['strokes'])} strokes on {V.shape[1]}x{V.shape[0]} texels ({moved} changed) "

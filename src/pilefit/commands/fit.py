@@ -1,15 +1,28 @@
 """``pilefit fit IN.btf -o OUT.exr [--preset NAME] [--set key=value ...]``: fit a BTF to a texture.
 
 NDF (eq. 7-8), initial guess (eq. 9-12) and least squares (eq. 13-15) tile by tile, with
-the library code the pipeline's rules use (:func:`pilefit.fit.fit_btf`); the texture is
-written atomically in the layout of SPEC section 2 plus the extra channels (rmse,
-iterations, converged, valid, model, stderr_*).
+the library code the pipeline's rules use (:func:`pilefit.fit.fit_btf`), then the
+post-processing of the pipeline (:func:`pilefit.post.postprocess_states`, paper section 4.3)
+unless ``--raw``; the texture is written atomically in the layout of ``docs/textures.md``
+plus the extra channels (rmse, iterations, converged, valid, model, stderr_*).
 """
 
 from __future__ import annotations
 
+import json
 import sys
 import time
+from pathlib import Path
+
+from ..states import STATES, brushing_direction
+
+
+def _state_of(path, state):
+    """The state named on the command line, else by the file's stem, else None."""
+    if state is not None:
+        return state
+    stem = Path(path).stem
+    return stem if stem in STATES else None
 
 
 def register(sub):
@@ -22,6 +35,11 @@ def register(sub):
     p.add_argument("--tile", type=int, default=32, help="tile size in texels (default 32)")
     p.add_argument("--region", type=int, nargs=4, default=None, metavar=("X0", "Y0", "W", "H"),
                    help="fit only this block")
+    p.add_argument("--state", choices=STATES, default=None,
+                   help="brushing state of the sample: orient the tangents along its brushing direction "
+                        "(default: the state named by the file name, if any)")
+    p.add_argument("--raw", action="store_true",
+                   help="keep the solver's bases (no post-processing; recorded in the EXR header)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -31,6 +49,7 @@ def run(args):
 
     from ..btf import read_btf
     from ..fit import fit_btf, resolve_options
+    from ..post import POST_DEFAULTS, postprocess_states
     from ..textures import write_texture
 
     opts = resolve_options(args.preset, args.overrides)
@@ -53,8 +72,19 @@ def run(args):
     params, timings = fit_btf(btf, opts, tile=args.tile, progress=progress, region=region)
     if not args.quiet:
         print(file=sys.stderr)
-    attrs = {"pilefit.options": repr(sorted(opts.items())), "pilefit.source": str(args.btf)}
-    write_texture(args.output, params, attributes=attrs)
+    attrs = {"pilefit.options": json.dumps(opts, sort_keys=True, default=str), "pilefit.source": str(args.btf)}
+    if not args.raw:  # the post-processing of the pipeline (section 4.3), for one state
+        state = _state_of(args.btf, args.state)
+        name = state or "state"
+        done, reports = postprocess_states({name: params},
+                                           {state: brushing_direction(state)} if state else None)
+        params = done[name]
+        attrs["pilefit.post"] = json.dumps(dict(POST_DEFAULTS, state=state), sort_keys=True)
+        if not args.quiet:
+            after = reports[name]["after"]["disagree_share"]
+            print(f"post-processed ({'state ' + state if state else 'no brushing direction'}): "
+                  f"{100 * after:.2f}% of neighbour tangent pairs disagree", file=sys.stderr)
+    write_texture(args.output, params, attributes=attrs, bases="raw" if args.raw else "canonical")
     v = params["valid"] > 0
     med = float(np.median(params["psnr"][v])) if v.any() else float("nan")
     print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, "

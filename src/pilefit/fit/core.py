@@ -28,8 +28,11 @@ Quantities reported per texel
   (``s^2`` = residual sum of squares / (P C - n_params)); a parameter the data do not
   determine (e.g. the rotation about n of an isotropic texel, or the geometry when
   ``ks = 0``) gets ``inf``.
-* ``valid = 0`` for a texel with a non-finite value or direction, no positive value, or
-  fewer than 12 pairs above the horizon. Its parameters are the documented fallback
+* ``valid = 0`` for a texel with a non-finite value or direction, no positive value,
+  fewer than 12 pairs above the horizon, a value above :data:`MAX_VALUE` (not a measurement:
+  near float32 overflow the squares of the least squares overflow), or a fit that ended with
+  a non-finite parameter or a PSNR below 0 dB (worse than the zero model, which is feasible).
+  ``invalid_reason`` says which (:data:`INVALID_REASONS`, 0 for a valid texel). Its parameters are the documented fallback
   ``kd = ks = 0``, identity basis, ``sigma = (1, 1)``, ``psnr = rmse = 0``, stderr 0, and
   its neighbours are unaffected (texels are independent).
 """
@@ -42,11 +45,26 @@ from .. import kernels
 from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
 from . import lm
 
-__all__ = ["fit_pairs", "validate_pairs", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
+__all__ = ["fit_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
            "MIN_PAIRS", "PSNR_CAP"]
 
 MIN_PAIRS = 12
 PSNR_CAP = 200.0
+
+#: Largest plausible BTF value (reflectance ratio ``f cos_i``). The sharpest lobe the default
+#: sigma bounds allow peaks near ``ks 4e4`` (D = 1 / (pi sx sy) at sx = sy = 1e-3), and even raw
+#: 16-bit counts stay below 7e4: a texel with a value above 1e8 is corrupt data, not a highlight.
+MAX_VALUE = 1e8
+
+#: Codes of the ``invalid_reason`` channel.
+INVALID_REASONS = {
+    0: "valid",
+    1: "non-finite value or direction",
+    2: "no positive value",
+    3: f"fewer than {MIN_PAIRS} pairs above the horizon",
+    4: f"implausible value (magnitude above {MAX_VALUE:g})",
+    5: "the fit ended with a non-finite parameter or a PSNR below 0 dB",
+}
 
 
 def apply_threads(options):
@@ -58,15 +76,27 @@ def apply_threads(options):
         numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
 
-def validate_pairs(wi, wo, values):
-    """Per-texel validity mask, shape ``(N,)`` (see the module docstring)."""
+def invalid_reasons(wi, wo, values):
+    """Per-texel code of :data:`INVALID_REASONS` before the fit (0: usable), shape ``(N,)`` int.
+
+    The first failing test wins, in the order of the codes.
+    """
     finite = (np.isfinite(values).all(axis=(1, 2)) & np.isfinite(wi).all(axis=(1, 2))
               & np.isfinite(wo).all(axis=(1, 2)))
     with np.errstate(invalid="ignore"):
-        positive = np.nanmax(np.where(np.isfinite(values), values, -np.inf).reshape(len(values), -1),
-                             axis=1) > 0
+        fin = np.where(np.isfinite(values), values, 0.0).reshape(len(values), -1)
+        vmax = fin.max(axis=1, initial=-np.inf)
+        vabs = np.abs(fin).max(axis=1, initial=0.0)
         above = ((wi[..., 2] > 0) & (wo[..., 2] > 0)).sum(axis=1) >= MIN_PAIRS
-    return finite & positive & above
+    code = np.zeros(len(values), dtype=np.int64)
+    for c, ok in ((4, vabs <= MAX_VALUE), (3, above), (2, vmax > 0), (1, finite)):  # lowest code wins
+        code[~ok] = c
+    return code
+
+
+def validate_pairs(wi, wo, values):
+    """Per-texel validity mask, shape ``(N,)`` (see the module docstring)."""
+    return invalid_reasons(wi, wo, values) == 0
 
 
 def luminance_split(values):
@@ -164,7 +194,8 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
     apply_threads(options)
     N, P, _ = wi.shape
     dtype = np.float32 if options["dtype"] == "float32" else np.float64
-    valid = validate_pairs(wi, wo, values)
+    reason = invalid_reasons(wi, wo, values)
+    valid = reason == 0
     # sanitise invalid texels so no kernel sees NaN (their results are replaced anyway)
     wi_c = np.where(valid[:, None, None], wi, np.array([0, 0, 1.0])).astype(dtype)
     wo_c = np.where(valid[:, None, None], wo, np.array([0, 0, 1.0])).astype(dtype)
@@ -204,13 +235,17 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
 
     if tie == "isotropic":
         x[:, :2] = x[:, :2].mean(axis=1, keepdims=True)  # exact already; guard round-off
-    out = _finish(wi_c, wo_c, values, y, chroma, valid, x, ks, kd, iters, converged)
+    out = _finish(wi_c, wo_c, values, y, chroma, valid, x, ks, kd, iters, converged, reason)
     out["model"][:] = np.where(out["valid"] > 0, 1.0 if tie == "isotropic" else 2.0, 0.0)
     return out
 
 
-def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged):
-    """Assemble the params dict: PSNR/RMSE on RGB, standard errors, fallbacks."""
+def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reason):
+    """Assemble the params dict: PSNR/RMSE on RGB, standard errors, fallbacks.
+
+    ``reason`` (N,) int, the codes of :func:`invalid_reasons`; texels whose fit ended with a
+    non-finite parameter or a negative PSNR are made invalid here (code 5).
+    """
     N, P, _ = wi.shape
     C = y.shape[-1]
     R = x[:, 2:].reshape(N, 3, 3)
@@ -251,6 +286,13 @@ def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged):
         "stderr_sigma": sigma * se[:, 3:5],  # sigma = exp(u): d sigma = sigma du
         "stderr_angle": se[:, 0:3],
     }
+    with np.errstate(invalid="ignore"):
+        failed = valid & ~(np.all(np.isfinite(np.concatenate([kd_rgb, ks_rgb, x], axis=1)), axis=1)
+                           & np.isfinite(psnr) & (psnr >= 0))
+    reason = np.where(failed, 5, reason)
+    valid = reason == 0
+    out["valid"] = valid.astype(np.float64)
+    out["invalid_reason"] = reason.astype(np.float64)
     return apply_fallback(out, valid)
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core import fit_pairs, psnr_rmse, validate_pairs
+from .core import fit_pairs, invalid_reasons, psnr_rmse
 
 __all__ = ["fit_diffuse", "bic", "select_models", "N_PARAMS"]
 
@@ -31,7 +31,8 @@ def fit_diffuse(wi, wo, values):
     """Diffuse-only fit ``values ~ kd cos_i / pi``: returns params dict over texels (N, ...)."""
     wi = np.nan_to_num(np.asarray(wi, dtype=np.float64))
     wo = np.nan_to_num(np.asarray(wo, dtype=np.float64))
-    valid = validate_pairs(wi, wo, values)
+    reason = invalid_reasons(wi, wo, values)
+    valid = reason == 0
     y = np.nan_to_num(np.asarray(values, dtype=np.float64))
     N, P, C = y.shape
     b = np.clip(wi[..., 2], 0, None) * (wo[..., 2] > 0) / np.pi
@@ -46,7 +47,7 @@ def fit_diffuse(wi, wo, values):
            "sigma": np.ones((N, 2)), "psnr": psnr, "rmse": rmse, "iterations": np.zeros(N),
            "converged": np.ones(N), "valid": valid.astype(float), "model": np.zeros(N),
            "stderr_kd": se, "stderr_ks": z.copy(), "stderr_sigma": np.zeros((N, 2)),
-           "stderr_angle": z.copy()}
+           "stderr_angle": z.copy(), "invalid_reason": reason.astype(float)}
     return out
 
 

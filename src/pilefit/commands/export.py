@@ -1,0 +1,35 @@
+"""``pilefit export TEXTURE.exr --to mitsuba|gltf -o OUT``: take a fitted texture into a renderer.
+
+``--to mitsuba`` writes a ready Mitsuba 3 scene folder (the exact eq. 5 BSDF as the plugin
+``pilefit_sggx`` of :mod:`pilefit.mitsuba`, the maps as images Mitsuba reads, a plane and a
+sphere, a light, a camera). ``--to gltf`` writes a glTF 2.0 file (``.gltf`` or ``.glb``) whose
+standard material (metal-rough + KHR_materials_anisotropy + KHR_materials_sheen + normal map)
+is fitted per texel to eq. 5, with the per-texel approximation error as a map
+(:mod:`pilefit.gltf`).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+#: ``--to`` value -> (module, function). Each function takes (texture_path, output, args).
+TARGETS = {
+    "mitsuba": ("pilefit.mitsuba.export", "export_command"),
+    "gltf": ("pilefit.gltf.export", "export_command"),
+}
+
+
+def register(sub):
+    p = sub.add_parser("export", help="export an SVBRDF texture to Mitsuba 3 (exact) or glTF 2.0 (approximate)",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("texture", help="SVBRDF texture (.exr written by pilefit)")
+    p.add_argument("--to", required=True, choices=sorted(TARGETS), help="target renderer / format")
+    p.add_argument("-o", "--output", required=True,
+                   help="output: a folder for mitsuba, a .gltf or .glb file for gltf")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    module, func = TARGETS[args.to]
+    return getattr(importlib.import_module(module), func)(args.texture, args.output, args)
