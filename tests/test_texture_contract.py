@@ -116,9 +116,7 @@ def test_header_records_layout_conventions_and_bases(tmp_path):
 @pytest.fixture(scope="module")
 def real_crop_btf(tmp_path_factory):
     """An 8 x 6 crop of the real top_left fits rendered to a DFMF file (clean eq. 5)."""
-    from tests.conftest import SHARED_DATA
-
-    path = SHARED_DATA / "alcantara-fits" / "top_left.npz"
+    path = ROOT.parent / "shared" / "data" / "alcantara-fits" / "top_left.npz"  # as tests/conftest.py
     if not path.is_file():
         pytest.skip(f"real fits not available at {path}")
     from pilefit.btf import CLEAN_EFFECTS
