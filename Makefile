@@ -20,13 +20,17 @@ run: venv
 	$(BIN)/snakemake --cores $(CORES) --workflow-profile workflow/profiles/default
 	$(BIN)/snakemake --cores $(CORES) --workflow-profile workflow/profiles/default --report results/report.html
 
-# System packages some tests need (headless Chromium for the viewer test). Installed when
-# running as root with apt; otherwise those tests skip with a reason. The SLURM test installs
-# munge and slurm itself.
+# System packages some tests need: headless Chromium (browser tests) and munge + SLURM (the
+# single-node SLURM test). Installed when running as root with apt; otherwise those tests skip
+# with a reason. The tests install nothing themselves.
+SYSDEPS := chromium munge slurmctld slurmd slurm-client
 sysdeps:
-	@if [ ! -x /usr/bin/chromium ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-		echo "installing chromium for the browser test"; \
-		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	@missing=""; \
+	for b in chromium munged slurmctld slurmd sbatch; do command -v $$b >/dev/null || missing=yes; done; \
+	if [ -n "$$missing" ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "installing $(SYSDEPS) for the browser and SLURM tests"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+			$(SYSDEPS) >/dev/null; \
 	fi
 
 test: venv sysdeps

@@ -1,7 +1,7 @@
 """The tiny config on a real single-node SLURM cluster on localhost (SPEC section 7).
 
-The test installs munge and SLURM from Debian's packages when they are missing (needs root and
-apt-get; it is skipped otherwise), writes a slurm.conf for one node on localhost to
+Needs munge and SLURM from Debian's packages (``make sysdeps`` installs them as root; the test is
+skipped otherwise). It writes a slurm.conf for one node on localhost to
 /etc/slurm/slurm.conf (only if no other one is there; removed afterwards; state and logs in a
 temporary directory), starts munged (unless one runs), slurmctld and slurmd,
 runs the workflow with ``--workflow-profile workflow/profiles/slurm`` (``--executor slurm``),
@@ -24,28 +24,14 @@ from test_workflow_run import assert_same_textures, textures
 
 pytestmark = [pytest.mark.slow, pytest.mark.slurm]
 
-PACKAGES = ["munge", "slurmctld", "slurmd", "slurm-client"]
-
-
 def _have_slurm():
     return all(shutil.which(b) for b in ("slurmctld", "slurmd", "sbatch", "squeue", "munged"))
 
 
 def _install():
-    """Install the Debian packages if missing; skip the test when that is impossible."""
-    if _have_slurm():
-        return
-    if os.geteuid() != 0 or not shutil.which("apt-get"):
-        pytest.skip("SLURM is not installed and cannot be installed (needs root and apt-get)")
-    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-    try:
-        subprocess.run(["apt-get", "update"], check=True, capture_output=True, env=env, timeout=600)
-        subprocess.run(["apt-get", "install", "-y", "--no-install-recommends", *PACKAGES], check=True,
-                       capture_output=True, env=env, timeout=900)
-    except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
-        pytest.skip(f"could not install {' '.join(PACKAGES)}: {exc}")
+    """Skip the test when SLURM is missing (``make sysdeps`` installs it, as root with apt)."""
     if not _have_slurm():
-        pytest.skip("SLURM binaries still missing after apt-get install")
+        pytest.skip("SLURM is not installed (`make sysdeps` installs munge and slurm as root with apt-get)")
 
 
 def _wait(predicate, timeout, what):
