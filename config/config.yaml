@@ -12,5 +12,5 @@ states: [center_left, bottom_left, bottom_center, bottom_right, center_right, to
 tile_size: 32
 preset: balanced   # fast | balanced | accurate: measured in docs/speed-accuracy.md
 # fit:            # overrides of the preset, keys of pilefit.fit.options.DEFAULTS, e.g.
-#   pairs: 1024
+#   n_pairs: 1024
 outputs: [textures, previews, diagnostics, renders]

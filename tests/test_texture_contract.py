@@ -210,7 +210,9 @@ def test_post_command_errors(tmp_path, capsys):
     assert "not a state name" in capsys.readouterr().err
     write_texture(tmp_path / "top_left.exr", p)
     assert main(["post", str(tmp_path / "top_left.exr"), "-o", str(tmp_path)]) == 2
-    assert "overwrite the input" in capsys.readouterr().err
+    assert "refusing to overwrite" in capsys.readouterr().err
+    assert main(["post", str(tmp_path / "top_left.exr"), "-o", "/proc/pilefit-out"]) == 2
+    assert "cannot write" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- validation on load

@@ -22,7 +22,11 @@ def atomic_path(path):
     is created. Files are created with the ordinary permissions (umask), unlike ``mkstemp``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a file stands where a parent folder should be
+        raise NotADirectoryError(f"{path}: cannot create its folder {path.parent}: "
+                                 f"a file is in the way") from None
     tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
         yield tmp

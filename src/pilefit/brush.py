@@ -415,10 +415,14 @@ def read_strokes(path):
         raise StrokeError(f"{path}: no such stroke file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise StrokeError(f"{path}: not a readable JSON stroke file ({exc})") from None
+    except RecursionError:  # the parser recurses once per nesting level
+        raise StrokeError(f"{path}: not a stroke file (JSON nested too deeply)") from None
     try:
         return validate_strokes(doc)
     except StrokeError as exc:
         raise StrokeError(f"{path}: {exc}") from None
+    except RecursionError:
+        raise StrokeError(f"{path}: not a stroke file (JSON nested too deeply)") from None
 
 
 def validate_strokes(doc):

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import io
+import os
 import pkgutil
+import re
 import sys
 
 from . import __version__, commands
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "plain_text"]
 
 
 def build_parser():
@@ -29,20 +32,81 @@ def build_parser():
         if info.name.startswith("_"):
             continue
         importlib.import_module(f"{commands.__name__}.{info.name}").register(sub)
+    for action in sub._choices_actions:  # the one-line summaries of ``pilefit --help``
+        action.help = plain_text(action.help)
+    for subparser in sub.choices.values():
+        subparser.description = plain_text(subparser.description)
+        for action in subparser._actions:
+            action.help = plain_text(action.help)
     return parser
 
 
-def main(argv=None):
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
+_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`~?([^`]+)`")  # :func:`x`, :py:mod:`~a.b`
+_LITERAL = re.compile(r"``([^`]+)``|`([^`]+)`")
+
+
+def plain_text(text):
+    """Help text without reStructuredText markup: ``:func:`x``` and double backquotes -> ``x``.
+
+    Subcommands often take their description from the module docstring, written for the
+    API documentation; ``--help`` shows plain text.
+    """
+    if not text:
+        return text
+    text = _ROLE.sub(lambda m: m.group(1), text)
+    return _LITERAL.sub(lambda m: m.group(1) or m.group(2), text)
+
+
+#: Exit status after Ctrl-C (128 + SIGINT) and after the reader of stdout went away
+#: (128 + SIGPIPE), as a shell reports a process killed by these signals.
+EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+
+
+def _silence_stdout():
+    """Point stdout at /dev/null so the interpreter's final flush cannot fail again."""
     try:
-        return int(args.func(args) or 0)
-    except (ValueError, OSError) as exc:  # library errors name the file and the problem
-        print(f"pilefit {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        pass  # stdout is not a file descriptor (e.g. captured by a test): nothing to flush
+
+
+def main(argv=None):
+    """Run the command line; returns the exit status.
+
+    0 success; 2 a bad argument or input, or a failed write (one line on stderr:
+    ``pilefit CMD: error: ...``); 130 interrupted (Ctrl-C; outputs are written under a
+    temporary name and renamed, so nothing half-written is left); 141 the reader of the
+    output closed the pipe (``pilefit info F | head``), reported silently.
+    """
+    name = "pilefit"
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 0
+        name = f"pilefit {args.command}"
+        try:
+            status = int(args.func(args) or 0)
+            sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+            return status
+        except BrokenPipeError:
+            raise
+        except (ValueError, OSError) as exc:  # library errors name the file and the problem
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return 2
+        except MemoryError:
+            print(f"{name}: error: out of memory; reduce the size options", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

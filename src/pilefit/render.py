@@ -54,6 +54,8 @@ __all__ = [
     "render_comparison",
     "comparison_image",
     "texture_params",
+    "render_memory",
+    "MAX_EXPOSURE",
 ]
 
 _INV_PI = 1.0 / math.pi
@@ -455,16 +457,40 @@ def _srgb(x):
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055)
 
 
+#: Largest exposure magnitude, stops: 2**64 spans float32 radiance from 1e-19 to 1e19.
+MAX_EXPOSURE = 64.0
+
+#: Peak bytes per pixel of :func:`render_sphere` / :func:`render_mesh` followed by
+#: :func:`tonemap` (measured 2026-12-15 at 1024 and 2048 pixels: 264 sphere, 309 mesh,
+#: with or without an environment map), rounded up.
+_BYTES_PER_PIXEL = 320
+
+
+def render_memory(size):
+    """Estimated peak memory (bytes) of a ``size`` x ``size`` sphere or mesh render, tone mapped.
+
+    ``320 size^2``: the per-pixel positions, frames (3 x 3), texel indices, radiance and the
+    tone-mapping temporaries in float64 (measured, see ``_BYTES_PER_PIXEL``).
+    """
+    return float(_BYTES_PER_PIXEL) * float(size) ** 2
+
+
 def tonemap(img, exposure=0.0, method="clamp"):
     """Linear radiance -> 8-bit sRGB.
 
-    ``img * 2**exposure`` (exposure in stops), then ``clamp`` to [0, 1] or ``reinhard``
-    ``x / (1 + x)``, then the sRGB transfer curve. NaN is an error. Shape (..., 3) -> uint8.
+    ``img * 2**exposure`` (exposure in stops, finite, ``|exposure| <=`` :data:`MAX_EXPOSURE`),
+    then ``clamp`` to [0, 1] or ``reinhard`` ``x / (1 + x)``, then the sRGB transfer curve.
+    NaN is an error. Shape (..., 3) -> uint8.
     """
+    exposure = float(exposure)
+    if not (abs(exposure) <= MAX_EXPOSURE):  # also NaN
+        raise ValueError(f"exposure must be a finite number of stops in [-{MAX_EXPOSURE:g}, "
+                         f"{MAX_EXPOSURE:g}], got {exposure!r}")
     img = np.asarray(img, dtype=np.float64)
     if not np.all(np.isfinite(img)):
         raise ValueError("image to tone map contains NaN or Inf")
-    x = np.maximum(img * 2.0 ** float(exposure), 0.0)
+    with np.errstate(over="ignore"):  # radiance near float64 overflow saturates to white
+        x = np.maximum(np.nan_to_num(img * 2.0 ** exposure, posinf=np.finfo(np.float64).max), 0.0)
     if method == "clamp":
         x = np.minimum(x, 1.0)
     elif method == "reinhard":

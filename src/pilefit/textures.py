@@ -25,6 +25,13 @@ canonical form of :func:`pilefit.post.canonical_form` (``pilefit.bases``: ``cano
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import re
+import sys
+import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -144,7 +151,48 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED, base
                  **(attributes or {})}.items():
         header[str(k)] = str(v)
     with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:
-        f.write(str(tmp))
+        try:
+            f.write(str(tmp))
+        except RuntimeError as exc:  # the OpenEXR bindings report I/O failures as RuntimeError
+            raise TextureError(f"{path}: cannot write the texture ({exc})") from None
+
+
+_OUTPUT_LOCK = threading.Lock()
+
+#: How the OpenEXR bindings announce (on stdout) that reading the pixels failed.
+_PIXEL_WARNING = "Exception raised reading pixel data for part"
+
+
+@contextlib.contextmanager
+def _library_output():
+    """Collect what the OpenEXR bindings print while reading a file, instead of showing it.
+
+    The Python layer prints warnings to ``sys.stdout``; the C library writes its error
+    messages to file descriptor 2, which is pointed at a temporary file for the duration
+    (output of other threads to stderr in that moment lands there too). Yields a
+    ``StringIO`` holding both when the block ends.
+    """
+    buf = io.StringIO()
+    with _OUTPUT_LOCK:  # one redirection at a time: threads (the viewer) would restore each other's
+        saved = spool = None
+        try:
+            sys.stderr.flush()
+            spool = tempfile.TemporaryFile()
+            saved = os.dup(2)
+            os.dup2(spool.fileno(), 2)
+        except (OSError, ValueError, AttributeError):  # no usable fd 2: leave it alone
+            saved = None
+        try:
+            with contextlib.redirect_stdout(buf):
+                yield buf
+        finally:
+            if saved is not None:
+                os.dup2(saved, 2)
+                os.close(saved)
+                spool.seek(0)
+                buf.write(spool.read().decode("utf-8", errors="replace"))
+            if spool is not None:
+                spool.close()
 
 
 def read_texture(path, require=REQUIRED):
@@ -157,12 +205,23 @@ def read_texture(path, require=REQUIRED):
     path = Path(path)
     if not path.is_file():
         raise TextureError(f"{path}: no such texture file")
-    try:
-        with OpenEXR.File(str(path), separate_channels=True) as f:
-            chans = {name: np.asarray(ch.pixels) for name, ch in f.channels().items()}
-            header = dict(f.header())
-    except Exception as exc:  # the OpenEXR bindings raise RuntimeError / ValueError
-        raise TextureError(f"{path}: not a readable OpenEXR file ({exc})") from exc
+    error = None
+    with _library_output() as log:
+        try:
+            with OpenEXR.File(str(path), separate_channels=True) as f:
+                chans = {name: np.asarray(ch.pixels) for name, ch in f.channels().items()}
+                header = dict(f.header())
+        except Exception as exc:  # the OpenEXR bindings raise RuntimeError / ValueError
+            error = exc
+    # what the library printed (corrupt chunks, truncated pixel data) is the better reason
+    printed = [ln for ln in log.getvalue().splitlines() if ln.strip()]
+    pixels_failed = any(_PIXEL_WARNING in ln for ln in printed)
+    prefix = re.compile(rf"^.*{re.escape(_PIXEL_WARNING)} \d+ - ")
+    said = [prefix.sub("", ln).replace(f"{path}: ", "") for ln in printed]
+    said = list(dict.fromkeys(said))[:2]
+    if error is not None or pixels_failed:
+        reason = "; ".join(said) or str(error)
+        raise TextureError(f"{path}: not a readable OpenEXR file ({reason})") from None
     groups: dict[str, dict[str, np.ndarray]] = {}
     for name, arr in chans.items():
         key, _, comp = name.rpartition(".")
@@ -175,7 +234,10 @@ def read_texture(path, require=REQUIRED):
             out[key] = comps[""]
             continue
         order = COMPONENTS.get(key)
-        if order is None or set(order) != set(comps):
+        if order is not None and set(order) != set(comps):  # e.g. basis.x .y .z without .w
+            raise TextureError(f"{path}: channels {', '.join(f'{key}.{c}' for c in sorted(comps))} "
+                               f"do not match the layout ({', '.join(f'{key}.{c}' for c in order)})")
+        if order is None:
             order = sorted(comps, key=lambda c: (not c.isdigit(), int(c) if c.isdigit() else 0, c))
         out[key] = np.stack([comps[c] for c in order], axis=-1)
     missing = [k for k in require if k not in out]

@@ -100,11 +100,11 @@ properties:
       fitting knobs (pilefit.fit.options.DEFAULTS); only the keys written in the config file override
       the preset, the defaults below are the library's
     properties:
-      n_pairs: {type: integer, minimum: 0, default: 4096, description: "light-view pairs per texel for the least squares (0: all)"}
-      ndf_resolution: {type: integer, minimum: 1, default: 64, description: side of the parabolic NDF map (eq. 8)}
-      ndf_samples: {type: integer, minimum: 1, default: 4, description: stratified MC samples of wi per NDF map cell (eq. 7)}
+      n_pairs: {type: integer, minimum: 0, maximum: 10000000, default: 4096, description: "light-view pairs per texel for the least squares (0: all)"}
+      ndf_resolution: {type: integer, minimum: 1, maximum: 4096, default: 64, description: side of the parabolic NDF map (eq. 8)}
+      ndf_samples: {type: integer, minimum: 1, maximum: 65536, default: 4, description: stratified MC samples of wi per NDF map cell (eq. 7)}
       solver: {type: string, pattern: "^(lm|nlopt:[A-Za-z0-9_]+)$", default: lm, description: "'lm' or 'nlopt:ALGORITHM'"}
-      max_iterations: {type: integer, minimum: 1, default: 200, description: iteration cap of the solver}
+      max_iterations: {type: integer, minimum: 1, maximum: 1000000, default: 200, description: iteration cap of the solver}
       ftol: {type: number, minimum: 0, default: 1.0e-10, description: relative cost reduction tolerance}
       xtol: {type: number, minimum: 0, default: 1.0e-10, description: relative step tolerance}
       gtol: {type: number, minimum: 0, default: 1.0e-12, description: gradient tolerance}
@@ -113,7 +113,7 @@ properties:
       model_selection: {type: string, enum: [none, bic, psnr_target], default: none, description: per-texel model choice}
       psnr_target: {type: number, default: 30.0, description: "dB, for model_selection: psnr_target"}
       fresnel_ior: {type: "null", default: null, description: "must be null (F = 1, as the authors rendered)"}
-      seed: {type: integer, minimum: 0, default: 0, description: seed of every random choice, combined with the texel position}
+      seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: seed of every random choice, combined with the texel position}
       sigma_bounds:
         type: array
         items: {type: number, exclusiveMinimum: 0}
@@ -121,8 +121,8 @@ properties:
         maxItems: 2
         default: [1.0e-3, 1.0e+3]
         description: bounds of the fitted SGGX standard deviations
-      chunk_texels: {type: integer, minimum: 1, default: 1024, description: "texels per chunk (peak memory); speed only, so changing it re-runs nothing"}
-      threads: {type: integer, minimum: 0, default: 0, description: "numba threads; the workflow uses each job's threads (config threads.tile) instead"}
+      chunk_texels: {type: integer, minimum: 1, maximum: 1048576, default: 1024, description: "texels per chunk (peak memory); speed only, so changing it re-runs nothing"}
+      threads: {type: integer, minimum: 0, maximum: 4096, default: 0, description: "numba threads; the workflow uses each job's threads (config threads.tile) instead"}
   post:
     type: object
     additionalProperties: false
@@ -160,6 +160,12 @@ properties:
         minimum: 1
         default: 8
         description: one SGGX ellipsoid glyph every this many texels
+      ndf_maps:
+        type: boolean
+        default: false
+        description: >
+          also write every tile's NDF maps (eq. 7-8) to diagnostics/<state>/ndf/<tile>.npz (float32,
+          compressed; computed apart from the fit, so switching this re-fits nothing)
       render_pairs:
         type: array
         description: "(light, view) pairs of the flat-patch renders, each direction [theta, phi] in degrees (snapped to the nearest measured direction)"

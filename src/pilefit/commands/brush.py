@@ -10,7 +10,9 @@ from __future__ import annotations
 
 def register(sub):
     p = sub.add_parser("brush", help="apply a recorded stroke list to the eight brushing states",
-                       description=__doc__.split("\n\n")[0])
+                       description="Apply a recorded stroke list to the eight state textures. The output "
+                                   "texture holds the blended kd, ks, basis, sigma and the final stretch "
+                                   "field (channels stretch.0, stretch.1).")
     p.add_argument("states", nargs="+", help="the eight state textures in state order, or a results dir")
     p.add_argument("--strokes", required=True, help="stroke list (JSON, see pilefit.brush)")
     p.add_argument("-o", "--output", required=True, help="output texture (.exr)")
@@ -25,8 +27,13 @@ def run(args):
     from ..post import canonical_form
     from ..textures import write_texture
 
+    from ._guards import check_writable, refuse_overwrite
+
+    refuse_overwrite(args.output, [args.strokes, *args.states])
+    check_writable(args.output)
     doc = read_strokes(args.strokes)
     states, paths = load_states(args.states, dataset=args.dataset)
+    refuse_overwrite(args.output, paths)  # the state files found in a folder
     params, V = brush_states(states, doc)
     # the blend of canonical states, relabelled per texel where the slerp left another axis
     # nearest +z (S unchanged), so the output has the canonical form of every pilefit texture

@@ -31,5 +31,10 @@ def register(sub):
 
 
 def run(args):
+    from ._guards import check_writable, refuse_overwrite
+
+    folder = args.to == "mitsuba"  # a scene folder, replaced as a whole
+    refuse_overwrite(args.output, [args.texture], folder=folder)
+    check_writable(args.output, folder=folder, replaced=folder)
     module, func = TARGETS[args.to]
     return getattr(importlib.import_module(module), func)(args.texture, args.output, args)

@@ -52,7 +52,11 @@ def run(args):
     from ..post import POST_DEFAULTS, postprocess_states
     from ..textures import write_texture
 
+    from ._guards import check_fit_memory, check_writable, refuse_overwrite
+
     opts = resolve_options(args.preset, args.overrides)
+    refuse_overwrite(args.output, [args.btf])
+    check_writable(args.output)
     if args.tile < 1:
         raise ValueError(f"--tile must be >= 1, got {args.tile}")
     btf = read_btf(args.btf)
@@ -61,6 +65,7 @@ def run(args):
         x0, y0, w, h = region
         if w < 1 or h < 1 or x0 < 0 or y0 < 0 or x0 + w > btf.width or y0 + h > btf.height:
             raise ValueError(f"{args.btf}: region {region} outside the {btf.width} x {btf.height} image")
+    check_fit_memory(opts, btf, region, args.tile)
     t0 = time.perf_counter()
 
     def progress(done, total):

@@ -50,6 +50,7 @@ def _states(paths, given):
 
 def run(args):
     from ..atomic import write_text
+    from ._guards import check_writable, refuse_overwrite
     from ..params import check_params
     from ..post import postprocess_states
     from ..states import brushing_direction
@@ -59,10 +60,9 @@ def run(args):
     names = _states(paths, args.states)
     out_dir = Path(args.output)
     targets = [out_dir / f"{n}.exr" for n in names]
-    for src in paths:
-        for dst in targets:
-            if dst.exists() and src.exists() and src.samefile(dst):
-                raise ValueError(f"{dst}: output would overwrite the input {src}")
+    check_writable(out_dir, folder=True)
+    for dst in targets:
+        refuse_overwrite(dst, paths)
     params, attrs = {}, {}
     for name, path in zip(names, paths):
         tex = read_texture(path)

@@ -17,13 +17,34 @@ def _angles(text):
         t, p = (float(v) for v in text.split(","))
     except ValueError:
         raise ValueError(f"expected THETA,PHI in degrees, got {text!r}") from None
+    if not (np.isfinite(t) and np.isfinite(p)):
+        raise ValueError(f"expected finite THETA,PHI in degrees, got {text!r}")
     return t, p
+
+
+def _check_args(args):
+    """Everything that can be refused before reading a texture (see :mod:`._guards`)."""
+    from ..render import MAX_EXPOSURE, render_memory
+    from ._guards import check_finite_range, check_memory, check_writable, refuse_overwrite
+
+    check_finite_range(args.exposure, "--exposure", -MAX_EXPOSURE, MAX_EXPOSURE)
+    check_finite_range(args.intensity, "--intensity", 0.0, 1e30)
+    if args.geometry != "plane" and not args.btf:
+        if args.size < 1:
+            raise ValueError(f"--size must be >= 1, got {args.size}")
+        check_memory(render_memory(args.size), f"--size {args.size}")
+    refuse_overwrite(args.output, [args.texture, args.btf, args.environment, args.mesh])
+    check_writable(args.output)
 
 
 def register(sub):
     p = sub.add_parser("render", help="render an SVBRDF texture (and compare it with a measured BTF)",
-                       description=__doc__.split("\n\n")[0])
-    p.add_argument("texture", help="SVBRDF texture (.exr, layout of SPEC 2)")
+                       description="Render an SVBRDF texture to a PNG: the flat patch as the BTF saw it "
+                                   "(one texel per pixel), a sphere or a UV-mapped mesh, under a "
+                                   "directional or point light and an optional environment map. With "
+                                   "--btf the PNG shows the render, the measured BTF image and their "
+                                   "difference side by side.")
+    p.add_argument("texture", help="SVBRDF texture (.exr written by pilefit)")
     p.add_argument("-o", "--output", required=True, help="output PNG")
     p.add_argument("--light", default="0,0", metavar="THETA,PHI",
                    help="direction to the light, degrees (default 0,0)")
@@ -41,7 +62,7 @@ def register(sub):
     p.add_argument("--intensity", type=float, default=1.0)
     p.add_argument("--environment", help="lat-long environment map (.exr with R, G, B or .npy (H, W, 3))")
     p.add_argument("--size", type=int, default=512, help="image side for sphere / mesh (default 512)")
-    p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops (default 0)")
+    p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops, -64 to 64 (default 0)")
     p.add_argument("--tonemap", choices=("clamp", "reinhard"), default="clamp")
     p.set_defaults(func=run)
 
@@ -69,6 +90,7 @@ def run(args):
     from .. import render
     from ..textures import read_texture
 
+    _check_args(args)
     params = read_texture(args.texture, require=("kd", "ks", "basis", "sigma"))
     wi = render.direction(*_angles(args.light))
     wo = render.direction(*_angles(args.view))

@@ -49,8 +49,9 @@ threads : int
 from __future__ import annotations
 
 import copy
+import math
 
-__all__ = ["DEFAULTS", "PRESETS", "resolve_options", "parse_override"]
+__all__ = ["DEFAULTS", "PRESETS", "MAXIMA", "resolve_options", "parse_override"]
 
 DEFAULTS = {
     "n_pairs": 4096,
@@ -70,6 +71,20 @@ DEFAULTS = {
     "sigma_bounds": (1e-3, 1e3),
     "chunk_texels": 1024,
     "threads": 0,
+}
+
+#: Upper bounds of the integer knobs: far beyond any useful value (the paper: 64 x 64 NDF
+#: maps, 4096 pairs of the 22,801 of Dome 1), low enough that a typo cannot ask for
+#: petabytes. Memory within these bounds is checked against the machine by the command
+#: line before a fit (:func:`pilefit.fit.tile.fit_memory`).
+MAXIMA = {
+    "n_pairs": 10_000_000,
+    "ndf_resolution": 4096,
+    "ndf_samples": 65536,
+    "max_iterations": 1_000_000,
+    "chunk_texels": 1 << 20,
+    "threads": 4096,
+    "seed": 2**63 - 1,
 }
 
 #: Chosen from the measured Pareto front of time against accuracy (benchmarks/sweep.py,
@@ -181,10 +196,14 @@ def resolve_options(preset=None, overrides=None):
     for key in ("n_pairs", "threads", "seed"):
         if opts[key] < 0:
             raise ValueError(f"option {key!r} must be >= 0, got {opts[key]}")
-    for key in ("ftol", "xtol", "gtol"):
-        if not opts[key] >= 0:
-            raise ValueError(f"option {key!r} must be >= 0, got {opts[key]}")
+    for key, hi in MAXIMA.items():
+        if opts[key] > hi:
+            raise ValueError(f"option {key!r} must be <= {hi}, got {opts[key]}")
+    for key in ("ftol", "xtol", "gtol", "psnr_target"):
+        if not math.isfinite(opts[key]) or (key != "psnr_target" and not opts[key] >= 0):
+            raise ValueError(f"option {key!r} must be a finite number"
+                             + (" >= 0" if key != "psnr_target" else "") + f", got {opts[key]}")
     lo, hi = opts["sigma_bounds"]
-    if not (0 < lo < hi):
+    if not (0 < lo < hi < math.inf):
         raise ValueError(f"option 'sigma_bounds' must satisfy 0 < lo < hi, got {opts['sigma_bounds']}")
     return opts

@@ -1,0 +1,210 @@
+"""Checks every writing subcommand makes before it does any work.
+
+A command calls these at the top of its ``run()``, so a mistake in the arguments costs
+nothing and destroys nothing:
+
+- :func:`refuse_overwrite`: the output must not be one of the inputs, whichever way it is
+  spelt (``./x/../in.btf``, a symbolic link, a hard link);
+- :func:`check_writable`: the output's folder must exist (or be creatable) and accept a
+  new file, tested by creating and removing a probe file there;
+- :func:`check_memory`: an estimate of the memory a request needs, compared with the
+  memory of this machine (:func:`available_memory`).
+
+Each raises :class:`GuardError` (a ``ValueError``), which the console command prints as
+one line, exit status 2.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["GuardError", "refuse_overwrite", "check_writable", "check_memory", "available_memory",
+           "format_bytes", "check_finite_range"]
+
+
+class GuardError(ValueError):
+    """An argument that would destroy an input, cannot be written, or cannot fit in memory."""
+
+
+def _same_file(a, b):
+    """True if paths ``a`` and ``b`` name one file: same resolved path, or same (device, inode)."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        sa, sb = os.stat(a), os.stat(b)
+    except OSError:  # one of them does not exist (yet): then only the names can clash
+        return False
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+def _inside(path, folder):
+    """True if ``path`` is ``folder`` or lies below it (after resolving links and ``..``)."""
+    p, f = os.path.realpath(path), os.path.realpath(folder)
+    return p == f or p.startswith(f.rstrip(os.sep) + os.sep)
+
+
+def refuse_overwrite(output, inputs, option="-o", folder=False):
+    """Refuse an output path that names one of the inputs.
+
+    Parameters
+    ----------
+    output : str or Path
+        The path the command will write.
+    inputs : iterable of str, Path or None
+        Every file (or folder) the command reads (None entries are skipped).
+    option : str
+        The option's name, for the message.
+    folder : bool
+        ``output`` is a folder the command replaces as a whole: then an input anywhere
+        inside it is refused too.
+
+    Raises
+    ------
+    GuardError
+        ``output`` is an input: equal after resolving ``.``, ``..`` and symbolic links, or the
+        same (device, inode) pair, i.e. a hard link; with ``folder``, an input lies inside it.
+    """
+    for src in inputs:
+        if src is None:
+            continue
+        if _same_file(output, src) or (folder and _inside(src, output)):
+            what = "is" if _same_file(output, src) else "holds"
+            raise GuardError(f"{option} {output} {what} the input {src}; refusing to overwrite it "
+                             f"(choose another output path)")
+
+
+def _nearest_existing(path):
+    """``path`` or its nearest existing ancestor (the current folder for a relative leaf)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_writable(output, folder=False, replaced=False):
+    """Make sure ``output`` can be written, before any work is done.
+
+    Parameters
+    ----------
+    output : str or Path
+        A file (or, with ``folder=True``, a folder) the command will create or replace.
+        Missing parent folders are allowed (the writers create them), as long as the
+        nearest existing ancestor is a folder that accepts new entries.
+    folder : bool
+        ``output`` is a folder to write into, not a file.
+    replaced : bool
+        With ``folder``: the folder is built beside ``output`` and renamed over it, so its
+        parent, not the folder itself, must accept new entries.
+
+    Raises
+    ------
+    GuardError
+        ``output`` is an existing folder (file outputs) or file (folder outputs), a parent is
+        a file, or creating a probe file in the nearest existing folder fails (no permission,
+        read-only file system, a pseudo file system such as ``/proc``).
+    """
+    out = Path(output)
+    if str(output) == "":
+        raise GuardError("the output path is empty")
+    if out.exists():
+        if folder and not out.is_dir():
+            raise GuardError(f"{output}: exists and is not a folder")
+        if not folder and out.is_dir():
+            raise GuardError(f"{output}: is a folder; give a file name")
+    target = out if (folder and out.is_dir() and not replaced) else out.parent
+    base = _nearest_existing(target)
+    if not base.is_dir():
+        raise GuardError(f"{output}: cannot be created: {base} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".pilefit-probe-", dir=base)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise GuardError(f"{output}: cannot write in {base} ({reason})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _cgroup_limit():
+    """The memory limit of this process's cgroup (v2 or v1), bytes, or None."""
+    for f in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(f).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit() and int(text) < 1 << 60:  # "max" or a huge number: no limit
+            return int(text)
+    return None
+
+
+def available_memory():
+    """Bytes of memory a command may use: ``MemAvailable`` of ``/proc/meminfo``.
+
+    Falls back to the physical memory (``os.sysconf``) where ``/proc/meminfo`` is missing,
+    and is capped by the cgroup limit (containers, SLURM jobs) when there is one.
+    """
+    avail = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = int(line.split()[1]) * 1024
+                break
+    except (OSError, ValueError, IndexError):
+        avail = None
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):
+            avail = 1 << 62  # unknown: do not refuse
+    limit = _cgroup_limit()
+    return min(avail, limit) if limit else avail
+
+
+def format_bytes(n):
+    """``1.5e10`` -> ``'15 GB'`` (decimal units, two significant figures below 10)."""
+    n = float(n)
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            v = n / scale
+            return f"{v:.1f} {unit}" if v < 10 else f"{v:.0f} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_memory(nbytes, what):
+    """Refuse a request whose estimated memory exceeds :func:`available_memory`.
+
+    Parameters
+    ----------
+    nbytes : float
+        Estimated peak memory, bytes (the estimate's formula is documented where it is
+        computed, e.g. :func:`pilefit.fit.tile.fit_memory`, :func:`pilefit.render.render_memory`).
+    what : str
+        What needs it, for the message (``'--size 200000'``).
+    """
+    avail = available_memory()
+    if nbytes > avail:
+        raise GuardError(f"{what} needs ~{format_bytes(nbytes)} of memory, more than the "
+                         f"{format_bytes(avail)} available")
+
+
+def check_finite_range(value, name, lo, hi):
+    """``value`` must be a finite number in ``[lo, hi]``; GuardError naming the option otherwise."""
+    v = float(value)
+    if not (lo <= v <= hi):  # also false for NaN
+        raise GuardError(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+    return v
+
+
+def check_fit_memory(options, btf, region=None, tile=32):
+    """:func:`check_memory` for :func:`pilefit.fit.fit_btf` (estimate: :func:`pilefit.fit.tile.fit_memory`).
+
+    ``btf`` is an open :class:`pilefit.btf.BTF` (only its header is used), ``region`` the
+    ``(x0, y0, w, h)`` block or None for the whole image.
+    """
+    from ..fit.tile import fit_memory
+
+    w, h = (btf.width, btf.height) if region is None else region[2:]
+    need = fit_memory(options, w, h, len(btf.lights), len(btf.views), btf.n_channels, tile)
+    knobs = ", ".join(f"{k}={options[k]}" for k in ("ndf_resolution", "ndf_samples", "n_pairs"))
+    check_memory(need, f"the fit ({knobs}, tile {tile})")
