@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 CORES  ?= 2
 
-.PHONY: run test test-fast venv sysdeps bench clean
+.PHONY: run test test-fast venv sysdeps bench clean jsdeps blender-venv
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,20 +20,41 @@ run: venv
 	$(BIN)/snakemake --cores $(CORES) --workflow-profile workflow/profiles/default
 	$(BIN)/snakemake --cores $(CORES) --workflow-profile workflow/profiles/default --report results/report.html
 
-# System packages some tests need: headless Chromium (browser tests) and munge + SLURM (the
-# single-node SLURM test). Installed when running as root with apt; otherwise those tests skip
+# System packages some tests need: headless Chromium (browser tests), munge + SLURM (the
+# single-node SLURM test) and libLLVM 19 (Mitsuba's LLVM variant). Installed when running as root with apt; otherwise those tests skip
 # with a reason. The tests install nothing themselves.
-SYSDEPS := chromium munge slurmctld slurmd slurm-client
+# libllvm19: Mitsuba's llvm_ad_rgb variant aborts with Debian 12's default libLLVM 15 (and 16).
+SYSDEPS := chromium munge slurmctld slurmd slurm-client libllvm19
 sysdeps:
 	@missing=""; \
 	for b in chromium munged slurmctld slurmd sbatch; do command -v $$b >/dev/null || missing=yes; done; \
+	ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19' || missing=yes; \
 	if [ -n "$$missing" ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 		echo "installing $(SYSDEPS) for the browser and SLURM tests"; \
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
 			$(SYSDEPS) >/dev/null; \
 	fi
 
-test: venv sysdeps
+# Test-only installs, kept out of `make run`: the optional Python extras, the npm tools of the
+# glTF tests (Khronos gltf-validator, three.js; tests/js/package-lock.json) and Blender's bpy
+# in its own venv (bpy 5.0.1 requires numpy<2, pilefit numpy>=2). Without npm the JS tests skip.
+BLENDER_VENV ?= .venv-blender
+$(BIN)/.installed-test: $(BIN)/.installed pyproject.toml
+	$(BIN)/pip install -q -e '.[test,slurm,mitsuba,gltf]'
+	touch $@
+
+jsdeps: tests/js/node_modules/.installed
+tests/js/node_modules/.installed: tests/js/package-lock.json
+	@if command -v npm >/dev/null; then npm ci --prefix tests/js --no-audit --no-fund && touch $@; \
+	else echo "npm not found: the glTF validator and three.js tests will skip"; fi
+
+blender-venv: $(BLENDER_VENV)/bin/.installed
+$(BLENDER_VENV)/bin/.installed: tests/blender/requirements.txt
+	$(PYTHON) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/pip install -q -r tests/blender/requirements.txt
+	touch $@
+
+test: venv $(BIN)/.installed-test jsdeps blender-venv sysdeps
 	$(BIN)/python -m pytest
 
 test-fast: venv

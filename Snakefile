@@ -1,7 +1,7 @@
 # pilefit: fit the SGGX-microflake SVBRDF of Velinov & Hullin 2016 to the BTFs of eight brushing
 # states. Stages: workflow/rules/*.smk; knobs: config/config.yaml (schema workflow/schemas/).
 #   snakemake --workflow-profile workflow/profiles/default          # everything
-#   snakemake ... textures | previews | diagnostics | renders       # one output kind
+#   snakemake ... textures | previews | diagnostics | renders | exports   # one output kind
 #   snakemake ... --config 'states=[top_left]'                      # one state
 #   snakemake ... results/synthetic/region/top_left/x0000y0000w16h16.exr   # a region
 from snakemake.utils import min_version
@@ -19,6 +19,7 @@ include: "workflow/rules/fit.smk"
 include: "workflow/rules/merge.smk"
 include: "workflow/rules/export.smk"
 include: "workflow/rules/diagnostics.smk"
+include: "workflow/rules/exports.smk"
 
 
 report: "workflow/report/workflow.rst"
@@ -48,3 +49,8 @@ rule diagnostics:
 rule renders:
     input:
         renders_targets(),
+
+
+rule exports:
+    input:
+        exports_targets(),

@@ -147,9 +147,33 @@ properties:
     description: output kinds produced by the default target
     items:
       type: string
-      enum: [textures, previews, diagnostics, renders]
+      enum: [textures, previews, diagnostics, renders, exports]
     uniqueItems: true
     default: [textures, previews, diagnostics, renders]
+  export:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: "the `exports` output kind: the fitted textures for other renderers"
+    properties:
+      formats:
+        type: array
+        items: {type: string, enum: [mitsuba, gltf]}
+        uniqueItems: true
+        default: [mitsuba, gltf]
+        description: "mitsuba: a Mitsuba 3 scene with the exact eq. 5 plugin (and a sphere render); gltf: a .glb with the standard material fitted per texel (and its error map)"
+      mitsuba_size:
+        type: integer
+        minimum: 16
+        maximum: 4096
+        default: 256
+        description: side of the Mitsuba sphere render in the report, pixels
+      mitsuba_spp:
+        type: integer
+        minimum: 1
+        maximum: 65536
+        default: 64
+        description: samples per pixel of the Mitsuba sphere render (speed against noise)
   diagnostics:
     type: object
     additionalProperties: false

@@ -1,0 +1,440 @@
+"""``pilefit export TEX.exr --to gltf -o OUT.gltf|OUT.glb``: a glTF 2.0 plane with the fitted material.
+
+What is written
+---------------
+* ``OUT.glb`` (everything embedded) or ``OUT.gltf`` with ``OUT.bin`` and the PNG textures
+  ``OUT_<map>.png`` beside it: one UV-mapped plane (POSITION, NORMAL, TANGENT, TEXCOORD_0; the
+  texture's columns along +x, row 0 at +y, normal +z, width 1 with the texture's aspect ratio)
+  carrying one material: metal-rough (``baseColorTexture`` sRGB, ``metallicRoughnessTexture``
+  G = roughness, B = metallic), ``normalTexture`` (tangent space, +y toward row 0, which is the
+  glTF convention with these tangents), ``KHR_materials_anisotropy`` (``anisotropyTexture``: RG the
+  direction of increased roughness, B the strength; strength factor 1, rotation 0) and
+  ``KHR_materials_sheen`` (one RGBA texture: RGB ``sheenColorTexture`` sRGB, A
+  ``sheenRoughnessTexture``; factors 1). Written with pygltflib (``pip install .[gltf]``).
+  The material's ``extras.pilefit`` holds the error summary.
+* ``OUT.error.png``: the per-texel approximation error map (dB, colour bar), beside the fit PSNR
+  of eq. 5 when the texture has one.
+* ``OUT.params.exr``: the glTF parameters as the textures store them (8-bit, decoded) as float
+  channels (:data:`PARAM_NAMES`) and the channels ``error_db`` and ``rmse`` of that material.
+
+The error is that of the material as written (after the 8-bit quantisation of the textures),
+not of the fit's float parameters.
+
+Every file is written under a temporary name and renamed. Bad input (not a file, missing
+channels, NaN / Inf maps, an unknown output extension) raises :class:`GltfExportError` before
+anything is written.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path
+from ..textures import TextureError, read_texture, write_texture
+from .brdf import PARAM_NAMES
+
+__all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
+           "EXTENSIONS", "shaded_images", "decode_images"]
+
+EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen")
+_NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
+
+
+class GltfExportError(ValueError):
+    """Input or output the glTF export cannot use (names the file and the problem)."""
+
+
+def _check_paths(texture_path, output):
+    texture_path = Path(texture_path)
+    output = Path(output)
+    if texture_path.is_dir():
+        raise GltfExportError(f"{texture_path}: is a directory, not a texture file (give one .exr written by pilefit)")
+    if not texture_path.is_file():
+        raise GltfExportError(f"{texture_path}: no such texture file")
+    if output.suffix.lower() not in (".gltf", ".glb"):
+        raise GltfExportError(f"{output}: unknown output extension {output.suffix or '(none)'!r}; use .gltf or .glb")
+    if output.is_dir():
+        raise GltfExportError(f"{output}: is a directory; give a .gltf or .glb file name")
+    return texture_path, output
+
+
+def load_texture(texture_path):
+    """Read and check the eq. 5 maps of a pilefit texture: dict of (H, W, C) float64 arrays."""
+    path = Path(texture_path)
+    try:
+        tex = read_texture(path, require=tuple(_NEEDED))
+    except TextureError as exc:
+        raise GltfExportError(str(exc)) from exc
+    out = {}
+    for key, c in _NEEDED.items():
+        a = np.asarray(tex[key], dtype=np.float64)
+        if a.ndim != 3 or a.shape[-1] != c:
+            raise GltfExportError(f"{path}: channel group {key!r} has shape {a.shape}, expected (H, W, {c})")
+        if not np.all(np.isfinite(a)):
+            raise GltfExportError(f"{path}: channel group {key!r} contains NaN or Inf "
+                                  f"({int(np.sum(~np.isfinite(a).all(-1)))} texels)")
+        out[key] = a
+    if "psnr" in tex:
+        out["psnr"] = np.asarray(tex["psnr"], dtype=np.float64)
+    if np.any(np.linalg.norm(out["basis"], axis=-1) == 0):
+        raise GltfExportError(f"{path}: 'basis' contains a zero quaternion")
+    if np.any(out["sigma"] <= 0):
+        raise GltfExportError(f"{path}: 'sigma' must be positive")
+    return out
+
+
+# --------------------------------------------------------------------------- images
+
+
+def _srgb8(rgb):
+    from ..diagnostics import to_srgb
+
+    return np.round(to_srgb(np.clip(rgb, 0, 1), scale=1.0) * 255).astype(np.uint8)
+
+
+def _lin8(x):
+    return np.round(np.clip(x, 0, 1) * 255).astype(np.uint8)
+
+
+def material_images(theta):
+    """The material's 8-bit images from fitted parameters ``theta`` (H, W, 13).
+
+    Returns a dict name -> (H, W, 3|4) uint8: ``baseColor`` (sRGB), ``metallicRoughness``
+    (R 0, G roughness, B metallic; linear), ``normal`` (``n * 0.5 + 0.5``), ``anisotropy``
+    (RG direction ``(cos, sin) * 0.5 + 0.5``, B strength), ``sheen`` (RGB colour sRGB, A roughness).
+    """
+    th = np.asarray(theta, dtype=np.float64)
+    H, W = th.shape[:2]
+    mr = np.zeros((H, W, 3))
+    mr[..., 1] = th[..., 4]
+    mr[..., 2] = th[..., 3]
+    n = np.stack([th[..., 11], th[..., 12], np.ones((H, W))], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    ang = th[..., 6]
+    aniso = np.stack([np.cos(ang) * 0.5 + 0.5, np.sin(ang) * 0.5 + 0.5, th[..., 5]], -1)
+    sheen = np.concatenate([_srgb8(th[..., 7:10]), _lin8(th[..., 10:11])], -1)
+    return {
+        "baseColor": _srgb8(th[..., 0:3]),
+        "metallicRoughness": _lin8(mr),
+        "normal": _lin8(n * 0.5 + 0.5),
+        "anisotropy": _lin8(aniso),
+        "sheen": sheen,
+    }
+
+
+def _from_srgb8(c):
+    x = np.asarray(c, dtype=np.float64) / 255.0
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+def decode_images(images):
+    """The parameters (H, W, 13) a glTF renderer reads back from :func:`material_images` (8-bit).
+
+    Inverse of :func:`material_images` up to the 8-bit quantisation: sRGB decoding of the colours,
+    ``x * 2 - 1`` for the normal and the anisotropy direction (the normal renormalised).
+    """
+    mr = images["metallicRoughness"] / 255.0
+    n = images["normal"] / 255.0 * 2 - 1
+    nz = np.maximum(n[..., 2], 1e-3)
+    a = images["anisotropy"] / 255.0
+    sh = images["sheen"]
+    th = np.empty(images["baseColor"].shape[:2] + (len(PARAM_NAMES),))
+    th[..., 0:3] = _from_srgb8(images["baseColor"])
+    th[..., 3] = mr[..., 2]
+    th[..., 4] = mr[..., 1]
+    th[..., 5] = a[..., 2]
+    th[..., 6] = np.arctan2(a[..., 1] * 2 - 1, a[..., 0] * 2 - 1)
+    th[..., 7:10] = _from_srgb8(sh[..., :3])
+    th[..., 10] = sh[..., 3] / 255.0
+    th[..., 11] = n[..., 0] / nz
+    th[..., 12] = n[..., 1] / nz
+    return th
+
+
+def _png_bytes(img):
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def shaded_images(params, theta, light, view):
+    """``f cos`` of eq. 5 and of the fitted glTF material for one light and view, one texel per pixel.
+
+    ``params``: eq. 5 maps (H, W, C); ``theta`` (H, W, 13); ``light``, ``view``: unit 3-vectors in
+    the tangent frame. Returns two (H, W, 3) linear RGB images.
+    """
+    from .fit import eq5_values, eval_pairs
+
+    H, W = theta.shape[:2]
+    flat = {k: np.asarray(params[k], dtype=np.float64).reshape(H * W, -1) for k in ("kd", "ks", "basis", "sigma")}
+    l = np.asarray(light, dtype=np.float64).reshape(1, 3)
+    v = np.asarray(view, dtype=np.float64).reshape(1, 3)
+    eq5 = eq5_values(flat, l, v)[:, 0]
+    approx = eval_pairs(theta.reshape(H * W, -1), np.concatenate([l, v]), np.array([0]), np.array([1]))[:, 0]
+    return eq5.reshape(H, W, 3), approx.reshape(H, W, 3)
+
+
+def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, theta=None,
+                   light_deg=(45.0, 30.0), view_deg=(0.0, 0.0)):
+    """The report figure: per-texel approximation error (dB) and what it looks like.
+
+    Top row: the eq. 5 fit PSNR against the data (if the texture has one) and the glTF
+    approximation error against eq. 5, on one colour scale, plus their histograms. Bottom row
+    (when ``params`` and ``theta`` are given): eq. 5 and the fitted glTF material shaded for one
+    light and view (``(theta, phi)`` in degrees, one texel per pixel, the same exposure), and
+    their difference.
+    """
+    from ..btf.directions import from_spherical
+    from ..diagnostics import _figure, _save, to_srgb
+    from ..model import luminance
+
+    err = np.asarray(error_db, dtype=np.float64)
+    panels = [(err, "glTF material vs eq. 5")]
+    if fit_psnr is not None:
+        panels.insert(0, (np.asarray(fit_psnr, dtype=np.float64), "eq. 5 fit vs data (fit PSNR)"))
+    vals = np.concatenate([p[0][np.isfinite(p[0])] for p in panels])
+    lo, hi = np.percentile(vals, [1, 99]) if vals.size else (0.0, 1.0)
+    hi = hi if hi > lo else lo + 1
+    shade = params is not None and theta is not None
+    fig, axes = _figure(3, 2 if shade else 1, size=4.0)
+    for ax, (img, name) in zip(axes[0], panels):
+        im = ax.imshow(np.ma.masked_invalid(img), cmap="magma", vmin=lo, vmax=hi, interpolation="nearest")
+        fig.colorbar(im, ax=ax, shrink=0.85, label="dB: 20 log10(max / RMSE)")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"{name}\nmedian {np.nanmedian(img):.1f} dB, 5th pct {np.nanpercentile(img, 5):.1f} dB",
+                     fontsize=9)
+    for ax in axes[0, len(panels):-1]:
+        ax.set_axis_off()
+    ax = axes[0, -1]
+    bins = np.linspace(lo, hi, 40)
+    for img, name in panels:
+        ax.hist(np.clip(img[np.isfinite(img)], lo, hi), bins=bins, histtype="step", label=name)
+    ax.set_xlabel("dB")
+    ax.set_ylabel("texels")
+    ax.legend(fontsize=7)
+    ax.set_title("histograms (1st-99th percentile range; the end bins collect the rest)", fontsize=8)
+    if shade:
+        light = from_spherical(np.radians(light_deg[0]), np.radians(light_deg[1]))
+        view = from_spherical(np.radians(view_deg[0]), np.radians(view_deg[1]))
+        a, b = shaded_images(params, np.asarray(theta), light, view)
+        scale = float(np.percentile(luminance(a), 99)) or 1.0
+        where = f"light ({light_deg[0]:g}, {light_deg[1]:g}) deg, view ({view_deg[0]:g}, {view_deg[1]:g}) deg"
+        for ax, img, name in ((axes[1, 0], a, "eq. 5"), (axes[1, 1], b, "fitted glTF material")):
+            ax.imshow(to_srgb(img, scale=scale), interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{name}: f cos, {where}", fontsize=8)
+        diff = luminance(b) - luminance(a)
+        m = float(np.max(np.abs(diff))) or 1.0
+        im = axes[1, 2].imshow(diff / scale, cmap="coolwarm", vmin=-m / scale, vmax=m / scale, interpolation="nearest")
+        fig.colorbar(im, ax=axes[1, 2], shrink=0.85, label="luminance difference / eq. 5 99th pct")
+        axes[1, 2].set_xticks([])
+        axes[1, 2].set_yticks([])
+        axes[1, 2].set_title("glTF - eq. 5 (luminance)", fontsize=9)
+    fig.suptitle(f"{title_prefix}per-texel approximation error over the Dome 1 pairs (higher is better)", fontsize=10)
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------- the glTF
+
+
+def _plane(width, height):
+    """Vertex arrays of the plane: positions, normals, tangents, uvs (4, .) float32; indices (6,) uint16."""
+    w, h = 0.5 * width, 0.5 * height
+    pos = np.array([[-w, -h, 0], [w, -h, 0], [w, h, 0], [-w, h, 0]], dtype=np.float32)
+    nrm = np.tile(np.array([0, 0, 1], np.float32), (4, 1))
+    tan = np.tile(np.array([1, 0, 0, 1], np.float32), (4, 1))
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], dtype=np.float32)  # v = 0 at row 0 (top, +y)
+    idx = np.array([0, 1, 2, 0, 2, 3], dtype=np.uint16)
+    return pos, nrm, tan, uv, idx
+
+
+def build_gltf(theta, summary, images_png, embed, stem):
+    """A pygltflib ``GLTF2`` of the plane and material, and the binary buffer.
+
+    ``images_png``: dict name -> PNG bytes (:func:`material_images` order); ``embed``: put the
+    images into the buffer (``.glb``) or refer to ``<stem>_<name>.png``. Returns ``(gltf, blob)``.
+    """
+    import pygltflib as g
+
+    H, W = theta.shape[:2]
+    width, height = (1.0, H / W) if W >= H else (W / H, 1.0)
+    pos, nrm, tan, uv, idx = _plane(width, height)
+    blob = bytearray()
+    views = []
+
+    def add_view(data, target=None):
+        while len(blob) % 4:
+            blob.append(0)
+        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
+        blob.extend(data)
+        return len(views) - 1
+
+    accessors = []
+
+    def add_accessor(arr, typ, ctype, target, minmax=False):
+        v = add_view(arr.tobytes(), target)
+        acc = g.Accessor(bufferView=v, componentType=ctype, count=len(arr), type=typ)
+        if minmax:
+            acc.min = arr.min(axis=0).astype(float).tolist()
+            acc.max = arr.max(axis=0).astype(float).tolist()
+        accessors.append(acc)
+        return len(accessors) - 1
+
+    a_pos = add_accessor(pos, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)
+    a_nrm = add_accessor(nrm, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+    a_tan = add_accessor(tan, g.VEC4, g.FLOAT, g.ARRAY_BUFFER)
+    a_uv = add_accessor(uv, g.VEC2, g.FLOAT, g.ARRAY_BUFFER)
+    a_idx = add_accessor(idx, g.SCALAR, g.UNSIGNED_SHORT, g.ELEMENT_ARRAY_BUFFER)
+
+    names = ["baseColor", "metallicRoughness", "normal", "anisotropy", "sheen"]
+    images = []
+    for name in names:
+        if embed:
+            images.append(g.Image(bufferView=add_view(images_png[name]), mimeType="image/png", name=name))
+        else:
+            images.append(g.Image(uri=f"{stem}_{name}.png", name=name))
+    while len(blob) % 4:
+        blob.append(0)
+    tex = {name: i for i, name in enumerate(names)}
+    textures = [g.Texture(sampler=0, source=i, name=name) for i, name in enumerate(names)]
+    material = g.Material(
+        name="pilefit",
+        pbrMetallicRoughness=g.PbrMetallicRoughness(
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0], baseColorTexture=g.TextureInfo(index=tex["baseColor"]),
+            metallicFactor=1.0, roughnessFactor=1.0,
+            metallicRoughnessTexture=g.TextureInfo(index=tex["metallicRoughness"])),
+        normalTexture=g.NormalMaterialTexture(index=tex["normal"], scale=1.0),
+        extensions={
+            "KHR_materials_anisotropy": {"anisotropyStrength": 1.0, "anisotropyRotation": 0.0,
+                                         "anisotropyTexture": {"index": tex["anisotropy"]}},
+            "KHR_materials_sheen": {"sheenColorFactor": [1.0, 1.0, 1.0], "sheenRoughnessFactor": 1.0,
+                                    "sheenColorTexture": {"index": tex["sheen"]},
+                                    "sheenRoughnessTexture": {"index": tex["sheen"]}},
+        },
+        extras={"pilefit": summary},
+    )
+    gltf = g.GLTF2(
+        asset=g.Asset(version="2.0", generator="pilefit (glTF material fitted per texel to eq. 5)"),
+        scene=0,
+        scenes=[g.Scene(nodes=[0])],
+        nodes=[g.Node(mesh=0, name="pilefit_plane")],
+        meshes=[g.Mesh(name="plane", primitives=[g.Primitive(
+            attributes=g.Attributes(POSITION=a_pos, NORMAL=a_nrm, TANGENT=a_tan, TEXCOORD_0=a_uv),
+            indices=a_idx, material=0, mode=g.TRIANGLES)])],
+        materials=[material],
+        textures=textures,
+        images=images,
+        samplers=[g.Sampler(magFilter=g.LINEAR, minFilter=g.LINEAR, wrapS=g.CLAMP_TO_EDGE, wrapT=g.CLAMP_TO_EDGE)],
+        accessors=accessors,
+        bufferViews=views,
+        buffers=[g.Buffer(byteLength=len(blob), uri=None if embed else f"{stem}.bin")],
+        extensionsUsed=list(EXTENSIONS),
+    )
+    return gltf, bytes(blob)
+
+
+def _glb_bytes(gltf, blob):
+    """Assemble a GLB container (header, JSON chunk padded with spaces, BIN chunk padded with zeros)."""
+    js = gltf.to_json(separators=(",", ":")).encode("utf-8")
+    js += b" " * (-len(js) % 4)
+    bin_ = blob + b"\0" * (-len(blob) % 4)
+    total = 12 + 8 + len(js) + 8 + len(bin_)
+    return (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(js), b"JSON") + js
+            + struct.pack("<I4s", len(bin_), b"BIN\0") + bin_)
+
+
+def _write_bytes(path, data):
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(data)
+
+
+def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None):
+    """Fit the glTF material to a pilefit texture and write the glTF (see the module docstring).
+
+    Parameters
+    ----------
+    texture_path : path   pilefit SVBRDF texture (.exr).
+    output : path         ``.gltf`` or ``.glb``.
+    n_pairs, max_iter     fit settings (:func:`pilefit.gltf.fit.fit_texture`).
+    error_pairs : int, optional   pairs for the error map (default all 22,801 Dome 1 pairs).
+    log : callable, optional      progress messages.
+
+    Returns
+    -------
+    dict: ``paths`` (written files), ``median_error_db``, ``seconds``, ``result`` (the fit).
+    """
+    from .fit import fit_texture
+
+    texture_path, output = _check_paths(texture_path, output)
+    try:
+        import pygltflib  # noqa: F401
+    except ImportError as exc:
+        raise GltfExportError("the glTF export needs pygltflib: pip install 'pilefit[gltf]'") from exc
+    tex = load_texture(texture_path)
+    H, W = tex["kd"].shape[:2]
+    t0 = time.time()
+    if log:
+        log(f"fitting the glTF material to {H * W} texels of {texture_path} ...")
+    res = fit_texture(tex, n_pairs=n_pairs, max_iter=max_iter, error_pairs=error_pairs,
+                      decode=lambda th: decode_images(material_images(th)))
+    theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
+    err = res["error_db"]
+    seconds = time.time() - t0
+    summary = {
+        "source": texture_path.name,
+        "error_definition": "20 log10(max / RMSE) of (f_gltf n.l) against (f_eq5 cos_i) over the Dome 1 pairs, dB",
+        "median_error_db": round(float(np.median(err)), 3),
+        "p5_error_db": round(float(np.percentile(err, 5)), 3),
+        "fit_pairs": int(n_pairs),
+    }
+    imgs = material_images(res["theta_fit"])
+    pngs = {k: _png_bytes(v) for k, v in imgs.items()}
+    stem = output.stem
+    embed = output.suffix.lower() == ".glb"
+    gltf, blob = build_gltf(theta, summary, pngs, embed, stem)
+    paths = []
+    if embed:
+        _write_bytes(output, _glb_bytes(gltf, blob))
+    else:
+        for name, data in pngs.items():
+            p = output.with_name(f"{stem}_{name}.png")
+            _write_bytes(p, data)
+            paths.append(p)
+        p = output.with_name(f"{stem}.bin")
+        _write_bytes(p, blob)
+        paths.append(p)
+        _write_bytes(output, gltf.to_json(indent=1).encode("utf-8"))
+    paths.insert(0, output)
+    fig = output.with_name(f"{stem}.error.png")
+    plot_error_map(err, fig, tex.get("psnr"), title_prefix=f"{texture_path.name}: ", params=tex, theta=theta)
+    paths.append(fig)
+    chans = {name: theta[..., i].astype(np.float32) for i, name in enumerate(PARAM_NAMES)}
+    chans["error_db"] = err.astype(np.float32)
+    chans["rmse"] = res["rmse"].astype(np.float32)
+    params_exr = output.with_name(f"{stem}.params.exr")
+    write_texture(params_exr, chans, require=(), attributes={"source": texture_path.name,
+                                                             "pilefit_gltf_pairs": str(n_pairs)})
+    paths.append(params_exr)
+    return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res}
+
+
+def export_command(texture_path, output, args):
+    """``pilefit export ... --to gltf``: entry point called by :mod:`pilefit.commands.export`."""
+    quiet = bool(getattr(args, "quiet", False))
+    log = None if quiet else (lambda msg: print(msg, file=sys.stderr))
+    out = export_gltf(texture_path, output, log=log)
+    err = out["result"]["error_db"]
+    print(f"wrote {out['paths'][0]} (+ {', '.join(p.name for p in out['paths'][1:])}): median approximation "
+          f"error {np.median(err):.2f} dB (5th pct {np.percentile(err, 5):.2f} dB) over {err.size} texels, "
+          f"fit {out['seconds']:.1f} s")
+    return 0

@@ -1,0 +1,151 @@
+"""The fitted SVBRDF in Mitsuba 3, exactly: the BSDF plugin ``pilefit_sggx`` and its maps.
+
+``pilefit_sggx`` evaluates eq. 5,
+
+    f(wi, wo) = ks D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o)) + kd / pi,
+
+with the SGGX matrix ``S = R diag(sx^2, sy^2, 1) R^T`` of every texel, importance-samples the
+SGGX visible normals (the algorithm of :func:`pilefit.model.sample_visible_normal`, ported to
+Dr.Jit) mixed with cosine sampling of the diffuse lobe, and works in Mitsuba's RGB variants
+(``scalar_rgb``, ``llvm_ad_rgb``, ``cuda_ad_rgb``). Usage::
+
+    import mitsuba as mi
+    mi.set_variant("llvm_ad_rgb")
+    import pilefit.mitsuba
+    pilefit.mitsuba.register()            # once per variant, before loading a scene
+    scene = mi.load_file("scene/plane.xml")
+
+Maps (what :func:`encode_maps` makes and :mod:`pilefit.mitsuba.export` writes)
+--------------------------------------------------------------------------------
+Mitsuba's ``bitmap`` texture reads only Y / RGB / XYZ (+A) images, so the texture is split into
+four linear float32 RGB OpenEXR images, each a nested ``bitmap`` texture of the plugin (load
+them with ``raw=true`` and ``filter_type=nearest``):
+
+==========  ====================================================================
+``kd``      diffuse albedo, linear RGB
+``ks``      specular albedo, linear RGB (may exceed 1)
+``sigma``   R = sx, G = sy (SGGX standard deviations along t and b), B = 1 (unused)
+``basis``   R, G, B = x, y, z of the basis quaternion; w = sqrt(1 - x^2 - y^2 - z^2) >= 0.5
+==========  ====================================================================
+
+The basis encoding uses that ``q`` and ``-q`` are the same rotation and that the 180-degree
+turns about t, b and n leave ``S`` unchanged (:func:`pilefit.model.symmetry_variants`): of the
+eight quaternions giving the texel's ``S``, the one with the largest ``w`` is stored, and its
+``w >= 1/2``, so dropping it loses no precision. Because neighbouring texels may store different
+(equivalent) variants, the basis map must be looked up with ``nearest``; the other maps may be
+switched to ``bilinear`` in the XML (the plugin re-normalises whatever it reads).
+
+Frames
+------
+The texture's per-texel frame is x along the columns, y toward row 0, z out of the surface
+(the layout of :mod:`pilefit.textures`), and the quaternion gives ``R = [t b n]`` in it. On a
+shape the plugin builds that frame from the UV parameterisation: with ``(u', v') = to_uv(u, v)``
+(the plugin's ``to_uv`` transform, default identity; Mitsuba's bitmap puts row 0 at ``v' = 0``),
+x is ``dp/du'`` projected into the tangent plane of the shading normal and y is the unit vector
+perpendicular to x in that plane on the side of ``-dp/dv'`` (toward row 0). A UV map that is
+mirrored on the surface therefore gives a left-handed frame -- the mirrored material, as the
+mirrored image. Where ``dp/du'`` vanishes (a degenerate point, or an interaction without
+derivatives) x falls back to the shading frame's ``s``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["MAPS", "encode_maps", "decode_maps", "check_params", "register", "PLUGIN"]
+
+#: The plugin's name in scene files.
+PLUGIN = "pilefit_sggx"
+
+#: Map names, in the order the plugin reads them (file ``<name>.exr`` in an exported scene).
+MAPS = ("kd", "ks", "sigma", "basis")
+
+
+def check_params(params, name="texture"):
+    """Check a params dict for export: shapes, finiteness, positive sigma, non-zero quaternions.
+
+    Raises :class:`ValueError` naming ``name``, the key and how many texels are bad.
+    Returns ``(H, W)``.
+    """
+    shape = None
+    for key, c in (("kd", 3), ("ks", 3), ("basis", 4), ("sigma", 2)):
+        if key not in params:
+            raise ValueError(f"{name}: missing channels for {key!r}")
+        a = np.asarray(params[key])
+        if a.ndim != 3 or a.shape[-1] != c:
+            raise ValueError(f"{name}: {key!r} must have shape (H, W, {c}), got {a.shape}")
+        if shape is None:
+            shape = a.shape[:2]
+        elif a.shape[:2] != shape:
+            raise ValueError(f"{name}: {key!r} is {a.shape[:2]}, the other maps {shape}")
+        bad = ~np.all(np.isfinite(a), axis=-1)
+        if bad.any():
+            raise ValueError(f"{name}: {key!r} has NaN or Inf in {int(bad.sum())} of {bad.size} texels")
+    if shape[0] < 1 or shape[1] < 1:
+        raise ValueError(f"{name}: empty texture ({shape[0]} x {shape[1]} texels)")
+    bad = ~np.all(np.asarray(params["sigma"]) > 0, axis=-1)
+    if bad.any():
+        raise ValueError(f"{name}: 'sigma' is not positive in {int(bad.sum())} of {bad.size} texels")
+    bad = np.linalg.norm(np.asarray(params["basis"], dtype=np.float64), axis=-1) == 0
+    if bad.any():
+        raise ValueError(f"{name}: 'basis' is a zero quaternion in {int(bad.sum())} texels")
+    return shape
+
+
+def encode_maps(params):
+    """The four RGB maps of the plugin from a params dict.
+
+    Parameters
+    ----------
+    params : dict
+        ``kd``, ``ks`` (H, W, 3), ``basis`` (H, W, 4) quaternion ``(x, y, z, w)``,
+        ``sigma`` (H, W, 2); checked with :func:`check_params`.
+
+    Returns
+    -------
+    dict of (H, W, 3) float32 arrays ``kd``, ``ks``, ``sigma`` (sx, sy, 1) and ``basis``
+    (x, y, z of the equivalent quaternion with the largest ``w``, see the module docstring).
+    """
+    from ..model import normalize, symmetry_variants
+
+    check_params(params)
+    q = normalize(np.asarray(params["basis"], dtype=np.float64))
+    var = symmetry_variants(q)  # (H, W, 4, 4): same S for every variant
+    k = np.argmax(np.abs(var[..., 3]), axis=-1)
+    best = np.take_along_axis(var, k[..., None, None], axis=-2)[..., 0, :]
+    best = best * np.where(best[..., 3:4] < 0, -1.0, 1.0)
+    sig = np.asarray(params["sigma"], dtype=np.float32)
+    return {
+        "kd": np.asarray(params["kd"], dtype=np.float32),
+        "ks": np.asarray(params["ks"], dtype=np.float32),
+        "sigma": np.concatenate([sig, np.ones(sig.shape[:-1] + (1,), np.float32)], axis=-1),
+        "basis": best[..., :3].astype(np.float32),
+    }
+
+
+def decode_maps(maps):
+    """Inverse of :func:`encode_maps` (what the plugin computes per texel): a params dict.
+
+    The quaternion is ``(x, y, z, sqrt(max(0, 1 - x^2 - y^2 - z^2)))``, normalised.
+    """
+    from ..model import normalize
+
+    xyz = np.asarray(maps["basis"], dtype=np.float64)
+    w = np.sqrt(np.maximum(0.0, 1.0 - np.sum(xyz * xyz, axis=-1, keepdims=True)))
+    return {
+        "kd": np.asarray(maps["kd"], dtype=np.float32),
+        "ks": np.asarray(maps["ks"], dtype=np.float32),
+        "sigma": np.asarray(maps["sigma"], dtype=np.float32)[..., :2],
+        "basis": normalize(np.concatenate([xyz, w], axis=-1)).astype(np.float32),
+    }
+
+
+def register():
+    """Register ``pilefit_sggx`` for Mitsuba's current variant (call after ``mi.set_variant``).
+
+    Calling it again (same or another variant) is harmless. Raises :class:`ValueError` if no
+    variant is set or the variant is not an RGB one. Returns the plugin class.
+    """
+    from .bsdf import register as _register
+
+    return _register()

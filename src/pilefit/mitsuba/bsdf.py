@@ -1,0 +1,305 @@
+"""The ``pilefit_sggx`` BSDF: eq. 5 in Dr.Jit, for Mitsuba 3's RGB variants.
+
+Scene parameters (XML / ``mi.load_dict``)
+-----------------------------------------
+``kd``, ``ks``, ``sigma``, ``basis``
+    Textures (normally ``bitmap`` with ``raw=true``, ``filter_type=nearest``), encoded as in
+    :mod:`pilefit.mitsuba` (``sigma``: R, G = sx, sy; ``basis``: RGB = quaternion x, y, z).
+``to_uv``
+    Optional affine transform applied to the surface's ``(u, v)`` before the lookups and used
+    for the texture frame (e.g. ``scale(1, -1)`` then ``translate(0, 1)`` flips rows, a scale
+    repeats the texture). Default identity.
+
+What the methods return (Mitsuba's contract)
+--------------------------------------------
+``si.wi`` and ``wo`` are in the local shading frame (z = shading normal); the plugin rotates
+them into the texel's frame (see :mod:`pilefit.mitsuba`, "Frames") and evaluates
+
+* ``eval`` = ``f(wi, wo) cos_o`` (the cosine of the sampled / light direction included);
+* ``pdf`` = ``p_s D(h) / (4 sigma(wi)) + (1 - p_s) cos_o / pi`` per steradian of ``wo``
+  (both cosines > 0, else 0), with the lobe weight ``p_s = mean(ks) / (mean(ks) + mean(kd))``
+  per texel (0.5 where both are 0; 1 or 0 when the context enables only one lobe);
+* ``sample``: with probability ``p_s`` a visible normal of the SGGX (Heitz et al. 2015, the
+  algorithm of :func:`pilefit.model.sample_visible_normal`: ``v = S^(1/2) wi`` normalised, a
+  uniform disk point lifted to the hemisphere around ``v``, ``m = S^(1/2) u`` normalised) and
+  ``wo`` = ``wi`` reflected about ``m``; otherwise a cosine-weighted direction. The returned
+  ``pdf`` is the mixture pdf above (one-sample MIS), the weight ``eval / pdf``. Samples below
+  the horizon get weight 0 and pdf 0.
+
+``f`` is 0 when ``cos_i <= 0`` or ``cos_o <= 0`` (one-sided, as :mod:`pilefit.render`);
+``F = 1`` (as the authors rendered). Lobes: component 0 ``GlossyReflection`` (the SGGX term),
+component 1 ``DiffuseReflection``; ``ctx`` can switch either off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["register", "make_class"]
+
+#: Guard for denominators (representable in float32), as :data:`pilefit.model.TINY`.
+TINY = 1e-30
+_INV_PI = 1.0 / math.pi
+
+_CLASSES = {}
+
+
+def _affine_2d(props):
+    """``(A, t)`` of the plugin's ``to_uv`` property: ``uv' = A uv + t`` (NumPy, float64)."""
+    if "to_uv" not in props:
+        return np.eye(2), np.zeros(2)
+    m = np.asarray(props["to_uv"].matrix, dtype=np.float64)
+    A = np.array([[m[0, 0], m[0, 1]], [m[1, 0], m[1, 1]]])
+    t = np.array([m[0, 3], m[1, 3]])
+    if abs(np.linalg.det(A)) < 1e-12:
+        raise ValueError("pilefit_sggx: 'to_uv' maps (u, v) onto a line (singular 2x2 part)")
+    return A, t
+
+
+def make_class():
+    """Define the plugin class for Mitsuba's current variant (``mi.BSDF`` differs per variant)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    F = mi.Float
+
+    def _local(r, x, y, z):
+        """``R^T w`` for ``r = (r00, r01, ..., r22)`` row-major: components along t, b, n."""
+        return (r[0] * x + r[3] * y + r[6] * z,
+                r[1] * x + r[4] * y + r[7] * z,
+                r[2] * x + r[5] * y + r[8] * z)
+
+    def _world(r, a, b, c):
+        """``R (a, b, c)``: back from the basis to the texel frame."""
+        return (r[0] * a + r[1] * b + r[2] * c,
+                r[3] * a + r[4] * b + r[5] * c,
+                r[6] * a + r[7] * b + r[8] * c)
+
+    def _sqrt_s(r, sx, sy, x, y, z):
+        """``S^(1/2) w = R diag(sx, sy, 1) R^T w``."""
+        a, b, c = _local(r, x, y, z)
+        return _world(r, a * sx, b * sy, c)
+
+    def _normalized(x, y, z):
+        n = dr.sqrt(x * x + y * y + z * z)
+        inv = dr.rcp(dr.maximum(n, TINY))  # guard: zero only for a needle seen end-on
+        return x * inv, y * inv, z * inv
+
+    class PilefitSGGX(mi.BSDF):
+        """Eq. 5 of Velinov & Hullin 2016 from pilefit's texture maps (see the module docstring)."""
+
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            missing = [k for k in ("kd", "ks", "sigma", "basis") if k not in props]
+            if missing:
+                raise ValueError(f"pilefit_sggx: missing texture(s) {missing}")
+            self.m_kd = props.get_texture("kd")
+            self.m_ks = props.get_texture("ks")
+            self.m_sigma = props.get_texture("sigma")
+            self.m_basis = props.get_texture("basis")
+            A, t = _affine_2d(props)
+            self.m_uv = (A, t)
+            self.m_uv_identity = bool(np.allclose(A, np.eye(2)) and np.allclose(t, 0))
+            Ai = np.linalg.inv(A)  # d(u, v)/d(u', v'): dp/du' = dp/du Ai[0,0] + dp/dv Ai[1,0]
+            self.m_jac = tuple(float(x) for x in (Ai[0, 0], Ai[1, 0], Ai[0, 1], Ai[1, 1]))
+            glossy = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+                      | mi.BSDFFlags.Anisotropic | mi.BSDFFlags.SpatiallyVarying)
+            diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.SpatiallyVarying
+            self.m_components = [glossy, diffuse]
+            self.m_flags = glossy | diffuse
+
+        # ------------------------------------------------------------------ lookups
+
+        def _lookup(self, si, active):
+            """Texel parameters and the texel frame at ``si``."""
+            if self.m_uv_identity:
+                si2 = si
+            else:
+                (A, t) = self.m_uv
+                si2 = mi.SurfaceInteraction3f(si)
+                u, v = si.uv.x, si.uv.y
+                si2.uv = mi.Point2f(float(A[0, 0]) * u + float(A[0, 1]) * v + float(t[0]),
+                                    float(A[1, 0]) * u + float(A[1, 1]) * v + float(t[1]))
+            kd = self.m_kd.eval(si2, active)
+            ks = self.m_ks.eval(si2, active)
+            sg = self.m_sigma.eval(si2, active)
+            qv = self.m_basis.eval(si2, active)
+            # quaternion (x, y, z, w = sqrt(1 - |xyz|^2)), normalised; R row-major
+            qx, qy, qz = qv.x, qv.y, qv.z
+            qw = dr.sqrt(dr.maximum(1.0 - (qx * qx + qy * qy + qz * qz), 0.0))
+            qn = dr.rsqrt(dr.maximum(qx * qx + qy * qy + qz * qz + qw * qw, TINY))
+            qx, qy, qz, qw = qx * qn, qy * qn, qz * qn, qw * qn
+            r = (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw),
+                 2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw),
+                 2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy))
+            sx = dr.maximum(sg.x, 0.0)
+            sy = dr.maximum(sg.y, 0.0)
+            # texel frame from the UV derivatives (x along dp/du', y toward -dp/dv')
+            j00, j10, j01, j11 = self.m_jac
+            dpdu = si.dp_du * j00 + si.dp_dv * j10
+            dpdv = si.dp_du * j01 + si.dp_dv * j11
+            xl = si.sh_frame.to_local(dpdu)
+            vl = si.sh_frame.to_local(dpdv)
+            ln = dr.sqrt(xl.x * xl.x + xl.y * xl.y)
+            good = ln > 0.0  # guard: no u derivative -> the shading frame's s
+            inv = dr.rcp(dr.maximum(ln, TINY))
+            c = dr.select(good, xl.x * inv, 1.0)
+            s = dr.select(good, xl.y * inv, 0.0)
+            h = dr.select(s * vl.x - c * vl.y < 0.0, -1.0, 1.0)  # sign of y.(-dp/dv')
+            ms = dr.maximum((ks.x + ks.y + ks.z) / 3.0, 0.0)
+            md = dr.maximum((kd.x + kd.y + kd.z) / 3.0, 0.0)
+            tot = ms + md
+            p_spec = dr.select(tot > 0.0, ms / dr.maximum(tot, TINY), 0.5)
+            return dict(kd=kd, ks=ks, sx=sx, sy=sy, r=r, c=c, s=s, h=h, p_spec=p_spec)
+
+        @staticmethod
+        def _to_texel(p, w):
+            c, s, h = p["c"], p["s"], p["h"]
+            return (c * w.x + s * w.y, h * (c * w.y - s * w.x), w.z)
+
+        @staticmethod
+        def _from_texel(p, x, y, z):
+            c, s, h = p["c"], p["s"], p["h"]
+            return mi.Vector3f(c * x - h * s * y, s * x + h * c * y, z)
+
+        def _lobes(self, ctx):
+            return (ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0),
+                    ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1))
+
+        # ------------------------------------------------------------------ eq. 5
+
+        def _spec_and_pdf(self, p, wi_t, wo_t):
+            """Eq. 5 specular lobe (``ks = 1``) and ``D(h) / (4 sigma(wi))``, both cosines > 0."""
+            r, sx, sy = p["r"], p["sx"], p["sy"]
+            a0, a1, a2 = _local(r, *wi_t)
+            b0, b1, b2 = _local(r, *wo_t)
+            m0, m1, m2 = a0 + b0, a1 + b1, a2 + b2
+            hh = dr.maximum(m0 * m0 + m1 * m1 + m2 * m2, TINY)  # |wi + wo|^2 > 0 above the horizon
+            sx2, sy2 = sx * sx, sy * sy
+            q = (sy2 * m0 * m0 + sx2 * m1 * m1 + sx2 * sy2 * m2 * m2) / hh
+            d = (sx2 * sx) * (sy2 * sy) * _INV_PI / dr.maximum(q * q, TINY)  # D(h), 1/sr
+            sig_i = dr.sqrt(sx2 * a0 * a0 + sy2 * a1 * a1 + a2 * a2)
+            sig_o = dr.sqrt(sx2 * b0 * b0 + sy2 * b1 * b1 + b2 * b2)
+            den = 4.0 * (sig_o * wi_t[2] + sig_i * wo_t[2])
+            spec = d / dr.maximum(den, TINY)  # guard: both directions grazing
+            pdf = d / (4.0 * dr.maximum(sig_i, TINY))
+            return spec, pdf
+
+        def _eval_pdf(self, ctx, p, si, wo, active):
+            use_s, use_d = self._lobes(ctx)
+            cos_i = mi.Frame3f.cos_theta(si.wi)
+            cos_o = mi.Frame3f.cos_theta(wo)
+            ok = active & (cos_i > 0.0) & (cos_o > 0.0)
+            spec, pdf_s = self._spec_and_pdf(p, self._to_texel(p, si.wi), self._to_texel(p, wo))
+            value = mi.Color3f(0.0)
+            if use_s:
+                value += p["ks"] * spec
+            if use_d:
+                value += p["kd"] * _INV_PI
+            value = value * cos_o
+            if use_s and use_d:
+                ps = p["p_spec"]
+            else:
+                ps = 1.0 if use_s else 0.0
+            pdf = ps * pdf_s + (1.0 - ps) * cos_o * _INV_PI
+            if not (use_s or use_d):
+                pdf = F(0.0)
+            return dr.select(ok, value, 0.0), dr.select(ok, pdf, 0.0)
+
+        # ------------------------------------------------------------------ Mitsuba API
+
+        def eval(self, ctx, si, wo, active=True):
+            p = self._lookup(si, active)
+            return self._eval_pdf(ctx, p, si, wo, active)[0]
+
+        def pdf(self, ctx, si, wo, active=True):
+            p = self._lookup(si, active)
+            return self._eval_pdf(ctx, p, si, wo, active)[1]
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            p = self._lookup(si, active)
+            return self._eval_pdf(ctx, p, si, wo, active)
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            use_s, use_d = self._lobes(ctx)
+            p = self._lookup(si, active)
+            if use_s and use_d:
+                choose_s = sample1 < p["p_spec"]
+            else:
+                choose_s = mi.Bool(use_s)
+            # specular: SGGX visible normal, reflect wi (texel frame)
+            r, sx, sy = p["r"], p["sx"], p["sy"]
+            wx, wy, wz = self._to_texel(p, si.wi)
+            vx, vy, vz = _normalized(*_sqrt_s(r, sx, sy, wx, wy, wz))
+            e1, e2 = mi.coordinate_system(mi.Vector3f(vx, vy, vz))
+            rad = dr.sqrt(sample2.x)
+            sn, cs = dr.sincos(2.0 * math.pi * sample2.y)
+            d1, d2 = rad * cs, rad * sn
+            d3 = dr.sqrt(dr.maximum(1.0 - d1 * d1 - d2 * d2, 0.0))
+            ux = d1 * e1.x + d2 * e2.x + d3 * vx
+            uy = d1 * e1.y + d2 * e2.y + d3 * vy
+            uz = d1 * e1.z + d2 * e2.z + d3 * vz
+            mx, my, mz = _normalized(*_sqrt_s(r, sx, sy, ux, uy, uz))
+            dm = 2.0 * (wx * mx + wy * my + wz * mz)
+            ox, oy, oz = _normalized(dm * mx - wx, dm * my - wy, dm * mz - wz)
+            wo_s = self._from_texel(p, ox, oy, oz)
+            wo_d = mi.warp.square_to_cosine_hemisphere(sample2)
+            wo = dr.select(choose_s, wo_s, wo_d)
+            value, pdf = self._eval_pdf(ctx, p, si, wo, active)
+            valid = active & (pdf > 0.0)
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = wo
+            bs.pdf = dr.select(valid, pdf, 0.0)
+            bs.eta = 1.0
+            bs.sampled_component = dr.select(choose_s, mi.UInt32(0), mi.UInt32(1))
+            bs.sampled_type = dr.select(choose_s, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                                        mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
+            weight = dr.select(valid, value / dr.maximum(pdf, TINY), 0.0)
+            return bs, weight
+
+        def to_string(self):
+            return (f"PilefitSGGX[kd={self.m_kd}, ks={self.m_ks}, sigma={self.m_sigma}, "
+                    f"basis={self.m_basis}, to_uv={self.m_uv[0].tolist()} + {self.m_uv[1].tolist()}]")
+
+    return PilefitSGGX
+
+
+#: libLLVM versions seen to abort the process in Mitsuba's LLVM variants on an x86-64 AVX-512
+#: CPU ("LLVM ERROR: Cannot select: fmaximum", Mitsuba's own Cornell box included): 15 and 16.
+#: 19 works; 17 and 18 are untested and refused to be safe.
+MIN_LLVM = (19, 0, 0)
+
+
+def check_llvm():
+    """Raise :class:`ValueError` if Dr.Jit's libLLVM is older than :data:`MIN_LLVM`."""
+    import drjit as dr
+
+    try:
+        v = tuple(dr.detail.llvm_version() or ())
+    except Exception as exc:  # no libLLVM: Dr.Jit raises on use
+        raise ValueError(f"Mitsuba's LLVM variants need libLLVM, which Dr.Jit cannot find ({exc})") from exc
+    if v < MIN_LLVM:
+        raise ValueError(
+            f"libLLVM {'.'.join(map(str, v)) or '?'} is older than {MIN_LLVM[0]}: its x86 backend aborts "
+            "Dr.Jit kernels (Cannot select: fmaximum). Install libLLVM 19 (Debian: apt-get install "
+            "libllvm19; or point DRJIT_LIBLLVM_PATH at it) or use the scalar_rgb variant")
+
+
+def register():
+    """Register ``pilefit_sggx`` for the current Mitsuba variant; returns the class."""
+    import mitsuba as mi
+
+    variant = mi.variant()
+    if variant is None:
+        raise ValueError("pilefit.mitsuba.register: set a Mitsuba variant first (mi.set_variant)")
+    if "_rgb" not in variant:
+        raise ValueError(f"pilefit_sggx needs an RGB variant (scalar_rgb, llvm_ad_rgb, ...), not {variant!r}")
+    if variant.startswith("llvm"):
+        check_llvm()
+    cls = _CLASSES.get(variant)
+    if cls is None:
+        cls = _CLASSES[variant] = make_class()
+    mi.register_bsdf("pilefit_sggx", lambda props: cls(props))
+    return cls

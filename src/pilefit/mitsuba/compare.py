@@ -1,0 +1,90 @@
+"""The report's comparison of Mitsuba 3 with pilefit's own renderer, for one exported texture.
+
+:func:`render_scene` renders a scene folder written by :func:`pilefit.mitsuba.export.export_scene`
+with the ``pilefit_sggx`` plugin; :func:`sphere_comparison` puts Mitsuba's sphere beside
+:func:`pilefit.render.render_sphere` (same light, view and texture repeats) and their relative
+difference in one labelled figure.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..render import direction, render_sphere, tonemap
+from .export import DEFAULT_SPHERE_LIGHT, DEFAULT_SPHERE_VIEW, SPHERE_TILES
+
+__all__ = ["render_scene", "sphere_comparison", "pick_variant"]
+
+
+def pick_variant():
+    """``llvm_ad_rgb`` where it runs (libLLVM >= 19 here), else ``scalar_rgb``; sets it."""
+    import mitsuba as mi
+
+    from . import register
+
+    for variant in ("llvm_ad_rgb", "scalar_rgb"):
+        if variant not in mi.variants():
+            continue
+        try:
+            mi.set_variant(variant)
+            register()
+            return variant
+        except (ValueError, ImportError, RuntimeError):  # register refuses an LLVM it cannot run
+            continue
+    raise ValueError("no usable Mitsuba RGB variant (llvm_ad_rgb or scalar_rgb)")
+
+
+def render_scene(scene_path, spp=64, resolution=None, seed=0):
+    """Render a ``pilefit_sggx`` scene (plane.xml / sphere.xml): linear RGB (H, W, 3) float32."""
+    import mitsuba as mi
+
+    pick_variant()
+    kw = {"spp": int(spp)}
+    if resolution is not None:
+        kw["resolution"] = int(resolution)
+    scene = mi.load_file(str(scene_path), **kw)
+    img = np.array(mi.render(scene, seed=seed), dtype=np.float32)[..., :3]
+    if not np.all(np.isfinite(img)):
+        raise ValueError(f"{scene_path}: render produced NaN or Inf")
+    return img
+
+
+def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5, title=""):
+    """Mitsuba's sphere | pilefit's sphere | relative difference, as a labelled PNG.
+
+    Returns the relative RMSE of Mitsuba against pilefit on the inner sphere pixels (pilefit
+    point-samples pixel centres, Mitsuba averages the pixel footprint with ``spp`` samples:
+    the residual is that sampling noise and falls with ``spp``).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from scipy.ndimage import binary_erosion
+
+    from ..atomic import atomic_path
+
+    mit = render_scene(Path(scene_dir) / "sphere.xml", spp=spp, resolution=size)
+    light, view = direction(*DEFAULT_SPHERE_LIGHT), direction(*DEFAULT_SPHERE_VIEW)
+    ref, mask = render_sphere(params, light=light, view=view, size=size, tiles=SPHERE_TILES)
+    inner = binary_erosion(mask, iterations=2)
+    rel = float(np.sqrt(np.mean((mit[inner] - ref[inner]) ** 2)) / np.sqrt(np.mean(ref[inner] ** 2)))
+    diff = np.where(mask, np.abs(mit - ref).mean(-1) / max(float(ref[inner].mean()), 1e-12), np.nan)
+    fig = Figure(figsize=(10.5, 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3)
+    axes[0].imshow(tonemap(mit, exposure))
+    axes[0].set_title(f"Mitsuba 3, pilefit_sggx ({spp} spp)")
+    axes[1].imshow(tonemap(ref, exposure))
+    axes[1].set_title("pilefit render (eq. 5)")
+    im = axes[2].imshow(diff, cmap="magma", vmin=0, vmax=max(0.05, float(np.nanpercentile(diff, 99))))
+    axes[2].set_title(f"|difference| / mean, rel. RMSE {100 * rel:.1f} %")
+    fig.colorbar(im, ax=axes[2], shrink=0.8, label="relative to the mean radiance")
+    for a in axes:
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.suptitle(f"{title}light (theta, phi) = {DEFAULT_SPHERE_LIGHT} deg, view = {DEFAULT_SPHERE_VIEW} deg, "
+                 f"exposure {exposure:+.1f} stops")
+    with atomic_path(out_png) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    return rel

@@ -1,0 +1,342 @@
+"""``pilefit export TEX.exr --to mitsuba -o DIR``: a ready Mitsuba 3 scene folder.
+
+What the folder holds
+---------------------
+``plane.xml``
+    The flat patch as the BTF saw it -- one texel per pixel, orthographic, the rectangle
+    ``W x H`` units in the ``z = 0`` plane with row 0 toward ``+y`` (the plugin's ``to_uv``
+    flips Mitsuba's ``v`` so the texture frame is right-handed: x = +x, y = +y, z = +z), a
+    directional light of unit irradiance. The camera's ``to_world`` is sheared so that every
+    pixel sees exactly one texel also for an oblique view, as :func:`pilefit.render.render_flat`
+    does; the picture then equals ``pilefit render TEX.exr --light ... --view ...``.
+``sphere.xml``
+    A unit sphere (Mitsuba's ``sphere``: u = longitude, v = colatitude from +z, row 0 at the
+    north pole, as :func:`pilefit.render.render_sphere`), texture repeated twice around,
+    orthographic camera, directional light.
+``kd.exr``, ``ks.exr``, ``sigma.exr``, ``basis.exr``
+    The maps of :func:`pilefit.mitsuba.encode_maps`, linear float32 RGB OpenEXR.
+``README.md``, ``pilefit-scene.json``
+    How to render; provenance (source texture, size, light and view directions).
+
+Both scenes take ``spp`` (samples per pixel, default 64), and ``sphere.xml`` also
+``resolution`` (default 512), as Mitsuba ``<default>`` parameters:
+``mi.load_file("sphere.xml", spp=256)``. They use the ``path`` integrator with
+``max_depth = 2`` (direct light only, as pilefit's renderer); raise it for interreflections.
+
+The folder is assembled under a temporary name beside ``DIR`` and renamed when complete; bad
+input (a missing or unreadable file, missing channels, NaN/Inf or non-positive sigma, a folder
+without ``*.exr`` textures) raises :class:`ValueError` before anything is written. A folder
+given as the texture exports every ``*.exr`` in it to ``DIR/<name>/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+from . import MAPS, PLUGIN, check_params, encode_maps
+
+__all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera",
+           "DEFAULT_PLANE_LIGHT", "DEFAULT_PLANE_VIEW", "DEFAULT_SPHERE_LIGHT", "DEFAULT_SPHERE_VIEW",
+           "MARKER"]
+
+#: File that marks a folder written by this exporter (a later export may replace such a folder).
+MARKER = "pilefit-scene.json"
+#: Default directions, (theta, phi) in degrees: toward the light / the camera, texture frame.
+DEFAULT_PLANE_LIGHT = (30.0, 90.0)
+DEFAULT_PLANE_VIEW = (0.0, 0.0)
+#: Sphere: world frame, z up (as :func:`pilefit.render.render_sphere`).
+DEFAULT_SPHERE_LIGHT = (50.0, -45.0)
+DEFAULT_SPHERE_VIEW = (70.0, -90.0)
+#: Texture repeats on the sphere (around, pole to pole): square texels at the equator.
+SPHERE_TILES = (2, 1)
+
+
+def _dir(d):
+    """A unit 3-vector from ``(theta, phi)`` degrees or a 3-vector."""
+    from ..render import _unit, direction
+
+    d = np.asarray(d, dtype=np.float64)
+    if d.shape == (2,):
+        return direction(*d)
+    return _unit(d, "direction")
+
+
+def plane_camera(view, width, height):
+    """``to_world`` (4, 4) of Mitsuba's ``orthographic`` sensor for the flat patch.
+
+    The rectangle spans ``x in [-W/2, W/2]``, ``y in [-H/2, H/2]`` (one unit per texel); the
+    camera looks along ``-view`` and ray ``(x, y)`` of the film starts at ``x e_x + y e_y +
+    d view``, so it hits texel ``(x, y)`` whatever the view (a sheared, not rigid, transform).
+    Mitsuba's film x runs along ``-camera x`` and its camera space is isotropic (y spans
+    ``H / W`` of x), hence the columns ``-W/2 e_x`` and ``W/2 e_y``.
+    """
+    v = _dir(view)
+    if not v[2] > 1e-6:
+        raise ValueError(f"plane view direction must be above the surface (z > 0), got {v.tolist()}")
+    d = 2.0 * max(width, height)
+    M = np.eye(4)
+    M[:3, 0] = [-width / 2.0, 0.0, 0.0]
+    M[:3, 1] = [0.0, width / 2.0, 0.0]
+    M[:3, 2] = -v
+    M[:3, 3] = d * v
+    return M
+
+
+def sphere_camera(view, distance=3.0):
+    """``to_world`` (4, 4) of an orthographic sensor framing the unit sphere like
+    :func:`pilefit.render.render_sphere` (same ``right`` / ``up`` image axes)."""
+    from ..render import _camera
+
+    v, right, up = _camera(_dir(view), 1)
+    M = np.eye(4)
+    M[:3, 0] = -right
+    M[:3, 1] = up
+    M[:3, 2] = -v
+    M[:3, 3] = distance * v
+    return M
+
+
+def _matrix(M):
+    return " ".join(f"{x:.9g}" for x in np.asarray(M, dtype=np.float64).ravel())
+
+
+def _vec(tag, name, v):
+    return f'<{tag} name="{name}" x="{v[0]:.9g}" y="{v[1]:.9g}" z="{v[2]:.9g}"/>'
+
+
+def _bsdf_xml(to_uv):
+    tex = "\n".join(
+        f'        <texture type="bitmap" name="{m}">\n'
+        f'            <string name="filename" value="{m}.exr"/>\n'
+        f'            <boolean name="raw" value="true"/>\n'
+        f'            <string name="filter_type" value="nearest"/>\n'
+        f'        </texture>' for m in MAPS)
+    return (f'    <bsdf type="{PLUGIN}" id="fabric">\n{tex}\n'
+            f'        <transform name="to_uv">\n            {to_uv}\n        </transform>\n    </bsdf>')
+
+
+def _scene_xml(comment, sensor_matrix, far, width, height, light_dir, bsdf, shape):
+    return f"""<?xml version="1.0" encoding="utf-8"?>
+<!-- {comment}
+     Needs the pilefit_sggx plugin: see README.md (python -m pilefit.mitsuba THIS.xml -o OUT.exr). -->
+<scene version="3.0.0">
+    <default name="spp" value="64"/>
+    <default name="max_depth" value="2"/>
+    <integrator type="path">
+        <integer name="max_depth" value="$max_depth"/>
+    </integrator>
+    <sensor type="orthographic">
+        <float name="near_clip" value="0.001"/>
+        <float name="far_clip" value="{far:.9g}"/>
+        <transform name="to_world">
+            <matrix value="{_matrix(sensor_matrix)}"/>
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="$spp"/>
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="{width}"/>
+            <integer name="height" value="{height}"/>
+            <string name="pixel_format" value="rgb"/>
+            <rfilter type="box"/>
+        </film>
+    </sensor>
+    <emitter type="directional">
+        {_vec("vector", "direction", -np.asarray(light_dir))}
+        <rgb name="irradiance" value="1.0"/>
+    </emitter>
+{bsdf}
+{shape}
+</scene>
+"""
+
+
+def _write_rgb_exr(path, rgb):
+    rgb = np.asarray(rgb, dtype=np.float32)
+    channels = {c: np.ascontiguousarray(rgb[..., i]) for i, c in enumerate("RGB")}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, channels) as f:
+        f.write(str(path))
+
+
+def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=DEFAULT_PLANE_VIEW,
+                sphere_light=DEFAULT_SPHERE_LIGHT, sphere_view=DEFAULT_SPHERE_VIEW, source=None,
+                sphere_resolution=512):
+    """Write the scene files and maps of a params dict into ``directory`` (created).
+
+    Parameters
+    ----------
+    params : dict
+        ``kd``, ``ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2).
+    directory : str or Path
+        Target folder; files in it are overwritten (use :func:`export_scene` for the atomic,
+        checked version).
+    plane_light, plane_view : (theta, phi) degrees or 3-vectors in the texture frame.
+    sphere_light, sphere_view : (theta, phi) degrees or 3-vectors in the world frame (z up).
+    source : str, optional   recorded in ``pilefit-scene.json``.
+    sphere_resolution : int   default image side of ``sphere.xml``.
+
+    Returns
+    -------
+    dict : the provenance record written to ``pilefit-scene.json``.
+    """
+    H, W = check_params(params)
+    maps = encode_maps(params)
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    for name in MAPS:
+        _write_rgb_exr(d / f"{name}.exr", maps[name])
+    pl, pv = _dir(plane_light), _dir(plane_view)
+    sl, sv = _dir(sphere_light), _dir(sphere_view)
+    flip = '<scale x="1" y="-1"/>\n            <translate x="0" y="1"/>'
+    plane = _scene_xml(
+        f"pilefit texture {W} x {H} texels: the flat patch, one texel per pixel (as pilefit render).",
+        plane_camera(pv, W, H), 8.0 * max(W, H), W, H, pl, _bsdf_xml(flip),
+        '    <shape type="rectangle">\n        <transform name="to_world">\n'
+        f'            <scale x="{W / 2:.9g}" y="{H / 2:.9g}" z="1"/>\n        </transform>\n'
+        '        <ref id="fabric"/>\n    </shape>')
+    tiles = f'<scale x="{SPHERE_TILES[0]}" y="{SPHERE_TILES[1]}"/>'
+    sphere = _scene_xml(
+        f"pilefit texture {W} x {H} texels on a unit sphere, repeated {SPHERE_TILES[0]} x {SPHERE_TILES[1]}.",
+        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf_xml(tiles),
+        '    <shape type="sphere">\n        <ref id="fabric"/>\n    </shape>')
+    sphere = sphere.replace('<default name="spp" value="64"/>',
+                            f'<default name="spp" value="64"/>\n    <default name="resolution" value="{int(sphere_resolution)}"/>')
+    (d / "plane.xml").write_text(plane)
+    (d / "sphere.xml").write_text(sphere)
+    record = {
+        "format": "pilefit Mitsuba 3 scene", "plugin": PLUGIN, "source": None if source is None else str(source),
+        "width": W, "height": H, "maps": [f"{m}.exr" for m in MAPS],
+        "plane": {"light": pl.tolist(), "view": pv.tolist()},
+        "sphere": {"light": sl.tolist(), "view": sv.tolist(), "tiles": list(SPHERE_TILES)},
+    }
+    (d / MARKER).write_text(json.dumps(record, indent=2) + "\n")
+    (d / "README.md").write_text(_readme(record))
+    return record
+
+
+def _readme(rec):
+    def ang(v):
+        v = np.asarray(v)
+        return f"theta {math.degrees(math.acos(np.clip(v[2], -1, 1))):.1f}, phi {math.degrees(math.atan2(v[1], v[0])):.1f} deg"
+
+    return f"""# Mitsuba 3 scene of a pilefit texture
+
+Source: `{rec['source']}` ({rec['width']} x {rec['height']} texels). The material is the exact
+eq. 5 SVBRDF (SGGX microflakes + Lambert) as the Python BSDF plugin `{PLUGIN}` of pilefit.
+
+## Render
+
+```
+pip install ".[mitsuba]"                # in a pilefit checkout: pilefit with Mitsuba 3
+python -m pilefit.mitsuba plane.xml -o plane.exr              # llvm_ad_rgb, 64 spp
+python -m pilefit.mitsuba sphere.xml -o sphere.png --spp 256 -D resolution=768
+```
+
+In Python (the plugin must be registered in the same process; Mitsuba's own `mitsuba`
+command cannot load Python plugins):
+
+```python
+import mitsuba as mi
+mi.set_variant("llvm_ad_rgb")           # or scalar_rgb (slow: Python runs per sample)
+import pilefit.mitsuba
+pilefit.mitsuba.register()
+image = mi.render(mi.load_file("sphere.xml", spp=128))
+```
+
+## Scenes
+
+- `plane.xml`: the flat patch, orthographic, one texel per pixel, row 0 at the top of the
+  image; light {ang(rec['plane']['light'])}, view {ang(rec['plane']['view'])} (texture frame:
+  x along the columns, y toward row 0, z out). Equals `pilefit render` of the same texture,
+  light and view.
+- `sphere.xml`: unit sphere, texture repeated {rec['sphere']['tiles'][0]} x {rec['sphere']['tiles'][1]}, orthographic camera;
+  light {ang(rec['sphere']['light'])}, view {ang(rec['sphere']['view'])} (world, z up).
+
+Both use a directional light of unit irradiance and the `path` integrator with `max_depth` 2
+(direct light only); pass `-D max_depth=8` for interreflections.
+
+## Maps (linear float32 RGB OpenEXR, looked up with `nearest`)
+
+- `kd.exr`, `ks.exr`: diffuse and specular albedo.
+- `sigma.exr`: R, G = SGGX standard deviations along the tangent and bitangent (B = 1, unused).
+- `basis.exr`: R, G, B = x, y, z of the unit quaternion of the basis [t b n]; w =
+  sqrt(1 - x^2 - y^2 - z^2) >= 0.5 (of the equivalent quaternions the one with the largest w
+  is stored). Keep this map at `nearest`: neighbouring texels may store different equivalent
+  quaternions.
+"""
+
+
+def _check_output(out):
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise ValueError(f"{out}: folder exists, is not empty and was not written by pilefit export "
+                         f"(no {MARKER}); choose another -o")
+
+
+def _load(path):
+    from ..textures import read_texture
+
+    params = read_texture(path, require=("kd", "ks", "basis", "sigma"))
+    check_params(params, name=str(path))
+    return params
+
+
+def export_scene(texture, output, **kw):
+    """Read, check and export a texture (or every ``*.exr`` of a folder) to a scene folder.
+
+    Everything is read and checked first, written into ``.<output>.tmp-<pid>`` beside
+    ``output`` and renamed into place (a previous export at ``output`` is replaced; any
+    other existing non-empty folder is an error). ``kw`` go to :func:`write_scene`.
+
+    Returns
+    -------
+    list of (Path texture, Path folder) : what was written.
+    """
+    texture, out = Path(texture), Path(output)
+    if texture.is_dir():
+        sources = sorted(texture.glob("*.exr"))
+        if not sources:
+            raise ValueError(f"{texture}: folder holds no textures (*.exr)")
+        targets = [s.stem for s in sources]
+    elif texture.exists():
+        sources, targets = [texture], [""]
+    else:
+        raise ValueError(f"{texture}: no such texture file")
+    _check_output(out)
+    loaded = [_load(s) for s in sources]  # every check before any write
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    old = out.with_name(f".{out.name}.old-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        for src, sub, params in zip(sources, targets, loaded):
+            write_scene(params, tmp / sub if sub else tmp, source=src.resolve(), **kw)
+        if sources and targets[0]:  # folder export: mark the parent too
+            (tmp / MARKER).write_text(json.dumps({"format": "pilefit Mitsuba 3 scenes",
+                                                  "scenes": targets}, indent=2) + "\n")
+        if out.exists():
+            os.replace(out, old)
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
+    return [(s, out / t if t else out) for s, t in zip(sources, targets)]
+
+
+def export_command(texture_path, output, args):
+    """Entry point of ``pilefit export --to mitsuba`` (see :mod:`pilefit.commands.export`)."""
+    done = export_scene(texture_path, output)
+    if not getattr(args, "quiet", False):
+        for src, folder in done:
+            print(f"{src} -> {folder}/ (plane.xml, sphere.xml, {', '.join(m + '.exr' for m in MAPS)})")
+        print(f"render: python -m pilefit.mitsuba {done[0][1]}/sphere.xml -o sphere.png")
+    return 0

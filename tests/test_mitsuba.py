@@ -1,0 +1,457 @@
+"""The Mitsuba 3 plugin ``pilefit_sggx`` (pilefit.mitsuba) and ``pilefit export --to mitsuba``.
+
+Oracles: :func:`pilefit.render.render_flat` / :func:`render_sphere` (numba, eq. 5), the NumPy
+reference :mod:`pilefit.model`, hemisphere quadrature, the Lommel-Seeliger closed form, and
+Mitsuba's own chi-square test (``mitsuba.chi2``) of ``sample`` against ``pdf``.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pilefit import model
+from pilefit.cli import main
+from pilefit.render import direction, render_flat, render_sphere
+from pilefit.textures import read_texture, write_texture
+
+try:
+    import mitsuba as mi
+    import drjit as dr
+except ImportError:  # the optional extra pilefit[mitsuba] is not installed
+    mi = dr = None
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+def _llvm_problem():
+    if mi is None:
+        return "mitsuba is not installed (pip install .[mitsuba])"
+    if "llvm_ad_rgb" not in mi.variants():
+        return "this Mitsuba build has no llvm_ad_rgb variant"
+    from pilefit.mitsuba.bsdf import check_llvm
+
+    try:
+        check_llvm()  # an old libLLVM aborts the whole process, so check before any kernel
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def use(variant):
+    """Set the Mitsuba variant and register the plugin (skip if unusable)."""
+    if mi is None:
+        pytest.skip("mitsuba is not installed (pip install .[mitsuba])")
+    if variant.startswith("llvm"):
+        why = _llvm_problem()
+        if why:
+            pytest.skip(why)
+    mi.set_variant(variant)
+    import pilefit.mitsuba as pm
+
+    pm.register()
+    return pm
+
+
+def synthetic_params(H=12, W=16, seed=3):
+    """Varied per-texel bases (normals tilted up to ~35 deg, any azimuth), sigma, albedos."""
+    rng = np.random.default_rng(seed)
+    rv = rng.normal(scale=0.3, size=(H, W, 3))
+    rz = np.zeros((H, W, 3))
+    rz[..., 2] = rng.uniform(0, 2 * np.pi, (H, W))
+    R = model.so3_exp(rz) @ model.so3_exp(rv)
+    sx = rng.uniform(0.1, 0.8, (H, W))
+    sy = sx + rng.uniform(0.0, 0.8, (H, W))
+    return {
+        "kd": rng.uniform(0.005, 0.1, (H, W, 3)).astype(np.float32),
+        "ks": rng.uniform(0.1, 3.0, (H, W, 3)).astype(np.float32),
+        "basis": model.matrix_to_quat(R).astype(np.float32),
+        "sigma": np.stack([sx, sy], -1).astype(np.float32),
+        "psnr": np.full((H, W), 30.0, np.float32),
+    }
+
+
+def real_params(alcantara_fits, crop=(60, 40, 16, 12)):
+    from pilefit.btf.synth import fits_to_params
+
+    p = fits_to_params(alcantara_fits["top_left"], crop=crop)
+    p["psnr"] = np.zeros(p["kd"].shape[:2], np.float32)
+    return p
+
+
+def bitmap(a):
+    return {"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(a, dtype=np.float32)),
+            "raw": True, "filter_type": "nearest"}
+
+
+def constant_bsdf(pm, kd, ks, basis, sigma):
+    params = {k: np.asarray(v, dtype=np.float64)[None, None] for k, v in
+              (("kd", kd), ("ks", ks), ("basis", basis), ("sigma", sigma))}
+    maps = pm.encode_maps(params)
+    return {"type": "pilefit_sggx", **{k: bitmap(v) for k, v in maps.items()}}
+
+
+ROTATED = model.matrix_to_quat(model.so3_exp(np.array([0.5, -0.3, 0.8])))
+
+
+def rel_rmse(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
+
+
+# --------------------------------------------------------------------------- maps (no Mitsuba)
+
+
+def test_map_encoding_keeps_S_and_w_at_least_half():
+    import pilefit.mitsuba as pm
+
+    p = synthetic_params(20, 20, seed=7)
+    rng = np.random.default_rng(0)
+    p["basis"] = model.normalize(rng.normal(size=(20, 20, 4)))  # any rotation, either sign
+    maps = pm.encode_maps(p)
+    assert all(maps[k].shape == (20, 20, 3) and maps[k].dtype == np.float32 for k in pm.MAPS)
+    xyz = maps["basis"].astype(np.float64)
+    w = np.sqrt(1 - np.sum(xyz ** 2, -1))
+    assert w.min() >= 0.5 - 1e-6
+    back = pm.decode_maps(maps)
+    S0 = model.sggx_matrix(p["basis"].astype(np.float64), p["sigma"].astype(np.float64))
+    S1 = model.sggx_matrix(back["basis"].astype(np.float64), back["sigma"].astype(np.float64))
+    np.testing.assert_allclose(S1, S0, atol=2e-6)
+    assert np.all(maps["sigma"][..., 2] == 1)
+
+
+# --------------------------------------------------------------------------- (a) plane = pilefit render
+
+
+@pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
+@pytest.mark.parametrize("light,view", [((30, 90), (0, 0)), ((50, 20), (40, 200)), ((70, -60), (60, 45))])
+def test_plane_render_equals_pilefit_render(tmp_path, variant, light, view, request):
+    """Exported plane.xml (orthographic, one texel per pixel) vs render_flat: <= 1 % rel. RMSE."""
+    use(variant)
+    from pilefit.mitsuba.export import export_scene
+
+    textures = {"synthetic": synthetic_params()}
+    try:
+        textures["real"] = real_params(request.getfixturevalue("alcantara_fits"))
+    except pytest.skip.Exception:
+        pass  # real fits absent: the synthetic texture alone
+    for name, p in textures.items():
+        tex = tmp_path / f"{name}.exr"
+        write_texture(tex, p)
+        export_scene(tex, tmp_path / name, plane_light=light, plane_view=view)
+        img = np.array(mi.render(mi.load_file(str(tmp_path / name / "plane.xml"), spp=1)))[..., :3]
+        ref = render_flat(p, direction(*light), direction(*view))
+        assert img.shape == ref.shape
+        err = rel_rmse(img, ref)
+        assert err <= 1e-3, (name, err)  # measured ~1e-7 (float32); the issue asks <= 1 %
+
+
+@pytest.mark.slow
+def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
+    """sphere.xml vs render_sphere (same camera, light, UV frame); pilefit supersampled 4 x 4
+    because Mitsuba averages each pixel's footprint. The residual is Monte Carlo noise."""
+    use("llvm_ad_rgb")
+    from scipy.ndimage import binary_erosion
+
+    from pilefit.mitsuba.export import DEFAULT_SPHERE_LIGHT, DEFAULT_SPHERE_VIEW, SPHERE_TILES, export_scene
+
+    p = synthetic_params(32, 32, seed=5)
+    write_texture(tmp_path / "t.exr", p)
+    export_scene(tmp_path / "t.exr", tmp_path / "s")
+    N, k = 96, 4
+    img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=256, resolution=N)))[..., :3]
+    ref, mask = render_sphere(p, light=direction(*DEFAULT_SPHERE_LIGHT), view=direction(*DEFAULT_SPHERE_VIEW),
+                              size=N * k, tiles=SPHERE_TILES)
+    ref = ref.reshape(N, k, N, k, 3).mean((1, 3))
+    inner = binary_erosion(mask.reshape(N, k, N, k).all((1, 3)), iterations=1)
+    assert rel_rmse(img[inner], ref[inner]) < 0.05
+    # a wrong frame (texture y flipped) is far off: the check has power
+    flipped = dict(p, basis=p["basis"] * np.float32([-1, 1, -1, 1]))  # R -> F R F, F = diag(1, -1, 1)
+    bad, _ = render_sphere(flipped, light=direction(*DEFAULT_SPHERE_LIGHT), view=direction(*DEFAULT_SPHERE_VIEW),
+                           size=N * k, tiles=SPHERE_TILES)
+    assert rel_rmse(img[inner], bad.reshape(N, k, N, k, 3).mean((1, 3))[inner]) > 0.15
+
+
+# --------------------------------------------------------------------------- plugin vs NumPy model
+
+
+@pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
+def test_eval_pdf_sample_match_numpy_model(variant):
+    """eval = f cos_o (pilefit.model.eval_brdf), pdf = mixture of D/(4 sigma_i) and cos/pi,
+    sample = model.sample_specular for the specular branch; in both variants."""
+    pm = use(variant)
+    kd, ks, sig = np.array([0.05, 0.1, 0.02]), np.array([0.5, 0.7, 0.2]), np.array([0.3, 0.9])
+    b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sig))
+    ctx = mi.BSDFContext()
+    rng = np.random.default_rng(2)
+    n = 64
+    wi = rng.normal(size=(n, 3))
+    wi[:, 2] = np.abs(wi[:, 2]) + 0.05
+    wi = model.normalize(wi)
+    wo = model.normalize(rng.normal(size=(n, 3)))  # both hemispheres
+    u1, u2 = rng.random(n), rng.random(n)
+    f = model.eval_brdf(wi, wo, ROTATED, sig, ks, kd) * np.maximum(wo[:, 2:3], 0)
+    ps = ks.mean() / (ks.mean() + kd.mean())
+    pdf = np.where(wo[:, 2] > 0, ps * model.pdf_specular(wi, wo, ROTATED, sig) + (1 - ps) * wo[:, 2] / np.pi, 0)
+    ws, _ = model.sample_specular(wi, ROTATED, sig, u1, u2)
+    if variant.startswith("scalar"):
+        got_f, got_p, got_w = [], [], []
+        for i in range(n):
+            si = mi.SurfaceInteraction3f()
+            si.wi = mi.Vector3f(*map(float, wi[i]))
+            v, p = b.eval_pdf(ctx, si, mi.Vector3f(*map(float, wo[i])))
+            bs, _ = b.sample(ctx, si, 0.0, mi.Point2f(float(u1[i]), float(u2[i])))  # 0 < ps: specular
+            got_f.append(list(v)), got_p.append(p), got_w.append(list(bs.wo))
+        got_f, got_p, got_w = np.array(got_f), np.array(got_p), np.array(got_w)
+    else:
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.wi = mi.Vector3f(wi.T.astype(np.float32))
+        v, p = b.eval_pdf(ctx, si, mi.Vector3f(wo.T.astype(np.float32)))
+        bs, _ = b.sample(ctx, si, mi.Float(np.zeros(n, np.float32)), mi.Point2f(u1.astype(np.float32), u2.astype(np.float32)))
+        got_f, got_p, got_w = np.array(v).T, np.array(p), np.array(bs.wo).T
+    np.testing.assert_allclose(got_f, f, rtol=2e-4, atol=1e-7)
+    np.testing.assert_allclose(got_p, pdf, rtol=2e-4, atol=1e-7)
+    np.testing.assert_allclose(got_w, ws, atol=2e-4)
+
+
+# --------------------------------------------------------------------------- (b) energy
+
+
+def _albedo_quadrature(b, wi, n_theta=400, n_phi=800):
+    """Midpoint rule in (cos theta, phi) of eval (= f cos_o) over the upper hemisphere."""
+    mu = (np.arange(n_theta) + 0.5) / n_theta
+    ph = (np.arange(n_phi) + 0.5) / n_phi * 2 * np.pi
+    M, P = np.meshgrid(mu, ph, indexing="ij")
+    st = np.sqrt(1 - M ** 2)
+    wo = np.stack([st * np.cos(P), st * np.sin(P), M], -1).reshape(-1, 3)
+    n = len(wo)
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.wi = mi.Vector3f(*map(float, wi))
+    v = np.array(b.eval(mi.BSDFContext(), si, mi.Vector3f(wo.T.astype(np.float32))))
+    return v.sum(axis=-1) * (1.0 / n_theta) * (2 * np.pi / n_phi)
+
+
+def _albedo_sampled(b, wi, n=400_000, seed=0):
+    rng = np.random.default_rng(seed)
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.wi = mi.Vector3f(*map(float, wi))
+    u = rng.random((3, n)).astype(np.float32)
+    _, w = b.sample(mi.BSDFContext(), si, mi.Float(u[0]), mi.Point2f(u[1], u[2]))
+    w = np.array(w)
+    return w.mean(axis=-1), w.std(axis=-1) / math.sqrt(n)
+
+
+@pytest.mark.parametrize("sigma,basis", [((1.0, 1.0), (0, 0, 0, 1.0)), ((0.15, 0.6), tuple(ROTATED)),
+                                         ((0.05, 1.2), (0, 0, 0, 1.0)), ((0.6, 0.9), tuple(ROTATED))])
+def test_energy_sampled_albedo_matches_quadrature_and_is_at_most_one(sigma, basis):
+    pm = use("llvm_ad_rgb")
+    b = mi.load_dict(constant_bsdf(pm, (0, 0, 0), (1, 1, 1), basis, sigma))
+    for theta in (0.0, 40.0, 75.0, 88.0):
+        wi = direction(theta, 30.0)
+        q = _albedo_quadrature(b, wi)
+        m, se = _albedo_sampled(b, wi)
+        assert np.all(q <= 1.0 + 1e-4) and np.all(m <= 1.0 + 5 * se + 1e-4), (theta, q, m)
+        np.testing.assert_allclose(m, q, atol=5 * se.max() + 2e-3 * q.max())
+        if sigma == (1.0, 1.0):  # S = I: Lommel-Seeliger, albedo (1 - mu ln((1 + mu) / mu)) / 2
+            mu = wi[2]
+            exact = 0.5 * (1 - mu * math.log((1 + mu) / mu))
+            np.testing.assert_allclose(q, exact, rtol=2e-3)
+
+
+def test_energy_diffuse_lobe_is_exact():
+    pm = use("llvm_ad_rgb")
+    b = mi.load_dict(constant_bsdf(pm, (0.7, 0.5, 0.2), (0, 0, 0), ROTATED, (0.3, 0.5)))
+    wi = direction(50.0, 10.0)
+    m, se = _albedo_sampled(b, wi, n=20_000)
+    np.testing.assert_allclose(m, [0.7, 0.5, 0.2], rtol=1e-5)  # cosine sampling: weight = kd
+    np.testing.assert_allclose(_albedo_quadrature(b, wi), [0.7, 0.5, 0.2], rtol=1e-4)
+
+
+def test_white_furnace_render():
+    """The plane under a constant environment of radiance 1 (path tracer, BSDF + emitter
+    sampling with MIS): every pixel is the directional albedo (quadrature), <= 1. Without the
+    row flip (``to_uv``) Mitsuba's rectangle has v growing toward +y, so the texture frame is
+    mirrored (y toward row 0 = -y): the albedo is then that of the mirrored view direction."""
+    pm = use("llvm_ad_rgb")
+    from pilefit.mitsuba.export import plane_camera
+
+    flip = mi.ScalarTransform4f().translate([0.0, 1.0, 0.0]).scale([1.0, -1.0, 1.0])
+    for view in ((0.0, 0.0), (60.0, 120.0)):
+        wv = direction(*view)
+        for to_uv, w_tex in ((flip, wv), (None, wv * [1, -1, 1])):
+            bsdf = constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6))
+            if to_uv is not None:
+                bsdf["to_uv"] = to_uv
+            scene = mi.load_dict({
+                "type": "scene", "integrator": {"type": "path", "max_depth": 2},
+                "sensor": {"type": "orthographic", "to_world": mi.ScalarTransform4f(plane_camera(wv, 2, 2).tolist()),
+                           "far_clip": 100.0, "sampler": {"type": "independent", "sample_count": 512},
+                           "film": {"type": "hdrfilm", "width": 8, "height": 8, "pixel_format": "rgb",
+                                    "rfilter": {"type": "box"}}},
+                "env": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
+                "plane": {"type": "rectangle", "bsdf": bsdf},
+            })
+            img = np.array(mi.render(scene, seed=1))[..., :3]
+            q = _albedo_quadrature(mi.load_dict(constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6))), w_tex)
+            assert np.all(q <= 1.0)
+            se = img.std(axis=(0, 1)) / 8.0  # 64 pixels of 512 samples each
+            np.testing.assert_allclose(img.mean(axis=(0, 1)), q, atol=5 * se.max() + 2e-3)
+
+
+# --------------------------------------------------------------------------- (c) chi-square
+
+
+def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6)):
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+
+    wi = model.normalize(np.asarray(wi, dtype=np.float64))
+    d = constant_bsdf(pm, kd, (0.6, 0.6, 0.6), ROTATED, sigma)
+    sample_func, pdf_func = BSDFAdapter("pilefit_sggx", d, wi=[float(x) for x in wi])
+    if pdf_scale is not None:  # a deliberately wrong pdf, to show the test's power
+        inner = pdf_func
+
+        def pdf_func(wo, *args):
+            return inner(wo, *args) * (1.0 + pdf_scale * wo.x)
+    test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
+                         sample_dim=3, sample_count=1_000_000, res=101)
+    return test.run(), test
+
+
+@pytest.mark.parametrize("kd,wi", [((0, 0, 0), (0.3, -0.2, 0.9)), ((0, 0, 0), (-0.6, 0.5, 0.3)),
+                                   ((0, 0, 0), (0.95, 0.1, 0.08)), ((0.3, 0.2, 0.1), (0.8, 0.1, 0.2)),
+                                   ((0.3, 0.2, 0.1), (0.0, 0.0, 1.0))])
+def test_chi_square_sample_against_pdf(kd, wi, tmp_path, monkeypatch):
+    """mitsuba.chi2.ChiSquareTest through the plugin's own sample / pdf (BSDFAdapter), rotated
+    anisotropic S (sx = 0.15, sy = 0.6), with and without the diffuse lobe."""
+    pm = use("llvm_ad_rgb")
+    monkeypatch.chdir(tmp_path)  # a failing ChiSquareTest writes chi2_data.py into the cwd
+    ok, test = _chi2(pm, kd, wi)
+    assert ok, test.messages
+
+
+def test_chi_square_rejects_a_wrong_pdf(tmp_path, monkeypatch):
+    pm = use("llvm_ad_rgb")
+    monkeypatch.chdir(tmp_path)  # the rejected test writes chi2_data.py into the cwd
+    ok, _ = _chi2(pm, (0, 0, 0), (0.3, -0.2, 0.9), pdf_scale=0.1)
+    assert not ok
+
+
+# --------------------------------------------------------------------------- (e) export command
+
+
+def test_export_command_writes_a_scene_folder(tmp_path, capsys):
+    import pilefit.mitsuba as pm
+
+    p = synthetic_params(6, 10)
+    write_texture(tmp_path / "t.exr", p)
+    out = tmp_path / "scene"
+    assert main(["export", str(tmp_path / "t.exr"), "--to", "mitsuba", "-o", str(out)]) == 0
+    names = sorted(x.name for x in out.iterdir())
+    assert names == sorted(["README.md", "basis.exr", "kd.exr", "ks.exr", "pilefit-scene.json", "plane.xml",
+                            "sigma.exr", "sphere.xml"])
+    rec = json.loads((out / "pilefit-scene.json").read_text())
+    assert (rec["width"], rec["height"]) == (10, 6)
+    # the maps read back (standard RGB EXR) give the same S per texel
+    import OpenEXR
+
+    maps = {}
+    for m in pm.MAPS:
+        with OpenEXR.File(str(out / f"{m}.exr"), separate_channels=True) as f:
+            ch = f.channels()
+            assert sorted(ch) == ["B", "G", "R"]
+            maps[m] = np.stack([ch[c].pixels for c in "RGB"], -1)
+    back = pm.decode_maps(maps)
+    np.testing.assert_allclose(model.sggx_matrix(back["basis"].astype(float), back["sigma"].astype(float)),
+                               model.sggx_matrix(p["basis"].astype(float), p["sigma"].astype(float)), atol=2e-6)
+    np.testing.assert_array_equal(back["ks"], p["ks"])
+    # exporting again replaces a folder this exporter wrote
+    assert main(["export", str(tmp_path / "t.exr"), "--to", "mitsuba", "-o", str(out), "--quiet"]) == 0
+    assert not [x for x in tmp_path.iterdir() if x.name.startswith(".")]
+
+
+def test_export_a_folder_of_textures(tmp_path):
+    d = tmp_path / "svbrdf"
+    d.mkdir()
+    write_texture(d / "top_left.exr", synthetic_params(4, 4, seed=1))
+    write_texture(d / "bottom_right.exr", synthetic_params(4, 4, seed=2))
+    assert main(["export", str(d), "--to", "mitsuba", "-o", str(tmp_path / "out"), "--quiet"]) == 0
+    assert (tmp_path / "out" / "top_left" / "plane.xml").is_file()
+    assert (tmp_path / "out" / "bottom_right" / "basis.exr").is_file()
+
+
+def _bad_inputs(tmp_path):
+    p = synthetic_params(4, 4)
+    no_basis = {k: v for k, v in p.items() if k != "basis"}
+    write_texture(tmp_path / "no_basis.exr", no_basis, require=())
+    nan = dict(p, kd=p["kd"].copy())
+    nan["kd"][1, 2, 0] = np.nan
+    write_texture(tmp_path / "nan.exr", nan)
+    zero_sigma = dict(p, sigma=p["sigma"].copy())
+    zero_sigma["sigma"][0, 0] = 0
+    write_texture(tmp_path / "zero_sigma.exr", zero_sigma)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "notes.txt").write_text("no textures here")
+    (tmp_path / "garbage.exr").write_bytes(b"not an exr")
+    return {
+        "no_basis.exr": "missing channels",
+        "nan.exr": "NaN or Inf in 1 of 16 texels",
+        "zero_sigma.exr": "not positive",
+        "empty": "no textures",
+        "garbage.exr": "not a readable OpenEXR",
+        "missing.exr": "no such texture file",
+    }
+
+
+def test_export_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys):
+    cases = _bad_inputs(tmp_path)
+    before = sorted(x.name for x in tmp_path.iterdir())
+    for name, message in cases.items():
+        out = tmp_path / f"out_{name}"
+        rc = main(["export", str(tmp_path / name), "--to", "mitsuba", "-o", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2, name
+        assert len(err.splitlines()) == 1 and message in err and name in err, (name, err)
+        assert err.startswith("pilefit export: error:")
+        assert not out.exists()
+    assert sorted(x.name for x in tmp_path.iterdir()) == before  # no temporary folders left
+
+
+def test_export_refuses_to_overwrite_a_foreign_folder(tmp_path, capsys):
+    write_texture(tmp_path / "t.exr", synthetic_params(4, 4))
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "keep.txt").write_text("user data")
+    assert main(["export", str(tmp_path / "t.exr"), "--to", "mitsuba", "-o", str(out)]) == 2
+    assert "was not written by pilefit export" in capsys.readouterr().err
+    assert sorted(x.name for x in out.iterdir()) == ["keep.txt"]
+
+
+def test_render_module_cli(tmp_path, capsys):
+    """``python -m pilefit.mitsuba`` renders an exported scene (scalar variant, tiny image)."""
+    use("scalar_rgb")
+    from pilefit.mitsuba.__main__ import main as render_main
+
+    p = synthetic_params(4, 6)
+    write_texture(tmp_path / "t.exr", p)
+    assert main(["export", str(tmp_path / "t.exr"), "--to", "mitsuba", "-o", str(tmp_path / "s"), "--quiet"]) == 0
+    out = tmp_path / "plane.exr"
+    assert render_main([str(tmp_path / "s" / "plane.xml"), "-o", str(out), "--variant", "scalar_rgb",
+                        "--spp", "1"]) == 0
+    img = read_texture(out, require=())
+    got = np.stack([img["R"], img["G"], img["B"]], -1)
+    from pilefit.mitsuba.export import DEFAULT_PLANE_LIGHT, DEFAULT_PLANE_VIEW
+
+    ref = render_flat(p, direction(*DEFAULT_PLANE_LIGHT), direction(*DEFAULT_PLANE_VIEW))
+    assert rel_rmse(got, ref) < 1e-3
+    assert render_main([str(tmp_path / "nope.xml"), "-o", str(out)]) == 2
+    assert "no such scene file" in capsys.readouterr().err
+
+
+def test_old_libllvm_is_refused_with_a_message(monkeypatch):
+    """libLLVM 15/16 abort the process inside Dr.Jit kernels here: refuse before any kernel."""
+    if mi is None:
+        pytest.skip("mitsuba is not installed (pip install .[mitsuba])")
+    from pilefit.mitsuba.bsdf import check_llvm
+
+    monkeypatch.setattr(dr.detail, "llvm_version", lambda: (15, 0, 6))
+    with pytest.raises(ValueError, match="libLLVM 15.0.6 is older than 19.*libllvm19"):
+        check_llvm()

@@ -1,0 +1,61 @@
+# Stage 6 (optional, `outputs: [..., exports]`): the fitted textures in other renderers.
+# Mitsuba 3 exactly (the pilefit_sggx plugin), glTF 2.0 approximately (a standard material
+# fitted per texel). Off by default: it adds minutes to `make run` (measured in the README).
+
+
+rule export_mitsuba:
+    """A ready Mitsuba 3 scene folder per state, and its sphere render beside pilefit's."""
+    input:
+        "results/{dataset}/svbrdf/{state}.exr",
+    output:
+        scene=directory("results/{dataset}/exports/mitsuba/{state}"),
+        figure=report(
+            "results/{dataset}/exports/mitsuba/{state}.png",
+            caption="../report/exports_mitsuba.rst",
+            category="Exports",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "state": "{state}", "figure": "Mitsuba 3"},
+        ),
+    params:
+        size=lambda wc: config["export"]["mitsuba_size"],
+        spp=lambda wc: config["export"]["mitsuba_spp"],
+    log:
+        "results/{dataset}/logs/export_mitsuba/{state}.log",
+    benchmark:
+        "results/{dataset}/benchmarks/export_mitsuba/{state}.tsv"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/export_mitsuba.py"
+
+
+rule export_gltf:
+    """glTF 2.0 (metal-rough + anisotropy + sheen + normal map) fitted per texel, with its error map."""
+    input:
+        "results/{dataset}/svbrdf/{state}.exr",
+    output:
+        gltf="results/{dataset}/exports/gltf/{state}.glb",
+        figure=report(
+            "results/{dataset}/exports/gltf/{state}.error.png",
+            caption="../report/exports_gltf.rst",
+            category="Exports",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "state": "{state}", "figure": "glTF 2.0"},
+        ),
+        params="results/{dataset}/exports/gltf/{state}.params.exr",
+    log:
+        "results/{dataset}/logs/export_gltf/{state}.log",
+    benchmark:
+        "results/{dataset}/benchmarks/export_gltf/{state}.tsv"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=20,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/export_gltf.py"
