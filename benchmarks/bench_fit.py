@@ -29,16 +29,42 @@ import sys
 import tempfile
 import time
 
+import numba
 import numpy as np
+
+from pilefit.btf import dome1_directions, read_btf, synthetic_params
+from pilefit.fit import (axes_from_ndf, estimate_ndf, fit_pairs, initial_guess, ndf_from_function, psnr_rmse,
+                         read_pairs, resolve_options)
+from pilefit.model import eval_brdf, quat_to_matrix
+
+
+def _angle_deg(a, b):
+    """Angle between axes ``a`` and ``b`` (..., 3), degrees, either sign (0 to 90)."""
+    return np.degrees(np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0, 1)))
+
+
+def _error_lines(truth, fit, tangent_note=""):
+    """The two printed lines of median errors of ``fit`` against ``truth`` ((N, ...) params).
+
+    Normal and tangent angles in degrees, the tangent modulo the symmetries (the in-plane axis
+    with the smaller sigma, either sign); relative errors of the sorted sigma, ks, kd.
+    """
+    Rt, Rf = quat_to_matrix(truth["basis"]), quat_to_matrix(fit["basis"])
+    st, sf = truth["sigma"], fit["sigma"]
+    tt = np.where((st[:, 0] <= st[:, 1])[:, None], Rt[..., 0], Rt[..., 1])
+    tf = np.where((sf[:, 0] <= sf[:, 1])[:, None], Rf[..., 0], Rf[..., 1])
+    return [f"  median angle error: normal {np.median(_angle_deg(Rt[..., 2], Rf[..., 2])):.3f} deg, "
+            f"tangent {np.median(_angle_deg(tt, tf)):.3f} deg{tangent_note}",
+            f"  median relative error: sigma {np.median(np.abs(np.sort(sf, 1) / np.sort(st, 1) - 1)):.4f}, "
+            f"ks {np.median(np.abs(fit['ks'] / truth['ks'] - 1)):.4f}, "
+            f"kd {np.median(np.abs(fit['kd'] / truth['kd'] - 1)):.4f}"]
 
 
 def _scipy_baseline(wi, wo, vals, init):
     """Per-texel scipy MINPACK LM from the initial guess; returns (seconds, psnr (n,))."""
+    # optional modules are imported where used: the printed peak memory of the LM fit excludes them
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
-
-    from pilefit.fit import psnr_rmse
-    from pilefit.model import eval_brdf, quat_to_matrix
 
     n = len(wi)
     psnr = np.zeros(n)
@@ -67,10 +93,6 @@ def _array_recovery(source, tile, pairs, opts):
     texel, values eq. 5 x cos_i x (1 + 1 % Gaussian noise), nothing else. The initial guess
     is eq. 7-12 on the analytic BRDF (:func:`pilefit.fit.ndf_from_function`).
     """
-    from pilefit.btf import dome1_directions, synthetic_params
-    from pilefit.fit import axes_from_ndf, fit_pairs, ndf_from_function, psnr_rmse
-    from pilefit.model import eval_brdf, quat_to_matrix
-
     if source == "synthetic":
         gt = synthetic_params(tile, tile, seed=2)
     else:
@@ -104,22 +126,12 @@ def _array_recovery(source, tile, pairs, opts):
         init_n.append(quat_to_matrix(basis)[..., 2])
     lm = {k: np.concatenate([r[k] for r in res]) for k in res[0]}
     floor = np.concatenate(floor)
-    Rt, Rf = quat_to_matrix(gt["basis"]), quat_to_matrix(lm["basis"])
-    st, sf = gt["sigma"], lm["sigma"]
-
-    def ang(a, b):
-        return np.degrees(np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0, 1)))
-
-    tt = np.where((st[:, 0] <= st[:, 1])[:, None], Rt[..., 0], Rt[..., 1])
-    tf = np.where((sf[:, 0] <= sf[:, 1])[:, None], Rf[..., 0], Rf[..., 1])
     dps = lm["psnr"] - floor
     print(f"\narray-level recovery, {source}, {N} texels x {pairs} pairs, 1 % noise "
           f"(NDF+axes {t_init:.1f} s on the analytic BRDF, LM {t_fit:.1f} s):")
-    print(f"  initial guess: median normal error {np.median(ang(np.concatenate(init_n), Rt[..., 2])):.2f} deg")
-    print(f"  median angle error: normal {np.median(ang(Rt[..., 2], Rf[..., 2])):.3f} deg, "
-          f"tangent {np.median(ang(tt, tf)):.3f} deg (modulo symmetries)")
-    print(f"  median relative error: sigma {np.median(np.abs(np.sort(sf, 1) / np.sort(st, 1) - 1)):.4f}, "
-          f"ks {np.median(np.abs(lm['ks'] / gt['ks'] - 1)):.4f}, kd {np.median(np.abs(lm['kd'] / gt['kd'] - 1)):.4f}")
+    normal_t = quat_to_matrix(gt["basis"])[..., 2]
+    print(f"  initial guess: median normal error {np.median(_angle_deg(np.concatenate(init_n), normal_t)):.2f} deg")
+    print("\n".join(_error_lines(gt, lm, " (modulo symmetries)")))
     print(f"  PSNR - noise floor: median {np.median(dps):+.3f} dB, {100 * np.mean(np.abs(dps) < 0.5):.1f} % "
           f"within 0.5 dB; converged {100 * lm['converged'].mean():.1f} %, median iterations "
           f"{np.median(lm['iterations']):.0f}")
@@ -139,20 +151,13 @@ def main(argv=None):
                     help="'synthetic' or a real-fits .npz: array-level recovery only (no BTF file)")
     args = ap.parse_args(argv)
     if args.recovery:
-        from pilefit.fit import resolve_options
-
         _array_recovery(args.recovery, args.tile, args.pairs,
                         resolve_options(overrides=[f"n_pairs={args.pairs}"] + args.overrides))
         return 0
 
-    import numba
-
-    from pilefit.btf import read_btf
-    from pilefit.fit import estimate_ndf, fit_pairs, initial_guess, read_pairs, resolve_options
-
     path = args.btf
     if path is None:
-        from pilefit.btf import synthesize_dataset
+        from pilefit.btf import synthesize_dataset  # optional: imported where used (peak memory)
 
         tmp = tempfile.mkdtemp(prefix="bench_fit_")
         print(f"synthesising a {args.tile} x {args.tile} BTF (realistic effects) in {tmp} ...")
@@ -247,21 +252,10 @@ def main(argv=None):
 
 def _recovery(truth_path, lm, wi, wo, vals, T):
     """Median errors against the truth texture, and the PSNR against the noise floor."""
-    from pilefit.fit import psnr_rmse
-    from pilefit.model import eval_brdf, quat_to_matrix
-    from pilefit.textures import read_texture
+    from pilefit.textures import read_texture  # optional: imported where used (peak memory)
 
     tr = {k: v[:T, :T].reshape(T * T, -1) for k, v in read_texture(truth_path).items()
           if k in ("basis", "sigma", "ks", "kd")}
-    Rt, Rf = quat_to_matrix(tr["basis"]), quat_to_matrix(lm["basis"])
-    st, sf = tr["sigma"], lm["sigma"]
-
-    def ang(a, b):
-        return np.degrees(np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0, 1)))
-
-    # tangent modulo the symmetries: the in-plane axis with the smaller sigma, either sign
-    tt = np.where((st[:, 0] <= st[:, 1])[:, None], Rt[..., 0], Rt[..., 1])
-    tf = np.where((sf[:, 0] <= sf[:, 1])[:, None], Rf[..., 0], Rf[..., 1])
     floor = np.empty(len(wi))
     for c0 in range(0, len(wi), 512):
         sl = slice(c0, c0 + 512)
@@ -270,10 +264,7 @@ def _recovery(truth_path, lm, wi, wo, vals, T):
         floor[sl] = psnr_rmse(vals[sl], model)[0]
     d = lm["psnr"] - floor
     print(f"\nrecovery vs {truth_path} ({T * T} texels):")
-    print(f"  median angle error: normal {np.median(ang(Rt[..., 2], Rf[..., 2])):.3f} deg, "
-          f"tangent {np.median(ang(tt, tf)):.3f} deg")
-    print(f"  median relative error: sigma {np.median(np.abs(np.sort(sf, 1) / np.sort(st, 1) - 1)):.4f}, "
-          f"ks {np.median(np.abs(lm['ks'] / tr['ks'] - 1)):.4f}, kd {np.median(np.abs(lm['kd'] / tr['kd'] - 1)):.4f}")
+    print("\n".join(_error_lines(tr, lm)))
     print(f"  PSNR - noise floor (truth on the same pairs): median {np.median(d):+.3f} dB, "
           f"{100 * np.mean(np.abs(d) < 0.5):.1f} % within 0.5 dB, {100 * np.mean(d > -0.5):.1f} % above floor - 0.5 dB")
 

@@ -40,12 +40,9 @@ def load_params(fits):
         p = fits_to_params(fits)
         name = Path(fits).name
     else:
-        import sys
+        from pilefit.testing import random_texture
 
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-        from test_mitsuba import synthetic_params
-
-        p = synthetic_params(64, 64, seed=11)
+        p = random_texture(64, 64, seed=11)
         name = "synthetic 64 x 64"
     p["psnr"] = np.zeros(p["kd"].shape[:2], np.float32)
     return p, name

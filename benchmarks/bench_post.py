@@ -7,25 +7,22 @@ Side by side in one process, on the same inputs: synthetic brushed-pile fields (
 5% single texels about n, 30% swapped axes, 20% flipped normals, random quaternion signs), and the
 real Alcantara fits (when ``../shared/data/alcantara-fits`` exists) with flipped discs injected.
 Printed per case and method: disagreeing neighbour pairs after (and of the truth), share of
-texels oriented like the truth, time. The synthetic generator is the one of ``tests/test_post.py``.
+texels oriented like the truth, time. The synthetic generator is :mod:`pilefit.testing`.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from pilefit.post import postprocess_state, tangent_smoothness, tangents
+from pilefit.states import brushing_direction
+from pilefit.testing import inject, synthetic_truth
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-
-from test_post import inject, synthetic_truth  # noqa: E402
-
-from pilefit.post import postprocess_state, tangent_smoothness, tangents  # noqa: E402
-from pilefit.states import brushing_direction  # noqa: E402
 
 METHODS = ("tree", "regions", "dominant")
 

@@ -1,7 +1,7 @@
 """Scaling of the fit (issue 8): time and memory against tile size and texel count, and the
 speed-up from 1 to 2 parallel jobs.
 
-Every measurement is a fresh subprocess (``--worker``) so its peak resident memory
+Every measurement is a fresh subprocess (``scaling_worker.py``) so its peak resident memory
 (``VmHWM``) belongs to that fit alone; each worker first loads the compiled kernels on one
 texel (not timed) and records its resident memory then (``base MiB``), so ``peak - base`` is the
 memory the fit itself added. Workers fit with ``scaling.preset`` and one numba thread unless
@@ -28,62 +28,19 @@ import sys
 import time
 from pathlib import Path
 
+sys.path[:0] = [str(Path(__file__).resolve().parents[1])]  # run as `python benchmarks/scaling.py`: `benchmarks` importable
+
+# benchmarks.common first: it pins numba / BLAS to one core before they load (workers: spawn's env)
+from benchmarks.common import load_config, make_synthetic  # noqa: E402
+from pilefit import bench  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
-
-
-def peak_rss_mib():
-    """Peak resident memory of this process, MiB: ``VmHWM`` of ``/proc/self/status``.
-
-    (``ru_maxrss`` is not used: Linux carries it over ``execve``, so a worker started by a big
-    parent would report the parent's peak.) NaN where /proc is unavailable.
-    """
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float("nan")
-
-
-def worker(job):
-    """Fit ``job['region']`` of ``job['btf']``; print a JSON line of seconds and memory."""
-    import tracemalloc
-
-    from pilefit.btf import read_btf
-    from pilefit.fit import fit_btf, resolve_options
-
-    btf = read_btf(job["btf"])
-    opts = resolve_options(job["preset"], {"threads": job["threads"], "seed": job["seed"]})
-    fit_btf(btf, opts, tile=1, region=(0, 0, 1, 1))  # load the compiled kernels (not timed)
-    base = peak_rss_mib()
-    if job.get("start_at"):  # concurrent jobs start together
-        time.sleep(max(0.0, job["start_at"] - time.time()))
-    t_start = time.time()
-    t0, c0 = time.perf_counter(), time.process_time()
-    params, timings = fit_btf(btf, opts, tile=job["tile"], region=tuple(job["region"]))
-    dt, dc = time.perf_counter() - t0, time.process_time() - c0
-    t_end = time.time()
-    peak = peak_rss_mib()
-    traced = float("nan")
-    if job.get("trace", True):  # the same fit again under tracemalloc: NumPy peak, and its overhead
-        tracemalloc.start()
-        t1 = time.perf_counter()
-        fit_btf(btf, opts, tile=job["tile"], region=tuple(job["region"]))
-        traced_s = time.perf_counter() - t1
-        traced = tracemalloc.get_traced_memory()[1] / 2 ** 20
-        tracemalloc.stop()
-    print(json.dumps({"seconds": dt, "cpu_s": dc, "base_mib": base, "peak_mib": peak, "traced_mib": traced,
-                      "traced_s": traced_s if job.get("trace", True) else float("nan"),
-                      "t_start": t_start, "t_end": t_end, "timings": timings, "psnr_median": float(
-                          __import__("numpy").median(params["psnr"]))}))
 
 
 def spawn(job, threads=1):
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                MKL_NUM_THREADS="1")
-    return subprocess.Popen([sys.executable, str(HERE / "scaling.py"), "--worker", json.dumps(job)],
+    return subprocess.Popen([sys.executable, str(HERE / "scaling_worker.py"), json.dumps(job)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
@@ -96,9 +53,6 @@ def collect(proc):
 
 def run(cfg, out):
     """All scaling measurements; returns rows (``kind``, ``texels``, ``tile``, seconds, memory)."""
-    sys.path.insert(0, str(HERE))
-    from sweep import make_synthetic
-
     sc = cfg.get("scaling", {})
     size = int(sc.get("data_size", 32))
     seed = int(cfg["seed"])
@@ -156,8 +110,6 @@ HEADERS = ["measurement", "texels", "tile", "jobs", "numba threads", "wall s", "
 
 
 def doc_section(rows):
-    from pilefit import bench
-
     return ["## Scaling", "",
             "Fresh subprocess per measurement (`benchmarks/scaling.py`), realistic synthetic data; *peak RSS* is "
             "the process's peak resident memory `VmHWM` (includes Python, NumPy, numba and the compiled kernels, *base*), "
@@ -170,19 +122,10 @@ def doc_section(rows):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="scaling runs (issue 8)")
-    ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--config", default=str(HERE / "sweep.yaml"))
     ap.add_argument("--out", default=str(HERE / "out"))
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args(argv)
-    if a.worker:
-        worker(json.loads(a.worker))
-        return
-    sys.path.insert(0, str(HERE))
-    from sweep import load_config
-
-    from pilefit import bench
-
     cfg = load_config(a.config, a.quick)
     rows = run(cfg, Path(a.out))
     bench.write_csv(rows, Path(a.out) / "scaling.csv")

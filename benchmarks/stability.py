@@ -24,24 +24,20 @@ Run alone: ``.venv/bin/python benchmarks/stability.py --config benchmarks/sweep.
 
 from __future__ import annotations
 
-import os
-
-import sys
-
-if "numba" not in sys.modules:  # one core, as the sweep
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-
 import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
+sys.path[:0] = [str(Path(__file__).resolve().parents[1])]  # run as `python benchmarks/stability.py`: `benchmarks` importable
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
+# benchmarks.common before numpy: it pins numba / BLAS to one core (as the sweep) before they load
+from benchmarks.common import load_config, make_rendered  # noqa: E402, I001
+import numpy as np  # noqa: E402
+from benchmarks.point import NDFCache, run_point  # noqa: E402
 from pilefit import bench  # noqa: E402
-from pilefit.btf import CLEAN_EFFECTS, dome1_directions, from_spherical, read_btf  # noqa: E402
+from pilefit.btf import CLEAN_EFFECTS, dome1_directions, from_spherical, read_btf, synthetic_params  # noqa: E402
 from pilefit.fit import resolve_options  # noqa: E402
+from pilefit.kernels import eval_brdf_batch  # noqa: E402
 from pilefit.model import matrix_to_quat, normalize, quat_to_matrix  # noqa: E402
 
 CASES = ("grazing", "needle", "pancake", "isotropic", "isotropic_0.5", "ks0", "horizon_h")
@@ -64,8 +60,6 @@ def tilt_normals(params, deg):
 
 def case_params(case, size, seed):
     """Ground truth (float64 params dict) and direction set (None = Dome 1) of a case."""
-    from pilefit.btf import synthetic_params
-
     p = {k: np.asarray(v, dtype=np.float64) for k, v in synthetic_params(size, size, "center_right", seed).items()}
     dirs = None
     if case == "grazing":
@@ -103,8 +97,6 @@ def extreme_pairs():
 
 def model_finite(params):
     """Share of texels whose eq. 5 values at :func:`extreme_pairs` are all finite."""
-    from pilefit.kernels import eval_brdf_batch
-
     wi, wo = extreme_pairs()
     N = int(np.prod(np.shape(params["kd"])[:-1]))
     R = quat_to_matrix(np.asarray(params["basis"], dtype=np.float64)).reshape(N, 3, 3)
@@ -117,8 +109,6 @@ def model_finite(params):
 
 def run(cfg, out, cases=CASES):
     """Fit every case; returns the stability rows."""
-    from sweep import NDFCache, make_rendered, run_point
-
     st = cfg.get("stability", {})
     size, seed = int(st.get("size", 6)), int(st.get("seed", 3))
     opts = resolve_options("balanced", {"threads": 1, "seed": seed})
@@ -173,8 +163,6 @@ def doc_section(rows):
 
 
 def main(argv=None):
-    from sweep import load_config
-
     ap = argparse.ArgumentParser(description="stability table (issue 8)")
     ap.add_argument("--config", default=str(Path(__file__).with_name("sweep.yaml")))
     ap.add_argument("--out", default=str(Path(__file__).with_name("out")))

@@ -25,76 +25,29 @@ Datasets (16 x 16 texels by default, cached under ``OUT/data``):
 
 from __future__ import annotations
 
-import os
-
-import sys
-
-if "numba" not in sys.modules:  # run as a script: one core per point (imported by a test: leave it)
-    for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(_var, "1")
-
 import argparse
-import contextlib
-import copy
-import io
+import csv
 import json
+import os
+import shutil
 import sys
 import time
-import tracemalloc
 from pathlib import Path
 
-import numpy as np
-import yaml
+sys.path[:0] = [str(Path(__file__).resolve().parents[1])]  # run as `python benchmarks/sweep.py`: `benchmarks` importable
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED_FITS = ROOT.parent / "shared" / "data" / "alcantara-fits"
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
+# benchmarks.common before numpy: it pins numba / BLAS to one core before they load
+from benchmarks.common import ROOT, load_config, load_real_fits, make_rendered, make_synthetic  # noqa: E402, I001
+import numpy as np  # noqa: E402
+from benchmarks import scaling, stability  # noqa: E402
+from benchmarks.point import NDFCache, run_point  # noqa: E402
 from pilefit import bench  # noqa: E402
 from pilefit.atomic import write_text  # noqa: E402
-from pilefit.btf import CLEAN_EFFECTS, DEFAULT_EFFECTS, read_btf  # noqa: E402
-from pilefit.fit import estimate_ndf, fit_pairs, initial_guess, read_pairs, resolve_options  # noqa: E402
+from pilefit.btf import CLEAN_EFFECTS, read_btf  # noqa: E402
+from pilefit.fit import DEFAULTS, PRESETS, resolve_options  # noqa: E402
 
 
 # ----------------------------------------------------------------------------------- datasets
-def make_synthetic(out_dir, size, seed, state, effects):
-    """A one-state synthetic dataset (cached): ``(btf path, truth params dict)``."""
-    from pilefit.btf import synthesize_dataset
-    from pilefit.textures import read_texture
-
-    out_dir = Path(out_dir)
-    if not (out_dir / "dataset.json").exists():
-        synthesize_dataset(out_dir, size, size, states=[state], seed=seed, effects=effects)
-    truth = read_texture(out_dir / "truth" / f"{state}.exr")
-    return out_dir / f"{state}.btf", {k: truth[k] for k in ("kd", "ks", "basis", "sigma")}
-
-
-def load_real_fits(name, size, offset):
-    """A ``size x size`` crop of a real Alcantara fit as a params dict (float64)."""
-    path = SHARED_FITS / f"{name}.npz"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: real fits absent")
-    z = np.load(path)
-    r, c = offset
-    sl = (slice(r, r + size), slice(c, c + size))
-    p = {"kd": z["kd"][sl], "ks": z["ks"][sl], "basis": z["quat_xyzw"][sl], "sigma": z["sigma_xy"][sl]}
-    return {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in p.items()}
-
-
-def make_rendered(out_dir, params, effects, seed, directions=None):
-    """Render ``params`` with eq. 5 (+ effects) into a lossless DFMF file (cached)."""
-    from pilefit.btf import dome1_directions, render_btf_values, write_btf
-
-    out_dir = Path(out_dir)
-    path = out_dir / "rendered.btf"
-    if not path.exists():
-        out_dir.mkdir(parents=True, exist_ok=True)
-        dirs = dome1_directions() if directions is None else np.asarray(directions, dtype=np.float64)
-        vals, _ = render_btf_values(params, dirs, dirs, effects, seed=seed)
-        write_btf(path, vals, dirs, dirs, n_components=effects.get("compression"), seed=seed)
-    return path
-
-
 def datasets(cfg, out, names):
     """``{name: (btf path, truth)}`` of the configured datasets (absent real data: skipped)."""
     size, seed, state = cfg["size"], cfg["seed"], cfg["state"]
@@ -117,83 +70,7 @@ def datasets(cfg, out, names):
     return res
 
 
-# ----------------------------------------------------------------------------------- one point
-class NDFCache:
-    """NDF maps per (dataset, ndf_resolution, ndf_samples, seed) and their seconds per texel."""
-
-    def __init__(self):
-        self.maps = {}
-
-    def get(self, key, btf, w, h, opts):
-        k = (key, opts["ndf_resolution"], opts["ndf_samples"], opts["seed"], w, h)
-        if k not in self.maps:
-            t0, c0 = time.perf_counter(), time.process_time()
-            nd = estimate_ndf(btf, 0, 0, w, h, opts)
-            dt, dc = time.perf_counter() - t0, time.process_time() - c0
-            tracemalloc.start()
-            estimate_ndf(btf, 0, 0, w, h, opts)
-            peak = tracemalloc.get_traced_memory()[1]
-            tracemalloc.stop()
-            self.maps[k] = (nd, dc / (w * h), peak, dt / (w * h))
-        return self.maps[k]
-
-
-def _fit_block(btf, nd, opts, solver, w, rows):
-    """Initial guess + solver on the block ``(0, 0, w, rows)``; params of (rows, w, ...) arrays."""
-    n = w * rows
-    init = initial_guess(nd[:rows], btf, 0, 0, w, rows, opts)
-    wi, wo, vals = read_pairs(btf, 0, 0, w, rows, opts)
-    sub = {k: np.asarray(init[k]).reshape(n, -1) for k in ("basis", "sigma")}
-    with contextlib.redirect_stdout(io.StringIO()):  # a solver's debugging prints stay out of the report
-        if solver == "scipy":
-            p = bench.fit_pairs_scipy(wi, wo, vals, sub, opts)
-        else:
-            p = fit_pairs(wi, wo, vals, sub, opts)
-    return {k: v.reshape((rows, w) + v.shape[1:]) for k, v in p.items()}
-
-
-def _memory_key(key, opts, solver, w, rows):
-    return (key, solver.split(":")[0], opts["n_pairs"], opts["dtype"], opts["mode"], w, rows)
-
-
-def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=None, repeat=1):
-    """Fit the block ``(0, 0, w, rows)`` with ``opts`` and measure it.
-
-    ``solver``: ``'lm'``, ``'nlopt:NAME'`` (both through :func:`pilefit.fit.fit_pairs`) or
-    ``'scipy'`` (:func:`pilefit.bench.fit_pairs_scipy`). Time is the process's CPU time
-    (one thread: the wall time the point takes on an idle core, insensitive to other jobs on
-    the machine; the wall time is kept as ``wall_ms_per_texel``). The timed run is not traced (tracemalloc
-    slows Python code); the peak memory comes from a second, traced run, done once per
-    memory-relevant setting (solver kind, n_pairs, dtype, mode; the NDF stage's traced peak is
-    kept by the cache) and remembered in the dict ``memory``. Returns ``(metrics row, params)``.
-    """
-    rows = h if rows is None else min(rows, h)
-    nd, ndf_per_texel, ndf_peak, ndf_wall = ndf_cache.get(key, btf, w, h, opts)
-    n = w * rows
-    fit_wall = fit_s = float("inf")
-    for _ in range(max(1, repeat)):  # the fastest of `repeat` runs: the least disturbed by other jobs
-        t0, c0 = time.perf_counter(), time.process_time()
-        p = _fit_block(btf, nd, opts, solver, w, rows)
-        fit_wall = min(fit_wall, time.perf_counter() - t0)
-        fit_s = min(fit_s, time.process_time() - c0)
-    mk = _memory_key(key, opts, solver, w, rows)
-    if memory is None or mk not in memory:
-        tracemalloc.start()
-        _fit_block(btf, nd, opts, solver, w, rows)
-        peak = max(tracemalloc.get_traced_memory()[1], ndf_peak)
-        tracemalloc.stop()
-        if memory is not None:
-            memory[mk] = peak
-    else:
-        peak = memory[mk]
-    tr = None if truth is None else {k: np.asarray(v)[:rows, :w] for k, v in truth.items()}
-    row = bench.point_metrics(p, tr, ndf_per_texel * n + fit_s, n, peak, threads=1)
-    row["texels"] = n
-    row["ndf_ms_per_texel"] = 1e3 * ndf_per_texel
-    row["wall_ms_per_texel"] = 1e3 * (ndf_wall * n + fit_wall) / n
-    return row, p
-
-
+# ----------------------------------------------------------------------------------- points
 def point_options(point, cfg):
     """Resolved options and the solver name of a point ``{preset, overrides}``."""
     ov = dict(point.get("overrides", {}))
@@ -326,8 +203,6 @@ def preset_overrides(row, defaults):
 
 def check_presets(cfg, out, test_seed):
     """Fit clean and realistic synthetic data of an unseen seed with each preset; rows with pass/fail."""
-    from pilefit.fit import PRESETS
-
     size = cfg["check_size"]
     rows = []
     for kind, effects in (("clean", CLEAN_EFFECTS), ("realistic", None)):
@@ -350,8 +225,6 @@ def check_presets(cfg, out, test_seed):
 
 # ----------------------------------------------------------------------------------- report
 def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab_rows, scale_rows):
-    from pilefit.fit import DEFAULTS, PRESETS
-
     L = ["# Speed and accuracy", "",
          f"Produced by `{command}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
          f"machine: {os.cpu_count()} cores shared with other jobs).", "",
@@ -374,8 +247,6 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
         err = cfg["pareto"]["error"]
         # the plot travels with the report (benchmarks/out is not committed)
         plot_name = Path(doc_path).stem + "-pareto.png"
-        import shutil
-
         tmp = Path(doc_path).with_name(f".{plot_name}.tmp")
         shutil.copyfile(out / "pareto.png", tmp)
         os.replace(tmp, Path(doc_path).with_name(plot_name))
@@ -431,20 +302,14 @@ def write_docs(cfg, out, doc_path, command, sweep_rows, choice, check_rows, stab
                 L.append(f"- `{k}` on {kind}: " + ", ".join(f"{a} {b}" for a, b in cl.items()))
         L.append("")
     if stab_rows:
-        import stability
-
         L += stability.doc_section(stab_rows)
     if scale_rows:
-        import scaling
-
         L += scaling.doc_section(scale_rows)
     write_text(doc_path, "\n".join(L) + "\n")
 
 
 def read_rows(path):
     """Rows of a CSV written by :func:`pilefit.bench.write_csv`, numbers and booleans parsed back."""
-    import csv
-
     def parse(v):
         if v in ("True", "False"):
             return v == "True"
@@ -459,23 +324,6 @@ def read_rows(path):
 
     with open(path, newline="") as fh:
         return [{k: parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
-
-
-def load_config(path, quick):
-    path = Path(path)
-    try:
-        cfg = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"{path}: cannot read the sweep config ({exc})") from None
-    if not isinstance(cfg, dict) or "axes" not in cfg:
-        raise ValueError(f"{path}: expected a mapping with an 'axes' section")
-    if quick:
-        q = cfg.get("quick", {})
-        cfg = copy.deepcopy(cfg)
-        for k, v in q.items():
-            cfg[k] = v
-    cfg["_path"] = str(path)
-    return cfg
 
 
 def main(argv=None):
@@ -521,15 +369,11 @@ def main(argv=None):
     elif (out / "presets_check.csv").exists():
         check_rows = read_rows(out / "presets_check.csv")
     if "stability" in parts:
-        import stability
-
         stab_rows = stability.run(cfg, out)
         bench.write_csv(stab_rows, out / "stability.csv")
     elif (out / "stability.csv").exists():
         stab_rows = read_rows(out / "stability.csv")
     if "scaling" in parts:
-        import scaling
-
         scale_rows = scaling.run(cfg, out)
         bench.write_csv(scale_rows, out / "scaling.csv")
     elif (out / "scaling.csv").exists():

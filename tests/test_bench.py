@@ -161,6 +161,17 @@ def test_preset_claims_cover_presets():
         assert set(claims) == {"clean", "realistic"}
 
 
+def test_bench_names_come_from_their_modules():
+    """pilefit.bench is split by job; ``bench.X`` is the object of the module that owns it."""
+    from pilefit.bench import baseline, claims, metrics, pareto, report, timing
+
+    owners = [baseline, claims, metrics, pareto, report, timing]
+    for name in bench.__all__:
+        homes = [m for m in owners if name in m.__all__]
+        assert len(homes) == 1 and getattr(bench, name) is getattr(homes[0], name), name
+    assert sorted(n for m in owners for n in m.__all__) == sorted(bench.__all__)
+
+
 def test_writers(tmp_path):
     rows = [{"a": 1.23456, "b": "x"}, {"a": float("nan"), "c": 3}]
     md = bench.markdown_table(rows, ["a", "b", "c"])
@@ -225,11 +236,8 @@ def test_sweep_quick_smoke(tmp_path):
 def test_presets_meet_claims(tmp_path):
     """Each preset reaches its documented accuracy (PRESET_CLAIMS) on clean and realistic synthetic
     data of a seed the presets were not tuned on (the sweep uses seed 1)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from sweep import NDFCache, make_synthetic, run_point
-    finally:
-        sys.path.pop(0)
+    from benchmarks.common import make_synthetic  # the repository root is on pytest's pythonpath
+    from benchmarks.point import NDFCache, run_point
     from pilefit.btf import CLEAN_EFFECTS, read_btf
     from pilefit.fit import resolve_options
 

@@ -14,6 +14,7 @@ import pytest
 from pilefit import model
 from pilefit.cli import main
 from pilefit.render import direction, render_flat, render_sphere
+from pilefit.testing import random_texture as synthetic_params
 from pilefit.textures import read_texture, write_texture
 
 try:
@@ -51,24 +52,6 @@ def use(variant):
 
     pm.register()
     return pm
-
-
-def synthetic_params(H=12, W=16, seed=3):
-    """Varied per-texel bases (normals tilted up to ~35 deg, any azimuth), sigma, albedos."""
-    rng = np.random.default_rng(seed)
-    rv = rng.normal(scale=0.3, size=(H, W, 3))
-    rz = np.zeros((H, W, 3))
-    rz[..., 2] = rng.uniform(0, 2 * np.pi, (H, W))
-    R = model.so3_exp(rz) @ model.so3_exp(rv)
-    sx = rng.uniform(0.1, 0.8, (H, W))
-    sy = sx + rng.uniform(0.0, 0.8, (H, W))
-    return {
-        "kd": rng.uniform(0.005, 0.1, (H, W, 3)).astype(np.float32),
-        "ks": rng.uniform(0.1, 3.0, (H, W, 3)).astype(np.float32),
-        "basis": model.matrix_to_quat(R).astype(np.float32),
-        "sigma": np.stack([sx, sy], -1).astype(np.float32),
-        "psnr": np.full((H, W), 30.0, np.float32),
-    }
 
 
 def real_params(alcantara_fits, crop=(60, 40, 16, 12)):

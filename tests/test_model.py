@@ -443,3 +443,15 @@ def test_interpolate_params_takes_short_way():
     B = {k: np.broadcast_to(v, (4,) + np.shape(v)) for k, v in b.items()}
     out = M.interpolate_params(A, B, np.linspace(0, 1, 4))
     np.testing.assert_allclose(_angle(out["basis"], q0), 0.3 * np.linspace(0, 1, 4), atol=1e-10)
+
+
+def test_moved_names_stay_importable_from_model():
+    """rotations / sggx / sampling were split out of model: every name of theirs is re-exported
+    by model as the same object, and model's own __all__ still resolves."""
+    from pilefit import rotations, sampling, sggx
+
+    for mod in (rotations, sggx, sampling):
+        for name in mod.__all__:
+            assert getattr(M, name) is getattr(mod, name), (mod.__name__, name)
+    assert all(hasattr(M, name) for name in M.__all__)
+    assert set(M.__all__) >= set(sggx.__all__) | set(sampling.__all__)

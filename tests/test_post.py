@@ -14,9 +14,7 @@ from pilefit.model import (
     sggx_matrix,
 )
 from pilefit.post import (
-    QUARTER_N,
     TURN_N,
-    TURN_T,
     align_states,
     label_regions,
     normal_tilt_direction,
@@ -28,53 +26,10 @@ from pilefit.post import (
     tangents,
 )
 from pilefit.states import STATES, brushing_direction, state_angle
+from pilefit.testing import inject, synthetic_truth
 
 
 # --------------------------------------------------------------------------- synthetic fits
-
-
-def synthetic_truth(H=48, W=48, phi0=np.radians(30), wobble=np.radians(25), noise_deg=0.0, seed=0):
-    """A smooth brushed-pile field: tangent azimuth phi0 + wobble * smooth pattern (+ noise),
-    normal tilted 12 +- 3 deg against the tangent, sx < sy."""
-    rng = np.random.default_rng(seed)
-    y, x = np.mgrid[0:H, 0:W] / max(H, W)
-    phi = phi0 + wobble * np.sin(2 * np.pi * 1.3 * x) * np.cos(2 * np.pi * 0.7 * y)
-    phi = phi + np.radians(noise_deg) * rng.standard_normal(phi.shape)
-    tilt = np.radians(12 + 3 * rng.standard_normal(phi.shape))
-    az = phi + np.pi
-    n = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)], -1)
-    t0 = np.stack([np.cos(phi), np.sin(phi), 0 * phi], -1)
-    t = normalize(t0 - np.sum(t0 * n, -1, keepdims=True) * n)
-    R = np.stack([t, np.cross(n, t), n], -1)
-    sx = rng.uniform(0.2, 0.5, phi.shape)
-    sy = sx * rng.uniform(1.5, 3.0, phi.shape)
-    return {"basis": matrix_to_quat(R), "sigma": np.stack([sx, sy], -1),
-            "ks": rng.uniform(0.1, 1, phi.shape + (3,)), "kd": rng.uniform(0, 0.1, phi.shape + (3,))}
-
-
-def inject(p, seed=1, swap=0.3, flip_texels=0.05, blobs=6, ndown=0.2, blob_r=(4, 10)):
-    """Same S, scrambled bases: flipped discs and texels (about n), flipped normals (about t),
-    swapped axes (90 deg about n with sigma exchanged), random quaternion signs."""
-    rng = np.random.default_rng(seed)
-    q = np.asarray(p["basis"], dtype=np.float64)
-    s = np.asarray(p["sigma"], dtype=np.float64)
-    H, W = q.shape[:2]
-    yy, xx = np.mgrid[0:H, 0:W]
-    f = rng.random((H, W)) < flip_texels
-    for _ in range(blobs):
-        cy, cx, r = rng.uniform(0, H), rng.uniform(0, W), rng.uniform(*blob_r)
-        f ^= (yy - cy) ** 2 + (xx - cx) ** 2 < r * r
-    q = np.where(f[..., None], quat_multiply(q, TURN_N), q)
-    d = rng.random((H, W)) < ndown
-    q = np.where(d[..., None], quat_multiply(q, TURN_T), q)
-    sw = rng.random((H, W)) < swap
-    q = np.where(sw[..., None], quat_multiply(q, QUARTER_N), q)
-    s = np.where(sw[..., None], s[..., ::-1], s)
-    q = q * np.where(rng.random((H, W, 1)) < 0.5, -1, 1)
-    out = dict(p)
-    out["basis"] = q.astype(np.asarray(p["basis"]).dtype)
-    out["sigma"] = s.astype(np.asarray(p["sigma"]).dtype)
-    return out
 
 
 def random_pairs(shape, k, seed=0):
