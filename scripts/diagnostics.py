@@ -1,25 +1,36 @@
-"""Rules psnr_map, ellipsoid_glyphs, tangent_field, before_after, histograms: one figure of one state."""
+"""Rules psnr_map, ellipsoid_glyphs, tangent_field, before_after, histograms (one figure of one
+state, plus the interactive scene of the PyVista ones) and state_summary (the page across states)."""
 import sys
 
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 
 from pilefit import diagnostics
+from pilefit.atomic import write_text
 from pilefit.textures import load_params
 
-out = snakemake.output[0]
 rule = snakemake.rule
-if rule == "before_after":
-    diagnostics.plot_before_after(load_params(snakemake.input.before), load_params(snakemake.input.after), out)
+out = snakemake.output
+if rule == "state_summary":
+    errors = dict(zip(snakemake.params.states, snakemake.input.errors)) if snakemake.input.errors else {}
+    rows = {}
+    for state, path in zip(snakemake.params.states, snakemake.input.params):
+        err = diagnostics.read_errors_tsv(errors[state]) if state in errors else None
+        rows[state] = diagnostics.state_summary(load_params(path), err)
+    links = {s: [(label, f"{s}/{name}.html") for label, name in snakemake.params.scenes] for s in rows}
+    write_text(out.html, diagnostics.summary_html(rows, snakemake.wildcards.dataset, links))
+    write_text(out.tsv, diagnostics.summary_tsv(rows))
+elif rule == "before_after":
+    diagnostics.plot_before_after(load_params(snakemake.input.before), load_params(snakemake.input.after), out.png)
 else:
     params = load_params(snakemake.input[0])
     if rule == "psnr_map":
-        diagnostics.plot_psnr_map(params, out)
+        diagnostics.plot_psnr_map(params, out.png, html=out.html)
     elif rule == "ellipsoid_glyphs":
-        diagnostics.plot_ellipsoid_glyphs(params, out, stride=snakemake.params.stride)
+        diagnostics.plot_ellipsoid_glyphs(params, out.png, stride=snakemake.params.stride, html=out.html)
     elif rule == "histograms":
-        diagnostics.plot_histograms(params, out)
+        diagnostics.plot_histograms(params, out.png)
     elif rule == "tangent_field":
-        diagnostics.plot_tangent_field(params, out, stride=snakemake.params.stride)
+        diagnostics.plot_tangent_field(params, out.png, stride=snakemake.params.stride, html=out.html)
     else:
         raise ValueError(f"scripts/diagnostics.py does not handle rule {rule!r}")
-print(f"wrote {out}")
+print(f"wrote {', '.join(map(str, out))}")

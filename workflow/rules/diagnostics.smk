@@ -1,11 +1,23 @@
-# Stage 5: diagnostics per state (PyVista off-screen and matplotlib) and the report entries.
+# Stage 5: diagnostics per state (PyVista off-screen and matplotlib), the page across states,
+# and the report entries. The PyVista figures (PSNR map, glyphs, tangent field) also write an
+# interactive scene (<kind>.html, self-contained, works offline) that the report captions link.
+
+
+# The page across the states (rule state_summary) is a diagnostics target. It belongs in
+# common.smk's diagnostics_targets(); until it moves there, that helper is extended here.
+_per_state_diagnostics_targets = diagnostics_targets
+diagnostics_targets = lambda: _per_state_diagnostics_targets() + [
+    res(d, "diagnostics", "summary.html") for d in config["datasets"]
+]
+OUTPUT_TARGETS["diagnostics"] = diagnostics_targets
 
 
 rule psnr_map:
     input:
         "results/{dataset}/post/{state}.npz",
     output:
-        report_png("psnr", "PSNR maps", "psnr"),
+        png=report_png("psnr", "PSNR maps", "psnr"),
+        html="results/{dataset}/diagnostics/{state}/psnr.html",
     log:
         "results/{dataset}/logs/diagnostics/{state}/psnr.log",
     benchmark:
@@ -24,7 +36,8 @@ rule ellipsoid_glyphs:
     input:
         "results/{dataset}/post/{state}.npz",
     output:
-        report_png("glyphs", "SGGX ellipsoid glyphs", "glyphs"),
+        png=report_png("glyphs", "SGGX ellipsoid glyphs", "glyphs"),
+        html="results/{dataset}/diagnostics/{state}/glyphs.html",
     params:
         stride=config["diagnostics"]["glyph_stride"],
     log:
@@ -45,7 +58,8 @@ rule tangent_field:
     input:
         "results/{dataset}/post/{state}.npz",
     output:
-        report_png("tangents", "Tangent fields", "tangents"),
+        png=report_png("tangents", "Tangent fields", "tangents"),
+        html="results/{dataset}/diagnostics/{state}/tangents.html",
     params:
         stride=config["diagnostics"]["glyph_stride"],
     log:
@@ -67,7 +81,7 @@ rule before_after:
         before="results/{dataset}/fit/{state}.npz",
         after="results/{dataset}/post/{state}.npz",
     output:
-        report_png("before_after", "Post-processing", "before_after"),
+        png=report_png("before_after", "Post-processing", "before_after"),
     log:
         "results/{dataset}/logs/diagnostics/{state}/before_after.log",
     benchmark:
@@ -89,13 +103,8 @@ rule error_maps:
         truth="results/{dataset}/btf/truth/{state}.exr",
     output:
         png=report_png("errors", "Errors against the ground truth", "errors"),
-        tsv=report(
-            "results/{dataset}/diagnostics/{state}/errors.tsv",
-            caption="../report/errors_table.rst",
-            category="Errors against the ground truth",
-            subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "state": "{state}", "figure": "error table"},
-        ),
+        # the numbers are shown in the report by the page across states (rule state_summary)
+        tsv="results/{dataset}/diagnostics/{state}/errors.tsv",
     log:
         "results/{dataset}/logs/diagnostics/{state}/errors.log",
     benchmark:
@@ -137,11 +146,46 @@ rule histograms:
     input:
         "results/{dataset}/post/{state}.npz",
     output:
-        report_png("histograms", "Parameter histograms", "histograms"),
+        png=report_png("histograms", "Parameter histograms", "histograms"),
     log:
         "results/{dataset}/logs/diagnostics/{state}/histograms.log",
     benchmark:
         "results/{dataset}/benchmarks/diagnostics/{state}/histograms.tsv"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/diagnostics.py"
+
+
+rule state_summary:
+    """The page across states: PSNR, valid, converged, model counts, errors against the truth."""
+    input:
+        params=lambda wc: [f"results/{wc.dataset}/post/{s}.npz" for s in dataset_states(wc.dataset)],
+        errors=lambda wc: (
+            [f"results/{wc.dataset}/diagnostics/{s}/errors.tsv" for s in dataset_states(wc.dataset)]
+            if dataset_kind(wc.dataset) == "synthetic"
+            else []
+        ),
+    output:
+        html=report(
+            "results/{dataset}/diagnostics/summary.html",
+            caption="../report/summary.rst",
+            category="Summary across states",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "figure": "table"},
+        ),
+        tsv="results/{dataset}/diagnostics/summary.tsv",
+    params:
+        states=lambda wc: dataset_states(wc.dataset),
+        scenes=[["PSNR", "psnr"], ["glyphs", "glyphs"], ["tangents", "tangents"]],
+    log:
+        "results/{dataset}/logs/diagnostics/summary.log",
+    benchmark:
+        "results/{dataset}/benchmarks/diagnostics/summary.tsv"
     threads: 1
     resources:
         mem_mb=1000,

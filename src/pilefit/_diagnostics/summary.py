@@ -1,0 +1,221 @@
+"""The table across brushing states: fit quality, model counts and errors against the truth.
+
+:func:`state_summary` reduces one state's params (and, for synthetic data, its error summary)
+to numbers; :func:`summary_html` lays the states out as one HTML page (the report shows it
+inline) and :func:`summary_tsv` as a tab-separated table with the same numbers.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["MODEL_NAMES", "ERROR_QUANTITIES", "state_summary", "read_errors_tsv", "summary_html", "summary_tsv"]
+
+#: Names of the per-texel model codes (``params["model"]``, docs/developing.md).
+MODEL_NAMES = {0: "diffuse", 1: "isotropic", 2: "anisotropic", 3: "two lobes"}
+
+#: Error quantities of :func:`pilefit.diagnostics.parameter_errors`: (key, column title, unit, scale).
+ERROR_QUANTITIES = (
+    ("normal_deg", "normal", "deg", 1.0),
+    ("tangent_deg", "tangent", "deg", 1.0),
+    ("sigma_rel", "sigma", "%", 100.0),
+    ("ks_rel", "ks", "%", 100.0),
+    ("kd_rel", "kd", "%", 100.0),
+)
+
+
+def state_summary(params, errors=None, good_db=20.0):
+    """Numbers of one state for the cross-state table.
+
+    Parameters
+    ----------
+    params : dict with ``psnr`` (H, W) and optionally ``valid``, ``converged``, ``model`` (H, W)
+    errors : dict, optional
+        ``{quantity: {"median": .., "p95": .., "max": ..}}`` as :func:`pilefit.diagnostics.error_summary`
+        or :func:`read_errors_tsv` give (synthetic data: errors against the ground truth).
+    good_db : float, the PSNR threshold of ``psnr_good`` (dB).
+
+    Returns
+    -------
+    dict
+        ``texels``; ``psnr_median``, ``psnr_p5`` (dB, over texels with a finite PSNR);
+        ``psnr_good`` (share of all texels above ``good_db``); ``valid``, ``converged`` (shares of
+        all texels; NaN when the key is absent); ``models`` ({code: count}, empty when absent);
+        ``errors`` (as given, or {}).
+    """
+    if "psnr" not in params:
+        raise ValueError("params: missing key 'psnr'")
+    psnr = np.asarray(params["psnr"], dtype=np.float64)
+    n = int(psnr.size)
+    if n == 0:
+        raise ValueError("params: 'psnr' is empty")
+    fin = psnr[np.isfinite(psnr)]
+
+    def share(key):
+        if key not in params:
+            return float("nan")
+        a = np.asarray(params[key], dtype=np.float64)
+        if a.shape != psnr.shape:
+            raise ValueError(f"params: {key!r} has shape {a.shape}, 'psnr' {psnr.shape}")
+        return float(np.mean(a > 0.5))
+
+    models = {}
+    if "model" in params:
+        m = np.asarray(params["model"], dtype=np.float64)
+        codes, counts = np.unique(np.round(m[np.isfinite(m)]).astype(int), return_counts=True)
+        models = {int(c): int(k) for c, k in zip(codes, counts)}
+    return {
+        "texels": n,
+        "psnr_median": float(np.median(fin)) if fin.size else float("nan"),
+        "psnr_p5": float(np.percentile(fin, 5)) if fin.size else float("nan"),
+        "psnr_good": float(np.sum(fin > good_db)) / n,
+        "good_db": float(good_db),
+        "valid": share("valid"),
+        "converged": share("converged"),
+        "models": models,
+        "errors": dict(errors or {}),
+    }
+
+
+def read_errors_tsv(path):
+    """The table written by the ``error_maps`` rule (``quantity  median  p95  max``) as a dict."""
+    path = Path(path)
+    lines = [l for l in path.read_text().splitlines() if l.strip()]
+    if not lines or lines[0].split("\t")[:4] != ["quantity", "median", "p95", "max"]:
+        raise ValueError(f"{path}: not an error table (expected the header 'quantity median p95 max')")
+    out = {}
+    for i, line in enumerate(lines[1:], start=2):
+        parts = line.split("\t")
+        if len(parts) != 4:
+            raise ValueError(f"{path}: line {i} has {len(parts)} fields, expected 4")
+        try:
+            out[parts[0]] = {"median": float(parts[1]), "p95": float(parts[2]), "max": float(parts[3])}
+        except ValueError:
+            raise ValueError(f"{path}: line {i}: not a number in {line!r}") from None
+    return out
+
+
+def _fmt(x, digits=1):
+    return "&ndash;" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _pct(x):
+    return _fmt(100.0 * x if x == x else x, 1)
+
+
+def _model_codes(rows):
+    """Model codes to show: all the known ones (a zero count is informative) when any state has
+    model counts, plus any unknown code found."""
+    found = {c for r in rows.values() for c in r["models"]}
+    return sorted(found | set(MODEL_NAMES)) if found else []
+
+
+def summary_html(rows, dataset, links=None):
+    """One HTML page: a table with a row per state and a last row over all states.
+
+    Parameters
+    ----------
+    rows : dict {state: :func:`state_summary` result}, in display order
+    dataset : str, the dataset's name (page title)
+    links : dict {state: [(label, href), ...]}, optional -- per-state links (interactive scenes)
+
+    Returns
+    -------
+    str, a complete HTML document (no external resources).
+    """
+    if not rows:
+        raise ValueError("summary_html: no state to show")
+    codes = _model_codes(rows)
+    err_keys = [q for q in ERROR_QUANTITIES if any(q[0] in r["errors"] for r in rows.values())]
+    good_db = next(iter(rows.values()))["good_db"]
+    head1 = ['<th rowspan="2">state</th>', '<th colspan="3">angular PSNR</th>',
+             '<th rowspan="2">valid<br>(%)</th>', '<th rowspan="2">converged<br>(%)</th>']
+    head2 = ["<th>median<br>(dB)</th>", "<th>5th pct<br>(dB)</th>", f"<th>&gt; {good_db:g} dB<br>(%)</th>"]
+    if codes:
+        head1.append(f'<th colspan="{len(codes)}">texels per model</th>')
+        head2 += [f"<th>{html.escape(MODEL_NAMES.get(c, str(c)))}</th>" for c in codes]
+    if err_keys:
+        head1.append(f'<th colspan="{len(err_keys)}">error against the truth: median (95th pct)</th>')
+        head2 += [f"<th>{name}<br>({unit})</th>" for _, name, unit, _ in err_keys]
+    if links:
+        head1.append('<th rowspan="2">interactive 3D</th>')
+
+    def err_cell(r, key, scale):
+        e = r["errors"].get(key)
+        if e is None:
+            return "<td>&ndash;</td>"
+        return f"<td>{_fmt(e['median'] * scale)} ({_fmt(e['p95'] * scale)})</td>"
+
+    body = []
+    for state, r in rows.items():
+        cells = [f"<th>{html.escape(state)}</th>", f"<td>{_fmt(r['psnr_median'])}</td>",
+                 f"<td>{_fmt(r['psnr_p5'])}</td>", f"<td>{_pct(r['psnr_good'])}</td>",
+                 f"<td>{_pct(r['valid'])}</td>", f"<td>{_pct(r['converged'])}</td>"]
+        cells += [f"<td>{r['models'].get(c, 0)}</td>" for c in codes]
+        cells += [err_cell(r, k, sc) for k, _, _, sc in err_keys]
+        if links:
+            cells.append("<td>" + " ".join(f'<a href="{html.escape(h)}">{html.escape(l)}</a>'
+                                           for l, h in links.get(state, [])) + "</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    texels = sum(r["texels"] for r in rows.values())
+    cells = ["<th>all states</th>",
+             f"<td>{_fmt(float(np.median([r['psnr_median'] for r in rows.values()])))}</td>",
+             f"<td>{_fmt(min(r['psnr_p5'] for r in rows.values()))}</td>",
+             f"<td>{_pct(sum(r['psnr_good'] * r['texels'] for r in rows.values()) / texels)}</td>"]
+    for key in ("valid", "converged"):
+        cells.append(f"<td>{_pct(sum(r[key] * r['texels'] for r in rows.values()) / texels)}</td>")
+    cells += [f"<td>{sum(r['models'].get(c, 0) for r in rows.values())}</td>" for c in codes]
+    cells += ["<td></td>"] * len(err_keys) + (["<td></td>"] if links else [])
+    body.append('<tr class="total">' + "".join(cells) + "</tr>")
+    n_states = len(rows)
+    per_state = next(iter(rows.values()))["texels"]
+    notes = [
+        f"{n_states} states, {per_state} texels each. Angular PSNR per texel: 20 log10(max / RMSE) over "
+        "its light-view pairs; the median and 5th percentile are over the texels with data.",
+        "valid: texels with usable data; converged: the solver met its tolerance within the iteration limit.",
+        "all states: median of the state medians, minimum of the 5th percentiles, shares and counts over "
+        "all texels.",
+    ]
+    if err_keys:
+        notes.append("Errors against the synthetic ground truth, modulo the model's symmetries (t ~ -t, "
+                     "n ~ -n, t/b exchange, the scale of S): angles in degrees, sigma, ks and kd as "
+                     "relative errors in percent.")
+    if links:
+        notes.append("The 3D links open self-contained interactive scenes (they work offline) when this "
+                     "page is opened from its folder, results/&lt;dataset&gt;/diagnostics/; inside the "
+                     "report use the links in the captions of the PSNR maps, glyphs and tangent fields.")
+    style = ("body{font:14px sans-serif;margin:16px;color:#111}table{border-collapse:collapse}"
+             "th,td{border:1px solid #bbb;padding:4px 8px;text-align:right}thead th{background:#eee;text-align:center}"
+             "tbody th{text-align:left;background:#f7f7f7}tr.total td,tr.total th{border-top:2px solid #444;font-weight:bold}"
+             "p{max-width:60em;color:#333}")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<title>pilefit: states of {html.escape(dataset)}</title><style>{style}</style></head><body>\n"
+            f"<h2>Fit across the brushing states of dataset {html.escape(dataset)}</h2>\n"
+            "<table><thead><tr>" + "".join(head1) + "</tr><tr>" + "".join(head2) + "</tr></thead><tbody>\n"
+            + "\n".join(body) + "\n</tbody></table>\n"
+            + "".join(f"<p>{n}</p>\n" for n in notes) + "</body></html>\n")
+
+
+def summary_tsv(rows):
+    """The numbers of :func:`summary_html` as a tab-separated table (one line per state)."""
+    if not rows:
+        raise ValueError("summary_tsv: no state to show")
+    codes = _model_codes(rows)
+    err_keys = [q[0] for q in ERROR_QUANTITIES if any(q[0] in r["errors"] for r in rows.values())]
+    cols = ["state", "texels", "psnr_median_db", "psnr_p5_db", "psnr_good_share", "valid_share", "converged_share"]
+    cols += [f"model_{MODEL_NAMES.get(c, str(c)).replace(' ', '_')}" for c in codes]
+    cols += [f"{k}_{s}" for k in err_keys for s in ("median", "p95")]
+    lines = ["\t".join(cols)]
+    for state, r in rows.items():
+        vals = [state, str(r["texels"])] + [f"{r[k]:.6g}" for k in
+                                            ("psnr_median", "psnr_p5", "psnr_good", "valid", "converged")]
+        vals += [str(r["models"].get(c, 0)) for c in codes]
+        for k in err_keys:
+            e = r["errors"].get(k)
+            vals += [f"{e['median']:.6g}", f"{e['p95']:.6g}"] if e else ["nan", "nan"]
+        lines.append("\t".join(vals))
+    return "\n".join(lines) + "\n"
