@@ -1,15 +1,23 @@
-"""The WebGL2 viewer in headless Chromium (Debian's ``chromium`` + PyPI ``playwright``).
+"""The WebGL2 viewer in headless Chromium (Debian's ``chromium`` + PyPI ``playwright``), and its server.
 
-Needs Chromium (``apt-get install chromium``; ``$PILEFIT_CHROMIUM`` overrides the path) and the
-``playwright`` package (no ``playwright install``: it launches the system Chromium); the whole
-module is skipped with the reason otherwise. Only 127.0.0.1 is used; every wait has a
-timeout. Artefacts (a screenshot of a brushed fabric) go to ``results/test-artifacts/``.
+The browser tests need Chromium (``apt-get install chromium``; ``$PILEFIT_CHROMIUM`` overrides the
+path) and the ``playwright`` package (no ``playwright install``: it launches the system Chromium);
+they are skipped with the reason otherwise. The server and mesh tests need neither. Only
+127.0.0.1 is used; every wait has a timeout. Screenshots go to ``results/test-artifacts/``.
 """
 
 import io
 import json
+import math
 import os
 import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -19,28 +27,39 @@ from pilefit import brush, model, render
 from pilefit.cli import main
 from pilefit.states import STATES
 from pilefit.textures import read_texture, write_texture
+from pilefit.viewer import scene
 
 #: The browser: $PILEFIT_CHROMIUM, else chromium on PATH, else Debian's /usr/bin/chromium.
 CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-TIMEOUT_MS = 30_000
+TIMEOUT_MS = 120_000
 ARTIFACTS = Path(__file__).resolve().parents[1] / "results" / "test-artifacts"
 
 #: Shader vs compiled renderer: |gpu - cpu| <= RTOL |cpu| + ATOL_REL max(cpu) (float32 GPU arithmetic).
 RTOL, ATOL_REL = 2e-3, 2e-5
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="PyPI playwright is not installed (extra 'browser')")
-if not Path(CHROMIUM).is_file():
-    pytest.skip(f"chromium not found at {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
+#: Brightness change (8-bit sRGB, mean over the band within radius / 2 of the stroke) of a
+#: full-strength stroke at the default view of the viewer before this one (main at 287cbb2),
+#: on the synthetic Alcantara (pilefit.btf.synth.synthetic_params, 64 x 64, seed 0): the
+#: largest of its strokes, center_left -> center_right, 58.4 -> 51.7 at light (30, 0), view
+#: (0, 0), exposure 0 (the stroke center_left -> bottom_center of the test below gave -4.6).
+TODAY = 6.6
+
+
+def _chromium_or_skip():
+    if not Path(CHROMIUM).is_file():
+        pytest.skip(f"chromium not found at {CHROMIUM} (apt-get install chromium, or `make sysdeps` as root)")
+    return pytest.importorskip("playwright.sync_api", reason="PyPI playwright is not installed (extra 'browser')")
 
 
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
+    sync_api = _chromium_or_skip()
     with sync_api.sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
             str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, args=FLAGS,
-            headless=True, viewport={"width": 1400, "height": 1100})
+            headless=True, viewport={"width": 1300, "height": 820})
         ctx.set_default_timeout(TIMEOUT_MS)
         try:
             yield ctx
@@ -48,21 +67,38 @@ def browser(tmp_path_factory):
             ctx.close()
 
 
-def open_viewer(browser, source, canvas=256):
+def open_viewer(browser, source, query="", **server_kwargs):
     from pilefit.viewer.server import start_background
 
-    server, url = start_background(source)
+    server, url = start_background(source, **server_kwargs)
     assert url.startswith("http://127.0.0.1:")
     page = browser.new_page()
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(f"{url}?canvas={canvas}", timeout=TIMEOUT_MS)
+    page.goto(f"{url}?{query}", timeout=TIMEOUT_MS)
     page.wait_for_function("window.pilefit && (window.pilefit.ready || window.pilefit.error)", timeout=TIMEOUT_MS)
     err = page.evaluate("window.pilefit.error")
-    if err:
+    if err or errors:
+        page.close()
         server.shutdown()
         pytest.fail(f"viewer failed to start: {err} {errors}")
     return server, page
+
+
+def shot(page):
+    """Screenshot of the canvas as the browser composites it (the on-screen frame-rate text hidden)."""
+    from PIL import Image
+
+    page.evaluate("document.getElementById('hud').style.visibility = 'hidden'")
+    png = page.locator("#view").screenshot()
+    page.evaluate("document.getElementById('hud').style.visibility = 'visible'")
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.float64)
+
+
+def read_canvas(page):
+    """The canvas's drawing buffer, 8-bit RGB, exactly as the shaders wrote it."""
+    rc = page.evaluate("window.pilefit.readCanvas()")
+    return np.asarray(rc["rgb"], np.float64).reshape(rc["height"], rc["width"], 3)
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +111,17 @@ def textures(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def synthetic_states():
+    """The ground truth of `make run`'s synthetic dataset (64 x 64, seed 0), float64."""
+    from pilefit.btf.synth import synthetic_params
+
+    return [{k: v.astype(np.float64) for k, v in synthetic_params(64, 64, s, 0).items()} for s in STATES]
+
+
+@pytest.fixture(scope="module")
 def viewer(browser, textures):
-    server, page = open_viewer(browser, textures)
+    """The plane with the field equal to the texture (one repeat), one sample per pixel."""
+    server, page = open_viewer(browser, textures, "repeats=1&ss=1&w=256&h=192")
     yield page
     page.close()
     server.shutdown()
@@ -91,6 +136,13 @@ def read_state(page):
     return out
 
 
+def read_scene(page):
+    sc = page.evaluate("window.pilefit.readScene()")
+    h, w = sc["height"], sc["width"]
+    return (np.asarray(sc["radiance"], np.float64).reshape(h, w, 3),
+            np.asarray(sc["chart"], np.float64).reshape(h, w, 4))
+
+
 def render_gpu(page, light, view, shape):
     img = page.evaluate("([l, v]) => window.pilefit.renderLinear(l, v)", [list(light), list(view)])
     return np.asarray(img, np.float64).reshape(shape + (3,))
@@ -103,10 +155,24 @@ def assert_params_close(got, ref):
     assert dots.min() > 1 - 1e-5, "basis quaternions differ"
 
 
+def polyline_distance(points, shape):
+    """Distance of every texel centre (col, row) of a (H, W) grid to a polyline of (x, y) points."""
+    pts = np.asarray(points, np.float64)
+    rows, cols = np.indices(shape)
+    P = np.stack([cols, rows], -1).reshape(-1, 1, 2).astype(float)
+    a, b = pts[:-1][None], pts[1:][None]
+    ab = b - a
+    t = np.clip(np.sum((P - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0, 1)
+    return np.min(np.linalg.norm(P - (a + t[..., None] * ab), axis=-1), axis=1).reshape(shape)
+
+
 DOC = {"initial_state": "top_right", "radius": 9,
        "strokes": [{"points": [[4, 30], [20, 26.5], [40, 24], [60, 28]]},
                    {"points": [[32, 44], [30, 20], [34, 3]], "radius": 6, "strength": 0.6}],
        "edit": {"kd_tint": [1.0, 0.7, 0.5], "ks_tint": [0.9, 1.0, 1.1], "smoothness": 0.8, "anisotropy": 0.7}}
+
+
+# --------------------------------------------------------------------------- browser: model
 
 
 def test_replay_matches_pilefit_brush(viewer, textures, tmp_path):
@@ -115,17 +181,23 @@ def test_replay_matches_pilefit_brush(viewer, textures, tmp_path):
     out = tmp_path / "b.exr"
     assert main(["brush", str(textures), "--strokes", str(tmp_path / "s.json"), "-o", str(out)]) == 0
     cli = read_texture(out, require=("stretch",))
-    viewer.evaluate("(d) => window.pilefit.replay(d)", DOC)
+    viewer.evaluate("(d) => window.pilefit.importStrokes(d)", DOC)
     got = read_state(viewer)
     np.testing.assert_allclose(got["stretch"], cli["stretch"], atol=1e-7)  # EXR stores float32
     _, V = brush.brush_states(brush.load_states([textures])[0], DOC)
     np.testing.assert_allclose(got["stretch"], V, atol=1e-12)  # JS float64 == numba float64
     assert_params_close(got, cli)
+    # the export is the same document, accepted by pilefit.brush.validate_strokes
+    doc = viewer.evaluate("window.pilefit.exportStrokes()")
+    assert doc["initial_state"] == "top_right" and doc["edit"] == DOC["edit"]
+    assert [s["points"] for s in doc["strokes"]] == [s["points"] for s in DOC["strokes"]]
+    p2, V2 = brush.brush_states(brush.load_states([textures])[0], doc)
+    np.testing.assert_array_equal(V2, V)
 
 
 def test_shader_matches_compiled_renderer(viewer, textures):
     """WebGL eq. 5 (+ blend + edits) vs pilefit.render.render_flat of the brushed textures."""
-    viewer.evaluate("(d) => window.pilefit.replay(d)", DOC)
+    viewer.evaluate("(d) => window.pilefit.importStrokes(d)", DOC)
     params, _ = brush.brush_states(brush.load_states([textures])[0], DOC)
     worst = 0.0
     for light, view in [((30, 20), (0, 0)), ((45, 135), (52.5, 315)), ((60, 200), (60, 20)),
@@ -139,68 +211,94 @@ def test_shader_matches_compiled_renderer(viewer, textures):
     print(f"\nshader vs compiled renderer: max relative error {worst:.2e} (tolerance {RTOL:g})")
 
 
-def test_mouse_drag_brushes_only_the_stroke(viewer, textures, tmp_path):
-    from PIL import Image
+def test_undo_redo_blend_and_bad_imports(viewer, textures):
+    pf = "window.pilefit"
+    viewer.evaluate(f"(d) => {pf}.importStrokes(d)", DOC)
+    full = read_state(viewer)["stretch"]
+    assert viewer.evaluate(f"{pf}.undo()") is True  # an import is one undo step
+    V0 = brush.initial_stretch((48, 64), "top_right")
+    np.testing.assert_allclose(read_state(viewer)["stretch"], V0, atol=1e-12)
+    assert viewer.evaluate(f"{pf}.undo()") is False
+    assert viewer.evaluate(f"{pf}.redo()") is True
+    np.testing.assert_array_equal(read_state(viewer)["stretch"], full)
+    # state selector + blend: the fabric brushed toward 180 + 45 (k + t) degrees
+    viewer.evaluate(f"{pf}.setEdit({{}})")
+    viewer.evaluate(f"{pf}.reset(3, 0.25)")
+    got = read_state(viewer)
+    a = math.radians(180 + 45 * 3.25)
+    V = np.broadcast_to([math.cos(a), math.sin(a)], (48, 64, 2))
+    ref = brush.blend_states(brush.stack_states(brush.load_states([textures])[0]), V)
+    assert_params_close(got, ref)
+    with pytest.raises(Exception, match="blend"):
+        viewer.evaluate(f"{pf}.exportStrokes()")
+    # bad documents are refused with the messages of pilefit.brush.validate_strokes; nothing changes
+    before = read_state(viewer)["stretch"]
+    for bad, msg in [({"strokes": [{"points": [[0, 1], [2]]}]}, "every point must be"),
+                     ({"radius": -1}, "radius must be a positive"),
+                     ({"colour": 1}, "unknown keys"),
+                     ({"initial_state": "sideways"}, "initial_state"),
+                     ({"edit": {"anisotropy": 2}}, "anisotropy")]:
+        with pytest.raises(Exception, match=msg):
+            viewer.evaluate(f"(d) => {pf}.importStrokes(d)", bad)
+        with pytest.raises(brush.StrokeError):
+            brush.brush_states(brush.demo_states((4, 4)), bad)
+    np.testing.assert_array_equal(read_state(viewer)["stretch"], before)
+    viewer.evaluate(f"{pf}.reset(0)")
 
-    viewer.evaluate("window.pilefit.reset(0)")
+
+def test_mouse_drag_on_the_plane_brushes_only_the_stroke(viewer, textures, tmp_path):
+    """Drag on the 3-D plane: the recorded stroke (texel coordinates) changes only its capsule, and
+    `pilefit brush` replays the exported strokes to the viewer's textures."""
+    pf = "window.pilefit"
+    viewer.evaluate(f"{pf}.reset(0)")
+    viewer.evaluate(f"{pf}.setBrush(8, 1)")
+    viewer.evaluate(f"{pf}.setCamera({{az: 270, el: 60}})")
+    viewer.wait_for_timeout(200)
     before = read_state(viewer)
-    canvas = viewer.locator("#view")
-    shot0 = np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB"))
-    box = canvas.bounding_box()
+    _, chart = read_scene(viewer)
     H, W = 48, 64
+    # page positions of two texels found in the chart (the camera looks from -y, 30 deg off the normal)
+    box = viewer.locator("#view").bounding_box()
+    ch, cw = chart.shape[:2]
 
-    def client(x, y):  # texel coordinates -> page coordinates
-        return box["x"] + (x + 0.5) / W * box["width"], box["y"] + (y + 0.5) / H * box["height"]
+    def page_of(col, row):
+        d = (chart[..., 0] * W - 0.5 - col) ** 2 + (chart[..., 1] * H - 0.5 - row) ** 2
+        d[chart[..., 2] < 0.5] = np.inf
+        r, c = np.unravel_index(np.argmin(d), d.shape)
+        return box["x"] + (c + 0.5) * box["width"] / cw, box["y"] + (r + 0.5) * box["height"] / ch
 
-    viewer.mouse.move(*client(8, 30))
+    (x0, y0), (x1, y1) = page_of(10, 30), page_of(54, 20)
+    viewer.mouse.move(x0, y0)
     viewer.mouse.down()
     for k in range(1, 21):
-        viewer.mouse.move(*client(8 + 2.4 * k, 30 - 0.5 * k))
+        viewer.mouse.move(x0 + (x1 - x0) * k / 20, y0 + (y1 - y0) * k / 20)
     viewer.mouse.up()
     viewer.wait_for_timeout(100)
     after = read_state(viewer)
-    doc = viewer.evaluate("window.pilefit.exportStrokes()")
+    doc = viewer.evaluate(f"{pf}.exportStrokes()")
     assert len(doc["strokes"]) == 1 and len(doc["strokes"][0]["points"]) >= 10
     pts = np.asarray(doc["strokes"][0]["points"])
+    assert np.hypot(*(pts[0] - [10, 30])) < 2 and np.hypot(*(pts[-1] - [54, 20])) < 2
     radius = doc["strokes"][0]["radius"]
-    # distance of every texel to the recorded polyline
-    rows, cols = np.indices((H, W))
-    P = np.stack([cols, rows], -1).reshape(-1, 1, 2).astype(float)
-    a, b = pts[:-1][None], pts[1:][None]
-    ab = b - a
-    t = np.clip(np.sum((P - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0, 1)
-    dist = np.min(np.linalg.norm(P - (a + t[..., None] * ab), axis=-1), axis=1).reshape(H, W)
-    inside, outside = dist < radius - 0.5, dist > radius
+    assert radius == 8
+    dist = polyline_distance(pts, (H, W))
+    assert (dist > radius).mean() > 0.4
     changed = np.any(np.abs(after["stretch"] - before["stretch"]) > 1e-9, -1)
-    assert changed[dist < 0.5 * radius].all() and not changed[outside].any()
+    assert changed[dist < 0.5 * radius].all() and not changed[dist > radius].any()
     dS = np.abs(model.sggx_matrix(after["basis"], after["sigma"]) - model.sggx_matrix(before["basis"], before["sigma"]))
-    assert np.all(dS.max(axis=(-1, -2))[dist < 0.5 * radius] > 1e-3)
+    assert np.all(dS.max(axis=(-1, -2))[dist < 0.5 * radius] > 1e-3)  # the microflakes really turn
     for k in ("kd", "ks", "sigma", "basis"):
-        assert np.array_equal(after[k][outside], before[k][outside]), k
-    # rendered pixels: changed on the stroke, identical far from it
-    shot1 = np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB"))
-    ch, cw = shot1.shape[:2]
-    prow = np.minimum((np.arange(ch) + 0.5) / ch * H, H - 1).astype(int)
-    pcol = np.minimum((np.arange(cw) + 0.5) / cw * W, W - 1).astype(int)
-    pdist = dist[prow[:, None], pcol[None, :]]
-    diff = np.any(shot1 != shot0, -1)
-    assert not diff[pdist > radius + 1].any(), "pixels far from the stroke changed"
-    assert diff[pdist < 0.5 * radius].mean() > 0.5, "the brushed region did not change on screen"
-    # per-texel shading + nearest blit (default) == shading every canvas pixel
-    viewer.evaluate("window.pilefit.setShading('pixel')")
-    viewer.wait_for_timeout(100)
-    shot2 = np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB"))
-    viewer.evaluate("window.pilefit.setShading('texel')")
-    assert np.array_equal(shot2, shot1)
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    viewer.screenshot(path=str(ARTIFACTS / "viewer_brushed.png"))
-    # the exported stroke, replayed by `pilefit brush`, gives the viewer's textures
+        assert np.array_equal(after[k][dist > radius], before[k][dist > radius]), k
+    assert "fps" in viewer.inner_text("#hud")  # the on-screen frame rate
     (tmp_path / "s.json").write_text(json.dumps(doc))
     out = tmp_path / "m.exr"
     assert main(["brush", str(textures), "--strokes", str(tmp_path / "s.json"), "-o", str(out)]) == 0
     cli = read_texture(out, require=("stretch",))
     np.testing.assert_allclose(after["stretch"], cli["stretch"], atol=1e-7)
     assert_params_close(after, cli)
+    viewer.evaluate(f"{pf}.undo()")
+    np.testing.assert_array_equal(read_state(viewer)["stretch"], before["stretch"])
+    viewer.evaluate(f"{pf}.setCamera({{az: 150, el: 20}})")
 
 
 def test_angle_sweep_has_no_seams(browser):
@@ -208,7 +306,7 @@ def test_angle_sweep_has_no_seams(browser):
     base = brush.demo_states((1, 1), seed=12)
     H, W = 16, 192
     states = [{k: np.broadcast_to(v[0, 0], (H, W) + v.shape[2:]).copy() for k, v in s.items()} for s in base]
-    server, page = open_viewer(browser, states, canvas=192)
+    server, page = open_viewer(browser, states, "repeats=1&ss=1&w=192&h=64")
     try:
         ang = np.radians(np.arange(H * W) * 360.0 / (H * W))
         V = np.stack([np.cos(ang), np.sin(ang)], -1).reshape(H, W, 2)
@@ -229,42 +327,221 @@ def test_angle_sweep_has_no_seams(browser):
         server.shutdown()
 
 
-@pytest.mark.slow
-def test_fps_while_brushing_1024(browser):
-    """Frames per second of brush + upload + full draw on a 1024 x 1024 canvas (printed)."""
-    server, page = open_viewer(browser, brush.demo_states((256, 256), seed=13), canvas=1024)
-    try:
-        page.evaluate("window.pilefit.benchmark(3)")  # warm-up (shader compilation)
-        info = page.evaluate("window.pilefit.info()")
-        print(f"\nviewer FPS while brushing, 1024x1024 canvas, 256x256 texels, radius 15, "
-              f"{info['renderer']} (headless, software SwiftShader):")
-        for frames, opts in ((10, {"shading": "pixel"}), (30, {"shading": "texel"}),
-                             (60, {"shading": "texel", "dirtyOnly": True})):
-            res = page.evaluate("([n, o]) => window.pilefit.benchmark(n, o)", [frames, opts])
-            assert res["canvas"] == [1024, 1024] and res["fps"] > 0.5
-            print(f"  {res['fps']:7.1f} frames/s  shading per {res['shading']}, "
-                  f"{'dirty rectangle' if res['dirtyOnly'] else 'full frame'} "
-                  f"({res['frames']} frames in {res['seconds']:.2f} s)")
-        # after the dirty-rectangle frames the canvas equals a full redraw of the same state
-        from PIL import Image
+# --------------------------------------------------------------------------- browser: objects
 
-        canvas = page.locator("#view")
-        incremental = np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB"))
-        page.evaluate("window.pilefit.setShading('texel')")
+
+SPHERE_RTOL = 2e-3  # float32 ray-sphere intersection and frame on the GPU vs float64 on the CPU (measured 3.4e-4)
+
+
+def test_sphere_matches_cpu_renderer(browser, textures, tmp_path):
+    """The sphere (orthographic, texture once around) against `pilefit render --geometry sphere`:
+    linear radiance per pixel, with and without the sky, and the 8-bit PNG."""
+    from PIL import Image
+
+    S, state = 160, 5
+    light, view, exposure = (50, 30), (60, 200), 3.0
+    server, page = open_viewer(browser, textures, f"object=sphere&repeats=1&ss=1&canvas={S}")
+    try:
+        page.evaluate(f"window.pilefit.reset({state})")
+        page.evaluate(f"window.pilefit.setCamera({{ortho: true, orthoHalf: 1, dist: 5, az: {view[1]}, el: {90 - view[0]}}})")
+        page.evaluate(f"window.pilefit.setLight({light[0]}, {light[1]}, 1)")
+        page.evaluate(f"window.pilefit.setExposure({exposure})")
+        params = read_texture(textures / f"{STATES[state]}.exr")
+        H, W = params["kd"].shape[:2]
+        wi, wo = render.direction(*light), render.direction(*view)
+        # the texel each CPU pixel uses (render.render_sphere's mapping), to compare like with like
+        s = (np.arange(S) + 0.5) / S * 2 - 1
+        X, Y = np.meshgrid(s, -s)
+        v, right, up = render._camera(wo, S)
+        Z = np.sqrt(np.maximum(1 - X * X - Y * Y, 0))
+        P = X[..., None] * right + Y[..., None] * up + Z[..., None] * v
+        th = np.arccos(np.clip(P[..., 2], -1, 1))
+        ph = np.mod(np.arctan2(P[..., 1], P[..., 0]), 2 * np.pi)
+        texel = (np.floor(th / np.pi * H).astype(int) % H) * W + np.floor(ph / (2 * np.pi) * W).astype(int) % W
+        report = []
+        for sky in (0.0, 0.5):
+            page.evaluate(f"window.pilefit.setSky({sky})")
+            gpu, chart = read_scene(page)
+            env = scene.sky_map() * sky if sky else None
+            cpu, mask = render.render_sphere(params, wi, wo, S, environment=env)
+            inside = mask & (chart[..., 2] > 0.5) & (X * X + Y * Y < 0.98)
+            same = inside & (chart[..., 3] == texel)
+            assert same.sum() > 0.97 * inside.sum(), "the GPU picks other texels than the CPU"
+            assert (mask ^ (chart[..., 2] > 0.5)).mean() < 0.005, "silhouettes differ"
+            err = np.abs(gpu - cpu)[same]
+            bound = SPHERE_RTOL * np.abs(cpu[same]) + 1e-4 * cpu.max()
+            assert np.all(err <= bound), f"sky {sky}: max rel err {np.max(err / (np.abs(cpu[same]) + 1e-30)):.3g}"
+            report.append(f"sky {sky}: max rel err {np.max(err / np.maximum(np.abs(cpu[same]), 1e-3 * cpu.max())):.2e} "
+                          f"over {same.sum()} px ({same.sum() / inside.sum():.1%} same texel)")
+        # the 8-bit image: `pilefit render --geometry sphere` and the viewer's canvas (sky off)
+        page.evaluate("window.pilefit.setSky(0)")
         page.wait_for_timeout(200)
-        full = np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB"))
-        assert np.array_equal(incremental, full)
-        ARTIFACTS.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(full).save(ARTIFACTS / "viewer_1024.png")
+        png = tmp_path / "cpu_sphere.png"
+        assert main(["render", str(textures / f"{STATES[state]}.exr"), "-o", str(png), "--geometry", "sphere",
+                     "--light", f"{light[0]},{light[1]}", "--view", f"{view[0]},{view[1]}",
+                     "--size", str(S), "--exposure", str(exposure)]) == 0
+        cpu8 = np.asarray(Image.open(png).convert("RGB"), np.float64)
+        page.evaluate("window.pilefit.draw()")
+        gpu8 = read_canvas(page)
+        d = np.abs(cpu8 - gpu8).max(-1)[same]
+        assert d.max() <= 1, f"8-bit difference: 99th pct {np.percentile(d, 99)}, max {d.max()}"
+        report.append(f"8-bit PNG vs canvas: max {d.max():.0f}, 99th percentile {np.percentile(d, 99):.0f} levels")
+        print("\nsphere vs pilefit.render: " + "; ".join(report))
     finally:
         page.close()
         server.shutdown()
 
 
-def test_server_routes_and_localhost_only(textures):
-    import urllib.error
-    import urllib.request
+@pytest.mark.slow
+def test_default_view_shows_brushing(browser, synthetic_states):
+    """At the default view (plane, camera, light, sky, automatic exposure, 2 x 2 samples per pixel),
+    a full-strength stroke changes only its capsule and brightens its band >= 3x TODAY."""
+    pf = "window.pilefit"
+    server, page = open_viewer(browser, synthetic_states)
+    try:
+        info = page.evaluate(f"{pf}.info()")
+        FW, FH = info["field"]
+        assert info["object"] == "plane" and info["autoExposure"] and info["initialState"] == 0
+        page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart of every pixel centre
+        _, chart = read_scene(page)
+        page.evaluate(f"{pf}.setSupersampling(2, 1)")
+        page.wait_for_timeout(300)
+        exposure = page.evaluate(f"{pf}.info().exposure")
+        s0 = shot(page)
+        R, x = page.evaluate(f"{pf}.exportStrokes().radius"), FW / 2  # the default brush
+        doc = {"initial_state": 0, "radius": R,
+               "strokes": [{"points": [[x, -30], [x, FH + 30]]}]}  # toward -y: bottom_center
+        page.evaluate(f"(d) => {pf}.importStrokes(d)", doc)
+        page.wait_for_timeout(300)
+        s1 = shot(page)
+        assert page.evaluate(f"{pf}.info().exposure") == exposure  # brushing keeps the exposure
+        hit = chart[..., 2] > 0.5
+        col = chart[..., 0] * FW - 0.5
+        # a pixel's footprint in texels (its 2 x 2 samples reach half a pixel from the centre)
+        foot = np.hypot(*np.gradient(col)) + np.hypot(*np.gradient(chart[..., 1] * FH))
+        band = hit & (np.abs(col - x) < R / 2)
+        far = hit & (np.abs(col - x) > R + 1 + foot)
+        change = s1[band].mean() - s0[band].mean()
+        assert band.sum() > 1000 and far.sum() > 10000
+        assert not np.any(s0[far] != s1[far]), "pixels away from the stroke changed"
+        print(f"\ndefault view: band mean {s0[band].mean():.1f} -> {s1[band].mean():.1f} of 255 "
+              f"({change:+.1f}; {abs(change) / TODAY:.1f}x the {TODAY} before), exposure {exposure:.2f}")
+        assert abs(change) >= 3 * TODAY
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "viewer_default_brushed.png"))
+    finally:
+        page.close()
+        server.shutdown()
 
+
+def test_cloth_and_obj_mesh(browser, textures, tmp_path):
+    """The generated cloth and a user OBJ draw, pick and brush; the frame follows the chart."""
+    obj = tmp_path / "tile.obj"
+    obj.write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0.2\nv -1 1 0.2\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3 4/4\n")
+    server, page = open_viewer(browser, textures, "ss=1&w=200&h=150", mesh=obj)
+    try:
+        assert page.evaluate("window.pilefit.info().objects") == ["plane", "sphere", "cloth", "mesh"]
+        for name in ("cloth", "mesh"):
+            page.evaluate(f"window.pilefit.setObject('{name}', {{repeats: [1, 1]}})")
+            page.evaluate("window.pilefit.setCamera({az: 270, el: 60})")
+            L, chart = read_scene(page)
+            hit = chart[..., 2] > 0.5
+            assert hit.mean() > 0.2 and np.all(np.isfinite(L)) and L[hit].max() > 0
+            # chart coordinates grow to the right (s) and downward (t) on screen, seen from -y
+            rows, cols = np.nonzero(hit)
+            assert np.corrcoef(cols, chart[..., 0][hit])[0, 1] > 0.9
+            assert np.corrcoef(rows, chart[..., 1][hit])[0, 1] > 0.8
+    finally:
+        page.close()
+        server.shutdown()
+
+
+@pytest.mark.slow
+def test_fps_while_brushing(browser, synthetic_states):
+    """Frames per second of brush + upload + full frame at the default view, per object (printed)."""
+    server, page = open_viewer(browser, synthetic_states)
+    try:
+        page.evaluate("window.pilefit.benchmark(2)")  # warm-up
+        info = page.evaluate("window.pilefit.info()")
+        print(f"\nviewer frames/s while brushing, canvas {info['canvas']}, {info['renderer']} "
+              f"(headless Chromium, software SwiftShader, this machine):")
+        for obj in ("plane", "sphere", "cloth"):
+            page.evaluate(f"window.pilefit.setObject('{obj}')")
+            for ss in (1, 2):
+                page.evaluate(f"window.pilefit.setSupersampling({ss}, 1)")
+                res = page.evaluate("window.pilefit.benchmark(6)")
+                assert res["fps"] > 0.05
+                print(f"  {obj:6s} {ss * ss:2d} sample(s)/px: {res['fps']:6.2f} frames/s "
+                      f"(field {res['field']}, {res['frames']} frames in {res['seconds']:.2f} s)")
+    finally:
+        page.close()
+        server.shutdown()
+
+
+# --------------------------------------------------------------------------- results folder, CLI
+
+
+def _fake_results(root, datasets=("synthetic",)):
+    for ds in datasets:
+        d = root / ds / "svbrdf"
+        d.mkdir(parents=True)
+        for s, p in zip(STATES, brush.demo_states((8, 12), seed=3)):
+            write_texture(d / f"{s}.exr", p)
+    return root
+
+
+def test_view_accepts_the_results_folder(tmp_path):
+    """`pilefit view results` on the folder layout `make run` writes: served over HTTP (CLI, subprocess)."""
+    res = _fake_results(tmp_path / "results")
+    proc = subprocess.Popen([sys.executable, "-m", "pilefit.cli", "view", str(res), "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        t0 = time.time()
+        while "http://" not in line and time.time() - t0 < 60:
+            line = proc.stdout.readline()
+            if not line and proc.poll() is not None:
+                pytest.fail(f"pilefit view exited: {proc.stderr.read()}")
+        url = line[line.index("http://"):].split()[0]
+        man = json.loads(urllib.request.urlopen(url + "api/manifest.json", timeout=10).read())
+        assert (man["width"], man["height"], man["states"]) == (12, 8, list(STATES))
+        assert set(man["objects"]) == {"plane", "sphere", "cloth"}
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_view_results_folder_errors(tmp_path, capsys):
+    res = _fake_results(tmp_path / "results", ("a", "b"))
+    assert main(["view", str(res), "--port", "0", "--dataset", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and "a, b" in err and err.count("\n") == 1
+    assert main(["view", str(res), "--port", "0"]) == 2
+    assert "--dataset" in capsys.readouterr().err
+    assert main(["view", str(tmp_path / "missing"), "--port", "0"]) == 2
+    assert "no such results directory" in capsys.readouterr().err
+    from pilefit.viewer.server import make_server
+
+    server, _ = make_server(res, dataset="b")
+    server.server_close()
+
+
+# --------------------------------------------------------------------------- server
+
+
+def _request(port, host, path="/api/manifest.json"):
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(f"GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n".encode())
+        data = b""
+        while True:
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    return int(data.split(b" ", 2)[1]), data
+
+
+def test_server_routes_and_localhost_only(textures):
     from pilefit.viewer.server import make_server, start_background
 
     server, url = start_background(textures)
@@ -277,10 +554,109 @@ def test_server_routes_and_localhost_only(textures):
         ref = read_texture(textures / "bottom_left.exr")
         np.testing.assert_array_equal(packed[2, 1], ref["basis"])
         np.testing.assert_array_equal(packed[0, 1, ..., 3], ref["sigma"][..., 0])
-        for bad in ("../server.py", "server.py", "nope"):
+        dirs, weights = scene.sky_samples()
+        np.testing.assert_allclose(man["sky"]["dirs"], dirs)
+        for bad in ("../server.py", "server.py", "nope", "api/mesh/mesh.bin"):
             with pytest.raises(urllib.error.HTTPError):
                 urllib.request.urlopen(url + bad, timeout=10)
     finally:
         server.shutdown()
+        server.server_close()
     with pytest.raises(ValueError, match="no such results directory"):
         make_server(textures / "nope")
+
+
+def test_server_refuses_foreign_host_headers(textures):
+    """DNS rebinding: only Host 127.0.0.1:PORT and localhost:PORT are answered."""
+    from pilefit.viewer.server import start_background
+
+    server, _ = start_background(textures)
+    port = server.server_address[1]
+    try:
+        for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"LOCALHOST:{port}"):
+            status, body = _request(port, host)
+            assert status == 200 and b'"states"' in body, host
+        for host in ("evil.example", f"evil.example:{port}", "127.0.0.1", f"127.0.0.1:{port + 1}", ""):
+            status, body = _request(port, host)
+            assert status == 403 and b'"states"' not in body, host
+        status, body = _request(port, "evil.example", "/api/states.bin")
+        assert status == 403 and len(body) < 1000
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def test_server_bounds_threads_and_times_out_idle_connections(textures):
+    """300 half-sent requests hold at most max_threads threads, and are closed after the timeout."""
+    from pilefit.viewer.server import start_background
+
+    server, _ = start_background(textures, timeout=0.5, max_threads=8)
+    port = server.server_address[1]
+    base = threading.active_count()
+    socks = []
+    try:
+        for _ in range(300):
+            s = socket.create_connection(("127.0.0.1", port), timeout=10)
+            s.sendall(b"GET /api/manifest.json HTTP/1.1\r\nHo")  # never finished
+            socks.append(s)
+        time.sleep(0.3)
+        assert threading.active_count() <= base + 8
+        time.sleep(1.5)  # past the timeout: the held connections are closed by the server
+        assert threading.active_count() <= base + 8
+        closed = 0
+        for s in socks[:8]:
+            s.settimeout(5)
+            try:
+                closed += s.recv(100) == b""
+            except ConnectionResetError:
+                closed += 1
+        assert closed == 8
+        for s in socks:
+            s.close()
+        t0 = time.time()
+        while threading.active_count() > base and time.time() - t0 < 5:
+            time.sleep(0.05)
+        status, _ = _request(port, f"127.0.0.1:{port}")  # still serving
+        assert status == 200
+    finally:
+        for s in socks:
+            s.close()
+        server.shutdown()
+        server.server_close()
+
+
+# --------------------------------------------------------------------------- meshes
+
+
+def test_meshes_and_obj_reader(tmp_path):
+    plane = scene.plane_mesh()
+    np.testing.assert_allclose(plane["extent"], [2, 2])
+    np.testing.assert_allclose(plane["tangents"] / np.linalg.norm(plane["tangents"], axis=1, keepdims=True),
+                               np.tile([1.0, 0, 0], (4, 1)))
+    cloth = scene.cloth_mesh(32)
+    assert np.all(cloth["normals"][:, 2] > 0.3)  # a height field: normals point up
+    # s grows with x, t toward -y (the texture's rows)
+    P, st = cloth["positions"], cloth["st"]
+    np.testing.assert_allclose(st[:, 0], (P[:, 0] + 1) / 2)
+    np.testing.assert_allclose(st[:, 1], (1 - P[:, 1]) / 2)
+    obj = tmp_path / "quad.obj"
+    obj.write_text("# quad\nv 0 0 0\nv 2 0 0\nv 2 2 0\nv 0 2 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n"
+                   "f 1/1/1 2/2/1 3/3/1 4/4/1\n")
+    m = scene.read_obj(obj)
+    assert m["triangles"].shape == (2, 3)
+    np.testing.assert_allclose(m["positions"][:, :2].min(0), [-1, -1])
+    np.testing.assert_allclose(m["st"][:, 1], 1 - np.array([0, 0, 1, 1.0]))
+    np.testing.assert_allclose(m["tangents"][:, 0] > 0, True)
+    for text, msg in [("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "no texture coordinate"),
+                      ("v 0 0 0\nvt 0 0\nf 1/1 2/1 3/1\n", "out of range"),
+                      ("v 0 0 zero\n", "cannot parse"),
+                      ("# nothing\n", "not an OBJ mesh")]:
+        obj.write_text(text)
+        with pytest.raises(scene.MeshError, match=msg):
+            scene.read_obj(obj)
+    with pytest.raises(scene.MeshError, match="no such mesh file"):
+        scene.read_obj(tmp_path / "none.obj")
+    # the sky: the lit upper hemisphere plus a dark ground, as render.environment_samples sees it
+    dirs, w = scene.sky_samples()
+    assert len(dirs) <= 64 and np.all(w > 0)
+    assert w[dirs[:, 2] > 0].sum() > 5 * w[dirs[:, 2] < 0].sum()

@@ -1,7 +1,8 @@
-// pilefit viewer: shared GLSL (WebGL2 / GLSL ES 3.00), prepended to render.glsl and params.glsl.
+// pilefit viewer: shared GLSL (WebGL2 / GLSL ES 3.00), prepended to render.glsl, params.glsl
+// and scene.glsl.
 //
 // A second implementation, on the GPU, of
-//   * eq. 5 of Velinov & Hullin 2016 with F = 1 (pilefit.kernels.specular_value, SPEC 1):
+//   * eq. 5 of Velinov & Hullin 2016 with F = 1 (pilefit.kernels.specular_value):
 //       f = ks D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o)) + kd / pi,
 //       D in the division-free form sx^3 sy^3 / (pi Q^2), Q = sy^2 m_t^2 + sx^2 m_b^2 + sx^2 sy^2 m_n^2;
 //   * the state blend of pilefit.brush.blend_states / pilefit.model.interpolate_params
@@ -16,20 +17,29 @@ const int NSTATES = 8;
 uniform highp sampler2DArray uStateA;   // layer k: kd.rgb, sigma.x of state k
 uniform highp sampler2DArray uStateB;   // ks.rgb, sigma.y
 uniform highp sampler2DArray uStateC;   // basis quaternion (x, y, z, w)
-uniform highp sampler2D uStretch;       // rg: stretch vector (x right, y toward row 0)
-uniform ivec2 uTexSize;                 // (W, H)
+uniform highp sampler2D uStretch;       // rg: stretch vector (x right, y toward row 0), field size
+uniform ivec2 uTexSize;                 // (W, H) of the state textures
+uniform ivec2 uFieldSize;               // (Fw, Fh) of the stretch field; the textures repeat across it
 uniform vec2 uViewport;                 // framebuffer size, pixels
 uniform vec3 uKdTint;
 uniform vec3 uKsTint;
 uniform float uSmoothness;
 uniform float uAnisotropy;
 
-// Texel under this fragment: the texture fills the viewport, row 0 at the top.
+// Field texel under this fragment of a flat pass: the field fills the viewport, row 0 at the top.
 ivec2 fragTexel() {
-    int c = int(floor(gl_FragCoord.x / uViewport.x * float(uTexSize.x)));
-    int r = uTexSize.y - 1 - int(floor(gl_FragCoord.y / uViewport.y * float(uTexSize.y)));
-    return clamp(ivec2(c, r), ivec2(0), uTexSize - 1);
+    int c = int(floor(gl_FragCoord.x / uViewport.x * float(uFieldSize.x)));
+    int r = uFieldSize.y - 1 - int(floor(gl_FragCoord.y / uViewport.y * float(uFieldSize.y)));
+    return clamp(ivec2(c, r), ivec2(0), uFieldSize - 1);
 }
+
+// Field texel of chart coordinates (s, t) (s along columns, t along rows, row 0 at t = 0).
+ivec2 chartTexel(vec2 st) {
+    return clamp(ivec2(floor(st * vec2(uFieldSize))), ivec2(0), uFieldSize - 1);
+}
+
+// State-texture texel shown at a field texel: the textures repeat across the field.
+ivec2 materialTexel(ivec2 fx) { return fx % uTexSize; }
 
 // Rotation with columns t, b, n of a Hamilton quaternion (x, y, z, w) (pilefit.model.quat_to_matrix).
 mat3 quatToMatrix(vec4 q) {
@@ -85,9 +95,10 @@ Params stateParams(ivec2 tx, int k) {
 }
 
 // Blend of the two states around the stretch angle (pilefit.brush.stretch_to_states):
-// state k was brushed toward 180 + 45 k degrees.
-Params blendedParams(ivec2 tx) {
-    vec2 V = texelFetch(uStretch, tx, 0).rg;
+// state k was brushed toward 180 + 45 k degrees. fx: field texel.
+Params blendedParams(ivec2 fx) {
+    vec2 V = texelFetch(uStretch, fx, 0).rg;
+    ivec2 tx = materialTexel(fx);
     float a = (V.x == 0.0 && V.y == 0.0) ? 0.0 : degrees(atan(V.y, V.x));  // guard: atan(0, 0)
     float s = mod(a - 180.0, 360.0) / (360.0 / float(NSTATES));
     float fk = floor(s);
@@ -128,9 +139,12 @@ float specularValue(vec3 wi, vec3 wo, mat3 R, float sx, float sy) {
     return D / max(4.0 * (so * wi.z + si * wo.z), TINY);  // guard: both grazing
 }
 
-// Reflected radiance f cos_i for a unit-irradiance directional light (pilefit.render.render_flat).
-vec3 radiance(Params p, vec3 wi, vec3 wo) {
+// Reflected radiance f cos_i for a unit-irradiance directional light (pilefit.render.render_flat);
+// R = quatToMatrix(p.q), computed once per fragment by the caller.
+vec3 radianceR(Params p, mat3 R, vec3 wi, vec3 wo) {
     if (!(wi.z > 0.0 && wo.z > 0.0)) return vec3(0.0);
-    float s = specularValue(wi, wo, quatToMatrix(p.q), p.sigma.x, p.sigma.y);
+    float s = specularValue(wi, wo, R, p.sigma.x, p.sigma.y);
     return (p.ks * s + p.kd / PI) * wi.z;
 }
+
+vec3 radiance(Params p, vec3 wi, vec3 wo) { return radianceR(p, quatToMatrix(p.q), wi, wo); }

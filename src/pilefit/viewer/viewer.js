@@ -1,30 +1,49 @@
-// pilefit viewer: brushing the fabric in real time (paper section 5, SPEC 6).
+// pilefit viewer: the brushed fabric on objects, in real time (paper section 5, figures 7 and 8).
 //
-// The brushing model is pilefit.brush, line by line, in float64 (Float64Array): a unit
-// stretch vector per texel, capsule strokes with linear fall-off, the vector turning toward
-// the stroke direction. The state blend, the edits and eq. 5 run in the fragment shader
-// (common.glsl). Test hooks live on window.pilefit (see the bottom of this file).
+// The brushing model is pilefit.brush, line by line, in float64 (Float64Array): a unit stretch
+// vector per texel of a *field* laid over the object's chart (scene.py), capsule strokes with
+// linear fall-off, the vector turning toward the stroke direction. The state blend, the edits of
+// section 5 and eq. 5 run in the fragment shaders (common.glsl, scene.glsl); post.glsl tone maps
+// and meters the automatic exposure. Test hooks live on window.pilefit (bottom of this file).
 "use strict";
 
 (function () {
-  const api = { ready: false, error: null, strokes: [], fps: null };
+  const api = { ready: false, error: null, strokes: [], fps: null, frameMs: null };
   window.pilefit = api;
 
   const NSTATES = 8;
+  const KEY = 0.18;          // automatic exposure: the log-average luminance maps to this
+  const METER = 16;          // metering grid (output pixels of the REDUCE pass per axis)
+  // Default scene, chosen so that brushing shows: the fabric brushed toward center_left (-x),
+  // seen at 70 degrees from the normal, lit from 60 degrees at 150 degrees of azimuth from the
+  // camera. On the synthetic Alcantara of `make run` a stroke toward -y (bottom_center) brightens
+  // its trail by ~65 % in linear radiance, one toward +y (top_center) darkens it by ~40 %.
+  const DEFAULT_STATE = 0;
+  // At 96 texels per cm the per-texel noise of the fits averages out within a pixel (2 x 2 samples)
+  // and the trails show; the default brush is then 30 texels (about 3 mm) wide on each side.
+  const BRUSH_RADIUS = 30;
   const canvas = document.getElementById("view");
   const statusEl = document.getElementById("status");
-  let gl, W, H, V, manifest;
-  let progRender, progParams, texA, texB, texC, texStretch, vao;
-  let fboLinear = null, fboParams = null, fboDisplay = null;
-  // Shading: "texel" (default) shades each texel once into an RGBA8 target of the texture's
-  // size and blits it (nearest) to the canvas -- the flat patch is orthographic with one light
-  // and view, so every canvas pixel of a texel has the same value; "pixel" shades every canvas
-  // pixel. While brushing only the dirty rectangle is re-shaded (scissor).
-  let shading = "texel";
-  let dirty = null;  // [r0, r1, c0, c1] texels to re-shade, "all", or null
+  const hudEl = document.getElementById("hud");
+  let gl, W, H, FW = 0, FH = 0, V, manifest;
+  let texA, texB, texC, texStretch = null, triVao;
+  let progs = {}, fboScene = null, texScene = null, texChart = null, fboReduce = null;
+  let fboLinear = null, fboParams = null, flatSize = [0, 0];
+  const objects = {};
+  let redoStack = [];        // undone stroke groups
+  let groupCounter = 0;
+  let autoExposure = 0;      // stops, from the last metering
+  let needMeter = true;
+  const frameTimes = [];
   const ui = {
-    light: [30, 0], view: [0, 0], exposure: 0, radius: 15, strength: 1,
-    kdTint: [1, 1, 1], ksTint: [1, 1, 1], smoothness: 1, anisotropy: 1, initialState: 0,
+    object: "plane", tpc: 96, repeats: null,
+    light: [60, 0], lightE: 1, sky: 0.2,
+    exposureAuto: true, exposureComp: 0, exposure: 0,
+    radius: 15, strength: 1,
+    kdTint: [1, 1, 1], ksTint: [1, 1, 1], smoothness: 1, anisotropy: 1,
+    initialState: DEFAULT_STATE, blend: 0,
+    ss: 2, ssDrag: 1,  // supersampling (ss x ss shading samples per pixel) when idle / while dragging
+    cam: { az: 150, el: 20, dist: 3.4, fov: 35, ortho: false, orthoHalf: 1.0, target: [0, 0, 0] },
   };
 
   function fail(msg) {
@@ -33,22 +52,27 @@
     statusEl.style.color = "#f88";
     throw new Error(msg);
   }
+  function say(msg, bad) { statusEl.textContent = msg; statusEl.style.color = bad ? "#f88" : "#9c9"; }
 
   // ------------------------------------------------------------------ brushing model (pilefit.brush)
 
-  function initialStretch(state) {
-    let k = state;
-    if (typeof state === "string") k = manifest.states.indexOf(state);
-    if (!(Number.isInteger(k) && k >= 0 && k < NSTATES)) throw new Error("bad initial_state " + state);
-    const a = (((180 + 45 * k) % 360) * Math.PI) / 180;
-    const out = new Float64Array(W * H * 2);
+  function stateIndex(state) {
+    const k = typeof state === "string" ? manifest.states.indexOf(state) : state;
+    if (!(Number.isInteger(k) && k >= 0 && k < NSTATES)) throw new Error("initial_state must be a state name or 0-7, got " + JSON.stringify(state));
+    return k;
+  }
+
+  // Uniform field brushed toward state k, blended the fraction t toward state k + 1.
+  function initialStretch(k, t) {
+    const a = (((180 + 45 * (k + t)) % 360) * Math.PI) / 180;
+    const out = new Float64Array(FW * FH * 2);
     const cx = Math.cos(a), cy = Math.sin(a);
-    for (let i = 0; i < W * H; ++i) { out[2 * i] = cx; out[2 * i + 1] = cy; }
+    for (let i = 0; i < FW * FH; ++i) { out[2 * i] = cx; out[2 * i + 1] = cy; }
     return out;
   }
 
-  // One capsule from (x0, y0) to (x1, y1), texel coordinates (col, row). Returns the dirty
-  // rectangle [r0, r1, c0, c1] or null. Same arithmetic as pilefit.brush._apply_segment.
+  // One capsule from (x0, y0) to (x1, y1), field texel coordinates (col, row). Returns the
+  // touched rows [r0, r1] or null. Same arithmetic as pilefit.brush._apply_segment.
   function applySegment(x0, y0, x1, y1, radius, strength) {
     const dx = x1 - x0, dy = y1 - y0;
     const L2 = dx * dx + dy * dy;
@@ -56,9 +80,9 @@
     const L = Math.sqrt(L2);
     const ux = dx / L, uy = -dy / L;
     const c0 = Math.max(0, Math.floor(Math.min(x0, x1) - radius));
-    const c1 = Math.min(W - 1, Math.ceil(Math.max(x0, x1) + radius));
+    const c1 = Math.min(FW - 1, Math.ceil(Math.max(x0, x1) + radius));
     const r0 = Math.max(0, Math.floor(Math.min(y0, y1) - radius));
-    const r1 = Math.min(H - 1, Math.ceil(Math.max(y0, y1) + radius));
+    const r1 = Math.min(FH - 1, Math.ceil(Math.max(y0, y1) + radius));
     for (let r = r0; r <= r1; ++r) {
       for (let c = c0; c <= c1; ++c) {
         const px = c - x0, py = r - y0;
@@ -69,41 +93,152 @@
         let w = 1 - d / radius;
         if (!(w > 0)) continue;
         w = w * strength;
-        const i = 2 * (r * W + c);
+        const i = 2 * (r * FW + c);
         const vx = (1 - w) * V[i] + w * ux, vy = (1 - w) * V[i + 1] + w * uy;
         const n = Math.sqrt(vx * vx + vy * vy);
         if (n > 1e-12) { V[i] = vx / n; V[i + 1] = vy / n; } else { V[i] = ux; V[i + 1] = uy; }
       }
     }
-    return r0 <= r1 && c0 <= c1 ? [r0, r1, c0, c1] : null;
-  }
-
-  function markDirty(rect) {
-    if (!rect || dirty === "all") return;
-    if (rect === "all" || dirty === null) { dirty = rect === "all" ? "all" : rect.slice(); return; }
-    dirty = [Math.min(dirty[0], rect[0]), Math.max(dirty[1], rect[1]),
-             Math.min(dirty[2], rect[2]), Math.max(dirty[3], rect[3])];
+    return r0 <= r1 && c0 <= c1 ? [r0, r1] : null;
   }
 
   function uploadRows(rows) {
     if (!rows) return;
     const [r0, r1] = rows;
-    const data = new Float32Array(V.subarray(2 * r0 * W, 2 * (r1 + 1) * W));
+    const data = new Float32Array(V.subarray(2 * r0 * FW, 2 * (r1 + 1) * FW));
     gl.bindTexture(gl.TEXTURE_2D, texStretch);
-    gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, r0, W, r1 - r0 + 1, gl.RG, gl.FLOAT, data);
+    gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, r0, FW, r1 - r0 + 1, gl.RG, gl.FLOAT, data);
   }
 
-  function applyStroke(points, radius, strength) {
+  function paintStroke(s) {
     let lo = Infinity, hi = -Infinity;
-    for (let k = 0; k + 1 < points.length; ++k) {
-      const rect = applySegment(points[k][0], points[k][1], points[k + 1][0], points[k + 1][1], radius, strength);
-      if (rect) { lo = Math.min(lo, rect[0]); hi = Math.max(hi, rect[1]); }
+    for (let k = 0; k + 1 < s.points.length; ++k) {
+      const p = s.points[k], q = s.points[k + 1];
+      const rows = applySegment(p[0], p[1], q[0], q[1], s.radius, s.strength);
+      if (rows) { lo = Math.min(lo, rows[0]); hi = Math.max(hi, rows[1]); }
     }
-    if (lo <= hi) uploadRows([lo, hi]);
-    markDirty("all");
+    return lo <= hi ? [lo, hi] : null;
   }
 
-  // ------------------------------------------------------------------ WebGL
+  // Recompute the field from the initial state and every stroke (undo, redo, import).
+  function rebuildField() {
+    V = initialStretch(ui.initialState, ui.blend);
+    for (const s of api.strokes) paintStroke(s);
+    uploadRows([0, FH - 1]);
+    requestDraw();
+  }
+
+  // The subset of pilefit.brush.validate_strokes the viewer needs, with the same messages.
+  function validateDoc(doc) {
+    if (doc === null || typeof doc !== "object" || Array.isArray(doc)) throw new Error("a stroke file holds a JSON object");
+    const known = ["initial_state", "radius", "strength", "strokes", "edit"];
+    const extra = Object.keys(doc).filter((k) => !known.includes(k));
+    if (extra.length) throw new Error("unknown keys " + JSON.stringify(extra.sort()) + "; expected " + JSON.stringify(known.slice().sort()));
+    const fin = (v) => typeof v === "number" && Number.isFinite(v);
+    const checkRS = (r, s, where) => {
+      if (!(fin(r) && r > 0)) throw new Error(where + "stroke radius must be a positive number of texels, got " + JSON.stringify(r));
+      if (!(fin(s) && s >= 0 && s <= 1)) throw new Error(where + "stroke strength must lie in [0, 1], got " + JSON.stringify(s));
+    };
+    const init = doc.initial_state === undefined ? 0 : doc.initial_state;
+    stateIndex(init);
+    const R = doc.radius === undefined ? manifest.radius : doc.radius;
+    const S = doc.strength === undefined ? 1 : doc.strength;
+    checkRS(R, S, "");
+    const strokes = doc.strokes === undefined ? [] : doc.strokes;
+    if (!Array.isArray(strokes)) throw new Error("'strokes' must be a list");
+    const out = [];
+    strokes.forEach((s, i) => {
+      if (s === null || typeof s !== "object" || !Array.isArray(s.points)) throw new Error("stroke " + i + " must be an object with a 'points' list");
+      if (!s.points.every((p) => Array.isArray(p) && p.length === 2 && fin(p[0]) && fin(p[1])))
+        throw new Error("stroke " + i + ": every point must be [x, y] with finite numbers");
+      const r = s.radius === undefined ? R : s.radius, st = s.strength === undefined ? S : s.strength;
+      checkRS(r, st, "stroke " + i + ": ");
+      out.push({ points: s.points.map((p) => [p[0], p[1]]), radius: r, strength: st });
+    });
+    const edit = doc.edit || {};
+    if (typeof edit !== "object" || Object.keys(edit).some((k) => !["kd_tint", "ks_tint", "smoothness", "anisotropy"].includes(k)))
+      throw new Error("'edit' may hold only kd_tint, ks_tint, smoothness, anisotropy");
+    const tint = (t, name) => {
+      if (t === undefined) return [1, 1, 1];
+      if (!(Array.isArray(t) && t.length === 3 && t.every((v) => fin(v) && v >= 0))) throw new Error("edit: " + name + " must be three non-negative numbers");
+      return t.slice();
+    };
+    const e = { kdTint: tint(edit.kd_tint, "kd_tint"), ksTint: tint(edit.ks_tint, "ks_tint"),
+                smoothness: edit.smoothness === undefined ? 1 : edit.smoothness,
+                anisotropy: edit.anisotropy === undefined ? 1 : edit.anisotropy };
+    if (!(fin(e.smoothness) && e.smoothness > 0)) throw new Error("edit: smoothness must be a positive factor");
+    if (!(fin(e.anisotropy) && e.anisotropy > 0 && e.anisotropy <= 1)) throw new Error("edit: anisotropy must lie in (0, 1]");
+    return { initial: stateIndex(init), radius: R, strength: S, strokes: out, edit: e };
+  }
+
+  // ------------------------------------------------------------------ matrices (column-major)
+
+  const M4 = {
+    mul(a, b) {
+      const o = new Float32Array(16);
+      for (let c = 0; c < 4; ++c) for (let r = 0; r < 4; ++r) {
+        let s = 0; for (let k = 0; k < 4; ++k) s += a[k * 4 + r] * b[c * 4 + k]; o[c * 4 + r] = s;
+      }
+      return o;
+    },
+    lookAt(eye, at, up) {
+      const f = norm(sub(at, eye)), r = norm(cross(f, up)), u = cross(r, f);
+      return new Float32Array([r[0], u[0], -f[0], 0, r[1], u[1], -f[1], 0, r[2], u[2], -f[2], 0,
+        -dot(r, eye), -dot(u, eye), dot(f, eye), 1]);
+    },
+    perspective(fovDeg, aspect, n, f) {
+      const t = 1 / Math.tan((fovDeg * Math.PI) / 360);
+      return new Float32Array([t / aspect, 0, 0, 0, 0, t, 0, 0, 0, 0, (f + n) / (n - f), -1, 0, 0, (2 * f * n) / (n - f), 0]);
+    },
+    ortho(hw, hh, n, f) {
+      return new Float32Array([1 / hw, 0, 0, 0, 0, 1 / hh, 0, 0, 0, 0, -2 / (f - n), 0, 0, 0, -(f + n) / (f - n), 1]);
+    },
+    invert(m) {  // general 4x4 inverse (cofactors)
+      const inv = new Float64Array(16);
+      inv[0] = m[5] * m[10] * m[15] - m[5] * m[11] * m[14] - m[9] * m[6] * m[15] + m[9] * m[7] * m[14] + m[13] * m[6] * m[11] - m[13] * m[7] * m[10];
+      inv[4] = -m[4] * m[10] * m[15] + m[4] * m[11] * m[14] + m[8] * m[6] * m[15] - m[8] * m[7] * m[14] - m[12] * m[6] * m[11] + m[12] * m[7] * m[10];
+      inv[8] = m[4] * m[9] * m[15] - m[4] * m[11] * m[13] - m[8] * m[5] * m[15] + m[8] * m[7] * m[13] + m[12] * m[5] * m[11] - m[12] * m[7] * m[9];
+      inv[12] = -m[4] * m[9] * m[14] + m[4] * m[10] * m[13] + m[8] * m[5] * m[14] - m[8] * m[6] * m[13] - m[12] * m[5] * m[10] + m[12] * m[6] * m[9];
+      inv[1] = -m[1] * m[10] * m[15] + m[1] * m[11] * m[14] + m[9] * m[2] * m[15] - m[9] * m[3] * m[14] - m[13] * m[2] * m[11] + m[13] * m[3] * m[10];
+      inv[5] = m[0] * m[10] * m[15] - m[0] * m[11] * m[14] - m[8] * m[2] * m[15] + m[8] * m[3] * m[14] + m[12] * m[2] * m[11] - m[12] * m[3] * m[10];
+      inv[9] = -m[0] * m[9] * m[15] + m[0] * m[11] * m[13] + m[8] * m[1] * m[15] - m[8] * m[3] * m[13] - m[12] * m[1] * m[11] + m[12] * m[3] * m[9];
+      inv[13] = m[0] * m[9] * m[14] - m[0] * m[10] * m[13] - m[8] * m[1] * m[14] + m[8] * m[2] * m[13] + m[12] * m[1] * m[10] - m[12] * m[2] * m[9];
+      inv[2] = m[1] * m[6] * m[15] - m[1] * m[7] * m[14] - m[5] * m[2] * m[15] + m[5] * m[3] * m[14] + m[13] * m[2] * m[7] - m[13] * m[3] * m[6];
+      inv[6] = -m[0] * m[6] * m[15] + m[0] * m[7] * m[14] + m[4] * m[2] * m[15] - m[4] * m[3] * m[14] - m[12] * m[2] * m[7] + m[12] * m[3] * m[6];
+      inv[10] = m[0] * m[5] * m[15] - m[0] * m[7] * m[13] - m[4] * m[1] * m[15] + m[4] * m[3] * m[13] + m[12] * m[1] * m[7] - m[12] * m[3] * m[5];
+      inv[14] = -m[0] * m[5] * m[14] + m[0] * m[6] * m[13] + m[4] * m[1] * m[14] - m[4] * m[2] * m[13] - m[12] * m[1] * m[6] + m[12] * m[2] * m[5];
+      inv[3] = -m[1] * m[6] * m[11] + m[1] * m[7] * m[10] + m[5] * m[2] * m[11] - m[5] * m[3] * m[10] - m[9] * m[2] * m[7] + m[9] * m[3] * m[6];
+      inv[7] = m[0] * m[6] * m[11] - m[0] * m[7] * m[10] - m[4] * m[2] * m[11] + m[4] * m[3] * m[10] + m[8] * m[2] * m[7] - m[8] * m[3] * m[6];
+      inv[11] = -m[0] * m[5] * m[11] + m[0] * m[7] * m[9] + m[4] * m[1] * m[11] - m[4] * m[3] * m[9] - m[8] * m[1] * m[7] + m[8] * m[3] * m[5];
+      inv[15] = m[0] * m[5] * m[10] - m[0] * m[6] * m[9] - m[4] * m[1] * m[10] + m[4] * m[2] * m[9] + m[8] * m[1] * m[6] - m[8] * m[2] * m[5];
+      const det = m[0] * inv[0] + m[1] * inv[4] + m[2] * inv[8] + m[3] * inv[12];
+      return Float32Array.from(inv, (v) => v / det);
+    },
+  };
+  function sub(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
+  function dot(a, b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+  function cross(a, b) { return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]; }
+  function norm(a) { const l = Math.hypot(a[0], a[1], a[2]); return [a[0] / l, a[1] / l, a[2] / l]; }
+  function dir(thetaDeg, phiDeg) {
+    const t = (thetaDeg * Math.PI) / 180, p = (phiDeg * Math.PI) / 180;
+    return [Math.sin(t) * Math.cos(p), Math.sin(t) * Math.sin(p), Math.cos(t)];
+  }
+
+  // Orbit camera around the target: azimuth / elevation of the camera direction, degrees.
+  function camera() {
+    const c = ui.cam;
+    const back = dir(90 - c.el, c.az);  // from the target toward the camera
+    const eye = [c.target[0] + c.dist * back[0], c.target[1] + c.dist * back[1], c.target[2] + c.dist * back[2]];
+    const up = Math.abs(back[2]) < 0.999 ? [0, 0, 1] : [0, 1, 0];  // pilefit.render._camera
+    const view = M4.lookAt(eye, c.target, up);
+    const aspect = canvas.width / canvas.height;
+    const proj = c.ortho ? M4.ortho(c.orthoHalf * aspect, c.orthoHalf, 0.01, 2 * c.dist + 10)
+                         : M4.perspective(c.fov, aspect, 0.05, 2 * c.dist + 10);
+    const vp = M4.mul(proj, view);
+    return { eye, back, vp, inv: M4.invert(vp) };
+  }
+
+  // ------------------------------------------------------------------ WebGL resources
 
   function compile(type, src) {
     const s = gl.createShader(type);
@@ -112,18 +247,20 @@
     if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) fail("shader: " + gl.getShaderInfoLog(s));
     return s;
   }
-
-  function program(common, main) {
-    const vs = "#version 300 es\nvoid main() { vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));" +
-      " gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n";
-    const fs = "#version 300 es\nprecision highp float;\nprecision highp int;\nprecision highp sampler2DArray;\n" + common + "\n" + main;
+  function link(vs, fs, attribs) {
     const p = gl.createProgram();
     gl.attachShader(p, compile(gl.VERTEX_SHADER, vs));
     gl.attachShader(p, compile(gl.FRAGMENT_SHADER, fs));
+    (attribs || []).forEach((a, i) => gl.bindAttribLocation(p, i, a));
     gl.linkProgram(p);
     if (!gl.getProgramParameter(p, gl.LINK_STATUS)) fail("link: " + gl.getProgramInfoLog(p));
+    const cache = {};
+    p.u = (n) => (n in cache ? cache[n] : (cache[n] = gl.getUniformLocation(p, n)));
     return p;
   }
+  const FS_HEAD = "#version 300 es\nprecision highp float;\nprecision highp int;\nprecision highp sampler2DArray;\n";
+  const VS_TRI = "#version 300 es\nvoid main() { vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));" +
+    " gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n";
 
   function floatTexArray(data) {
     const t = gl.createTexture();
@@ -133,306 +270,610 @@
     gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, gl.RGBA32F, W, H, NSTATES, 0, gl.RGBA, gl.FLOAT, data);
     return t;
   }
-
-  function floatTarget(internal) {
+  function tex2d(internal, w, h) {
     const t = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, t);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-    gl.texStorage2D(gl.TEXTURE_2D, 1, internal, W, H);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    gl.texStorage2D(gl.TEXTURE_2D, 1, internal, w, h);
     return t;
   }
-
-  function makeFbo(n) {
+  function makeFbo(w, h, n, depth) {
     const fbo = gl.createFramebuffer();
     gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
-    const bufs = [];
+    const bufs = [], texs = [];
     for (let i = 0; i < n; ++i) {
-      gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0 + i, gl.TEXTURE_2D, floatTarget(gl.RGBA32F), 0);
-      bufs.push(gl.COLOR_ATTACHMENT0 + i);
+      const t = tex2d(gl.RGBA32F, w, h);
+      gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0 + i, gl.TEXTURE_2D, t, 0);
+      bufs.push(gl.COLOR_ATTACHMENT0 + i); texs.push(t);
+    }
+    if (depth) {
+      const rb = gl.createRenderbuffer();
+      gl.bindRenderbuffer(gl.RENDERBUFFER, rb);
+      gl.renderbufferStorage(gl.RENDERBUFFER, gl.DEPTH_COMPONENT24, w, h);
+      gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, rb);
     }
     gl.drawBuffers(bufs);
     if (gl.checkFramebufferStatus(gl.FRAMEBUFFER) !== gl.FRAMEBUFFER_COMPLETE) fail("float framebuffer incomplete");
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    fbo.texs = texs; fbo.w = w; fbo.h = h;
     return fbo;
   }
 
-  function dir(thetaDeg, phiDeg) {
-    const t = (thetaDeg * Math.PI) / 180, p = (phiDeg * Math.PI) / 180;
-    return [Math.sin(t) * Math.cos(p), Math.sin(t) * Math.sin(p), Math.cos(t)];
-  }
-
-  function setCommon(p, vw, vh) {
-    gl.useProgram(p);
-    const u = (n) => gl.getUniformLocation(p, n);
-    gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texA); gl.uniform1i(u("uStateA"), 0);
-    gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texB); gl.uniform1i(u("uStateB"), 1);
-    gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texC); gl.uniform1i(u("uStateC"), 2);
-    gl.activeTexture(gl.TEXTURE3); gl.bindTexture(gl.TEXTURE_2D, texStretch); gl.uniform1i(u("uStretch"), 3);
-    gl.uniform2i(u("uTexSize"), W, H);
-    gl.uniform2f(u("uViewport"), vw, vh);
-    gl.uniform3fv(u("uKdTint"), ui.kdTint);
-    gl.uniform3fv(u("uKsTint"), ui.ksTint);
-    gl.uniform1f(u("uSmoothness"), ui.smoothness);
-    gl.uniform1f(u("uAnisotropy"), ui.anisotropy);
-    gl.viewport(0, 0, vw, vh);
-    return u;
-  }
-
-  // linear: float radiance at texture resolution into fboLinear; otherwise the display.
-  // rect: [r0, r1, c0, c1] texels to re-shade (scissor), or null for everything.
-  function draw(linear, light, view, rect) {
-    const texel = linear || shading === "texel";
-    const vw = texel ? W : canvas.width, vh = texel ? H : canvas.height;
-    gl.bindFramebuffer(gl.FRAMEBUFFER, linear ? fboLinear : texel ? fboDisplay : null);
-    const u = setCommon(progRender, vw, vh);
-    gl.uniform3fv(u("uLight"), dir(light[0], light[1]));
-    gl.uniform3fv(u("uView"), dir(view[0], view[1]));
-    gl.uniform1f(u("uExposure"), ui.exposure);
-    gl.uniform1i(u("uLinear"), linear ? 1 : 0);
-    if (rect && !linear) {
-      // texel rows r0..r1 (top to bottom) are framebuffer rows H-1-r1 .. H-1-r0
-      const sx = vw / W, sy = vh / H;
-      const x0 = Math.floor(rect[2] * sx), x1 = Math.ceil((rect[3] + 1) * sx);
-      const y0 = Math.floor((H - 1 - rect[1]) * sy), y1 = Math.ceil((H - rect[0]) * sy);
-      gl.enable(gl.SCISSOR_TEST);
-      gl.scissor(x0, y0, x1 - x0, y1 - y0);
-    }
+  function uploadMesh(name, info, buf) {
+    const N = info.vertices, M = info.triangles;
+    const f = new Float32Array(buf, 0, N * 11), idx = new Uint32Array(buf, N * 11 * 4, M * 3);
+    if (buf.byteLength !== N * 44 + M * 12) fail("mesh " + name + " has the wrong size");
+    const vao = gl.createVertexArray();
     gl.bindVertexArray(vao);
+    const vb = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, vb);
+    gl.bufferData(gl.ARRAY_BUFFER, f, gl.STATIC_DRAW);
+    [[0, 3, 0], [1, 3, N * 12], [2, 3, N * 24], [3, 2, N * 36]].forEach(([loc, n, off]) => {
+      gl.enableVertexAttribArray(loc);
+      gl.vertexAttribPointer(loc, n, gl.FLOAT, false, 0, off);
+    });
+    const ib = gl.createBuffer();
+    gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ib);
+    gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, idx, gl.STATIC_DRAW);
+    gl.bindVertexArray(null);
+    return { vao, count: M * 3 };
+  }
+
+  // Field size of the current object: its chart extent (cm) x texels per cm, or repeats of the texture.
+  function fieldSize() {
+    if (ui.repeats) return [Math.max(1, Math.round(ui.repeats[0] * W)), Math.max(1, Math.round(ui.repeats[1] * H))];
+    const e = objects[ui.object].extent_cm;
+    const c = (v) => Math.max(8, Math.min(manifest.maxField, Math.round(v * ui.tpc)));
+    return [c(e[0]), c(e[1])];
+  }
+
+  function setField(keepStrokes, scale) {
+    const [fw, fh] = fieldSize();
+    if (scale && FW && (fw !== FW || fh !== FH)) {  // texels per cm changed: strokes stay in place on the chart
+      const sx = fw / FW, sy = fh / FH, sr = Math.sqrt(sx * sy);
+      api.strokes = api.strokes.map((s) => ({ points: s.points.map((p) => [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]),
+                                               radius: s.radius * sr, strength: s.strength, group: s.group }));
+    } else if (!keepStrokes) { api.strokes = []; redoStack = []; }
+    FW = fw; FH = fh;
+    if (texStretch) gl.deleteTexture(texStretch);
+    texStretch = tex2d(gl.RG32F, FW, FH);
+    rebuildField();
+    needMeter = true;
+  }
+
+  function sceneScale() { return drag ? Math.min(ui.ss, ui.ssDrag) : ui.ss; }
+  function ensureCanvasTargets() {
+    const k = sceneScale(), w = canvas.width * k, h = canvas.height * k;
+    if (fboScene && fboScene.w === w && fboScene.h === h) return;
+    if (fboScene) { gl.deleteFramebuffer(fboScene); fboScene.texs.forEach((t) => gl.deleteTexture(t)); }
+    fboScene = makeFbo(w, h, 2, true);
+    texScene = fboScene.texs[0]; texChart = fboScene.texs[1];
+  }
+  function ensureFlatTargets() {
+    if (flatSize[0] === FW && flatSize[1] === FH) return;
+    fboLinear = makeFbo(FW, FH, 1, false);
+    fboParams = makeFbo(FW, FH, 3, false);
+    flatSize = [FW, FH];
+  }
+
+  // ------------------------------------------------------------------ drawing
+
+  function setMaterial(p, vw, vh) {
+    gl.useProgram(p);
+    gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texA); gl.uniform1i(p.u("uStateA"), 0);
+    gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texB); gl.uniform1i(p.u("uStateB"), 1);
+    gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texC); gl.uniform1i(p.u("uStateC"), 2);
+    gl.activeTexture(gl.TEXTURE3); gl.bindTexture(gl.TEXTURE_2D, texStretch); gl.uniform1i(p.u("uStretch"), 3);
+    gl.uniform2i(p.u("uTexSize"), W, H);
+    gl.uniform2i(p.u("uFieldSize"), FW, FH);
+    gl.uniform2f(p.u("uViewport"), vw, vh);
+    gl.uniform3fv(p.u("uKdTint"), ui.kdTint);
+    gl.uniform3fv(p.u("uKsTint"), ui.ksTint);
+    gl.uniform1f(p.u("uSmoothness"), ui.smoothness);
+    gl.uniform1f(p.u("uAnisotropy"), ui.anisotropy);
+    gl.viewport(0, 0, vw, vh);
+  }
+
+  // The scene in linear radiance (+ chart) into fboScene.
+  function drawScene() {
+    ensureCanvasTargets();
+    const obj = objects[ui.object];
+    const p = obj.kind === "sphere" ? progs.sphere : progs.mesh;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fboScene);
+    setMaterial(p, fboScene.w, fboScene.h);
+    gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
+    gl.clearBufferfv(gl.COLOR, 1, [0, 0, 0, 0]);
+    gl.clearBufferfv(gl.DEPTH, 0, [1]);
+    const cam = camera();
+    gl.uniformMatrix4fv(p.u("uViewProj"), false, cam.vp);
+    gl.uniformMatrix4fv(p.u("uInvViewProj"), false, cam.inv);
+    gl.uniform3fv(p.u("uCamPos"), cam.eye);
+    gl.uniform3fv(p.u("uCamBack"), cam.back);
+    gl.uniform1i(p.u("uOrtho"), ui.cam.ortho ? 1 : 0);
+    gl.uniform3fv(p.u("uLight"), dir(ui.light[0], ui.light[1]));
+    gl.uniform1f(p.u("uLightE"), ui.lightE);
+    const sky = manifest.sky, n = ui.sky > 0 ? sky.dirs.length : 0;
+    gl.uniform1i(p.u("uSkyCount"), n);
+    if (n) {
+      gl.uniform3fv(p.u("uSkyDir"), sky.flatDirs);
+      gl.uniform3fv(p.u("uSkyW"), sky.flatWeights);
+      gl.uniform1f(p.u("uSkyScale"), ui.sky);
+    }
+    gl.enable(gl.DEPTH_TEST);
+    if (obj.kind === "sphere") {
+      gl.bindVertexArray(triVao);
+      gl.drawArrays(gl.TRIANGLES, 0, 3);
+    } else {
+      gl.bindVertexArray(obj.vao);
+      gl.drawElements(gl.TRIANGLES, obj.count, gl.UNSIGNED_INT, 0);
+    }
+    gl.disable(gl.DEPTH_TEST);
+    gl.bindVertexArray(null);
+  }
+
+  // Automatic exposure: log-average luminance of the object's pixels -> KEY.
+  function meter() {
+    const p = progs.reduce;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fboReduce);
+    gl.useProgram(p);
+    gl.viewport(0, 0, METER, METER);
+    gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, texScene); gl.uniform1i(p.u("uScene"), 0);
+    gl.uniform2i(p.u("uBlock"), Math.ceil(fboScene.w / METER), Math.ceil(fboScene.h / METER));
+    gl.bindVertexArray(triVao);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
-    gl.disable(gl.SCISSOR_TEST);
-    if (texel && !linear) {
-      gl.bindFramebuffer(gl.READ_FRAMEBUFFER, fboDisplay);
-      gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
-      const kx = canvas.width / W, ky = canvas.height / H;
-      if (rect && Number.isInteger(kx) && Number.isInteger(ky)) {
-        // integer magnification: copying only the dirty texels maps pixels exactly as a full blit
-        const x0 = rect[2], x1 = rect[3] + 1, y0 = H - 1 - rect[1], y1 = H - rect[0];
-        gl.blitFramebuffer(x0, y0, x1, y1, x0 * kx, y0 * ky, x1 * kx, y1 * ky, gl.COLOR_BUFFER_BIT, gl.NEAREST);
-      } else {
-        gl.blitFramebuffer(0, 0, W, H, 0, 0, canvas.width, canvas.height, gl.COLOR_BUFFER_BIT, gl.NEAREST);
-      }
-      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    }
+    const buf = new Float32Array(METER * METER * 4);
+    gl.readPixels(0, 0, METER, METER, gl.RGBA, gl.FLOAT, buf);
+    let slog = 0, scov = 0, smax = 0;
+    for (let i = 0; i < METER * METER; ++i) { slog += buf[4 * i]; scov += buf[4 * i + 1]; smax = Math.max(smax, buf[4 * i + 2]); }
+    if (scov > 0 && smax > 0) autoExposure = Math.max(-20, Math.min(20, Math.log2(KEY) - slog / scov));
+    needMeter = false;
   }
 
-  function drawDirty() {
-    const rect = dirty;
-    dirty = null;
-    if (rect) draw(false, ui.light, ui.view, rect === "all" ? null : rect);
+  function exposure() { return ui.exposureAuto ? autoExposure + ui.exposureComp : ui.exposure; }
+
+  function toneMap() {
+    const p = progs.tone;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    gl.useProgram(p);
+    gl.viewport(0, 0, canvas.width, canvas.height);
+    gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, texScene); gl.uniform1i(p.u("uScene"), 0);
+    gl.uniform2f(p.u("uViewport"), canvas.width, canvas.height);
+    gl.uniform1i(p.u("uScale"), fboScene.w / canvas.width);
+    gl.uniform1f(p.u("uExposure"), exposure());
+    gl.uniform3fv(p.u("uBackground"), [0.16, 0.17, 0.19]);
+    gl.bindVertexArray(triVao);
+    gl.drawArrays(gl.TRIANGLES, 0, 3);
   }
 
-  // readPixels gives the bottom row first; return rows top to bottom (texture order).
-  function readTarget(attachment, comps) {
-    gl.readBuffer(gl.COLOR_ATTACHMENT0 + attachment);
-    const buf = new Float32Array(W * H * 4);
-    gl.readPixels(0, 0, W, H, gl.RGBA, gl.FLOAT, buf);
-    const out = new Array(W * H * comps.length);
-    for (let r = 0; r < H; ++r) {
-      const src = (H - 1 - r) * W;
-      for (let c = 0; c < W; ++c)
-        for (let k = 0; k < comps.length; ++k) out[(r * W + c) * comps.length + k] = buf[(src + c) * 4 + comps[k]];
-    }
-    return out;
+  const px1 = new Uint8Array(4);
+  function frame() {
+    const t0 = performance.now();
+    drawScene();
+    if (needMeter && ui.exposureAuto) meter();
+    toneMap();
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px1);  // wait for the GPU: honest frame times
+    const dt = performance.now() - t0;
+    frameTimes.push(dt);
+    if (frameTimes.length > 20) frameTimes.shift();
+    const mean = frameTimes.reduce((a, b) => a + b, 0) / frameTimes.length;
+    api.frameMs = mean; api.fps = 1000 / mean;
+    hud();
+    return dt;
+  }
+
+  function hud() {
+    if (!hudEl) return;
+    hudEl.textContent = (api.fps ? api.fps.toFixed(1) + " fps (" + api.frameMs.toFixed(1) + " ms/frame)" : "") +
+      "  exposure " + exposure().toFixed(2) + (ui.exposureAuto ? " (auto)" : "") +
+      "  field " + FW + "x" + FH + "  strokes " + api.strokes.length;
   }
 
   let pending = false;
-  function requestDraw(rect) {
-    markDirty(rect === undefined ? "all" : rect);
+  function requestDraw(remeter) {
+    if (remeter) needMeter = true;
     if (pending) return;
     pending = true;
-    requestAnimationFrame(() => { pending = false; drawDirty(); });
+    requestAnimationFrame(() => { pending = false; frame(); });
+  }
+
+  // Flat passes at field resolution, in the texture frame (tests against pilefit.render.render_flat).
+  function drawFlat(prog, fbo, light, view) {
+    ensureFlatTargets();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+    setMaterial(prog, FW, FH);
+    if (light) {
+      gl.uniform3fv(prog.u("uLight"), dir(light[0], light[1]));
+      gl.uniform3fv(prog.u("uView"), dir(view[0], view[1]));
+      gl.uniform1f(prog.u("uExposure"), 0);
+      gl.uniform1i(prog.u("uLinear"), 1);
+    }
+    gl.bindVertexArray(triVao);
+    gl.drawArrays(gl.TRIANGLES, 0, 3);
+  }
+
+  // readPixels gives the bottom row first; return rows top to bottom.
+  function readTarget(attachment, comps, w, h) {
+    gl.readBuffer(gl.COLOR_ATTACHMENT0 + attachment);
+    const buf = new Float32Array(w * h * 4);
+    gl.readPixels(0, 0, w, h, gl.RGBA, gl.FLOAT, buf);
+    const out = new Array(w * h * comps.length);
+    for (let r = 0; r < h; ++r) {
+      const src = (h - 1 - r) * w;
+      for (let c = 0; c < w; ++c)
+        for (let k = 0; k < comps.length; ++k) out[(r * w + c) * comps.length + k] = buf[(src + c) * 4 + comps[k]];
+    }
+    return out;
   }
 
   // ------------------------------------------------------------------ interaction
 
-  let stroke = null;
-  function texelAt(ev) {
+  // Chart point under a client position: field texel coordinates, or null (background).
+  function pick(ev) {
     const rect = canvas.getBoundingClientRect();
-    return [((ev.clientX - rect.left) / rect.width) * W - 0.5, ((ev.clientY - rect.top) / rect.height) * H - 0.5];
+    const k = fboScene.w / canvas.width;
+    const x = Math.floor(((ev.clientX - rect.left) / rect.width) * fboScene.w);
+    const y = Math.floor(((ev.clientY - rect.top) / rect.height) * fboScene.h);
+    if (x < 0 || y < 0 || x >= fboScene.w || y >= fboScene.h || !(k > 0)) return null;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fboScene);
+    gl.readBuffer(gl.COLOR_ATTACHMENT1);
+    const b = new Float32Array(4);
+    gl.readPixels(x, fboScene.h - 1 - y, 1, 1, gl.RGBA, gl.FLOAT, b);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    if (!(b[2] > 0.5)) return null;
+    return [b[0] * FW - 0.5, b[1] * FH - 0.5];
+  }
+
+  let drag = null;  // {mode: "brush" | "orbit", ...}
+  function startStroke(p, group) {
+    const s = { points: [p], radius: ui.radius, strength: ui.strength, group };
+    api.strokes.push(s);
+    return s;
   }
   function onDown(ev) {
     canvas.setPointerCapture && ev.pointerId !== undefined && canvas.setPointerCapture(ev.pointerId);
-    stroke = { points: [texelAt(ev)], radius: ui.radius, strength: ui.strength };
-    api.strokes.push(stroke);
+    const orbit = ev.button === 2 || ev.button === 1 || ev.shiftKey || document.getElementById("mode").value === "orbit";
+    if (orbit) { drag = { mode: "orbit", x: ev.clientX, y: ev.clientY, az: ui.cam.az, el: ui.cam.el }; return; }
+    const p = pick(ev);
+    const group = ++groupCounter;
+    redoStack = [];
+    drag = { mode: "brush", group, stroke: p ? startStroke(p, group) : null };
   }
   function onMove(ev) {
-    if (!stroke) return;
-    const p = texelAt(ev), q = stroke.points[stroke.points.length - 1];
-    stroke.points.push(p);
-    const rect = applySegment(q[0], q[1], p[0], p[1], stroke.radius, stroke.strength);
-    if (!rect) return;
-    uploadRows(rect);
-    requestDraw(rect);
+    if (!drag) return;
+    if (drag.mode === "orbit") {
+      ui.cam.az = drag.az - (ev.clientX - drag.x) * 0.4;
+      ui.cam.el = Math.max(-89, Math.min(89, drag.el + (ev.clientY - drag.y) * 0.4));
+      syncCameraControls();
+      requestDraw(true);
+      return;
+    }
+    const p = pick(ev);
+    if (!p) { drag.stroke = null; return; }  // left the object: the next hit starts a new stroke
+    const s = drag.stroke;
+    if (!s) { drag.stroke = startStroke(p, drag.group); return; }
+    const q = s.points[s.points.length - 1];
+    const wrap = objects[ui.object].wrap || [false, false];
+    if ((wrap[0] && Math.abs(p[0] - q[0]) > FW / 2) || (wrap[1] && Math.abs(p[1] - q[1]) > FH / 2)) {
+      drag.stroke = startStroke(p, drag.group);  // crossed the chart's seam: split the stroke
+      return;
+    }
+    s.points.push(p);
+    const rows = applySegment(q[0], q[1], p[0], p[1], s.radius, s.strength);
+    if (rows) { uploadRows(rows); requestDraw(false); }
   }
-  function onUp() { stroke = null; }
+  function onUp() {
+    if (drag && drag.mode === "brush") {
+      api.strokes = api.strokes.filter((s) => s.points.length > 1 || s.group !== drag.group);  // drop bare clicks
+      hud();
+    }
+    const was = drag;
+    drag = null;
+    if (was && ui.ssDrag < ui.ss) requestDraw(false);  // refine: full supersampling again
+  }
+  function onWheel(ev) {
+    ev.preventDefault();
+    ui.cam.dist = Math.max(1.2, Math.min(30, ui.cam.dist * Math.exp(ev.deltaY * 0.001)));
+    ui.cam.orthoHalf = Math.max(0.2, Math.min(10, ui.cam.orthoHalf * Math.exp(ev.deltaY * 0.001)));
+    requestDraw(true);
+  }
 
   function hexToRgb(h) { return [1, 3, 5].map((i) => parseInt(h.substr(i, 2), 16) / 255); }
+  function rgbToHex(c) { return "#" + c.map((v) => Math.round(Math.max(0, Math.min(1, v)) * 255).toString(16).padStart(2, "0")).join(""); }
+  const el = (id) => document.getElementById(id);
+  function show(id) { const o = el(id).nextElementSibling; if (o && o.tagName === "OUTPUT") o.textContent = el(id).value; }
+  function setControl(id, v) { el(id).value = v; show(id); }
+  function syncCameraControls() { setControl("camAz", ((ui.cam.az % 360) + 360) % 360); setControl("camEl", ui.cam.el); }
+  function syncEditControls() {
+    setControl("kdTint", rgbToHex(ui.kdTint)); setControl("ksTint", rgbToHex(ui.ksTint));
+    setControl("smoothness", ui.smoothness); setControl("anisotropy", ui.anisotropy);
+  }
 
   function bindControls() {
-    const el = (id) => document.getElementById(id);
-    const show = (id, v) => { el(id).nextElementSibling.textContent = v; };
     const sliders = {
-      lightTheta: (v) => (ui.light[0] = v), lightPhi: (v) => (ui.light[1] = v),
-      viewTheta: (v) => (ui.view[0] = v), viewPhi: (v) => (ui.view[1] = v),
-      exposure: (v) => (ui.exposure = v), radius: (v) => (ui.radius = v), strength: (v) => (ui.strength = v),
-      smoothness: (v) => (ui.smoothness = v), anisotropy: (v) => (ui.anisotropy = v),
+      lightTheta: [(v) => (ui.light[0] = v), true], lightPhi: [(v) => (ui.light[1] = v), true],
+      lightE: [(v) => (ui.lightE = v), true], sky: [(v) => (ui.sky = v), true],
+      camAz: [(v) => (ui.cam.az = v), true], camEl: [(v) => (ui.cam.el = v), true],
+      exposureComp: [(v) => (ui.exposureComp = v), false],
+      radius: [(v) => (ui.radius = v), false], strength: [(v) => (ui.strength = v), false],
+      smoothness: [(v) => (ui.smoothness = v), true], anisotropy: [(v) => (ui.anisotropy = v), true],
     };
-    for (const [id, set] of Object.entries(sliders)) {
-      const f = () => { set(parseFloat(el(id).value)); show(id, el(id).value); requestDraw(); };
-      el(id).addEventListener("input", f); f();
+    for (const [id, [set, remeter]] of Object.entries(sliders)) {
+      const f = (init) => { set(parseFloat(el(id).value)); show(id); if (!init) requestDraw(remeter); };
+      el(id).addEventListener("input", () => f(false)); f(true);
     }
     for (const id of ["kdTint", "ksTint"]) {
-      const f = () => { ui[id] = hexToRgb(el(id).value); show(id, el(id).value); requestDraw(); };
-      el(id).addEventListener("input", f); f();
+      const f = (init) => { ui[id] = hexToRgb(el(id).value); show(id); if (!init) requestDraw(true); };
+      el(id).addEventListener("input", () => f(false)); f(true);
     }
-    el("reset").addEventListener("click", () => api.reset());
+    el("autoExposure").addEventListener("change", () => {
+      if (!el("autoExposure").checked) { ui.exposure = exposure(); ui.exposureComp = 0; setControl("exposureComp", 0); }
+      ui.exposureAuto = el("autoExposure").checked; requestDraw(true);
+    });
+    el("object").addEventListener("change", () => api.setObject(el("object").value));
+    el("ss").value = ui.ss;
+    el("ss").addEventListener("change", () => api.setSupersampling(parseInt(el("ss").value, 10), 1));
+    el("tpc").addEventListener("change", () => { api.setObject(ui.object, { tpc: parseFloat(el("tpc").value) }); });
+    el("tpc").addEventListener("input", () => show("tpc"));
+    const st = el("state");
+    manifest.states.forEach((s, i) => { const o = document.createElement("option"); o.value = i; o.textContent = i + " " + s; st.appendChild(o); });
+    const applyState = () => { api.reset(parseInt(st.value, 10), parseFloat(el("blend").value)); };
+    st.addEventListener("change", applyState);
+    el("blend").addEventListener("input", () => { show("blend"); applyState(); });
+    show("blend");
+    el("reset").addEventListener("click", applyState);
+    el("undo").addEventListener("click", () => api.undo());
+    el("redo").addEventListener("click", () => api.redo());
     el("export").addEventListener("click", () => {
-      const blob = new Blob([JSON.stringify(api.exportStrokes(), null, 1)], { type: "application/json" });
+      let doc;
+      try { doc = api.exportStrokes(); } catch (e) { say(String(e.message || e), true); return; }
+      const blob = new Blob([JSON.stringify(doc, null, 1)], { type: "application/json" });
       const a = document.createElement("a");
       a.href = URL.createObjectURL(blob); a.download = "strokes.json"; a.click();
+      say("exported " + doc.strokes.length + " strokes (field " + FW + "x" + FH + " texels)");
+    });
+    el("import").addEventListener("change", async () => {
+      const f = el("import").files[0];
+      if (!f) return;
+      try { api.importStrokes(JSON.parse(await f.text())); say(f.name + ": " + api.strokes.length + " strokes"); }
+      catch (e) { say(f.name + ": " + (e.message || e), true); }
+      el("import").value = "";
+    });
+    window.addEventListener("keydown", (ev) => {
+      if (!(ev.ctrlKey || ev.metaKey)) return;
+      if (ev.key === "z" && !ev.shiftKey) { api.undo(); ev.preventDefault(); }
+      else if (ev.key === "y" || (ev.key === "Z" && ev.shiftKey) || (ev.key === "z" && ev.shiftKey)) { api.redo(); ev.preventDefault(); }
     });
     canvas.addEventListener("pointerdown", onDown);
     canvas.addEventListener("pointermove", onMove);
+    canvas.addEventListener("contextmenu", (ev) => ev.preventDefault());
+    canvas.addEventListener("wheel", onWheel, { passive: false });
     window.addEventListener("pointerup", onUp);
   }
 
-  // ------------------------------------------------------------------ test hooks (window.pilefit)
+  // ------------------------------------------------------------------ hooks (window.pilefit)
 
-  api.reset = function (state) {
-    ui.initialState = state === undefined ? 0 : state;
-    V = initialStretch(ui.initialState);
-    api.strokes = [];
-    uploadRows([0, H - 1]);
-    requestDraw();
+  // Fabric brushed uniformly toward state k, blended the fraction `blend` toward state k + 1.
+  api.reset = function (state, blend) {
+    ui.initialState = stateIndex(state === undefined ? DEFAULT_STATE : state);
+    ui.blend = blend === undefined ? 0 : Math.max(0, Math.min(1, +blend));
+    if (el("state")) { el("state").value = ui.initialState; setControl("blend", ui.blend); }
+    api.strokes = []; redoStack = [];
+    rebuildField();
+    requestDraw(true);
   };
-  // Replay a stroke document (format of pilefit.brush): same result as `pilefit brush`.
-  api.replay = function (doc) {
-    api.reset(doc.initial_state === undefined ? 0 : doc.initial_state);
-    const R = doc.radius === undefined ? manifest.radius : doc.radius;
-    const S = doc.strength === undefined ? 1 : doc.strength;
-    for (const s of doc.strokes || []) {
-      const st = { points: s.points, radius: s.radius === undefined ? R : s.radius,
-                   strength: s.strength === undefined ? S : s.strength };
-      applyStroke(st.points, st.radius, st.strength);
-      api.strokes.push(st);
-    }
-    api.setEdit(doc.edit || {});
+  // A stroke document (format of pilefit.brush): the same field as `pilefit brush`.
+  api.importStrokes = function (doc) {
+    const d = validateDoc(doc);
+    ui.initialState = d.initial; ui.blend = 0;
+    if (el("state")) { el("state").value = d.initial; setControl("blend", 0); }
+    const group = ++groupCounter;
+    api.strokes = d.strokes.map((s) => Object.assign(s, { group }));
+    redoStack = [];
+    ui.radius = d.radius; ui.strength = d.strength;
+    setControl("radius", d.radius); setControl("strength", d.strength);
+    ui.kdTint = d.edit.kdTint; ui.ksTint = d.edit.ksTint; ui.smoothness = d.edit.smoothness; ui.anisotropy = d.edit.anisotropy;
+    syncEditControls();
+    rebuildField();  // like brushing, importing strokes keeps the exposure (no re-metering)
   };
+  api.replay = api.importStrokes;
   api.setEdit = function (e) {
     ui.kdTint = e.kd_tint || [1, 1, 1]; ui.ksTint = e.ks_tint || [1, 1, 1];
     ui.smoothness = e.smoothness === undefined ? 1 : e.smoothness;
     ui.anisotropy = e.anisotropy === undefined ? 1 : e.anisotropy;
-    requestDraw();
+    syncEditControls();
+    requestDraw(true);
   };
   api.exportStrokes = function () {
-    return { initial_state: ui.initialState, radius: ui.radius, strength: ui.strength,
+    if (ui.blend !== 0) throw new Error("the stroke format has no blended initial state: set blend to 0 to export");
+    return { initial_state: manifest.states[ui.initialState], radius: ui.radius, strength: ui.strength,
              strokes: api.strokes.map((s) => ({ points: s.points, radius: s.radius, strength: s.strength })),
              edit: { kd_tint: ui.kdTint, ks_tint: ui.ksTint, smoothness: ui.smoothness, anisotropy: ui.anisotropy } };
   };
-  api.setLight = (t, p) => { ui.light = [t, p]; requestDraw(); };
-  api.setView = (t, p) => { ui.view = [t, p]; requestDraw(); };
-  api.setExposure = (e) => { ui.exposure = e; requestDraw(); };
-  api.setStretch = function (arr) {  // (H, W, 2) row-major, as pilefit.brush's stretch field
-    if (arr.length !== W * H * 2) throw new Error("stretch must have W*H*2 values");
-    V = Float64Array.from(arr); uploadRows([0, H - 1]); requestDraw();
+  api.undo = function () {
+    if (!api.strokes.length) return false;
+    const g = api.strokes[api.strokes.length - 1].group;
+    redoStack.push(api.strokes.filter((s) => s.group === g));
+    api.strokes = api.strokes.filter((s) => s.group !== g);
+    rebuildField();
+    return true;
   };
-  // Blended + edited parameters as the shader sees them, and the stretch field (row-major, row 0 first).
+  api.redo = function () {
+    if (!redoStack.length) return false;
+    api.strokes = api.strokes.concat(redoStack.pop());
+    rebuildField();
+    return true;
+  };
+  // Object and field: name in manifest.objects; opts.tpc texels per cm, opts.repeats [ru, rv] (texture repeats).
+  api.setObject = function (name, opts) {
+    if (!(name in objects)) throw new Error("unknown object " + name + "; have " + Object.keys(objects).join(", "));
+    opts = opts || {};
+    const same = name === ui.object;
+    ui.object = name;
+    if (opts.tpc !== undefined) { ui.tpc = opts.tpc; setControl("tpc", opts.tpc); }
+    if (opts.repeats !== undefined) ui.repeats = opts.repeats;
+    el("object").value = name;
+    setField(false, same);
+    if (!same) say(name + ": field " + FW + "x" + FH + " texels (strokes cleared)");
+    requestDraw(true);
+  };
+  api.setLight = (t, p, E) => { ui.light = [t, p]; if (E !== undefined) ui.lightE = E; setControl("lightTheta", t); setControl("lightPhi", p); requestDraw(true); };
+  api.setView = (t, p) => { ui.cam.el = 90 - t; ui.cam.az = p; syncCameraControls(); requestDraw(true); };
+  api.setCamera = (c) => { Object.assign(ui.cam, c); syncCameraControls(); requestDraw(true); };
+  api.setSupersampling = (ss, ssDrag) => {  // shading samples per pixel and axis, idle / while dragging
+    if (!([1, 2, 3, 4].includes(ss) && [1, 2, 3, 4].includes(ssDrag === undefined ? 1 : ssDrag))) throw new Error("supersampling: 1-4");
+    ui.ss = ss; ui.ssDrag = ssDrag === undefined ? Math.min(ss, ui.ssDrag) : ssDrag;
+    if (el("ss")) el("ss").value = ss;
+    requestDraw(true);
+  };
+  api.setBrush = (radius, strength) => {
+    const r = +radius, st = strength === undefined ? ui.strength : +strength;
+    if (!(r > 0 && st >= 0 && st <= 1)) throw new Error("brush: radius > 0, strength in [0, 1]");
+    ui.radius = r; ui.strength = st; setControl("radius", r); setControl("strength", st);
+  };
+  api.setSky = (s) => { ui.sky = s; setControl("sky", s); requestDraw(true); };
+  // {auto: bool, comp: stops} or {auto: false, value: stops}
+  api.setExposure = (e) => {
+    if (typeof e === "number") e = { auto: false, value: e };
+    ui.exposureAuto = !!e.auto; el("autoExposure").checked = ui.exposureAuto;
+    if (e.comp !== undefined) { ui.exposureComp = e.comp; setControl("exposureComp", e.comp); }
+    if (e.value !== undefined) ui.exposure = e.value;
+    requestDraw(true);
+  };
+  api.setStretch = function (arr) {  // (FH, FW, 2) row-major, as pilefit.brush's stretch field
+    if (arr.length !== FW * FH * 2) throw new Error("stretch must have FW*FH*2 values");
+    V = Float64Array.from(arr); uploadRows([0, FH - 1]); requestDraw(false);
+  };
+  api.draw = (remeter) => { if (remeter) needMeter = true; return frame(); };  // one frame now; returns ms
+  // Blended + edited parameters of every field texel as the shaders see them, and the stretch field.
   api.readState = function () {
-    gl.bindFramebuffer(gl.FRAMEBUFFER, fboParams);
-    setCommon(progParams, W, H);
-    gl.bindVertexArray(vao);
-    gl.drawArrays(gl.TRIANGLES, 0, 3);
-    const st = { width: W, height: H, stretch: Array.from(V),
-                 kd: readTarget(0, [0, 1, 2]), sigma_x: readTarget(0, [3]),
-                 ks: readTarget(1, [0, 1, 2]), sigma_y: readTarget(1, [3]), basis: readTarget(2, [0, 1, 2, 3]) };
+    ensureFlatTargets();
+    drawFlat(progs.params, fboParams, null, null);
+    const st = { width: FW, height: FH, stretch: Array.from(V),
+                 kd: readTarget(0, [0, 1, 2], FW, FH), sigma_x: readTarget(0, [3], FW, FH),
+                 ks: readTarget(1, [0, 1, 2], FW, FH), sigma_y: readTarget(1, [3], FW, FH),
+                 basis: readTarget(2, [0, 1, 2, 3], FW, FH) };
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     return st;
   };
-  // Linear radiance f cos_i at texture resolution (row 0 first), as pilefit.render.render_flat.
+  // Linear radiance f cos_i of the flat field (row 0 first), light / view [theta, phi] in the texture frame.
   api.renderLinear = function (light, view) {
-    draw(true, light || ui.light, view || ui.view);
+    ensureFlatTargets();
+    drawFlat(progs.flat, fboLinear, light, view);
     gl.bindFramebuffer(gl.FRAMEBUFFER, fboLinear);
-    const out = readTarget(0, [0, 1, 2]);
+    const out = readTarget(0, [0, 1, 2], FW, FH);
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     return out;
   };
-  // Frames per second while brushing: per frame one stroke segment (a circle around the
-  // centre, radius `radius` texels), its upload, the draw to the canvas, and a 1-pixel readback
-  // of the canvas to wait for the GPU. opts.shading "texel" | "pixel"; opts.dirtyOnly: re-shade
-  // only the segment's rectangle (what mouse brushing does) instead of the whole frame.
+  // The 3-D scene as drawn: linear radiance (rgb) and chart (s, t, hit, material texel), rows top first.
+  api.readScene = function () {
+    drawScene();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fboScene);
+    const w = fboScene.w, h = fboScene.h;
+    const out = { width: w, height: h, radiance: readTarget(0, [0, 1, 2], w, h), chart: readTarget(1, [0, 1, 2, 3], w, h),
+                  exposure: exposure() };
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    return out;
+  };
+  // The canvas as displayed: 8-bit RGB, rows top first (gl.readPixels of the drawing buffer).
+  api.readCanvas = function () {
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    const w = canvas.width, h = canvas.height, buf = new Uint8Array(w * h * 4);
+    gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, buf);
+    const out = new Array(w * h * 3);
+    for (let r = 0; r < h; ++r)
+      for (let c = 0; c < w; ++c)
+        for (let k = 0; k < 3; ++k) out[(r * w + c) * 3 + k] = buf[((h - 1 - r) * w + c) * 4 + k];
+    return { width: w, height: h, rgb: out };
+  };
+  // Frames per second while brushing: per frame one stroke segment (a circle on the field,
+  // radius `radius` texels), its upload, the full frame (scene, tone mapping) and a 1-pixel readback.
   api.benchmark = function (frames, opts) {
     opts = opts || {};
     frames = Math.max(1, Math.min(frames | 0, 10000));
-    const radius = opts.radius || ui.radius, saved = shading;
-    shading = opts.shading || shading;
-    const px = new Uint8Array(4);
+    const radius = opts.radius || ui.radius;
+    const saved = V.slice();
     const t0 = performance.now();
     for (let f = 0; f < frames; ++f) {
       const a = (2 * Math.PI * f) / frames, b = (2 * Math.PI * (f + 1)) / frames;
-      const cx = W / 2, cy = H / 2, rr = W / 3;
-      const rect = applySegment(cx + rr * Math.cos(a), cy + rr * Math.sin(a), cx + rr * Math.cos(b), cy + rr * Math.sin(b), radius, 1);
-      uploadRows(rect);
-      draw(false, ui.light, ui.view, opts.dirtyOnly ? rect : null);
-      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      const cx = FW / 2, cy = FH / 2, rr = Math.min(FW, FH) / 3;
+      uploadRows(applySegment(cx + rr * Math.cos(a), cy + rr * Math.sin(a), cx + rr * Math.cos(b), cy + rr * Math.sin(b), radius, 1));
+      frame();
     }
     const dt = (performance.now() - t0) / 1000;
-    shading = saved;
-    api.fps = frames / dt;
-    return { frames: frames, seconds: dt, fps: api.fps, canvas: [canvas.width, canvas.height], texture: [W, H],
-             shading: opts.shading || shading, dirtyOnly: !!opts.dirtyOnly };
+    V = saved; uploadRows([0, FH - 1]); requestDraw(false);
+    return { frames, seconds: dt, fps: frames / dt, canvas: [canvas.width, canvas.height], field: [FW, FH],
+             texture: [W, H], object: ui.object };
   };
-  api.info = () => ({ width: W, height: H, canvas: [canvas.width, canvas.height], shading: shading,
-                     renderer: gl.getParameter(gl.RENDERER) });
-  api.setShading = (m) => { if (m !== "texel" && m !== "pixel") throw new Error("shading: texel or pixel"); shading = m; requestDraw(); };
+  api.info = () => ({ width: W, height: H, field: [FW, FH], canvas: [canvas.width, canvas.height], object: ui.object,
+                      objects: Object.keys(objects), exposure: exposure(), autoExposure: ui.exposureAuto,
+                      light: ui.light, camera: Object.assign({}, ui.cam), sky: ui.sky, initialState: ui.initialState,
+                      blend: ui.blend, renderer: gl.getParameter(gl.RENDERER) });
 
   // ------------------------------------------------------------------ start
 
   async function start() {
     const q = new URLSearchParams(location.search);
     if (q.get("canvas")) { const n = parseInt(q.get("canvas"), 10); canvas.width = n; canvas.height = n; }
-    if (q.get("shading") === "pixel") shading = "pixel";
+    if (q.get("w")) canvas.width = parseInt(q.get("w"), 10);
+    if (q.get("h")) canvas.height = parseInt(q.get("h"), 10);
     canvas.style.width = canvas.width + "px"; canvas.style.height = canvas.height + "px";
     gl = canvas.getContext("webgl2", { antialias: false, preserveDrawingBuffer: true });
     if (!gl) fail("WebGL2 is not available");
     if (!gl.getExtension("EXT_color_buffer_float")) fail("EXT_color_buffer_float is not available");
     const get = async (u, kind) => { const r = await fetch(u); if (!r.ok) fail(u + ": HTTP " + r.status); return r[kind](); };
-    const [man, bin, common, renderMain, paramsMain] = await Promise.all([
+    const [man, bin, common, renderMain, paramsMain, sceneSrc, postSrc] = await Promise.all([
       get("api/manifest.json", "json"), get("api/states.bin", "arrayBuffer"),
-      get("common.glsl", "text"), get("render.glsl", "text"), get("params.glsl", "text")]);
+      get("common.glsl", "text"), get("render.glsl", "text"), get("params.glsl", "text"),
+      get("scene.glsl", "text"), get("post.glsl", "text")]);
     manifest = man; W = man.width; H = man.height;
-    // keep the texture's aspect ratio: the canvas height follows its width
-    canvas.height = Math.max(1, Math.round((canvas.width * H) / W));
-    canvas.style.width = canvas.width + "px"; canvas.style.height = canvas.height + "px";
+    manifest.maxField = man.maxField || 2048;
+    manifest.sky.flatDirs = new Float32Array(man.sky.dirs.flat());
+    manifest.sky.flatWeights = new Float32Array(man.sky.weights.flat());
+    if (man.sky.dirs.length > 64) fail("sky has more than 64 samples");
     const all = new Float32Array(bin);
     if (all.length !== 3 * NSTATES * H * W * 4) fail("states.bin has the wrong size");
     const plane = NSTATES * H * W * 4;
     texA = floatTexArray(all.subarray(0, plane));
     texB = floatTexArray(all.subarray(plane, 2 * plane));
     texC = floatTexArray(all.subarray(2 * plane, 3 * plane));
-    texStretch = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D, texStretch);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-    gl.texStorage2D(gl.TEXTURE_2D, 1, gl.RG32F, W, H);
-    progRender = program(common, renderMain);
-    progParams = program(common, paramsMain);
-    vao = gl.createVertexArray();
-    fboLinear = makeFbo(1);
-    fboParams = makeFbo(3);
-    fboDisplay = gl.createFramebuffer();
-    gl.bindFramebuffer(gl.FRAMEBUFFER, fboDisplay);
-    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, floatTarget(gl.RGBA8), 0);
-    if (gl.checkFramebufferStatus(gl.FRAMEBUFFER) !== gl.FRAMEBUFFER_COMPLETE) fail("display framebuffer incomplete");
-    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    ui.radius = man.radius;
-    document.getElementById("radius").value = man.radius;
+    const attribs = ["aPos", "aNrm", "aTan", "aST"];
+    progs.mesh = link("#version 300 es\n#define VERTEX\n" + sceneSrc, FS_HEAD + common + "\n" + sceneSrc, attribs);
+    progs.sphere = link("#version 300 es\n#define VERTEX\n#define SPHERE\n" + sceneSrc, FS_HEAD + "#define SPHERE\n" + common + "\n" + sceneSrc);
+    progs.tone = link(VS_TRI, FS_HEAD + postSrc);
+    progs.reduce = link(VS_TRI, FS_HEAD + "#define REDUCE\n" + postSrc);
+    progs.flat = link(VS_TRI, FS_HEAD + common + "\n" + renderMain);
+    progs.params = link(VS_TRI, FS_HEAD + common + "\n" + paramsMain);
+    triVao = gl.createVertexArray();
+    fboReduce = makeFbo(METER, METER, 1, false);
+    for (const [name, info] of Object.entries(man.objects)) {
+      objects[name] = Object.assign({}, info);
+      if (info.kind === "sphere") { objects[name].wrap = [true, false]; continue; }
+      const buf = await get("api/mesh/" + name + ".bin", "arrayBuffer");
+      Object.assign(objects[name], uploadMesh(name, info, buf));
+    }
+    const sel = el("object");
+    for (const name of Object.keys(objects)) {
+      const o = document.createElement("option"); o.value = name; o.textContent = objects[name].name ? name + " (" + objects[name].name + ")" : name;
+      sel.appendChild(o);
+    }
+    if (q.get("ss")) ui.ss = Math.max(1, Math.min(4, parseInt(q.get("ss"), 10) || 1));
+    if (q.get("object")) ui.object = q.get("object");
+    if (q.get("tpc")) ui.tpc = parseFloat(q.get("tpc"));
+    if (q.get("repeats")) { const r = q.get("repeats").split(",").map(parseFloat); ui.repeats = [r[0], r.length > 1 ? r[1] : r[0]]; }
+    if (!(ui.object in objects)) fail("unknown object " + ui.object);
+    sel.value = ui.object; setControl("tpc", ui.tpc);
+    ui.radius = BRUSH_RADIUS;
+    setControl("radius", BRUSH_RADIUS);
     bindControls();
-    api.reset(0);
-    draw(false, ui.light, ui.view, null);
-    statusEl.textContent = W + "x" + H + " texels, " + NSTATES + " states; drag to brush";
+    syncCameraControls();
+    setField(false, false);
+    api.reset(DEFAULT_STATE);
+    frame();
+    say(W + "x" + H + " texels, " + NSTATES + " states on the " + ui.object + "; drag to brush, right-drag or shift-drag to orbit");
     api.ready = true;
   }
-  start().catch((e) => { if (!api.error) { api.error = String(e); statusEl.textContent = "error: " + e; } });
+  start().catch((e) => { if (!api.error) { api.error = String(e); say("error: " + e, true); } });
 })();
