@@ -344,7 +344,7 @@ def test_render_comparison_figure(tmp_path):
 
 
 def test_offscreen_backend_skips_the_x_server(monkeypatch):
-    from pilefit._diagnostics.scene import offscreen_backend
+    from pilefit.diagnostics.scene import offscreen_backend
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

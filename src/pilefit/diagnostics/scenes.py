@@ -1,0 +1,243 @@
+"""The PyVista figures: PSNR map, SGGX ellipsoid glyphs, tangent field (off-screen, optional offline HTML)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pilefit.model import luminance
+from .scales import choose_scale, outside_note, robust_range
+from ._common import _AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _frames, _get, _luminance_image, _psnr, _texel_shape
+
+
+def _texel_plane(shape, z=0.0):
+    """PyVista ImageData whose cells are the texels: texel (i, j) is the unit square centred on
+    (j, H - 1 - i, z) (x right, y up = toward row 0). Cell arrays: :func:`_cells` of an (H, W) map."""
+    import pyvista as pv
+
+    H, W = shape
+    return pv.ImageData(dimensions=(W + 1, H + 1, 1), spacing=(1.0, 1.0, 1.0), origin=(-0.5, -0.5, z))
+
+
+def _cells(a):
+    """(H, W[, C]) texel map -> the cell order of :func:`_texel_plane` (rows from the bottom)."""
+    a = np.asarray(a)
+    return np.ascontiguousarray(a[::-1].reshape((-1,) + a.shape[2:]))
+
+
+def _scalar_bar(title, fmt="%.3g", n_labels=5):
+    return {"title": title, "color": "black", "vertical": True, "position_x": 0.86, "position_y": 0.12,
+            "height": 0.7, "width": 0.06, "fmt": fmt, "n_labels": n_labels, "title_font_size": 14,
+            "label_font_size": 12}
+
+
+def _top_view(plotter, zoom=1.0):
+    """Look straight down on the texture plane (x right, y up), parallel projection."""
+    plotter.view_xy()
+    plotter.enable_parallel_projection()
+    plotter.reset_camera()
+    plotter.camera.zoom(zoom)
+
+
+def plot_psnr_map(params, path, background=None, html=None, window_size=(820, 760)):
+    """Map of the per-texel angular PSNR (dB), a PyVista scene seen from above.
+
+    Texel (i, j) is a unit square at (j, H - 1 - i) (x right, y up = toward row 0); the colour
+    range is the 1st to 99th percentile of the finite PSNR (texels beyond are clamped and
+    counted in the title); texels without data (non-finite PSNR) are grey and counted.
+    ``background``: None, a params key (``"ks"``, ``"kd"``) or an (H, W[, 3]) array drawn in grey
+    beneath the PSNR at 65% opacity. ``html``: also write the interactive scene there. Returns
+    the PNG path.
+    """
+    from pilefit.diagnostics.scene import add_title, new_plotter, write_scene
+
+    shape = _texel_shape(params)
+    psnr = _psnr(params, shape)
+    bg = _luminance_image(params, background, shape)
+    lo, hi, n_lo, n_hi = robust_range(psnr, 1, 99)
+    H, W = shape
+    nodata = int(np.sum(~np.isfinite(psnr)))
+    fin = psnr[np.isfinite(psnr)]
+    title = "angular PSNR per texel (dB)"
+    lines = [title, f"median {np.median(fin):.1f} dB, 5th percentile {np.percentile(fin, 5):.1f} dB, "
+             f"{100 * np.mean(fin > 20):.0f}% of texels above 20 dB",
+             f"{H} x {W} texels, x right, y up (row 0 at the top)"]
+    note = outside_note(n_lo, n_hi, psnr.size)
+    if note:
+        lines.append("colour range 1st-99th percentile; " + note)
+    if nodata:
+        lines.append(f"{nodata} texels without data (grey)")
+    plotter = new_plotter(window_size)
+    try:
+        plane = _texel_plane(shape)
+        plane.cell_data["PSNR (dB)"] = _cells(psnr)
+        if bg is not None:
+            under = _texel_plane(shape, z=-0.01)
+            under.cell_data["grey"] = _cells(np.repeat(bg[..., None], 3, -1))
+            plotter.add_mesh(under, scalars="grey", rgb=True, show_scalar_bar=False, lighting=False)
+            lines.append(f"beneath: {background if isinstance(background, str) else 'image'} luminance in grey")
+        plotter.add_mesh(plane, scalars="PSNR (dB)", cmap="magma", clim=(lo, hi), nan_color="#9a9a9a",
+                         opacity=0.65 if bg is not None else 1.0, lighting=False,
+                         scalar_bar_args=_scalar_bar("PSNR (dB)", "%.1f"))
+        add_title(plotter, lines)
+        _top_view(plotter, 0.92)
+        write_scene(plotter, path, html, title, lines[1:])
+    finally:
+        plotter.close()
+    return Path(path)
+
+
+def glyph_mesh(params, stride=8, resolution=(16, 10)):
+    """Triangle mesh of SGGX ellipsoid glyphs on every ``stride``-th texel (PyVista PolyData).
+
+    Glyph ``g`` at texel ``(i, j)`` is the unit sphere mapped by
+    ``p = c + size R diag(sx, sy, 1) u``, with centre ``c = (j, H - 1 - i, 0)`` in the texture
+    frame and ``size = 0.45 stride / max(sx, sy, 1)``. Returns ``(mesh, (rows, cols))``; the
+    points of glyph ``g`` are ``mesh.points[g * M:(g + 1) * M]`` with ``M`` points per sphere.
+    """
+    import pyvista as pv
+
+    shape = _texel_shape(params)
+    R = _frames(params)
+    sig = _get(params, "sigma", shape, 2)
+    H, W = shape
+    stride = max(1, int(stride))
+    off = stride // 2
+    ii, jj = np.mgrid[off:H:stride, off:W:stride]
+    ii, jj = ii.ravel(), jj.ravel()
+    sphere = pv.Sphere(radius=1.0, theta_resolution=resolution[0], phi_resolution=resolution[1])
+    u = np.asarray(sphere.points, dtype=np.float64)
+    tri = np.asarray(sphere.faces).reshape(-1, 4)  # (3, a, b, c) triangles
+    s3 = np.concatenate([sig[ii, jj], np.ones((ii.size, 1))], axis=-1)
+    size = 0.45 * stride / np.max(s3, axis=-1)
+    centres = np.stack([jj, H - 1 - ii, np.zeros_like(ii)], -1).astype(np.float64)
+    pts = np.einsum("gab,gb,pb->gpa", R[ii, jj], s3 * size[:, None], u) + centres[:, None, :]
+    faces = tri[None].repeat(ii.size, 0)
+    faces[..., 1:] += (np.arange(ii.size) * len(u))[:, None, None]
+    return pv.PolyData(pts.reshape(-1, 3), faces.reshape(-1)), (ii, jj)
+
+
+def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(900, 800), html=None):
+    """SGGX ellipsoids on a grid of texels, rendered with PyVista off-screen.
+
+    Each glyph is a unit sphere scaled by ``(sx, sy, 1)`` along ``(t, b, n)`` and rotated by the
+    texel's basis (the ellipsoid whose projected area is ``sigma(w)``), centred on its texel in
+    the texture frame (x right, y up = toward row 0, z out; the red/green/blue triad at the
+    corner). Glyphs are normalised per texel to ``0.45 * stride / max(sx, sy, 1)``: the shape
+    and orientation are exact, the size is not comparable between texels. Coloured by the
+    luminance of ``ks``, by ``psnr`` or by the anisotropy ``max / min`` of ``(sx, sy)``
+    (``color_by`` in {"ks", "psnr", "anisotropy"}); the colour range is the 1st-99th percentile,
+    logarithmic where the values span more than two decades. ``html``: also write the
+    interactive scene there.
+    """
+    from pilefit.diagnostics.scene import add_title, add_triad, new_plotter, write_scene
+
+    shape = _texel_shape(params)
+    sig = _get(params, "sigma", shape, 2)
+    if color_by == "ks":
+        scal, label = luminance(_get(params, "ks", shape, 3)), "ks luminance"
+    elif color_by == "psnr":
+        scal, label = _psnr(params, shape), "PSNR (dB)"
+        scal = np.where(np.isfinite(scal), scal, np.nanmin(scal))
+    elif color_by == "anisotropy":
+        scal, label = sig.max(-1) / np.maximum(sig.min(-1), 1e-12), "anisotropy sigma max / min"
+    else:
+        raise ValueError(f"color_by must be 'ks', 'psnr' or 'anisotropy', got {color_by!r}")
+    mesh, (ii, jj) = glyph_mesh(params, stride)
+    stride = max(1, int(stride))
+    values = scal[ii, jj]
+    # values spanning decades are coloured by their log10 (one colour scale in the PNG and the
+    # interactive page, whose viewer has no log lookup table)
+    log = choose_scale(values) == "log"
+    if log:
+        values, label = np.log10(np.maximum(values, 1e-300)), f"log10 {label}"
+    lo, hi, n_lo, n_hi = robust_range(values, 1, 99)
+    mesh.point_data[label] = np.clip(np.repeat(values, mesh.n_points // ii.size), lo, hi)
+    H, W = shape
+    title = "SGGX ellipsoid glyphs"
+    lines = [f"axes t, b, n with lengths sx, sy, 1, one every {stride} texels",
+             "shape and orientation exact, size normalised per glyph",
+             f"colour: {label}, 1st-99th percentile of the glyphs"
+             + (f"; {n_lo + n_hi} glyphs clamped" if n_lo + n_hi else ""),
+             "texture frame: x (red) right, y (green) up = toward row 0, z (blue) out of the surface"]
+    plotter = new_plotter(window_size)
+    try:
+        plotter.add_mesh(mesh, scalars=label, cmap="viridis", smooth_shading=True, clim=(lo, hi),
+                         scalar_bar_args=_scalar_bar(label, "%.3g"))
+        add_triad(plotter, (-0.5 - 1.2 * stride, -0.5 - 1.2 * stride, 0.0), 1.2 * stride)
+        # seen from beyond the bottom edge of the texture, 55 degrees above the surface, the
+        # whole grid in view
+        el = np.radians(55)
+        plotter.view_vector((0.0, -np.cos(el), np.sin(el)), viewup=(0.0, 0.0, 1.0))
+        plotter.reset_camera()
+        plotter.camera.zoom(1.1)
+        add_title(plotter, [f"{title}: {lines[0]}"] + lines[1:])
+        write_scene(plotter, path, html, title, lines)
+    finally:
+        plotter.close()
+    return Path(path)
+
+
+def plot_tangent_field(params, path, stride=None, background="ks", html=None, window_size=(860, 800)):
+    """Fiber tangents projected on the texture plane: arrows over a grey image (PyVista, top view).
+
+    Arrows are coloured by their oriented azimuth (cyclic colour map, the colour bar is the
+    key), so a flipped texel shows as a jump of colour and an opposite arrow; their length is
+    the in-plane length of ``t``. Texels at a disagreement (negative dot with a neighbour) are
+    tinted red (the legend). ``stride``: texels between arrows (default: about 32 arrows
+    across). ``background``: a params key, an array or None. ``html``: also write the
+    interactive scene there.
+    """
+    import pyvista as pv
+
+    from pilefit.diagnostics.scene import add_title, new_plotter, write_scene
+    from pilefit.post import tangent_disagreement, tangent_smoothness
+
+    shape = _texel_shape(params)
+    R = _frames(params)
+    H, W = shape
+    bg = _luminance_image(params, background, shape)
+    bg = np.full(shape, 0.85) if bg is None else 0.35 + 0.5 * bg
+    marks = tangent_disagreement(params["basis"])["texels"]
+    sm = tangent_smoothness(params["basis"])
+    stride = _arrow_stride(shape, stride)
+    off = stride // 2
+    ii, jj = np.mgrid[off:H:stride, off:W:stride]
+    ii, jj = ii.ravel(), jj.ravel()
+    t = R[ii, jj, :, 0]
+    vec = np.stack([t[:, 0], t[:, 1], np.zeros(len(t))], -1)
+    length = np.linalg.norm(vec, axis=-1)
+    az = np.degrees(np.arctan2(t[:, 1], t[:, 0])) % 360
+    title = "fiber tangent field"
+    lines = [title + f": t projected on the texture plane, an arrow every {stride} texels (length: in-plane length of t)",
+             f"{100 * sm['disagree_share']:.1f}% of neighbour pairs disagree, mean angle {sm['mean_angle_deg']:.0f} deg",
+             _AZIMUTH_TEXT,
+             _RED_TINT_TEXT + f" ({int(marks.sum())} texels)",
+             "background: " + (f"{background} luminance (grey)" if isinstance(background, str) else
+                               "grey image" if background is not None else "none")]
+    plotter = new_plotter(window_size)
+    try:
+        plane = _texel_plane(shape)
+        rgb = np.repeat(bg[..., None], 3, -1)
+        a = _RED_TINT[3]
+        rgb[marks] = (1 - a) * rgb[marks] + a * np.array(_RED_TINT[:3])
+        plane.cell_data["background"] = _cells(np.clip(rgb * 255, 0, 255).astype(np.uint8))
+        plotter.add_mesh(plane, scalars="background", rgb=True, show_scalar_bar=False, lighting=False)
+        pts = pv.PolyData(np.stack([jj, H - 1 - ii, np.full(ii.size, 0.05)], -1).astype(np.float64))
+        pts.point_data["vec"] = vec / np.maximum(length, 1e-12)[:, None]
+        pts.point_data["len"] = length
+        pts.point_data["tangent azimuth (deg)"] = az
+        arrow = pv.Arrow(start=(-0.5, 0.0, 0.0), direction=(1.0, 0.0, 0.0), scale=1.0, tip_length=0.35,
+                         tip_radius=0.12, shaft_radius=0.04)
+        glyphs = pts.glyph(orient="vec", scale="len", factor=0.9 * stride, geom=arrow)
+        plotter.add_mesh(glyphs, scalars="tangent azimuth (deg)", cmap="hsv", clim=(0, 360), lighting=False,
+                         scalar_bar_args=_scalar_bar("tangent azimuth (deg)\n0 = +x, 90 = +y", "%.0f"))
+        plotter.add_legend([["red tint: " + _RED_TINT_TEXT.split(": ", 1)[1], "#e06060"]], bcolor="white",
+                           border=True, loc="lower left", size=(0.75, 0.04), face="rectangle")
+        add_title(plotter, lines[:2] + lines[4:])
+        _top_view(plotter, 0.9)
+        write_scene(plotter, path, html, title, lines[1:])
+    finally:
+        plotter.close()
+    return Path(path)
