@@ -230,7 +230,7 @@ def test_brush_rejects_a_nan_quaternion_naming_the_file(tmp_path, capsys):
     states[3]["basis"] = states[3]["basis"].copy()
     states[3]["basis"][2, 2] = np.nan
     _write_states(tmp_path / "s", states)
-    with pytest.raises(ValueError, match=r"bottom_right\.exr.*'basis' is NaN"):
+    with pytest.raises(ValueError, match=r"bottom_right\.exr.*'basis' has NaN or Inf in 1 of 36 texels"):
         load_states([tmp_path / "s"])
     strokes = tmp_path / "k.json"
     strokes.write_text(json.dumps({"strokes": [{"points": [[0, 0], [5, 5]]}]}))

@@ -34,14 +34,15 @@ MODEL_KEYS = ("kd", "ks", "basis", "sigma")
 _NORM_TOL = 1e-3
 
 
-def check_params(params, where="params", require=MODEL_KEYS, valid_only=True):
+def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, unit_basis=True):
     """Validate a parameter set of shape ``(H, W, ...)`` (or ``(N, ...)``); return the texel shape.
 
     Checks, for every key of ``require`` and every other key of :data:`COMPONENT_COUNTS`
     present: the key exists, the trailing component count, one texel shape for all keys,
-    finite values, ``kd, ks >= 0``, ``sigma > 0`` and unit quaternions (to 1e-3). Texels with
-    ``valid == 0`` (the fit's documented fallback) are exempt from the value checks when
-    ``valid_only``.
+    finite values, ``kd, ks >= 0``, ``sigma > 0`` and unit quaternions (to 1e-3; with
+    ``unit_basis=False`` only non-zero ones, for consumers that normalise), at least one
+    texel. Texels with ``valid == 0`` (the fit's documented fallback) are exempt from the value
+    checks when ``valid_only``.
 
     Parameters
     ----------
@@ -74,6 +75,8 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True):
             raise ValueError(f"{where}: {key!r} covers {a.shape[:-1]} texels, {keys[0]!r} {shape}")
     if shape is None:
         return None
+    if 0 in shape:
+        raise ValueError(f"{where}: empty texture ({' x '.join(map(str, shape))} texels)")
     use = np.ones(shape, dtype=bool)
     if valid_only and "valid" in params:
         v = np.asarray(params["valid"])
@@ -84,16 +87,19 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True):
     def bad(mask, what, key):
         n = int(np.count_nonzero(mask & use))
         if n:
-            raise ValueError(f"{where}: {key!r} {what} at {n} texel{'s' if n > 1 else ''}")
+            raise ValueError(f"{where}: {key!r} {what} in {n} of {mask.size} texels")
 
     for key in keys:
         a = np.asarray(params[key], dtype=np.float64)
-        bad(~np.all(np.isfinite(a), axis=-1), "is NaN or infinite", key)
+        bad(~np.all(np.isfinite(a), axis=-1), "has NaN or Inf", key)
         if key in ("kd", "ks"):
             bad(np.any(a < 0, axis=-1), "is negative", key)
         elif key == "sigma":
             bad(np.any(~(a > 0), axis=-1), "is not positive", key)
         elif key == "basis":
-            with np.errstate(invalid="ignore"):
-                bad(~(np.abs(np.linalg.norm(a, axis=-1) - 1) <= _NORM_TOL), "is not a unit quaternion", key)
+            norm = np.linalg.norm(a, axis=-1)
+            if unit_basis:
+                bad(~(np.abs(norm - 1) <= _NORM_TOL), "is not a unit quaternion", key)
+            else:
+                bad(~(norm > 0), "is a zero quaternion", key)
     return shape

@@ -42,6 +42,7 @@ from numba import njit, prange
 from .atomic import atomic_path
 from .kernels import quat_to_matrix_into, specular_value
 from .model import luminance
+from .params import COMPONENT_COUNTS, check_params
 
 __all__ = [
     "direction",
@@ -77,26 +78,13 @@ def direction(theta_deg, phi_deg):
 def texture_params(params):
     """Flatten a params dict (H, W, C) into contiguous float64 arrays (N, C) for the kernels.
 
-    Checks the keys ``kd``, ``ks`` (3), ``basis`` (4), ``sigma`` (2) and that every value is
-    finite; raises :class:`ValueError` naming the offending key.
+    Checked with :func:`pilefit.params.check_params` (keys ``kd``, ``ks``, ``basis``, ``sigma``,
+    finite values, any non-zero quaternion: the kernels normalise); raises :class:`ValueError`
+    naming the offending key. Returns ``(arrays, (H, W))``.
     """
-    out = {}
-    shape = None
-    for key, c in (("kd", 3), ("ks", 3), ("basis", 4), ("sigma", 2)):
-        if key not in params:
-            raise ValueError(f"parameter set lacks {key!r}")
-        a = np.asarray(params[key], dtype=np.float64)
-        if a.ndim != 3 or a.shape[-1] != c:
-            raise ValueError(f"parameter {key!r} must have shape (H, W, {c}), got {a.shape}")
-        if shape is None:
-            shape = a.shape[:2]
-        elif a.shape[:2] != shape:
-            raise ValueError(f"parameter {key!r} is {a.shape[:2]}, others {shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"parameter {key!r} contains NaN or Inf")
-        out[key] = np.ascontiguousarray(a.reshape(-1, c))
-    if np.any(np.linalg.norm(out["basis"], axis=1) == 0):
-        raise ValueError("parameter 'basis' contains a zero quaternion")
+    shape = check_params(params, where="parameter set", valid_only=False, unit_basis=False)
+    out = {key: np.ascontiguousarray(np.asarray(params[key], dtype=np.float64).reshape(-1, c))
+           for key, c in COMPONENT_COUNTS.items()}
     return out, shape
 
 

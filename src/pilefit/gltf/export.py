@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
+from ..params import check_params
 from ..textures import TextureError, read_texture, write_texture
 from .brdf import PARAM_NAMES
 
@@ -71,21 +72,13 @@ def load_texture(texture_path):
         tex = read_texture(path, require=tuple(_NEEDED))
     except TextureError as exc:
         raise GltfExportError(str(exc)) from exc
-    out = {}
-    for key, c in _NEEDED.items():
-        a = np.asarray(tex[key], dtype=np.float64)
-        if a.ndim != 3 or a.shape[-1] != c:
-            raise GltfExportError(f"{path}: channel group {key!r} has shape {a.shape}, expected (H, W, {c})")
-        if not np.all(np.isfinite(a)):
-            raise GltfExportError(f"{path}: channel group {key!r} contains NaN or Inf "
-                                  f"({int(np.sum(~np.isfinite(a).all(-1)))} texels)")
-        out[key] = a
+    try:
+        check_params(tex, where=str(path), require=tuple(_NEEDED), valid_only=False, unit_basis=False)
+    except ValueError as exc:
+        raise GltfExportError(str(exc)) from None
+    out = {key: np.asarray(tex[key], dtype=np.float64) for key in _NEEDED}
     if "psnr" in tex:
         out["psnr"] = np.asarray(tex["psnr"], dtype=np.float64)
-    if np.any(np.linalg.norm(out["basis"], axis=-1) == 0):
-        raise GltfExportError(f"{path}: 'basis' contains a zero quaternion")
-    if np.any(out["sigma"] <= 0):
-        raise GltfExportError(f"{path}: 'sigma' must be positive")
     return out
 
 
@@ -193,7 +186,8 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
     their difference.
     """
     from ..btf.directions import from_spherical
-    from ..diagnostics import _figure, _save, to_srgb
+    from ..diagnostics import to_srgb
+    from ..diagnostics._common import _figure, _save
     from ..model import luminance
 
     err = np.asarray(error_db, dtype=np.float64)

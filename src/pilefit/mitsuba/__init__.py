@@ -52,6 +52,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..params import check_params as _check
+
 __all__ = ["MAPS", "encode_maps", "decode_maps", "check_params", "register", "PLUGIN"]
 
 #: The plugin's name in scene files.
@@ -62,34 +64,12 @@ MAPS = ("kd", "ks", "sigma", "basis")
 
 
 def check_params(params, name="texture"):
-    """Check a params dict for export: shapes, finiteness, positive sigma, non-zero quaternions.
+    """Check a params dict for export (:func:`pilefit.params.check_params`, any non-zero quaternion).
 
     Raises :class:`ValueError` naming ``name``, the key and how many texels are bad.
     Returns ``(H, W)``.
     """
-    shape = None
-    for key, c in (("kd", 3), ("ks", 3), ("basis", 4), ("sigma", 2)):
-        if key not in params:
-            raise ValueError(f"{name}: missing channels for {key!r}")
-        a = np.asarray(params[key])
-        if a.ndim != 3 or a.shape[-1] != c:
-            raise ValueError(f"{name}: {key!r} must have shape (H, W, {c}), got {a.shape}")
-        if shape is None:
-            shape = a.shape[:2]
-        elif a.shape[:2] != shape:
-            raise ValueError(f"{name}: {key!r} is {a.shape[:2]}, the other maps {shape}")
-        bad = ~np.all(np.isfinite(a), axis=-1)
-        if bad.any():
-            raise ValueError(f"{name}: {key!r} has NaN or Inf in {int(bad.sum())} of {bad.size} texels")
-    if shape[0] < 1 or shape[1] < 1:
-        raise ValueError(f"{name}: empty texture ({shape[0]} x {shape[1]} texels)")
-    bad = ~np.all(np.asarray(params["sigma"]) > 0, axis=-1)
-    if bad.any():
-        raise ValueError(f"{name}: 'sigma' is not positive in {int(bad.sum())} of {bad.size} texels")
-    bad = np.linalg.norm(np.asarray(params["basis"], dtype=np.float64), axis=-1) == 0
-    if bad.any():
-        raise ValueError(f"{name}: 'basis' is a zero quaternion in {int(bad.sum())} texels")
-    return shape
+    return _check(params, where=name, valid_only=False, unit_basis=False)
 
 
 def encode_maps(params):
