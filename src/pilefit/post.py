@@ -52,6 +52,7 @@ import numpy as np
 from skimage.measure import label as _sk_label
 
 from pilefit.model import align_quaternion, normalize, quat_multiply, quat_to_matrix, symmetry_variants
+from pilefit.params import check_params
 from pilefit.states import STATES
 
 __all__ = [
@@ -99,21 +100,15 @@ CYCLE = np.array([0.5, 0.5, 0.5, 0.5])
 
 
 def _check_params(params, where="params"):
-    """Validate ``basis`` (H, W, 4) and ``sigma`` (H, W, 2); return them as float64 copies."""
-    for key in ("basis", "sigma"):
-        if key not in params:
-            raise ValueError(f"{where}: missing key {key!r}")
-    q = np.asarray(params["basis"])
-    s = np.asarray(params["sigma"])
-    if q.ndim != 3 or q.shape[-1] != 4:
-        raise ValueError(f"{where}: 'basis' must have shape (H, W, 4), got {q.shape}")
-    if s.shape != q.shape[:2] + (2,):
-        raise ValueError(f"{where}: 'sigma' must have shape {q.shape[:2] + (2,)}, got {s.shape}")
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(s))):
-        raise ValueError(f"{where}: 'basis' or 'sigma' contains NaN or Inf")
-    if np.any(~(np.linalg.norm(q, axis=-1) > 0)):
-        raise ValueError(f"{where}: 'basis' contains a zero quaternion")
-    return q.astype(np.float64), s.astype(np.float64)
+    """Validate ``basis`` (H, W, 4) and ``sigma`` (H, W, 2); return them as float64 copies.
+
+    :func:`pilefit.params.check_params` on every texel (the symmetries need finite, non-zero
+    quaternions and positive sigmas even where a fit failed), plus the grid shape.
+    """
+    shape = check_params(params, where=where, require=("basis", "sigma"), valid_only=False, unit_basis=False)
+    if len(shape) != 2:
+        raise ValueError(f"{where}: 'basis' must have shape (H, W, 4), got {np.shape(params['basis'])}")
+    return np.array(params["basis"], dtype=np.float64), np.array(params["sigma"], dtype=np.float64)
 
 
 def _valid_mask(params, shape):
