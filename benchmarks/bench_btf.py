@@ -10,12 +10,21 @@ Builds a ``size x size`` texel file at the 151 x 151 Dome 1 directions from rand
 * ``whole``: the whole file decoded densely (``block(0, 0, W, H)``).
 
 Prints texels per second and the ratios (best of ``--repeat``).
+
+``--synth N`` instead runs ``pilefit synth --width N --height N --states top_left`` (the
+default effects, K = 64) as a child process and prints its wall time and peak resident
+memory (``ru_maxrss`` of the child): images above 64 x 64 are rendered and written block by
+block, e.g. ``--synth 512`` (about 2 GB; tens of minutes on two cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +39,11 @@ def main(argv=None):
     ap.add_argument("--k", type=int, default=64)
     ap.add_argument("--pairs", type=int, default=4096)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--synth", type=int, default=None, metavar="N",
+                    help="time and peak memory of `pilefit synth` of one N x N state instead")
     args = ap.parse_args(argv)
+    if args.synth is not None:
+        return synth(args.synth)
     d = dome1_directions()
     rows, cols = len(d) ** 2, args.size ** 2
     rng = np.random.default_rng(0)
@@ -59,6 +72,22 @@ def main(argv=None):
         print(f"ratio texels/s: pairs / dense block = {t_block / t_pairs:.2f}, "
               f"pairs / whole file = {(n_blk / t_pairs) / (cols / t_whole):.2f}")
         b.close()
+
+
+def synth(n):
+    """Wall time and peak RSS of ``pilefit synth --width n --height n --states top_left``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "pilefit.cli", "synth", str(Path(tmp) / "ds"), "--width", str(n),
+               "--height", str(n), "--states", "top_left"]
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        wall = time.perf_counter() - t0
+        if r.returncode != 0:
+            raise SystemExit(f"bench_btf: {' '.join(cmd[3:])} failed: {r.stderr.strip()}")
+        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+        size = (Path(tmp) / "ds" / "top_left.btf").stat().st_size
+    print(f"pilefit synth {n} x {n}, one state, K = 64: {wall:.1f} s wall, peak RSS {rss / 1e9:.2f} GB, "
+          f"file {size / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":

@@ -432,7 +432,7 @@ def test_fmf_variant(tmp_path):
 
 @pytest.mark.parametrize("hw", [(2, 3), (6, 9)])  # cols < rows and cols > rows (25 lights x 1 view)
 def test_lossless_without_svd(tmp_path, monkeypatch, hw):
-    import pilefit.btf.dfmf as dfmf
+    import pilefit.btf.dfmf_write as dfmf
 
     monkeypatch.setattr(dfmf, "EXACT_SVD_MAX", 2)  # force the trivial exact factorisation
     d = small_dirs()

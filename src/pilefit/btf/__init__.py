@@ -2,7 +2,7 @@
 
 * :func:`dome1_directions` -- the 151 Bonn Dome 1 directions.
 * :func:`read_btf` / :class:`BTF` -- memory-mapped DFMF reader (block, pairs, image decoders).
-* :func:`write_btf` -- truncated-SVD DFMF writer (atomic).
+* :func:`write_btf` -- truncated-SVD DFMF writer, block by block (atomic).
 * :class:`BTFInterpolator` -- barycentric light x view interpolation (9 terms), for eq. 7.
 * :func:`synthesize_dataset`, :func:`render_btf_values` -- synthetic brushed fabric with truth.
 
@@ -11,7 +11,10 @@ Value convention: stored values are ``f cos(theta_i)`` unless ``BTF.cosine_divid
 """
 
 from .directions import DOME1_RINGS, dome1_directions, from_spherical, stereographic, to_spherical
-from .dfmf import BTF, BTFError, COLOUR_MODELS, btf_header, read_btf, to_brdf, write_btf, write_btf_factors
+from .colour import COLOUR_MODELS
+from .dfmf_layout import BTFError
+from .dfmf_read import BTF, btf_header, read_btf, to_brdf
+from .dfmf_write import write_btf, write_btf_factors
 from .interp import BTFInterpolator, interpolate_values
 
 __all__ = [

@@ -15,12 +15,15 @@ def _k(text):
 
 
 def register(sub):
-    from ..btf.synth import DEFAULT_EFFECTS
+    from ..btf.synth import DEFAULT_EFFECTS, DENSE_VALUES_MAX
     from ..states import STATES
 
     p = sub.add_parser("synth", help="synthesise brushed-fabric BTFs (DFMF) with ground-truth textures",
                        description="Writes OUT_DIR/<state>.btf and OUT_DIR/truth/<state>.exr for each "
-                                   "brushing state, plus OUT_DIR/dataset.json.")
+                                   "brushing state, plus OUT_DIR/dataset.json. Images above 64 x 64 texels "
+                                   "are rendered and written block by block (bounded memory: about 2 GB "
+                                   "for 512 x 512 at K = 64); the memory and disk space needed are "
+                                   "checked first.")
     p.add_argument("out_dir")
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--height", type=int, default=64)
@@ -43,7 +46,46 @@ def register(sub):
                    help=f"DFMF components K, or 'none' for lossless (default {DEFAULT_EFFECTS['compression']})")
     p.add_argument("--colour-model", type=int, choices=(0, 11), default=0)
     p.add_argument("--scalar", choices=("half", "float", "double"), default="float")
+    p.add_argument("--in-memory", type=float, default=None, metavar="GB",
+                   help="render a state in memory when its values fit in this many GB (default "
+                        f"{DENSE_VALUES_MAX / 1e9:g}: 64 x 64 texels); larger states are rendered block by "
+                        "block, which needs little memory but, with compression, renders every block "
+                        "four times (about 3x the CPU time); the two give the same values to float32 rounding")
     p.set_defaults(func=run)
+
+
+def _in_memory(args):
+    from ..btf.synth import DENSE_VALUES_MAX
+
+    if args.in_memory is None:
+        return DENSE_VALUES_MAX
+    if not args.in_memory >= 0:  # also NaN
+        raise ValueError(f"--in-memory must be a number of GB >= 0, got {args.in_memory}")
+    return int(min(args.in_memory, 1e12) * 1e9)
+
+
+def _check_request(args, eff):
+    """Refuse sizes that are empty or cannot fit in memory or on disk, before any work."""
+    from ..btf import dome1_directions
+    from ..btf.dfmf_write import btf_file_bytes, check_free_space
+    from ..btf.synth import synth_memory
+    from ._guards import check_memory, check_writable
+
+    for name, v in (("--width", args.width), ("--height", args.height)):
+        if v < 1:
+            raise ValueError(f"{name} must be >= 1 texel, got {v}")
+    check_writable(args.out_dir, folder=True)
+    d = dome1_directions()
+    size = f"--width {args.width} --height {args.height}"
+    need, mode = synth_memory(args.width, args.height, len(d), len(d), eff["compression"],
+                              args.colour_model, views=d, parallax=eff["parallax"], max_bytes=_in_memory(args))
+    how = ("rendered block by block" if mode == "blocks"
+           else "rendered in memory; a smaller --in-memory renders it block by block")
+    check_memory(need, f"{size} ({how})")
+    rows, cols = len(d) ** 2, args.width * args.height
+    k = min(rows, cols) if eff["compression"] is None else min(eff["compression"], rows, cols)
+    disk = len(args.states) * btf_file_bytes(args.width, args.height, rows, k, args.scalar, n_views=len(d))
+    check_free_space(f"{args.out_dir}/dataset.json", disk)
 
 
 def run(args):
@@ -56,7 +98,9 @@ def run(args):
             eff[key] = v
     if args.compression is not _DEFAULT:
         eff["compression"] = args.compression
+    _check_request(args, eff)
     res = synthesize_dataset(args.out_dir, width=args.width, height=args.height, states=args.states,
-                             seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar)
+                             seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar,
+                             max_bytes=_in_memory(args))
     print(json.dumps(res, indent=2))
     return 0
