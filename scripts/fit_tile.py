@@ -1,21 +1,27 @@
-"""Rule fit_tile: the least-squares fit of eq. 13-15 for one tile."""
+"""Rule fit_tile: the per-tile stage, NDF (eq. 7-8) -> initial guess (eq. 9-12) -> fit (eq. 13-15)."""
 import os
 import sys
 
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
+import resource
+
 import numpy as np
 
 from pilefit.btf import read_btf
-from pilefit.fit import fit_tile
+from pilefit.fit import fit_block
 from pilefit.fit.options import resolve_options
-from pilefit.textures import load_params, save_params
+from pilefit.textures import save_params
 
 opts = resolve_options(None, {**snakemake.params.options, "threads": snakemake.threads})
 x0, y0, w, h = snakemake.params.tile
-init = load_params(snakemake.input.init)
-params = fit_tile(read_btf(snakemake.input.btf), x0, y0, w, h, init, opts)
+timings = {}
+params = fit_block(read_btf(snakemake.input.btf), x0, y0, w, h, opts, timings=timings)
 save_params(snakemake.output[0], params)
 psnr = np.asarray(params.get("psnr", np.nan))
-print(f"tile x0={x0} y0={y0} {w}x{h}: median PSNR {np.nanmedian(psnr):.2f} dB")
+# the job's own peak memory and CPU time (the benchmark: file samples them every 30 s after 15 s)
+use = resource.getrusage(resource.RUSAGE_SELF)
+print(f"tile x0={x0} y0={y0} {w}x{h}: median PSNR {np.nanmedian(psnr):.2f} dB; "
+      + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
+      + f"; peak RSS {use.ru_maxrss / 1024:.0f} MiB, CPU {use.ru_utime + use.ru_stime:.2f} s")

@@ -1,4 +1,4 @@
-"""Rule ndf: the NDF estimate of eq. 7-8 for one tile."""
+"""Rule ndf_maps (diagnostic, opt-in): the NDF maps of eq. 7-8 of one tile, float32, compressed."""
 import os
 import sys
 
@@ -7,11 +7,11 @@ os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
 from pilefit.btf import read_btf
 from pilefit.fit import estimate_ndf
+from pilefit.fit.ndf import save_ndf_maps
 from pilefit.fit.options import resolve_options
-from pilefit.textures import save_params
 
 opts = resolve_options(None, {**snakemake.params.options, "threads": snakemake.threads})
 x0, y0, w, h = snakemake.params.tile
 ndf = estimate_ndf(read_btf(snakemake.input.btf), x0, y0, w, h, opts)
-save_params(snakemake.output[0], {"ndf": ndf})
+save_ndf_maps(snakemake.output[0], ndf, (x0, y0, w, h))
 print(f"tile x0={x0} y0={y0} {w}x{h}: NDF maps {ndf.shape}")

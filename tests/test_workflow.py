@@ -93,11 +93,12 @@ def test_default_config_is_valid_and_complete():
 def test_dry_run_dag_shape(tmp_path):
     counts = dry_run(tmp_path)
     tiles = 2 * 2 * 2  # 2 states x (16/8)^2 tiles
-    assert counts == {
-        "synthesize": 2, "ndf": tiles, "initial_guess": tiles, "fit_tile": tiles, "merge": 2,
-        "postprocess": 1, "export_texture": 2, "preview": 2, "psnr_map": 2, "ellipsoid_glyphs": 2,
-        "tangent_field": 2, "before_after": 2, "error_maps": 2, "render": 2, "histograms": 2, "all": 1,
-    }
+    core = {"synthesize": 2, "fit_tile": tiles, "merge": 2, "postprocess": 1, "export_texture": 2, "preview": 2,
+            "all": 1}
+    assert {k: v for k, v in counts.items() if k in core} == core
+    # the other jobs are figures (workflow/rules/diagnostics.smk), one per state at least for these
+    for rule in ("psnr_map", "ellipsoid_glyphs", "tangent_field", "before_after", "error_maps", "render", "histograms"):
+        assert counts[rule] == 2, rule
     assert not (tmp_path / "results").exists()
 
 
@@ -108,18 +109,55 @@ def test_dry_run_targets_for_parts(tmp_path):
     assert counts["export_texture"] == 2 and "preview" not in counts and "render" not in counts
     # one state
     counts = dry_run(tmp_path, extra=["--config", "states=[top_right]"])
-    assert counts["merge"] == 1 and counts["ndf"] == 4 and counts["export_texture"] == 1
+    assert counts["merge"] == 1 and counts["fit_tile"] == 4 and counts["export_texture"] == 1
     # a region: texels 4..11 touch the four 8 x 8 tiles, texels 0..7 only one
     counts = dry_run(tmp_path, "results/synthetic/region/top_right/x0004y0004w8h8.exr")
-    assert counts == {"synthesize": 1, "ndf": 4, "initial_guess": 4, "fit_tile": 4, "region": 1}
+    assert counts == {"synthesize": 1, "fit_tile": 4, "region": 1}
     counts = dry_run(tmp_path, "results/synthetic/region/top_right/x0000y0000w8h8.exr")
     assert counts["fit_tile"] == 1 and "merge" not in counts
     # the tile size changes the grid only
     cfg = write_config(tmp_path / "big.yaml", tile_size=16)
     counts = dry_run(tmp_path, configfile=cfg)
-    assert counts["ndf"] == 2 and counts["merge"] == 2
+    assert counts["fit_tile"] == 2 and counts["merge"] == 2
     cfg = write_config(tmp_path / "odd.yaml", tile_size=5)  # 4 x 4 tiles, edge tiles of 1 texel
     assert dry_run(tmp_path, configfile=cfg)["fit_tile"] == 2 * 16
+
+
+def test_ndf_maps_are_an_opt_in_diagnostic(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", diagnostics={"glyph_stride": 4, "ndf_maps": True})
+    counts = dry_run(tmp_path, "diagnostics", configfile=cfg)
+    assert counts["ndf_maps"] == 8 and counts["fit_tile"] == 8  # one map file per tile
+    assert "ndf_maps" not in dry_run(tmp_path, "diagnostics")  # off by default
+    assert "ndf_maps" not in dry_run(tmp_path, "textures", configfile=cfg)  # a diagnostic only
+
+
+def _job_resources(output, rule):
+    """[{resource: value}] of the jobs of ``rule`` in a dry run's output."""
+    out = []
+    for block in re.split(r"\n(?=rule \w+:)", output):
+        m = re.match(r"rule (\w+):", block)
+        if m and m.group(1) == rule:
+            res = re.search(r"resources: (.*)", block)
+            out.append(dict(kv.split("=", 1) for kv in res.group(1).split(", ")) if res else {})
+    return out
+
+
+def test_tile_resources_follow_the_tile_and_the_options(tmp_path):
+    def fit_jobs(**changes):
+        cfg = write_config(tmp_path / "c.yaml", outputs=["textures"], **changes)
+        proc = snakemake(tmp_path, "-n", "--cores", "2", "textures", configfile=cfg)
+        return _job_resources(proc.stdout + proc.stderr, "fit_tile")
+
+    small = fit_jobs()
+    assert len(small) == 8
+    mem = {int(j["mem_mb"]) for j in small}
+    assert len(mem) == 1
+    big = fit_jobs(tile_size=16, fit={"n_pairs": 4096})
+    assert min(int(j["mem_mb"]) for j in big) > max(mem)  # more texels and pairs: more memory
+    # threads of the tile jobs come from the config
+    cfg = write_config(tmp_path / "t.yaml", outputs=["textures"], threads={"tile": 2, "other": 1})
+    proc = snakemake(tmp_path, "-n", "--cores", "2", "textures", configfile=cfg)
+    assert re.search(r"rule fit_tile:(?:(?!\nrule ).)*?threads: 2", proc.stdout, re.S)
 
 
 def test_region_outside_the_image_is_refused(tmp_path):
@@ -205,7 +243,7 @@ def test_btf_files_with_different_directions_are_refused(tmp_path):
     c = _write_btf(tmp_path / "c.btf", _dirs([0, 30, 60]), _dirs([0, 30, 60]))
     cfg = write_config(tmp_path / "ok.yaml", datasets=_btf_dataset(tmp_path, {"center_left": a, "top_right": c}))
     counts = dry_run(tmp_path, "textures", configfile=cfg)
-    assert counts["import_btf"] == 2 and counts["ndf"] == 2 and counts["merge"] == 2
+    assert counts["import_btf"] == 2 and counts["fit_tile"] == 2 and counts["merge"] == 2
 
 
 def test_corrupt_btf_file_is_named(tmp_path):

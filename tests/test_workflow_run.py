@@ -3,7 +3,8 @@
 * a full run (textures, previews, diagnostics, renders, the HTML report);
 * the same textures for another tile size (seam-free merge);
 * changing a fitting knob re-runs only the jobs that read it;
-* SIGKILL in the middle, then a rerun: only unfinished jobs rerun, identical outputs.
+* SIGKILL in the middle, then a rerun: only unfinished jobs rerun, identical outputs;
+* a newer BTF reaches the merge through the temporary tile fits; the opt-in NDF maps.
 """
 
 from __future__ import annotations
@@ -77,8 +78,10 @@ def test_full_run_outputs(full_run):
             p = res / f.format(s=s)
             assert p.is_file() and p.stat().st_size > 0, p
         assert (res / "diagnostics" / s / "psnr.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # intermediate fits are temporary; nothing half-written is left behind
-    assert not list((res / "tiles").rglob("*.fit.npz"))
+    # the per-tile fits are temporary and nothing else is kept per tile (no NDF maps unless
+    # asked for); nothing half-written is left behind
+    assert not [p for p in (res / "tiles").rglob("*") if p.is_file()]
+    assert not (res / "diagnostics" / STATES[0] / "ndf").exists()
     assert not [p for p in res.rglob("*") if ".tmp-" in p.name]
     report = (d / "results" / "report.html").read_text(errors="replace")
     for word in ("PSNR maps", "SGGX ellipsoid glyphs", "Tangent fields", "Textures", "Renders"):
@@ -101,25 +104,32 @@ def test_same_textures_for_another_tile_size(full_run, tmp_path):
 
 
 def test_changing_a_knob_reruns_only_what_reads_it(full_run, tmp_path):
+    # one per-tile stage reads every fitting knob (NDF, initial guess, least squares): any of them
+    # re-fits the tiles, nothing upstream; a knob read after the merge re-fits no tile
     d, _ = full_run
     conf = yaml.safe_load(TINY.read_text())
-    # a least-squares knob: the tiles are re-fitted, NDF and initial guess are kept
-    cfg = tmp_path / "fit.yaml"
-    cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], "max_iterations": 7}}))
+    for knob in ({"max_iterations": 7}, {"ndf_samples": 3}):
+        cfg = tmp_path / "fit.yaml"
+        cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], **knob}}))
+        counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+        assert counts["fit_tile"] == 8 and counts["merge"] == 2 and counts["export_texture"] == 2, knob
+        assert "synthesize" not in counts and "ndf_maps" not in counts, knob
+    # a post-processing knob: the merged fits are kept, no tile is fitted again
+    cfg = tmp_path / "post.yaml"
+    cfg.write_text(yaml.safe_dump({**conf, "post": {"method": "regions"}}))
     counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
-    assert counts["fit_tile"] == 8 and counts["merge"] == 2 and counts["export_texture"] == 2
-    assert "ndf" not in counts and "initial_guess" not in counts and "synthesize" not in counts
-    # an NDF knob: everything from the NDF on
-    cfg = tmp_path / "ndf.yaml"
-    cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], "ndf_samples": 3}}))
-    counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
-    assert counts["ndf"] == 8 and counts["initial_guess"] == 8 and counts["fit_tile"] == 8
-    assert "synthesize" not in counts
+    assert counts["postprocess"] == 1 and counts["export_texture"] == 2
+    assert "fit_tile" not in counts and "merge" not in counts
     # a diagnostics knob: only the figures that read it
     cfg = tmp_path / "diag.yaml"
     cfg.write_text(yaml.safe_dump({**conf, "diagnostics": {"glyph_stride": 2}}))
     counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
     assert set(counts) == {"ellipsoid_glyphs", "tangent_field", "all"}
+    # the NDF maps diagnostic: its own jobs only, the fit is kept
+    cfg = tmp_path / "maps.yaml"
+    cfg.write_text(yaml.safe_dump({**conf, "diagnostics": {**conf["diagnostics"], "ndf_maps": True}}))
+    counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+    assert set(counts) == {"ndf_maps", "all"} and counts["ndf_maps"] == 8
     # a speed knob: nothing
     cfg = tmp_path / "speed.yaml"
     cfg.write_text(yaml.safe_dump({**conf, "fit": {**conf["fit"], "chunk_texels": 7}}))
@@ -133,11 +143,11 @@ def test_sigkill_then_rerun(full_run, tmp_path):
            str(cfg), "--cores", "2"]
     log = open(tmp_path / "first.log", "w")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    tiles = tmp_path / "results" / "synthetic" / "tiles"
+    done = tmp_path / "results" / "synthetic" / "benchmarks" / "fit"  # written when a tile is done
     deadline = time.time() + 300
     try:  # wait until some tiles are done and others are not
         while time.time() < deadline and proc.poll() is None:
-            if len(list(tiles.rglob("*.init.npz"))) >= 3:
+            if len(list(done.rglob("*.tsv"))) >= 3:
                 break
             time.sleep(0.2)
         assert proc.poll() is None, "the run ended before it could be killed"
@@ -145,35 +155,53 @@ def test_sigkill_then_rerun(full_run, tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
         log.close()
-    done_before = {p.name for p in tiles.rglob("*.ndf.npz")}
+    done_before = {p.name for p in done.rglob("*.tsv")}
     assert done_before
     snakemake(tmp_path, "--unlock", configfile=cfg)
     second = snakemake(tmp_path, "--cores", "2", "--rerun-incomplete", configfile=cfg)
     counts = job_counts(second.stdout + second.stderr)
     assert "synthesize" not in counts  # finished before the kill
-    assert counts.get("ndf", 0) <= 8 - len(done_before) + 2  # only unfinished ones (plus those killed mid-write)
+    assert counts.get("fit_tile", 0) <= 8 - len(done_before) + 2  # only unfinished ones (plus those killed mid-write)
     assert not [p for p in (tmp_path / "results").rglob("*") if ".tmp-" in p.name]
     assert_same_textures(textures(d), textures(tmp_path))
 
 
 def test_upstream_change_reaches_the_merge_through_temporary_tiles(full_run):
-    # a partial run (e.g. a region target) may have refreshed an initial guess with new content
-    # and consumed the temporary fit already: the merged state must still be found out of date
-    from pilefit.textures import load_params, save_params
+    # the tile fits are temporary (deleted after the merge): a newer BTF must still make the
+    # merged state out of date, and re-fit exactly that state's tiles
+    d, cfg = full_run
+    btf = d / "results" / "synthetic" / "btf" / "top_right.btf"
+    st = btf.stat()
+    try:
+        os.utime(btf, (st.st_atime, time.time() + 5))
+        counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
+        assert counts["fit_tile"] == 4 and counts["merge"] == 1 and counts["postprocess"] == 1
+        assert "synthesize" not in counts
+    finally:
+        os.utime(btf, (st.st_atime, st.st_mtime))
+    assert "Nothing to be done" in snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout
+
+
+def test_ndf_maps_diagnostic_run(full_run, tmp_path):
+    # switched on after the fit: only the maps are computed; they equal the library's, in float32
+    from pilefit.btf import read_btf
+    from pilefit.fit import estimate_ndf, resolve_options
+    from pilefit.fit.ndf import load_ndf_maps
 
     d, cfg = full_run
-    init = d / "results" / "synthetic" / "tiles" / "top_right" / "x0000y0000w8h8.init.npz"
-    st, original = init.stat(), init.read_bytes()
+    conf = yaml.safe_load(cfg.read_text())
+    maps_cfg = tmp_path / "maps.yaml"
+    maps_cfg.write_text(yaml.safe_dump({**conf, "diagnostics": {**conf["diagnostics"], "ndf_maps": True}}))
+    target = "results/synthetic/diagnostics/top_right/ndf/x0008y0000w8h8.npz"
+    proc = snakemake(d, "--cores", "2", target, configfile=maps_cfg)
+    counts = job_counts(proc.stdout + proc.stderr)
+    path = d / target
     try:
-        params = load_params(init)
-        save_params(init, dict(params, ks=params["ks"] * 1.01))
-        os.utime(init, (st.st_atime, time.time() + 5))
-        counts = job_counts(snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout)
-        # the state's fits are temporary, so all 4 of its tiles are fitted again, nothing else
-        assert counts["fit_tile"] == 4 and counts["merge"] == 1
-        assert "ndf" not in counts and "initial_guess" not in counts
+        assert counts == {"ndf_maps": 1}
+        maps, tile = load_ndf_maps(path)
+        assert tile == (8, 0, 8, 8) and maps.dtype == np.float32
+        opts = resolve_options(conf["preset"], conf["fit"])
+        ref = estimate_ndf(read_btf(d / "results" / "synthetic" / "btf" / "top_right.btf"), 8, 0, 8, 8, opts)
+        np.testing.assert_array_equal(maps, ref.astype(np.float32))
     finally:
-        init.write_bytes(original)
-        os.utime(init, (st.st_atime, st.st_mtime))
-    # same content again (Snakemake compares checksums of small inputs): up to date
-    assert "Nothing to be done" in snakemake(d, "-n", "--cores", "2", configfile=cfg).stdout
+        path.unlink(missing_ok=True)

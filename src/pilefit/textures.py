@@ -250,7 +250,7 @@ def read_texture(path, require=REQUIRED):
 
 
 def save_params(path, params):
-    """Save a parameter set (or any dict of arrays) to ``.npz``, atomically.
+    """Save a parameter set (or any dict of arrays) to a compressed ``.npz``, atomically.
 
     Written under a temporary name (:func:`pilefit.atomic.atomic_path`) and renamed, so a
     killed writer never leaves a file that looks finished. Keys starting with ``_`` (attributes) are skipped.
@@ -268,7 +268,7 @@ def save_params(path, params):
     if bad:
         raise TextureError(f"{path}: parameters {bad} are not numeric arrays")
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez_compressed(f, **arrays)  # lossless (zlib): the state parameter sets are kept on disk
 
 
 def load_params(path, require=()):

@@ -1,6 +1,6 @@
 # Helpers shared by every stage: config validation, datasets, states, the tile grid
 # (computed at parse time), fitting options per stage, and the target lists.
-import copy
+import math
 import re
 from pathlib import Path
 
@@ -111,7 +111,7 @@ def _check_btf_datasets():
                         f"invalid config: {path} ({state}) has other light/view directions than "
                         f"{rpath} ({rstate}); all states of a dataset must share one sampling"
                     )
-        headers[name] = (ref[2], ref[3])
+        headers[name] = (ref[2], ref[3], len(ref[4]), len(ref[5]))
     return headers
 
 
@@ -123,7 +123,17 @@ def dataset_size(dataset):
     ds = config["datasets"][dataset]
     if "synthetic" in ds:
         return ds["synthetic"]["width"], ds["synthetic"]["height"]
-    return BTF_SIZES[dataset]
+    return BTF_SIZES[dataset][:2]
+
+
+def dataset_directions(dataset):
+    """(lights, views) of ``dataset``: the 151 Dome 1 directions each for the synthetic one."""
+    if dataset_kind(dataset) == "synthetic":
+        from pilefit.btf.directions import dome1_directions
+
+        n = len(dome1_directions())
+        return n, n
+    return BTF_SIZES[dataset][2:]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -137,10 +147,37 @@ def parse_tile(name):
         raise WorkflowError(str(exc)) from None
 
 
+_TILE_GRIDS = {}
+
+
+def tile_grid(dataset):
+    """{tile name: (x0, y0, w, h)} covering ``dataset`` row by row (pilefit.tiles.tile_grid)."""
+    if dataset not in _TILE_GRIDS:
+        width, height = dataset_size(dataset)
+        grid = pilefit_tiles.tile_grid(width, height, config["tile_size"])
+        _TILE_GRIDS[dataset] = {pilefit_tiles.tile_name(t): tuple(t) for t in grid}
+    return _TILE_GRIDS[dataset]
+
+
 def tiles(dataset):
-    """Tile names covering ``dataset`` row by row (pilefit.tiles.tile_grid)."""
-    width, height = dataset_size(dataset)
-    return [pilefit_tiles.tile_name(t) for t in pilefit_tiles.tile_grid(width, height, config["tile_size"])]
+    """Tile names covering ``dataset`` row by row."""
+    return list(tile_grid(dataset))
+
+
+def tile_box(wc):
+    """(x0, y0, w, h) of the job's tile, from the grid; an error for a name not in the grid."""
+    try:
+        return tile_grid(wc.dataset)[wc.tile]
+    except KeyError:
+        raise WorkflowError(
+            f"tile {wc.tile} is not in the grid of dataset {wc.dataset} (tile_size {config['tile_size']})"
+        ) from None
+
+
+def tile_boxes(dataset, names):
+    """The (x0, y0, w, h) of the tiles ``names``, in order (the merge's and region's params)."""
+    grid = tile_grid(dataset)
+    return [grid[t] for t in names]
 
 
 def tiles_overlapping(dataset, region):
@@ -149,7 +186,7 @@ def tiles_overlapping(dataset, region):
     width, height = dataset_size(dataset)
     if x0 + w > width or y0 + h > height:
         raise WorkflowError(f"region {region} is outside the {width}x{height} texels of dataset {dataset}")
-    grid = [parse_tile(t) for t in tiles(dataset)]
+    grid = list(tile_grid(dataset).values())
     return [pilefit_tiles.tile_name(t) for t in pilefit_tiles.overlapping(grid, (x0, y0, w, h))]
 
 
@@ -168,32 +205,50 @@ def fit_options():
         raise WorkflowError(f"invalid config: fit: {exc}") from None
 
 
-# Which knobs each stage reads (checked against pilefit.fit's code): the NDF map (eq. 7-8,
-# fit/ndf.py) reads its own knobs and the seed; the initial guess (eq. 9-12, fit/init.py) adds
-# the pairs it draws; the least squares reads everything. Knobs that change only speed or memory
-# are left out, so changing them re-runs nothing. The library's own grouping (options.STAGES) wins.
-STAGE_KNOBS = {
-    "ndf": ("ndf_resolution", "ndf_samples", "seed"),
-    "init": ("n_pairs",),
-}
+# Which knobs each stage reads: the NDF maps (eq. 7-8, pilefit/fit/ndf.py: estimate_ndf) read
+# their resolution, samples and the seed; the per-tile fit (NDF, initial guess, least squares)
+# reads every knob. Knobs that change only speed or memory are left out, so changing them
+# re-runs nothing.
+NDF_KNOBS = ("ndf_resolution", "ndf_samples", "seed")
 PERFORMANCE_KNOBS = ("threads", "chunk_texels")
 
 
 def stage_options(stage):
-    """Resolved options a stage ('ndf', 'init', 'fit') and the stages before it depend on.
+    """Resolved options that the stage 'ndf' (the NDF maps diagnostic) or 'fit' reads.
 
     A sorted plain dict; these are the stage's ``params``, so Snakemake re-runs its jobs
     (and the jobs after them) when one of them changes, and only then.
     """
-    from pilefit.fit import options as fit_opts
-
     opts = fit_options()
-    groups = getattr(fit_opts, "STAGES", None) or STAGE_KNOBS
-    if stage == "fit":
-        keys = set(opts) - set(PERFORMANCE_KNOBS)
-    else:
-        keys = set(groups["ndf"]) | (set(groups["init"]) if stage == "init" else set())
+    keys = NDF_KNOBS if stage == "ndf" else set(opts) - set(PERFORMANCE_KNOBS)
     return {k: plain(opts[k]) for k in sorted(keys)}
+
+
+# ---------------------------------------------------------------------------------------------
+# resources of the per-tile jobs, from what the job holds (pilefit.fit.tile.fit_memory: the NDF
+# maps, one chunk of pairs, a decoded block, the interpreter), with a margin; measured in
+# docs/scaling.md. Cluster executors ask for these; the local run uses them to limit parallel jobs
+# only when --resources mem_mb=... is given.
+MEM_MARGIN = 1.25
+
+
+def tile_mem_mb(wildcards, attempt=1):
+    """MB for a tile job: fit_memory of its texels, pairs, map size and the BTF's directions, x1.25."""
+    from pilefit.fit.tile import fit_memory
+
+    _, _, w, h = tile_box(wildcards)
+    n_lights, n_views = dataset_directions(wildcards.dataset)
+    est = fit_memory(fit_options(), w, h, n_lights, n_views, tile=max(w, h))
+    return int(math.ceil(est / 1e6 * MEM_MARGIN * attempt / 100.0)) * 100
+
+
+def tile_runtime_min(wildcards, attempt=1):
+    """Minutes: 4 ms per texel and 1000 pairs on one thread (docs/scaling.md), x3, at least 10."""
+    _, _, w, h = tile_box(wildcards)
+    opts = fit_options()
+    n_lights, n_views = dataset_directions(wildcards.dataset)
+    pairs = min(opts["n_pairs"] or n_lights * n_views, n_lights * n_views)
+    return max(10, int(math.ceil(3 * attempt * w * h * 4e-3 * pairs / 1000 / 60)))
 
 
 def plain(v):
@@ -223,9 +278,9 @@ def btf_of(wc):
     return f"results/{wc.dataset}/btf/{wc.state}.btf"
 
 
-def tile_files(wc, kind, names):
-    """The ``kind`` ('ndf', 'init', 'fit') files of the tiles ``names`` of a state."""
-    return [f"results/{wc.dataset}/tiles/{wc.state}/{t}.{kind}.npz" for t in names]
+def tile_fits(wc, names):
+    """The (temporary) fitted parameters of the tiles ``names`` of a state."""
+    return [f"results/{wc.dataset}/tiles/{wc.state}/{t}.fit.npz" for t in names]
 
 
 def report_png(kind, category, caption):
@@ -264,6 +319,8 @@ def diagnostics_targets():
             out += [res(d, "diagnostics", s, f"{kind}.png") for kind in DIAG_PER_STATE]
             if dataset_kind(d) == "synthetic":
                 out += [res(d, "diagnostics", s, "errors.png"), res(d, "diagnostics", s, "errors.tsv")]
+            if config["diagnostics"]["ndf_maps"]:
+                out += [res(d, "diagnostics", s, "ndf", f"{t}.npz") for t in tiles(d)]
     return out
 
 
@@ -271,7 +328,19 @@ def renders_targets():
     return [res(d, "diagnostics", s, "render.png") for d in config["datasets"] for s in dataset_states(d)]
 
 
+def exports_targets():
+    out = []
+    for d in config["datasets"]:
+        for s in dataset_states(d):
+            if "mitsuba" in config["export"]["formats"]:
+                out += [res(d, "exports", "mitsuba", s), res(d, "exports", "mitsuba", f"{s}.png")]
+            if "gltf" in config["export"]["formats"]:
+                out += [res(d, "exports", "gltf", f"{s}.glb"), res(d, "exports", "gltf", f"{s}.error.png")]
+    return out
+
+
 OUTPUT_TARGETS = {
+    "exports": exports_targets,
     "textures": textures_targets,
     "previews": previews_targets,
     "diagnostics": diagnostics_targets,

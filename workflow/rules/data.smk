@@ -34,6 +34,7 @@ rule import_btf:
         "results/{dataset}/logs/import/{state}.log",
     benchmark:
         "results/{dataset}/benchmarks/import/{state}.tsv"
+    localrule: True  # a symlink: never a cluster job
     threads: 1
     resources:
         mem_mb=200,

@@ -10,7 +10,7 @@ rule export_texture:
         "results/{dataset}/svbrdf/{state}.exr",
     params:
         attributes=lambda wc: {"pilefit.dataset": wc.dataset, "pilefit.state": wc.state, "pilefit.preset": config["preset"],
-                               "pilefit.options": json.dumps(plain(fit_options()), sort_keys=True),
+                               "pilefit.options": json.dumps(stage_options("fit"), sort_keys=True),
                                "pilefit.post": json.dumps(plain(config["post"]), sort_keys=True)},
     log:
         "results/{dataset}/logs/export/{state}.log",

@@ -1,61 +1,18 @@
-# Stage 2: per tile, NDF estimate (eq. 7-8) -> initial guess (eq. 9-12) -> least squares (eq. 13-15).
-# Every tile is its own job, so tiles run in parallel; the knobs each stage reads are its params,
-# so changing one re-runs that stage and the ones after it, nothing before.
-
-
-rule ndf:
-    input:
-        btf=btf_of,
-    output:
-        "results/{dataset}/tiles/{state}/{tile}.ndf.npz",
-    params:
-        tile=lambda wc: parse_tile(wc.tile),
-        options=stage_options("ndf"),
-    log:
-        "results/{dataset}/logs/ndf/{state}/{tile}.log",
-    benchmark:
-        "results/{dataset}/benchmarks/ndf/{state}/{tile}.tsv"
-    threads: threads_for("tile")
-    resources:
-        mem_mb=1500,
-        runtime=30,
-    conda:
-        "../envs/pilefit.yaml"
-    script:
-        "../../scripts/ndf.py"
-
-
-rule initial_guess:
-    input:
-        btf=btf_of,
-        ndf="results/{dataset}/tiles/{state}/{tile}.ndf.npz",
-    output:
-        "results/{dataset}/tiles/{state}/{tile}.init.npz",
-    params:
-        tile=lambda wc: parse_tile(wc.tile),
-        options=stage_options("init"),
-    log:
-        "results/{dataset}/logs/init/{state}/{tile}.log",
-    benchmark:
-        "results/{dataset}/benchmarks/init/{state}/{tile}.tsv"
-    threads: threads_for("tile")
-    resources:
-        mem_mb=1500,
-        runtime=30,
-    conda:
-        "../envs/pilefit.yaml"
-    script:
-        "../../scripts/initial_guess.py"
+# Stage 2, per tile: one job from the BTF to the fitted parameters. The tile's block is decoded
+# once for the NDF (eq. 7-8), the initial guess (eq. 9-12) is computed from it in memory, and the
+# pairs are read once for the least squares (eq. 13-15); only the fitted parameters are written
+# (temporary: the merge is the state's persistent result). Every tile is its own job, so tiles run
+# in parallel; on SLURM the profile bundles them into group jobs (workflow/profiles/slurm).
 
 
 rule fit_tile:
     input:
         btf=btf_of,
-        init="results/{dataset}/tiles/{state}/{tile}.init.npz",
     output:
         temp("results/{dataset}/tiles/{state}/{tile}.fit.npz"),
     params:
-        tile=lambda wc: parse_tile(wc.tile),
+        tile=tile_box,
+        # every knob the NDF, the initial guess and the least squares read: changing one re-fits
         options=stage_options("fit"),
     log:
         "results/{dataset}/logs/fit/{state}/{tile}.log",
@@ -63,9 +20,36 @@ rule fit_tile:
         "results/{dataset}/benchmarks/fit/{state}/{tile}.tsv"
     threads: threads_for("tile")
     resources:
-        mem_mb=2000,
-        runtime=120,
+        mem_mb=tile_mem_mb,
+        runtime=tile_runtime_min,
     conda:
         "../envs/pilefit.yaml"
     script:
         "../../scripts/fit_tile.py"
+
+
+rule ndf_maps:
+    """Opt-in diagnostic (`diagnostics: {ndf_maps: true}`): a tile's NDF maps, float32, compressed.
+
+    Computed on their own from the BTF: the fit never reads them, so switching them on or off
+    re-fits nothing.
+    """
+    input:
+        btf=btf_of,
+    output:
+        "results/{dataset}/diagnostics/{state}/ndf/{tile}.npz",
+    params:
+        tile=tile_box,
+        options=stage_options("ndf"),
+    log:
+        "results/{dataset}/logs/ndf/{state}/{tile}.log",
+    benchmark:
+        "results/{dataset}/benchmarks/ndf/{state}/{tile}.tsv"
+    threads: threads_for("tile")
+    resources:
+        mem_mb=tile_mem_mb,
+        runtime=tile_runtime_min,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/ndf.py"

@@ -5,21 +5,21 @@
 rule merge:
     """Place every tile's texels at their position: per-texel fits make this seam-free."""
     input:
-        fits=lambda wc: tile_files(wc, "fit", tiles(wc.dataset)),
-        # not read: the persistent initial guesses make a change upstream of the temporary fits
-        # visible to Snakemake (a partial run may have re-fitted and deleted them already)
-        inits=lambda wc: tile_files(wc, "init", tiles(wc.dataset)),
+        fits=lambda wc: tile_fits(wc, tiles(wc.dataset)),
     output:
         "results/{dataset}/fit/{state}.npz",
     params:
-        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input.fits],
+        tiles=lambda wc: tile_boxes(wc.dataset, tiles(wc.dataset)),
         size=lambda wc: dataset_size(wc.dataset),
-        # provenance, and the trigger that re-fits the (temporary) tiles when a knob changes
+        # provenance, and the trigger that re-fits the (temporary, already deleted) tiles when
+        # a fitting knob changes; the merge itself reads none
         options=stage_options("fit"),
     log:
         "results/{dataset}/logs/merge/{state}.log",
     benchmark:
         "results/{dataset}/benchmarks/merge/{state}.tsv"
+    # a few seconds of copying small arrays: on a cluster it runs on the submitting node
+    localrule: True
     threads: 1
     resources:
         mem_mb=1000,
@@ -58,18 +58,18 @@ rule postprocess:
 rule region:
     """A target for part of a state: the fitted texels of a region, fitting only the tiles it touches."""
     input:
-        fits=lambda wc: tile_files(wc, "fit", tiles_overlapping(wc.dataset, wc.region)),
-        inits=lambda wc: tile_files(wc, "init", tiles_overlapping(wc.dataset, wc.region)),
+        fits=lambda wc: tile_fits(wc, tiles_overlapping(wc.dataset, wc.region)),
     output:
         "results/{dataset}/region/{state}/{region}.exr",
     params:
-        tiles=lambda wc, input: [parse_tile(Path(p).name.split(".")[0]) for p in input.fits],
+        tiles=lambda wc: tile_boxes(wc.dataset, tiles_overlapping(wc.dataset, wc.region)),
         region=lambda wc: parse_tile(wc.region),
         options=stage_options("fit"),
     log:
         "results/{dataset}/logs/region/{state}/{region}.log",
     benchmark:
         "results/{dataset}/benchmarks/region/{state}/{region}.tsv"
+    localrule: True
     threads: 1
     resources:
         mem_mb=1000,

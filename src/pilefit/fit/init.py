@@ -23,6 +23,7 @@ import numpy as np
 from ..model import matrix_to_quat, normalize
 from . import lm
 from .ndf import cell_solid_angle, map_directions
+from .pairs import read_pairs, row_chunks
 
 __all__ = ["axes_from_ndf", "linear_albedo", "initial_guess"]
 
@@ -119,8 +120,6 @@ def initial_guess(ndf_maps, btf, x0, y0, w, h, options, pairs=None):
     basis, sigma = axes_from_ndf(ndf_maps.reshape(h * w, *ndf_maps.shape[2:]))
     ks = np.zeros((h * w, 3))
     kd = np.zeros((h * w, 3))
-    from .tile import read_pairs, row_chunks
-
     for (r0, hh) in row_chunks(w, h, options["chunk_texels"]):
         sl = slice(r0 * w, (r0 + hh) * w)
         if pairs is None:  # chunks of rows bound the memory

@@ -28,7 +28,8 @@ from numba import njit, prange
 from ..model import LUMINANCE_WEIGHTS
 
 __all__ = ["parabolic_to_direction", "direction_to_parabolic", "map_directions", "cell_solid_angle",
-           "ndf_sample_pairs", "ndf_accumulate", "ndf_from_function", "estimate_ndf", "lookup_ndf"]
+           "ndf_sample_pairs", "ndf_accumulate", "ndf_from_function", "estimate_ndf", "lookup_ndf",
+           "save_ndf_maps", "load_ndf_maps"]
 
 
 def parabolic_to_direction(p):
@@ -228,3 +229,40 @@ def lookup_ndf(ndf, dirs):
     n = np.arange(N)[:, None]
     return ((1 - fy) * ((1 - fx) * ndf[n, i0, j0] + fx * ndf[n, i0, j0 + 1])
             + fy * ((1 - fx) * ndf[n, i0 + 1, j0] + fx * ndf[n, i0 + 1, j0 + 1]))
+
+
+def save_ndf_maps(path, ndf, tile):
+    """Write a block's NDF maps as a diagnostic file: float32, compressed, atomically.
+
+    The fit never reads these files (:func:`pilefit.fit.fit_block` keeps the maps in
+    memory); they are for looking at. Stored in ``np.savez_compressed`` format under a
+    temporary name that is renamed when complete.
+
+    Parameters
+    ----------
+    path : str or Path   output ``.npz``
+    ndf : ndarray (h, w, R, R)   from :func:`estimate_ndf` (rounded to float32)
+    tile : (x0, y0, w, h)   the block, stored as ``tile`` (int64, 4)
+    """
+    from ..atomic import atomic_path
+
+    ndf = np.asarray(ndf, dtype=np.float32)
+    tile = np.asarray(tile, dtype=np.int64)
+    if ndf.ndim != 4 or tile.shape != (4,) or ndf.shape[:2] != (tile[3], tile[2]):
+        raise ValueError(f"{path}: NDF maps of shape {ndf.shape} do not fit the tile {tuple(tile)}")
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, ndf=ndf, tile=tile)
+
+
+def load_ndf_maps(path):
+    """``(ndf (h, w, R, R) float32, (x0, y0, w, h))`` from :func:`save_ndf_maps`'s file.
+
+    Raises ValueError naming the file if it is missing, unreadable or lacks a key.
+    """
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return z["ndf"], tuple(int(v) for v in z["tile"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not an NDF map file ({exc})") from None

@@ -12,23 +12,15 @@ import time
 import numpy as np
 
 from .core import fit_pairs
-from .init import initial_guess
+from .init import axes_from_ndf
 from .ndf import estimate_ndf
+from .pairs import read_pairs, row_chunks
 from .select import select_models
 
-__all__ = ["read_pairs", "fit_tile", "fit_btf", "tile_grid", "row_chunks"]
+__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
 
 
-def read_pairs(btf, x0, y0, w, h, options):
-    """The seeded pairs of a block, flattened: ``wi, wo (N, P, 3), values (N, P, C)``."""
-    n = options["n_pairs"] or None
-    wi, wo, vals = btf.pairs(x0, y0, w, h, n_pairs=n, seed=options["seed"])
-    N = w * h
-    return (np.asarray(wi).reshape(N, -1, 3), np.asarray(wo).reshape(N, -1, 3),
-            np.asarray(vals).reshape(N, -1, np.shape(vals)[-1]))
-
-
-def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None):
+def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None):
     """Fit eq. 5 to every texel of a block of a BTF.
 
     Parameters
@@ -40,6 +32,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None)
     progress : callable(done_texels, total_texels), optional
     pairs : (wi, wo, values) flattened as :func:`read_pairs` returns, optional; by default
         they are read chunk by chunk (``chunk_texels``), which bounds the memory
+    timings : dict, optional   seconds are added to its ``pairs`` (reading) and ``fit`` keys
 
     Returns
     -------
@@ -48,27 +41,113 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None)
     N = w * h
     init = {k: np.asarray(init_params[k]).reshape(N, -1) for k in ("basis", "sigma")}
     parts = []
+    clock = {"pairs": 0.0, "fit": 0.0}
     for (r0, hh) in row_chunks(w, h, options["chunk_texels"]):
         sl = slice(r0 * w, (r0 + hh) * w)
+        t0 = time.perf_counter()
         if pairs is None:  # read the pairs chunk by chunk: bounded memory
             wi, wo, vals = read_pairs(btf, x0, y0 + r0, w, hh, options)
         else:
             wi, wo, vals = (a[sl] for a in pairs)
+        t1 = time.perf_counter()
         sub = {k: v[sl] for k, v in init.items()}
         part = fit_pairs(wi, wo, vals, sub, options)
         if options["model_selection"] != "none":
             part = select_models(wi, wo, vals, part, options)
         parts.append(part)
+        clock["pairs"] += t1 - t0
+        clock["fit"] += time.perf_counter() - t1
         if progress is not None:
             progress(sl.stop, N)
+    if timings is not None:
+        for k, v in clock.items():
+            timings[k] = timings.get(k, 0.0) + v
     out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     return {k: v.reshape((h, w) + v.shape[1:]) for k, v in out.items()}
 
 
-def row_chunks(w, h, chunk_texels):
-    """``(first row, rows)`` of the chunks of whole rows with about ``chunk_texels`` texels."""
-    rows = max(1, min(h, chunk_texels // max(w, 1)))
-    return [(r0, min(rows, h - r0)) for r0 in range(0, h, rows)]
+def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
+    """The whole per-tile stage: NDF (eq. 7-8) -> initial axes (eq. 9-12) -> fit (eq. 13-15).
+
+    Nothing is written and nothing is decoded twice: the NDF maps are computed from the
+    decoded block and reduced to the initial ``basis`` and ``sigma`` in memory (the linear
+    ks, kd of :func:`pilefit.fit.initial_guess` are not computed: the fit eliminates ks, kd
+    by variable projection and never reads them); the light-view pairs are then read once,
+    chunk by chunk (``chunk_texels``), for the least squares. The result is the same, bit
+    for bit, as :func:`estimate_ndf` -> :func:`initial_guess` -> :func:`fit_tile` on the
+    same block and options.
+
+    Parameters
+    ----------
+    btf : pilefit.btf.BTF
+    x0, y0, w, h : int   the block (columns x0..x0+w-1, rows y0..y0+h-1)
+    options : dict   resolved options
+    progress : callable(done_texels, total_texels), optional
+    timings : dict, optional   seconds are added to its ``ndf``, ``init``, ``pairs``, ``fit`` keys
+
+    Returns
+    -------
+    params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
+
+    Peak memory: the block's NDF maps, ``8 w h R^2`` bytes for ``R = ndf_resolution``, plus
+    one chunk of pairs and the solver's arrays (:func:`fit_memory`).
+    """
+    t0 = time.perf_counter()
+    nd = estimate_ndf(btf, x0, y0, w, h, options)
+    t1 = time.perf_counter()
+    basis, sigma = axes_from_ndf(nd.reshape(h * w, *nd.shape[2:]))
+    del nd
+    t2 = time.perf_counter()
+    if timings is not None:
+        timings["ndf"] = timings.get("ndf", 0.0) + (t1 - t0)
+        timings["init"] = timings.get("init", 0.0) + (t2 - t1)
+    init = {"basis": basis.reshape(h, w, 4), "sigma": sigma.reshape(h, w, 2)}
+    return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings)
+
+
+def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32):
+    """Estimated peak memory of :func:`fit_btf`, bytes, from the sizes of its arrays.
+
+    With ``N = min(tile, width) * min(tile, height)`` texels per tile, ``R`` the NDF map
+    side, ``K = (pi / 4) R^2 round(sqrt(ndf_samples))^2`` the NDF sample pairs and
+    ``P = min(n_pairs or L V, L V)`` the pairs per texel::
+
+        bytes = 80 N R^2        NDF maps of the tile and their copies in the initial guess
+              + 250 R^2         map directions, solid angles, counts
+              + 320 K           sample pairs with their 9-term interpolation weights
+              + 200 Nc P        one chunk's pairs (indices, directions, values) and solver arrays
+              + 4 (C + 1) L V B a decoded block of B = min(N, max(tile, chunk_texels / 4)) texels
+              + 300e6           the interpreter, NumPy, numba and the compiled kernels
+
+    where ``Nc`` are the texels of one chunk of whole rows (:func:`row_chunks`: at most
+    ``max(w, chunk_texels)``, since the pairs are read chunk by chunk). The coefficients are
+    the measured peak resident memory per element (2026-12-15, 8 x 8 and 32 x 32 synthetic
+    BTFs of 151 x 151 directions, six settings): the estimate less the fixed part is 0.9 to
+    1.4 times the measured growth of the peak (e.g. ``ndf_resolution`` 512 on 8 x 8 texels:
+    1.31 GB measured, 1.50 GB estimated; the ``balanced`` preset on 32 x 32 texels: 0.92 GB
+    measured, 1.27 GB estimated). The pipeline's tile jobs (:func:`fit_block`, ``balanced``,
+    measured from their ``ru_maxrss``): 16 x 16 texels 0.54 GB (estimate 0.69 GB), 32 x 32
+    1.20 GB (1.57 GB), 64 x 64 1.21 GB (2.58 GB: the NDF maps and the pairs are not held at
+    the same time, the sum over-estimates large tiles).
+
+    Parameters
+    ----------
+    options : dict   resolved options (:func:`pilefit.fit.resolve_options`)
+    width, height : int   texels fitted (the region)
+    n_lights, n_views : int   directions of the BTF
+    n_channels : int   colour channels C of the BTF
+    tile : int   tile side (texels)
+    """
+    N = float(min(tile, width) * min(tile, height))
+    R2 = float(options["ndf_resolution"]) ** 2
+    k = max(1, int(round(float(options["ndf_samples"]) ** 0.5)))
+    K = 0.7854 * R2 * k * k
+    LV = float(n_lights) * float(n_views)
+    P = min(float(options["n_pairs"]) or LV, LV)
+    B = min(N, max(float(tile), options["chunk_texels"] / 4))
+    w = min(tile, width)
+    Nc = float(w * max(1, min(min(tile, height), options["chunk_texels"] // max(w, 1))))
+    return 80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 4 * (n_channels + 1) * LV * B + 300e6
 
 
 def tile_grid(width, height, tile):
@@ -78,13 +157,13 @@ def tile_grid(width, height, tile):
 
 
 def fit_btf(btf, options, tile=32, progress=None, region=None):
-    """Fit a whole BTF (or a region ``(x0, y0, w, h)``): NDF, initial guess and fit per tile.
+    """Fit a whole BTF (or a region ``(x0, y0, w, h)``): :func:`fit_block` per tile.
 
     Returns ``(params, timings)``: params of ``(H, W, ...)`` arrays, timings a dict of
-    seconds spent in ``ndf`` (including decoding the BTF blocks), ``pairs`` (reading the
-    tile's pairs, once for the init and the fit), ``init`` and ``fit``. Peak memory grows
-    with ``tile``: the pairs of one tile are held at once (about 150 MB for 32 x 32 texels
-    and 4096 pairs).
+    seconds spent in ``ndf`` (including decoding the BTF blocks), ``init`` (eq. 9-12 from
+    the maps), ``pairs`` (reading the pairs, once) and ``fit``. Peak memory grows with
+    ``tile`` up to ``chunk_texels`` texels: the NDF maps of a tile and the pairs of one
+    chunk are held at once (about 150 MB for 32 x 32 texels and 4096 pairs).
     """
     X0, Y0, W, H = (0, 0, btf.width, btf.height) if region is None else region
     out = None
@@ -92,20 +171,7 @@ def fit_btf(btf, options, tile=32, progress=None, region=None):
     done = 0
     for (x, y, w, h) in tile_grid(W, H, tile):
         x, y = x + X0, y + Y0
-        t0 = time.perf_counter()
-        nd = estimate_ndf(btf, x, y, w, h, options)
-        t1 = time.perf_counter()
-        pairs = read_pairs(btf, x, y, w, h, options)  # read once, for the init and the fit
-        t2 = time.perf_counter()
-        init = initial_guess(nd, None, x, y, w, h, options,
-                             pairs=tuple(a.reshape(h, w, *a.shape[1:]) for a in pairs))
-        t3 = time.perf_counter()
-        res = fit_tile(btf, x, y, w, h, init, options, pairs=pairs)
-        t4 = time.perf_counter()
-        timings["ndf"] += t1 - t0
-        timings["pairs"] += t2 - t1
-        timings["init"] += t3 - t2
-        timings["fit"] += t4 - t3
+        res = fit_block(btf, x, y, w, h, options, timings=timings)
         if out is None:
             out = {k: np.zeros((H, W) + v.shape[2:], v.dtype) for k, v in res.items()}
         for k, v in res.items():

@@ -13,3 +13,13 @@ slurm-init-seconds-before-status-checks: 2
 default-resources:
   mem_mb: 1000
   runtime: 30
+# Batching: the tile jobs go in group jobs of up to 32 tiles each (one SLURM job; inside it up to
+# `cores` tiles run side by side), so a 512 x 512 state at tile_size 32 is 8 SLURM jobs, not 256.
+# One SLURM job per tile: `--group-components tiles=1`. mem_mb and runtime of a tile job are
+# computed from its size and the fitting options (docs/scaling.md); the group job asks for what
+# its parallel tiles need. Rules marked `localrule` (import, merge, region) run on this node.
+groups:
+  - fit_tile=tiles
+  - ndf_maps=tiles
+group-components:
+  - tiles=32
