@@ -321,6 +321,7 @@ def diagnostics_targets():
                 out += [res(d, "diagnostics", s, "errors.png"), res(d, "diagnostics", s, "errors.tsv")]
             if config["diagnostics"]["ndf_maps"]:
                 out += [res(d, "diagnostics", s, "ndf", f"{t}.npz") for t in tiles(d)]
+        out.append(res(d, "diagnostics", "summary.html"))  # the page across states (rule state_summary)
     return out
 
 

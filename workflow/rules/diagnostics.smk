@@ -3,13 +3,6 @@
 # interactive scene (<kind>.html, self-contained, works offline) that the report captions link.
 
 
-# The page across the states (rule state_summary) is a diagnostics target. It belongs in
-# common.smk's diagnostics_targets(); until it moves there, that helper is extended here.
-_per_state_diagnostics_targets = diagnostics_targets
-diagnostics_targets = lambda: _per_state_diagnostics_targets() + [
-    res(d, "diagnostics", "summary.html") for d in config["datasets"]
-]
-OUTPUT_TARGETS["diagnostics"] = diagnostics_targets
 
 
 rule psnr_map:
