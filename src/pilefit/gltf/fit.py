@@ -30,8 +30,8 @@ from numba import njit, prange
 
 from .. import kernels, model
 from ..btf.directions import dome1_directions
-from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _table_lookup, combine,
-                   sheen_albedo_table)
+from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _sheen_lambda,
+                   _table_lookup, combine, sheen_albedo_table)
 
 __all__ = ["fit_pairs", "all_pairs", "eq5_values", "initial_guess", "fit_gltf", "approximation_error",
            "LOWER", "UPPER", "fit_texture", "eval_pairs"]
@@ -128,15 +128,6 @@ def _dir_terms(theta, dirs, table, dt, ggx, sheen):
     at = ab + (1.0 - ab) * theta[5] * theta[5]
     ca, sa = math.cos(theta[6]), math.sin(theta[6])
     a = theta[10]
-    pa = pb = pc = pd = pe = l_half = 0.0
-    if sheen:
-        t = (1.0 - a) * (1.0 - a)
-        pa = 21.5473 + (25.3245 - 21.5473) * t
-        pb = 3.82987 + (3.32435 - 3.82987) * t
-        pc = 0.19823 + (0.16801 - 0.19823) * t
-        pd = -1.97760 + (-1.27393 + 1.97760) * t
-        pe = -4.32054 + (-4.85967 + 4.32054) * t
-        l_half = pa / (1.0 + pb * math.pow(0.5, pc)) + pd * 0.5 + pe
     for k in range(dirs.shape[0]):
         wx, wy, wz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
         nw = nx * wx + ny * wy + nz * wz
@@ -149,12 +140,7 @@ def _dir_terms(theta, dirs, table, dt, ggx, sheen):
             dt[k, 3] = math.sqrt((at * tw) ** 2 + (ab * bw) ** 2 + nw * nw)
         if sheen:
             if nw > 0.0:
-                if nw < 0.5:
-                    lam = math.exp(pa / (1.0 + pb * math.pow(nw, pc)) + pd * nw + pe)
-                else:
-                    x = 1.0 - nw
-                    lam = math.exp(2.0 * l_half - (pa / (1.0 + pb * math.pow(x, pc)) + pd * x + pe))
-                dt[k, 4] = lam
+                dt[k, 4] = _sheen_lambda(nw, a)
                 dt[k, 5] = _table_lookup(table, nw, a)
             else:
                 dt[k, 4] = 0.0
