@@ -83,12 +83,13 @@ def test_memory_estimate_covers_the_peak(btf, overrides):
     from pilefit.fit.tile import fit_memory
 
     code = (
-        "import json, resource, sys\n"
+        "import json, sys\n"
         "from pilefit.btf import read_btf\n"
         "from pilefit.fit import fit_block, resolve_options\n"
         "opts = resolve_options('balanced', json.loads(sys.argv[2]))\n"
         "fit_block(read_btf(sys.argv[1]), 0, 0, 7, 5, opts)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)\n"
+        # VmHWM, not ru_maxrss: Linux carries the parent's peak across fork + exec into ru_maxrss
+        "print(int(next(l for l in open('/proc/self/status') if l.startswith('VmHWM')).split()[1]) * 1024)\n"
     )
     out = subprocess.run([sys.executable, "-c", code, str(btf.path), json.dumps(overrides)], capture_output=True,
                          text=True, check=True, timeout=300, env={**os.environ, "NUMBA_NUM_THREADS": "1"})

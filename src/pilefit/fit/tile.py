@@ -117,7 +117,9 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
               + 320 K           sample pairs with their 9-term interpolation weights
               + 200 Nc P        one chunk's pairs (indices, directions, values) and solver arrays
               + 4 (C + 1) L V B a decoded block of B = min(N, max(tile, chunk_texels / 4)) texels
-              + 300e6           the interpreter, NumPy, numba and the compiled kernels
+              + 500e6           the interpreter, NumPy, numba and the compiled kernels (a job that
+                                compiles them, cold numba cache: 465-495 MB peak measured on a
+                                7 x 5 tile, against 340-360 MB with the kernels cached)
 
     where ``Nc`` are the texels of one chunk of whole rows (:func:`row_chunks`: at most
     ``max(w, chunk_texels)``, since the pairs are read chunk by chunk). The coefficients are
@@ -147,7 +149,7 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
     B = min(N, max(float(tile), options["chunk_texels"] / 4))
     w = min(tile, width)
     Nc = float(w * max(1, min(min(tile, height), options["chunk_texels"] // max(w, 1))))
-    return 80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 4 * (n_channels + 1) * LV * B + 300e6
+    return 80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 4 * (n_channels + 1) * LV * B + 500e6
 
 
 def tile_grid(width, height, tile):
