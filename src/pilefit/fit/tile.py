@@ -128,8 +128,8 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
     1.4 times the measured growth of the peak (e.g. ``ndf_resolution`` 512 on 8 x 8 texels:
     1.31 GB measured, 1.50 GB estimated; the ``balanced`` preset on 32 x 32 texels: 0.92 GB
     measured, 1.27 GB estimated). The pipeline's tile jobs (:func:`fit_block`, ``balanced``,
-    measured from their ``ru_maxrss``): 16 x 16 texels 0.54 GB (estimate 0.69 GB), 32 x 32
-    1.20 GB (1.57 GB), 64 x 64 1.21 GB (2.58 GB: the NDF maps and the pairs are not held at
+    measured from their ``ru_maxrss``): 16 x 16 texels 0.54 GB (estimate 0.89 GB), 32 x 32
+    1.20 GB (1.77 GB), 64 x 64 1.21 GB (2.78 GB: the NDF maps and the pairs are not held at
     the same time, the sum over-estimates large tiles).
 
     Parameters
