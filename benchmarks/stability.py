@@ -148,7 +148,7 @@ HEADERS = ["extreme", "texels", "converged", "valid", "outputs finite", "eq. 5 f
 
 def doc_section(rows):
     """Markdown lines of the stability table."""
-    return ["## Stability at the extremes (SPEC section 1)", "",
+    return ["## Stability at the extremes of the model", "",
             "Each extreme on a small block rendered with eq. 5 + 1 % noise, fitted with the `balanced` preset "
             "(`benchmarks/stability.py`). *converged*: the LM stopped on a tolerance; *outputs finite*: every "
             "output map is finite (standard errors may be `inf` by design where a parameter is unidentified); "
