@@ -25,6 +25,7 @@ import errno
 import os
 import shutil
 import struct
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -208,22 +209,33 @@ def _write_factor_file(path, head, factors, rows, cols, scalar):
     ssize = SCALAR_NAMES[scalar]
     dt = SCALARS[ssize]
     total = len(head) + sum(factor_bytes(len(f[0]), rows, cols, ssize) for f in factors)
+    with _reserved_output(path, head, total) as out:
+        pos = len(head)
+        for c, (s, U, SxV) in enumerate(factors):
+            k = len(s)
+            out.write(struct.pack("<BIII", ssize, k, rows, cols), pos)
+            pos += 13
+            for name, arr in (("singular values", s), ("U", U), ("SxV", SxV)):
+                a = _as_scalar(arr, dt, path, f"channel {c} {name}", scalar)
+                out.write(a, pos)
+                pos += a.nbytes
+    return Path(path)
+
+
+@contextmanager
+def _reserved_output(path, head, total):
+    """An :class:`_Output` of ``total`` bytes at a temporary name beside ``path``, ``head`` written.
+
+    Free space is checked first and the file's size reserved; the file is renamed to ``path``
+    when the block succeeds (:func:`pilefit.atomic.atomic_path`), removed when it raises.
+    """
     check_free_space(path, total)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             out = _Output(fh, path, total)
             out.reserve()
             out.write(head, 0)
-            pos = len(head)
-            for c, (s, U, SxV) in enumerate(factors):
-                k = len(s)
-                out.write(struct.pack("<BIII", ssize, k, rows, cols), pos)
-                pos += 13
-                for name, arr in (("singular values", s), ("U", U), ("SxV", SxV)):
-                    a = _as_scalar(arr, dt, path, f"channel {c} {name}", scalar)
-                    out.write(a, pos)
-                    pos += a.nbytes
-    return Path(path)
+            yield out
 
 
 def _write_identity_file(path, head, src, scalar):
@@ -240,37 +252,32 @@ def _write_identity_file(path, head, src, scalar):
     data_u = cols <= rows  # the data go to U (rows x K = B^T); else to SxV (cols x K = B)
     per = factor_bytes(K, rows, cols, ssize)
     total = len(head) + C * per
-    check_free_space(path, total)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            out = _Output(fh, path, total)
-            out.reserve()
-            out.write(head, 0)
-            base = [len(head) + c * per for c in range(C)]
-            off_u = [b + 13 + K * ssize for b in base]
-            off_sxv = [o + rows * K * ssize for o in off_u]
-            n_id = K  # the identity is K x K
-            id_off = off_sxv if data_u else off_u
-            step = max(1, _CHUNK // (K * ssize))
+    with _reserved_output(path, head, total) as out:
+        base = [len(head) + c * per for c in range(C)]
+        off_u = [b + 13 + K * ssize for b in base]
+        off_sxv = [o + rows * K * ssize for o in off_u]
+        n_id = K  # the identity is K x K
+        id_off = off_sxv if data_u else off_u
+        step = max(1, _CHUNK // (K * ssize))
+        for c in range(C):
+            out.write(struct.pack("<BIII", ssize, K, rows, cols), base[c])
+            out.write(np.ones(K, dt), base[c] + 13)
+            for r0 in range(0, n_id, step):
+                n = min(step, n_id - r0)
+                eye = np.zeros((n, K), dt)
+                eye[np.arange(n), r0 + np.arange(n)] = 1
+                out.write(eye, id_off[c] + r0 * K * ssize)
+        blocks = src.once() if src.kind == "iter" else src.passes(bands=data_u)
+        for t, blk in blocks:
             for c in range(C):
-                out.write(struct.pack("<BIII", ssize, K, rows, cols), base[c])
-                out.write(np.ones(K, dt), base[c] + 13)
-                for r0 in range(0, n_id, step):
-                    n = min(step, n_id - r0)
-                    eye = np.zeros((n, K), dt)
-                    eye[np.arange(n), r0 + np.arange(n)] = 1
-                    out.write(eye, id_off[c] + r0 * K * ssize)
-            blocks = src.once() if src.kind == "iter" else src.passes(bands=data_u)
-            for t, blk in blocks:
-                for c in range(C):
-                    for t0, i0, n in runs(t):
-                        a = _as_scalar(blk[c, i0:i0 + n], dt, path, f"channel {c} values", scalar)
-                        if not data_u:  # rows t0.. of SxV
-                            out.write(a, off_sxv[c] + t0 * K * ssize)
-                            continue
-                        aT = np.ascontiguousarray(a.T)  # (rows, n): columns t0.. of U
-                        for r in range(rows):
-                            out.write(aT[r], off_u[c] + (r * K + t0) * ssize)
+                for t0, i0, n in runs(t):
+                    a = _as_scalar(blk[c, i0:i0 + n], dt, path, f"channel {c} values", scalar)
+                    if not data_u:  # rows t0.. of SxV
+                        out.write(a, off_sxv[c] + t0 * K * ssize)
+                        continue
+                    aT = np.ascontiguousarray(a.T)  # (rows, n): columns t0.. of U
+                    for r in range(rows):
+                        out.write(aT[r], off_u[c] + (r * K + t0) * ssize)
     return [np.ones(K)] * C
 
 
