@@ -126,6 +126,14 @@ def _log_axis(ax):
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+def _with_outliers(label, n_lo, n_hi, x):
+    """An axis label, plus the count of far outliers piled in the end bins and the full range."""
+    n = n_lo + n_hi
+    if n:
+        label += f"\n{n} far outlier{'s' if n > 1 else ''} in the end bins\nall values: {x.min():.3g} to {x.max():.3g}"
+    return label
+
+
 def _hist(ax, x, title, unit="", log=None, pct=(1.0, 99.0)):
     """Histogram of the finite values of ``x`` over robust bins (:func:`histogram_bins`); the
     values outside are piled into the end bins and counted below the axis."""
@@ -141,10 +149,7 @@ def _hist(ax, x, title, unit="", log=None, pct=(1.0, 99.0)):
         _log_axis(ax)
     ax.axvline(np.median(x), color="k", lw=1)
     label = title + (f" ({unit})" if unit else "") + (", log scale" if log else "")
-    if n_lo or n_hi:
-        label += (f"\n{n_lo + n_hi} far outlier{'s' if n_lo + n_hi > 1 else ''} in the end bins"
-                  f"\nall values: {x.min():.3g} to {x.max():.3g}")
-    ax.set_xlabel(label, fontsize=7.5)
+    ax.set_xlabel(_with_outliers(label, n_lo, n_hi, x), fontsize=7.5)
     ax.set_ylabel("texels", fontsize=8)
     ax.set_title(f"{title}: median {np.median(x):.3g}", fontsize=9)
 
@@ -170,11 +175,7 @@ def plot_histograms(params, path):
         ax.hist(np.clip(sig[..., k].ravel(), edges[0], edges[-1]), bins=edges, alpha=0.6, label=name)
     _log_axis(ax)
     ax.legend(fontsize=8)
-    label = "SGGX standard deviation (along n: 1), log scale"
-    if n_lo or n_hi:
-        label += (f"\n{n_lo + n_hi} far outlier{'s' if n_lo + n_hi > 1 else ''} in the end bins"
-                  f"\nall values: {sig.min():.3g} to {sig.max():.3g}")
-    ax.set_xlabel(label, fontsize=7.5)
+    ax.set_xlabel(_with_outliers("SGGX standard deviation (along n: 1), log scale", n_lo, n_hi, sig), fontsize=7.5)
     ax.set_ylabel("texels", fontsize=8)
     ax.set_title(f"sigma: median sx {np.median(sig[..., 0]):.3g}, sy {np.median(sig[..., 1]):.3g}", fontsize=9)
     tilt = np.degrees(np.arccos(np.clip(np.abs(R[..., 2, 2]), 0, 1)))
