@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 CORES  ?= 2
 
-.PHONY: run test test-fast venv sysdeps bench clean jsdeps blender-venv
+.PHONY: run test test-fast venv sysdeps slurm-conf bench clean jsdeps blender-venv
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,12 @@ sysdeps:
 			$(SYSDEPS) >/dev/null; \
 	fi
 
+# The single-node SLURM test's configuration (needs root and sysdeps' SLURM): a munge key and
+# /etc/slurm/slurm.conf for one node on localhost, written by .ci/slurm-conf.sh; it leaves a
+# slurm.conf it did not write alone. Without them the SLURM test skips, saying which is missing.
+slurm-conf: sysdeps
+	@.ci/slurm-conf.sh
+
 # Test-only installs, kept out of `make run`: the optional Python extras, the npm tools of the
 # glTF tests (Khronos gltf-validator, three.js; tests/js/package-lock.json) and Blender's bpy
 # in its own venv (bpy 5.0.1 requires numpy<2, pilefit numpy>=2). Without npm the JS tests skip.
@@ -54,7 +60,7 @@ $(BLENDER_VENV)/bin/.installed: tests/blender/requirements.txt
 	$(BLENDER_VENV)/bin/pip install -q -r tests/blender/requirements.txt
 	touch $@
 
-test: venv $(BIN)/.installed-test jsdeps blender-venv sysdeps
+test: venv $(BIN)/.installed-test jsdeps blender-venv sysdeps slurm-conf
 	$(BIN)/python -m pytest
 
 test-fast: venv

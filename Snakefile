@@ -15,6 +15,7 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/data.smk"
+include: "workflow/rules/register.smk"
 include: "workflow/rules/fit.smk"
 include: "workflow/rules/merge.smk"
 include: "workflow/rules/export.smk"

@@ -33,6 +33,15 @@ def rel_rmse(a, b):
     return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
 
 
+def timed_twice(fn):
+    """Yield ``(label, result, seconds)`` for two calls of ``fn()``: the first includes any JIT
+    compilation, the second is the steady-state time."""
+    for label in ("first (JIT compile)", "second"):
+        t0 = time.perf_counter()
+        out = fn()
+        yield label, out, time.perf_counter() - t0
+
+
 def load_params(fits):
     from pilefit.btf.synth import fits_to_params
 
@@ -93,27 +102,18 @@ def main():
         mi.set_variant("llvm_ad_rgb")
         pm.register()
         scene = mi.load_file(str(tmp / "scene" / "plane.xml"), spp=1)
-        for label in ("first (JIT compile)", "second"):
-            t0 = time.perf_counter()
-            img = np.array(mi.render(scene, seed=1))[..., :3]
-            dt = time.perf_counter() - t0
+        for label, img, dt in timed_twice(lambda: np.array(mi.render(scene, seed=1))[..., :3]):
             print(f"plane llvm_ad_rgb {W} x {H}, 1 spp, {label}: {dt:.3f} s, "
                   f"rel. RMSE vs render_flat {rel_rmse(img, ref_flat):.2e}")
 
         N, k = args.size, 4
         scene = mi.load_file(str(tmp / "scene" / "sphere.xml"), spp=args.spp, resolution=N)
-        for label in ("first (JIT compile)", "second"):
-            t0 = time.perf_counter()
-            sph = np.array(mi.render(scene, seed=2))[..., :3]
-            dt = time.perf_counter() - t0
+        for label, sph, dt in timed_twice(lambda: np.array(mi.render(scene, seed=2))[..., :3]):
             print(f"sphere llvm_ad_rgb {N} x {N}, {args.spp} spp, {label}: {dt:.2f} s "
                   f"({N * N * args.spp / dt / 1e6:.2f} M samples/s)")
         light, view = direction(*DEFAULT_SPHERE_LIGHT), direction(*DEFAULT_SPHERE_VIEW)
-        t0 = time.perf_counter()
-        render_sphere(p, light=light, view=view, size=N, tiles=SPHERE_TILES)
-        t0 = time.perf_counter()
-        render_sphere(p, light=light, view=view, size=N, tiles=SPHERE_TILES)
-        print(f"sphere pilefit render_sphere {N} x {N} (1 sample / pixel, compiled): {time.perf_counter() - t0:.3f} s")
+        _, (_, _, dt) = timed_twice(lambda: render_sphere(p, light=light, view=view, size=N, tiles=SPHERE_TILES))
+        print(f"sphere pilefit render_sphere {N} x {N} (1 sample / pixel, compiled): {dt:.3f} s")
         ref, mask = render_sphere(p, light=light, view=view, size=N * k, tiles=SPHERE_TILES)
         ref = ref.reshape(N, k, N, k, 3).mean((1, 3))
         from scipy.ndimage import binary_erosion

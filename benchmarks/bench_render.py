@@ -72,7 +72,7 @@ def main():
     t_sn = best(lambda: [brush.apply_segment(V, p0, p1, 15.0) for _ in range(reps)]) / reps
     t_sp = best(lambda: [numpy_segment(V, p0, p1, 15.0) for _ in range(reps)]) / reps
     Vc = V.copy()
-    t_si = best(lambda: [brush._apply_segment(Vc, p0[0], p0[1], p1[0], p1[1], 15.0, 1.0) for _ in range(reps)]) / reps
+    t_si = best(lambda: [brush.stretch._apply_segment(Vc, p0[0], p0[1], p1[0], p1[1], 15.0, 1.0) for _ in range(reps)]) / reps
     render.render_sphere(p, wi, (0.2, 0.1, 1), size=64)
     S = 256
     t_s = best(lambda: render.render_sphere(p, wi, (0.2, 0.1, 1), size=S))

@@ -5,7 +5,7 @@ and ``tests/test_bench.py`` (the preset claims on an unseen seed).
 
 * :class:`NDFCache` -- NDF maps (eq. 7-8) per dataset and setting, with their time per texel;
 * :func:`run_point` -- initial guess + solver on a block, CPU time, traced peak memory, and the
-  metrics of :func:`pilefit.bench.point_metrics`.
+  metrics of :func:`pilefit.bench.point_metrics` (with the held-out PSNR, predicted after timing).
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from benchmarks import common  # noqa: F401, I001  (before numpy: pins numba / B
 import numpy as np
 from pilefit import bench
 from pilefit.fit import estimate_ndf, fit_pairs, initial_guess, read_pairs
+from pilefit.fit.core import fit_peak, holdout_psnr
+from pilefit.fit.pairs import read_holdout
 
 __all__ = ["NDFCache", "run_point"]
 
@@ -57,6 +59,17 @@ def _fit_block(btf, nd, opts, solver, w, rows):
     return {k: v.reshape((rows, w) + v.shape[1:]) for k, v in p.items()}
 
 
+def _holdout_map(btf, opts, p, w, rows):
+    """``psnr_holdout`` (rows, w) of the fit ``p`` on the block's held-out pairs (NaN when none are)."""
+    held = read_holdout(btf, 0, 0, w, rows, opts)
+    if held is None:
+        return np.full((rows, w), np.nan)
+    n = w * rows
+    vals = read_pairs(btf, 0, 0, w, rows, opts)[2]
+    flat = {k: np.asarray(v).reshape((n,) + np.shape(v)[2:]) for k, v in p.items()}
+    return holdout_psnr(*held, flat, fit_peak(vals)).reshape(rows, w)
+
+
 def _memory_key(key, opts, solver, w, rows):
     return (key, solver.split(":")[0], opts["n_pairs"], opts["dtype"], opts["mode"], w, rows)
 
@@ -91,6 +104,7 @@ def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=
             memory[mk] = peak
     else:
         peak = memory[mk]
+    p["psnr_holdout"] = _holdout_map(btf, opts, p, w, rows)  # not timed: not part of the fit
     tr = None if truth is None else {k: np.asarray(v)[:rows, :w] for k, v in truth.items()}
     row = bench.point_metrics(p, tr, ndf_per_texel * n + fit_s, n, peak, threads=1)
     row["texels"] = n

@@ -149,7 +149,8 @@ def run_sweep(cfg, out, data):
                        "subset": nrows is not None, **row}
                 rows.append(row)
                 print(f"[{name}] {label:<28} {row['ms_per_texel']:9.2f} ms/texel  "
-                      f"psnr {row['psnr_median']:6.2f}/{row['psnr_p5']:6.2f} truth {row['truth_psnr_median']:6.2f}  "
+                      f"psnr {row['psnr_median']:6.2f}/{row['psnr_p5']:6.2f} held-out {row['psnr_holdout_median']:6.2f} "
+                      f"truth {row['truth_psnr_median']:6.2f}  "
                       f"normal {row['normal_deg_median']:.3f} deg  ({time.perf_counter() - t0:.1f} s)", flush=True)
     bench.write_csv(rows, out / "sweep.csv")
     return rows
@@ -157,11 +158,13 @@ def run_sweep(cfg, out, data):
 
 LM_SUBSET = "solver=lm (subset)"
 
-SWEEP_COLUMNS = ["label", "solver", "ms_per_texel", "peak_mib", "psnr_median", "psnr_p5", "truth_psnr_median",
+SWEEP_COLUMNS = ["label", "solver", "ms_per_texel", "peak_mib", "psnr_median", "psnr_p5", "psnr_holdout_median",
+                 "truth_psnr_median",
                  "appearance_err_median", "sggx_rel_median", "normal_deg_median",
                  "tangent_deg_median", "sigma_rel_median", "ks_rel_median", "kd_rel_median", "converged_share",
                  "finite_share"]
-SWEEP_HEADERS = ["point", "solver", "ms/texel/core", "peak MiB", "PSNR med", "PSNR p5", "truth PSNR",
+SWEEP_HEADERS = ["point", "solver", "ms/texel/core", "peak MiB", "PSNR med", "PSNR p5", "held-out PSNR med",
+                 "truth PSNR",
                  "appearance err", "S rel", "normal deg",
                  "tangent deg", "sigma rel", "ks rel", "kd rel", "converged", "finite"]
 

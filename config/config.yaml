@@ -13,4 +13,5 @@ tile_size: 32
 preset: balanced   # fast | balanced | accurate: measured in docs/speed-accuracy.md
 # fit:            # overrides of the preset, keys of pilefit.fit.options.DEFAULTS, e.g.
 #   n_pairs: 1024
+#   holdout: 0.1  # held-out pairs (fraction of n_pairs, never fitted): the psnr_holdout channel; 0: none
 outputs: [textures, previews, diagnostics, renders]

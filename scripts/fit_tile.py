@@ -11,10 +11,10 @@ import numpy as np
 
 from pilefit.btf import read_btf
 from pilefit.fit import fit_block
-from pilefit.fit.options import resolve_options
+from pilefit.workflow_config import job_options
 from pilefit.textures import save_params
 
-opts = resolve_options(None, {**snakemake.params.options, "threads": snakemake.threads})
+opts = job_options(snakemake.params.options, snakemake.threads)  # checked when the workflow was parsed
 x0, y0, w, h = snakemake.params.tile
 timings = {}
 params = fit_block(read_btf(snakemake.input.btf), x0, y0, w, h, opts, timings=timings)

@@ -8,9 +8,9 @@ os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 from pilefit.btf import read_btf
 from pilefit.fit import estimate_ndf
 from pilefit.fit.ndf import save_ndf_maps
-from pilefit.fit.options import resolve_options
+from pilefit.workflow_config import job_options
 
-opts = resolve_options(None, {**snakemake.params.options, "threads": snakemake.threads})
+opts = job_options(snakemake.params.options, snakemake.threads)  # checked when the workflow was parsed
 x0, y0, w, h = snakemake.params.tile
 ndf = estimate_ndf(read_btf(snakemake.input.btf), x0, y0, w, h, opts)
 save_ndf_maps(snakemake.output[0], ndf, (x0, y0, w, h))

@@ -13,7 +13,8 @@ states = list(snakemake.params.states)
 params = {s: load_params(p, require=("basis", "sigma")) for s, p in zip(states, snakemake.input)}
 done, reports = postprocess_states(params, dict(zip(states, snakemake.params.directions)),
                                    snakemake.params.post, order=states)
-for state, out, rep in zip(states, snakemake.output.post, snakemake.output.report):
+for state, src, out, rep in zip(states, snakemake.input, snakemake.output.post, snakemake.output.report):
     print(state, json.dumps(reports[state], default=float))
-    save_params(out, done[state])
+    # the channels the post-processing passed through stay in the fit file (docs/scaling.md)
+    save_params(out, done[state], precision="texture", base=src)
     write_text(rep, json.dumps(reports[state], indent=1, default=float))

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from pilefit.btf import BTFError, dome1_directions, read_btf, to_brdf, write_btf
+from tests.fuzzing import read_corrupted
 
 # --------------------------------------------------------------------------- helpers
 
@@ -374,22 +375,9 @@ def test_nan_inf_and_disagreeing_views(tmp_path, good_file):
 def test_fuzz_truncated_and_bit_flipped(tmp_path, good_file):
     """Random truncations and bit flips: either a valid BTF or a BTFError, never anything else."""
     path, data = good_file
-    rng = np.random.default_rng(12345)
     outcomes = {"ok": 0, "error": 0}
-    p = tmp_path / "f.btf"
-    for trial in range(300):
-        b = bytearray(data)
-        if trial % 3 == 0:
-            b = b[: rng.integers(0, len(b))]
-        else:
-            for _ in range(rng.integers(1, 4)):
-                i = rng.integers(0, len(b))
-                b[i] ^= 1 << int(rng.integers(0, 8))
-        p.write_bytes(bytes(b))
-        try:
-            btf = read_btf(p)
-        except BTFError as exc:
-            assert str(p) in str(exc)
+    for _, btf in read_corrupted(tmp_path / "f.btf", data, read_btf, BTFError, 300, seed=12345, flip_bits=True):
+        if btf is None:
             outcomes["error"] += 1
             continue
         try:
@@ -443,3 +431,4 @@ def test_lossless_without_svd(tmp_path, monkeypatch, hw):
     assert b.components == [min(H * W, 25)] * 3
     np.testing.assert_allclose(b.block(0, 0, W, H), v, rtol=1e-6)
     np.testing.assert_allclose(spec_decode(tmp_path / "l.btf")[4], v, rtol=1e-6)
+

@@ -302,3 +302,128 @@ def test_write_rendered_btf_in_memory_equals_blocks_to_rounding(tmp_path):
     va = read_btf(tmp_path / "a.btf").block(0, 0, 33, 20)
     vb = read_btf(tmp_path / "b.btf").block(0, 0, 33, 20)
     assert np.abs(vb - va).max() < 1e-5 * np.abs(va).max()
+
+
+# --------------------------------------------------------------------------- each block rendered once
+
+
+@pytest.fixture
+def roomy_disk(monkeypatch):
+    """Plenty of free disk for the kept blocks, whatever the machine has (they are a few MB)."""
+    import collections
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(dfmf_write.shutil, "disk_usage", lambda p: usage(1 << 40, 0, 1 << 40))
+
+
+def _channel_major_blocks(v):
+    """A callable like the renderer's: channel-major views, counting its calls."""
+    calls = []
+
+    def f(x0, y0, w, h):
+        calls.append((x0, y0, w, h))
+        cm = np.ascontiguousarray(np.moveaxis(v[y0:y0 + h, x0:x0 + w], -1, 0))
+        return np.moveaxis(cm, 0, -1)
+
+    return f, calls
+
+
+@pytest.mark.parametrize("layout", ["channel_major", "plain"])
+def test_kept_blocks_are_computed_once_and_give_the_same_file(tmp_path, layout, roomy_disk):
+    """``keep_blocks``: the randomised SVD's 4 passes call the callable once per block (9, not
+    36) and the file is the same bit for bit; the temporary file of the blocks has no name."""
+    d = dome1_directions()[:20]
+    H, W, K = 13, 11, 6
+    v = noisy_lowrank(H, W, 20, 20, rank=5, noise=0.05)
+    make = _channel_major_blocks if layout == "channel_major" else _blocks_of
+    f, calls = make(v)
+    write_btf(tmp_path / "a.btf", f, d, d, n_components=K, width=W, height=H, block_size=5, seed=3)
+    assert len(calls) == 36
+    g, kept_calls = make(v)
+    res = write_btf(tmp_path / "out" / "b.btf", g, d, d, n_components=K, width=W, height=H, block_size=5,
+                    seed=3, keep_blocks=True)
+    assert len(kept_calls) == 9 and sorted(kept_calls) == sorted(set(calls))
+    assert res["blocks"] == {"computed": 9, "kept": 9, "read": 27, "kept_bytes": v.nbytes}
+    assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "out" / "b.btf").read_bytes()
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["b.btf"]
+
+
+def test_kept_blocks_on_a_full_disk_are_computed_again(tmp_path, monkeypatch, roomy_disk):
+    """The disk fills up while blocks are kept (the 4th write fails): the blocks kept so far
+    are read back, the others computed on every pass; same file, nothing left behind."""
+    d = dome1_directions()[:20]
+    H, W, K = 13, 11, 6
+    v = noisy_lowrank(H, W, 20, 20, rank=5, noise=0.05)
+    f, calls = _channel_major_blocks(v)
+    write_btf(tmp_path / "a.btf", f, d, d, n_components=K, width=W, height=H, block_size=5, seed=3)
+    real, writes = os.pwrite, []
+
+    def pwrite(fd, data, off):
+        writes.append(off)
+        if len(writes) == 4:
+            raise OSError(28, "No space left on device")
+        return real(fd, data, off)
+
+    monkeypatch.setattr(dfmf_write.os, "pwrite", pwrite)
+    g, kept_calls = _channel_major_blocks(v)
+    res = write_btf(tmp_path / "out" / "b.btf", g, d, d, n_components=K, width=W, height=H, block_size=5,
+                    seed=3, keep_blocks=True)
+    monkeypatch.undo()
+    assert res["blocks"]["kept"] == 3 and res["blocks"]["read"] == 9 and len(kept_calls) == 9 + 3 * 6
+    assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "out" / "b.btf").read_bytes()
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["b.btf"]
+    # no room at all beyond the output's reserve: nothing kept, every pass computes (as before)
+    h, none_calls = _channel_major_blocks(v)
+    monkeypatch.setattr(dfmf_write.KeptBlocks, "__init__",
+                        lambda self, values, path, reserve, _i=dfmf_write.KeptBlocks.__init__:
+                        _i(self, values, path, reserve=1 << 62))
+    res = write_btf(tmp_path / "c.btf", h, d, d, n_components=K, width=W, height=H, block_size=5,
+                    seed=3, keep_blocks=True)
+    assert res["blocks"]["kept"] == 0 and len(none_calls) == 36
+    assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "c.btf").read_bytes()
+
+
+def test_kept_blocks_error_leaves_nothing(tmp_path):
+    """The callable fails on a later pass (all blocks kept by then: it is not called again) or
+    on the first: the error reaches the caller, no output and no temporary file remain."""
+    d = dome1_directions()[:20]
+    v = noisy_lowrank(13, 11, 20, 20, rank=5, noise=0.05)
+    n = [0]
+
+    def f(x0, y0, w, h):
+        n[0] += 1
+        if n[0] == 5:
+            raise RuntimeError("renderer failed")
+        return v[y0:y0 + h, x0:x0 + w]
+
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        write_btf(out / "b.btf", f, d, d, n_components=6, width=11, height=13, block_size=5, keep_blocks=True)
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_synthesis_block_by_block_renders_each_block_once(tmp_path, monkeypatch, roomy_disk):
+    """``write_rendered_btf`` block by block: one render per block with ``keep_blocks`` (the
+    default) against four without, the same file bit for bit and the same psnr."""
+    from pilefit.btf import synth
+
+    d = dome1_directions()[::8]
+    p = synthetic_params(20, 12, "bottom_left", seed=4)
+    renders = []
+    real = synth.render_btf_values
+
+    def counted(*a, **k):
+        renders.append(k.get("region"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(synth, "render_btf_values", counted)
+    monkeypatch.setattr(synth, "_BLOCK", 8)  # 3 x 2 blocks
+    a = write_rendered_btf(tmp_path / "a.btf", p, d, d, DEFAULT_EFFECTS, seed=2, n_components=10, max_bytes=0,
+                           keep_blocks=False)
+    assert len(renders) == 4 * 6
+    renders.clear()
+    b = write_rendered_btf(tmp_path / "b.btf", p, d, d, DEFAULT_EFFECTS, seed=2, n_components=10, max_bytes=0)
+    assert len(renders) == 6 and b["blocks"]["computed"] == 6 and b["blocks"]["read"] == 18
+    np.testing.assert_array_equal(a["psnr"], b["psnr"])
+    assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "b.btf").read_bytes()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["a.btf", "b.btf"]

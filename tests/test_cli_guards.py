@@ -28,6 +28,7 @@ from pilefit.commands import _guards
 from pilefit.commands._guards import GuardError, check_memory, check_writable, refuse_overwrite
 from pilefit.states import STATES
 from pilefit.textures import TextureError, read_texture, write_texture
+from tests.fuzzing import corrupted, read_corrupted
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -272,7 +273,10 @@ def test_fit_memory_estimate_grows_as_documented():
     k2 = round(o["ndf_samples"] ** 0.5) ** 2
     expect = (80 * 1024 + 250 + 320 * 0.7854 * k2) * (R2b - R2a)
     assert fit_memory(o2, 64, 64, 151, 151) - base == pytest.approx(expect, rel=1e-9)
-    assert fit_memory(dict(o, n_pairs=8192), 64, 64, 151, 151) - base == pytest.approx(200 * 1024 * 4096)
+    # 200 N P for the fit pairs, 150 N Q for the held-out ones (Q = round(0.1 n_pairs): 819 - 410)
+    assert fit_memory(dict(o, n_pairs=8192), 64, 64, 151, 151) - base == pytest.approx(
+        200 * 1024 * 4096 + 150 * 1024 * (819 - 410))
+    assert base - fit_memory(dict(o, holdout=0.0), 64, 64, 151, 151) == pytest.approx(150 * 1024 * 410)
     # n_pairs beyond L V and a tile beyond the image change nothing
     assert fit_memory(dict(o, n_pairs=10**6), 8, 8, 5, 4, tile=10**6) == fit_memory(
         dict(o, n_pairs=20), 8, 8, 5, 4, tile=8)
@@ -476,22 +480,10 @@ def test_fuzz_textures_truncated_and_patched(tmp_path, texture, capfd):
     data = texture.read_bytes()
     ref = read_texture(texture)
     header_end = data.index(b"\x00", data.index(b"lineOrder")) + 64  # the attribute region
-    rng = np.random.default_rng(2026)
     outcomes = {"ok": 0, "error": 0}
     p = tmp_path / "f.exr"
-    for trial in range(240):
-        b = bytearray(data)
-        if trial % 3 == 0:
-            b = b[: rng.integers(0, len(b))]
-        else:
-            for _ in range(rng.integers(1, 4)):
-                i = int(rng.integers(0, min(header_end, len(b))))
-                b[i] = int(rng.integers(0, 256))
-        p.write_bytes(bytes(b))
-        try:
-            got = read_texture(p)
-        except TextureError as exc:
-            assert str(p) in str(exc) and "\n" not in str(exc)
+    for trial, got in read_corrupted(p, data, read_texture, TextureError, 240, seed=2026, span=header_end):
+        if got is None:
             outcomes["error"] += 1
         else:
             outcomes["ok"] += 1
@@ -514,18 +506,10 @@ def test_fuzz_btf_through_the_command_line(tmp_path, small_btf, capfd):
     exit 2 with one line naming the file; never a traceback (the library-level fuzzing of the
     reader is tests/test_btf_dfmf.py::test_fuzz_truncated_and_bit_flipped)."""
     data = small_btf.read_bytes()
-    rng = np.random.default_rng(7)
     p = tmp_path / "f.btf"
     codes = []
-    for trial in range(60):
-        b = bytearray(data)
-        if trial % 2 == 0:
-            b = b[: rng.integers(0, len(b))]
-        else:
-            for _ in range(rng.integers(1, 4)):
-                i = int(rng.integers(0, min(len(b), 512)))  # the header and the first tables
-                b[i] = int(rng.integers(0, 256))
-        p.write_bytes(bytes(b))
+    for trial, b in corrupted(data, 60, seed=7, truncate_every=2, span=512):  # span: the header, first tables
+        p.write_bytes(b)
         argv = ["info", str(p)] if trial % 4 > 1 else ["fit", str(p), "-o", str(tmp_path / "o.exr"), "--quiet",
                                                     "--preset", "fast", "--set", "max_iterations=2"]
         rc = main(argv)

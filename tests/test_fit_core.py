@@ -177,10 +177,13 @@ def test_extremes_do_not_crash_and_are_flagged(options):
     vals[4, 7, 1] = np.nan                             # NaN texel
     vals[5] = 0.0                                      # all-zero texel
     wi[6, 3] = np.nan                                  # NaN direction
-    out = fit_pairs(wi, wo, vals, {"basis": gt["basis"], "sigma": gt["sigma"]}, options)
+    held = make_pairs(gt, 64, rng)[:3]                 # held-out pairs: predicted, never fitted
+    out = fit_pairs(wi, wo, vals, {"basis": gt["basis"], "sigma": gt["sigma"]}, options, holdout=held)
     for k, v in out.items():
-        assert np.all(np.isfinite(v) | (k.startswith("stderr") and np.isinf(v))), k
+        if k != "psnr_holdout":  # NaN = not measured (an invalid texel), checked below
+            assert np.all(np.isfinite(v) | (k.startswith("stderr") and np.isinf(v))), k
     np.testing.assert_array_equal(out["valid"], [1, 1, 1, 1, 0, 0, 0, 1])
+    np.testing.assert_array_equal(np.isfinite(out["psnr_holdout"]), out["valid"] > 0)
     assert np.all(out["ks"][4:7] == 0) and np.all(out["psnr"][4:7] == 0)
     floor, _ = psnr_rmse(vals[[0, 1, 2, 3, 7]], clean[[0, 1, 2, 3, 7]])
     assert np.all(out["psnr"][[0, 1, 2, 3, 7]] > floor - 0.5)
@@ -241,13 +244,13 @@ def test_nlopt_solvers_reach_the_lm_minimum(recovery, options, solver):
 
 
 def test_nlopt_gradient_matches_finite_differences(recovery):
-    from pilefit.fit import lm
+    from pilefit.fit import eq5
     from pilefit.fit.core import _state_from_init
     from pilefit.fit.nlopt_solver import _objective
 
     gt, wi, wo, vals, *_ = recovery
     x0 = _state_from_init(gt, len(wi))
-    data = lm._texel_data(wi[0], wo[0], vals[0], -7.0, 7.0)
+    data = eq5.texel_data(wi[0], wo[0], vals[0], -7.0, 7.0)
     R0 = x0[0, 2:].reshape(3, 3).copy()
     p = np.array([0.1, -0.2, 0.3, x0[0, 0] + 0.1, x0[0, 1] - 0.1])
     g = np.empty(5)

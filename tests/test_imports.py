@@ -103,7 +103,7 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_graph_sees_relative_and_function_level_imports():
     g = import_graph()
-    assert "pilefit.model" in g["pilefit.post"]
+    assert "pilefit.model" in g["pilefit.post.canonical"] and "pilefit.post.canonical" in g["pilefit.post"]
     assert "pilefit.post" in g["pilefit.textures"]
 
 

@@ -209,6 +209,23 @@ def test_bad_input_raises_value_error():
         align_states({"top_left": gt, "top_center": synthetic_truth(8, 9)})
 
 
+def test_postprocess_states_checks_each_state_once_and_names_it(monkeypatch):
+    import pilefit.post.canonical as canonical
+    from pilefit.post import postprocess_states
+
+    calls = []
+    real = canonical.check_params
+    monkeypatch.setattr(canonical, "check_params", lambda p, **kw: calls.append(kw["where"]) or real(p, **kw))
+    states = {s: synthetic_truth(6, 7, seed=i) for i, s in enumerate(STATES[:3])}
+    postprocess_states(states, {s: brushing_direction(s) for s in states})
+    assert calls == [f"state {s!r}" for s in STATES[:3]]  # none again for the alignment across states
+    bad = dict(states, top_center=dict(states[STATES[1]], sigma=-states[STATES[1]]["sigma"]))
+    with pytest.raises(ValueError, match=r"^state 'top_center': 'sigma' is not positive in 42 of 42 texels$"):
+        postprocess_states(bad)
+    with pytest.raises(ValueError, match=r"^b\.exr: 'sigma' is not positive"):
+        postprocess_states(bad, where={"top_center": "b.exr"})
+
+
 # --------------------------------------------------------------------------- across states
 
 

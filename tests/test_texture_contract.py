@@ -215,6 +215,33 @@ def test_post_command_errors(tmp_path, capsys):
     assert "cannot write" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("key, value, valid, message", [
+    ("basis", np.nan, 0, "'basis' has NaN or Inf in 1 of 20 texels"),
+    ("kd", -0.1, 0, "'kd' is negative in 1 of 20 texels"),
+    ("basis", 1.5, 1, "'basis' is not a unit quaternion in 1 of 20 texels"),
+    ("basis", 1.5, 0, None),  # an invalid texel may carry any non-zero quaternion
+    ("basis", 0.0, 0, "'basis' is a zero quaternion in 1 of 20 texels"),
+])
+def test_post_command_checks_each_texture_once_naming_the_file(tmp_path, capsys, key, value, valid, message):
+    """The contract on the valid texels, finite values and non-zero quaternions on all (the
+    symmetries compute on every texel): one check (in postprocess_states) naming the file."""
+    paths = []
+    for i, (s, p) in enumerate(zip(STATES[:2], demo_states((4, 5), seed=3))):
+        p = dict({k: np.array(v) for k, v in p.items()}, valid=np.ones((4, 5)))
+        if i == 1:  # texel (2, 3) of the second texture: scaled (basis) or set (kd) by value
+            p[key][2, 3] = p[key][2, 3] * value if key == "basis" else value
+            p["valid"][2, 3] = valid
+        write_texture(tmp_path / f"{s}.exr", p, bases="raw")
+        paths.append(str(tmp_path / f"{s}.exr"))
+    rc = main(["post", *paths, "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    if message is None:
+        assert rc == 0 and (tmp_path / "out" / f"{STATES[1]}.exr").is_file()
+    else:
+        assert rc == 2 and f"pilefit post: error: {paths[1]}: {message}" in err
+        assert not list(tmp_path.glob("out/*.exr"))
+
+
 # --------------------------------------------------------------------------- validation on load
 
 

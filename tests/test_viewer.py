@@ -327,6 +327,50 @@ def test_angle_sweep_has_no_seams(browser):
         server.shutdown()
 
 
+#: GLSL eq. 5 vs the NumPy model, relative (float32 on the GPU; measured 1.6e-6 with SwiftShader).
+GLSL_RTOL = 1e-4
+
+
+def test_shader_eq5_matches_numpy_model(browser):
+    """The GLSL lobe (common.glsl ``radiance``) against the NumPy oracle pilefit.model.eval_brdf,
+    at random parameters and at extremes (sigma 1e-3 to 5, zero albedos, the mirror peak of D,
+    grazing and below-horizon directions); all eight states equal, so the blend is the identity."""
+    H, W = 8, 16
+    rng = np.random.default_rng(55)
+    q = rng.normal(size=(H * W, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    sigma = np.exp(rng.uniform(np.log(0.02), np.log(3.0), size=(H * W, 2)))
+    ks, kd = rng.uniform(0, 2, size=(H * W, 3)), rng.uniform(0, 1, size=(H * W, 3))
+    q[:6] = [0, 0, 0, 1]
+    sigma[:6] = [(1e-3, 1.0), (1.0, 1e-3), (0.05, 0.05), (5.0, 5.0), (1.0, 1.0), (5.0, 0.02)]
+    ks[6], kd[7] = 0.0, 0.0
+    p = {"kd": kd.reshape(H, W, 3), "ks": ks.reshape(H, W, 3), "basis": q.reshape(H, W, 4),
+         "sigma": sigma.reshape(H, W, 2)}
+    p = {k: v.astype(np.float32) for k, v in p.items()}  # what the GPU receives
+    ref_p = {k: v.astype(np.float64) for k, v in p.items()}
+    server, page = open_viewer(browser, [p] * 8, f"repeats=1&ss=1&w={8 * W}&h={8 * H}")
+    try:
+        worst = top = 0.0
+        # (40, 25) -> (40, 205): the mirror direction of the unrotated texels (the peak of D)
+        for light, view in [((40, 25), (40, 205)), ((30, 20), (0, 0)), ((60, 200), (60, 20)),
+                            ((85, 10), (85, 190)), ((0, 0), (75, 300)), ((95, 0), (10, 0)), ((20, 0), (92, 0))]:
+            wi, wo = render.direction(*light), render.direction(*view)
+            gpu = render_gpu(page, light, view, (H, W))
+            ref = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"]) * max(wi[2], 0.0)
+            if wi[2] <= 0 or wo[2] <= 0:
+                assert np.all(gpu == 0), f"light {light} view {view}: below the horizon must be 0"
+                continue
+            rel = np.abs(gpu - ref) / ref  # ref > 0 above the horizon (kd or ks > 0 at every texel)
+            assert rel.max() <= GLSL_RTOL, f"light {light} view {view}: max rel err {rel.max():.3g}"
+            worst = max(worst, float(rel.max()))
+            top = max(top, float(ref.max()))
+        print(f"\nGLSL eq. 5 vs pilefit.model.eval_brdf: max relative error {worst:.2e} (tolerance "
+              f"{GLSL_RTOL:g}), values up to {top:.3g}")
+    finally:
+        page.close()
+        server.shutdown()
+
+
 # --------------------------------------------------------------------------- browser: objects
 
 

@@ -1,9 +1,9 @@
 """The tiny config on a real single-node SLURM cluster on localhost (SPEC section 7).
 
-Needs munge and SLURM from Debian's packages (``make sysdeps`` installs them as root; the test is
-skipped otherwise). It writes a slurm.conf for one node on localhost to
-/etc/slurm/slurm.conf (only if no other one is there; removed afterwards; state and logs in a
-temporary directory), starts munged (unless one runs), slurmctld and slurmd,
+Provisioning is not done here: ``make sysdeps`` installs munge and SLURM from Debian's packages
+and ``make slurm-conf`` (.ci/slurm-conf.sh; both run as root by ``make test``) writes a munge key
+and /etc/slurm/slurm.conf for one node on localhost. Without them the test is skipped, saying
+which is missing. It starts munged (unless one runs), slurmctld and slurmd with that conf,
 runs the workflow with ``--workflow-profile workflow/profiles/slurm`` (``--executor slurm``),
 checks that the textures equal those of a local run, and stops exactly the daemons it started.
 """
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import time
 from pathlib import Path
@@ -24,14 +23,33 @@ from test_workflow_run import assert_same_textures, textures
 
 pytestmark = [pytest.mark.slow, pytest.mark.slurm]
 
-def _have_slurm():
-    return all(shutil.which(b) for b in ("slurmctld", "slurmd", "sbatch", "squeue", "munged"))
+#: Where srun inside a job finds the config: the executor's job step drops ``SLURM_CONF`` from
+#: the environment of srun, so the file is at Debian's default path.
+SYSTEM_CONF = Path("/etc/slurm/slurm.conf")
+#: The first line of the conf that .ci/slurm-conf.sh writes.
+MARKER = "# written by pilefit's .ci/slurm-conf.sh (make slurm-conf) for tests/test_workflow_slurm.py"
 
 
-def _install():
-    """Skip the test when SLURM is missing (``make sysdeps`` installs it, as root with apt)."""
-    if not _have_slurm():
-        pytest.skip("SLURM is not installed (`make sysdeps` installs munge and slurm as root with apt-get)")
+def _provisioned():
+    """The conf's settings ``{key: value}`` (first word of a line); skips when something is missing."""
+    missing = [b for b in ("slurmctld", "slurmd", "sbatch", "squeue", "sinfo", "munged", "munge") if not shutil.which(b)]
+    if missing:
+        pytest.skip(f"SLURM is not installed ({', '.join(missing)} not found; `make sysdeps` installs munge and "
+                    "slurm as root with apt-get)")
+    if not SYSTEM_CONF.is_file():
+        pytest.skip(f"no {SYSTEM_CONF} (`make slurm-conf` writes one for a node on localhost, as root)")
+    text = SYSTEM_CONF.read_text(errors="replace")
+    if text.splitlines()[:1] != [MARKER]:
+        pytest.skip(f"{SYSTEM_CONF} is not the one `make slurm-conf` writes (a real SLURM configuration): "
+                    "not running a test cluster on it")
+    if not Path("/etc/munge/munge.key").is_file():
+        pytest.skip("no /etc/munge/munge.key (`make slurm-conf` creates one, as root)")
+    settings = {}
+    for line in text.splitlines():
+        if "=" in line and not line.startswith("#"):
+            key, value = line.split()[0].split("=", 1)
+            settings.setdefault(key, value)
+    return settings
 
 
 def _wait(predicate, timeout, what):
@@ -52,73 +70,21 @@ def _munge_ok():
         return False
 
 
-#: Where srun inside a job finds the config: the executor's job step drops ``SLURM_CONF`` from
-#: the environment of srun, so the file must be at Debian's default path.
-SYSTEM_CONF = Path("/etc/slurm/slurm.conf")
-MARKER = "# written by pilefit's tests/test_workflow_slurm.py; removed when the test ends"
-
-
-def _slurm_conf(d, node):
-    mem_mb = int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20 * 0.8)
-    cpus = os.cpu_count() or 1
-    for sub in ("state", "spool"):
-        (d / sub).mkdir(parents=True, exist_ok=True)
-    conf = SYSTEM_CONF
-    if conf.exists() and MARKER not in conf.read_text(errors="replace"):
-        pytest.skip(f"{conf} exists (a real SLURM configuration): not touching it")
-    conf.parent.mkdir(parents=True, exist_ok=True)
-    conf.write_text(f"""\
-{MARKER}
-ClusterName=pilefit-test
-SlurmctldHost={node}(127.0.0.1)
-SlurmUser=root
-SlurmdUser=root
-AuthType=auth/munge
-SlurmctldPort=16817
-SlurmdPort=16818
-StateSaveLocation={d}/state
-SlurmdSpoolDir={d}/spool
-SlurmctldPidFile={d}/slurmctld.pid
-SlurmdPidFile={d}/slurmd.pid
-SlurmctldLogFile={d}/slurmctld.log
-SlurmdLogFile={d}/slurmd.log
-ProctrackType=proctrack/linuxproc
-TaskPlugin=task/none
-JobAcctGatherType=jobacct_gather/none
-AccountingStorageType=accounting_storage/none
-SelectType=select/cons_tres
-SelectTypeParameters=CR_CPU_Memory
-MpiDefault=none
-ReturnToService=2
-SchedulerType=sched/builtin
-NodeName={node} NodeAddr=127.0.0.1 CPUs={cpus} RealMemory={mem_mb} State=UNKNOWN
-PartitionName=debug Nodes={node} Default=YES MaxTime=INFINITE State=UP
-""")
-    return conf
-
-
 @pytest.fixture
 def slurm_cluster(tmp_path_factory):
-    _install()
+    settings = _provisioned()
     d = tmp_path_factory.mktemp("slurm")
-    node = socket.gethostname().split(".")[0]
-    conf = _slurm_conf(d, node)
+    node, conf = settings["NodeName"], SYSTEM_CONF
     env = {**os.environ, "SLURM_CONF": str(conf)}
     started = []
     try:
         if not _munge_ok():
-            key = Path("/etc/munge/munge.key")
-            if not key.exists():
-                if shutil.which("mungekey"):
-                    subprocess.run(["mungekey", "--create"], check=True, capture_output=True)
-                else:
-                    key.write_bytes(os.urandom(1024))
-                    key.chmod(0o400)
-            Path("/run/munge").mkdir(parents=True, exist_ok=True)
+            Path("/run/munge").mkdir(parents=True, exist_ok=True)  # munged's socket (a runtime folder)
             started.append(subprocess.Popen(["munged", "-F", "--force"], stdout=subprocess.DEVNULL,
                                             stderr=open(d / "munged.log", "w")))
             _wait(_munge_ok, 30, "munged")
-        started.append(subprocess.Popen(["slurmctld", "-D", "-f", str(conf)], env=env,
+        # -c: a clean start, without the jobs and node states of an earlier run
+        started.append(subprocess.Popen(["slurmctld", "-D", "-c", "-f", str(conf)], env=env,
                                         stdout=subprocess.DEVNULL, stderr=open(d / "slurmctld.err", "w")))
         started.append(subprocess.Popen(["slurmd", "-D", "-f", str(conf), "-N", node], env=env,
                                         stdout=subprocess.DEVNULL, stderr=open(d / "slurmd.err", "w")))
@@ -130,13 +96,12 @@ def slurm_cluster(tmp_path_factory):
         try:
             _wait(idle, 60, "the SLURM node to become idle")
         except AssertionError:
-            logs = "\n".join((d / f).read_text()[-2000:] for f in ("slurmctld.log", "slurmd.log", "slurmctld.err",
-                                                                     "slurmd.err") if (d / f).exists())
-            raise AssertionError(f"SLURM did not start:\n{logs}") from None
+            logs = [Path(settings.get(k, "")) for k in ("SlurmctldLogFile", "SlurmdLogFile")]
+            logs += [d / "slurmctld.err", d / "slurmd.err"]
+            text = "\n".join(f"{p}:\n{p.read_text(errors='replace')[-2000:]}" for p in logs if p.is_file())
+            raise AssertionError(f"SLURM did not start:\n{text}") from None
         yield env
     finally:
-        if conf.exists() and MARKER in conf.read_text(errors="replace"):
-            conf.unlink()
         for p in reversed(started):  # only the daemons this fixture started, by their handle
             p.terminate()
             try:

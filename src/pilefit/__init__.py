@@ -8,3 +8,9 @@ The library never imports Snakemake.
 """
 
 __version__ = "0.1.0"
+
+from pathlib import Path as _Path
+
+from ._numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache(_Path(__file__).parent)

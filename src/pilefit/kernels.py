@@ -87,7 +87,9 @@ __all__ = [
     "pdf_specular_nb",
 ]
 
-_INV_PI = 1.0 / math.pi
+#: ``1 / pi``, the Lambertian factor of eq. 5 (one definition for the package).
+INV_PI = 1.0 / math.pi
+
 
 
 @njit(cache=True, fastmath=False)
@@ -158,6 +160,14 @@ def _local(R, x, y, z):
 
 
 @njit(cache=True, fastmath=False, inline="always")
+def _local9(r00, r01, r02, r10, r11, r12, r20, r21, r22, x, y, z):
+    """:func:`_local` from the nine entries of ``R`` (scalars, for the vectorised loops)."""
+    return (r00 * x + r10 * y + r20 * z,
+            r01 * x + r11 * y + r21 * z,
+            r02 * x + r12 * y + r22 * z)
+
+
+@njit(cache=True, fastmath=False, inline="always")
 def _spec_core(wix, wiy, wiz, wox, woy, woz,
                r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c):
     """Eq. 5 specular lobe from per-texel constants (``c = sx^3 sy^3 / pi``), both cosines > 0.
@@ -165,12 +175,8 @@ def _spec_core(wix, wiy, wiz, wox, woy, woz,
     The half vector's local components are ``m = (R^T wi + R^T wo) / |wi + wo|`` (one
     transform per direction); ``Q(m) = Q(R^T (wi + wo)) / |wi + wo|^2``.
     """
-    a0 = r00 * wix + r10 * wiy + r20 * wiz
-    a1 = r01 * wix + r11 * wiy + r21 * wiz
-    a2 = r02 * wix + r12 * wiy + r22 * wiz
-    b0 = r00 * wox + r10 * woy + r20 * woz
-    b1 = r01 * wox + r11 * woy + r21 * woz
-    b2 = r02 * wox + r12 * woy + r22 * woz
+    a0, a1, a2 = _local9(r00, r01, r02, r10, r11, r12, r20, r21, r22, wix, wiy, wiz)
+    b0, b1, b2 = _local9(r00, r01, r02, r10, r11, r12, r20, r21, r22, wox, woy, woz)
     m0, m1, m2 = a0 + b0, a1 + b1, a2 + b2
     hh = m0 * m0 + m1 * m1 + m2 * m2  # |wi + wo|^2 > 0 since both cosines are > 0
     qn = (sy2 * m0 * m0 + sx2 * m1 * m1 + sx2 * sy2 * m2 * m2) / hh
@@ -203,12 +209,8 @@ def _spec_grad_core(wix, wiy, wiz, wox, woy, woz,
     0, is used, as in :func:`pilefit.model.specular_gradient`.
     """
     sx2, sy2 = sx * sx, sy * sy
-    a0 = r00 * wix + r10 * wiy + r20 * wiz
-    a1 = r01 * wix + r11 * wiy + r21 * wiz
-    a2 = r02 * wix + r12 * wiy + r22 * wiz
-    b0 = r00 * wox + r10 * woy + r20 * woz
-    b1 = r01 * wox + r11 * woy + r21 * woz
-    b2 = r02 * wox + r12 * woy + r22 * woz
+    a0, a1, a2 = _local9(r00, r01, r02, r10, r11, r12, r20, r21, r22, wix, wiy, wiz)
+    b0, b1, b2 = _local9(r00, r01, r02, r10, r11, r12, r20, r21, r22, wox, woy, woz)
     m0, m1, m2 = a0 + b0, a1 + b1, a2 + b2
     inv_hn = 1.0 / math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)  # |wi + wo| > 0 above the horizon
     m0, m1, m2 = m0 * inv_hn, m1 * inv_hn, m2 * inv_hn
@@ -314,6 +316,28 @@ def eval_brdf_batch_grad(wi, wo, R, sigma, ks, kd):
     return eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd)
 
 
+@njit(cache=True, fastmath=False, inline="always")
+def _entries(R, n):
+    """The nine entries of ``R[n]`` (row-major) as float64 scalars."""
+    return (float(R[n, 0, 0]), float(R[n, 0, 1]), float(R[n, 0, 2]),
+            float(R[n, 1, 0]), float(R[n, 1, 1]), float(R[n, 1, 2]),
+            float(R[n, 2, 0]), float(R[n, 2, 1]), float(R[n, 2, 2]))
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _pair(wi, wo, n, p):
+    """``wi[n, p], wo[n, p]`` as six float64 scalars."""
+    return (float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2]),
+            float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2]))
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _nonfinite6(a, b, c, d, e, f):
+    """True if any of six direction components is NaN or Inf (their sum is finite iff all
+    are, for |w| ~ 1; a component beyond 1e307 also counts as bad)."""
+    return not (abs(a + b + c + d + e + f) <= _FMAX)
+
+
 @njit(cache=True, fastmath=False, parallel=True)
 def eval_brdf_batch_nb(wi, wo, R, sigma, ks, kd):
     """Compiled core of :func:`eval_brdf_batch` (callable from numba code)."""
@@ -322,41 +346,36 @@ def eval_brdf_batch_nb(wi, wo, R, sigma, ks, kd):
     out = np.empty((N, P, C), dtype=wi.dtype)
     bad = np.zeros(N, dtype=np.bool_)
     for n in prange(N):
-        r00, r01, r02 = float(R[n, 0, 0]), float(R[n, 0, 1]), float(R[n, 0, 2])
-        r10, r11, r12 = float(R[n, 1, 0]), float(R[n, 1, 1]), float(R[n, 1, 2])
-        r20, r21, r22 = float(R[n, 2, 0]), float(R[n, 2, 1]), float(R[n, 2, 2])
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _entries(R, n)
         sx = float(sigma[n, 0])
         sy = float(sigma[n, 1])
         sx2, sy2 = sx * sx, sy * sy
         c = (sx2 * sx) * (sy2 * sy) / math.pi
         # Branch-free inner loop (LLVM vectorises it): the lobe is computed for every pair
         # and replaced by the documented 0 below the horizon by a select.
-        # NaN / Inf check folded into the same pass: the sum of the six components is
-        # finite iff all are (|w| ~ 1; a component beyond 1e307 also counts as bad).
+        # NaN / Inf check folded into the same pass (:func:`_nonfinite6`).
         nonfinite = False
         if C == 1:  # luminance: one fused pass
             k0 = float(ks[n, 0])
-            d0 = float(kd[n, 0]) * _INV_PI
+            d0 = float(kd[n, 0]) * INV_PI
             for p in range(P):
-                wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
-                wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
-                nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
+                wix, wiy, wiz, wox, woy, woz = _pair(wi, wo, n, p)
+                nonfinite |= _nonfinite6(wix, wiy, wiz, wox, woy, woz)
                 s = _spec_core(wix, wiy, wiz, wox, woy, woz,
                                r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c)
                 out[n, p, 0] = k0 * s + d0 if (wiz > 0.0) & (woz > 0.0) else 0.0
         else:  # the lobe once per pair, then the channels
             spec = np.empty(P)
             for p in range(P):
-                wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
-                wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
-                nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
+                wix, wiy, wiz, wox, woy, woz = _pair(wi, wo, n, p)
+                nonfinite |= _nonfinite6(wix, wiy, wiz, wox, woy, woz)
                 s = _spec_core(wix, wiy, wiz, wox, woy, woz,
                                r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, c)
                 spec[p] = s if (wiz > 0.0) & (woz > 0.0) else 0.0
             for p in range(P):
                 above = (wi[n, p, 2] > 0.0) & (wo[n, p, 2] > 0.0)
                 for ch in range(C):
-                    out[n, p, ch] = ks[n, ch] * spec[p] + (kd[n, ch] * _INV_PI if above else 0.0)
+                    out[n, p, ch] = ks[n, ch] * spec[p] + (kd[n, ch] * INV_PI if above else 0.0)
         bad[n] = nonfinite
     if bad.any():
         raise ValueError("eval_brdf_batch: a direction contains NaN or Inf")
@@ -372,18 +391,15 @@ def eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd):
     grad = np.empty((N, P, C, 7))
     bad = np.zeros(N, dtype=np.bool_)
     for n in prange(N):
-        r00, r01, r02 = float(R[n, 0, 0]), float(R[n, 0, 1]), float(R[n, 0, 2])
-        r10, r11, r12 = float(R[n, 1, 0]), float(R[n, 1, 1]), float(R[n, 1, 2])
-        r20, r21, r22 = float(R[n, 2, 0]), float(R[n, 2, 1]), float(R[n, 2, 2])
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _entries(R, n)
         sx = float(sigma[n, 0])
         sy = float(sigma[n, 1])
         # branch-free inner loop (vectorised); below the horizon a select gives the zeros
         g = np.empty((6, P))
         nonfinite = False
         for p in range(P):
-            wix, wiy, wiz = float(wi[n, p, 0]), float(wi[n, p, 1]), float(wi[n, p, 2])
-            wox, woy, woz = float(wo[n, p, 0]), float(wo[n, p, 1]), float(wo[n, p, 2])
-            nonfinite |= not (abs(wix + wiy + wiz + wox + woy + woz) <= _FMAX)
+            wix, wiy, wiz, wox, woy, woz = _pair(wi, wo, n, p)
+            nonfinite |= _nonfinite6(wix, wiy, wiz, wox, woy, woz)
             f, g0, g1, g2, g3, g4 = _spec_grad_core(
                 wix, wiy, wiz, wox, woy, woz, r00, r01, r02, r10, r11, r12, r20, r21, r22, sx, sy)
             above = (wiz > 0.0) & (woz > 0.0)
@@ -399,11 +415,11 @@ def eval_brdf_batch_grad_nb(wi, wo, R, sigma, ks, kd):
             s = g[0, p]
             for c in range(C):
                 k = float(ks[n, c])
-                out[n, p, c] = k * s + (kd[n, c] * _INV_PI if above else 0.0)
+                out[n, p, c] = k * s + (kd[n, c] * INV_PI if above else 0.0)
                 for j in range(5):
                     grad[n, p, c, j] = k * g[j + 1, p]
                 grad[n, p, c, 5] = s
-                grad[n, p, c, 6] = _INV_PI if above else 0.0
+                grad[n, p, c, 6] = INV_PI if above else 0.0
     if bad.any():
         raise ValueError("eval_brdf_batch_grad: a direction contains NaN or Inf")
     return out, grad
@@ -425,20 +441,29 @@ def pdf_specular_nb(wix, wiy, wiz, wox, woy, woz, R, sx, sy):
     return D / (4.0 * max(sig_i, TINY))  # guard: needle seen end-on
 
 
-@njit(cache=True, fastmath=False)
-def sample_specular_nb(wix, wiy, wiz, R, sx, sy, u1, u2, wo):
-    """SGGX visible-normal sample reflected about ``wi`` (see the module docstring)."""
-    # v = normalize(S^(1/2) wi), S^(1/2) = R diag(sx, sy, 1) R^T
-    a0, a1, a2 = _local(R, wix, wiy, wiz)
+@njit(cache=True, fastmath=False, inline="always")
+def _stretch(R, sx, sy, x, y, z):
+    """``normalize(S^(1/2) w)`` with ``S^(1/2) = R diag(sx, sy, 1) R^T`` (world components).
+
+    Guard: the zero vector (a needle, ``sx = 0``, seen end-on) is returned unnormalised.
+    """
+    a0, a1, a2 = _local(R, x, y, z)
     a0 *= sx
     a1 *= sy
     vx = R[0, 0] * a0 + R[0, 1] * a1 + R[0, 2] * a2
     vy = R[1, 0] * a0 + R[1, 1] * a1 + R[1, 2] * a2
     vz = R[2, 0] * a0 + R[2, 1] * a1 + R[2, 2] * a2
     vn = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if vn > 0.0:  # guard: zero only for a needle (sx = 0) seen end-on
-        vx, vy, vz = vx / vn, vy / vn, vz / vn
-    # frame around v (Duff et al. 2017), as model._frame_around
+    if vn > 0.0:
+        return vx / vn, vy / vn, vz / vn
+    return vx, vy, vz
+
+
+@njit(cache=True, fastmath=False)
+def sample_specular_nb(wix, wiy, wiz, R, sx, sy, u1, u2, wo):
+    """SGGX visible-normal sample reflected about ``wi`` (see the module docstring)."""
+    vx, vy, vz = _stretch(R, sx, sy, wix, wiy, wiz)  # v = normalize(S^(1/2) wi)
+    # orthonormal frame around v (Duff et al. 2017), the one of pilefit.sampling's NumPy sampler
     sgn = 1.0 if vz >= 0.0 else -1.0
     aa = -1.0 / (sgn + vz)
     bb = vx * vy * aa
@@ -452,19 +477,22 @@ def sample_specular_nb(wix, wiy, wiz, R, sx, sy, u1, u2, wo):
     ux = d1 * e1x + d2 * e2x + d3 * vx
     uy = d1 * e1y + d2 * e2y + d3 * vy
     uz = d1 * e1z + d2 * e2z + d3 * vz
-    # m = normalize(S^(1/2) u)
-    c0, c1, c2 = _local(R, ux, uy, uz)
-    c0 *= sx
-    c1 *= sy
-    mx = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
-    my = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
-    mz = R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2
-    mn = math.sqrt(mx * mx + my * my + mz * mz)
-    if mn > 0.0:
-        mx, my, mz = mx / mn, my / mn, mz / mn
+    mx, my, mz = _stretch(R, sx, sy, ux, uy, uz)  # m = normalize(S^(1/2) u)
     # reflect wi about m
     d = 2.0 * (wix * mx + wiy * my + wiz * mz)
     ox, oy, oz = d * mx - wix, d * my - wiy, d * mz - wiz
     on = math.sqrt(ox * ox + oy * oy + oz * oz)
     wo[0], wo[1], wo[2] = ox / on, oy / on, oz / on
     return pdf_specular_nb(wix, wiy, wiz, wo[0], wo[1], wo[2], R, sx, sy)
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def brdf_from_lobe(ks_c, kd_c, spec):
+    """Eq. 5 of one colour channel from its specular lobe: ``ks spec + kd / pi`` (F = 1), 1/sr.
+
+    ``spec`` is :func:`specular_value` (ks = 1). Above the horizon only: :func:`specular_value`
+    is 0 below it but ``kd / pi`` is not, so callers keep their documented 0 there. The one
+    place the renderer (:mod:`pilefit.render`) and the synthesiser
+    (:mod:`pilefit.btf.synth_render`) combine the lobe with the albedos.
+    """
+    return ks_c * spec + kd_c * INV_PI

@@ -14,6 +14,9 @@ sigma       2 (x, y)     SGGX standard deviations along t, b (1 along n), > 0
 psnr        scalar       angular PSNR of the fit, dB
 ==========  ===========  ===============================================================
 
+Optional scalar channels are not checked here (e.g. ``psnr_holdout``, the PSNR on held-out
+pairs, NaN where not measured: a consumer must not require it to be finite).
+
 :func:`check_params` is the one validation every consumer of fitted textures runs (brushing,
 the viewer, rendering, export): it names the file and the first problem.
 """
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "check_params"]
+__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "check_params", "flatten", "unflatten"]
 
 #: Number of components of each key of the model (scalars: absent).
 COMPONENT_COUNTS = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
@@ -34,15 +37,18 @@ MODEL_KEYS = ("kd", "ks", "basis", "sigma")
 _NORM_TOL = 1e-3
 
 
-def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, unit_basis=True):
+def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, unit_basis=True, grid=False):
     """Validate a parameter set of shape ``(H, W, ...)`` (or ``(N, ...)``); return the texel shape.
 
     Checks, for every key of ``require`` and every other key of :data:`COMPONENT_COUNTS`
     present: the key exists, the trailing component count, one texel shape for all keys,
     finite values, ``kd, ks >= 0``, ``sigma > 0`` and unit quaternions (to 1e-3; with
-    ``unit_basis=False`` only non-zero ones, for consumers that normalise), at least one
+    ``unit_basis=False`` only non-zero ones, for consumers that normalise; with
+    ``unit_basis="valid"`` unit ones on the texels with ``valid != 0`` and non-zero ones on the
+    others, for consumers that compute on every texel but pass the valid ones on), at least one
     texel. Texels with ``valid == 0`` (the fit's documented fallback) are exempt from the value
-    checks when ``valid_only``.
+    checks when ``valid_only``. With ``grid`` the texels must form an ``(H, W)`` grid (the
+    consumers that look at neighbours: post-processing).
 
     Parameters
     ----------
@@ -50,6 +56,11 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
     where : str
         Named in the error (a file name).
     require : iterable of str
+    valid_only : bool
+    unit_basis : bool or "valid"
+        See above.
+    grid : bool
+        Require a texel shape ``(H, W)``.
 
     Returns
     -------
@@ -75,14 +86,19 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
             raise ValueError(f"{where}: {key!r} covers {a.shape[:-1]} texels, {keys[0]!r} {shape}")
     if shape is None:
         return None
+    if grid and len(shape) != 2:
+        key = next((k for k in require if k in COMPONENT_COUNTS), keys[0])
+        raise ValueError(f"{where}: {key!r} must have shape (H, W, {COMPONENT_COUNTS[key]}), "
+                         f"got {np.shape(params[key])}")
     if 0 in shape:
         raise ValueError(f"{where}: empty texture ({' x '.join(map(str, shape))} texels)")
-    use = np.ones(shape, dtype=bool)
-    if valid_only and "valid" in params:
+    use = valid = np.ones(shape, dtype=bool)
+    if (valid_only or unit_basis == "valid") and "valid" in params:
         v = np.asarray(params["valid"])
         if v.shape != shape:
             raise ValueError(f"{where}: 'valid' covers {v.shape} texels, the parameters {shape}")
-        use = v != 0
+        valid = v != 0
+        use = valid if valid_only else use
 
     def bad(mask, what, key):
         n = int(np.count_nonzero(mask & use))
@@ -98,8 +114,91 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
             bad(np.any(~(a > 0), axis=-1), "is not positive", key)
         elif key == "basis":
             norm = np.linalg.norm(a, axis=-1)
-            if unit_basis:
+            if unit_basis == "valid":
+                bad(~(norm > 0), "is a zero quaternion", key)
+                bad(~(np.abs(norm - 1) <= _NORM_TOL) & valid, "is not a unit quaternion", key)
+            elif unit_basis:
                 bad(~(np.abs(norm - 1) <= _NORM_TOL), "is not a unit quaternion", key)
             else:
                 bad(~(norm > 0), "is a zero quaternion", key)
     return shape
+
+
+def _texel_shape(params):
+    """The texel shape of a params dict: that of its first component key, else of its first key."""
+    for key in COMPONENT_COUNTS:
+        if key in params:
+            return tuple(np.shape(params[key])[:-1])
+    for key in params:
+        return tuple(np.shape(params[key]))
+    raise ValueError("params: an empty parameter set has no texel shape")
+
+
+def flatten(params, keys=None, dtype=None, texel_shape=None):
+    """A params dict over a texel grid as one row per texel (the solvers' and kernels' layout).
+
+    Parameters
+    ----------
+    params : dict of array_like
+        Arrays ``texel_shape + (k,)`` (a key of :data:`COMPONENT_COUNTS`, or any other
+        per-texel vector) or ``texel_shape`` (a scalar channel such as ``psnr``), with
+        ``texel_shape`` e.g. ``(H, W)``; an already flat ``(N, ...)`` set passes through.
+    keys : iterable of str, optional
+        The keys to flatten (default: all).
+    dtype : numpy dtype, optional
+        Convert to it (e.g. ``np.float64`` for the kernels); default: keep the dtypes.
+    texel_shape : tuple of int, optional
+        Default: the leading shape of the first key of :data:`COMPONENT_COUNTS` present (its
+        last axis is the components), else the full shape of the first key.
+
+    Returns
+    -------
+    flat : dict of ndarray
+        C-contiguous ``(N, k)`` arrays (``(N,)`` for a scalar channel), ``N = prod(texel_shape)``,
+        texel ``(i, j)`` at row ``i * W + j``; views of the input where no copy is needed.
+    texel_shape : tuple of int
+        For :func:`unflatten`.
+
+    Raises
+    ------
+    ValueError naming a key whose leading shape is not ``texel_shape``.
+    """
+    keys = list(params) if keys is None else list(keys)
+    shape = _texel_shape({k: params[k] for k in keys}) if texel_shape is None else tuple(texel_shape)
+    n = int(np.prod(shape, dtype=np.int64))
+    flat = {}
+    for key in keys:
+        a = np.asarray(params[key], dtype=dtype)
+        if a.shape[:len(shape)] != shape:
+            raise ValueError(f"params: {key!r} covers {a.shape[:len(shape)]} texels, expected {shape}")
+        flat[key] = np.ascontiguousarray(a.reshape((n,) + a.shape[len(shape):]))
+    return flat, shape
+
+
+def unflatten(flat, texel_shape):
+    """Inverse of :func:`flatten`: ``(N, ...)`` arrays back onto the texel grid.
+
+    Parameters
+    ----------
+    flat : dict of array_like
+        Arrays ``(N, k)`` or ``(N,)``, ``N = prod(texel_shape)``.
+    texel_shape : tuple of int
+        E.g. ``(H, W)``.
+
+    Returns
+    -------
+    dict of ndarray, ``texel_shape + (k,)`` or ``texel_shape`` (views where possible).
+
+    Raises
+    ------
+    ValueError naming a key whose first axis is not ``N``.
+    """
+    shape = tuple(int(v) for v in texel_shape)
+    n = int(np.prod(shape, dtype=np.int64))
+    out = {}
+    for key, a in flat.items():
+        a = np.asarray(a)
+        if a.ndim < 1 or a.shape[0] != n:
+            raise ValueError(f"params: {key!r} has shape {a.shape}, expected {n} texels ({' x '.join(map(str, shape))})")
+        out[key] = a.reshape(shape + a.shape[1:])
+    return out

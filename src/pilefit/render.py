@@ -14,8 +14,9 @@ strength:
   (a deterministic quadrature over the map's texels, see :func:`environment_samples`).
 
 ``f`` is eq. 5 with ``F = 1`` (as the authors rendered), evaluated by
-:func:`pilefit.kernels.specular_value` inside the compiled loops; 0 where the light or the
-viewer is below a texel's horizon. :func:`tonemap` turns radiance into 8-bit sRGB.
+:func:`pilefit.kernels.specular_value` and :func:`pilefit.kernels.brdf_from_lobe` (the
+compiled eq. 5 core the kernels and the synthesiser share) inside the compiled loops; 0 where
+the light or the viewer is below a texel's horizon. :func:`tonemap` turns radiance into 8-bit sRGB.
 
 Geometry
 --------
@@ -40,7 +41,7 @@ import numpy as np
 from numba import njit, prange
 
 from .atomic import atomic_path
-from .kernels import quat_to_matrix_into, specular_value
+from .kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
 from .model import luminance
 from .params import COMPONENT_COUNTS, check_params
 
@@ -59,7 +60,6 @@ __all__ = [
     "MAX_EXPOSURE",
 ]
 
-_INV_PI = 1.0 / math.pi
 #: Pixels per parallel work item of the shading loops.
 _CHUNK = 1024
 
@@ -91,6 +91,15 @@ def texture_params(params):
 # --------------------------------------------------------------------------- compiled shading
 
 
+@njit(cache=True, fastmath=False, inline="always")
+def _pixel_texel(texel, wo, n, out):
+    """Start pixel ``n``: zero ``out[n]``; return its texel, or -1 for the background and for a
+    camera below the texel's horizon (no reflected light: the documented 0)."""
+    for c in range(out.shape[1]):
+        out[n, c] = 0.0
+    return texel[n] if wo[n, 2] > 0.0 else -1
+
+
 @njit(cache=True, fastmath=False, parallel=True)
 def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, out):
     """``out[n] = f(wi[n], wo[n]) cos_i scale[n]`` for the texel ``texel[n]`` (-1: background).
@@ -103,20 +112,15 @@ def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, out):
     for b in prange(nchunk):
         R = np.empty((3, 3))  # one scratch matrix per chunk of pixels
         for n in range(b * _CHUNK, min(N, (b + 1) * _CHUNK)):
-            j = texel[n]
-            for c in range(C):
-                out[n, c] = 0.0
-            if j < 0:
-                continue
+            j = _pixel_texel(texel, wo, n, out)
             wiz = wi[n, 2]
-            woz = wo[n, 2]
-            if not (wiz > 0.0 and woz > 0.0):  # below the horizon: no light (documented 0)
+            if j < 0 or not wiz > 0.0:  # light below the horizon: the documented 0
                 continue
             quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
-            s = specular_value(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], woz, R, sigma[j, 0], sigma[j, 1])
+            s = specular_value(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
             g = wiz * scale[n]
             for c in range(C):
-                out[n, c] = (ks[j, c] * s + kd[j, c] * _INV_PI) * g
+                out[n, c] = brdf_from_lobe(ks[j, c], kd[j, c], s) * g
 
 
 @njit(cache=True, fastmath=False, parallel=True)
@@ -130,13 +134,8 @@ def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
     M = env_dir.shape[0]
     C = ks.shape[1]
     for n in prange(N):
-        j = texel[n]
-        for c in range(C):
-            out[n, c] = 0.0
+        j = _pixel_texel(texel, wo, n, out)
         if j < 0:
-            continue
-        woz = wo[n, 2]
-        if not woz > 0.0:
             continue
         R = np.empty((3, 3))
         quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
@@ -147,9 +146,9 @@ def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
             lz = frame[n, 0, 2] * dx + frame[n, 1, 2] * dy + frame[n, 2, 2] * dz
             if not lz > 0.0:
                 continue
-            s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], woz, R, sigma[j, 0], sigma[j, 1])
+            s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
             for c in range(C):
-                out[n, c] += (ks[j, c] * s + kd[j, c] * _INV_PI) * lz * env_w[m, c]
+                out[n, c] += brdf_from_lobe(ks[j, c], kd[j, c], s) * lz * env_w[m, c]
 
 
 def _unit(v, name):

@@ -13,6 +13,9 @@ sigma      (H, W, 2)    sigma.x sigma.y  SGGX standard deviations along t, b
 psnr       (H, W)       psnr             angular-domain PSNR of the fit, dB
 =========  ===========  =======================================================
 
+The fit also writes scalar channels such as ``psnr_holdout`` (PSNR of the fit's prediction of
+held-out pairs, dB; NaN = not measured), ``rmse``, ``valid`` (``docs/textures.md``).
+
 Any other key becomes extra channels with dotted names: a 2-D array ``name`` is the
 channel ``name``; a 3-D array ``(H, W, C)`` gets the channels ``name.0 ... name.C-1``
 unless ``name`` is in :data:`COMPONENTS`. Reading groups dotted channels back the same way.
@@ -26,7 +29,9 @@ canonical form of :func:`pilefit.post.canonical_form` (``pilefit.bases``: ``cano
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
+import json
 import os
 import re
 import sys
@@ -42,7 +47,7 @@ from .post import is_canonical
 
 __all__ = [
     "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
-    "save_params", "load_params", "LAYOUT_VERSION", "CONVENTIONS", "BASES",
+    "save_params", "load_params", "LAYOUT_VERSION", "CONVENTIONS", "BASES", "POST_INPUTS",
 ]
 
 #: Version of the channel layout and conventions below (header attribute ``pilefit.layout``).
@@ -58,7 +63,7 @@ CONVENTIONS = {
     "pilefit.model": "f(wi, wo) = ks D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o)) + kd / pi, "
                      "SGGX S = R diag(sigma.x^2, sigma.y^2, 1) R^T",
     "pilefit.units": "kd, ks: linear RGB albedo (f in 1/sr); sigma: SGGX standard deviations along t, b "
-                     "(1 along n, dimensionless); psnr: dB; stderr_angle: radians",
+                     "(1 along n, dimensionless); psnr, psnr_holdout: dB; stderr_angle: radians",
 }
 
 #: Values of the ``pilefit.bases`` header attribute.
@@ -249,11 +254,54 @@ def read_texture(path, require=REQUIRED):
     return out
 
 
-def save_params(path, params):
+#: Members of a parameter ``.npz`` that are not parameters: how arrays were narrowed, and the base file.
+_STORED_AS, _BASE = "__pilefit_stored_as__", "__pilefit_base__"
+
+#: The channels the post-processing (:func:`pilefit.post.postprocess_states`) computes with
+#: (relabelling, sorting and turning the bases rescales and rotates them); every other channel
+#: is passed through. The pipeline stores these exactly in the merged fit (``exact=``), so the
+#: post-processed texture is the same bit for bit as from the unrounded fit.
+POST_INPUTS = ("basis", "sigma")
+
+#: Integer types for arrays of whole numbers stored at ``precision="texture"``, smallest first.
+_WHOLE = (np.uint8, np.int8, np.uint16, np.int16, np.int32)
+
+
+def _narrow(a):
+    """``a`` at the precision of the textures: float32, or a small integer type for whole numbers.
+
+    Returns the array to store (``a`` itself when nothing is gained or it would not be exact
+    enough: a value beyond the float32 range keeps float64).
+    """
+    if a.dtype.kind != "f" or a.dtype.itemsize <= 4 or a.size == 0:
+        return a
+    finite = np.isfinite(a)
+    if finite.all() and np.array_equal(a, np.round(a)) and not np.any(np.signbit(a) & (a == 0)):  # -0.0 too
+        lo, hi = a.min(), a.max()
+        for t in _WHOLE:
+            if np.iinfo(t).min <= lo and hi <= np.iinfo(t).max:
+                return a.astype(t)
+    if np.abs(a[finite]).max(initial=0.0) > np.finfo(np.float32).max:
+        return a
+    return a.astype(np.float32)
+
+
+def _fingerprint(arrays):
+    """SHA-256 of the keys, dtypes, shapes and bytes of ``arrays`` (a dict), hex."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
+def save_params(path, params, precision=None, exact=(), base=None):
     """Save a parameter set (or any dict of arrays) to a compressed ``.npz``, atomically.
 
     Written under a temporary name (:func:`pilefit.atomic.atomic_path`) and renamed, so a
     killed writer never leaves a file that looks finished. Keys starting with ``_`` (attributes) are skipped.
+    :func:`load_params` reads every form below back to the same dict.
 
     Parameters
     ----------
@@ -261,21 +309,73 @@ def save_params(path, params):
         Output ``.npz``.
     params : dict of array_like
         Arrays over texels (``(H, W, ...)`` or ``(N, ...)``), see docs/developing.md.
+    precision : {None, "texture"}
+        None: every array as given (lossless). ``"texture"``: the precision the textures
+        carry (:func:`write_texture` stores float32): float64 arrays as float32, and arrays
+        of whole numbers (``valid``, ``converged``, ``model``, ``iterations``, ...) as the
+        smallest integer type that holds them exactly; :func:`load_params` gives them back
+        in their dtype (float64), so a texture written from the loaded set is the same bit
+        for bit as one written from ``params``. The pipeline's state parameter sets use it.
+    exact : iterable of str
+        Keys stored as given whatever ``precision`` says (the merged fit: :data:`POST_INPUTS`).
+    base : str or Path, optional
+        A parameter file written before whose arrays equal some of ``params`` (the post-
+        processed set and the fit it came from share every channel but the bases and sigma):
+        those keys are not written again. The file records ``base``'s path relative to its
+        own folder and a fingerprint of those arrays; :func:`load_params` reads them from
+        ``base`` and refuses (naming both files) when it is gone or no longer holds them.
     """
     path = Path(path)
     arrays = {k: np.asarray(v) for k, v in params.items() if not str(k).startswith("_")}
     bad = [k for k, v in arrays.items() if v.dtype == object]
     if bad:
         raise TextureError(f"{path}: parameters {bad} are not numeric arrays")
+    if precision not in (None, "texture"):
+        raise TextureError(f"{path}: precision must be None or 'texture', got {precision!r}")
+    exact = {exact} if isinstance(exact, str) else set(exact)
+    meta = {}
+    if precision == "texture":
+        stored_as = {}
+        for k, a in arrays.items():
+            n = a if k in exact else _narrow(a)
+            if n is not a:
+                stored_as[k] = a.dtype.str
+                arrays[k] = n
+        if stored_as:
+            meta[_STORED_AS] = stored_as
+    if base is not None:
+        base = Path(base)
+        if os.path.abspath(base) == os.path.abspath(path):
+            raise TextureError(f"{path}: a parameter file cannot be its own base")
+        have = load_params(base)
+        back = _restore(arrays, meta.get(_STORED_AS, {}))
+        same = sorted(k for k, a in back.items() if k in have and have[k].dtype == a.dtype
+                      and have[k].shape == a.shape and np.array_equal(have[k], a, equal_nan=a.dtype.kind == "f"))
+        if same:
+            rel = os.path.relpath(os.path.abspath(base), os.path.abspath(path.parent))
+            meta[_BASE] = {"path": Path(rel).as_posix(), "keys": same,
+                           "sha256": _fingerprint({k: have[k] for k in same})}
+            for k in same:
+                del arrays[k]
+                meta.get(_STORED_AS, {}).pop(k, None)
+    for k, v in meta.items():
+        arrays[k] = np.array(json.dumps(v, sort_keys=True))
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)  # lossless (zlib): the state parameter sets are kept on disk
 
 
-def load_params(path, require=()):
+def _restore(arrays, stored_as):
+    """The arrays of a file with the narrowed ones back in their dtypes (exact: float32 -> float64)."""
+    return {k: (a.astype(np.dtype(stored_as[k])) if k in stored_as else a) for k, a in arrays.items()}
+
+
+def load_params(path, require=(), _depth=0):
     """Load a parameter set written by :func:`save_params`: a dict of arrays.
 
-    Raises :class:`TextureError` naming the file if it is missing, not an ``.npz``, or lacks
-    one of the keys in ``require``.
+    Narrowed arrays (``precision="texture"``) come back in their dtype, and the keys kept in
+    a ``base`` file are read from it. Raises :class:`TextureError` naming the file if it is
+    missing, not an ``.npz``, lacks one of the keys in ``require``, or its base file is gone
+    or changed.
     """
     path = Path(path)
     if not path.is_file():
@@ -283,8 +383,25 @@ def load_params(path, require=()):
     try:
         with np.load(path, allow_pickle=False) as z:
             out = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError
+        meta = {k: json.loads(str(out.pop(k))) for k in (_STORED_AS, _BASE) if k in out}
+    except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError, json.JSONDecodeError
         raise TextureError(f"{path}: not a readable .npz parameter file ({exc})") from exc
+    out = _restore(out, meta.get(_STORED_AS, {}))
+    if _BASE in meta:
+        ref = meta[_BASE]
+        base = Path(os.path.normpath(path.parent / ref["path"]))
+        if _depth > 8:
+            raise TextureError(f"{path}: too many base files in a row (a loop?)")
+        try:
+            have = load_params(base, _depth=_depth + 1)
+        except TextureError as exc:
+            raise TextureError(f"{path}: {len(ref['keys'])} of its channels are kept in {base}, which "
+                               f"cannot be read ({exc}); run the step that wrote {path.name} again") from None
+        kept = {k: have[k] for k in ref["keys"] if k in have}
+        if len(kept) != len(ref["keys"]) or _fingerprint(kept) != ref["sha256"]:
+            raise TextureError(f"{path}: {len(ref['keys'])} of its channels are kept in {base}, which "
+                               f"has changed since {path.name} was written; run the step that wrote it again")
+        out = {**kept, **out}
     missing = [k for k in require if k not in out]
     if missing:
         raise TextureError(f"{path}: missing parameters {missing}")

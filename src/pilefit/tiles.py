@@ -13,6 +13,8 @@ import re
 
 import numpy as np
 
+from .params import unflatten
+
 __all__ = ["tile_grid", "tile_name", "parse_tile", "overlapping", "merge_tiles", "crop_region"]
 
 _NAME = re.compile(r"^x(\d+)y(\d+)w(\d+)h(\d+)$")
@@ -62,7 +64,7 @@ def _as_grid(key, arr, w, h, where):
     if arr.ndim >= 2 and arr.shape[:2] == (h, w):
         return arr
     if arr.ndim >= 1 and arr.shape[0] == h * w:
-        return arr.reshape((h, w) + arr.shape[1:])
+        return unflatten({key: arr}, (h, w))[key]
     raise ValueError(f"{where}: parameter {key!r} of a {w}x{h} tile has shape {arr.shape}")
 
 

@@ -4,17 +4,17 @@
 rule synthesize:
     """One state of the built-in synthetic dataset, with its ground truth."""
     output:
-        btf="results/{dataset}/btf/{state}.btf",
-        truth="results/{dataset}/btf/truth/{state}.exr",
+        btf=result("btf"),
+        truth=result("truth"),
     params:
         synthetic=lambda wc: plain(config["datasets"][wc.dataset]["synthetic"]),
     log:
-        "results/{dataset}/logs/synthesize/{state}.log",
+        log_of("synthesize/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/synthesize/{state}.tsv"
+        benchmark_of("synthesize/{state}")
     threads: threads_for("other")
     resources:
-        mem_mb=3000,
+        mem_mb=synth_mem_mb,
         runtime=20,
     wildcard_constraints:
         dataset=dataset_names_regex("synthetic"),
@@ -29,11 +29,11 @@ rule import_btf:
     input:
         lambda wc: config["datasets"][wc.dataset]["btf"][wc.state]["path"],
     output:
-        "results/{dataset}/btf/{state}.btf",
+        result("btf"),
     log:
-        "results/{dataset}/logs/import/{state}.log",
+        log_of("import/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/import/{state}.tsv"
+        benchmark_of("import/{state}")
     localrule: True  # a symlink: never a cluster job
     threads: 1
     resources:

@@ -7,14 +7,14 @@
 
 rule psnr_map:
     input:
-        "results/{dataset}/post/{state}.npz",
+        result("post"),
     output:
         png=report_png("psnr", "PSNR maps", "psnr"),
-        html="results/{dataset}/diagnostics/{state}/psnr.html",
+        html=result("scene", figure="psnr"),
     log:
-        "results/{dataset}/logs/diagnostics/{state}/psnr.log",
+        log_of("diagnostics/{state}/psnr"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/psnr.tsv"
+        benchmark_of("diagnostics/{state}/psnr")
     threads: 1
     resources:
         mem_mb=1000,
@@ -27,16 +27,16 @@ rule psnr_map:
 
 rule ellipsoid_glyphs:
     input:
-        "results/{dataset}/post/{state}.npz",
+        result("post"),
     output:
         png=report_png("glyphs", "SGGX ellipsoid glyphs", "glyphs"),
-        html="results/{dataset}/diagnostics/{state}/glyphs.html",
+        html=result("scene", figure="glyphs"),
     params:
         stride=config["diagnostics"]["glyph_stride"],
     log:
-        "results/{dataset}/logs/diagnostics/{state}/glyphs.log",
+        log_of("diagnostics/{state}/glyphs"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/glyphs.tsv"
+        benchmark_of("diagnostics/{state}/glyphs")
     threads: 1
     resources:
         mem_mb=2000,
@@ -49,16 +49,16 @@ rule ellipsoid_glyphs:
 
 rule tangent_field:
     input:
-        "results/{dataset}/post/{state}.npz",
+        result("post"),
     output:
         png=report_png("tangents", "Tangent fields", "tangents"),
-        html="results/{dataset}/diagnostics/{state}/tangents.html",
+        html=result("scene", figure="tangents"),
     params:
         stride=config["diagnostics"]["glyph_stride"],
     log:
-        "results/{dataset}/logs/diagnostics/{state}/tangents.log",
+        log_of("diagnostics/{state}/tangents"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/tangents.tsv"
+        benchmark_of("diagnostics/{state}/tangents")
     threads: 1
     resources:
         mem_mb=2000,
@@ -71,14 +71,14 @@ rule tangent_field:
 
 rule before_after:
     input:
-        before="results/{dataset}/fit/{state}.npz",
-        after="results/{dataset}/post/{state}.npz",
+        before=result("fit"),
+        after=result("post"),
     output:
         png=report_png("before_after", "Post-processing", "before_after"),
     log:
-        "results/{dataset}/logs/diagnostics/{state}/before_after.log",
+        log_of("diagnostics/{state}/before_after"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/before_after.tsv"
+        benchmark_of("diagnostics/{state}/before_after")
     threads: 1
     resources:
         mem_mb=1000,
@@ -92,16 +92,16 @@ rule before_after:
 rule error_maps:
     """Against the ground truth of the synthetic dataset."""
     input:
-        params="results/{dataset}/post/{state}.npz",
-        truth="results/{dataset}/btf/truth/{state}.exr",
+        params=result("post"),
+        truth=result("truth"),
     output:
         png=report_png("errors", "Errors against the ground truth", "errors"),
         # the numbers are shown in the report by the page across states (rule state_summary)
-        tsv="results/{dataset}/diagnostics/{state}/errors.tsv",
+        tsv=result("errors"),
     log:
-        "results/{dataset}/logs/diagnostics/{state}/errors.log",
+        log_of("diagnostics/{state}/errors"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/errors.tsv"
+        benchmark_of("diagnostics/{state}/errors")
     threads: 1
     resources:
         mem_mb=1000,
@@ -115,16 +115,16 @@ rule error_maps:
 rule render:
     """Flat-patch render of the fit next to the measured BTF, with the error image."""
     input:
-        params="results/{dataset}/post/{state}.npz",
-        btf="results/{dataset}/btf/{state}.btf",
+        params=result("post"),
+        btf=result("btf"),
     output:
         report_png("render", "Renders", "render"),
     params:
         pairs=config["diagnostics"]["render_pairs"],
     log:
-        "results/{dataset}/logs/diagnostics/{state}/render.log",
+        log_of("diagnostics/{state}/render"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/render.tsv"
+        benchmark_of("diagnostics/{state}/render")
     threads: 1
     resources:
         mem_mb=2000,
@@ -137,13 +137,13 @@ rule render:
 
 rule histograms:
     input:
-        "results/{dataset}/post/{state}.npz",
+        result("post"),
     output:
         png=report_png("histograms", "Parameter histograms", "histograms"),
     log:
-        "results/{dataset}/logs/diagnostics/{state}/histograms.log",
+        log_of("diagnostics/{state}/histograms"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/{state}/histograms.tsv"
+        benchmark_of("diagnostics/{state}/histograms")
     threads: 1
     resources:
         mem_mb=1000,
@@ -157,28 +157,28 @@ rule histograms:
 rule state_summary:
     """The page across states: PSNR, valid, converged, model counts, errors against the truth."""
     input:
-        params=lambda wc: [f"results/{wc.dataset}/post/{s}.npz" for s in dataset_states(wc.dataset)],
+        params=lambda wc: [result("post", dataset=wc.dataset, state=s) for s in dataset_states(wc.dataset)],
         errors=lambda wc: (
-            [f"results/{wc.dataset}/diagnostics/{s}/errors.tsv" for s in dataset_states(wc.dataset)]
+            [result("errors", dataset=wc.dataset, state=s) for s in dataset_states(wc.dataset)]
             if dataset_kind(wc.dataset) == "synthetic"
             else []
         ),
     output:
         html=report(
-            "results/{dataset}/diagnostics/summary.html",
+            result("summary"),
             caption="../report/summary.rst",
             category="Summary across states",
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "figure": "table"},
         ),
-        tsv="results/{dataset}/diagnostics/summary.tsv",
+        tsv=result("summary_table"),
     params:
         states=lambda wc: dataset_states(wc.dataset),
         scenes=[["PSNR", "psnr"], ["glyphs", "glyphs"], ["tangents", "tangents"]],
     log:
-        "results/{dataset}/logs/diagnostics/summary.log",
+        log_of("diagnostics/summary"),
     benchmark:
-        "results/{dataset}/benchmarks/diagnostics/summary.tsv"
+        benchmark_of("diagnostics/summary")
     threads: 1
     resources:
         mem_mb=1000,

@@ -5,17 +5,17 @@ import json
 
 rule export_texture:
     input:
-        "results/{dataset}/post/{state}.npz",
+        result("post"),
     output:
-        "results/{dataset}/svbrdf/{state}.exr",
+        result("texture"),
     params:
         attributes=lambda wc: {"pilefit.dataset": wc.dataset, "pilefit.state": wc.state, "pilefit.preset": config["preset"],
                                "pilefit.options": json.dumps(stage_options("fit"), sort_keys=True),
                                "pilefit.post": json.dumps(plain(config["post"]), sort_keys=True)},
     log:
-        "results/{dataset}/logs/export/{state}.log",
+        log_of("export/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/export/{state}.tsv"
+        benchmark_of("export/{state}")
     threads: 1
     resources:
         mem_mb=500,
@@ -28,19 +28,19 @@ rule export_texture:
 
 rule preview:
     input:
-        "results/{dataset}/svbrdf/{state}.exr",
+        result("texture"),
     output:
         report(
-            "results/{dataset}/svbrdf/{state}.png",
+            result("preview"),
             caption="../report/preview.rst",
             category="Textures",
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "state": "{state}", "figure": "texture"},
         ),
     log:
-        "results/{dataset}/logs/preview/{state}.log",
+        log_of("preview/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/preview/{state}.tsv"
+        benchmark_of("preview/{state}")
     threads: 1
     resources:
         mem_mb=500,

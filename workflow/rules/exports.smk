@@ -6,11 +6,11 @@
 rule export_mitsuba:
     """A ready Mitsuba 3 scene folder per state, and its sphere render beside pilefit's."""
     input:
-        "results/{dataset}/svbrdf/{state}.exr",
+        result("texture"),
     output:
-        scene=directory("results/{dataset}/exports/mitsuba/{state}"),
+        scene=directory(result("mitsuba")),
         figure=report(
-            "results/{dataset}/exports/mitsuba/{state}.png",
+            result("mitsuba_render"),
             caption="../report/exports_mitsuba.rst",
             category="Exports",
             subcategory="{dataset}",
@@ -20,9 +20,9 @@ rule export_mitsuba:
         size=lambda wc: config["export"]["mitsuba_size"],
         spp=lambda wc: config["export"]["mitsuba_spp"],
     log:
-        "results/{dataset}/logs/export_mitsuba/{state}.log",
+        log_of("export_mitsuba/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/export_mitsuba/{state}.tsv"
+        benchmark_of("export_mitsuba/{state}")
     threads: 1
     resources:
         mem_mb=2000,
@@ -36,21 +36,21 @@ rule export_mitsuba:
 rule export_gltf:
     """glTF 2.0 (metal-rough + anisotropy + sheen + normal map) fitted per texel, with its error map."""
     input:
-        "results/{dataset}/svbrdf/{state}.exr",
+        result("texture"),
     output:
-        gltf="results/{dataset}/exports/gltf/{state}.glb",
+        gltf=result("gltf"),
         figure=report(
-            "results/{dataset}/exports/gltf/{state}.error.png",
+            result("gltf_error"),
             caption="../report/exports_gltf.rst",
             category="Exports",
             subcategory="{dataset}",
             labels={"dataset": "{dataset}", "state": "{state}", "figure": "glTF 2.0"},
         ),
-        params="results/{dataset}/exports/gltf/{state}.params.exr",
+        params=result("gltf_params"),
     log:
-        "results/{dataset}/logs/export_gltf/{state}.log",
+        log_of("export_gltf/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/export_gltf/{state}.tsv"
+        benchmark_of("export_gltf/{state}")
     threads: 1
     resources:
         mem_mb=2000,

@@ -7,17 +7,17 @@
 
 rule fit_tile:
     input:
-        btf=btf_of,
+        btf=fitted_btf(),
     output:
-        temp("results/{dataset}/tiles/{state}/{tile}.fit.npz"),
+        temp(result("tile_fit")),
     params:
         tile=tile_box,
         # every knob the NDF, the initial guess and the least squares read: changing one re-fits
         options=stage_options("fit"),
     log:
-        "results/{dataset}/logs/fit/{state}/{tile}.log",
+        log_of("fit/{state}/{tile}"),
     benchmark:
-        "results/{dataset}/benchmarks/fit/{state}/{tile}.tsv"
+        benchmark_of("fit/{state}/{tile}")
     threads: threads_for("tile")
     resources:
         mem_mb=tile_mem_mb,
@@ -35,16 +35,16 @@ rule ndf_maps:
     re-fits nothing.
     """
     input:
-        btf=btf_of,
+        btf=fitted_btf(),
     output:
-        "results/{dataset}/diagnostics/{state}/ndf/{tile}.npz",
+        result("ndf_maps"),
     params:
         tile=tile_box,
         options=stage_options("ndf"),
     log:
-        "results/{dataset}/logs/ndf/{state}/{tile}.log",
+        log_of("ndf/{state}/{tile}"),
     benchmark:
-        "results/{dataset}/benchmarks/ndf/{state}/{tile}.tsv"
+        benchmark_of("ndf/{state}/{tile}")
     threads: threads_for("tile")
     resources:
         mem_mb=tile_mem_mb,

@@ -7,17 +7,17 @@ rule merge:
     input:
         fits=lambda wc: tile_fits(wc, tiles(wc.dataset)),
     output:
-        "results/{dataset}/fit/{state}.npz",
+        result("fit"),
     params:
         tiles=lambda wc: tile_boxes(wc.dataset, tiles(wc.dataset)),
-        size=lambda wc: dataset_size(wc.dataset),
+        size=lambda wc: PIPELINE.dataset_size(wc.dataset),
         # provenance, and the trigger that re-fits the (temporary, already deleted) tiles when
         # a fitting knob changes; the merge itself reads none
         options=stage_options("fit"),
     log:
-        "results/{dataset}/logs/merge/{state}.log",
+        log_of("merge/{state}"),
     benchmark:
-        "results/{dataset}/benchmarks/merge/{state}.tsv"
+        benchmark_of("merge/{state}")
     # a few seconds of copying small arrays: on a cluster it runs on the submitting node
     localrule: True
     threads: 1
@@ -33,18 +33,18 @@ rule merge:
 rule postprocess:
     """Sort and flip the bases of every state, then align the states (all states in one job)."""
     input:
-        expand("results/{{dataset}}/fit/{state}.npz", state=STATES_RUN),
+        [result("fit", state=s) for s in STATES_RUN],
     output:
-        post=expand("results/{{dataset}}/post/{state}.npz", state=STATES_RUN),
-        report=expand("results/{{dataset}}/post/{state}.json", state=STATES_RUN),
+        post=[result("post", state=s) for s in STATES_RUN],
+        report=[result("post_report", state=s) for s in STATES_RUN],
     params:
         states=STATES_RUN,
-        directions=lambda wc: [state_direction(wc.dataset, s) for s in STATES_RUN],
+        directions=lambda wc: [PIPELINE.state_direction(wc.dataset, s) for s in STATES_RUN],
         post=plain(config["post"]),
     log:
-        "results/{dataset}/logs/postprocess.log",
+        log_of("postprocess"),
     benchmark:
-        "results/{dataset}/benchmarks/postprocess.tsv"
+        benchmark_of("postprocess")
     threads: threads_for("other")
     resources:
         mem_mb=2000,
@@ -60,15 +60,15 @@ rule region:
     input:
         fits=lambda wc: tile_fits(wc, tiles_overlapping(wc.dataset, wc.region)),
     output:
-        "results/{dataset}/region/{state}/{region}.exr",
+        result("region"),
     params:
         tiles=lambda wc: tile_boxes(wc.dataset, tiles_overlapping(wc.dataset, wc.region)),
         region=lambda wc: parse_tile(wc.region),
         options=stage_options("fit"),
     log:
-        "results/{dataset}/logs/region/{state}/{region}.log",
+        log_of("region/{state}/{region}"),
     benchmark:
-        "results/{dataset}/benchmarks/region/{state}/{region}.tsv"
+        benchmark_of("region/{state}/{region}")
     localrule: True
     threads: 1
     resources:

@@ -58,6 +58,19 @@ definitions:
                   interreflection: {type: number, minimum: 0}
                   parallax: {type: number, minimum: 0}
                   compression: {oneOf: [{type: "null"}, {type: integer, minimum: 1}]}
+                  height_field:
+                    description: >
+                      physical parallax, off unless given (docs/registration.md): a structured pile height
+                      field of amplitude / 4 .. amplitude texels (plus parallax as the plane offset), each view
+                      sampled bilinearly along its rays; the truth texture gets its height channel
+                    oneOf:
+                      - type: "null"
+                      - type: object
+                        additionalProperties: false
+                        properties:
+                          amplitude: {type: number, exclusiveMinimum: 0, maximum: 100, default: 2.0}
+                          seed: {type: integer, minimum: 0, default: 0}
+                          tilt: {type: array, items: {type: number, minimum: -1, maximum: 1}, minItems: 2, maxItems: 2, default: [0.0, 0.0]}
       btf:
         type: object
         description: one entry per brushing state
@@ -101,6 +114,7 @@ properties:
       the preset, the defaults below are the library's
     properties:
       n_pairs: {type: integer, minimum: 0, maximum: 10000000, default: 4096, description: "light-view pairs per texel for the least squares (0: all)"}
+      holdout: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "held-out pairs per texel as a fraction of n_pairs, extra pairs never fitted, predicted for the psnr_holdout channel (0: none; n_pairs 0 leaves none)"}
       ndf_resolution: {type: integer, minimum: 1, maximum: 4096, default: 64, description: side of the parabolic NDF map (eq. 8)}
       ndf_samples: {type: integer, minimum: 1, maximum: 65536, default: 4, description: stratified MC samples of wi per NDF map cell (eq. 7)}
       solver: {type: string, pattern: "^(lm|nlopt:[A-Za-z0-9_]+)$", default: lm, description: "'lm' or 'nlopt:ALGORITHM'"}
@@ -142,6 +156,22 @@ properties:
         type: boolean
         default: true
         description: align the bases of the states with each other (short slerp paths between neighbours)
+  register:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >
+      parallax registration before the fit (pilefit.register, docs/registration.md): per state, the
+      height map results/<dataset>/register/<state>.exr and the registered BTF the tiles are fitted to
+    properties:
+      enabled: {type: boolean, default: false, description: "estimate the height field and fit the registered BTF"}
+      max_tan: {type: number, exclusiveMinimum: 0, default: 2.0, description: "only views with tan(theta_o) up to this vote for the height"}
+      z_min: {type: number, default: -1.0, description: "lowest candidate height, texels"}
+      z_max: {type: number, default: 5.0, description: "highest candidate height, texels (above z_min)"}
+      z_step: {type: number, exclusiveMinimum: 0, default: 0.1, description: "spacing of the candidate heights, texels"}
+      window: {type: number, minimum: 0, default: 0.5, description: "Gaussian standard deviation of the cost aggregation, texels"}
+      min_confidence: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "texels with a flatter cost curve take the plane's height"}
+      min_gain: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "below this median cost gain over no parallax the height is 0 (the BTF is left as it is)"}
   outputs:
     type: array
     description: output kinds produced by the default target

@@ -54,7 +54,8 @@ def all_finite(params):
     ``params`` is a dict of ``(H, W, ...)`` (or ``(N, ...)``) arrays; keys starting with ``_``
     and non-array entries are ignored; the leading shape is the one of ``psnr`` (or ``kd``).
     Standard errors may be ``inf`` by design (unidentified parameters), so ``stderr_*`` maps
-    count only NaN as non-finite.
+    count only NaN as non-finite; ``psnr_holdout`` may be NaN by design (not measured), so it
+    counts only as infinite.
     """
     ref = params["psnr"] if "psnr" in params else params["kd"]
     lead = np.shape(ref)
@@ -64,7 +65,7 @@ def all_finite(params):
             continue
         if v.shape[:len(lead)] != lead:
             continue
-        bad = np.isnan(v) if k.startswith("stderr") else ~np.isfinite(v)
+        bad = np.isnan(v) if k.startswith("stderr") else np.isinf(v) if k == "psnr_holdout" else ~np.isfinite(v)
         ok &= ~bad.reshape(lead + (-1,)).any(axis=-1)
     return ok
 
@@ -149,7 +150,9 @@ def point_metrics(params, truth, seconds, n_texels, peak_bytes=None, threads=1):
     Returns
     -------
     dict: ``ms_per_texel`` (milliseconds per texel per core), ``texels_per_s_core``,
-    ``peak_mib``, ``psnr_median``, ``psnr_p5``, ``converged_share``, ``finite_share``, and
+    ``peak_mib``, ``psnr_median``, ``psnr_p5``, ``psnr_holdout_median``, ``psnr_holdout_p5`` (over
+    the texels with a finite ``psnr_holdout``; NaN when none is, or the key is absent),
+    ``converged_share``, ``finite_share``, and
     per error key of :data:`ERROR_KEYS` ``<key>_median`` and ``<key>_p95``, and
     ``sggx_rel_median`` / ``_p95`` (:func:`sggx_error`), ``appearance_err_median`` / ``_p95``
     (:func:`appearance_error`) with ``truth_psnr_median``
@@ -158,6 +161,8 @@ def point_metrics(params, truth, seconds, n_texels, peak_bytes=None, threads=1):
     if n_texels < 1 or not seconds > 0:
         raise ValueError(f"point_metrics: need n_texels >= 1 and seconds > 0, got {n_texels}, {seconds}")
     med, p5 = psnr_stats(params["psnr"])
+    held = np.asarray(params.get("psnr_holdout", np.nan), dtype=np.float64)
+    hmed, hp5 = psnr_stats(held, np.isfinite(held)) if np.isfinite(held).any() else (float("nan"),) * 2
     fin = all_finite(params)
     row = {
         "ms_per_texel": 1e3 * seconds * threads / n_texels,
@@ -165,6 +170,8 @@ def point_metrics(params, truth, seconds, n_texels, peak_bytes=None, threads=1):
         "peak_mib": float("nan") if peak_bytes is None else peak_bytes / 2 ** 20,
         "psnr_median": med,
         "psnr_p5": p5,
+        "psnr_holdout_median": hmed,
+        "psnr_holdout_p5": hp5,
         "converged_share": float(np.mean(np.asarray(params["converged"]) > 0)),
         "finite_share": float(np.mean(fin)),
     }

@@ -342,9 +342,53 @@ class BTF:
         else:
             rows = np.stack([self.pair_indices(x0 + i % w, y0 + i // w, n_pairs, seed)
                              for i in range(len(t))])
+        return self._pairs_at(t, rows, h, w, full, brdf, f"pairs of block x0={x0} y0={y0}")
+
+    def holdout_indices(self, x, y, n_pairs, n_holdout, seed):
+        """Row indices ``v L + l`` of ``n_holdout`` held-out pairs of texel ``(x, y)``, sorted.
+
+        Drawn without replacement from the pairs that :meth:`pair_indices` ``(x, y, n_pairs,
+        seed)`` does not choose (so the two sets are disjoint and the fit pairs are the same
+        whatever ``n_holdout`` is), with ``numpy.random.default_rng([seed, x, y, 1])``: a stream
+        of its own that depends only on the seed and the texel's position.
+
+        Raises ValueError when ``n_pairs`` covers all pairs (None or ``>= L V``: nothing is
+        left to hold out) or when fewer than ``n_holdout`` pairs remain.
+        """
+        total = len(self.lights) * len(self.views)
+        if n_pairs is None or n_pairs >= total:
+            raise ValueError(f"{self.path}: n_pairs={n_pairs} uses all {total} pairs, none is left to hold out")
+        if not 0 <= n_holdout <= total - n_pairs:
+            raise ValueError(f"{self.path}: n_holdout must be in [0, {total - n_pairs}] (the pairs left after "
+                             f"n_pairs={n_pairs} of {total}), got {n_holdout}")
+        free = np.ones(total, dtype=bool)
+        free[self.pair_indices(x, y, n_pairs, seed)] = False
+        rest = np.flatnonzero(free)
+        rng = np.random.default_rng([int(seed), int(x), int(y), 1])
+        return np.sort(rest[rng.choice(len(rest), size=int(n_holdout), replace=False)])
+
+    def holdout_pairs(self, x0, y0, w, h, n_pairs, n_holdout, seed=0, brdf=False):
+        """The held-out light-view pairs of every texel of a block (:meth:`holdout_indices`).
+
+        Same layout as :meth:`pairs`: ``wi, wo (h, w, n_holdout, 3)``, ``values (h, w,
+        n_holdout, C)``, float32. They are disjoint from the pairs ``pairs(x0, y0, w, h,
+        n_pairs, seed)`` gives for the same texels and do not depend on the block.
+        """
+        self._check_block(x0, y0, w, h)
+        t = self._texels(x0, y0, w, h)
+        rows = np.stack([self.holdout_indices(x0 + i % w, y0 + i // w, n_pairs, n_holdout, seed)
+                         for i in range(len(t))])
+        return self._pairs_at(t, rows, h, w, False, brdf, f"held-out pairs of block x0={x0} y0={y0}")
+
+    def _pairs_at(self, t, rows, h, w, full, brdf, what):
+        """Decode texels ``t`` at the rows ``rows`` (N, P); directions and values (h, w, P, .)."""
+        L, V = len(self.lights), len(self.views)
         rows = np.ascontiguousarray(rows, dtype=np.int64)
-        vals = self._finish(self._decode_rows(t, rows), f"pairs of block x0={x0} y0={y0}")
         P = rows.shape[1]
+        if P:
+            vals = self._finish(self._decode_rows(t, rows), what)
+        else:
+            vals = np.empty((len(t), 0, self.n_channels), np.float32)
         l32 = self.lights.astype(np.float32)
         v32 = self.views.astype(np.float32)
         if full:

@@ -22,9 +22,11 @@ error (a full disk) is reported with the file's name, leaving nothing behind.
 from __future__ import annotations
 
 import errno
+import mmap
 import os
 import shutil
 import struct
+import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -38,7 +40,7 @@ from .directions import to_spherical
 from .lowrank import exact_svd, one_pass_svd, randomized_svd
 
 __all__ = ["write_btf", "write_btf_factors", "write_memory", "btf_file_bytes", "check_free_space",
-           "EXACT_SVD_MAX",
+           "KeptBlocks", "EXACT_SVD_MAX",
            "EXACT_SVD_BYTES", "LOSSLESS_RTOL"]
 
 #: Largest ``min(rows, cols)`` for which a lossless write tries the exact SVD.
@@ -198,6 +200,91 @@ class _Output:
             self.fail(exc)
 
 
+class KeptBlocks:
+    """A block callable ``values(x0, y0, w, h)`` whose blocks are computed once and kept.
+
+    The first call for a block calls ``values`` and appends the block's bytes to an unnamed
+    temporary file in ``path``'s folder (``tempfile.TemporaryFile``: it has no name, so it
+    disappears when closed, when the process dies, or on any error); later calls for the same
+    block map it back read-only (``mmap``, no copy: the page cache holds the file, the
+    process only the block in use). The block comes back bit for bit, in the memory layout it
+    had (a channel-major view stays one), so the writer computes the same numbers as when it
+    called ``values`` again.
+
+    Disk space is never taken from the output: a block is kept only while the folder's free
+    space stays above ``reserve`` bytes after it, and a failed write (a full disk, an
+    unwritable folder) only stops the keeping; blocks not kept are computed again when asked
+    for (the previous behaviour). Memory: one block, as without keeping.
+
+    Attributes ``kept``, ``computed``, ``read`` (block counts) and ``kept_bytes`` report what happened.
+    """
+
+    def __init__(self, values, path, reserve):
+        self.values, self.where, self.reserve = values, _nearest_dir(path), int(reserve)
+        self.index = {}
+        self.file = None
+        self.end = 0  # end of the file: blocks start at page boundaries (for mmap)
+        self.full = False
+        self.kept = self.computed = self.read = self.kept_bytes = 0
+
+    def __call__(self, x0, y0, w, h):
+        key = (int(x0), int(y0), int(w), int(h))
+        hit = self.index.get(key)
+        if hit is not None:
+            self.read += 1
+            return self._read(*hit)
+        blk = self.values(x0, y0, w, h)
+        self.computed += 1
+        if not self.full:
+            self._keep(key, blk)
+        return blk
+
+    def _keep(self, key, blk):
+        if not isinstance(blk, np.ndarray) or blk.ndim != 5 or blk.dtype.kind != "f" or blk.size == 0:
+            return  # the writer refuses it (shape) or converts it each pass: nothing to save
+        cm = np.moveaxis(blk, -1, 0)
+        channel_major = cm.flags.c_contiguous and not blk.flags.c_contiguous
+        data = cm if channel_major else np.ascontiguousarray(blk)
+        page = mmap.ALLOCATIONGRANULARITY
+        start = -(-self.end // page) * page
+        try:
+            if shutil.disk_usage(self.where).free - data.nbytes < self.reserve:
+                self.full = True
+                return
+            if self.file is None:
+                self.file = tempfile.TemporaryFile(dir=self.where, prefix=".pilefit-blocks-")
+            mv, off = memoryview(data).cast("B"), start
+            while len(mv):
+                k = os.pwrite(self.file.fileno(), mv, off)
+                mv, off = mv[k:], off + k
+        except OSError:  # full disk, unwritable folder: keep what is kept, compute the rest
+            self.full = True
+            if self.file is not None:
+                try:
+                    os.ftruncate(self.file.fileno(), self.end)
+                except OSError:
+                    pass
+            return
+        self.index[key] = (start, data.shape, data.dtype, channel_major)
+        self.end = start + data.nbytes
+        self.kept += 1
+        self.kept_bytes += data.nbytes
+
+    def _read(self, off, shape, dtype, channel_major):
+        count = int(np.prod(shape))
+        m = mmap.mmap(self.file.fileno(), count * dtype.itemsize, prot=mmap.PROT_READ, offset=off)
+        buf = np.frombuffer(m, dtype=dtype, count=count).reshape(shape)  # unmapped with the array
+        return np.moveaxis(buf, 0, -1) if channel_major else buf
+
+    def close(self):
+        """Delete the temporary file (blocks still mapped stay readable until released)."""
+        if self.file is not None:
+            self.file.close()
+            self.file = None
+        self.index.clear()
+        self.full = True
+
+
 def _as_scalar(arr, dt, path, what, scalar):
     a = np.ascontiguousarray(arr, dtype=dt)
     if not np.all(np.isfinite(a)):
@@ -303,7 +390,7 @@ def _lossless_ok(B, factors, scalar, chunk=256):
 
 def write_btf(path, values, lights, views, n_components=None, colour_model=0, scalar="float",
               cosine_divided=False, rotations=None, width=None, height=None, seed=0,
-              power_iterations=1, oversample=10, block_size=16, metadata=None):
+              power_iterations=1, oversample=10, block_size=16, metadata=None, keep_blocks=False):
     """Write a DFMF ``.btf`` file (truncated SVD per channel), atomically.
 
     Parameters
@@ -337,10 +424,17 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
     metadata : dict, optional
         ``measurement_setup``, ``image_sensor``, ``light_source`` (<= 79 characters),
         ``ppmm``, ``rgb_scale``, ``xml``.
+    keep_blocks : bool
+        For a callable that is expensive to call (a renderer) and a randomised SVD (which
+        reads the values ``2 + 2 power_iterations`` times): call it once per block and read the
+        block back from a temporary file beside ``path`` on the later passes
+        (:class:`KeptBlocks`: the same numbers, no more memory; blocks that do not fit on the
+        disk are computed again). Ignored for arrays, iterators and lossless writes (one pass).
 
     Returns
     -------
-    dict with ``singular_values`` (list of (K,) arrays per channel) and ``path``.
+    dict with ``singular_values`` (list of (K,) arrays per channel), ``path`` and, with
+    ``keep_blocks``, ``blocks`` (``computed``, ``kept``, ``read`` counts, ``kept_bytes``).
     """
     path = Path(path)
     lights = np.asarray(lights, dtype=np.float64)
@@ -389,13 +483,29 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
                 return {"path": str(path), "singular_values": [np.asarray(f[0]) for f in factors]}
         s = _write_identity_file(path, header(K), src, scalar)
         return {"path": str(path), "singular_values": s}
-    if src.kind == "iter":
-        factors = one_pass_svd(src.once(), C, rows, cols, K, rng)
-    else:
-        factors = randomized_svd(src.passes, C, rows, cols, K, oversample, power_iterations, rng)
+    kept = None
+    if keep_blocks and src.kind == "callable":
+        # never the output's own space (checked above), and a fifth of the disk (at least 1 GiB)
+        # stays free for everything else running beside it
+        total = shutil.disk_usage(_nearest_dir(path)).total
+        out_bytes = btf_file_bytes(width, height, rows, K, scalar, n_views=V)
+        kept = KeptBlocks(values, path, reserve=out_bytes + max(1 << 30, total // 5))
+        src = Source(kept, width, height, rows, C, colour_model, int(block_size), path)
+    try:
+        if src.kind == "iter":
+            factors = one_pass_svd(src.once(), C, rows, cols, K, rng)
+        else:
+            factors = randomized_svd(src.passes, C, rows, cols, K, oversample, power_iterations, rng)
+    finally:
+        if kept is not None:  # before the output is written: its space is free again
+            kept.close()
     write_btf_factors(path, lights, views, width, height, factors, colour_model=colour_model,
                       scalar=scalar, cosine_divided=cosine_divided, rotations=rotations, metadata=metadata)
-    return {"path": str(path), "singular_values": [np.asarray(f[0]) for f in factors]}
+    res = {"path": str(path), "singular_values": [np.asarray(f[0]) for f in factors]}
+    if kept is not None:
+        res["blocks"] = {"computed": kept.computed, "kept": kept.kept, "read": kept.read,
+                         "kept_bytes": kept.kept_bytes}
+    return res
 
 
 def write_btf_factors(path, lights, views, width, height, factors, colour_model=0, scalar="float",

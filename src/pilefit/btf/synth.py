@@ -15,8 +15,9 @@ same in every state; the lean and a small per-state perturbation differ.
 :func:`render_btf_values` (:mod:`pilefit.btf.synth_render`) renders eq. 5 with the effects
 the model lacks (noise, shadowing, interreflection, parallax; :data:`DEFAULT_EFFECTS`);
 :func:`write_rendered_btf` writes the rendered values as a DFMF file, in memory for small
-images and block by block (re-rendering each block on every pass of the writer's randomised
-SVD) for large ones, so that memory stays bounded (:func:`synth_memory`);
+images and block by block for large ones (each block rendered once and kept in a temporary
+file for the later passes of the writer's randomised SVD), so that memory stays bounded
+(:func:`synth_memory`);
 :func:`synthesize_dataset` writes a whole dataset (``pilefit synth``).
 """
 
@@ -147,7 +148,7 @@ _BASE_MEMORY = 400_000_000
 
 
 def synth_memory(width, height, n_lights, n_views, n_components=64, colour_model=0, views=None,
-                 parallax=0.0, max_bytes=DENSE_VALUES_MAX):
+                 parallax=0.0, max_bytes=DENSE_VALUES_MAX, height_field=False):
     """Estimated peak memory of :func:`write_rendered_btf` (one state of :func:`synthesize_dataset`).
 
     Parameters
@@ -158,11 +159,13 @@ def synth_memory(width, height, n_lights, n_views, n_components=64, colour_model
     colour_model : 0 or 11.
     views : (V, 3) or None, parallax : float   for the parallax halo of a rendered block.
     max_bytes : int            the dense / block-by-block threshold (:data:`DENSE_VALUES_MAX`).
+    height_field : bool        the ``height_field`` effect is on (its view-chunked rendering).
 
     Returns
     -------
     (bytes, mode) : estimated peak resident memory and ``'dense'`` (all values rendered at
-        once, ``12 W H L V`` bytes) or ``'blocks'`` (32 x 32 blocks, re-rendered per pass).
+        once, ``12 W H L V`` bytes) or ``'blocks'`` (32 x 32 blocks, kept on disk between
+        the passes: as much disk space, not memory).
         The sum of :data:`_BASE_MEMORY`, the parameter maps (~200 bytes per texel),
         :func:`render_memory` and :func:`pilefit.btf.dfmf_write.write_memory`.
     """
@@ -172,25 +175,31 @@ def synth_memory(width, height, n_lights, n_views, n_components=64, colour_model
     common = _BASE_MEMORY + 200 * cols
     if values <= max_bytes:
         extra = values if colour_model != 0 else 0  # the encoded copy of model 11
-        return (common + render_memory(W, H, L, V, views, parallax) + extra
+        return (common + render_memory(W, H, L, V, views, parallax, height_field) + extra
                 + write_memory(W, H, rows, n_components, block_texels=0), "dense")
     b = min(_BLOCK, W), min(_BLOCK, H)
-    return (common + render_memory(b[0], b[1], L, V, views, parallax)
+    return (common + render_memory(b[0], b[1], L, V, views, parallax, height_field)
             + write_memory(W, H, rows, n_components, block_texels=b[0] * b[1]), "blocks")
 
 
 def write_rendered_btf(path, params, lights=None, views=None, effects=None, seed=0, n_components=64,
-                       max_bytes=DENSE_VALUES_MAX, svd_seed=0, **write_kw):
+                       max_bytes=DENSE_VALUES_MAX, svd_seed=0, keep_blocks=True, **write_kw):
     """Render ``params`` (:func:`render_btf_values`) and write them as a DFMF file.
 
     Renders in memory when the values fit in ``max_bytes`` (float32), else hands
-    :func:`write_btf` a callable that renders 32 x 32 blocks on demand (each pass of the
-    randomised SVD renders them again: 4 renders for the default 1 subspace iteration), so
-    memory stays bounded (:func:`synth_memory`) and any image size works, e.g. 512 x 512
-    texels at the Dome 1 directions. Both give the same values to float32 rounding (the same
-    seeded algorithm; only the order of the sums differs). ``effects['compression']`` is
-    ignored: ``n_components`` decides; ``svd_seed`` seeds the writer's randomised SVD.
-    Returns :func:`write_btf`'s dict plus ``psnr`` (H, W) of the values against eq. 5.
+    :func:`write_btf` a callable that renders 32 x 32 blocks on demand, so memory stays
+    bounded (:func:`synth_memory`) and any image size works, e.g. 512 x 512 texels at the
+    Dome 1 directions. The randomised SVD reads the values 4 times (1 subspace iteration):
+    with ``keep_blocks`` (default) each block is rendered once and read back from an unnamed
+    temporary float32 file beside ``path`` on the later passes
+    (:class:`pilefit.btf.dfmf_write.KeptBlocks`: as many bytes as the values, 12 per texel
+    and pair; never the output's space, blocks that do not fit on the disk are rendered
+    again); ``keep_blocks=False`` renders every block on every pass (2.3x the CPU time at 150 x 150).
+    Both give the same file bit for bit, and the same values as in memory to float32
+    rounding (the same seeded algorithm; only the order of the sums differs).
+    ``effects['compression']`` is ignored: ``n_components`` decides; ``svd_seed`` seeds the
+    writer's randomised SVD. Returns :func:`write_btf`'s dict plus ``psnr`` (H, W) of the
+    values against eq. 5.
     """
     lights = dome1_directions() if lights is None else np.asarray(lights, dtype=np.float64)
     views = dome1_directions() if views is None else np.asarray(views, dtype=np.float64)
@@ -210,7 +219,7 @@ def write_rendered_btf(path, params, lights=None, views=None, effects=None, seed
             return v
 
         res = write_btf(path, block, lights, views, n_components=n_components, width=W, height=H,
-                        block_size=_BLOCK, seed=svd_seed, **write_kw)
+                        block_size=_BLOCK, seed=svd_seed, keep_blocks=keep_blocks, **write_kw)
     res["psnr"] = psnr
     return res
 
@@ -223,7 +232,7 @@ def _check_size(name, v):
 
 def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effects=None,
                        directions=None, colour_model=0, scalar="float", cosine_divided=False,
-                       max_bytes=DENSE_VALUES_MAX):
+                       max_bytes=DENSE_VALUES_MAX, keep_blocks=True):
     """Write a synthetic brushed-fabric dataset: ``<state>.btf`` and ``truth/<state>.exr``.
 
     Parameters
@@ -238,12 +247,15 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
     colour_model, scalar, cosine_divided : passed to :func:`write_btf`.
     max_bytes : int            values above this many bytes are rendered and written block by
         block (:func:`write_rendered_btf`); peak memory: :func:`synth_memory`.
+    keep_blocks : bool         block by block, render each block once and keep it in a
+        temporary file for the writer's later passes (:func:`write_rendered_btf`).
 
     Returns
     -------
     dict  ``{"states": {state: {"btf": path, "truth": path}}, "effects": ..., "seconds": ...}``;
         also written as ``out_dir/dataset.json``. The truth textures hold ``kd``, ``ks``,
-        ``basis``, ``sigma`` and ``psnr`` (of the data before compression against eq. 5).
+        ``basis``, ``sigma`` and ``psnr`` (of the data before compression against eq. 5),
+        and ``height`` (texels) where the ``height_field`` effect is on.
         Every file is written under a temporary name and renamed; the free disk space for
         all the BTFs is checked before any work.
     """
@@ -269,12 +281,20 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
         btf_path = out / f"{s}.btf"
         res = write_rendered_btf(btf_path, params, dirs, dirs, eff, seed=seed * 16 + state_index(s),
                                  n_components=eff["compression"], max_bytes=max_bytes, svd_seed=seed,
+                                 keep_blocks=keep_blocks,
                                  colour_model=colour_model, scalar=scalar, cosine_divided=cosine_divided,
                                  metadata={"measurement_setup": "pilefit synthetic brushed fabric",
                                            "image_sensor": "synthetic", "light_source": "synthetic",
                                            "xml": json.dumps({"state": s, "seed": seed, "effects": eff})})
         truth = out / "truth" / f"{s}.exr"
-        write_texture(truth, dict(params, psnr=res["psnr"]),
+        extra = {}
+        if eff.get("height_field"):  # the physical parallax: its true height map (texels)
+            from .synth_height import height_map
+
+            hf = eff["height_field"]
+            extra["height"] = height_map(width, height, hf["amplitude"], hf["seed"], hf["tilt"],
+                                         offset=eff["parallax"]).astype(np.float32)
+        write_texture(truth, dict(params, psnr=res["psnr"], **extra),
                       attributes={"state": s, "seed": str(seed), "effects": json.dumps(eff)})
         rec[s] = {"btf": str(btf_path), "truth": str(truth)}
     summary = {"states": rec, "width": width, "height": height, "seed": seed, "effects": eff,

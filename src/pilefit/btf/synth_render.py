@@ -1,7 +1,8 @@
 """Rendering BTF values of a parameter set: eq. 5 at the measured directions, with effects.
 
-:func:`render_btf_values` renders eq. 5 (compiled, :func:`pilefit.kernels.specular_value`)
-at the measured directions with switchable effects the model lacks:
+:func:`render_btf_values` renders eq. 5 (compiled: :func:`pilefit.kernels.specular_value` and
+:func:`pilefit.kernels.brdf_from_lobe`, the core the renderer shares) at the measured
+directions with switchable effects the model lacks:
 
 ``noise`` (relative, e.g. 0.01) and ``noise_floor`` (absolute)
     sensor noise: ``v (1 + noise n1) + noise_floor n2``, ``n1, n2 ~ N(0, 1)`` drawn from a
@@ -16,6 +17,11 @@ at the measured directions with switchable effects the model lacks:
 ``parallax``
     misregistration of grazing views: view ``v`` sees the texel displaced by
     ``parallax tan(theta_o)`` texels along the view's azimuth (nearest texel, periodic).
+``height_field`` (opt-in, not in :data:`DEFAULT_EFFECTS`; None: off)
+    physical parallax: ``{amplitude, seed, tilt}``, a structured pile height field
+    (:func:`pilefit.btf.synth_height.height_map`, ``amplitude / 4 .. amplitude`` texels plus
+    ``parallax`` as the plane offset); each view shows the first surface point along its
+    ray, sampled bilinearly, instead of the rounded global shift of ``parallax``.
 ``compression``
     the DFMF truncation: K components per channel (None: lossless storage).
 
@@ -30,9 +36,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..kernels import specular_value
+from ..kernels import INV_PI, brdf_from_lobe, specular_value
 from ..model import quat_to_matrix
 from .directions import dome1_directions
+from .noise import _gauss2
+from .synth_height import render_with_height, resolve_height_field
 
 __all__ = ["DEFAULT_EFFECTS", "CLEAN_EFFECTS", "resolve_effects", "parallax_offsets", "render_btf_values",
            "render_memory"]
@@ -48,7 +56,7 @@ CLEAN_EFFECTS = dict(noise=0.01, noise_floor=0.0, shadowing=0.0, interreflection
 #: Every effect off: a missing key in an ``effects`` dict means this.
 _OFF = dict(noise=0.0, noise_floor=0.0, shadowing=0.0, interreflection=0.0, parallax=0.0, compression=None)
 
-_KEYS = set(DEFAULT_EFFECTS)
+_KEYS = set(DEFAULT_EFFECTS) | {"height_field"}  # height_field: opt-in, absent unless given
 _SHADOW_MU0 = 0.15
 
 
@@ -70,6 +78,10 @@ def resolve_effects(effects):
     c = eff["compression"]
     if c is not None and (int(c) != c or c < 1):
         raise ValueError(f"effect compression must be None or a component count >= 1, got {c!r}")
+    if "height_field" in eff:  # kept out of the dict when off, so the defaults stay as they were
+        hf = resolve_height_field(eff.pop("height_field"))
+        if hf is not None:
+            eff["height_field"] = hf
     return eff
 
 
@@ -89,32 +101,6 @@ def parallax_offsets(views, parallax):
     tx = parallax * views[:, 0] / z
     ty = parallax * views[:, 1] / z
     return np.stack([np.rint(tx), np.rint(-ty)], -1).astype(np.int64)
-
-
-@njit(cache=True, inline="always")
-def _splitmix(x):
-    x = (x + np.uint64(0x9E3779B97F4A7C15))
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
-
-
-@njit(cache=True, inline="always")
-def _gauss2(key):
-    """Two independent standard normal numbers from a 64-bit key.
-
-    Marsaglia's polar method on hashed uniforms (no sin / cos): ``(u, v)`` uniform in the
-    square, rejected outside the unit disk (21 %), rehashing the key for each try.
-    """
-    h = key
-    while True:
-        h = _splitmix(h)
-        u = ((h >> np.uint64(32)) + np.uint64(1)) * (2.0 / 4294967297.0) - 1.0  # (-1, 1)
-        v = ((h & np.uint64(0xFFFFFFFF)) + np.uint64(1)) * (2.0 / 4294967297.0) - 1.0
-        q = u * u + v * v
-        if 0.0 < q < 1.0:
-            f = math.sqrt(-2.0 * math.log(q) / q)
-            return u * f, v * f
 
 
 @njit(cache=True, parallel=True)
@@ -150,7 +136,6 @@ def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
     out = np.empty((C, N, V, L), np.float32)  # channel-major: the writer's layout
     sse = np.zeros(N)
     vmax = np.zeros(N)
-    inv_pi = 1.0 / math.pi
     useed = np.uint64(seed) * np.uint64(0x2545F4914F6CDD1D)
     for n in prange(N):
         acc = 0.0
@@ -166,14 +151,14 @@ def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
                 s_own = spec[n, v, l]
                 cosf = 1.0 if cosine_divided else max(wiz, 0.0)
                 gi = g_light[l]
-                lobe = (1.0 + wix * wox + wiy * woy + wiz * woz) * 0.5 * inv_pi
+                lobe = (1.0 + wix * wox + wiy * woy + wiz * woz) * 0.5 * INV_PI
                 base = np.uint64(((tex_id[n] * V + v) * L + l) * C)
                 for c in range(C):
                     f = 0.0
                     f_true = 0.0
                     if above:  # eq. 5: f = ks spec + kd / pi; 0 below the horizon
-                        f_true = ks[n, c] * s_own + kd[n, c] * inv_pi
-                        f = ks[m, c] * s + kd[m, c] * inv_pi
+                        f_true = brdf_from_lobe(ks[n, c], kd[n, c], s_own)
+                        f = brdf_from_lobe(ks[m, c], kd[m, c], s)
                         if shadowing > 0.0 or interrefl > 0.0:
                             f = f * gi * go + interrefl * ks[m, c] * lobe
                     val = f * cosf
@@ -230,6 +215,9 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
     x0, y0, w, h = (0, 0, W, H) if region is None else (int(r) for r in region)
     if w < 1 or h < 1 or x0 < 0 or y0 < 0 or x0 + w > W or y0 + h > H:
         raise ValueError(f"render_btf_values: region {region} outside the {W} x {H} image")
+    if eff.get("height_field"):  # physical parallax: pilefit.btf.synth_height
+        return render_with_height(params, lights, views, eff, int(seed), bool(cosine_divided), (x0, y0, w, h),
+                                  render=render_btf_values)
     yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
     off = parallax_offsets(views, eff["parallax"])
     sx_ = np.mod(xx.ravel()[None, :] + off[:, :1], W)
@@ -262,7 +250,7 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
             psnr.reshape(h, w).astype(np.float32))
 
 
-def render_memory(w, h, n_lights, n_views, views=None, parallax=0.0):
+def render_memory(w, h, n_lights, n_views, views=None, parallax=0.0, height_field=False):
     """Peak memory of :func:`render_btf_values` for a ``w x h`` region, bytes.
 
     The values (``3 w h L V`` float32) plus the specular table of the region and the texels
@@ -273,4 +261,6 @@ def render_memory(w, h, n_lights, n_views, views=None, parallax=0.0):
     if views is not None and parallax > 0:
         d = int(np.abs(parallax_offsets(views, parallax)).max())
     rows = int(n_lights) * int(n_views)
+    if height_field:  # the values plus two view chunks of 300 MB (pilefit.btf.synth_height)
+        return 4 * rows * 3 * int(w) * int(h) + 600_000_000 + 100 * int(w) * int(h) * int(n_views)
     return 4 * rows * (3 * int(w) * int(h) + (int(w) + 2 * d) * (int(h) + 2 * d))

@@ -49,6 +49,7 @@ def run(args):
 
     from ..btf import read_btf
     from ..fit import fit_btf, resolve_options
+    from ..fit.pairs import holdout_size
     from ..post import POST_DEFAULTS, postprocess_states
     from ..textures import write_texture
 
@@ -92,7 +93,13 @@ def run(args):
     write_texture(args.output, params, attributes=attrs, bases="raw" if args.raw else "canonical")
     v = params["valid"] > 0
     med = float(np.median(params["psnr"][v])) if v.any() else float("nan")
-    print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, "
+    n_held, why = holdout_size(opts, len(btf.lights) * len(btf.views))
+    held = params["psnr_holdout"][v & np.isfinite(params["psnr_holdout"])]
+    if held.size:
+        held_text = f"median held-out PSNR {float(np.median(held)):.2f} dB ({n_held} pairs per texel)"
+    else:
+        held_text = f"held-out PSNR not measured ({why or 'no valid texel'})"
+    print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, {held_text}, "
           f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
           f"fit {timings['fit']:.1f} s")
     return 0

@@ -51,7 +51,6 @@ def _states(paths, given):
 def run(args):
     from ..atomic import write_text
     from ._guards import check_writable, refuse_overwrite
-    from ..params import check_params
     from ..post import postprocess_states
     from ..states import brushing_direction
     from ..textures import read_texture, write_texture
@@ -67,15 +66,15 @@ def run(args):
     for name, path in zip(names, paths):
         tex = read_texture(path)
         attrs[name] = tex.pop("_attributes", {})
-        check_params(tex, where=str(path))
         params[name] = tex
-    shapes = {p["kd"].shape[:2] for p in params.values()}
+    shapes = {p["kd"].shape[:2] for p in params.values()}  # the values are checked once, by postprocess_states
     if len(shapes) != 1:
         raise ValueError("textures have different sizes: "
                          + ", ".join(f"{p} {params[n]['kd'].shape[:2]}" for n, p in zip(names, paths)))
     options = {"method": args.method, "preferred_direction": not args.no_preferred_direction,
                "align_states": not args.no_align_states}
-    done, reports = postprocess_states(params, {n: brushing_direction(n) for n in names}, options)
+    done, reports = postprocess_states(params, {n: brushing_direction(n) for n in names}, options,
+                                       where={n: str(p) for n, p in zip(names, paths)}, unit_basis="valid")
     for name, path, dst in zip(names, paths, targets):
         a = {k: v for k, v in attrs[name].items() if not k.startswith("pilefit.bases")}
         a.update({"pilefit.post": json.dumps(options, sort_keys=True), "pilefit.state": name,

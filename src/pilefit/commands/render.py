@@ -1,8 +1,11 @@
-"""``pilefit render``: render an SVBRDF texture to a PNG (flat patch, sphere or mesh).
+"""Render an SVBRDF texture to a PNG: the flat patch as the BTF saw it (one texel per pixel), a
+sphere or a UV-mapped mesh, under a directional or point light and an optional environment map.
+With --btf the PNG shows the render, the measured BTF image and their difference side by side.
 
-By default the flat patch as the BTF saw it (orthographic, one texel per pixel), radiance
-``f cos_i`` for a unit-irradiance directional light. With ``--btf`` the PNG shows the fitted
-render, the measured BTF image and an error image side by side (figures 8, 9).
+``pilefit render``; the first paragraph above is its ``--help`` description. By default the
+flat patch as the BTF saw it (orthographic, one texel per pixel), radiance ``f cos_i`` for a
+unit-irradiance directional light. With ``--btf``: the fitted render, the measured BTF image and
+an error image side by side (figures 8, 9).
 """
 
 from __future__ import annotations
@@ -39,11 +42,7 @@ def _check_args(args):
 
 def register(sub):
     p = sub.add_parser("render", help="render an SVBRDF texture (and compare it with a measured BTF)",
-                       description="Render an SVBRDF texture to a PNG: the flat patch as the BTF saw it "
-                                   "(one texel per pixel), a sphere or a UV-mapped mesh, under a "
-                                   "directional or point light and an optional environment map. With "
-                                   "--btf the PNG shows the render, the measured BTF image and their "
-                                   "difference side by side.")
+                       description=__doc__.split("\n\n")[0])
     p.add_argument("texture", help="SVBRDF texture (.exr written by pilefit)")
     p.add_argument("-o", "--output", required=True, help="output PNG")
     p.add_argument("--light", default="0,0", metavar="THETA,PHI",

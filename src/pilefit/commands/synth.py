@@ -1,4 +1,10 @@
-"""``pilefit synth OUT_DIR``: write the synthetic brushed-fabric dataset (BTFs + ground truth)."""
+"""Writes OUT_DIR/<state>.btf and OUT_DIR/truth/<state>.exr for each brushing state, plus
+OUT_DIR/dataset.json. Images above 64 x 64 texels are rendered and written block by block (bounded
+memory: about 2 GB for 512 x 512 at K = 64); the memory and disk space needed are checked first.
+
+``pilefit synth OUT_DIR``: write the synthetic brushed-fabric dataset (BTFs + ground truth); the
+first paragraph above is its ``--help`` description.
+"""
 
 from __future__ import annotations
 
@@ -19,11 +25,7 @@ def register(sub):
     from ..states import STATES
 
     p = sub.add_parser("synth", help="synthesise brushed-fabric BTFs (DFMF) with ground-truth textures",
-                       description="Writes OUT_DIR/<state>.btf and OUT_DIR/truth/<state>.exr for each "
-                                   "brushing state, plus OUT_DIR/dataset.json. Images above 64 x 64 texels "
-                                   "are rendered and written block by block (bounded memory: about 2 GB "
-                                   "for 512 x 512 at K = 64); the memory and disk space needed are "
-                                   "checked first.")
+                       description=__doc__.split("\n\n")[0])
     p.add_argument("out_dir")
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--height", type=int, default=64)
@@ -42,6 +44,10 @@ def register(sub):
                    help=f"interreflection strength (default {DEFAULT_EFFECTS['interreflection']})")
     p.add_argument("--parallax", type=float, default=None,
                    help=f"misregistration, texels per unit tan(theta_o) (default {DEFAULT_EFFECTS['parallax']})")
+    p.add_argument("--height-field", type=float, default=None, metavar="AMPLITUDE",
+                   help="physical parallax (off by default): a structured pile height field of AMPLITUDE / 4 "
+                        "to AMPLITUDE texels (plus --parallax as the plane offset), seeded by --seed, sampled "
+                        "bilinearly along each view ray; its map is written as the truth's height channel")
     p.add_argument("--compression", type=_k, default=_DEFAULT,
                    help=f"DFMF components K, or 'none' for lossless (default {DEFAULT_EFFECTS['compression']})")
     p.add_argument("--colour-model", type=int, choices=(0, 11), default=0)
@@ -49,8 +55,9 @@ def register(sub):
     p.add_argument("--in-memory", type=float, default=None, metavar="GB",
                    help="render a state in memory when its values fit in this many GB (default "
                         f"{DENSE_VALUES_MAX / 1e9:g}: 64 x 64 texels); larger states are rendered block by "
-                        "block, which needs little memory but, with compression, renders every block "
-                        "four times (about 3x the CPU time); the two give the same values to float32 rounding")
+                        "block, which needs little memory but, with compression, keeps the rendered blocks "
+                        "in a temporary file beside the output (12 bytes per texel and pair; blocks that do "
+                        "not fit on the disk are rendered again); the two give the same values to float32 rounding")
     p.set_defaults(func=run)
 
 
@@ -78,7 +85,8 @@ def _check_request(args, eff):
     d = dome1_directions()
     size = f"--width {args.width} --height {args.height}"
     need, mode = synth_memory(args.width, args.height, len(d), len(d), eff["compression"],
-                              args.colour_model, views=d, parallax=eff["parallax"], max_bytes=_in_memory(args))
+                              args.colour_model, views=d, parallax=eff["parallax"], max_bytes=_in_memory(args),
+                              height_field=bool(eff.get("height_field")))
     how = ("rendered block by block" if mode == "blocks"
            else "rendered in memory; a smaller --in-memory renders it block by block")
     check_memory(need, f"{size} ({how})")
@@ -90,6 +98,7 @@ def _check_request(args, eff):
 
 def run(args):
     from ..btf.synth import CLEAN_EFFECTS, DEFAULT_EFFECTS, synthesize_dataset
+    from ..btf.synth_render import resolve_effects
 
     eff = dict(CLEAN_EFFECTS if args.clean else DEFAULT_EFFECTS)
     for key in ("noise", "noise_floor", "shadowing", "interreflection", "parallax"):
@@ -98,6 +107,9 @@ def run(args):
             eff[key] = v
     if args.compression is not _DEFAULT:
         eff["compression"] = args.compression
+    if args.height_field is not None:
+        eff["height_field"] = {"amplitude": args.height_field, "seed": args.seed}
+        eff = resolve_effects(eff)  # checked before any work
     _check_request(args, eff)
     res = synthesize_dataset(args.out_dir, width=args.width, height=args.height, states=args.states,
                              seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar,

@@ -40,48 +40,94 @@ def _top_view(plotter, zoom=1.0):
     plotter.camera.zoom(zoom)
 
 
-def plot_psnr_map(params, path, background=None, html=None, window_size=(820, 760)):
-    """Map of the per-texel angular PSNR (dB), a PyVista scene seen from above.
+def _psnr_line(name, p):
+    """'name: median .. dB, 5th percentile .. dB, ..% of texels above 20 dB' over the finite texels."""
+    fin = p[np.isfinite(p)]
+    return (f"{name}median {np.median(fin):.1f} dB, 5th percentile {np.percentile(fin, 5):.1f} dB, "
+            f"{100 * np.sum(fin > 20) / p.size:.0f}% of texels above 20 dB")
 
-    Texel (i, j) is a unit square at (j, H - 1 - i) (x right, y up = toward row 0); the colour
-    range is the 1st to 99th percentile of the finite PSNR (texels beyond are clamped and
-    counted in the title); texels without data (non-finite PSNR) are grey and counted.
-    ``background``: None, a params key (``"ks"``, ``"kd"``) or an (H, W[, 3]) array drawn in grey
-    beneath the PSNR at 65% opacity. ``html``: also write the interactive scene there. Returns
-    the PNG path.
+
+#: Why a held-out PSNR map is missing (the channel is NaN everywhere or absent).
+HOLDOUT_NOT_MEASURED = ("held-out PSNR: not measured (no pair was held out: holdout = 0, or n_pairs = 0 "
+                        "fits every pair)")
+
+
+def plot_psnr_map(params, path, background=None, html=None, window_size=None):
+    """Map of the per-texel angular PSNR (dB), a PyVista scene seen from above, and beside it
+    the held-out PSNR (``psnr_holdout``: the fit's prediction of pairs it never saw).
+
+    Texel (i, j) is a unit square at (j, H - 1 - i) (x right, y up = toward row 0); the held-out
+    map is the same grid shifted right by ``W + gap``, and both share one colour scale, the 1st
+    to 99th percentile of their finite values (texels beyond are clamped and counted in the
+    title); texels without data (non-finite PSNR) are grey and counted. Where ``psnr_holdout``
+    is absent or NaN everywhere (nothing held out) only the fit map is drawn and the title says
+    "not measured". ``background``: None, a params key (``"ks"``, ``"kd"``) or an (H, W[, 3])
+    array drawn in grey beneath the maps at 65% opacity. ``html``: also write the interactive
+    scene there. ``window_size``: pixels, default (820, 760) for one map and (1440, 760) for
+    two. Returns the PNG path.
     """
     from pilefit.diagnostics.scene import add_title, new_plotter, write_scene
 
     shape = _texel_shape(params)
     psnr = _psnr(params, shape)
+    held = None
+    if "psnr_holdout" in params:
+        held = _get(params, "psnr_holdout", shape, allow_nan=True)
+        held = np.where(np.isfinite(held), held, np.nan)
+        if not np.isfinite(held).any():
+            held = None
+    maps = [psnr] if held is None else [psnr, held]
+    if window_size is None:
+        window_size = (820, 760) if held is None else (1440, 760)
     bg = _luminance_image(params, background, shape)
-    lo, hi, n_lo, n_hi = robust_range(psnr, 1, 99)
+    both = np.concatenate([m.ravel() for m in maps])
+    lo, hi, n_lo, n_hi = robust_range(both, 1, 99)
     H, W = shape
+    gap = max(2, W // 8)
     nodata = int(np.sum(~np.isfinite(psnr)))
-    fin = psnr[np.isfinite(psnr)]
-    title = "angular PSNR per texel (dB)"
-    lines = [title, f"median {np.median(fin):.1f} dB, 5th percentile {np.percentile(fin, 5):.1f} dB, "
-             f"{100 * np.mean(fin > 20):.0f}% of texels above 20 dB",
-             f"{H} x {W} texels, x right, y up (row 0 at the top)"]
-    note = outside_note(n_lo, n_hi, psnr.size)
+    if held is None:
+        title = "angular PSNR per texel (dB)"
+        lines = [title, _psnr_line("", psnr), HOLDOUT_NOT_MEASURED]
+    else:
+        title = "angular PSNR per texel (dB): left on the fit's pairs, right on held-out pairs (never fitted)"
+        gap_db = (psnr - held)[np.isfinite(psnr - held)]
+        lines = [title, _psnr_line("fit: ", psnr), _psnr_line("held-out: ", held),
+                 f"fit minus held-out: mean {np.mean(gap_db):.2f} dB, median {np.median(gap_db):.2f} dB, "
+                 f"95th percentile {np.percentile(gap_db, 95):.2f} dB ({gap_db.size} texels with both)"]
+    lines.append(f"{H} x {W} texels each, x right, y up (row 0 at the top)")
+    note = outside_note(n_lo, n_hi, both.size)
     if note:
-        lines.append("colour range 1st-99th percentile; " + note)
+        lines.append(("one colour range for both maps, " if held is not None else "colour range ")
+                     + "1st-99th percentile; " + note)
     if nodata:
         lines.append(f"{nodata} texels without data (grey)")
+    if held is not None and int(np.sum(~np.isfinite(held))) > nodata:
+        lines.append(f"{int(np.sum(~np.isfinite(held)))} texels without a held-out PSNR (grey)")
     plotter = new_plotter(window_size)
     try:
-        plane = _texel_plane(shape)
-        plane.cell_data["PSNR (dB)"] = _cells(psnr)
+        for k, m in enumerate(maps):
+            x0 = k * (W + gap)
+            plane = _texel_plane(shape)
+            plane.translate((x0, 0.0, 0.0), inplace=True)
+            plane.cell_data["PSNR (dB)"] = _cells(m)
+            if bg is not None:
+                under = _texel_plane(shape, z=-0.01)
+                under.translate((x0, 0.0, 0.0), inplace=True)
+                under.cell_data["grey"] = _cells(np.repeat(bg[..., None], 3, -1))
+                plotter.add_mesh(under, scalars="grey", rgb=True, show_scalar_bar=False, lighting=False)
+            plotter.add_mesh(plane, scalars="PSNR (dB)", cmap="magma", clim=(lo, hi), nan_color="#9a9a9a",
+                             opacity=0.65 if bg is not None else 1.0, lighting=False, show_scalar_bar=k == 0,
+                             scalar_bar_args=_scalar_bar("PSNR (dB)", "%.1f"))
+        if held is not None:
+            # a point label starts at its point: at the left edge of each map, just above it
+            plotter.add_point_labels(np.array([[-0.5, H + 0.5, 0.0], [W + gap - 0.5, H + 0.5, 0.0]]),
+                                     ["fit PSNR (its own pairs)", "held-out PSNR (pairs never fitted)"],
+                                     font_size=14, text_color="black", shape=None, show_points=False,
+                                     always_visible=True)
         if bg is not None:
-            under = _texel_plane(shape, z=-0.01)
-            under.cell_data["grey"] = _cells(np.repeat(bg[..., None], 3, -1))
-            plotter.add_mesh(under, scalars="grey", rgb=True, show_scalar_bar=False, lighting=False)
             lines.append(f"beneath: {background if isinstance(background, str) else 'image'} luminance in grey")
-        plotter.add_mesh(plane, scalars="PSNR (dB)", cmap="magma", clim=(lo, hi), nan_color="#9a9a9a",
-                         opacity=0.65 if bg is not None else 1.0, lighting=False,
-                         scalar_bar_args=_scalar_bar("PSNR (dB)", "%.1f"))
         add_title(plotter, lines)
-        _top_view(plotter, 0.92)
+        _top_view(plotter, 0.92 if held is None else 1.35)
         write_scene(plotter, path, html, title, lines[1:])
     finally:
         plotter.close()

@@ -33,7 +33,8 @@ def state_summary(params, errors=None, good_db=20.0):
 
     Parameters
     ----------
-    params : dict with ``psnr`` (H, W) and optionally ``valid``, ``converged``, ``model`` (H, W)
+    params : dict with ``psnr`` (H, W) and optionally ``psnr_holdout``, ``valid``, ``converged``,
+        ``model`` (H, W)
     errors : dict, optional
         ``{quantity: {"median": .., "p95": .., "max": ..}}`` as :func:`pilefit.diagnostics.error_summary`
         or :func:`read_errors_tsv` give (synthetic data: errors against the ground truth).
@@ -43,7 +44,10 @@ def state_summary(params, errors=None, good_db=20.0):
     -------
     dict
         ``texels``; ``psnr_median``, ``psnr_p5`` (dB, over texels with a finite PSNR);
-        ``psnr_good`` (share of all texels above ``good_db``); ``valid``, ``converged`` (shares of
+        ``psnr_good`` (share of all texels above ``good_db``); ``psnr_holdout_median``,
+        ``psnr_holdout_p5``, ``psnr_holdout_good`` the same of the held-out PSNR (over the texels
+        where it is measured, i.e. finite; NaN medians when none is), ``holdout_measured`` (share
+        of all texels with a held-out PSNR; 0 when the key is absent); ``valid``, ``converged`` (shares of
         all texels; NaN when the key is absent); ``models`` ({code: count}, empty when absent);
         ``errors`` (as given, or {}).
     """
@@ -63,6 +67,12 @@ def state_summary(params, errors=None, good_db=20.0):
             raise ValueError(f"params: {key!r} has shape {a.shape}, 'psnr' {psnr.shape}")
         return float(np.mean(a > 0.5))
 
+    held = np.full(psnr.shape, np.nan)
+    if "psnr_holdout" in params:
+        held = np.asarray(params["psnr_holdout"], dtype=np.float64)
+        if held.shape != psnr.shape:
+            raise ValueError(f"params: 'psnr_holdout' has shape {held.shape}, 'psnr' {psnr.shape}")
+    held = held[np.isfinite(held)]
     models = {}
     if "model" in params:
         m = np.asarray(params["model"], dtype=np.float64)
@@ -73,6 +83,10 @@ def state_summary(params, errors=None, good_db=20.0):
         "psnr_median": float(np.median(fin)) if fin.size else float("nan"),
         "psnr_p5": float(np.percentile(fin, 5)) if fin.size else float("nan"),
         "psnr_good": float(np.sum(fin > good_db)) / n,
+        "psnr_holdout_median": float(np.median(held)) if held.size else float("nan"),
+        "psnr_holdout_p5": float(np.percentile(held, 5)) if held.size else float("nan"),
+        "psnr_holdout_good": float(np.sum(held > good_db)) / n,
+        "holdout_measured": float(held.size) / n,
         "good_db": float(good_db),
         "valid": share("valid"),
         "converged": share("converged"),
@@ -133,8 +147,9 @@ def summary_html(rows, dataset, links=None):
     err_keys = [q for q in ERROR_QUANTITIES if any(q[0] in r["errors"] for r in rows.values())]
     good_db = next(iter(rows.values()))["good_db"]
     head1 = ['<th rowspan="2">state</th>', '<th colspan="3">angular PSNR</th>',
+             '<th colspan="3">held-out PSNR</th>',
              '<th rowspan="2">valid<br>(%)</th>', '<th rowspan="2">converged<br>(%)</th>']
-    head2 = ["<th>median<br>(dB)</th>", "<th>5th pct<br>(dB)</th>", f"<th>&gt; {good_db:g} dB<br>(%)</th>"]
+    head2 = ["<th>median<br>(dB)</th>", "<th>5th pct<br>(dB)</th>", f"<th>&gt; {good_db:g} dB<br>(%)</th>"] * 2
     if codes:
         head1.append(f'<th colspan="{len(codes)}">texels per model</th>')
         head2 += [f"<th>{html.escape(MODEL_NAMES.get(c, str(c)))}</th>" for c in codes]
@@ -153,8 +168,9 @@ def summary_html(rows, dataset, links=None):
     body = []
     for state, r in rows.items():
         cells = [f"<th>{html.escape(state)}</th>", f"<td>{_fmt(r['psnr_median'])}</td>",
-                 f"<td>{_fmt(r['psnr_p5'])}</td>", f"<td>{_pct(r['psnr_good'])}</td>",
-                 f"<td>{_pct(r['valid'])}</td>", f"<td>{_pct(r['converged'])}</td>"]
+                 f"<td>{_fmt(r['psnr_p5'])}</td>", f"<td>{_pct(r['psnr_good'])}</td>"]
+        cells += _holdout_cells(r)
+        cells += [f"<td>{_pct(r['valid'])}</td>", f"<td>{_pct(r['converged'])}</td>"]
         cells += [f"<td>{r['models'].get(c, 0)}</td>" for c in codes]
         cells += [err_cell(r, k, sc) for k, _, _, sc in err_keys]
         if links:
@@ -166,6 +182,13 @@ def summary_html(rows, dataset, links=None):
              f"<td>{_fmt(float(np.median([r['psnr_median'] for r in rows.values()])))}</td>",
              f"<td>{_fmt(min(r['psnr_p5'] for r in rows.values()))}</td>",
              f"<td>{_pct(sum(r['psnr_good'] * r['texels'] for r in rows.values()) / texels)}</td>"]
+    measured = [r for r in rows.values() if r.get("holdout_measured", 0) > 0]
+    if measured:
+        good = sum(r["psnr_holdout_good"] * r["texels"] for r in measured) / sum(r["texels"] for r in measured)
+        cells += [f"<td>{_fmt(float(np.median([r['psnr_holdout_median'] for r in measured])))}</td>",
+                  f"<td>{_fmt(min(r['psnr_holdout_p5'] for r in measured))}</td>", f"<td>{_pct(good)}</td>"]
+    else:
+        cells += _holdout_cells({})
     for key in ("valid", "converged"):
         cells.append(f"<td>{_pct(sum(r[key] * r['texels'] for r in rows.values()) / texels)}</td>")
     cells += [f"<td>{sum(r['models'].get(c, 0) for r in rows.values())}</td>" for c in codes]
@@ -176,9 +199,15 @@ def summary_html(rows, dataset, links=None):
     notes = [
         f"{n_states} states, {per_state} texels each. Angular PSNR per texel: 20 log10(max / RMSE) over "
         "its light-view pairs; the median and 5th percentile are over the texels with data.",
+        "Held-out PSNR: the same PSNR (same max) of the fit's prediction of held-out light-view pairs, "
+        "extra pairs of each texel that the fit never saw (the fit option holdout, a share of n_pairs); "
+        "below the angular PSNR where the fit adapts to the noise of its own pairs (too few pairs for "
+        "its parameters); an effect eq. 5 lacks lowers both alike. Median and 5th "
+        "percentile over the texels where it is measured, the share over all texels. "
+        + _not_measured_note(rows),
         "valid: texels with usable data; converged: the solver met its tolerance within the iteration limit.",
         "all states: median of the state medians, minimum of the 5th percentiles, shares and counts over "
-        "all texels.",
+        "all texels (the held-out PSNR: over the states where it is measured).",
     ]
     if err_keys:
         notes.append("Errors against the synthetic ground truth, modulo the model's symmetries (t ~ -t, "
@@ -200,19 +229,41 @@ def summary_html(rows, dataset, links=None):
             + "".join(f"<p>{n}</p>\n" for n in notes) + "</body></html>\n")
 
 
+def _holdout_cells(r):
+    """The three held-out PSNR cells of a row (one "not measured" cell across them when none is)."""
+    if not r.get("holdout_measured", 0) > 0:
+        return ['<td colspan="3" style="text-align:center">not measured</td>']
+    return [f"<td>{_fmt(r['psnr_holdout_median'])}</td>", f"<td>{_fmt(r['psnr_holdout_p5'])}</td>",
+            f"<td>{_pct(r['psnr_holdout_good'])}</td>"]
+
+
+def _not_measured_note(rows):
+    """Which states have no held-out PSNR, and the reasons it can be missing ('' when all have one)."""
+    missing = [s for s, r in rows.items() if not r.get("holdout_measured", 0) > 0]
+    if not missing:
+        return ""
+    which = ("any state" if len(missing) == len(rows)
+             else ("state " if len(missing) == 1 else "states ") + ", ".join(html.escape(s) for s in missing))
+    return (f"Not measured in {which}: no pair was held out (holdout = 0, or n_pairs = 0 as in the accurate "
+            "preset, which fits every pair and leaves none to hold out, or fewer pairs left than holdout asks).")
+
+
 def summary_tsv(rows):
     """The numbers of :func:`summary_html` as a tab-separated table (one line per state)."""
     if not rows:
         raise ValueError("summary_tsv: no state to show")
     codes = _model_codes(rows)
     err_keys = [q[0] for q in ERROR_QUANTITIES if any(q[0] in r["errors"] for r in rows.values())]
-    cols = ["state", "texels", "psnr_median_db", "psnr_p5_db", "psnr_good_share", "valid_share", "converged_share"]
+    cols = ["state", "texels", "psnr_median_db", "psnr_p5_db", "psnr_good_share", "psnr_holdout_median_db",
+            "psnr_holdout_p5_db", "psnr_holdout_good_share", "holdout_measured_share", "valid_share", "converged_share"]
     cols += [f"model_{MODEL_NAMES.get(c, str(c)).replace(' ', '_')}" for c in codes]
     cols += [f"{k}_{s}" for k in err_keys for s in ("median", "p95")]
     lines = ["\t".join(cols)]
     for state, r in rows.items():
-        vals = [state, str(r["texels"])] + [f"{r[k]:.6g}" for k in
-                                            ("psnr_median", "psnr_p5", "psnr_good", "valid", "converged")]
+        vals = [state, str(r["texels"])] + [f"{r.get(k, float('nan')):.6g}" for k in
+                                            ("psnr_median", "psnr_p5", "psnr_good", "psnr_holdout_median",
+                                             "psnr_holdout_p5", "psnr_holdout_good", "holdout_measured",
+                                             "valid", "converged")]
         vals += [str(r["models"].get(c, 0)) for c in codes]
         for k in err_keys:
             e = r["errors"].get(k)

@@ -24,6 +24,11 @@ Quantities reported per texel
   reconstruction (luminance fit times chromaticity), compared with measured RGB.
 * ``psnr`` = 20 log10(max / rmse), max = the texel's largest measured value over its pairs
   and channels (dB). A perfect fit is capped at 200 dB.
+* ``psnr_holdout`` = the same PSNR of the fitted model's prediction of the texel's held-out
+  pairs (``holdout=`` of :func:`fit_pairs`, pairs the fit never saw), with the same ``max``
+  (the fit pairs' peak), so ``psnr - psnr_holdout = 20 log10(rmse_holdout / rmse)``
+  (:func:`holdout_psnr`). NaN where it is not measured: no held-out pairs, an invalid texel,
+  or held-out data with a non-finite value or direction.
 * standard errors from the Gauss-Newton covariance ``s^2 (J^T J)^+`` of all parameters
   (``s^2`` = residual sum of squares / (P C - n_params)); a parameter the data do not
   determine (e.g. the rotation about n of an isotropic texel, or the geometry when
@@ -39,13 +44,15 @@ Quantities reported per texel
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .. import kernels
 from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
-from . import lm
+from . import solve
 
 __all__ = ["fit_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
+           "predict", "holdout_psnr", "fit_peak",
            "MIN_PAIRS", "PSNR_CAP"]
 
 MIN_PAIRS = 12
@@ -113,15 +120,81 @@ def luminance_split(values):
     return Y[..., None], chroma
 
 
-def psnr_rmse(measured, model):
-    """Per-texel ``(psnr dB, rmse)`` over pairs and channels of ``(N, P, C)`` arrays."""
-    err = measured.astype(np.float64) - model
-    rmse = np.sqrt(np.mean(err * err, axis=(1, 2)))
-    peak = np.max(measured, axis=(1, 2)).astype(np.float64)
+def psnr_rmse(measured, model, peak=None):
+    """Per-texel ``(psnr dB, rmse)`` over pairs and channels of ``(N, P, C)`` arrays.
+
+    ``peak`` (N,): the ``max`` of ``20 log10(max / rmse)``; default the largest value of
+    ``measured`` per texel.
+    """
+    err = np.subtract(measured, model, dtype=np.float64)
+    rmse = np.sqrt(np.mean(np.square(err, out=err), axis=(1, 2)))
+    if peak is None:
+        peak = np.max(measured, axis=(1, 2))
+    return psnr_db(peak, rmse), rmse
+
+
+def psnr_db(peak, rmse):
+    """``20 log10(peak / rmse)`` (dB) per texel, capped at ``PSNR_CAP``.
+
+    Guards: ``rmse = 0`` (an exact fit) gives the cap; a NaN or ``-inf`` (``peak <= 0``)
+    gives 0 dB.
+    """
+    peak = np.asarray(peak, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         psnr = 20 * np.log10(peak / rmse)
     psnr = np.where(rmse > 0, psnr, PSNR_CAP)
-    return np.minimum(np.nan_to_num(psnr, nan=0.0, neginf=0.0), PSNR_CAP), rmse
+    return np.minimum(np.nan_to_num(psnr, nan=0.0, neginf=0.0), PSNR_CAP)
+
+
+def predict(wi, wo, params):
+    """The BTF values eq. 5 predicts, ``f cos_i`` (N, P, C), from a params dict over texels.
+
+    ``wi, wo`` (N, P, 3) unit directions; ``params`` with ``basis`` (N, 4), ``sigma`` (N, 2),
+    ``ks``, ``kd`` (N, C) (the RGB albedos a fit reports, also in luminance mode; the
+    diffuse-only model is ``ks = 0``). Zero below the horizon. Numba:
+    :func:`pilefit.kernels.eval_brdf_batch`.
+    """
+    wi = np.ascontiguousarray(wi, dtype=np.float64)
+    wo = np.ascontiguousarray(wo, dtype=np.float64)
+    R = quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
+    f = kernels.eval_brdf_batch(wi, wo, np.ascontiguousarray(R),
+                                np.ascontiguousarray(params["sigma"], dtype=np.float64),
+                                np.ascontiguousarray(params["ks"], dtype=np.float64),
+                                np.ascontiguousarray(params["kd"], dtype=np.float64))
+    return f * np.clip(wi[..., 2], 0, None)[..., None]
+
+
+def holdout_psnr(wi, wo, values, params, peak):
+    """PSNR (dB) of the fitted model on held-out pairs, shape (N,); NaN where not measured.
+
+    Parameters
+    ----------
+    wi, wo : ndarray (N, Q, 3)   the held-out pairs' directions (Q = 0: nothing measured)
+    values : ndarray (N, Q, C)   their measured values ``f cos_i``
+    params : dict over texels (N, ...)   the fit (``basis``, ``sigma``, ``ks``, ``kd``, ``valid``)
+    peak : ndarray (N,)   the ``max`` of the fit PSNR (largest measured value of the fit pairs)
+
+    Returns
+    -------
+    ndarray (N,): :func:`psnr_rmse` of :func:`predict` against ``values`` with ``peak``
+    (the fit PSNR's definition, capped at 200 dB); NaN for ``Q = 0``, an invalid texel, or
+    held-out data with a non-finite value or direction.
+    """
+    values = np.asarray(values)
+    N, Q = values.shape[:2]
+    out = np.full(N, np.nan)
+    if Q == 0:
+        return out
+    wi, wo = np.asarray(wi), np.asarray(wo)
+    ok = (np.isfinite(values).all(axis=(1, 2)) & np.isfinite(wi).all(axis=(1, 2))
+          & np.isfinite(wo).all(axis=(1, 2)))
+    if "valid" in params:
+        ok &= np.asarray(params["valid"]) > 0
+    if not ok.any():
+        return out
+    sub = {k: np.asarray(params[k])[ok] for k in ("basis", "sigma", "ks", "kd")}
+    out[ok] = psnr_rmse(values[ok], predict(wi[ok], wo[ok], sub), np.asarray(peak)[ok])[0]
+    return out
 
 
 def gauss_newton_stderr(JtJ, rss, dof):
@@ -158,7 +231,25 @@ def _state_from_init(init, N):
     return x0
 
 
-def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
+#: Texels per work item of the parallel LM (dynamic scheduling; the default split of the
+#: tile into one contiguous range per thread leaves a thread idle behind slow texels).
+_CHUNK_TEXELS = 4
+
+
+def _sanitised(a, valid, fill, dtype):
+    """``a`` (N, P, K) as ``dtype``, with the pairs of invalid texels set to ``fill`` (K,).
+
+    One conversion at most (none when every texel is valid and the dtype matches). The
+    kernels are compiled per input dtype and numba lets LLVM fuse multiply-adds, so float32
+    and float64 arrays of the same values can differ in the last bits: the ``dtype`` option
+    decides, never the reader's dtype.
+    """
+    if valid.all():
+        return np.asarray(a, dtype=dtype)
+    return np.where(valid[:, None, None], a, fill.astype(dtype)).astype(dtype, copy=False)
+
+
+def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", holdout=None):
     """Fit eq. 5 to each texel's pairs with the solver of ``options['solver']``.
 
     Parameters
@@ -175,11 +266,14 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
     progress : callable(done, total), optional
     tie : ``'anisotropic'`` (eq. 5, 5 geometric parameters) or ``'isotropic'``
         (``sigma_x = sigma_y``, 3 geometric parameters; LM only)
+    holdout : (wi, wo, values) of shapes (N, Q, 3), (N, Q, 3), (N, Q, 3), optional
+        Held-out pairs: never fitted (the result is the same bit for bit without them), only
+        predicted, for ``psnr_holdout`` (:func:`holdout_psnr`); without them it is NaN.
 
     Returns
     -------
     dict of arrays over texels (N, ...): kd, ks (N, 3), basis (N, 4), sigma (N, 2), psnr,
-    rmse, iterations, converged, valid, model (N,), stderr_kd, stderr_ks (N, 3),
+    psnr_holdout, rmse, iterations, converged, valid, model (N,), stderr_kd, stderr_ks (N, 3),
     stderr_sigma (N, 2), stderr_angle (N, 3).
     """
     wi = np.asarray(wi)
@@ -197,14 +291,14 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
     reason = invalid_reasons(wi, wo, values)
     valid = reason == 0
     # sanitise invalid texels so no kernel sees NaN (their results are replaced anyway)
-    wi_c = np.where(valid[:, None, None], wi, np.array([0, 0, 1.0])).astype(dtype)
-    wo_c = np.where(valid[:, None, None], wo, np.array([0, 0, 1.0])).astype(dtype)
-    vals = np.where(valid[:, None, None], values, 0.0)
+    wi_c = _sanitised(wi, valid, np.array([0, 0, 1.0]), dtype)
+    wo_c = _sanitised(wo, valid, np.array([0, 0, 1.0]), dtype)
+    vals = _sanitised(values, valid, np.zeros(3), values.dtype)
     if options["mode"] == "luminance":
         y, chroma = luminance_split(vals)
     else:
         y, chroma = vals, None
-    y = y.astype(dtype)
+    y = np.asarray(y, dtype=dtype)
     C = y.shape[-1]
     x0 = _state_from_init(init, N)
     lo, hi = np.log(options["sigma_bounds"])
@@ -220,9 +314,11 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
         cost = np.zeros(N)
         iters = np.zeros(N, dtype=np.int64)
         status = np.zeros(N, dtype=np.int64)
-        T = lm.ISOTROPIC if tie == "isotropic" else lm.ANISOTROPIC
-        lm.fit_batch(wi_c, wo_c, y, x0, valid, T, options["max_iterations"], options["ftol"],
-                     options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status)
+        T = solve.ISOTROPIC if tie == "isotropic" else solve.ANISOTROPIC
+        # texels take from 1 to max_iterations iterations: small chunks balance the threads
+        with numba.parallel_chunksize(_CHUNK_TEXELS):
+            solve.fit_batch(wi_c, wo_c, y, x0, valid, T, options["max_iterations"], options["ftol"],
+                            options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status)
         converged = status > 0
     elif solver.startswith("nlopt:"):
         from .nlopt_solver import fit_nlopt
@@ -237,7 +333,17 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic"):
         x[:, :2] = x[:, :2].mean(axis=1, keepdims=True)  # exact already; guard round-off
     out = _finish(wi_c, wo_c, values, y, chroma, valid, x, ks, kd, iters, converged, reason)
     out["model"][:] = np.where(out["valid"] > 0, 1.0 if tie == "isotropic" else 2.0, 0.0)
+    out["psnr_holdout"] = np.full(N, np.nan)
+    if holdout is not None:
+        out["psnr_holdout"] = holdout_psnr(*holdout, out, fit_peak(values))
     return out
+
+
+def fit_peak(values):
+    """The ``max`` of the fit PSNR per texel, (N,): the largest finite value over the fit
+    pairs and channels (as :func:`psnr_rmse` takes it for a valid texel)."""
+    values = np.asarray(values)
+    return np.max(np.where(np.isfinite(values), values, 0.0), axis=(1, 2), initial=0.0).astype(np.float64)
 
 
 def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reason):
@@ -252,11 +358,13 @@ def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reaso
     sigma = np.exp(x[:, :2])
     # Gauss-Newton covariance of the fitted quantities (channels as fitted)
     JtJ = np.zeros((N, 5 + 2 * C, 5 + 2 * C))
-    lm.normal_matrix_full(wi, wo, y, x, ks, kd, valid, JtJ)
-    model_y = kernels.eval_brdf_batch(wi.astype(np.float64), wo.astype(np.float64), R, sigma, ks, kd)
-    ci = np.clip(wi[..., 2].astype(np.float64), 0, None)[..., None]
-    model_y *= ci
-    rss = np.sum((y - model_y) ** 2, axis=(1, 2))
+    solve.normal_matrix_full(wi, wo, y, x, ks, kd, valid, JtJ)
+    # the model's values and residuals in float64, with as few (N, P, C) temporaries as possible
+    model_y = kernels.eval_brdf_batch(np.asarray(wi, np.float64), np.asarray(wo, np.float64), R, sigma, ks, kd)
+    model_y *= np.clip(np.asarray(wi[..., 2], np.float64), 0, None)[..., None]
+    err = np.subtract(y, model_y, dtype=np.float64)
+    rss = np.sum(np.square(err, out=err), axis=(1, 2))
+    del err
     se = np.zeros((N, 5 + 2 * C))
     if valid.any():
         se[valid] = gauss_newton_stderr(JtJ[valid], rss[valid], P * C - (5 + 2 * C))
@@ -265,11 +373,10 @@ def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reaso
     if chroma is not None:  # luminance + chromaticity: rgb = Y-fit * chroma
         ks_rgb, kd_rgb = ks * chroma, kd * chroma
         se_ks, se_kd = se_ks * chroma, se_kd * chroma
-        model_rgb = model_y * chroma[:, None, :]
+        model_y = model_y * chroma[:, None, :]
     else:
         ks_rgb, kd_rgb = ks, kd
-        model_rgb = model_y
-    psnr, rmse = psnr_rmse(np.where(valid[:, None, None], values, 0.0), model_rgb)
+    psnr, rmse = psnr_rmse(values if valid.all() else np.where(valid[:, None, None], values, 0.0), model_y)
     out = {
         "kd": kd_rgb,
         "ks": ks_rgb,

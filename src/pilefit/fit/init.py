@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import matrix_to_quat, normalize
-from . import lm
+from . import solve
 from .ndf import cell_solid_angle, map_directions
 from .pairs import read_pairs, row_chunks
 
@@ -95,7 +95,7 @@ def linear_albedo(wi, wo, values, basis, sigma):
     x = _state_from_init({"basis": basis, "sigma": sigma}, N)
     ks = np.zeros((N, C))
     kd = np.zeros((N, C))
-    lm.albedo_batch(wi, wo, values, x, ok, ks, kd)
+    solve.albedo_batch(wi, wo, values, x, ok, ks, kd)
     return ks, kd
 
 

@@ -3,10 +3,10 @@
 Parameterisation (5 numbers): a rotation vector ``v`` about the texel's initial basis,
 ``R = R0 expm([v]_x)`` (no gimbal lock within ``|v| < pi``, the bound given to nlopt), and
 ``u = log(sigma_x, sigma_y)`` bounded to ``log(sigma_bounds)``. ks, kd >= 0 are eliminated
-by variable projection exactly as in the LM (:func:`pilefit.fit.lm.nnls2`), so the
+by variable projection exactly as in the LM (:func:`pilefit.fit.eq5.albedo`), so the
 objective is the reduced cost ``0.5 RSS(v, u)``. Gradient-based algorithms (``LD_*``) get
 the analytic gradient: the reduced cost's gradient equals the partial gradient at the
-optimal linear parameters, ``J^T r`` of :func:`pilefit.fit.lm._brdf_linearize` in the local
+optimal linear parameters, ``J^T r`` of :func:`pilefit.fit.eq5.linearize` in the local
 rotation, mapped to ``v`` with the right Jacobian, ``d/dv = g_omega J_r(v)``.
 Derivative-free algorithms (``LN_*``) ignore it.
 
@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..kernels import so3_exp_nb, so3_right_jacobian_nb
-from . import lm
+from . import eq5
 
 __all__ = ["fit_nlopt"]
 
@@ -43,10 +43,10 @@ def _objective(R0, p, data, want_grad, grad):
     x = np.empty(11)
     _state(R0, p, x)
     if not want_grad:
-        return lm._brdf_cost(x, data)
+        return eq5.cost(x, data)
     JtJ = np.empty((5, 5))
     g = np.empty(5)
-    cost = lm._brdf_linearize(x, data, JtJ, g)
+    cost = eq5.linearize(x, data, JtJ, g)
     Jr = so3_right_jacobian_nb(p[0], p[1], p[2])
     for k in range(3):
         s = 0.0
@@ -59,7 +59,7 @@ def _objective(R0, p, data, want_grad, grad):
 
 
 def fit_nlopt(wi, wo, y, x0, valid, options, progress=None):
-    """Fit every valid texel with nlopt; arrays as :func:`pilefit.fit.lm.fit_batch`.
+    """Fit every valid texel with nlopt; arrays as :func:`pilefit.fit.solve.fit_batch`.
 
     Returns ``(x (N, 11), ks (N, C), kd (N, C), cost (N,), evaluations (N,), converged (N,))``.
     """
@@ -80,7 +80,7 @@ def fit_nlopt(wi, wo, y, x0, valid, options, progress=None):
     for n in range(N):
         if not valid[n]:
             continue
-        data = lm._texel_data(wi[n], wo[n], y[n], lo, hi)
+        data = eq5.texel_data(wi[n], wo[n], y[n], lo, hi)
         R0 = np.ascontiguousarray(x0[n, 2:].reshape(3, 3))
         gbuf = np.empty(5)
         best = [np.inf, None]  # the best point seen (kept when nlopt stops by an exception)
@@ -111,8 +111,7 @@ def fit_nlopt(wi, wo, y, x0, valid, options, progress=None):
             code = nlopt.FAILURE
         p = best[1] if best[1] is not None else p0
         _state(R0, p, x[n])
-        aa, ab, ay = lm._linear_sums(x[n], data[0], data[1], data[2], data[3])
-        cost[n] = lm._cost_from_sums(aa, ab, data[4], ay, data[5], data[6], ks[n], kd[n])
+        cost[n] = eq5.albedo(x[n], data, ks[n], kd[n])
         evals[n] = opt.get_numevals()
         conv[n] = code in ok_codes
         if progress is not None and (n + 1) % 64 == 0:

@@ -8,6 +8,13 @@ Knobs
 n_pairs : int
     Light-view pairs per texel used by the least squares (SPEC 4: the paper used random
     64 x 64 = 4096 subsets). ``0`` means all pairs.
+holdout : float
+    Held-out pairs per texel as a fraction of ``n_pairs`` (default 0.1; 0: none). They are
+    extra pairs, disjoint from the fit pairs and drawn from the pairs the fit does not use
+    (seed and texel position, :meth:`pilefit.btf.BTF.holdout_indices`), so the fit is the same
+    bit for bit whatever ``holdout`` is; the fitted eq. 5 predicts them and their PSNR is the
+    ``psnr_holdout`` channel. NaN ("not measured") when ``n_pairs = 0`` or too few pairs remain
+    (:func:`pilefit.fit.pairs.holdout_size`).
 ndf_resolution : int
     Side of the parabolic NDF map of eq. 8 (paper: 64).
 ndf_samples : int
@@ -55,6 +62,7 @@ __all__ = ["DEFAULTS", "PRESETS", "MAXIMA", "resolve_options", "parse_override"]
 
 DEFAULTS = {
     "n_pairs": 4096,
+    "holdout": 0.1,
     "ndf_resolution": 64,
     "ndf_samples": 4,
     "solver": "lm",
@@ -95,6 +103,18 @@ PRESETS = {
     "balanced": {},
     "accurate": {"n_pairs": 0},
 }
+
+#: Knobs that change only speed or peak memory, never a result: the fits and the NDF maps are
+#: the same bit for bit whatever their values (tests/test_workflow_config.py). The pipeline
+#: leaves them out of every stage's params, so changing them re-runs nothing.
+SPEED_KNOBS = ("chunk_texels", "threads")
+
+#: The knobs :func:`pilefit.fit.ndf.estimate_ndf` (eq. 7-8) reads besides the speed knobs: the
+#: params of the pipeline's NDF maps diagnostic (tests/test_workflow_config.py records the keys
+#: it reads). The per-tile fit reads every knob.
+NDF_KNOBS = ("ndf_resolution", "ndf_samples", "seed")
+
+__all__ += ["SPEED_KNOBS", "NDF_KNOBS"]
 
 _CHOICES = {
     "mode": ("rgb", "luminance"),
@@ -199,6 +219,8 @@ def resolve_options(preset=None, overrides=None):
     for key, hi in MAXIMA.items():
         if opts[key] > hi:
             raise ValueError(f"option {key!r} must be <= {hi}, got {opts[key]}")
+    if not 0 <= opts["holdout"] <= 1:
+        raise ValueError(f"option 'holdout' must be a fraction of n_pairs in [0, 1], got {opts['holdout']}")
     for key in ("ftol", "xtol", "gtol", "psnr_target"):
         if not math.isfinite(opts[key]) or (key != "psnr_target" and not opts[key] >= 0):
             raise ValueError(f"option {key!r} must be a finite number"

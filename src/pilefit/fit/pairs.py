@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["read_pairs", "row_chunks"]
+__all__ = ["read_pairs", "row_chunks", "holdout_size", "read_holdout"]
 
 
 def read_pairs(btf, x0, y0, w, h, options):
@@ -22,6 +22,39 @@ def read_pairs(btf, x0, y0, w, h, options):
     N = w * h
     return (np.asarray(wi).reshape(N, -1, 3), np.asarray(wo).reshape(N, -1, 3),
             np.asarray(vals).reshape(N, -1, np.shape(vals)[-1]))
+
+
+def holdout_size(options, n_total):
+    """Held-out pairs per texel and, when there are none, why: ``(count, reason or None)``.
+
+    ``count = round(holdout * n_pairs)`` extra pairs, drawn from the ``n_total - n_pairs``
+    pairs the fit does not use (:meth:`pilefit.btf.BTF.holdout_indices`). None when
+    ``holdout = 0``, when ``n_pairs = 0`` or ``>= n_total`` (the fit uses every pair), when the
+    count rounds to 0 or when fewer pairs remain than it needs; the fit pairs never change.
+    """
+    n, frac = int(options["n_pairs"]), float(options.get("holdout", 0.0))
+    if frac <= 0:
+        return 0, "holdout = 0"
+    if n == 0 or n >= n_total:
+        return 0, f"n_pairs = {n} fits all {n_total} pairs, none is left to hold out"
+    k = int(round(frac * n))
+    if k < 1:
+        return 0, f"holdout = {frac:g} of n_pairs = {n} rounds to no pair"
+    if k > n_total - n:
+        return 0, (f"holdout = {frac:g} of n_pairs = {n} needs {k} pairs, only {n_total - n} of the "
+                   f"{n_total} are left")
+    return k, None
+
+
+def read_holdout(btf, x0, y0, w, h, options):
+    """The held-out pairs of a block, flattened like :func:`read_pairs`, or None (see :func:`holdout_size`)."""
+    k, _ = holdout_size(options, len(btf.lights) * len(btf.views))
+    if k == 0:
+        return None
+    wi, wo, vals = btf.holdout_pairs(x0, y0, w, h, options["n_pairs"], k, seed=options["seed"])
+    N = w * h
+    return (np.asarray(wi).reshape(N, k, 3), np.asarray(wo).reshape(N, k, 3),
+            np.asarray(vals).reshape(N, k, np.shape(vals)[-1]))
 
 
 def row_chunks(w, h, chunk_texels):

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core import fit_pairs, invalid_reasons, psnr_rmse
+from .core import fit_pairs, fit_peak, holdout_psnr, invalid_reasons, psnr_rmse
 
 __all__ = ["fit_diffuse", "bic", "select_models", "N_PARAMS"]
 
@@ -61,9 +61,11 @@ def bic(rmse, n_values, k):
     return n_values * np.log(rss / n_values) + k * np.log(n_values)
 
 
-def select_models(wi, wo, values, aniso, options):
+def select_models(wi, wo, values, aniso, options, holdout=None):
     """Choose per texel among diffuse, isotropic and ``aniso`` (a :func:`fit_pairs` result).
 
+    ``holdout``: the held-out pairs ``(wi, wo, values)`` (N, Q, 3) of :func:`fit_pairs`; they
+    play no part in the choice, and ``psnr_holdout`` is that of the chosen model (NaN without them).
     Returns a new params dict (N, ...) whose ``model`` records the choice.
     """
     N, P, _ = np.shape(values)
@@ -84,6 +86,9 @@ def select_models(wi, wo, values, aniso, options):
     for m in (0, 1):
         sel = (choice == m) & (aniso["valid"] > 0)
         for k in out:
-            out[k][sel] = cands[m][k][sel]
+            if k in cands[m]:
+                out[k][sel] = cands[m][k][sel]
     out["model"] = np.where(aniso["valid"] > 0, choice, 0).astype(np.float64)
+    out["psnr_holdout"] = (np.full(N, np.nan) if holdout is None
+                           else holdout_psnr(*holdout, out, fit_peak(values)))
     return out

@@ -1,8 +1,9 @@
 """File-level wrappers: fit a block (tile) of a BTF, or a whole BTF, with the array cores.
 
 All randomness comes from ``options['seed']`` and the texel's (x, y) (the pairs of
-:meth:`pilefit.btf.BTF.pairs`; the NDF samples use the seed only), so a texel's result
-does not depend on the tile it was fitted in.
+:meth:`pilefit.btf.BTF.pairs` and the held-out pairs of :meth:`pilefit.btf.BTF.holdout_pairs`;
+the NDF samples use the seed only), so a texel's result does not depend on the tile it was
+fitted in.
 """
 
 from __future__ import annotations
@@ -11,10 +12,11 @@ import time
 
 import numpy as np
 
+from ..params import flatten, unflatten
 from .core import fit_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
-from .pairs import read_pairs, row_chunks
+from .pairs import holdout_size, read_holdout, read_pairs, row_chunks
 from .select import select_models
 
 __all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
@@ -25,7 +27,8 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
 
     Parameters
     ----------
-    btf : pilefit.btf.BTF (or any object with ``pairs(x0, y0, w, h, n_pairs, seed)``)
+    btf : pilefit.btf.BTF (or any object with ``pairs(x0, y0, w, h, n_pairs, seed)``, ``lights``,
+        ``views`` and, when pairs are held out, ``holdout_pairs(x0, y0, w, h, n_pairs, n_holdout, seed)``)
     x0, y0, w, h : int   the block (columns x0..x0+w-1, rows y0..y0+h-1)
     init_params : dict   ``basis`` (h, w, 4), ``sigma`` (h, w, 2) from :func:`initial_guess`
     options : dict   resolved options
@@ -34,12 +37,16 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
         they are read chunk by chunk (``chunk_texels``), which bounds the memory
     timings : dict, optional   seconds are added to its ``pairs`` (reading) and ``fit`` keys
 
+    The held-out pairs (``options['holdout']``, :func:`pilefit.fit.pairs.read_holdout`) are
+    read from ``btf`` with each chunk and only predicted (``psnr_holdout``): the fitted
+    parameters are the same bit for bit with any ``holdout``.
+
     Returns
     -------
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
     """
     N = w * h
-    init = {k: np.asarray(init_params[k]).reshape(N, -1) for k in ("basis", "sigma")}
+    init = flatten(init_params, keys=("basis", "sigma"), texel_shape=(h, w))[0]
     parts = []
     clock = {"pairs": 0.0, "fit": 0.0}
     for (r0, hh) in row_chunks(w, h, options["chunk_texels"]):
@@ -49,11 +56,12 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
             wi, wo, vals = read_pairs(btf, x0, y0 + r0, w, hh, options)
         else:
             wi, wo, vals = (a[sl] for a in pairs)
+        held = read_holdout(btf, x0, y0 + r0, w, hh, options)
         t1 = time.perf_counter()
         sub = {k: v[sl] for k, v in init.items()}
-        part = fit_pairs(wi, wo, vals, sub, options)
+        part = fit_pairs(wi, wo, vals, sub, options, holdout=held)
         if options["model_selection"] != "none":
-            part = select_models(wi, wo, vals, part, options)
+            part = select_models(wi, wo, vals, part, options, holdout=held)
         parts.append(part)
         clock["pairs"] += t1 - t0
         clock["fit"] += time.perf_counter() - t1
@@ -63,7 +71,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
         for k, v in clock.items():
             timings[k] = timings.get(k, 0.0) + v
     out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return {k: v.reshape((h, w) + v.shape[1:]) for k, v in out.items()}
+    return unflatten(out, (h, w))
 
 
 def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
@@ -101,7 +109,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
     if timings is not None:
         timings["ndf"] = timings.get("ndf", 0.0) + (t1 - t0)
         timings["init"] = timings.get("init", 0.0) + (t2 - t1)
-    init = {"basis": basis.reshape(h, w, 4), "sigma": sigma.reshape(h, w, 2)}
+    init = unflatten({"basis": basis, "sigma": sigma}, (h, w))
     return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings)
 
 
@@ -116,6 +124,9 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
               + 250 R^2         map directions, solid angles, counts
               + 320 K           sample pairs with their 9-term interpolation weights
               + 200 Nc P        one chunk's pairs (indices, directions, values) and solver arrays
+              + 150 Nc Q        its Q held-out pairs (:func:`pilefit.fit.pairs.holdout_size`):
+                                float32 as read, float64 copies and the prediction (from the
+                                array sizes, not measured; 0 when nothing is held out)
               + 4 (C + 1) L V B a decoded block of B = min(N, max(tile, chunk_texels / 4)) texels
               + 500e6           the interpreter, NumPy, numba and the compiled kernels (a job that
                                 compiles them, cold numba cache: 465-495 MB peak measured on a
@@ -149,7 +160,9 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
     B = min(N, max(float(tile), options["chunk_texels"] / 4))
     w = min(tile, width)
     Nc = float(w * max(1, min(min(tile, height), options["chunk_texels"] // max(w, 1))))
-    return 80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 4 * (n_channels + 1) * LV * B + 500e6
+    Q = float(holdout_size(options, int(n_lights) * int(n_views))[0])
+    return (80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 150 * Nc * Q
+            + 4 * (n_channels + 1) * LV * B + 500e6)
 
 
 def tile_grid(width, height, tile):

@@ -107,55 +107,61 @@ def _matrix(M):
     return " ".join(f"{x:.9g}" for x in np.asarray(M, dtype=np.float64).ravel())
 
 
+def _el(tag, *children, **attrs):
+    """An XML element ``(tag, attrs, children)`` for :func:`_xml`; ``attrs`` keep their order
+    (``type_`` is written ``type``), values are strings or numbers written with ``.9g``."""
+    return tag, {k.rstrip("_"): v if isinstance(v, str) else f"{v:.9g}" for k, v in attrs.items()}, children
+
+
+def _xml(el, depth=0):
+    """Text of an element tree: one element per line, 4 spaces per level, ``<tag .../>`` when empty."""
+    tag, attrs, children = el
+    pad = "    " * depth
+    head = f"<{tag}" + "".join(f' {k}="{v}"' for k, v in attrs.items())
+    if not children:
+        return f"{pad}{head}/>"
+    inner = "\n".join(_xml(c, depth + 1) for c in children)
+    return f"{pad}{head}>\n{inner}\n{pad}</{tag}>"
+
+
+def _value(tag, name, value):
+    """A Mitsuba property ``<tag name="name" value="value"/>``."""
+    return _el(tag, name=name, value=value)
+
+
 def _vec(tag, name, v):
-    return f'<{tag} name="{name}" x="{v[0]:.9g}" y="{v[1]:.9g}" z="{v[2]:.9g}"/>'
+    return _el(tag, name=name, x=v[0], y=v[1], z=v[2])
 
 
-def _bsdf_xml(to_uv):
-    tex = "\n".join(
-        f'        <texture type="bitmap" name="{m}">\n'
-        f'            <string name="filename" value="{m}.exr"/>\n'
-        f'            <boolean name="raw" value="true"/>\n'
-        f'            <string name="filter_type" value="nearest"/>\n'
-        f'        </texture>' for m in MAPS)
-    return (f'    <bsdf type="{PLUGIN}" id="fabric">\n{tex}\n'
-            f'        <transform name="to_uv">\n            {to_uv}\n        </transform>\n    </bsdf>')
+def _bsdf(to_uv):
+    """The eq. 5 BSDF with its four nearest-neighbour raw maps; ``to_uv``: transform elements."""
+    tex = [_el("texture", _value("string", "filename", f"{m}.exr"), _value("boolean", "raw", "true"),
+               _value("string", "filter_type", "nearest"), type_="bitmap", name=m) for m in MAPS]
+    return _el("bsdf", *tex, _el("transform", *to_uv, name="to_uv"), type_=PLUGIN, id="fabric")
 
 
-def _scene_xml(comment, sensor_matrix, far, width, height, light_dir, bsdf, shape):
-    return f"""<?xml version="1.0" encoding="utf-8"?>
-<!-- {comment}
-     Needs the pilefit_sggx plugin: see README.md (python -m pilefit.mitsuba THIS.xml -o OUT.exr). -->
-<scene version="3.0.0">
-    <default name="spp" value="64"/>
-    <default name="max_depth" value="2"/>
-    <integrator type="path">
-        <integer name="max_depth" value="$max_depth"/>
-    </integrator>
-    <sensor type="orthographic">
-        <float name="near_clip" value="0.001"/>
-        <float name="far_clip" value="{far:.9g}"/>
-        <transform name="to_world">
-            <matrix value="{_matrix(sensor_matrix)}"/>
-        </transform>
-        <sampler type="independent">
-            <integer name="sample_count" value="$spp"/>
-        </sampler>
-        <film type="hdrfilm">
-            <integer name="width" value="{width}"/>
-            <integer name="height" value="{height}"/>
-            <string name="pixel_format" value="rgb"/>
-            <rfilter type="box"/>
-        </film>
-    </sensor>
-    <emitter type="directional">
-        {_vec("vector", "direction", -np.asarray(light_dir))}
-        <rgb name="irradiance" value="1.0"/>
-    </emitter>
-{bsdf}
-{shape}
-</scene>
-"""
+def _scene_xml(comment, sensor_matrix, far, width, height, light_dir, bsdf, shape, defaults=()):
+    """A scene file: ``<default>`` parameters spp, ``defaults`` ((name, value) pairs) and max_depth,
+    a path tracer, an orthographic camera, a directional light of unit irradiance, ``bsdf``, ``shape``."""
+    params = [("spp", "64"), *defaults, ("max_depth", "2")]
+    scene = _el(
+        "scene",
+        *(_value("default", k, v) for k, v in params),
+        _el("integrator", _value("integer", "max_depth", "$max_depth"), type_="path"),
+        _el("sensor",
+            _value("float", "near_clip", "0.001"), _value("float", "far_clip", far),
+            _el("transform", _el("matrix", value=_matrix(sensor_matrix)), name="to_world"),
+            _el("sampler", _value("integer", "sample_count", "$spp"), type_="independent"),
+            _el("film", _value("integer", "width", str(width)), _value("integer", "height", str(height)),
+                _value("string", "pixel_format", "rgb"), _el("rfilter", type_="box"), type_="hdrfilm"),
+            type_="orthographic"),
+        _el("emitter", _vec("vector", "direction", -np.asarray(light_dir)), _value("rgb", "irradiance", "1.0"),
+            type_="directional"),
+        bsdf, shape, version="3.0.0")
+    return ('<?xml version="1.0" encoding="utf-8"?>\n'
+            f"<!-- {comment}\n"
+            "     Needs the pilefit_sggx plugin: see README.md (python -m pilefit.mitsuba THIS.xml -o OUT.exr). -->\n"
+            f"{_xml(scene)}\n")
 
 
 def _write_rgb_exr(path, rgb):
@@ -195,20 +201,18 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
         _write_rgb_exr(d / f"{name}.exr", maps[name])
     pl, pv = _dir(plane_light), _dir(plane_view)
     sl, sv = _dir(sphere_light), _dir(sphere_view)
-    flip = '<scale x="1" y="-1"/>\n            <translate x="0" y="1"/>'
+    fabric = _el("ref", id="fabric")
+    flip = (_el("scale", x="1", y="-1"), _el("translate", x="0", y="1"))
     plane = _scene_xml(
         f"pilefit texture {W} x {H} texels: the flat patch, one texel per pixel (as pilefit render).",
-        plane_camera(pv, W, H), 8.0 * max(W, H), W, H, pl, _bsdf_xml(flip),
-        '    <shape type="rectangle">\n        <transform name="to_world">\n'
-        f'            <scale x="{W / 2:.9g}" y="{H / 2:.9g}" z="1"/>\n        </transform>\n'
-        '        <ref id="fabric"/>\n    </shape>')
-    tiles = f'<scale x="{SPHERE_TILES[0]}" y="{SPHERE_TILES[1]}"/>'
+        plane_camera(pv, W, H), 8.0 * max(W, H), W, H, pl, _bsdf(flip),
+        _el("shape", _el("transform", _el("scale", x=W / 2, y=H / 2, z="1"), name="to_world"), fabric,
+            type_="rectangle"))
+    tiles = (_el("scale", x=str(SPHERE_TILES[0]), y=str(SPHERE_TILES[1])),)
     sphere = _scene_xml(
         f"pilefit texture {W} x {H} texels on a unit sphere, repeated {SPHERE_TILES[0]} x {SPHERE_TILES[1]}.",
-        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf_xml(tiles),
-        '    <shape type="sphere">\n        <ref id="fabric"/>\n    </shape>')
-    sphere = sphere.replace('<default name="spp" value="64"/>',
-                            f'<default name="spp" value="64"/>\n    <default name="resolution" value="{int(sphere_resolution)}"/>')
+        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf(tiles),
+        _el("shape", fabric, type_="sphere"), defaults=[("resolution", str(int(sphere_resolution)))])
     (d / "plane.xml").write_text(plane)
     (d / "sphere.xml").write_text(sphere)
     record = {

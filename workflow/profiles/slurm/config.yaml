@@ -13,6 +13,9 @@ slurm-init-seconds-before-status-checks: 2
 default-resources:
   mem_mb: 1000
   runtime: 30
+  # a constant, as in the local profile: Snakemake's default disk resource reads input.size_mb,
+  # which `--report` evaluates inside its event loop (a "coroutine ... never awaited" warning per file)
+  disk_mb: 1000
 # Batching: the tile jobs go in group jobs of up to 32 tiles each (one SLURM job; inside it up to
 # `cores` tiles run side by side), so a 512 x 512 state at tile_size 32 is 8 SLURM jobs, not 256.
 # One SLURM job per tile: `--group-components tiles=1`. mem_mb and runtime of a tile job are

@@ -1,0 +1,335 @@
+"""The pipeline's configuration, checked and resolved once: the library side of the workflow.
+
+``workflow/rules/common.smk`` calls :func:`load_config` once, when Snakemake parses the
+workflow, with Snakemake's ``config`` dict. That one call
+
+1. validates the config against the JSON schema (``workflow/schemas/config.schema.yaml``),
+   reporting every problem at once, each under its key, and fills in the schema's defaults;
+2. resolves the fitting options: the preset plus only the keys the user wrote under ``fit:``
+   (:func:`pilefit.fit.options.resolve_options`, the library's own checks);
+3. checks the imported datasets: one readable ``.btf`` file per state, all of one size and one
+   light/view sampling.
+
+Everything the rules need from the config then comes from the returned
+:class:`PipelineConfig`: the states to run, the options each stage reads (its Snakemake
+``params``, so that a changed knob re-runs that stage and the ones after it, and only those),
+the size and sampling of every dataset, the tile grid and the resources of a tile job. Every
+problem is a :class:`ConfigError` (a ``ValueError``) naming the key or the file, raised before
+any job runs. Jobs rebuild their options with :func:`job_options` without checking them again.
+
+This module never imports snakemake.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .fit.options import DEFAULTS, NDF_KNOBS, SPEED_KNOBS, resolve_options
+from .states import STATES, brushing_direction
+from .tiles import overlapping, parse_tile, tile_grid, tile_name
+
+__all__ = ["ConfigError", "PipelineConfig", "load_config", "check_schema", "job_options", "plain",
+           "STAGES", "MEM_MARGIN"]
+
+#: The per-tile stages whose params are fitting options: ``'fit'`` (rule fit_tile, and the
+#: merge and region rules after it) reads every knob but the speed knobs; ``'ndf'`` (the opt-in
+#: NDF maps diagnostic, :func:`pilefit.fit.ndf.estimate_ndf`) reads :data:`NDF_KNOBS`.
+STAGES = ("fit", "ndf")
+
+#: Factor on :func:`pilefit.fit.tile.fit_memory` for a tile job's ``mem_mb`` (docs/scaling.md).
+MEM_MARGIN = 1.25
+
+
+class ConfigError(ValueError):
+    """A problem with the pipeline's configuration; the message names the key or the file."""
+
+
+def plain(v):
+    """``v`` as plain Python values (lists, floats, ints), dicts sorted by key.
+
+    Snakemake compares a job's params across runs by their text, so a config written in another
+    key order (or a tuple where the last run had a list) must give the same params.
+    """
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: plain(x) for k, x in sorted(v.items())}
+    return v
+
+
+def _default_filling_validator(schema):
+    """A Draft 2020-12 validator of ``schema`` that also sets the defaults of missing properties.
+
+    The extension recipe of the jsonschema FAQ: before the ``properties`` keyword checks an
+    object, every property with a ``default`` that the object lacks is set (a copy of the
+    default), so nested objects that are themselves defaulted get their own defaults too.
+    """
+    from jsonschema import Draft202012Validator, validators
+
+    check_properties = Draft202012Validator.VALIDATORS["properties"]
+
+    def properties(validator, props, instance, sub_schema):
+        if validator.is_type(instance, "object"):
+            for key, sub in props.items():
+                if isinstance(sub, dict) and "default" in sub:
+                    instance.setdefault(key, copy.deepcopy(sub["default"]))
+        yield from check_properties(validator, props, instance, sub_schema)
+
+    return validators.extend(Draft202012Validator, {"properties": properties})(schema)
+
+
+def check_schema(conf, schema, name="workflow/schemas/config.schema.yaml"):
+    """Validate ``conf`` against the JSON ``schema`` and fill in its defaults, in place.
+
+    Parameters
+    ----------
+    conf : dict   the configuration (Snakemake's ``config``); missing keys that have a default
+        in the schema are set, recursively
+    schema : dict   the parsed schema
+    name : str   how messages name the schema
+
+    Raises
+    ------
+    ConfigError
+        Listing every problem, one per line, each under the dotted key it concerns
+        (``fit.max_iterations: 'many' is not of type 'integer'``).
+    """
+    validator = _default_filling_validator(schema)
+    problems = []
+    for err in sorted(validator.iter_errors(conf), key=lambda e: list(map(str, e.absolute_path))):
+        key = ".".join(str(p) for p in err.absolute_path) or "(top level)"
+        problems.append(f"  {key}: {err.message}")
+    if problems:
+        raise ConfigError(f"invalid config (schema {name}):\n" + "\n".join(problems))
+
+
+def _btf_sampling(name, entries, states):
+    """``(width, height, n_lights, n_views)`` of an imported dataset, checked file by file.
+
+    Every state of ``states`` must have a readable ``.btf`` file; all files must have the same
+    size in texels and the same light and view directions (to 1e-6). ConfigError otherwise,
+    naming the key or the file.
+    """
+    from .btf import read_btf
+
+    missing = [s for s in states if s not in entries]
+    if missing:
+        raise ConfigError(f"invalid config: datasets.{name}.btf has no file for the state(s) {', '.join(missing)}")
+    ref = None
+    for state in states:
+        path = entries[state]["path"]
+        key = f"datasets.{name}.btf.{state}.path"
+        if not Path(path).is_file():
+            raise ConfigError(f"invalid config: {key}: no such file {path}")
+        try:
+            with read_btf(path) as btf:
+                cur = (state, path, btf.width, btf.height, np.array(btf.lights), np.array(btf.views))
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"invalid config: {key}: {exc}") from None
+        if ref is None:
+            ref = cur
+            continue
+        (rstate, rpath, rw, rh, rl, rv), (_, _, w, h, lights, views) = ref, cur
+        if (w, h) != (rw, rh):
+            raise ConfigError(f"invalid config: {path} ({state}) is {w}x{h} texels, {rpath} ({rstate}) is {rw}x{rh}")
+        if lights.shape != rl.shape or views.shape != rv.shape or not (
+                np.allclose(lights, rl, atol=1e-6) and np.allclose(views, rv, atol=1e-6)):
+            raise ConfigError(f"invalid config: {path} ({state}) has other light/view directions than {rpath} "
+                              f"({rstate}); all states of a dataset must share one sampling")
+    return ref[2], ref[3], len(ref[4]), len(ref[5])
+
+
+def _synthetic_sampling(entry):
+    """``(width, height, n_lights, n_views)`` of the synthetic dataset: Dome 1's 151 x 151."""
+    from .btf.directions import dome1_directions
+
+    n = len(dome1_directions())
+    return entry["width"], entry["height"], n, n
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """The checked configuration and what the rules derive from it (:func:`load_config`).
+
+    Attributes
+    ----------
+    config : dict   the validated config, defaults filled in (the same object Snakemake holds)
+    states : tuple of str   the states to run, in the authors' order (:data:`pilefit.states.STATES`)
+    options : dict   the resolved fitting options (preset + the keys written under ``fit:``)
+    sampling : dict   ``{dataset: (width, height, n_lights, n_views)}``
+    """
+
+    config: dict
+    states: tuple
+    options: dict
+    sampling: dict
+    _grids: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def dataset_kind(self, dataset):
+        """``'synthetic'`` or ``'btf'``."""
+        return "synthetic" if "synthetic" in self.config["datasets"][dataset] else "btf"
+
+    def dataset_size(self, dataset):
+        """``(width, height)`` in texels: the config's for the synthetic dataset, else the files'."""
+        return self.sampling[dataset][:2]
+
+    def dataset_directions(self, dataset):
+        """``(n_lights, n_views)`` of the dataset's BTFs."""
+        return self.sampling[dataset][2:]
+
+    def state_direction(self, dataset, state):
+        """Brushing direction ``[x, y]`` of ``state``: the config's for an imported file, else the name's."""
+        entry = self.config["datasets"][dataset].get("btf", {}).get(state, {})
+        d = entry.get("direction")
+        return [float(v) for v in (d if d is not None else brushing_direction(state))]
+
+    def stage_options(self, stage):
+        """The resolved options that ``stage`` (one of :data:`STAGES`) reads, plain and sorted.
+
+        These are the stage's Snakemake ``params``: changing one of them re-runs the stage's
+        jobs (and those after them); the speed knobs (:data:`pilefit.fit.options.SPEED_KNOBS`)
+        are in no stage, so changing them re-runs nothing.
+        """
+        if stage == "fit":
+            keys = set(self.options) - set(SPEED_KNOBS)
+        elif stage == "ndf":
+            keys = NDF_KNOBS
+        else:
+            raise ValueError(f"unknown stage {stage!r}; expected one of {STAGES}")
+        return {k: plain(self.options[k]) for k in sorted(keys)}
+
+    # ----------------------------------------------------------------------------- the tile grid
+
+    def tile_grid(self, dataset):
+        """``{tile name: (x0, y0, w, h)}`` covering ``dataset`` row by row (:func:`pilefit.tiles.tile_grid`)."""
+        if dataset not in self._grids:
+            width, height = self.dataset_size(dataset)
+            grid = tile_grid(width, height, self.config["tile_size"])
+            self._grids[dataset] = {tile_name(t): tuple(t) for t in grid}
+        return self._grids[dataset]
+
+    def tile_box(self, dataset, tile):
+        """``(x0, y0, w, h)`` of the tile named ``tile``; ValueError for a name not in the grid."""
+        try:
+            return self.tile_grid(dataset)[tile]
+        except KeyError:
+            raise ValueError(f"tile {tile} is not in the grid of dataset {dataset} "
+                             f"(tile_size {self.config['tile_size']})") from None
+
+    def tiles_overlapping(self, dataset, region):
+        """Names of the tiles sharing a texel with the region name ``region``, in grid order.
+
+        ValueError for a malformed name or a region that leaves the image.
+        """
+        x0, y0, w, h = parse_tile(region)
+        width, height = self.dataset_size(dataset)
+        if x0 + w > width or y0 + h > height:
+            raise ValueError(f"region {region} is outside the {width}x{height} texels of dataset {dataset}")
+        grid = list(self.tile_grid(dataset).values())
+        return [tile_name(t) for t in overlapping(grid, (x0, y0, w, h))]
+
+    # ------------------------------------------------------------------ resources of a tile job
+
+    def tile_mem_mb(self, dataset, box, attempt=1):
+        """MB a tile job asks for: :func:`pilefit.fit.tile.fit_memory` x :data:`MEM_MARGIN` x attempt.
+
+        ``box`` is the tile ``(x0, y0, w, h)``; rounded up to 100 MB. The estimate covers the NDF
+        maps, one chunk of pairs, a decoded block and the interpreter (docs/scaling.md).
+        """
+        from .fit.tile import fit_memory
+
+        _, _, w, h = box
+        n_lights, n_views = self.dataset_directions(dataset)
+        est = fit_memory(self.options, w, h, n_lights, n_views, tile=max(w, h))
+        return int(math.ceil(est / 1e6 * MEM_MARGIN * attempt / 100.0)) * 100
+
+    def tile_runtime_min(self, dataset, box, attempt=1):
+        """Minutes for a tile job: 4 ms per texel and 1000 pairs on one thread (docs/scaling.md),
+        x3 x attempt, at least 10."""
+        _, _, w, h = box
+        n_lights, n_views = self.dataset_directions(dataset)
+        pairs = min(self.options["n_pairs"] or n_lights * n_views, n_lights * n_views)
+        return max(10, int(math.ceil(3 * attempt * w * h * 4e-3 * pairs / 1000 / 60)))
+
+    def synth_mem_mb(self, dataset, attempt=1):
+        """MB a synthesis job (one state of the synthetic dataset) asks for.
+
+        :func:`pilefit.btf.synth.synth_memory` of the dataset's size and effects (its formula is
+        measured in tests/test_btf_stream.py) x 1.25 x attempt.
+        """
+        from .btf import dome1_directions
+        from .btf.synth import synth_memory
+        from .btf.synth_render import resolve_effects
+
+        syn = plain(self.config["datasets"][dataset]["synthetic"])
+        eff = resolve_effects(syn.get("effects"))
+        d = dome1_directions()
+        need, _ = synth_memory(syn["width"], syn["height"], len(d), len(d), eff["compression"],
+                               views=d, parallax=eff["parallax"], height_field=bool(eff.get("height_field")))
+        return int(need * 1.25 * attempt / 1e6) + 1
+
+
+def load_config(conf, schema_path):
+    """Check ``conf`` once and derive what the rules need (module docstring, steps 1-3).
+
+    Parameters
+    ----------
+    conf : dict   Snakemake's ``config``; the schema's defaults are filled in, in place
+    schema_path : str or path   the JSON schema (YAML)
+
+    Returns
+    -------
+    PipelineConfig
+
+    Raises
+    ------
+    ConfigError
+        Every schema problem at once; else the first bad fitting option or imported file.
+    """
+    import yaml
+
+    # only the keys written under `fit:` override the preset, not the schema's defaults
+    written = sorted(conf["fit"]) if isinstance(conf.get("fit"), dict) else []
+    with open(schema_path) as f:
+        schema = yaml.safe_load(f)
+    check_schema(conf, schema, name=str(schema_path))
+    try:
+        options = resolve_options(conf["preset"], {k: conf["fit"][k] for k in written})
+    except ValueError as exc:
+        raise ConfigError(f"invalid config: fit: {exc}") from None
+    states = tuple(s for s in STATES if s in conf["states"])
+    sampling = {name: _synthetic_sampling(ds["synthetic"]) if "synthetic" in ds else _btf_sampling(name, ds["btf"], states)
+                for name, ds in conf["datasets"].items()}
+    return PipelineConfig(conf, states, options, sampling)
+
+
+def job_options(stage_options, threads):
+    """The options dict a job of a stage runs with, from its params (no second validation).
+
+    Parameters
+    ----------
+    stage_options : dict   :meth:`PipelineConfig.stage_options` (checked when the workflow was parsed)
+    threads : int   the job's threads (Snakemake's ``threads``)
+
+    Returns
+    -------
+    dict with the keys of :data:`pilefit.fit.options.DEFAULTS`: the library defaults (the speed
+    knobs among them), the stage's knobs with the defaults' types (tuples where they are
+    tuples) and ``threads``.
+    """
+    opts = copy.deepcopy(DEFAULTS)
+    for key, value in stage_options.items():
+        if key not in DEFAULTS:
+            raise ValueError(f"job options: unknown option {key!r}")
+        opts[key] = tuple(value) if isinstance(DEFAULTS[key], tuple) else value
+    opts["threads"] = int(threads)
+    return opts

@@ -1,0 +1,229 @@
+"""Parallax: the physical height-field effect of the synthesis and its registration (pilefit.register)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pilefit.btf import dome1_directions
+from pilefit.btf.synth import synthesize_dataset, synthetic_params
+from pilefit.btf.synth_height import height_map
+from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, render_btf_values, resolve_effects
+from pilefit.register import (RegistrationError, bilinear_taps, estimate_height, register_block, register_values,
+                              sample_bilinear, view_images, view_shifts)
+
+DIRS = dome1_directions()
+LIGHTS = DIRS[::10]  # 16 lights over all rings: fast; the views must be all 151 for the estimate
+
+
+def test_view_shifts_follow_the_rows_down_convention():
+    th = np.radians(45)
+    t = view_shifts([[np.sin(th), 0, np.cos(th)], [0, np.sin(th), np.cos(th)], [0, 0, 1]])
+    np.testing.assert_allclose(t, [[1, 0], [0, -1], [0, 0]], atol=1e-12)
+    assert np.all(np.isfinite(view_shifts([[1, 0, 0]])))  # a view at the horizon: large, finite
+    with pytest.raises(RegistrationError, match="views"):
+        view_shifts([[0, 0]])
+
+
+def test_bilinear_is_exact_on_a_linear_function_and_wraps():
+    yy, xx = np.mgrid[0:7, 0:9].astype(float)
+    img = 2 * xx - 3 * yy + 1
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(0, 8, 50), rng.uniform(0, 6, 50)
+    np.testing.assert_allclose(sample_bilinear(img, x, y), 2 * x - 3 * y + 1, atol=1e-12)
+    idx, w = bilinear_taps([8.5], [0.0], 9, 7, "wrap")  # halfway between the last and first column
+    assert sorted(idx[0][w[0] > 0].tolist()) == [0, 8] and np.allclose(w.sum(-1), 1)
+    with pytest.raises(RegistrationError, match="mode"):
+        bilinear_taps([0.0], [0.0], 3, 3, "mirror")
+
+
+def test_height_field_is_opt_in_and_checked():
+    assert resolve_effects(None) == DEFAULT_EFFECTS  # the default dataset's effects: unchanged
+    assert "height_field" not in resolve_effects({"height_field": None})
+    eff = resolve_effects({"height_field": {"amplitude": 2}})
+    assert eff["height_field"] == {"amplitude": 2.0, "seed": 0, "tilt": [0.0, 0.0]}
+    for bad, msg in (({"amplitude": -1}, "amplitude"), ({"amp": 1}, "unknown keys"), (3, "mapping"),
+                     ({"tilt": [0.1]}, "tilt"), ({"seed": -2}, "seed")):
+        with pytest.raises(ValueError, match=msg):
+            resolve_effects({"height_field": bad})
+    h = height_map(32, 24, 2.0, seed=3)
+    assert h.shape == (24, 32) and np.isclose(h.min(), 0.5) and np.isclose(h.max(), 2.0)
+    assert np.abs(np.diff(h, axis=1)).mean() > np.abs(np.diff(h, axis=0)).mean()  # stripes across the columns
+    np.testing.assert_array_equal(h, height_map(32, 24, 2.0, seed=3))
+
+
+def test_flat_height_field_is_the_bilinear_shift_of_the_plain_render():
+    """Oracle: a constant height c (tiny amplitude, ``parallax`` = c) is view v seeing x + c t_v, bilinearly."""
+    p = synthetic_params(10, 8, "top_left", 1)
+    eff = dict(CLEAN_EFFECTS, noise=0.0)
+    plain, _ = render_btf_values(p, LIGHTS, DIRS, eff)
+    zero, _ = render_btf_values(p, LIGHTS, DIRS, dict(eff, height_field={"amplitude": 1e-9}))
+    np.testing.assert_allclose(zero, plain, rtol=0, atol=1e-6 * plain.max())
+    c = 0.7
+    shifted, _ = render_btf_values(p, LIGHTS, DIRS, dict(eff, parallax=c, height_field={"amplitude": 1e-9}))
+    t = view_shifts(DIRS)
+    yy, xx = np.mgrid[0:8, 0:10].astype(float)
+    for v in (0, 40, 100, 150):
+        ref = sample_bilinear(plain[:, :, v], xx + c * t[v, 0], yy + c * t[v, 1], mode="wrap")
+        np.testing.assert_allclose(shifted[:, :, v], ref, rtol=0, atol=2e-4 * plain.max())
+    # the noise is the same hash as the other effects: zero height with noise = the plain noisy render
+    a, _ = render_btf_values(p, LIGHTS, DIRS, dict(CLEAN_EFFECTS, height_field={"amplitude": 1e-9}), seed=5)
+    b, _ = render_btf_values(p, LIGHTS, DIRS, CLEAN_EFFECTS, seed=5)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-6 * b.max())
+
+
+def test_height_field_region_is_a_crop_of_the_whole():
+    p = synthetic_params(12, 10, "center_left", 0)
+    eff = dict(DEFAULT_EFFECTS, height_field={"amplitude": 2.0, "seed": 1})
+    full, ps = render_btf_values(p, LIGHTS, DIRS, eff, seed=2)
+    part, pp = render_btf_values(p, LIGHTS, DIRS, eff, seed=2, region=(3, 2, 6, 5))
+    np.testing.assert_array_equal(part, full[2:7, 3:9])
+    np.testing.assert_array_equal(pp, ps[2:7, 3:9])
+    assert np.all(np.isfinite(full))
+
+
+@pytest.fixture(scope="module")
+def parallax_case():
+    """24 x 24 texels, realistic effects (lossless), height 0.5-2 texels plus the 0.5 plane offset."""
+    p = synthetic_params(24, 24, "center_right", 0)
+    eff = dict(DEFAULT_EFFECTS, compression=None, height_field={"amplitude": 2.0, "seed": 0})
+    vals, _ = render_btf_values(p, LIGHTS, DIRS, eff, seed=0)
+    return p, np.ascontiguousarray(vals), height_map(24, 24, 2.0, 0, offset=eff["parallax"])
+
+
+def test_estimated_height_matches_the_truth(parallax_case):
+    _, vals, truth = parallax_case
+    est = estimate_height(view_images(vals), DIRS, mode="wrap")
+    err = np.abs(est["height"] - truth)
+    assert np.median(err) < 0.25, np.median(err)  # texels; heights span 1.0-2.5
+    assert abs(est["offset"] - truth.mean()) < 0.1
+    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"] and est["note"] == "ok"
+    yy, xx = np.mgrid[0:24, 0:24] - 11.5
+    plane = est["offset"] + est["tilt"][0] * xx + est["tilt"][1] * yy
+    np.testing.assert_allclose(est["height"] - est["relative"], plane, atol=1e-9)
+    # a tilted rectification plane is recovered as the plane's tilt
+    p = synthetic_params(24, 24, "center_right", 0)
+    eff = dict(CLEAN_EFFECTS, height_field={"amplitude": 1.0, "seed": 0, "tilt": [0.04, -0.03]})
+    v2, _ = render_btf_values(p, LIGHTS, DIRS, eff)
+    e2 = estimate_height(view_images(v2), DIRS, mode="nearest")
+    np.testing.assert_allclose(e2["tilt"], [0.04, -0.03], atol=0.01)
+
+
+def test_no_parallax_keeps_the_data_as_they_are():
+    """Model selection: on clean data without parallax the height is 0 and the values are untouched."""
+    p = synthetic_params(24, 24, "center_right", 0)
+    vals, _ = render_btf_values(p, LIGHTS, DIRS, CLEAN_EFFECTS)
+    reg, est = register_values(vals, DIRS, mode="wrap")
+    assert np.all(est["height"] == 0) and est["note"].startswith("no parallax") and est["gain"] < 0.3
+    np.testing.assert_array_equal(reg, vals)
+
+
+def test_flat_or_broken_images_give_zero_height_and_say_so():
+    flat = np.ones((151, 6, 5))
+    est = estimate_height(flat, DIRS)
+    assert est["flat"] and "height set to 0" in est["note"]
+    assert np.all(est["height"] == 0) and np.all(np.isfinite(est["confidence"]))
+    noisy = np.random.default_rng(0).standard_normal((151, 6, 5))
+    noisy[3, 2, 2] = np.nan
+    noisy[7] = np.inf
+    est = estimate_height(noisy, DIRS)
+    assert all(np.all(np.isfinite(est[k])) for k in ("height", "relative", "confidence", "tilt"))
+    vals = np.full((4, 4, 151, 2, 3), 0.25, np.float32)
+    reg, est = register_values(vals, DIRS)
+    assert est["flat"] and np.array_equal(reg, vals)
+    with pytest.raises(RegistrationError, match="10 view images but 151 view directions"):
+        estimate_height(flat[:10], DIRS)
+    with pytest.raises(RegistrationError, match="height map"):
+        register_block(vals, DIRS, np.full((4, 4), np.nan))
+
+
+def test_register_block_inverts_the_rectification():
+    """An analytic pattern rectified at a known varying height comes back to texel accuracy."""
+    H = W = 32
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    f = lambda x, y: np.sin(2 * np.pi * x / 16) + np.cos(2 * np.pi * y / 16)  # noqa: E731
+    h = 1.0 + 0.5 * np.sin(2 * np.pi * xx / W)
+    views = DIRS[::7]
+    t = view_shifts(views)
+    # the rectified image of view v at x shows X = x + h(X) t_v: invert per texel by fixed point
+    vals = np.empty((H, W, len(views), 1, 1), np.float32)
+    for v in range(len(views)):
+        X, Y = xx.copy(), yy.copy()
+        for _ in range(60):
+            hh = sample_bilinear(h, X, Y, "wrap")
+            X, Y = xx + hh * t[v, 0], yy + hh * t[v, 1]
+        vals[:, :, v, 0, 0] = f(X, Y)
+    tan = np.hypot(t[:, 0], t[:, 1])
+    ok = tan * 0.5 * 2 * np.pi / W < 0.5  # where the fixed point converges (slope x tan < 1)
+    reg = register_block(vals, views, h, mode="wrap")[:, :, ok, 0, 0]
+    err = np.abs(reg - f(xx, yy)[:, :, None])  # the bilinear interpolation error of f composed with the warp
+    assert err.max() < 0.08 and np.median(err) < 0.02, (err.max(), np.median(err))
+    assert np.abs(vals[:, :, ok, 0, 0] - f(xx, yy)[:, :, None]).max() > 0.5  # unregistered: far off
+
+
+def test_synthesize_dataset_writes_the_true_height(tmp_path):
+    from pilefit.textures import read_texture
+
+    eff = dict(CLEAN_EFFECTS, parallax=0.25, height_field={"amplitude": 1.5, "seed": 4})
+    res = synthesize_dataset(tmp_path, width=5, height=4, states=["top_left"], seed=0, effects=eff,
+                             directions=DIRS[::5])
+    t = read_texture(res["states"]["top_left"]["truth"])
+    np.testing.assert_allclose(t["height"], height_map(5, 4, 1.5, 4, offset=0.25), rtol=1e-6)
+    meta = json.loads((tmp_path / "dataset.json").read_text())
+    assert meta["effects"]["height_field"] == {"amplitude": 1.5, "seed": 4, "tilt": [0.0, 0.0]}
+
+
+def test_cli_synth_height_field(tmp_path):
+    from pilefit.cli import main
+
+    assert main(["synth", str(tmp_path / "a"), "--width", "3", "--height", "2", "--states", "top_left",
+                 "--clean", "--height-field", "2"]) == 0
+    meta = json.loads((tmp_path / "a" / "dataset.json").read_text())
+    assert meta["effects"]["height_field"]["amplitude"] == 2.0
+    assert main(["synth", str(tmp_path / "b"), "--width", "3", "--height", "2", "--height-field", "0"]) == 2
+    assert not (tmp_path / "b" / "dataset.json").exists()
+
+
+@pytest.mark.slow
+def test_fit_after_registration_is_better(tmp_path, parallax_case):  # 16 x 16 texels
+    """The fit (fast preset) of the registered block beats the fit of the data as measured."""
+    from pilefit.btf import read_btf, write_btf
+    from pilefit.diagnostics import parameter_errors
+    from pilefit.fit import fit_block
+    from pilefit.fit.options import resolve_options
+
+    p = {k: v[:16, :16] for k, v in parallax_case[0].items()}
+    # every light: the fit needs the pairs (the fixture's 16 lights are enough for the estimate only)
+    eff = dict(CLEAN_EFFECTS, height_field={"amplitude": 2.0, "seed": 0})
+    vals, _ = render_btf_values(p, DIRS, DIRS, eff, seed=0)
+    vals = np.ascontiguousarray(vals)
+    reg, est = register_values(vals, DIRS, mode="wrap")
+    opts = resolve_options("fast", {"threads": 1})
+    out = {}
+    for name, v in (("raw", vals), ("registered", reg)):
+        write_btf(tmp_path / f"{name}.btf", v, DIRS, DIRS, n_components=None)
+        fit = fit_block(read_btf(tmp_path / f"{name}.btf"), 0, 0, 16, 16, opts)
+        e = parameter_errors(fit, p)
+        out[name] = (np.median(e["normal_deg"]), np.median(e["tangent_deg"]), np.median(fit["psnr"]))
+    (n0, t0, p0), (n1, t1, p1) = out["raw"], out["registered"]
+    assert n1 < 0.6 * n0 and t1 < 0.6 * t0 and p1 > p0 + 3, out
+
+
+def test_register_btf_file_blocks_equal_the_whole(tmp_path):
+    """The pipeline stage: block-by-block registration with halos = the whole image at once."""
+    from pilefit.btf import read_btf
+    from pilefit.register import register_btf_file
+    from pilefit.textures import read_texture
+
+    eff = dict(CLEAN_EFFECTS, height_field={"amplitude": 2.0, "seed": 0})
+    res = synthesize_dataset(tmp_path / "d", width=14, height=11, states=["top_left"], seed=0, effects=eff,
+                             directions=DIRS[::2])
+    src = read_btf(res["states"]["top_left"]["btf"])
+    out = register_btf_file(src, tmp_path / "r.btf", tmp_path / "h.exr", block=5)
+    hm = read_texture(tmp_path / "h.exr", require=("height",))
+    assert hm["height"].shape == (11, 14) and np.all(np.isfinite(hm["height"]))
+    assert out["halo"] >= 1 and "pilefit.register.offset" in hm["_attributes"]
+    whole = register_block(src.block(0, 0, 14, 11), src.views, hm["height"], mode="nearest")
+    reg = read_btf(tmp_path / "r.btf")
+    assert reg.components == src.components  # lossless in, lossless out
+    np.testing.assert_allclose(reg.block(0, 0, 14, 11), whole, rtol=0, atol=1e-5 * np.abs(whole).max())

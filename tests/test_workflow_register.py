@@ -1,0 +1,42 @@
+"""The opt-in register stage in the DAG (dry runs) and one real run on a tiny synthetic dataset."""
+
+import numpy as np
+import pytest
+import yaml
+
+from test_workflow import TINY, dry_run, snakemake, write_config
+
+
+def test_register_is_off_by_default_and_feeds_the_fit_when_on(tmp_path):
+    assert "register" not in dry_run(tmp_path, "textures")
+    cfg = write_config(tmp_path / "c.yaml", register={"enabled": True})
+    counts = dry_run(tmp_path, "textures", configfile=cfg)
+    n_states = len(yaml.safe_load(TINY.read_text())["states"])
+    assert counts["register"] == n_states
+    assert counts["fit_tile"] == dry_run(tmp_path, "textures")["fit_tile"]
+
+
+def test_bad_register_knob_is_named(tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", register={"enabled": True, "z_step": 0})
+    proc = snakemake(tmp_path, "-n", "--cores", "1", "textures", configfile=cfg, check=False)
+    assert proc.returncode != 0 and "z_step" in proc.stdout + proc.stderr
+
+
+@pytest.mark.slow
+def test_register_run_writes_the_height_and_fits_the_registered_btf(tmp_path):
+    from pilefit.btf import read_btf
+    from pilefit.textures import read_texture
+
+    datasets = {"synthetic": {"synthetic": {"width": 16, "height": 16, "seed": 0,
+                                            "effects": {"noise": 0.01, "height_field": {"amplitude": 2.0}}}}}
+    cfg = write_config(tmp_path / "c.yaml", datasets=datasets, states=["top_right"],
+                       register={"enabled": True}, outputs=["textures"])
+    snakemake(tmp_path, "--cores", "2", "textures", configfile=cfg)
+    res = tmp_path / "results" / "synthetic"
+    h = read_texture(res / "register" / "top_right.exr", require=("height",))["height"]
+    truth = read_texture(res / "btf" / "truth" / "top_right.exr")["height"]
+    assert float(np.abs(h - truth).mean()) < 0.4  # texels (16 x 16, border texels clamped)
+    assert read_btf(res / "register" / "top_right.btf").width == 16
+    assert (res / "svbrdf" / "top_right.exr").is_file()
+    log = (res / "logs" / "register" / "top_right.log").read_text()
+    assert "plane offset" in log
