@@ -192,7 +192,7 @@ def write_rendered_btf(path, params, lights=None, views=None, effects=None, seed
     Dome 1 directions. The randomised SVD reads the values 4 times (1 subspace iteration):
     with ``keep_blocks`` (default) each block is rendered once and read back from an unnamed
     temporary float32 file beside ``path`` on the later passes
-    (:class:`pilefit.btf.dfmf_write.KeptBlocks`: as many bytes as the values, 12 per texel
+    (:class:`pilefit.btf.kept_blocks.KeptBlocks`: as many bytes as the values, 12 per texel
     and pair; never the output's space, blocks that do not fit on the disk are rendered
     again); ``keep_blocks=False`` renders every block on every pass (2.3x the CPU time at 150 x 150).
     Both give the same file bit for bit, and the same values as in memory to float32

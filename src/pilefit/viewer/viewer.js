@@ -5,6 +5,8 @@
 // linear fall-off, the vector turning toward the stroke direction. The state blend, the edits of
 // section 5 and eq. 5 run in the fragment shaders (common.glsl, scene.glsl); post.glsl tone maps
 // and meters the automatic exposure. Test hooks live on window.pilefit (bottom of this file).
+// One file (over 500 lines) on purpose: the page's one job, drawing and brushing one scene, shares a
+// single closure (GL context, targets, stroke field, controls); server.py serves a fixed file list.
 "use strict";
 
 (function () {

@@ -1,64 +1,23 @@
-"""Rendering the fitted SVBRDF (paper sections 4.1 and 5, figures 7-9).
+"""Compiled shading and the three geometries: ``plane`` (:func:`render_flat`), ``sphere``
+(:func:`render_sphere`) and UV-mapped meshes (:func:`render_mesh`), with their memory estimate.
 
-What a rendered pixel holds
----------------------------
-Every renderer here returns *linear* RGB reflected radiance, float32, for lights of unit
-strength:
-
-* a directional light of unit irradiance (measured perpendicular to the light) gives
-  ``L = f(wi, wo) cos_i`` -- exactly the quantity a BTF stores (the reflected-radiance to
-  irradiance ratio, SPEC 3), so :func:`render_flat` compares pixel by pixel with
-  ``btf.image(view, light)``;
-* a point light of intensity ``I`` at distance ``d`` gives ``L = f cos_i I / d^2``;
-* an environment map of radiance ``L_env`` gives ``sum_j f(wj, wo) cos_j L_env(wj) dw_j``
-  (a deterministic quadrature over the map's texels, see :func:`environment_samples`).
-
-``f`` is eq. 5 with ``F = 1`` (as the authors rendered), evaluated by
-:func:`pilefit.kernels.specular_value` and :func:`pilefit.kernels.brdf_from_lobe` (the
-compiled eq. 5 core the kernels and the synthesiser share) inside the compiled loops; 0 where
-the light or the viewer is below a texel's horizon. :func:`tonemap` turns radiance into 8-bit sRGB.
-
-Geometry
---------
-* ``plane`` (:func:`render_flat`): the flat patch as the BTF saw it -- orthographic, one
-  texel per pixel, rows top to bottom, the light and view directions the same at every texel.
-* ``sphere`` (:func:`render_sphere`): a unit sphere seen orthographically, texture mapped
-  by longitude (columns, eastward) and colatitude (rows, north pole at row 0); the texture
-  frame is ``x`` = east, ``y`` = north, ``z`` = outward normal.
-* any UV-mapped PyVista mesh (:func:`render_mesh`): rasterised with a z-buffer in compiled
-  code; the texture frame follows the UV parameterisation (``x`` along increasing ``u``).
-
-World frame of the sphere and meshes: ``z`` up; view and light directions point *from* the
-object toward the camera / light.
+The numba loops :func:`_shade` (directional / point lights) and :func:`_shade_env` (environment
+quadrature) evaluate eq. 5 per pixel; :func:`_rasterize` is the z-buffer of :func:`render_mesh`.
+See :mod:`pilefit.render` for what a rendered pixel holds and the frames.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 
-from .atomic import atomic_path
-from .kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
-from .model import luminance
-from .params import COMPONENT_COUNTS, check_params
+from ..kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
+from ..params import COMPONENT_COUNTS, check_params
+from .environment import environment_samples
 
-__all__ = [
-    "direction",
-    "render_flat",
-    "render_sphere",
-    "render_mesh",
-    "environment_samples",
-    "tonemap",
-    "write_png",
-    "render_comparison",
-    "comparison_image",
-    "texture_params",
-    "render_memory",
-    "MAX_EXPOSURE",
-]
+__all__ = ["direction", "texture_params", "render_flat", "render_sphere", "render_mesh", "render_memory"]
 
 #: Pixels per parallel work item of the shading loops.
 _CHUNK = 1024
@@ -66,7 +25,7 @@ _CHUNK = 1024
 
 def direction(theta_deg, phi_deg):
     """Unit vector of polar angle / azimuth given in degrees (file and CLI boundary), shape (3,)."""
-    from .btf.directions import from_spherical
+    from ..btf.directions import from_spherical
 
     theta_deg = float(theta_deg)
     phi_deg = float(phi_deg)
@@ -87,6 +46,8 @@ def texture_params(params):
            for key, c in COMPONENT_COUNTS.items()}
     return out, shape
 
+
+# --------------------------------------------------------------------------- compiled shading
 
 # --------------------------------------------------------------------------- compiled shading
 
@@ -182,49 +143,6 @@ def render_flat(params, light, view):
     _shade(np.arange(N, dtype=np.int64), np.broadcast_to(wi, (N, 3)), np.broadcast_to(wo, (N, 3)),
            np.ones(N), p["basis"], p["sigma"], p["ks"], p["kd"], out)
     return out.reshape(H, W, 3).astype(np.float32)
-
-
-# --------------------------------------------------------------------------- lights
-
-
-def environment_samples(env, max_size=64):
-    """Quadrature of a latitude-longitude environment map.
-
-    Parameters
-    ----------
-    env : array_like (He, We, 3)
-        Linear RGB radiance; row 0 is the zenith (+z), row ``He - 1`` the nadir; column
-        ``j`` has azimuth ``phi = 2 pi (j + 0.5) / We`` (counter-clockwise from +x).
-    max_size : int
-        The map is box-filtered down to at most ``max_size`` columns first (the cost is
-        pixels x samples).
-
-    Returns
-    -------
-    dirs : (M, 3) world directions of the texel centres.
-    weights : (M, 3) radiance times the texel's solid angle
-        ``(2 pi / We) (cos theta_top - cos theta_bottom)``; ``weights.sum(0)`` of a constant
-        map ``L`` is ``4 pi L``.
-    """
-    env = np.asarray(env, dtype=np.float64)
-    if env.ndim != 3 or env.shape[2] != 3 or env.shape[1] < 2 or env.shape[0] < 1:
-        raise ValueError(f"environment map must have shape (H, W, 3), got {env.shape}")
-    if not np.all(np.isfinite(env)) or np.any(env < 0):
-        raise ValueError("environment map must hold finite non-negative radiance")
-    f = max(1, int(math.ceil(env.shape[1] / max_size)))
-    He, We = env.shape[0] // f, env.shape[1] // f
-    if He < 1:
-        f, He, We = 1, env.shape[0], env.shape[1]
-    env = env[:He * f, :We * f].reshape(He, f, We, f, 3).mean(axis=(1, 3))
-    th_edges = np.linspace(0.0, np.pi, He + 1)
-    th = 0.5 * (th_edges[:-1] + th_edges[1:])
-    ph = 2 * np.pi * (np.arange(We) + 0.5) / We
-    T, P = np.meshgrid(th, ph, indexing="ij")
-    dirs = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], -1).reshape(-1, 3)
-    dw = (2 * np.pi / We) * (np.cos(th_edges[:-1]) - np.cos(th_edges[1:]))
-    weights = (env * dw[:, None, None]).reshape(-1, 3)
-    keep = np.any(weights > 0, axis=1)
-    return np.ascontiguousarray(dirs[keep]), np.ascontiguousarray(weights[keep])
 
 
 def _light_terms(light, P, world_to_local):
@@ -437,15 +355,8 @@ def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, enviro
     return img, mask
 
 
-# --------------------------------------------------------------------------- output
+# --------------------------------------------------------------------------- memory
 
-
-def _srgb(x):
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055)
-
-
-#: Largest exposure magnitude, stops: 2**64 spans float32 radiance from 1e-19 to 1e19.
-MAX_EXPOSURE = 64.0
 
 #: Peak bytes per pixel of :func:`render_sphere` / :func:`render_mesh` followed by
 #: :func:`tonemap` (measured 2026-12-15 at 1024 and 2048 pixels: 264 sphere, 309 mesh,
@@ -460,131 +371,3 @@ def render_memory(size):
     tone-mapping temporaries in float64 (measured, see ``_BYTES_PER_PIXEL``).
     """
     return float(_BYTES_PER_PIXEL) * float(size) ** 2
-
-
-def tonemap(img, exposure=0.0, method="clamp"):
-    """Linear radiance -> 8-bit sRGB.
-
-    ``img * 2**exposure`` (exposure in stops, finite, ``|exposure| <=`` :data:`MAX_EXPOSURE`),
-    then ``clamp`` to [0, 1] or ``reinhard`` ``x / (1 + x)``, then the sRGB transfer curve.
-    NaN is an error. Shape (..., 3) -> uint8.
-    """
-    exposure = float(exposure)
-    if not (abs(exposure) <= MAX_EXPOSURE):  # also NaN
-        raise ValueError(f"exposure must be a finite number of stops in [-{MAX_EXPOSURE:g}, "
-                         f"{MAX_EXPOSURE:g}], got {exposure!r}")
-    img = np.asarray(img, dtype=np.float64)
-    if not np.all(np.isfinite(img)):
-        raise ValueError("image to tone map contains NaN or Inf")
-    with np.errstate(over="ignore"):  # radiance near float64 overflow saturates to white
-        x = np.maximum(np.nan_to_num(img * 2.0 ** exposure, posinf=np.finfo(np.float64).max), 0.0)
-    if method == "clamp":
-        x = np.minimum(x, 1.0)
-    elif method == "reinhard":
-        x = x / (1.0 + x)
-    else:
-        raise ValueError(f"unknown tone mapping {method!r}; use 'clamp' or 'reinhard'")
-    return np.round(_srgb(x) * 255).astype(np.uint8)
-
-
-def write_png(path, rgb8):
-    """Write an 8-bit (H, W, 3) image to PNG atomically (temporary name, then rename)."""
-    from PIL import Image
-
-    path = Path(path)
-    rgb8 = np.asarray(rgb8)
-    if rgb8.dtype != np.uint8 or rgb8.ndim != 3 or rgb8.shape[2] not in (3, 4):
-        raise ValueError(f"{path}: expected an (H, W, 3) uint8 image, got {rgb8.dtype} {rgb8.shape}")
-    with atomic_path(path) as tmp:
-        Image.fromarray(rgb8).save(tmp, format="PNG")
-
-
-# --------------------------------------------------------------------------- fitted vs measured
-
-
-def _nearest(dirs, w):
-    dirs = np.asarray(dirs, dtype=np.float64)
-    return int(np.argmax(dirs @ np.asarray(w, dtype=np.float64)))
-
-
-def _measured_image(btf, li, vi):
-    """Measured ``f cos_i`` image for the light / view indices."""
-    img = np.asarray(btf.image(vi, li), dtype=np.float32)
-    if getattr(btf, "cosine_divided", False):  # the file stores f: bring it to f cos_i
-        img = img * np.float32(max(float(btf.lights[li][2]), 0.0))
-    return img
-
-
-def render_comparison(params, btf, light, view, interpolate=False):
-    """Fitted SVBRDF and measured BTF for the same light and view (figures 8, 9).
-
-    Parameters
-    ----------
-    params : dict (H, W, C) texture parameters (same texel grid as the BTF's images).
-    btf : object with ``lights`` (L, 3), ``views`` (V, 3) unit directions and
-        ``image(view_index, light_index) -> (H, W, C)`` (as :func:`pilefit.btf.read_btf`);
-        if ``btf.cosine_divided`` the stored ``f`` is multiplied by ``cos_i`` first.
-    light, view : int or array_like (3,)
-        Indices into ``btf.lights`` / ``btf.views``, or directions.
-    interpolate : bool
-        False (default): directions are snapped to the nearest measured direction (the
-        measured image exists only there) and both images use it. True: the measured side
-        is interpolated at the given directions with :class:`pilefit.btf.BTFInterpolator`
-        (9 light x view terms of ``f``, then times ``cos_i``), the render uses them exactly.
-
-    Returns
-    -------
-    dict with ``rendered``, ``measured``, ``error`` (= rendered - measured), all (H, W, 3)
-    float32 in the BTF's unit (``f cos_i``), and ``light_index``, ``view_index`` (nearest
-    measured), ``light``, ``view`` (the directions rendered), ``rmse``.
-    """
-    li = int(light) if np.ndim(light) == 0 else _nearest(btf.lights, light)
-    vi = int(view) if np.ndim(view) == 0 else _nearest(btf.views, view)
-    if not (0 <= li < len(btf.lights) and 0 <= vi < len(btf.views)):
-        raise ValueError(f"light index {li} or view index {vi} out of range "
-                         f"({len(btf.lights)} lights, {len(btf.views)} views)")
-    if interpolate and (np.ndim(light) or np.ndim(view)):
-        from .btf import BTFInterpolator
-
-        wi = _unit(light, "light direction") if np.ndim(light) else np.asarray(btf.lights[li], np.float64)
-        wo = _unit(view, "view direction") if np.ndim(view) else np.asarray(btf.views[vi], np.float64)
-        vidx, lidx, w = BTFInterpolator(btf.lights, btf.views).weights(wi[None], wo[None])
-        f = 0.0
-        for v_k, l_k, w_k in zip(vidx[0], lidx[0], w[0]):
-            if w_k > 0:
-                cos_k = float(btf.lights[l_k][2])
-                # guard: a measured light at the horizon carries no f information
-                f = f + float(w_k) * _measured_image(btf, int(l_k), int(v_k)) / max(cos_k, 1e-6)
-        measured = (np.asarray(f, dtype=np.float64) * max(wi[2], 0.0)).astype(np.float32)
-    else:
-        wi = np.asarray(btf.lights[li], dtype=np.float64)
-        wo = np.asarray(btf.views[vi], dtype=np.float64)
-        measured = _measured_image(btf, li, vi)
-    rendered = render_flat(params, wi, wo)
-    if measured.ndim == 2:
-        measured = np.repeat(measured[..., None], 3, axis=-1)
-    if measured.shape != rendered.shape:
-        raise ValueError(f"BTF image is {measured.shape}, texture renders {rendered.shape}")
-    err = rendered - measured
-    return {"rendered": rendered, "measured": measured, "error": err, "light_index": li,
-            "view_index": vi, "light": wi, "view": wo, "rmse": float(np.sqrt(np.mean(err ** 2)))}
-
-
-def comparison_image(result, exposure=0.0, error_range=0.25, gap=4):
-    """Side-by-side panel: rendered | measured | error (uint8, (H, 3 W + 2 gap, 3)).
-
-    The first two panels are tone mapped with the same exposure; the error panel shows the
-    luminance of ``|rendered - measured|`` relative to the 99th percentile of the measured
-    luminance, from 0 (black) to ``error_range`` (white) through matplotlib's ``inferno``.
-    """
-    import matplotlib
-
-    ren = tonemap(result["rendered"], exposure)
-    mea = tonemap(result["measured"], exposure)
-    ref = float(np.percentile(luminance(result["measured"].astype(np.float64)), 99))
-    ref = ref if ref > 0 else 1.0  # guard: an all-black measurement
-    rel = luminance(np.abs(result["error"]).astype(np.float64)) / ref / float(error_range)
-    err = (matplotlib.colormaps["inferno"](np.clip(rel, 0, 1))[..., :3] * 255).round().astype(np.uint8)
-    H = ren.shape[0]
-    sep = np.full((H, gap, 3), 255, np.uint8)
-    return np.concatenate([ren, sep, mea, sep, err], axis=1)
