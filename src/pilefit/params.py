@@ -18,14 +18,16 @@ Optional scalar channels are not checked here (e.g. ``psnr_holdout``, the PSNR o
 pairs, NaN where not measured: a consumer must not require it to be finite).
 
 :func:`check_params` is the one validation every consumer of fitted textures runs (brushing,
-the viewer, rendering, export): it names the file and the first problem.
+the viewer, rendering, export): it names the file and the first problem. :func:`flatten` and
+:func:`unflatten` move a set between the texel grid and one row per texel; :func:`predict` is
+eq. 5 times ``cos_i`` from a flat set (what a fit's PSNR compares with the data).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "check_params", "flatten", "unflatten"]
+__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "check_params", "flatten", "unflatten", "predict"]
 
 #: Number of components of each key of the model (scalars: absent).
 COMPONENT_COUNTS = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
@@ -202,3 +204,25 @@ def unflatten(flat, texel_shape):
             raise ValueError(f"params: {key!r} has shape {a.shape}, expected {n} texels ({' x '.join(map(str, shape))})")
         out[key] = a.reshape(shape + a.shape[1:])
     return out
+
+
+def predict(wi, wo, params):
+    """The BTF values eq. 5 predicts, ``f cos_i`` (N, P, C), from a params dict over texels.
+
+    ``wi, wo`` (N, P, 3) unit directions; ``params`` with ``basis`` (N, 4), ``sigma`` (N, 2),
+    ``ks``, ``kd`` (N, C) (the RGB albedos a fit reports, also in luminance mode; the
+    diffuse-only model is ``ks = 0``). Zero below the horizon. Numba:
+    :func:`pilefit.kernels.eval_brdf_batch`.
+    """
+    # imported here: the kernels pull in numba, which readers of the contract alone never need
+    from .kernels import eval_brdf_batch
+    from .rotations import quat_to_matrix
+
+    wi = np.ascontiguousarray(wi, dtype=np.float64)
+    wo = np.ascontiguousarray(wo, dtype=np.float64)
+    R = quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
+    f = eval_brdf_batch(wi, wo, np.ascontiguousarray(R),
+                        np.ascontiguousarray(params["sigma"], dtype=np.float64),
+                        np.ascontiguousarray(params["ks"], dtype=np.float64),
+                        np.ascontiguousarray(params["kd"], dtype=np.float64))
+    return f * np.clip(wi[..., 2], 0, None)[..., None]

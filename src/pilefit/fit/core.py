@@ -49,6 +49,7 @@ import numpy as np
 
 from .. import kernels
 from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
+from ..params import predict
 from . import solve
 
 __all__ = ["fit_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
@@ -144,24 +145,6 @@ def psnr_db(peak, rmse):
         psnr = 20 * np.log10(peak / rmse)
     psnr = np.where(rmse > 0, psnr, PSNR_CAP)
     return np.minimum(np.nan_to_num(psnr, nan=0.0, neginf=0.0), PSNR_CAP)
-
-
-def predict(wi, wo, params):
-    """The BTF values eq. 5 predicts, ``f cos_i`` (N, P, C), from a params dict over texels.
-
-    ``wi, wo`` (N, P, 3) unit directions; ``params`` with ``basis`` (N, 4), ``sigma`` (N, 2),
-    ``ks``, ``kd`` (N, C) (the RGB albedos a fit reports, also in luminance mode; the
-    diffuse-only model is ``ks = 0``). Zero below the horizon. Numba:
-    :func:`pilefit.kernels.eval_brdf_batch`.
-    """
-    wi = np.ascontiguousarray(wi, dtype=np.float64)
-    wo = np.ascontiguousarray(wo, dtype=np.float64)
-    R = quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
-    f = kernels.eval_brdf_batch(wi, wo, np.ascontiguousarray(R),
-                                np.ascontiguousarray(params["sigma"], dtype=np.float64),
-                                np.ascontiguousarray(params["ks"], dtype=np.float64),
-                                np.ascontiguousarray(params["kd"], dtype=np.float64))
-    return f * np.clip(wi[..., 2], 0, None)[..., None]
 
 
 def holdout_psnr(wi, wo, values, params, peak):
