@@ -17,8 +17,8 @@ import numpy as np
 
 from ..btf import dome1_directions
 from ..diagnostics import error_summary, parameter_errors
-from ..kernels import eval_brdf_batch
-from ..model import quat_to_matrix, sggx_matrix
+from ..model import sggx_matrix
+from ..params import predict
 
 __all__ = ["ERROR_KEYS", "psnr_stats", "all_finite", "sggx_error", "appearance_error", "point_metrics"]
 
@@ -112,8 +112,6 @@ def appearance_error(params, truth, lights=None, views=None, chunk=64):
     N = int(np.prod(lead))
     li, vi = np.meshgrid(np.arange(len(lights)), np.arange(len(views)), indexing="ij")
     wi, wo = lights[li.ravel()], views[vi.ravel()]
-    cos_i = np.clip(wi[:, 2], 0, None)[None, :, None]
-
     def flat(p, k, m):
         return np.ascontiguousarray(np.asarray(p[k], dtype=np.float64).reshape(N, m))
 
@@ -125,8 +123,8 @@ def appearance_error(params, truth, lights=None, views=None, chunk=64):
         n = sl.stop - sl.start
         W = np.broadcast_to(wi, (n,) + wi.shape).copy()
         O = np.broadcast_to(wo, (n,) + wo.shape).copy()
-        ft = eval_brdf_batch(W, O, quat_to_matrix(T["basis"][sl]), T["sigma"][sl], T["ks"][sl], T["kd"][sl]) * cos_i
-        ff = eval_brdf_batch(W, O, quat_to_matrix(P["basis"][sl]), P["sigma"][sl], P["ks"][sl], P["kd"][sl]) * cos_i
+        ft = predict(W, O, {k: v[sl] for k, v in T.items()})
+        ff = predict(W, O, {k: v[sl] for k, v in P.items()})
         rmse = np.sqrt(np.mean((ff - ft) ** 2, axis=(1, 2)))
         peak = ft.max(axis=(1, 2))
         peak = np.where(peak > 0, peak, ff.max(axis=(1, 2)))

@@ -314,7 +314,7 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", h
 
     if tie == "isotropic":
         x[:, :2] = x[:, :2].mean(axis=1, keepdims=True)  # exact already; guard round-off
-    out = _finish(wi_c, wo_c, values, y, chroma, valid, x, ks, kd, iters, converged, reason)
+    out = _finish(wi_c, wo_c, vals, y, chroma, valid, x, ks, kd, iters, converged, reason)
     out["model"][:] = np.where(out["valid"] > 0, 1.0 if tie == "isotropic" else 2.0, 0.0)
     out["psnr_holdout"] = np.full(N, np.nan)
     if holdout is not None:
@@ -332,7 +332,8 @@ def fit_peak(values):
 def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reason):
     """Assemble the params dict: PSNR/RMSE on RGB, standard errors, fallbacks.
 
-    ``reason`` (N,) int, the codes of :func:`invalid_reasons`; texels whose fit ended with a
+    ``values`` (N, P, 3) are the measured RGB values with the pairs of invalid texels already
+    zeroed (``fit_pairs``' sanitised copy); ``reason`` (N,) int, the codes of :func:`invalid_reasons`; texels whose fit ended with a
     non-finite parameter or a negative PSNR are made invalid here (code 5).
     """
     N, P, _ = wi.shape
@@ -359,7 +360,7 @@ def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reaso
         model_y = model_y * chroma[:, None, :]
     else:
         ks_rgb, kd_rgb = ks, kd
-    psnr, rmse = psnr_rmse(values if valid.all() else np.where(valid[:, None, None], values, 0.0), model_y)
+    psnr, rmse = psnr_rmse(values, model_y)
     out = {
         "kd": kd_rgb,
         "ks": ks_rgb,
