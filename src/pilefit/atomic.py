@@ -10,7 +10,7 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_text"]
+__all__ = ["atomic_path", "write_text", "nearest_existing"]
 
 
 @contextmanager
@@ -41,3 +41,13 @@ def write_text(path, text):
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return Path(path)
+
+
+def nearest_existing(path):
+    """``path`` or its nearest existing ancestor (absolute; the current folder for a relative
+    leaf): where a file or folder about to be created will live, for free-space and
+    permission checks before writing."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p

@@ -7,19 +7,17 @@ import mmap
 import os
 import shutil
 import tempfile
-from pathlib import Path
 
 import numpy as np
+
+from ..atomic import nearest_existing
 
 __all__ = ["KeptBlocks"]
 
 
 def _nearest_dir(path):
     """The nearest existing folder at or above ``path``'s folder (where the file will go)."""
-    p = Path(os.path.abspath(path)).parent
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    return p
+    return nearest_existing(os.path.dirname(os.path.abspath(path)))
 
 
 class KeptBlocks:

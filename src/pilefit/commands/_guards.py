@@ -20,6 +20,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..atomic import nearest_existing
+
 __all__ = ["GuardError", "refuse_overwrite", "check_writable", "check_memory", "available_memory",
            "format_bytes", "check_finite_range"]
 
@@ -75,14 +77,6 @@ def refuse_overwrite(output, inputs, option="-o", folder=False):
                              f"(choose another output path)")
 
 
-def _nearest_existing(path):
-    """``path`` or its nearest existing ancestor (the current folder for a relative leaf)."""
-    p = Path(os.path.abspath(path))
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    return p
-
-
 def check_writable(output, folder=False, replaced=False):
     """Make sure ``output`` can be written, before any work is done.
 
@@ -114,7 +108,7 @@ def check_writable(output, folder=False, replaced=False):
         if not folder and out.is_dir():
             raise GuardError(f"{output}: is a folder; give a file name")
     target = out if (folder and out.is_dir() and not replaced) else out.parent
-    base = _nearest_existing(target)
+    base = nearest_existing(target)
     if not base.is_dir():
         raise GuardError(f"{output}: cannot be created: {base} is a file, not a folder")
     try:
