@@ -69,6 +69,11 @@ test-fast: venv
 bench: venv
 	$(BIN)/python benchmarks/bench_model.py
 
+# docs/ablation.md: registration and the light-transport terms, row by row (benchmarks/ablation.py)
+.PHONY: ablation
+ablation: venv
+	$(BIN)/python benchmarks/ablation.py
+
 clean:
 	rm -rf results/* .snakemake
 	touch results/.gitkeep

@@ -1,5 +1,5 @@
-"""Rules psnr_map, ellipsoid_glyphs, tangent_field, before_after, histograms (one figure of one
-state, plus the interactive scene of the PyVista ones) and state_summary (the page across states)."""
+"""Rules psnr_map, ellipsoid_glyphs, tangent_field, before_after, histograms, terms_map (one figure
+of one state, plus the interactive scene of the PyVista ones) and state_summary (the page across states)."""
 import sys
 
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
@@ -31,6 +31,9 @@ else:
         diagnostics.plot_histograms(params, out.png)
     elif rule == "tangent_field":
         diagnostics.plot_tangent_field(params, out.png, stride=snakemake.params.stride, html=out.html)
+    elif rule == "terms_map":
+        diagnostics.plot_terms_map(params, out.png, requested=snakemake.params.terms,
+                                   selection=snakemake.params.selection)
     else:
         raise ValueError(f"scripts/diagnostics.py does not handle rule {rule!r}")
 print(f"wrote {', '.join(map(str, out))}")

@@ -14,6 +14,7 @@ import pytest
 from pilefit import model
 from pilefit.cli import main
 from pilefit.render import direction, render_flat, render_sphere
+from pilefit.terms import MULTISCATTER_MAX, apply_terms
 from pilefit.testing import random_texture as synthetic_params
 from pilefit.textures import read_texture, write_texture
 
@@ -67,9 +68,12 @@ def bitmap(a):
             "raw": True, "filter_type": "nearest"}
 
 
-def constant_bsdf(pm, kd, ks, basis, sigma):
+def constant_bsdf(pm, kd, ks, basis, sigma, terms=None):
+    """One texel as a plugin dict; ``terms = (s, m)`` adds the light-transport terms map."""
     params = {k: np.asarray(v, dtype=np.float64)[None, None] for k, v in
               (("kd", kd), ("ks", ks), ("basis", basis), ("sigma", sigma))}
+    if terms is not None:
+        params["masking"], params["multiscatter"] = np.full((1, 1), terms[0]), np.full((1, 1), terms[1])
     maps = pm.encode_maps(params)
     return {"type": "pilefit_sggx", **{k: bitmap(v) for k, v in maps.items()}}
 
@@ -100,6 +104,30 @@ def test_map_encoding_keeps_S_and_w_at_least_half():
     S1 = model.sggx_matrix(back["basis"].astype(np.float64), back["sigma"].astype(np.float64))
     np.testing.assert_allclose(S1, S0, atol=2e-6)
     assert np.all(maps["sigma"][..., 2] == 1)
+    assert "terms" not in maps and "masking" not in back  # no light-transport channels: no terms map
+
+
+def test_terms_map_encoding():
+    """masking / multiscatter -> terms map (R, G) and back, exactly; bad values are refused."""
+    import pilefit.mitsuba as pm
+
+    p = synthetic_params(5, 7, seed=3)
+    rng = np.random.default_rng(1)
+    p["masking"] = rng.uniform(0, 1, (5, 7)).astype(np.float32)
+    p["multiscatter"] = rng.uniform(0, MULTISCATTER_MAX, (5, 7)).astype(np.float32)
+    maps = pm.encode_maps(p)
+    assert maps["terms"].shape == (5, 7, 3) and maps["terms"].dtype == np.float32
+    back = pm.decode_maps(maps)
+    np.testing.assert_array_equal(back["masking"], p["masking"])
+    np.testing.assert_array_equal(back["multiscatter"], p["multiscatter"])
+    assert np.all(maps["terms"][..., 2] == 0)
+    only = {k: v for k, v in p.items() if k != "masking"}  # one channel: the other is 0
+    assert np.all(pm.encode_maps(only)["terms"][..., 0] == 0)
+    for value, msg in ((np.nan, "'masking' has NaN or Inf in 1 of 35 texels"), (1.5, "'masking' lies outside")):
+        bad = dict(p, masking=p["masking"].copy())
+        bad["masking"][2, 3] = value
+        with pytest.raises(ValueError, match=msg):
+            pm.encode_maps(bad)
 
 
 # --------------------------------------------------------------------------- (a) plane = pilefit render
@@ -126,6 +154,38 @@ def test_plane_render_equals_pilefit_render(tmp_path, variant, light, view, requ
         assert img.shape == ref.shape
         err = rel_rmse(img, ref)
         assert err <= 1e-3, (name, err)  # measured ~1e-7 (float32); the issue asks <= 1 %
+
+
+def _with_terms(p, seed=4):
+    """``p`` with masking / multiscatter channels spanning their ranges (float32, as stored)."""
+    rng = np.random.default_rng(seed)
+    shape = p["kd"].shape[:2]
+    return dict(p, masking=rng.uniform(0, 1, shape).astype(np.float32),
+                multiscatter=rng.uniform(0, MULTISCATTER_MAX, shape).astype(np.float32))
+
+
+@pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
+def test_plane_render_with_terms_equals_numpy_model(tmp_path, variant):
+    """A texture with the light-transport channels: the export writes terms.exr and plane.xml
+    uses it; the render equals apply_terms(model.eval_brdf) cos_i per texel (NumPy) and
+    pilefit.render.render_flat; the same texture without the channels still gives eq. 5."""
+    use(variant)
+    from pilefit.mitsuba.export import export_scene
+
+    p = _with_terms(synthetic_params())
+    write_texture(tmp_path / "t.exr", p)
+    export_scene(tmp_path / "t.exr", tmp_path / "s", plane_light=(75, 20), plane_view=(80, 200))
+    assert "terms.exr" in json.loads((tmp_path / "s" / "pilefit-scene.json").read_text())["maps"]
+    assert 'name="terms"' in (tmp_path / "s" / "plane.xml").read_text()
+    img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "plane.xml"), spp=1)))[..., :3]
+    wi, wo = direction(75, 20), direction(80, 200)
+    P = {k: np.asarray(v, np.float64) for k, v in p.items()}
+    ref = apply_terms(model.eval_brdf(wi, wo, P["basis"], P["sigma"], P["ks"], P["kd"]), wi, wo, P["ks"],
+                      P["masking"], P["multiscatter"]) * wi[2]
+    plain = model.eval_brdf(wi, wo, P["basis"], P["sigma"], P["ks"], P["kd"]) * wi[2]
+    assert rel_rmse(img, ref) <= 1e-3, rel_rmse(img, ref)
+    assert rel_rmse(img, render_flat(p, wi, wo)) <= 1e-3
+    assert rel_rmse(plain, ref) > 0.1  # the terms matter at these grazing directions
 
 
 @pytest.mark.slow
@@ -157,13 +217,16 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
 # --------------------------------------------------------------------------- plugin vs NumPy model
 
 
+@pytest.mark.parametrize("terms", [None, (0.7, 0.6), (1.0, MULTISCATTER_MAX)])
 @pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
-def test_eval_pdf_sample_match_numpy_model(variant):
-    """eval = f cos_o (pilefit.model.eval_brdf), pdf = mixture of D/(4 sigma_i) and cos/pi,
-    sample = model.sample_specular for the specular branch; in both variants."""
+def test_eval_pdf_sample_match_numpy_model(variant, terms):
+    """eval = f cos_o (pilefit.model.eval_brdf; with ``terms = (s, m)`` through
+    pilefit.terms.apply_terms), pdf = mixture of D/(4 sigma_i) and cos/pi (the fill m ks joins
+    the cosine lobe's weight), sample = model.sample_specular for the specular branch; in both
+    variants."""
     pm = use(variant)
     kd, ks, sig = np.array([0.05, 0.1, 0.02]), np.array([0.5, 0.7, 0.2]), np.array([0.3, 0.9])
-    b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sig))
+    b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sig, terms))
     ctx = mi.BSDFContext()
     rng = np.random.default_rng(2)
     n = 64
@@ -172,8 +235,13 @@ def test_eval_pdf_sample_match_numpy_model(variant):
     wi = model.normalize(wi)
     wo = model.normalize(rng.normal(size=(n, 3)))  # both hemispheres
     u1, u2 = rng.random(n), rng.random(n)
-    f = model.eval_brdf(wi, wo, ROTATED, sig, ks, kd) * np.maximum(wo[:, 2:3], 0)
-    ps = ks.mean() / (ks.mean() + kd.mean())
+    f = model.eval_brdf(wi, wo, ROTATED, sig, ks, kd)
+    m = 0.0
+    if terms is not None:
+        f = apply_terms(f, wi, wo, ks, *terms)
+        m = terms[1]
+    f = f * np.maximum(wo[:, 2:3], 0)
+    ps = ks.mean() / (ks.mean() + kd.mean() + m * ks.mean())
     pdf = np.where(wo[:, 2] > 0, ps * model.pdf_specular(wi, wo, ROTATED, sig) + (1 - ps) * wo[:, 2] / np.pi, 0)
     ws, _ = model.sample_specular(wi, ROTATED, sig, u1, u2)
     if variant.startswith("scalar"):
@@ -194,6 +262,29 @@ def test_eval_pdf_sample_match_numpy_model(variant):
     np.testing.assert_allclose(got_f, f, rtol=2e-4, atol=1e-7)
     np.testing.assert_allclose(got_p, pdf, rtol=2e-4, atol=1e-7)
     np.testing.assert_allclose(got_w, ws, atol=2e-4)
+
+
+def test_zero_terms_map_is_bit_identical_to_none():
+    """A terms map of zeros (s = m = 0) gives eval, pdf and the sampled direction, pdf and weight
+    bit for bit as the plugin without the map (eq. 5 alone)."""
+    pm = use("llvm_ad_rgb")
+    kd, ks, sig = (0.05, 0.1, 0.02), (0.5, 0.7, 0.2), (0.3, 0.9)
+    rng = np.random.default_rng(3)
+    n = 2048
+    wi = model.normalize(rng.normal(size=(n, 3)) * [1, 1, 0.5] + [0, 0, 0.6])
+    wo = model.normalize(rng.normal(size=(n, 3)))
+    u = rng.random((3, n)).astype(np.float32)
+    out = []
+    for terms in (None, (0.0, 0.0)):
+        b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sig, terms))
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.wi = mi.Vector3f(wi.T.astype(np.float32))
+        v, p = b.eval_pdf(mi.BSDFContext(), si, mi.Vector3f(wo.T.astype(np.float32)))
+        bs, w = b.sample(mi.BSDFContext(), si, mi.Float(u[0]), mi.Point2f(u[1], u[2]))
+        out.append([np.array(x) for x in (v, p, bs.wo, bs.pdf, w)])
+    for a, c in zip(*out):
+        np.testing.assert_array_equal(a, c)
+    assert np.count_nonzero(out[0][4]) > n // 2
 
 
 # --------------------------------------------------------------------------- (b) energy
@@ -249,6 +340,41 @@ def test_energy_diffuse_lobe_is_exact():
     np.testing.assert_allclose(_albedo_quadrature(b, wi), [0.7, 0.5, 0.2], rtol=1e-4)
 
 
+def _numpy_albedo_quadrature(wi, basis, sigma, ks, kd, terms, n_theta=400, n_phi=800):
+    """The same midpoint rule on the NumPy oracle: apply_terms(model.eval_brdf) cos_o."""
+    mu = (np.arange(n_theta) + 0.5) / n_theta
+    ph = (np.arange(n_phi) + 0.5) / n_phi * 2 * np.pi
+    M, P = np.meshgrid(mu, ph, indexing="ij")
+    st = np.sqrt(1 - M ** 2)
+    wo = np.stack([st * np.cos(P), st * np.sin(P), M], -1).reshape(-1, 3)
+    ks, kd = np.asarray(ks, float), np.asarray(kd, float)
+    f = apply_terms(model.eval_brdf(wi, wo, np.asarray(basis, float), np.asarray(sigma, float), ks, kd),
+                    wi, wo, ks, *terms)
+    return (f * wo[:, 2:3]).sum(0) * (1.0 / n_theta) * (2 * np.pi / n_phi)
+
+
+@pytest.mark.parametrize("kd,terms", [((0, 0, 0), (0.0, 0.5)), ((0, 0, 0), (0.8, 0.0)), ((0.2, 0.1, 0.05), (0.7, 1.0))])
+def test_energy_with_terms_sampled_matches_quadrature(kd, terms):
+    """With the light-transport terms, the mean sampling weight (eval / pdf of the sampled
+    direction) matches the quadrature of eval: sample stays unbiased; the quadrature equals the
+    NumPy oracle's, and the fill alone (s = 0) adds its closed form m ks (1/2 + cos_i / 3)."""
+    pm = use("llvm_ad_rgb")
+    ks, sigma = (1.0, 0.8, 0.6), (0.15, 0.6)
+    b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sigma, terms))
+    plain = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sigma))
+    for theta in (0.0, 40.0, 75.0, 88.0):
+        wi = direction(theta, 30.0)
+        q = _albedo_quadrature(b, wi)
+        m, se = _albedo_sampled(b, wi)
+        np.testing.assert_allclose(m, q, atol=5 * se.max() + 2e-3 * q.max())
+        np.testing.assert_allclose(q, _numpy_albedo_quadrature(wi, ROTATED, sigma, ks, kd, terms), rtol=1e-4, atol=1e-6)
+        if terms[0] == 0:
+            fill = terms[1] * np.asarray(ks) * (0.5 + wi[2] / 3)
+            np.testing.assert_allclose(q - _albedo_quadrature(plain, wi), fill, rtol=1e-4, atol=1e-6)
+        else:
+            assert np.all(q < _albedo_quadrature(plain, wi) + terms[1] * np.asarray(ks) * (0.5 + wi[2] / 3))
+
+
 def test_white_furnace_render():
     """The plane under a constant environment of radiance 1 (path tracer, BSDF + emitter
     sampling with MIS): every pixel is the directional albedo (quadrature), <= 1. Without the
@@ -258,10 +384,10 @@ def test_white_furnace_render():
     from pilefit.mitsuba.export import plane_camera
 
     flip = mi.ScalarTransform4f().translate([0.0, 1.0, 0.0]).scale([1.0, -1.0, 1.0])
-    for view in ((0.0, 0.0), (60.0, 120.0)):
+    for view, terms in (((0.0, 0.0), None), ((60.0, 120.0), None), ((70.0, 120.0), (0.8, 0.5))):
         wv = direction(*view)
         for to_uv, w_tex in ((flip, wv), (None, wv * [1, -1, 1])):
-            bsdf = constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6))
+            bsdf = constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6), terms)
             if to_uv is not None:
                 bsdf["to_uv"] = to_uv
             scene = mi.load_dict({
@@ -274,7 +400,8 @@ def test_white_furnace_render():
                 "plane": {"type": "rectangle", "bsdf": bsdf},
             })
             img = np.array(mi.render(scene, seed=1))[..., :3]
-            q = _albedo_quadrature(mi.load_dict(constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6))), w_tex)
+            q = _albedo_quadrature(mi.load_dict(constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6), terms)),
+                                   w_tex)
             assert np.all(q <= 1.0)
             se = img.std(axis=(0, 1)) / 8.0  # 64 pixels of 512 samples each
             np.testing.assert_allclose(img.mean(axis=(0, 1)), q, atol=5 * se.max() + 2e-3)
@@ -283,11 +410,11 @@ def test_white_furnace_render():
 # --------------------------------------------------------------------------- (c) chi-square
 
 
-def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6)):
+def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6), terms=None):
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     wi = model.normalize(np.asarray(wi, dtype=np.float64))
-    d = constant_bsdf(pm, kd, (0.6, 0.6, 0.6), ROTATED, sigma)
+    d = constant_bsdf(pm, kd, (0.6, 0.6, 0.6), ROTATED, sigma, terms)
     sample_func, pdf_func = BSDFAdapter("pilefit_sggx", d, wi=[float(x) for x in wi])
     if pdf_scale is not None:  # a deliberately wrong pdf, to show the test's power
         inner = pdf_func
@@ -299,15 +426,18 @@ def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6)):
     return test.run(), test
 
 
-@pytest.mark.parametrize("kd,wi", [((0, 0, 0), (0.3, -0.2, 0.9)), ((0, 0, 0), (-0.6, 0.5, 0.3)),
-                                   ((0, 0, 0), (0.95, 0.1, 0.08)), ((0.3, 0.2, 0.1), (0.8, 0.1, 0.2)),
-                                   ((0.3, 0.2, 0.1), (0.0, 0.0, 1.0))])
-def test_chi_square_sample_against_pdf(kd, wi, tmp_path, monkeypatch):
+@pytest.mark.parametrize("kd,wi,terms", [((0, 0, 0), (0.3, -0.2, 0.9), None), ((0, 0, 0), (-0.6, 0.5, 0.3), None),
+                                         ((0, 0, 0), (0.95, 0.1, 0.08), None), ((0.3, 0.2, 0.1), (0.8, 0.1, 0.2), None),
+                                         ((0.3, 0.2, 0.1), (0.0, 0.0, 1.0), None),
+                                         ((0, 0, 0), (0.8, 0.1, 0.2), (0.8, 0.6)),
+                                         ((0.3, 0.2, 0.1), (-0.6, 0.5, 0.3), (1.0, 1.0))])
+def test_chi_square_sample_against_pdf(kd, wi, terms, tmp_path, monkeypatch):
     """mitsuba.chi2.ChiSquareTest through the plugin's own sample / pdf (BSDFAdapter), rotated
-    anisotropic S (sx = 0.15, sy = 0.6), with and without the diffuse lobe."""
+    anisotropic S (sx = 0.15, sy = 0.6), with and without the diffuse lobe and the terms (whose
+    fill shifts the lobe weight toward the cosine lobe)."""
     pm = use("llvm_ad_rgb")
     monkeypatch.chdir(tmp_path)  # a failing ChiSquareTest writes chi2_data.py into the cwd
-    ok, test = _chi2(pm, kd, wi)
+    ok, test = _chi2(pm, kd, wi, terms=terms)
     assert ok, test.messages
 
 
@@ -346,9 +476,38 @@ def test_export_command_writes_a_scene_folder(tmp_path, capsys):
     np.testing.assert_allclose(model.sggx_matrix(back["basis"].astype(float), back["sigma"].astype(float)),
                                model.sggx_matrix(p["basis"].astype(float), p["sigma"].astype(float)), atol=2e-6)
     np.testing.assert_array_equal(back["ks"], p["ks"])
+    assert "terms" not in (out / "plane.xml").read_text()  # no light-transport channels: no terms map
     # exporting again replaces a folder this exporter wrote
     assert main(["export", str(tmp_path / "t.exr"), "--to", "mitsuba", "-o", str(out), "--quiet"]) == 0
     assert not [x for x in tmp_path.iterdir() if x.name.startswith(".")]
+
+
+def test_export_with_terms_writes_the_terms_map(tmp_path, capsys):
+    """masking / multiscatter channels -> terms.exr (R, G exactly), in both scenes and the README;
+    the other maps and the XML otherwise as without the channels."""
+    import OpenEXR
+
+    p = synthetic_params(6, 10)
+    pt = _with_terms(p)
+    write_texture(tmp_path / "plain.exr", p)
+    write_texture(tmp_path / "terms.exr", pt)
+    for name in ("plain", "terms"):
+        assert main(["export", str(tmp_path / f"{name}.exr"), "--to", "mitsuba", "-o", str(tmp_path / name)]) == 0
+    assert "terms.exr" in capsys.readouterr().out
+    a, b = tmp_path / "plain", tmp_path / "terms"
+    assert sorted(x.name for x in b.iterdir()) == sorted([x.name for x in a.iterdir()] + ["terms.exr"])
+    with OpenEXR.File(str(b / "terms.exr"), separate_channels=True) as f:
+        ch = f.channels()
+        assert sorted(ch) == ["B", "G", "R"]
+        np.testing.assert_array_equal(ch["R"].pixels, pt["masking"])
+        np.testing.assert_array_equal(ch["G"].pixels, pt["multiscatter"])
+        assert np.all(ch["B"].pixels == 0)
+    for xml in ("plane.xml", "sphere.xml"):
+        ta, tb = (a / xml).read_text(), (b / xml).read_text()
+        assert 'name="terms"' in tb and tb.replace(str(b), str(a)).count("<texture") == ta.count("<texture") + 1
+    assert "terms.exr" in (b / "README.md").read_text() and "terms.exr" not in (a / "README.md").read_text()
+    for m in ("kd", "ks", "sigma", "basis"):
+        assert (a / f"{m}.exr").read_bytes() == (b / f"{m}.exr").read_bytes()
 
 
 def test_export_a_folder_of_textures(tmp_path):
@@ -374,7 +533,9 @@ def _bad_inputs(tmp_path):
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "notes.txt").write_text("no textures here")
     (tmp_path / "garbage.exr").write_bytes(b"not an exr")
+    write_texture(tmp_path / "bad_masking.exr", dict(p, masking=np.full((4, 4), 1.5, np.float32)))
     return {
+        "bad_masking.exr": "'masking' lies outside [0, 1] in 16 of 16 texels",
         "no_basis.exr": "missing channels",
         "nan.exr": "NaN or Inf in 1 of 16 texels",
         "zero_sigma.exr": "not positive",

@@ -8,9 +8,10 @@ import pytest
 from pilefit.btf import dome1_directions
 from pilefit.btf.synth import synthesize_dataset, synthetic_params
 from pilefit.btf.synth_height import height_map
-from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, render_btf_values, resolve_effects
-from pilefit.register import (RegistrationError, bilinear_taps, estimate_height, register_block, register_values,
-                              sample_bilinear, view_images, view_shifts)
+from pilefit.btf.synth_render import (CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values,
+                                      resolve_effects)
+from pilefit.register import (RegistrationError, bilinear_taps, estimate_height, refine_view_shifts, register_block,
+                              register_values, sample_bilinear, view_images, view_shifts)
 
 DIRS = dome1_directions()
 LIGHTS = DIRS[::10]  # 16 lights over all rings: fast; the views must be all 151 for the estimate
@@ -97,7 +98,11 @@ def test_estimated_height_matches_the_truth(parallax_case):
     err = np.abs(est["height"] - truth)
     assert np.median(err) < 0.25, np.median(err)  # texels; heights span 1.0-2.5
     assert abs(est["offset"] - truth.mean()) < 0.1
-    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"] and est["note"] == "ok"
+    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"] and est["note"].startswith("ok")
+    # continuous shifts h t_v: the height field is kept and the per-view refinement finds nothing to add
+    r = est["refinement"]
+    assert est["model"] == "height" and not r["whole"] and r["whole_share"] < 0.1 and r["refined"] == 151
+    assert not r["applied"] and r["median_gain"] < 0.005 and np.all(est["view_offset"] == 0)
     yy, xx = np.mgrid[0:24, 0:24] - 11.5
     plane = est["offset"] + est["tilt"][0] * xx + est["tilt"][1] * yy
     np.testing.assert_allclose(est["height"] - est["relative"], plane, atol=1e-9)
@@ -115,7 +120,52 @@ def test_no_parallax_keeps_the_data_as_they_are():
     vals, _ = render_btf_values(p, LIGHTS, DIRS, CLEAN_EFFECTS)
     reg, est = register_values(vals, DIRS, mode="wrap")
     assert np.all(est["height"] == 0) and est["note"].startswith("no parallax") and est["gain"] < 0.3
+    assert est["model"] == "none" and np.all(est["view_offset"] == 0)
     np.testing.assert_array_equal(reg, vals)
+
+
+def test_rounded_parallax_is_recovered_to_the_whole_texel():
+    """The default data's parallax (view v shifted by round(0.5 t_v) whole texels): every view's
+    shift is found exactly, and the registered values are the render without parallax."""
+    p = synthetic_params(24, 24, "center_right", 0)
+    off = parallax_offsets(DIRS, 0.5).astype(float)
+    eff = dict(DEFAULT_EFFECTS, compression=None)
+    vals, _ = render_btf_values(p, LIGHTS, DIRS, eff, seed=0)
+    est = estimate_height(view_images(vals), DIRS, mode="wrap")
+    assert est["model"] == "whole-texel" and est["refinement"]["whole"], est["note"]
+    assert np.all(est["height"] == est["offset"]) and np.all(est["relative"] == 0)
+    np.testing.assert_allclose(est["offset"] * view_shifts(DIRS) + est["view_offset"], off, atol=1e-9)
+    # oracle: noiseless data shifted by whole texels come back bit for bit
+    eff0 = dict(eff, noise=0.0, noise_floor=0.0)
+    shifted, _ = render_btf_values(p, LIGHTS, DIRS, eff0)
+    plain, _ = render_btf_values(p, LIGHTS, DIRS, dict(eff0, parallax=0.0))
+    reg, est0 = register_values(shifted, DIRS, mode="wrap")
+    assert est0["model"] == "whole-texel"
+    np.testing.assert_array_equal(reg, plain)
+    # without the refinement (view_search=0) the continuous model blends neighbours: far from it
+    reg1, _ = register_values(shifted, DIRS, mode="wrap", view_search=0.0)
+    assert np.abs(reg1 - plain).max() > 0.1 * plain.max()
+
+
+def test_register_block_view_offset_copies_whole_texels_and_blends_fractions():
+    rng = np.random.default_rng(1)
+    vals = rng.random((6, 7, 3, 2, 1)).astype(np.float32)
+    views = DIRS[[0, 60, 140]]
+    h = np.full((6, 7), 0.3)
+    t = view_shifts(views)
+    e = np.array([[0.0, 0.0], [2.0, -1.0], [0.25, 0.5]]) - 0.3 * t  # total shifts (0, 0), (2, -1), (0.25, 0.5)
+    reg = register_block(vals, views, h, mode="wrap", view_offset=e)
+    np.testing.assert_array_equal(reg[:, :, 0], vals[:, :, 0])
+    np.testing.assert_array_equal(reg[:, :, 1], np.roll(vals[:, :, 1], (-1, 2), axis=(0, 1)))
+    yy, xx = np.mgrid[0:6, 0:7].astype(float)
+    ref = sample_bilinear(vals[:, :, 2], xx - 0.25, yy - 0.5, mode="wrap")
+    np.testing.assert_allclose(reg[:, :, 2], ref, rtol=0, atol=1e-6)
+    with pytest.raises(RegistrationError, match="view_offset"):
+        register_block(vals, views, h, view_offset=np.zeros((2, 2)))
+    with pytest.raises(RegistrationError, match="view_search"):
+        estimate_height(np.ones((151, 4, 4)), DIRS, view_search=-1)
+    with pytest.raises(RegistrationError, match="search"):
+        refine_view_shifts(np.ones((3, 4, 4)), views, np.zeros((4, 4)), 0.0, search=0)
 
 
 def test_flat_or_broken_images_give_zero_height_and_say_so():
@@ -209,6 +259,58 @@ def test_fit_after_registration_is_better(tmp_path, parallax_case):  # 16 x 16 t
     assert n1 < 0.6 * n0 and t1 < 0.6 * t0 and p1 > p0 + 3, out
 
 
+def test_register_btf_file_recovers_whole_texel_shifts_from_the_file(tmp_path):
+    """The pipeline stage on the default effects (clamped borders, block by block): exact shifts."""
+    from pilefit.btf import read_btf
+    from pilefit.register import register_btf_file
+    from pilefit.textures import read_texture
+
+    dirs = DIRS[::2]
+    res = synthesize_dataset(tmp_path / "d", width=16, height=16, states=["center_right"], seed=0,
+                             effects=dict(DEFAULT_EFFECTS, compression=None), directions=dirs)
+    src = read_btf(res["states"]["center_right"]["btf"])
+    out = register_btf_file(src, tmp_path / "r.btf", tmp_path / "h.exr", block=8)
+    assert out["model"] == "whole-texel", out["note"]
+    hm = read_texture(tmp_path / "h.exr", require=("height",))
+    assert hm["_attributes"]["pilefit.register.model"] == "whole-texel"
+    # the synthesis's shifts, from its float64 directions (the file's float32 ones round a tie at
+    # 0.5 tan = -0.5 the other way)
+    off = parallax_offsets(dirs, 0.5)
+    total = hm["height"][0, 0] * view_shifts(src.views) + out["view_offset"]
+    np.testing.assert_allclose(total, off, atol=1e-6)
+    # interior texels (no clamped lookup) are the source's values copied from the shifted texel
+    reg = read_btf(tmp_path / "r.btf").block(0, 0, 16, 16)
+    vals = src.block(0, 0, 16, 16)
+    for v in (0, 50, 70):  # shifts (0, 0), (1, 1), (-2, 0)
+        dx, dy = off[v]
+        assert v == 0 or (dx, dy) != (0, 0)
+        np.testing.assert_allclose(reg[4:12, 4:12, v], vals[4 - dy:12 - dy, 4 - dx:12 - dx, v], rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.slow
+def test_fit_after_whole_texel_registration_reaches_the_no_parallax_floor(tmp_path):  # 16 x 16 texels
+    """Default effects (rounded parallax): the fit of the registered data is the fit without parallax."""
+    from pilefit.btf import read_btf, write_btf
+    from pilefit.diagnostics import parameter_errors
+    from pilefit.fit import fit_block
+    from pilefit.fit.options import resolve_options
+
+    p = synthetic_params(16, 16, "center_right", 0)
+    vals, _ = render_btf_values(p, DIRS, DIRS, DEFAULT_EFFECTS, seed=0)
+    nop, _ = render_btf_values(p, DIRS, DIRS, dict(DEFAULT_EFFECTS, parallax=0.0), seed=0)
+    reg, est = register_values(np.ascontiguousarray(vals), DIRS, mode="wrap")
+    assert est["model"] == "whole-texel"
+    opts = resolve_options("fast", {"threads": 1})
+    out = {}
+    for name, v in (("raw", vals), ("registered", reg), ("no parallax", nop)):
+        write_btf(tmp_path / f"{name}.btf", np.ascontiguousarray(v), DIRS, DIRS, n_components=None)
+        fit = fit_block(read_btf(tmp_path / f"{name}.btf"), 0, 0, 16, 16, opts)
+        e = parameter_errors(fit, p)
+        out[name] = (np.median(e["normal_deg"]), np.median(e["tangent_deg"]))
+    (n0, t0), (n1, t1), (nf, tf) = out["raw"], out["registered"], out["no parallax"]
+    assert n0 > 5 and t0 > 5 and n1 < 2 and t1 < 3 and abs(n1 - nf) < 0.3 and abs(t1 - tf) < 0.3, out
+
+
 def test_register_btf_file_blocks_equal_the_whole(tmp_path):
     """The pipeline stage: block-by-block registration with halos = the whole image at once."""
     from pilefit.btf import read_btf
@@ -222,8 +324,11 @@ def test_register_btf_file_blocks_equal_the_whole(tmp_path):
     out = register_btf_file(src, tmp_path / "r.btf", tmp_path / "h.exr", block=5)
     hm = read_texture(tmp_path / "h.exr", require=("height",))
     assert hm["height"].shape == (11, 14) and np.all(np.isfinite(hm["height"]))
-    assert out["halo"] >= 1 and "pilefit.register.offset" in hm["_attributes"]
-    whole = register_block(src.block(0, 0, 14, 11), src.views, hm["height"], mode="nearest")
+    attrs = hm["_attributes"]
+    assert out["halo"] >= 1 and "pilefit.register.offset" in attrs and attrs["pilefit.register.model"] == out["model"]
+    voff = np.array([float(a) for a in attrs["pilefit.register.view_offsets"].split()]).reshape(-1, 2)
+    np.testing.assert_allclose(voff, out["view_offset"], atol=1e-8)
+    whole = register_block(src.block(0, 0, 14, 11), src.views, hm["height"], mode="nearest", view_offset=voff)
     reg = read_btf(tmp_path / "r.btf")
     assert reg.components == src.components  # lossless in, lossless out
     np.testing.assert_allclose(reg.block(0, 0, 14, 11), whole, rtol=0, atol=1e-5 * np.abs(whole).max())

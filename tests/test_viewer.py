@@ -111,6 +111,17 @@ def textures(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def terms_textures(tmp_path_factory):
+    """The demo states of :func:`textures` with light-transport channels (masking, multiscatter
+    random in [0, 1] per texel and state), written as float32 EXR."""
+    d = tmp_path_factory.mktemp("terms_states")
+    rng = np.random.default_rng(13)
+    for s, p in zip(STATES, brush.demo_states((48, 64), seed=11)):
+        write_texture(d / f"{s}.exr", dict(p, masking=rng.uniform(0, 1, (48, 64)), multiscatter=rng.uniform(0, 1, (48, 64))))
+    return d
+
+
+@pytest.fixture(scope="module")
 def synthetic_states():
     """The ground truth of `make run`'s synthetic dataset (64 x 64, seed 0), float64."""
     from pilefit.btf.synth import synthetic_params
@@ -209,6 +220,40 @@ def test_shader_matches_compiled_renderer(viewer, textures):
         assert np.all(err <= bound), f"light {light} view {view}: max rel err {np.max(err / (np.abs(cpu) + 1e-30))}"
         worst = max(worst, float(np.max(err / np.maximum(np.abs(cpu), 1e-3 * cpu.max()))))
     print(f"\nshader vs compiled renderer: max relative error {worst:.2e} (tolerance {RTOL:g})")
+
+
+def test_shader_with_terms_matches_compiled_renderer(browser):
+    """States with the light-transport channels (masking, multiscatter differing per state),
+    strokes and edits: the WebGL render against pilefit.render.render_flat of `pilefit brush`'s
+    result (which blends the terms as the viewer does)."""
+    states = brush.demo_states((48, 64), seed=11)
+    rng = np.random.default_rng(12)
+    for s in states:
+        s["masking"] = rng.uniform(0, 1, (48, 64))
+        s["multiscatter"] = rng.uniform(0, 1, (48, 64))
+    states = [{k: v.astype(np.float32) for k, v in s.items()} for s in states]  # what the GPU receives
+    server, page = open_viewer(browser, states, "repeats=1&ss=1&w=256&h=192")
+    try:
+        page.evaluate("(d) => window.pilefit.importStrokes(d)", DOC)
+        params, _ = brush.brush_states(states, DOC)
+        assert "masking" in params and "multiscatter" in params
+        got = read_state(page)
+        st = page.evaluate("window.pilefit.readState()")
+        for key in ("masking", "multiscatter"):
+            np.testing.assert_allclose(np.asarray(st[key]).reshape(48, 64), params[key], atol=1e-6, err_msg=key)
+        assert_params_close(got, params)
+        worst = 0.0
+        for light, view in [((30, 20), (0, 0)), ((60, 200), (60, 20)), ((80, 0), (84, 150)), ((23.5, 300), (67.5, 120))]:
+            gpu = render_gpu(page, light, view, (48, 64))
+            cpu = render.render_flat(params, render.direction(*light), render.direction(*view)).astype(np.float64)
+            err = np.abs(gpu - cpu)
+            bound = RTOL * np.abs(cpu) + ATOL_REL * cpu.max()
+            assert np.all(err <= bound), f"light {light} view {view}: max rel err {np.max(err / (np.abs(cpu) + 1e-30))}"
+            worst = max(worst, float(np.max(err / np.maximum(np.abs(cpu), 1e-3 * cpu.max()))))
+        print(f"\nshader with terms vs compiled renderer: max relative error {worst:.2e} (tolerance {RTOL:g})")
+    finally:
+        page.close()
+        server.shutdown()
 
 
 def test_undo_redo_blend_and_bad_imports(viewer, textures):
@@ -327,16 +372,19 @@ def test_angle_sweep_has_no_seams(browser):
         server.shutdown()
 
 
-#: GLSL eq. 5 vs the NumPy model, relative (float32 on the GPU; measured 1.6e-6 with SwiftShader).
+#: GLSL eq. 5 vs the NumPy model, relative (float32 on the GPU; measured 7.1e-6 with SwiftShader).
 GLSL_RTOL = 1e-4
 
+#: Light / view pairs of the GLSL-vs-NumPy tests: (40, 25) -> (40, 205) is the mirror direction of
+#: the unrotated texels (the peak of D); 85 degrees is where the masking term matters; the last two
+#: pairs lie below the horizon.
+GLSL_PAIRS = [((40, 25), (40, 205)), ((30, 20), (0, 0)), ((60, 200), (60, 20)), ((85, 10), (85, 190)),
+              ((0, 0), (75, 300)), ((88, 120), (80, 330)), ((95, 0), (10, 0)), ((20, 0), (92, 0))]
 
-def test_shader_eq5_matches_numpy_model(browser):
-    """The GLSL lobe (common.glsl ``radiance``) against the NumPy oracle pilefit.model.eval_brdf,
-    at random parameters and at extremes (sigma 1e-3 to 5, zero albedos, the mirror peak of D,
-    grazing and below-horizon directions); all eight states equal, so the blend is the identity."""
-    H, W = 8, 16
-    rng = np.random.default_rng(55)
+
+def _extreme_params(H=8, W=16, seed=55):
+    """Random texels plus extremes (sigma 1e-3 to 5, zero albedos), float32 as the GPU receives them."""
+    rng = np.random.default_rng(seed)
     q = rng.normal(size=(H * W, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     sigma = np.exp(rng.uniform(np.log(0.02), np.log(3.0), size=(H * W, 2)))
@@ -346,29 +394,107 @@ def test_shader_eq5_matches_numpy_model(browser):
     ks[6], kd[7] = 0.0, 0.0
     p = {"kd": kd.reshape(H, W, 3), "ks": ks.reshape(H, W, 3), "basis": q.reshape(H, W, 4),
          "sigma": sigma.reshape(H, W, 2)}
-    p = {k: v.astype(np.float32) for k, v in p.items()}  # what the GPU receives
+    return {k: v.astype(np.float32) for k, v in p.items()}
+
+
+def _glsl_vs_numpy(page, ref_p, shape, terms=None):
+    """Max relative error of the viewer's flat render against eq. 5 (pilefit.model.eval_brdf),
+    with ``terms = (s, m)`` through pilefit.terms.apply_terms, x cos_i, over GLSL_PAIRS."""
+    from pilefit.terms import apply_terms
+
+    worst = top = 0.0
+    for light, view in GLSL_PAIRS:
+        wi, wo = render.direction(*light), render.direction(*view)
+        gpu = render_gpu(page, light, view, shape)
+        ref = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"])
+        if terms is not None:
+            ref = apply_terms(ref, wi, wo, ref_p["ks"], *terms)
+        ref = ref * max(wi[2], 0.0)
+        if wi[2] <= 0 or wo[2] <= 0:
+            assert np.all(gpu == 0), f"light {light} view {view}: below the horizon must be 0"
+            continue
+        rel = np.abs(gpu - ref) / ref  # ref > 0 above the horizon (kd or ks > 0 at every texel)
+        assert rel.max() <= GLSL_RTOL, f"light {light} view {view}: max rel err {rel.max():.3g}"
+        worst = max(worst, float(rel.max()))
+        top = max(top, float(ref.max()))
+    return worst, top
+
+
+def test_shader_eq5_matches_numpy_model(browser):
+    """The GLSL lobe (common.glsl ``radiance``) against the NumPy oracle pilefit.model.eval_brdf,
+    at random parameters and at extremes (sigma 1e-3 to 5, zero albedos, the mirror peak of D,
+    grazing and below-horizon directions); all eight states equal, so the blend is the identity."""
+    H, W = 8, 16
+    p = _extreme_params(H, W)
     ref_p = {k: v.astype(np.float64) for k, v in p.items()}
     server, page = open_viewer(browser, [p] * 8, f"repeats=1&ss=1&w={8 * W}&h={8 * H}")
     try:
-        worst = top = 0.0
-        # (40, 25) -> (40, 205): the mirror direction of the unrotated texels (the peak of D)
-        for light, view in [((40, 25), (40, 205)), ((30, 20), (0, 0)), ((60, 200), (60, 20)),
-                            ((85, 10), (85, 190)), ((0, 0), (75, 300)), ((95, 0), (10, 0)), ((20, 0), (92, 0))]:
-            wi, wo = render.direction(*light), render.direction(*view)
-            gpu = render_gpu(page, light, view, (H, W))
-            ref = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"]) * max(wi[2], 0.0)
-            if wi[2] <= 0 or wo[2] <= 0:
-                assert np.all(gpu == 0), f"light {light} view {view}: below the horizon must be 0"
-                continue
-            rel = np.abs(gpu - ref) / ref  # ref > 0 above the horizon (kd or ks > 0 at every texel)
-            assert rel.max() <= GLSL_RTOL, f"light {light} view {view}: max rel err {rel.max():.3g}"
-            worst = max(worst, float(rel.max()))
-            top = max(top, float(ref.max()))
+        assert page.evaluate("window.pilefit.info().terms") is False
+        worst, top = _glsl_vs_numpy(page, ref_p, (H, W))
         print(f"\nGLSL eq. 5 vs pilefit.model.eval_brdf: max relative error {worst:.2e} (tolerance "
               f"{GLSL_RTOL:g}), values up to {top:.3g}")
     finally:
         page.close()
         server.shutdown()
+
+
+def test_shader_terms_match_numpy_model(browser):
+    """The light-transport terms in GLSL against pilefit.terms.apply_terms on eq. 5: the eight
+    states share eq. 5's parameters and differ in masking / multiscatter, a stretch sweep blends
+    them (linearly, like kd and ks), and every texel's s, m and radiance are compared with NumPy.
+    Textures whose terms are all 0 render bit for bit as textures without the channels."""
+    from pilefit.terms import MULTISCATTER_MAX
+
+    H, W = 8, 16
+    p = _extreme_params(H, W)
+    rng = np.random.default_rng(56)
+    s = rng.uniform(0, 1, size=(8, H, W)).astype(np.float32)
+    m = rng.uniform(0, MULTISCATTER_MAX, size=(8, H, W)).astype(np.float32)
+    s[:, 0, :4], m[:, 0, :4] = [0, 1, 0, 1], [0, 0, 1, 1]  # the corners of the ranges, in every state
+    states = [dict(p, masking=s[k], multiscatter=m[k]) for k in range(8)]
+    ang = np.radians(np.arange(H * W) * 360.0 / (H * W) + 0.37)  # every texel its own blend
+    V = np.stack([np.cos(ang), np.sin(ang)], -1).reshape(H, W, 2)
+    k0, k1, t = brush.stretch_to_states(V)
+    rows, cols = np.indices((H, W))
+    s_ref = (1 - t) * s[k0, rows, cols] + t * s[k1, rows, cols]
+    m_ref = (1 - t) * m[k0, rows, cols] + t * m[k1, rows, cols]
+    ref_p = {k: v.astype(np.float64) for k, v in p.items()}
+    query = f"repeats=1&ss=1&w={8 * W}&h={8 * H}"
+    server, page = open_viewer(browser, states, query)
+    try:
+        assert page.evaluate("window.pilefit.info().terms") is True
+        page.evaluate("(v) => window.pilefit.setStretch(v)", V.ravel().tolist())
+        st = page.evaluate("window.pilefit.readState()")
+        got_s = np.asarray(st["masking"], np.float64).reshape(H, W)
+        got_m = np.asarray(st["multiscatter"], np.float64).reshape(H, W)
+        blend_err = max(np.abs(got_s - s_ref).max(), np.abs(got_m - m_ref).max())
+        assert blend_err < 1e-5, f"blended terms differ by {blend_err:.3g}"
+        assert_params_close({k: np.asarray(st[k], np.float64).reshape(H, W, -1) for k in ("kd", "ks", "basis")}
+                            | {"sigma": np.stack([st["sigma_x"], st["sigma_y"]], -1).reshape(H, W, 2)}, ref_p)
+        worst, top = _glsl_vs_numpy(page, ref_p, (H, W), terms=(s_ref, m_ref))
+        # the terms are not negligible at these directions: without them the error would be large
+        wi, wo = render.direction(85, 10), render.direction(85, 190)
+        plain = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"]) * wi[2]
+        gpu = render_gpu(page, (85, 10), (85, 190), (H, W))
+        assert np.max(np.abs(gpu - plain) / plain) > 0.5
+        print(f"\nGLSL eq. 5 + terms vs pilefit.terms.apply_terms(pilefit.model.eval_brdf): max relative "
+              f"error {worst:.2e} (tolerance {GLSL_RTOL:g}), values up to {top:.3g}; blended s, m to {blend_err:.1e}")
+    finally:
+        page.close()
+        server.shutdown()
+    # all-zero terms == no terms, bit for bit (g = 1 - 0 exp(.) = 1, + 0 ks lobe)
+    images = []
+    for src in ([dict(p, masking=np.zeros((H, W), np.float32), multiscatter=np.zeros((H, W), np.float32))] * 8,
+                [p] * 8):
+        server, page = open_viewer(browser, src, query)
+        try:
+            page.evaluate("(v) => window.pilefit.setStretch(v)", V.ravel().tolist())
+            images.append([render_gpu(page, light, view, (H, W)) for light, view in GLSL_PAIRS])
+        finally:
+            page.close()
+            server.shutdown()
+    for a, b in zip(*images):
+        np.testing.assert_array_equal(a, b)
 
 
 # --------------------------------------------------------------------------- browser: objects
@@ -377,11 +503,14 @@ def test_shader_eq5_matches_numpy_model(browser):
 SPHERE_RTOL = 2e-3  # float32 ray-sphere intersection and frame on the GPU vs float64 on the CPU (measured 3.4e-4)
 
 
-def test_sphere_matches_cpu_renderer(browser, textures, tmp_path):
+@pytest.mark.parametrize("source", ["textures", "terms_textures"])
+def test_sphere_matches_cpu_renderer(browser, source, tmp_path, request):
     """The sphere (orthographic, texture once around) against `pilefit render --geometry sphere`:
-    linear radiance per pixel, with and without the sky, and the 8-bit PNG."""
+    linear radiance per pixel, with and without the sky, and the 8-bit PNG; without and with the
+    light-transport terms."""
     from PIL import Image
 
+    textures = request.getfixturevalue(source)
     S, state = 160, 5
     light, view, exposure = (50, 30), (60, 200), 3.0
     server, page = open_viewer(browser, textures, f"object=sphere&repeats=1&ss=1&canvas={S}")
@@ -391,6 +520,7 @@ def test_sphere_matches_cpu_renderer(browser, textures, tmp_path):
         page.evaluate(f"window.pilefit.setLight({light[0]}, {light[1]}, 1)")
         page.evaluate(f"window.pilefit.setExposure({exposure})")
         params = read_texture(textures / f"{STATES[state]}.exr")
+        assert ("masking" in params) == (source == "terms_textures") == page.evaluate("window.pilefit.info().terms")
         H, W = params["kd"].shape[:2]
         wi, wo = render.direction(*light), render.direction(*view)
         # the texel each CPU pixel uses (render.render_sphere's mapping), to compare like with like
@@ -430,7 +560,7 @@ def test_sphere_matches_cpu_renderer(browser, textures, tmp_path):
         d = np.abs(cpu8 - gpu8).max(-1)[same]
         assert d.max() <= 1, f"8-bit difference: 99th pct {np.percentile(d, 99)}, max {d.max()}"
         report.append(f"8-bit PNG vs canvas: max {d.max():.0f}, 99th percentile {np.percentile(d, 99):.0f} levels")
-        print("\nsphere vs pilefit.render: " + "; ".join(report))
+        print(f"\nsphere vs pilefit.render ({source}): " + "; ".join(report))
     finally:
         page.close()
         server.shutdown()
@@ -608,6 +738,40 @@ def test_server_routes_and_localhost_only(textures):
         server.server_close()
     with pytest.raises(ValueError, match="no such results directory"):
         make_server(textures / "nope")
+
+
+def test_server_sends_the_terms_only_when_present(textures, terms_textures):
+    """/api/terms.bin: (8, H, W, 2) float32 s, m of the states (0 for a state without them), only
+    for textures with the channels; the manifest says which, with the constants of pilefit.terms."""
+    from pilefit import terms
+    from pilefit.viewer.server import pack_terms, start_background
+
+    for src, has in ((textures, False), (terms_textures, True)):
+        server, url = start_background(src)
+        try:
+            man = json.loads(urllib.request.urlopen(url + "api/manifest.json", timeout=10).read())
+            assert man["terms"] is has
+            assert (man["maskingMu0"], man["multiscatterMax"]) == (terms.MASKING_MU0, terms.MULTISCATTER_MAX)
+            if not has:
+                with pytest.raises(urllib.error.HTTPError):
+                    urllib.request.urlopen(url + "api/terms.bin", timeout=10)
+                continue
+            blob = np.frombuffer(urllib.request.urlopen(url + "api/terms.bin", timeout=10).read(), "<f4")
+            ref = read_texture(src / "center_right.exr")
+            tm = blob.reshape(8, 48, 64, 2)[STATES.index("center_right")]
+            np.testing.assert_array_equal(tm[..., 0], ref["masking"])
+            np.testing.assert_array_equal(tm[..., 1], ref["multiscatter"])
+        finally:
+            server.shutdown()
+            server.server_close()
+    states = brush.demo_states((3, 4))
+    assert pack_terms(states) is None
+    states[2] = dict(states[2], multiscatter=np.full((3, 4), 0.5))  # one state, one channel
+    tm = pack_terms(states)
+    assert tm.shape == (8, 3, 4, 2) and tm[2, ..., 1].min() == 0.5 and np.count_nonzero(tm) == 12
+    states[2]["multiscatter"][0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        pack_terms(states)
 
 
 def test_server_refuses_foreign_host_headers(textures):

@@ -15,25 +15,33 @@ psnr        scalar       angular PSNR of the fit, dB
 ==========  ===========  ===============================================================
 
 Optional scalar channels are not checked here (e.g. ``psnr_holdout``, the PSNR on held-out
-pairs, NaN where not measured: a consumer must not require it to be finite).
+pairs, NaN where not measured: a consumer must not require it to be finite), except the
+light-transport terms of :mod:`pilefit.terms` when present (:data:`TERM_KEYS`): ``masking``
+in [0, 1], ``multiscatter`` in [0, ``MULTISCATTER_MAX``], ``terms`` a whole-number bit mask
+in 0..15 (bits 1, 2: the kept terms; 4, 8: requested but not identifiable; absent channels
+mean 0: eq. 5 alone).
 
 :func:`check_params` is the one validation every consumer of fitted textures runs (brushing,
 the viewer, rendering, export): it names the file and the first problem. :func:`flatten` and
 :func:`unflatten` move a set between the texel grid and one row per texel; :func:`predict` is
-eq. 5 times ``cos_i`` from a flat set (what a fit's PSNR compares with the data).
+eq. 5 times ``cos_i`` from a flat set (what a fit's PSNR compares with the data), with the
+light-transport terms when the set carries them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "check_params", "flatten", "unflatten", "predict"]
+__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "TERM_KEYS", "check_params", "flatten", "unflatten", "predict"]
 
 #: Number of components of each key of the model (scalars: absent).
 COMPONENT_COUNTS = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
 
 #: The keys eq. 5 needs.
 MODEL_KEYS = ("kd", "ks", "basis", "sigma")
+
+#: The optional per-texel scalar channels of the light-transport terms (:mod:`pilefit.terms`).
+TERM_KEYS = ("masking", "multiscatter", "terms")
 
 #: Tolerance on the quaternion norm (float32 storage, half precision excluded).
 _NORM_TOL = 1e-3
@@ -44,7 +52,9 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
 
     Checks, for every key of ``require`` and every other key of :data:`COMPONENT_COUNTS`
     present: the key exists, the trailing component count, one texel shape for all keys,
-    finite values, ``kd, ks >= 0``, ``sigma > 0`` and unit quaternions (to 1e-3; with
+    finite values, ``kd, ks >= 0``, ``sigma > 0``, the light-transport channels of
+    :data:`TERM_KEYS` where present (one value per texel, ``masking`` in [0, 1],
+    ``multiscatter`` in [0, MULTISCATTER_MAX], ``terms`` a whole number in 0..15) and unit quaternions (to 1e-3; with
     ``unit_basis=False`` only non-zero ones, for consumers that normalise; with
     ``unit_basis="valid"`` unit ones on the texels with ``valid != 0`` and non-zero ones on the
     others, for consumers that compute on every texel but pass the valid ones on), at least one
@@ -123,7 +133,31 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
                 bad(~(np.abs(norm - 1) <= _NORM_TOL), "is not a unit quaternion", key)
             else:
                 bad(~(norm > 0), "is a zero quaternion", key)
+    _check_terms(params, shape, where, bad)
     return shape
+
+
+def _check_terms(params, shape, where, bad):
+    """The channels of :data:`TERM_KEYS` present in ``params``: shape ``shape``, finite, in range."""
+    from .terms import MULTISCATTER_MAX
+
+    # bits 1, 2: the kept terms (TERM_BITS); 4, 8: requested but not identifiable
+    # (pilefit.fit.terms_fit.UNIDENTIFIED_BITS)
+    top = 15
+    for key, lo, hi in (("masking", 0.0, 1.0), ("multiscatter", 0.0, MULTISCATTER_MAX), ("terms", 0, top)):
+        if key not in params:
+            continue
+        a = np.asarray(params[key])
+        if a.shape != tuple(shape):
+            raise ValueError(f"{where}: {key!r} must hold one value per texel, shape {tuple(shape)}, got {a.shape}")
+        if a.dtype.kind not in "fiub":
+            raise ValueError(f"{where}: {key!r} must be numeric, got {a.dtype}")
+        a = a.astype(np.float64)
+        bad(~np.isfinite(a), "has NaN or Inf", key)
+        with np.errstate(invalid="ignore"):
+            bad(~((a >= lo) & (a <= hi)) & np.isfinite(a), f"lies outside [{lo:g}, {hi:g}]", key)
+            if key == "terms":
+                bad((a != np.round(a)) & np.isfinite(a), "is not a whole-number bit mask", key)
 
 
 def _texel_shape(params):
@@ -213,10 +247,17 @@ def predict(wi, wo, params):
     ``ks``, ``kd`` (N, C) (the RGB albedos a fit reports, also in luminance mode; the
     diffuse-only model is ``ks = 0``). Zero below the horizon. Numba:
     :func:`pilefit.kernels.eval_brdf_batch`.
+
+    With ``masking`` and / or ``multiscatter`` (N,) in ``params`` (:func:`pilefit.terms.terms_of`)
+    ``f`` is the BRDF with the light-transport terms, ``g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo)
+    / (2 pi)`` (:func:`pilefit.kernels.apply_terms_batch`, twin of :func:`pilefit.terms.apply_terms`);
+    without either channel the eq. 5 path is untouched (and with both 0 the result is the same
+    bit for bit).
     """
     # imported here: the kernels pull in numba, which readers of the contract alone never need
-    from .kernels import eval_brdf_batch
+    from .kernels import apply_terms_batch, eval_brdf_batch
     from .rotations import quat_to_matrix
+    from .terms import terms_of
 
     wi = np.ascontiguousarray(wi, dtype=np.float64)
     wo = np.ascontiguousarray(wo, dtype=np.float64)
@@ -225,4 +266,8 @@ def predict(wi, wo, params):
                         np.ascontiguousarray(params["sigma"], dtype=np.float64),
                         np.ascontiguousarray(params["ks"], dtype=np.float64),
                         np.ascontiguousarray(params["kd"], dtype=np.float64))
+    st = terms_of(params)
+    if st is not None:
+        s, m = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
+        apply_terms_batch(f, wi, wo, np.ascontiguousarray(params["ks"], dtype=np.float64), s, m)
     return f * np.clip(wi[..., 2], 0, None)[..., None]

@@ -14,7 +14,11 @@ psnr       (H, W)       psnr             angular-domain PSNR of the fit, dB
 =========  ===========  =======================================================
 
 The fit also writes scalar channels such as ``psnr_holdout`` (PSNR of the fit's prediction of
-held-out pairs, dB; NaN = not measured), ``rmse``, ``valid`` (``docs/textures.md``).
+held-out pairs, dB; NaN = not measured), ``rmse``, ``valid`` (``docs/textures.md``), and, with
+the light-transport terms (:mod:`pilefit.terms`), ``masking``, ``multiscatter`` and the bit mask
+``terms`` (stored as float32 like ``valid`` and ``model``: the layout has no integer channels;
+absent channels mean 0). A file with ``masking`` or ``multiscatter`` also records their formula
+in the header (``pilefit.terms``, :data:`TERMS_CONVENTION`).
 
 Any other key becomes extra channels with dotted names: a 2-D array ``name`` is the
 channel ``name``; a 3-D array ``(H, W, C)`` gets the channels ``name.0 ... name.C-1``
@@ -44,10 +48,11 @@ import OpenEXR
 
 from .atomic import atomic_path
 from .post import is_canonical
+from .terms import MASKING_MU0
 
 __all__ = [
     "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
-    "save_params", "load_params", "LAYOUT_VERSION", "CONVENTIONS", "BASES", "POST_INPUTS",
+    "save_params", "load_params", "LAYOUT_VERSION", "CONVENTIONS", "BASES", "POST_INPUTS", "TERMS_CONVENTION",
 ]
 
 #: Version of the channel layout and conventions below (header attribute ``pilefit.layout``).
@@ -65,6 +70,11 @@ CONVENTIONS = {
     "pilefit.units": "kd, ks: linear RGB albedo (f in 1/sr); sigma: SGGX standard deviations along t, b "
                      "(1 along n, dimensionless); psnr, psnr_holdout: dB; stderr_angle: radians",
 }
+
+#: Header attribute ``pilefit.terms`` of a texture with the light-transport channels (:mod:`pilefit.terms`).
+TERMS_CONVENTION = ("f = g(cos_i) g(cos_o) f_eq5 + multiscatter ks (1 + wi.wo) / (2 pi), "
+                    f"g(mu) = 1 - masking exp(-max(mu, 0) / {MASKING_MU0:g}); terms: bit mask of the terms "
+                    "kept (1 masking, 2 multiscatter); absent channels mean 0")
 
 #: Values of the ``pilefit.bases`` header attribute.
 BASES = {
@@ -152,7 +162,8 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED, base
         for name, plane in zip(names, planes):
             channels[name] = np.ascontiguousarray(plane, dtype=dt)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    for k, v in {**CONVENTIONS, **({"pilefit.bases": BASES[bases]} if bases else {}),
+    terms = {"pilefit.terms": TERMS_CONVENTION} if ("masking" in params or "multiscatter" in params) else {}
+    for k, v in {**CONVENTIONS, **terms, **({"pilefit.bases": BASES[bases]} if bases else {}),
                  **(attributes or {})}.items():
         header[str(k)] = str(v)
     with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:

@@ -206,11 +206,19 @@ def previews_targets():
 DIAG_PER_STATE = ["psnr", "glyphs", "tangents", "before_after", "histograms"]
 
 
+def fit_has_terms():
+    """The fit tries light-transport terms (`fit: {terms: ...}` other than none): the textures
+    carry the channels masking, multiscatter, terms, and the diagnostics draw the terms map."""
+    return PIPELINE.options["terms"] != "none"
+
+
 def diagnostics_targets():
     out = []
     for d in config["datasets"]:
         for s in dataset_states(d):
             out += [result("figure", dataset=d, state=s, figure=kind) for kind in DIAG_PER_STATE]
+            if fit_has_terms():
+                out.append(result("figure", dataset=d, state=s, figure="terms"))
             if dataset_kind(d) == "synthetic":
                 out += [result("figure", dataset=d, state=s, figure="errors"), result("errors", dataset=d, state=s)]
             if config["diagnostics"]["ndf_maps"]:

@@ -154,6 +154,30 @@ rule histograms:
         "../../scripts/diagnostics.py"
 
 
+rule terms_map:
+    """Which light-transport terms each texel kept, and their values: only in the diagnostics
+    targets when the fit has terms (`fit: {terms: ...}` other than none, fit_has_terms())."""
+    input:
+        result("post"),
+    output:
+        png=report_png("terms", "Light-transport terms", "terms"),
+    params:
+        terms=PIPELINE.options["terms"],
+        selection=PIPELINE.options["term_selection"],
+    log:
+        log_of("diagnostics/{state}/terms"),
+    benchmark:
+        benchmark_of("diagnostics/{state}/terms")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/diagnostics.py"
+
+
 rule state_summary:
     """The page across states: PSNR, valid, converged, model counts, errors against the truth."""
     input:

@@ -1,6 +1,7 @@
 # Opt-in stage between the data and the fit (`register: {enabled: true}`, docs/registration.md):
 # per state, the pile's height field estimated from cross-view consistency (a displacement map
-# for renderers) and the BTF with every view resampled by it, which the tiles are then fitted to
+# for renderers; with each view's own refined shift, whole texels where the data were shifted by
+# whole texels) and the BTF with every view resampled by it, which the tiles are then fitted to
 # (fitted_btf() in common.smk). Off by default: the DAG is then the paper's.
 
 

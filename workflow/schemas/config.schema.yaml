@@ -126,6 +126,8 @@ properties:
       dtype: {type: string, enum: [float64, float32], default: float64, description: storage of the pairs}
       model_selection: {type: string, enum: [none, bic, psnr_target], default: none, description: per-texel model choice}
       psnr_target: {type: number, default: 30.0, description: "dB, for model_selection: psnr_target"}
+      terms: {type: string, pattern: "^(none|all|(masking|multiscatter)([+,](masking|multiscatter))*)$", default: none, description: "light-transport terms beyond eq. 5 tried per texel (docs/light-transport.md): none, masking, multiscatter, all, or names joined by +"}
+      term_selection: {type: string, enum: [bic, holdout, always], default: bic, description: "which texels keep a term: bic (it lowers the BIC), holdout (it predicts the held-out pairs better; needs holdout > 0), always (wherever identifiable)"}
       fresnel_ior: {type: "null", default: null, description: "must be null (F = 1, as the authors rendered)"}
       seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: seed of every random choice, combined with the texel position}
       sigma_bounds:
@@ -172,6 +174,7 @@ properties:
       window: {type: number, minimum: 0, default: 0.5, description: "Gaussian standard deviation of the cost aggregation, texels"}
       min_confidence: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "texels with a flatter cost curve take the plane's height"}
       min_gain: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "below this median cost gain over no parallax the height is 0 (the BTF is left as it is)"}
+      view_search: {type: number, minimum: 0, maximum: 4, default: 0.6, description: "radius of the per-view refinement of the shift, texels (whole texels where the data were shifted by whole texels); 0: off"}
   outputs:
     type: array
     description: output kinds produced by the default target

@@ -22,7 +22,9 @@ The angle ``a`` of ``V`` (counter-clockwise from +x) selects the measured states
 ``s = ((a - 180) mod 360) / 45`` the texel lies between state ``floor(s)`` and the next one
 (cyclically), at the fraction ``s - floor(s)``; :func:`pilefit.model.interpolate_params`
 blends the two (slerp on the basis after choosing the nearest symmetry variant, linear on
-kd, ks and sigma).
+kd, ks and sigma; where the states carry the light-transport channels of :mod:`pilefit.terms`,
+linear on ``masking`` and ``multiscatter`` and the OR of the contributing states' ``terms``
+bit masks).
 
 Modules by job: :mod:`~pilefit.brush.stretch` (the stretch field and the strokes that paint
 it), :mod:`~pilefit.brush.strokes` (stroke files), :mod:`~pilefit.brush.blend` (the state
@@ -53,7 +55,7 @@ A JSON object::
 and ``strength`` are optional and override the defaults.
 """
 
-from .blend import PARAM_KEYS, blend_states, brush_states, demo_states, edit_params, stack_states
+from .blend import PARAM_KEYS, TERM_KEYS, blend_states, brush_states, demo_states, edit_params, stack_states
 from .load import find_state_textures, load_states
 from .stretch import (DEFAULT_RADIUS, StrokeError, apply_segment, apply_stroke, apply_strokes, initial_stretch,
                       stretch_to_states)
@@ -62,6 +64,7 @@ from .strokes import read_strokes, validate_strokes  # noqa: F401 (validate_stro
 __all__ = [
     "DEFAULT_RADIUS",
     "PARAM_KEYS",
+    "TERM_KEYS",
     "StrokeError",
     "initial_stretch",
     "apply_segment",

@@ -16,16 +16,23 @@ from pilefit.states import STATES, state_angle
 from .stretch import StrokeError, _check_stretch, apply_strokes, initial_stretch, stretch_to_states
 from .strokes import validate_strokes
 
-__all__ = ["PARAM_KEYS", "stack_states", "blend_states", "edit_params", "brush_states", "demo_states"]
+__all__ = ["PARAM_KEYS", "TERM_KEYS", "stack_states", "blend_states", "edit_params", "brush_states", "demo_states"]
 
 #: The parameters that brushing blends and the renderer needs.
 PARAM_KEYS = ("kd", "ks", "basis", "sigma")
+
+#: Optional per-texel channels of the light-transport terms (:mod:`pilefit.terms`) that brushing
+#: carries when a state has them: ``masking``, ``multiscatter`` blended linearly, ``terms`` (bit
+#: mask) the OR of the states that contribute.
+TERM_KEYS = ("masking", "multiscatter", "terms")
 
 
 def stack_states(states):
     """Stack eight parameter sets into arrays ``(8, H, W, C)`` per key of :data:`PARAM_KEYS`.
 
     ``states`` is a sequence of params dicts in :data:`~pilefit.states.STATES` order.
+    Where any state has a channel of :data:`TERM_KEYS` it is stacked too, ``(8, H, W)``, a state
+    without it contributing 0 (absent means 0: eq. 5 alone).
     """
     if len(states) != len(STATES):
         raise ValueError(f"brushing needs the {len(STATES)} states in order {', '.join(STATES)}; "
@@ -43,6 +50,15 @@ def stack_states(states):
     hw = {out[k].shape[1:3] for k in PARAM_KEYS}
     if len(hw) != 1:
         raise ValueError(f"state parameters have different texture sizes: {sorted(hw)}")
+    (hw,) = hw
+    for key in TERM_KEYS:
+        if not any(key in s for s in states):
+            continue
+        arrs = [np.asarray(s[key], dtype=np.float64) if key in s else np.zeros(hw) for s in states]
+        bad = sorted({a.shape for a in arrs if a.shape != hw})
+        if bad:
+            raise ValueError(f"states disagree in the shape of {key!r}: {bad}, textures are {hw}")
+        out[key] = np.stack(arrs)
     return out
 
 
@@ -59,7 +75,12 @@ def blend_states(stack, V):
 
     Returns
     -------
-    params : dict of ndarray (H, W, C), float64: ``kd``, ``ks``, ``basis``, ``sigma``.
+    params : dict of ndarray (H, W, C), float64: ``kd``, ``ks``, ``basis``, ``sigma``; and, where
+    ``stack`` has them, the light-transport channels (H, W): ``masking`` and ``multiscatter``
+    interpolated linearly with the same weight as ks, kd and sigma (so the blend's ``s`` and ``m``
+    stay in their ranges), ``terms`` the bitwise OR of the masks of the states with a non-zero
+    weight (a term is on where a contributing state has it on; at a weight of exactly 0 or 1 the
+    texel is the one state's, mask included).
     """
     V = _check_stretch(V)
     H, W = stack["kd"].shape[1:3]
@@ -69,7 +90,16 @@ def blend_states(stack, V):
     rows, cols = np.indices((H, W))
     a = {key: stack[key][k0, rows, cols] for key in PARAM_KEYS}
     b = {key: stack[key][k1, rows, cols] for key in PARAM_KEYS}
-    return model.interpolate_params(a, b, t)
+    out = model.interpolate_params(a, b, t)
+    t = np.asarray(t, dtype=np.float64)
+    for key in ("masking", "multiscatter"):
+        if key in stack:
+            out[key] = (1 - t) * stack[key][k0, rows, cols] + t * stack[key][k1, rows, cols]
+    if "terms" in stack:
+        ma = np.where(t < 1, stack["terms"][k0, rows, cols], 0).astype(np.int64)
+        mb = np.where(t > 0, stack["terms"][k1, rows, cols], 0).astype(np.int64)
+        out["terms"] = (ma | mb).astype(np.float64)
+    return out
 
 
 def edit_params(params, kd_tint=None, ks_tint=None, smoothness=1.0, anisotropy=1.0):
@@ -111,7 +141,8 @@ def brush_states(states, doc):
 
     ``states``: eight params dicts in state order; ``doc``: a stroke document (dict, see the
     module docstring). ``params`` holds ``kd``, ``ks``, ``basis``, ``sigma`` (H, W, C) float64
-    after the blend and the edits; ``V`` is the final stretch field (H, W, 2).
+    after the blend and the edits (and the light-transport channels of :data:`TERM_KEYS` where a
+    state has them, see :func:`blend_states`); ``V`` is the final stretch field (H, W, 2).
     """
     doc = validate_strokes(doc)
     stack = stack_states(states)

@@ -10,10 +10,12 @@ directions with switchable effects the model lacks:
 ``shadowing``
     shadowing and masking of the pile at grazing angles: the value is multiplied by
     ``g(cos_i) g(cos_o)``, ``g(mu) = 1 - shadowing exp(-mu / 0.15)`` (1 at the normal,
-    ``1 - shadowing`` at the horizon; 0.85 - 0.91 at the lowest Bonn ring for 0.5).
+    ``1 - shadowing`` at the horizon; 0.85 - 0.91 at the lowest Bonn ring for 0.5): the
+    ``masking`` term of :mod:`pilefit.terms` (:func:`~pilefit.terms.masking_factor`).
 ``interreflection``
     light scattered more than once among the fibres: an extra smooth term
-    ``interreflection ks (1 + wi.wo) / (2 pi)`` added to ``f``.
+    ``interreflection ks (1 + wi.wo) / (2 pi)`` added to ``f`` (the ``multiscatter`` term of
+    :mod:`pilefit.terms` with ``m = interreflection``).
 ``parallax``
     misregistration of grazing views: view ``v`` sees the texel displaced by
     ``parallax tan(theta_o)`` texels along the view's azimuth (nearest texel, periodic).
@@ -40,6 +42,7 @@ from ..kernels import INV_PI, brdf_from_lobe, specular_value
 from ..model import quat_to_matrix
 from .directions import dome1_directions
 from .noise import _gauss2
+from ..terms import masking_factor
 from .synth_height import render_with_height, resolve_height_field
 
 __all__ = ["DEFAULT_EFFECTS", "CLEAN_EFFECTS", "resolve_effects", "parallax_offsets", "render_btf_values",
@@ -57,7 +60,6 @@ CLEAN_EFFECTS = dict(noise=0.01, noise_floor=0.0, shadowing=0.0, interreflection
 _OFF = dict(noise=0.0, noise_floor=0.0, shadowing=0.0, interreflection=0.0, parallax=0.0, compression=None)
 
 _KEYS = set(DEFAULT_EFFECTS) | {"height_field"}  # height_field: opt-in, absent unless given
-_SHADOW_MU0 = 0.15
 
 
 def resolve_effects(effects):
@@ -83,11 +85,6 @@ def resolve_effects(effects):
         if hf is not None:
             eff["height_field"] = hf
     return eff
-
-
-def _shadow_factor(mu, shadowing):
-    """Shadowing / masking factor ``g(mu) = 1 - shadowing exp(-mu / 0.15)``, ``mu = max(cos, 0)``."""
-    return 1.0 - shadowing * np.exp(-np.maximum(np.asarray(mu, dtype=np.float64), 0.0) / _SHADOW_MU0)
 
 
 def parallax_offsets(views, parallax):
@@ -238,8 +235,8 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
                                      lights, views, np.ascontiguousarray(remap[srcc]),
                                      tex.astype(np.int64), bool(cosine_divided), eff["noise"],
                                      eff["noise_floor"], eff["shadowing"], eff["interreflection"],
-                                     int(seed), _shadow_factor(lights[:, 2], eff["shadowing"]),
-                                     _shadow_factor(views[:, 2], eff["shadowing"]))
+                                     int(seed), masking_factor(lights[:, 2], eff["shadowing"]),
+                                     masking_factor(views[:, 2], eff["shadowing"]))
     C = ks.shape[1]
     rmse = np.sqrt(sse / (len(views) * len(lights) * C))
     with np.errstate(divide="ignore"):

@@ -51,6 +51,7 @@ def run(args):
     from ..fit import fit_btf, resolve_options
     from ..fit.pairs import holdout_size
     from ..post import POST_DEFAULTS, postprocess_states
+    from ..terms import describe_terms
     from ..textures import write_texture
 
     from ._guards import check_fit_memory, check_writable, refuse_overwrite
@@ -99,6 +100,8 @@ def run(args):
         held_text = f"median held-out PSNR {float(np.median(held)):.2f} dB ({n_held} pairs per texel)"
     else:
         held_text = f"held-out PSNR not measured ({why or 'no valid texel'})"
+    if "terms" in params:
+        held_text += "; " + describe_terms(params["terms"], params["valid"])
     print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, {held_text}, "
           f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
           f"fit {timings['fit']:.1f} s")

@@ -5,7 +5,8 @@ shape ``(H, W)``) and writes one PNG atomically (a temporary file in the same fo
 ``os.replace``), so an interrupted run never leaves a half-written figure. The PSNR map, the
 SGGX ellipsoid glyphs and the tangent field are PyVista scenes rendered off-screen (EGL, no X
 server: :func:`pilefit.diagnostics.scene.offscreen_backend`), each optionally also written as
-a self-contained interactive HTML page (``html=``); the other figures use matplotlib's object
+a self-contained interactive HTML page (``html=``); the other figures (the map of the
+light-transport terms each texel kept among them, :func:`plot_terms_map`) use matplotlib's object
 API (no pyplot state, no display). Every figure has a title, units, colour bars and legends;
 colour and bin ranges are robust (percentiles, log where values span decades, outliers clamped
 and counted: :mod:`pilefit.diagnostics.scales`).
@@ -26,6 +27,7 @@ from .figures import to_srgb, preview_render, plot_before_after, plot_histograms
 from .scenes import plot_psnr_map, glyph_mesh, plot_ellipsoid_glyphs, plot_tangent_field
 from .scales import choose_scale, histogram_bins, robust_range
 from .summary import read_errors_tsv, state_summary, summary_html, summary_tsv
+from .terms_map import plot_terms_map, term_summary
 
 __all__ = [
     "parameter_errors",
@@ -48,4 +50,6 @@ __all__ = [
     "read_errors_tsv",
     "summary_html",
     "summary_tsv",
+    "plot_terms_map",
+    "term_summary",
 ]

@@ -13,7 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MODEL_NAMES", "ERROR_QUANTITIES", "state_summary", "read_errors_tsv", "summary_html", "summary_tsv"]
+from .terms_map import term_summary
+
+__all__ = ["MODEL_NAMES", "ERROR_QUANTITIES", "TERM_COLUMNS", "state_summary", "read_errors_tsv", "summary_html",
+           "summary_tsv"]
 
 #: Names of the per-texel model codes (``params["model"]``, docs/developing.md).
 MODEL_NAMES = {0: "diffuse", 1: "isotropic", 2: "anisotropic", 3: "two lobes"}
@@ -25,6 +28,17 @@ ERROR_QUANTITIES = (
     ("sigma_rel", "sigma", "%", 100.0),
     ("ks_rel", "ks", "%", 100.0),
     ("kd_rel", "kd", "%", 100.0),
+)
+
+#: Columns of the light-transport terms (fits with ``terms``): (key of ``state_summary()["terms"]``,
+#: column title, kind): "share" of all texels or "median" over the texels that kept the term.
+TERM_COLUMNS = (
+    ("masking_kept", "masking kept<br>(%)", "share"),
+    ("masking_unidentified", "masking not identifiable<br>(%)", "share"),
+    ("masking_median", "median s", "median"),
+    ("multiscatter_kept", "multiscatter kept<br>(%)", "share"),
+    ("multiscatter_unidentified", "multiscatter not identifiable<br>(%)", "share"),
+    ("multiscatter_median", "median m", "median"),
 )
 
 
@@ -49,7 +63,11 @@ def state_summary(params, errors=None, good_db=20.0):
         where it is measured, i.e. finite; NaN medians when none is), ``holdout_measured`` (share
         of all texels with a held-out PSNR; 0 when the key is absent); ``valid``, ``converged`` (shares of
         all texels; NaN when the key is absent); ``models`` ({code: count}, empty when absent);
-        ``errors`` (as given, or {}).
+        ``errors`` (as given, or {}); only when the set has light-transport channels
+        (``masking``, ``multiscatter``, ``terms``: :func:`pilefit.diagnostics.terms_map.term_summary`),
+        ``terms``: the keys of :data:`TERM_COLUMNS` (shares of all texels that kept a term or
+        where it was requested but not identifiable; medians of ``s`` and ``m`` over the texels
+        that kept the term, NaN where none did).
     """
     if "psnr" not in params:
         raise ValueError("params: missing key 'psnr'")
@@ -78,7 +96,10 @@ def state_summary(params, errors=None, good_db=20.0):
         m = np.asarray(params["model"], dtype=np.float64)
         codes, counts = np.unique(np.round(m[np.isfinite(m)]).astype(int), return_counts=True)
         models = {int(c): int(k) for c, k in zip(codes, counts)}
-    return {
+    ts = term_summary(params)
+    if ts is not None and ts["category"].shape != psnr.shape:
+        raise ValueError(f"params: the term channels have shape {ts['category'].shape}, 'psnr' {psnr.shape}")
+    out = {
         "texels": n,
         "psnr_median": float(np.median(fin)) if fin.size else float("nan"),
         "psnr_p5": float(np.percentile(fin, 5)) if fin.size else float("nan"),
@@ -93,6 +114,10 @@ def state_summary(params, errors=None, good_db=20.0):
         "models": models,
         "errors": dict(errors or {}),
     }
+    if ts is not None:  # a fit with light-transport terms (absent otherwise: the page is as without)
+        out["terms"] = {**{k: ts["shares"][k] for k, _, kind in TERM_COLUMNS if kind == "share"},
+                        **{f"{t}_median": ts["medians"][t] for t in ("masking", "multiscatter")}}
+    return out
 
 
 def read_errors_tsv(path):
@@ -156,6 +181,10 @@ def summary_html(rows, dataset, links=None):
     if err_keys:
         head1.append(f'<th colspan="{len(err_keys)}">error against the truth: median (95th pct)</th>')
         head2 += [f"<th>{name}<br>({unit})</th>" for _, name, unit, _ in err_keys]
+    with_terms = any("terms" in r for r in rows.values())
+    if with_terms:
+        head1.append(f'<th colspan="{len(TERM_COLUMNS)}">light-transport terms</th>')
+        head2 += [f"<th>{title}</th>" for _, title, _ in TERM_COLUMNS]
     if links:
         head1.append('<th rowspan="2">interactive 3D</th>')
 
@@ -173,6 +202,8 @@ def summary_html(rows, dataset, links=None):
         cells += [f"<td>{_pct(r['valid'])}</td>", f"<td>{_pct(r['converged'])}</td>"]
         cells += [f"<td>{r['models'].get(c, 0)}</td>" for c in codes]
         cells += [err_cell(r, k, sc) for k, _, _, sc in err_keys]
+        if with_terms:
+            cells += _term_cells(r.get("terms"))
         if links:
             cells.append("<td>" + " ".join(f'<a href="{html.escape(h)}">{html.escape(l)}</a>'
                                            for l, h in links.get(state, [])) + "</td>")
@@ -192,7 +223,10 @@ def summary_html(rows, dataset, links=None):
     for key in ("valid", "converged"):
         cells.append(f"<td>{_pct(sum(r[key] * r['texels'] for r in rows.values()) / texels)}</td>")
     cells += [f"<td>{sum(r['models'].get(c, 0) for r in rows.values())}</td>" for c in codes]
-    cells += ["<td></td>"] * len(err_keys) + (["<td></td>"] if links else [])
+    cells += ["<td></td>"] * len(err_keys)
+    if with_terms:
+        cells += _term_cells(_terms_over_states(rows))
+    cells += ["<td></td>"] if links else []
     body.append('<tr class="total">' + "".join(cells) + "</tr>")
     n_states = len(rows)
     per_state = next(iter(rows.values()))["texels"]
@@ -213,6 +247,13 @@ def summary_html(rows, dataset, links=None):
         notes.append("Errors against the synthetic ground truth, modulo the model's symmetries (t ~ -t, "
                      "n ~ -n, t/b exchange, the scale of S): angles in degrees, sigma, ks and kd as "
                      "relative errors in percent.")
+    if with_terms:
+        notes.append("Light-transport terms (the fit option terms): the share of all texels that kept the "
+                     "masking (s) or multiple-scattering (m) term, with or without the other, and where the "
+                     "term was requested but the texel cannot identify it (masking: too few grazing "
+                     "light-view pairs; multiple scattering: no specular albedo); median s and m over the "
+                     "texels that kept the term (&ndash;: none did). All states: shares over all texels, "
+                     "medians of the state medians. The maps are in each state's terms.png.")
     if links:
         notes.append("The 3D links open self-contained interactive scenes (they work offline) when this "
                      "page is opened from its folder, results/&lt;dataset&gt;/diagnostics/; inside the "
@@ -227,6 +268,30 @@ def summary_html(rows, dataset, links=None):
             "<table><thead><tr>" + "".join(head1) + "</tr><tr>" + "".join(head2) + "</tr></thead><tbody>\n"
             + "\n".join(body) + "\n</tbody></table>\n"
             + "".join(f"<p>{n}</p>\n" for n in notes) + "</body></html>\n")
+
+
+def _term_cells(t):
+    """The light-transport cells of a row (:data:`TERM_COLUMNS`; dashes for a state without terms)."""
+    if t is None:
+        return ["<td>&ndash;</td>"] * len(TERM_COLUMNS)
+    return [f"<td>{_pct(t[k]) if kind == 'share' else _fmt(t[k], 2)}</td>" for k, _, kind in TERM_COLUMNS]
+
+
+def _terms_over_states(rows):
+    """The light-transport numbers of the all-states row: shares over all texels of the states
+    with terms, medians of their finite state medians (None when no state has terms)."""
+    with_t = [r for r in rows.values() if "terms" in r]
+    if not with_t:
+        return None
+    texels = sum(r["texels"] for r in with_t)
+    out = {}
+    for k, _, kind in TERM_COLUMNS:
+        if kind == "share":
+            out[k] = sum(r["terms"][k] * r["texels"] for r in with_t) / texels
+        else:
+            v = [r["terms"][k] for r in with_t if r["terms"][k] == r["terms"][k]]
+            out[k] = float(np.median(v)) if v else float("nan")
+    return out
 
 
 def _holdout_cells(r):
@@ -258,6 +323,9 @@ def summary_tsv(rows):
             "psnr_holdout_p5_db", "psnr_holdout_good_share", "holdout_measured_share", "valid_share", "converged_share"]
     cols += [f"model_{MODEL_NAMES.get(c, str(c)).replace(' ', '_')}" for c in codes]
     cols += [f"{k}_{s}" for k in err_keys for s in ("median", "p95")]
+    with_terms = any("terms" in r for r in rows.values())
+    if with_terms:
+        cols += [k + ("_share" if kind == "share" else "") for k, _, kind in TERM_COLUMNS]
     lines = ["\t".join(cols)]
     for state, r in rows.items():
         vals = [state, str(r["texels"])] + [f"{r.get(k, float('nan')):.6g}" for k in
@@ -268,5 +336,8 @@ def summary_tsv(rows):
         for k in err_keys:
             e = r["errors"].get(k)
             vals += [f"{e['median']:.6g}", f"{e['p95']:.6g}"] if e else ["nan", "nan"]
+        if with_terms:
+            t = r.get("terms", {})
+            vals += [f"{t.get(k, float('nan')):.6g}" for k, _, _ in TERM_COLUMNS]
         lines.append("\t".join(vals))
     return "\n".join(lines) + "\n"

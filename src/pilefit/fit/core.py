@@ -52,7 +52,7 @@ from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
 from ..params import predict
 from . import solve
 
-__all__ = ["fit_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
+__all__ = ["fit_pairs", "prepare_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
            "predict", "holdout_psnr", "fit_peak",
            "MIN_PAIRS", "PSNR_CAP"]
 
@@ -175,7 +175,8 @@ def holdout_psnr(wi, wo, values, params, peak):
         ok &= np.asarray(params["valid"]) > 0
     if not ok.any():
         return out
-    sub = {k: np.asarray(params[k])[ok] for k in ("basis", "sigma", "ks", "kd")}
+    sub = {k: np.asarray(params[k])[ok] for k in ("basis", "sigma", "ks", "kd", "masking", "multiscatter")
+           if k in params}
     out[ok] = psnr_rmse(values[ok], predict(wi[ok], wo[ok], sub), np.asarray(peak)[ok])[0]
     return out
 
@@ -232,6 +233,28 @@ def _sanitised(a, valid, fill, dtype):
     return np.where(valid[:, None, None], a, fill.astype(dtype)).astype(dtype, copy=False)
 
 
+def prepare_pairs(wi, wo, values, options):
+    """The solvers' view of a chunk of pairs: ``(wi, wo, values, y, chroma, valid, reason)``.
+
+    ``wi, wo`` as ``options['dtype']`` and ``values`` with the pairs of invalid texels
+    replaced (directions +z, values 0: no kernel sees a NaN; their results are replaced by
+    the fallback anyway); ``y`` (N, P, C) what is fitted (RGB, or the luminance with
+    ``chroma`` (N, 3) in luminance mode, else None); ``valid`` (N,) bool and ``reason`` (N,)
+    the codes of :func:`invalid_reasons`.
+    """
+    dtype = np.float32 if options["dtype"] == "float32" else np.float64
+    reason = invalid_reasons(wi, wo, values)
+    valid = reason == 0
+    wi_c = _sanitised(wi, valid, np.array([0, 0, 1.0]), dtype)
+    wo_c = _sanitised(wo, valid, np.array([0, 0, 1.0]), dtype)
+    vals = _sanitised(values, valid, np.zeros(3), values.dtype)
+    if options["mode"] == "luminance":
+        y, chroma = luminance_split(vals)
+    else:
+        y, chroma = vals, None
+    return wi_c, wo_c, vals, np.asarray(y, dtype=dtype), chroma, valid, reason
+
+
 def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", holdout=None):
     """Fit eq. 5 to each texel's pairs with the solver of ``options['solver']``.
 
@@ -270,18 +293,7 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", h
         raise ValueError("option 'fresnel_ior': a Fresnel factor is not supported by the solvers")
     apply_threads(options)
     N, P, _ = wi.shape
-    dtype = np.float32 if options["dtype"] == "float32" else np.float64
-    reason = invalid_reasons(wi, wo, values)
-    valid = reason == 0
-    # sanitise invalid texels so no kernel sees NaN (their results are replaced anyway)
-    wi_c = _sanitised(wi, valid, np.array([0, 0, 1.0]), dtype)
-    wo_c = _sanitised(wo, valid, np.array([0, 0, 1.0]), dtype)
-    vals = _sanitised(values, valid, np.zeros(3), values.dtype)
-    if options["mode"] == "luminance":
-        y, chroma = luminance_split(vals)
-    else:
-        y, chroma = vals, None
-    y = np.asarray(y, dtype=dtype)
+    wi_c, wo_c, vals, y, chroma, valid, reason = prepare_pairs(wi, wo, values, options)
     C = y.shape[-1]
     x0 = _state_from_init(init, N)
     lo, hi = np.log(options["sigma_bounds"])

@@ -39,6 +39,16 @@ model_selection : str
     model reaching ``psnr_target``).
 psnr_target : float
     dB, used by ``model_selection='psnr_target'``.
+terms : str
+    Light-transport terms beyond eq. 5 to try per texel (:mod:`pilefit.terms`): ``'none'``
+    (eq. 5 alone, the paper's model), ``'masking'`` (grazing masking-shadowing),
+    ``'multiscatter'`` (a multiple-scattering fill), ``'all'``, or names joined by ``+``.
+    Each texel keeps a term only where ``term_selection`` says it pays
+    (:func:`pilefit.fit.terms_fit.fit_terms`); LM solver only.
+term_selection : str
+    ``'bic'`` (a term stays where its Wald statistic beats the BIC's price of a parameter and
+    the final model beats eq. 5 by the BIC), ``'holdout'`` (the candidate that predicts the
+    held-out pairs best; needs ``holdout > 0``) or ``'always'`` (every identifiable term).
 fresnel_ior : float or None
     Must be ``None`` (F = 1, as the authors rendered); a dielectric Fresnel factor is
     not supported by the compiled kernels and is rejected with a ValueError.
@@ -58,6 +68,8 @@ from __future__ import annotations
 import copy
 import math
 
+from ..terms import parse_terms
+
 __all__ = ["DEFAULTS", "PRESETS", "MAXIMA", "resolve_options", "parse_override"]
 
 DEFAULTS = {
@@ -74,6 +86,8 @@ DEFAULTS = {
     "dtype": "float64",
     "model_selection": "none",
     "psnr_target": 30.0,
+    "terms": "none",
+    "term_selection": "bic",
     "fresnel_ior": None,
     "seed": 0,
     "sigma_bounds": (1e-3, 1e3),
@@ -120,6 +134,7 @@ _CHOICES = {
     "mode": ("rgb", "luminance"),
     "dtype": ("float64", "float32"),
     "model_selection": ("none", "bic", "psnr_target"),
+    "term_selection": ("bic", "holdout", "always"),
 }
 
 
@@ -207,6 +222,13 @@ def resolve_options(preset=None, overrides=None):
             raise ValueError(f"unknown option {key!r}; known: {sorted(DEFAULTS)}")
         opts[key] = _as_type(key, value, DEFAULTS[key]) if key != "solver" else value
     opts["solver"] = _check_solver(opts["solver"])
+    try:
+        opts["terms"] = "+".join(parse_terms(opts["terms"])) or "none"  # canonical spelling
+    except ValueError as exc:
+        raise ValueError(f"option 'terms': {exc}") from None
+    if opts["terms"] != "none" and opts["solver"] != "lm":
+        raise ValueError(f"option 'terms': the light-transport terms are fitted by the 'lm' solver only, "
+                         f"not {opts['solver']!r}")
     for key, choices in _CHOICES.items():
         if opts[key] not in choices:
             raise ValueError(f"option {key!r}: expected one of {choices}, got {opts[key]!r}")

@@ -14,8 +14,10 @@ Criteria (``options['model_selection']``):
 * ``'psnr_target'``: the simplest model whose PSNR reaches ``options['psnr_target']``
   (the anisotropic model when none does).
 
-Unfitted parameters of a simpler model get standard error 0. (The optional second
-specular lobe is not implemented.)
+Unfitted parameters of a simpler model get standard error 0. When ``aniso`` carries the
+light-transport terms of :func:`pilefit.fit.terms_fit.fit_terms`, its kept terms count as
+parameters, and a texel that takes a simpler model takes it without terms. (The optional
+second specular lobe is not implemented.)
 """
 
 from __future__ import annotations
@@ -75,7 +77,11 @@ def select_models(wi, wo, values, aniso, options, holdout=None):
                           dict(options, solver="lm"), tie="isotropic"),
              2: aniso}
     if options["model_selection"] == "bic":
-        score = np.stack([bic(cands[m]["rmse"], P * 3, N_PARAMS[m](C)) for m in (0, 1, 2)], 1)
+        k = [np.full(N, N_PARAMS[m](C), dtype=np.float64) for m in (0, 1, 2)]
+        if "terms" in aniso:  # the light-transport terms kept per texel are parameters too
+            bits = np.asarray(aniso["terms"]).astype(np.int64)
+            k[2] = k[2] + (bits & 1) + ((bits >> 1) & 1)
+        score = np.stack([bic(cands[m]["rmse"], P * 3, k[m]) for m in (0, 1, 2)], 1)
         choice = np.argmin(score, axis=1)
     elif options["model_selection"] == "psnr_target":
         ok = np.stack([cands[m]["psnr"] >= options["psnr_target"] for m in (0, 1, 2)], 1)
@@ -89,6 +95,12 @@ def select_models(wi, wo, values, aniso, options, holdout=None):
             if k in cands[m]:
                 out[k][sel] = cands[m][k][sel]
     out["model"] = np.where(aniso["valid"] > 0, choice, 0).astype(np.float64)
+    simpler = choice != 2
+    for key in ("masking", "multiscatter"):  # the simpler models are eq. 5 without terms
+        if key in out:
+            out[key][simpler] = 0.0
+    if "terms" in out:
+        out["terms"][simpler] = (out["terms"][simpler].astype(np.int64) & ~3).astype(np.float64)
     out["psnr_holdout"] = (np.full(N, np.nan) if holdout is None
                            else holdout_psnr(*holdout, out, fit_peak(values)))
     return out

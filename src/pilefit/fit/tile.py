@@ -18,6 +18,7 @@ from .init import axes_from_ndf
 from .ndf import estimate_ndf
 from .pairs import holdout_size, read_holdout, read_pairs, row_chunks
 from .select import select_models
+from .terms_fit import fit_terms
 
 __all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
 
@@ -60,6 +61,8 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
         t1 = time.perf_counter()
         sub = {k: v[sl] for k, v in init.items()}
         part = fit_pairs(wi, wo, vals, sub, options, holdout=held)
+        if options["terms"] != "none":
+            part = fit_terms(wi, wo, vals, part, options, holdout=held)
         if options["model_selection"] != "none":
             part = select_models(wi, wo, vals, part, options, holdout=held)
         parts.append(part)

@@ -14,6 +14,11 @@ What is written
   The material's ``extras.pilefit`` holds the error summary.
 * ``OUT.error.png``: the per-texel approximation error map (dB, colour bar), beside the fit PSNR
   of eq. 5 when the texture has one.
+
+A texture with the light-transport channels ``masking`` / ``multiscatter`` (:mod:`pilefit.terms`)
+is fitted as the full material, eq. 5 with those terms (:func:`pilefit.gltf.fit.eq5_values`), and
+the error is measured against that; glTF has no extension for either term, so the standard
+material absorbs them as well as it can (``docs/gltf.md``).
 * ``OUT.params.exr``: the glTF parameters as the textures store them (8-bit, decoded) as float
   channels (:data:`PARAM_NAMES`) and the channels ``error_db`` and ``rmse`` of that material.
 
@@ -66,7 +71,8 @@ def _check_paths(texture_path, output):
 
 
 def load_texture(texture_path):
-    """Read and check the eq. 5 maps of a pilefit texture: dict of (H, W, C) float64 arrays."""
+    """Read and check the eq. 5 maps of a pilefit texture: dict of (H, W, C) float64 arrays
+    (with ``masking``, ``multiscatter`` (H, W) where the texture has them, and ``psnr``)."""
     path = Path(texture_path)
     try:
         tex = read_texture(path, require=tuple(_NEEDED))
@@ -77,6 +83,9 @@ def load_texture(texture_path):
     except ValueError as exc:
         raise GltfExportError(str(exc)) from None
     out = {key: np.asarray(tex[key], dtype=np.float64) for key in _NEEDED}
+    for key in ("masking", "multiscatter"):  # the light-transport terms: the fit's target includes them
+        if key in tex:
+            out[key] = np.asarray(tex[key], dtype=np.float64)
     if "psnr" in tex:
         out["psnr"] = np.asarray(tex["psnr"], dtype=np.float64)
     return out
@@ -164,10 +173,12 @@ def shaded_images(params, theta, light, view):
     ``params``: eq. 5 maps (H, W, C); ``theta`` (H, W, 13); ``light``, ``view``: unit 3-vectors in
     the tangent frame. Returns two (H, W, 3) linear RGB images.
     """
-    from .fit import eq5_values, eval_pairs
+    from .fit import eq5_values, eval_pairs, material_keys
 
     H, W = theta.shape[:2]
     flat = {k: np.asarray(params[k], dtype=np.float64).reshape(H * W, -1) for k in ("kd", "ks", "basis", "sigma")}
+    flat.update({k: np.asarray(params[k], dtype=np.float64).reshape(H * W) for k in material_keys(params)
+                 if k not in flat})
     l = np.asarray(light, dtype=np.float64).reshape(1, 3)
     v = np.asarray(view, dtype=np.float64).reshape(1, 3)
     eq5 = eq5_values(flat, l, v)[:, 0]
@@ -180,7 +191,8 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
     """The report figure: per-texel approximation error (dB) and what it looks like.
 
     Top row: the eq. 5 fit PSNR against the data (if the texture has one) and the glTF
-    approximation error against eq. 5, on one colour scale, plus their histograms. Bottom row
+    approximation error against eq. 5 (with the light-transport terms where ``params`` has
+    ``masking`` / ``multiscatter``), on one colour scale, plus their histograms. Bottom row
     (when ``params`` and ``theta`` are given): eq. 5 and the fitted glTF material shaded for one
     light and view (``(theta, phi)`` in degrees, one texel per pixel, the same exposure), and
     their difference.
@@ -191,7 +203,9 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
     from ..model import luminance
 
     err = np.asarray(error_db, dtype=np.float64)
-    panels = [(err, "glTF material vs eq. 5")]
+    # the reference: eq. 5, or eq. 5 with the light-transport terms where the texture has them
+    ref = "eq. 5 + terms" if params is not None and ("masking" in params or "multiscatter" in params) else "eq. 5"
+    panels = [(err, f"glTF material vs {ref}")]
     if fit_psnr is not None:
         panels.insert(0, (np.asarray(fit_psnr, dtype=np.float64), "eq. 5 fit vs data (fit PSNR)"))
     vals = np.concatenate([p[0][np.isfinite(p[0])] for p in panels])
@@ -222,18 +236,19 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
         a, b = shaded_images(params, np.asarray(theta), light, view)
         scale = float(np.percentile(luminance(a), 99)) or 1.0
         where = f"light ({light_deg[0]:g}, {light_deg[1]:g}) deg, view ({view_deg[0]:g}, {view_deg[1]:g}) deg"
-        for ax, img, name in ((axes[1, 0], a, "eq. 5"), (axes[1, 1], b, "fitted glTF material")):
+        for ax, img, name in ((axes[1, 0], a, ref), (axes[1, 1], b, "fitted glTF material")):
             ax.imshow(to_srgb(img, scale=scale), interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
-            ax.set_title(f"{name}: f cos, {where}", fontsize=8)
+            ax.set_title(f"{name}: f cos,{' ' if ref == 'eq. 5' else chr(10)}{where}", fontsize=8)
         diff = luminance(b) - luminance(a)
         m = float(np.max(np.abs(diff))) or 1.0
         im = axes[1, 2].imshow(diff / scale, cmap="coolwarm", vmin=-m / scale, vmax=m / scale, interpolation="nearest")
-        fig.colorbar(im, ax=axes[1, 2], shrink=0.85, label="luminance difference / eq. 5 99th pct")
+        fig.colorbar(im, ax=axes[1, 2], shrink=0.85,
+                     label="luminance difference / eq. 5 99th pct" if ref == "eq. 5" else "luminance difference / 99th pct")
         axes[1, 2].set_xticks([])
         axes[1, 2].set_yticks([])
-        axes[1, 2].set_title("glTF - eq. 5 (luminance)", fontsize=9)
+        axes[1, 2].set_title(f"glTF - {ref} (luminance)", fontsize=9)
     fig.suptitle(f"{title_prefix}per-texel approximation error over the Dome 1 pairs (higher is better)", fontsize=10)
     return _save(fig, path)
 
@@ -384,9 +399,13 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
     err = res["error_db"]
     seconds = time.time() - t0
+    with_terms = "masking" in tex or "multiscatter" in tex
     summary = {
         "source": texture_path.name,
-        "error_definition": "20 log10(max / RMSE) of (f_gltf n.l) against (f_eq5 cos_i) over the Dome 1 pairs, dB",
+        "error_definition": "20 log10(max / RMSE) of (f_gltf n.l) against (f_eq5 cos_i) over the Dome 1 pairs, dB"
+        if not with_terms else "20 log10(max / RMSE) of (f_gltf n.l) against (f cos_i) over the Dome 1 pairs, dB, "
+        "f = eq. 5 with the texture's masking and multiple-scattering terms (glTF has no such terms: fitted into "
+        "the standard material)",
         "median_error_db": round(float(np.median(err)), 3),
         "p5_error_db": round(float(np.percentile(err, 5)), 3),
         "fit_pairs": int(n_pairs),

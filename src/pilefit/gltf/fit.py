@@ -5,7 +5,10 @@ For every texel, the 13 glTF parameters (:data:`pilefit.gltf.brdf.PARAM_NAMES`) 
     sum over pairs p and channels c of (f_gltf(l_p, v_p) (n.l_p) - f_eq5(l_p, v_p) cos_i)^2
 
 over a fixed subset of the Dome 1 light x view pairs (:func:`fit_pairs`), where ``f_eq5`` is the
-texture's eq. 5 BRDF (evaluated by :func:`pilefit.kernels.eval_brdf_batch`). The solver is a
+texture's eq. 5 BRDF (evaluated by :func:`pilefit.kernels.eval_brdf_batch`), or, where the texture
+has the light-transport channels ``masking`` / ``multiscatter`` (:mod:`pilefit.terms`), its BRDF
+with those terms (:func:`pilefit.kernels.apply_terms_batch`): the glTF material then approximates
+the full material, and the error is measured against it. The solver is a
 batched, box-projected Levenberg-Marquardt (one texel per numba ``prange`` item): the Jacobian
 columns of base colour, metallic and sheen colour are analytic (the model is bilinear in them),
 the six others (roughness, anisotropy strength and angle, sheen roughness, normal slopes) are
@@ -33,7 +36,7 @@ from ..btf.directions import dome1_directions
 from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _sheen_lambda,
                    _table_lookup, combine, sheen_albedo_table)
 
-__all__ = ["fit_pairs", "all_pairs", "eq5_values", "initial_guess", "fit_gltf", "approximation_error",
+__all__ = ["fit_pairs", "all_pairs", "eq5_values", "MATERIAL_KEYS", "material_keys", "initial_guess", "fit_gltf", "approximation_error",
            "LOWER", "UPPER", "fit_texture", "eval_pairs"]
 
 LOWER = np.array([0, 0, 0, 0, ROUGHNESS_MIN, 0, -1e9, 0, 0, 0, SHEEN_ROUGHNESS_MIN, -2, -2], dtype=np.float64)
@@ -63,17 +66,35 @@ def fit_pairs(n_pairs=384, seed=0):
     return d, li[idx], vi[idx]
 
 
+#: The texture channels the fit reads: eq. 5's maps and, where present, the light-transport terms.
+MATERIAL_KEYS = ("kd", "ks", "basis", "sigma", "masking", "multiscatter")
+
+
+def material_keys(params):
+    """The keys of :data:`MATERIAL_KEYS` that ``params`` has (eq. 5's four always first)."""
+    return [k for k in MATERIAL_KEYS if k in params]
+
+
 def eq5_values(params, wi, wo):
     """Eq. 5 times ``cos_i`` for texels ``params`` (flattened (N, ...)) at pairs (P, 3): (N, P, 3).
 
-    Uses :func:`pilefit.kernels.eval_brdf_batch` (the eq. 5 kernel of pilefit).
+    Uses :func:`pilefit.kernels.eval_brdf_batch` (the eq. 5 kernel of pilefit). Where ``params``
+    has ``masking`` and / or ``multiscatter`` (N,) (:func:`pilefit.terms.terms_of`) the value is
+    that of the BRDF with the light-transport terms (:func:`pilefit.kernels.apply_terms_batch`,
+    as :func:`pilefit.params.predict`); without them eq. 5 alone, unchanged.
     """
+    from ..terms import terms_of
+
     N = len(params["kd"])
     R = model.quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
     W = np.broadcast_to(wi, (N,) + wi.shape).copy()
     V = np.broadcast_to(wo, (N,) + wo.shape).copy()
     f = kernels.eval_brdf_batch(W, V, np.ascontiguousarray(R), np.asarray(params["sigma"], np.float64),
                                 np.asarray(params["ks"], np.float64), np.asarray(params["kd"], np.float64))
+    st = terms_of(params)
+    if st is not None:
+        s, m = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
+        kernels.apply_terms_batch(f, W, V, np.ascontiguousarray(params["ks"], dtype=np.float64), s, m)
     return f * wi[None, :, 2:3]
 
 
@@ -406,7 +427,9 @@ def approximation_error(params, theta, pairs=None, chunk=64):
     ``20 log10(max / RMSE)`` over the pairs and RGB channels, max = the texel's largest eq. 5
     value (``f cos_i``) over them: :func:`pilefit.fit.core.psnr_rmse`, the fit PSNR's
     definition. ``params``: flattened eq. 5 arrays (N, ...); ``theta`` (N, 13);
-    ``pairs``: ``(dirs, li, vi)`` as :func:`fit_pairs` (default all 22,801 Dome 1 pairs).
+    ``pairs``: ``(dirs, li, vi)`` as :func:`fit_pairs` (default all 22,801 Dome 1 pairs). With
+    ``masking`` / ``multiscatter`` (N,) in ``params`` the reference is the BRDF with those terms
+    (:func:`eq5_values`).
 
     Returns ``(psnr_db (N,), rmse (N,))``.
     """
@@ -419,7 +442,7 @@ def approximation_error(params, theta, pairs=None, chunk=64):
     rmse = np.empty(N)
     for s in range(0, N, chunk):
         sl = slice(s, min(s + chunk, N))
-        sub = {k: np.asarray(params[k])[sl] for k in ("kd", "ks", "basis", "sigma")}
+        sub = {k: np.asarray(params[k])[sl] for k in material_keys(params)}
         target = eq5_values(sub, wi, wo)
         approx = eval_pairs(theta[sl], dirs, li, vi)
         psnr[sl], rmse[sl] = psnr_rmse(target, approx)
@@ -431,7 +454,9 @@ def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, deco
 
     Parameters
     ----------
-    params : dict   eq. 5 maps ``kd, ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2).
+    params : dict   eq. 5 maps ``kd, ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2);
+        optionally ``masking``, ``multiscatter`` (H, W): the fit's target and the error's
+        reference are then the BRDF with these light-transport terms.
     n_pairs : int   Dome 1 pairs used by the fit (:func:`fit_pairs`).
     max_iter : int  LM iterations.
     seed : int      the pair subset's seed.
@@ -446,6 +471,8 @@ def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, deco
     """
     H, W = np.asarray(params["kd"]).shape[:2]
     flat = {k: np.asarray(params[k], dtype=np.float64).reshape(H * W, -1) for k in ("kd", "ks", "basis", "sigma")}
+    flat.update({k: np.asarray(params[k], dtype=np.float64).reshape(H * W) for k in material_keys(params)
+                 if k not in flat})
     dirs, li, vi = fit_pairs(n_pairs, seed)
     y = eq5_values(flat, dirs[li], dirs[vi])
     theta, cost, iters, conv = fit_gltf(y, dirs, li, vi, initial_guess(flat), max_iter=max_iter)

@@ -4,6 +4,8 @@
 
     f(wi, wo) = ks D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o)) + kd / pi,
 
+(with the optional light-transport terms of :mod:`pilefit.terms` where the texture has them)
+
 with the SGGX matrix ``S = R diag(sx^2, sy^2, 1) R^T`` of every texel, importance-samples the
 SGGX visible normals (the algorithm of :func:`pilefit.model.sample_visible_normal`, ported to
 Dr.Jit) mixed with cosine sampling of the diffuse lobe, and works in Mitsuba's RGB variants
@@ -26,7 +28,12 @@ them with ``raw=true`` and ``filter_type=nearest``):
 ``ks``      specular albedo, linear RGB (may exceed 1)
 ``sigma``   R = sx, G = sy (SGGX standard deviations along t and b), B = 1 (unused)
 ``basis``   R, G, B = x, y, z of the basis quaternion; w = sqrt(1 - x^2 - y^2 - z^2) >= 0.5
+``terms``   only for textures with the light-transport channels (:mod:`pilefit.terms`):
+            R = ``masking`` s, G = ``multiscatter`` m, B = 0 (unused)
 ==========  ====================================================================
+
+Without the ``terms`` map the plugin evaluates eq. 5 alone (``s = m = 0``); with it, ``eval``
+is :func:`pilefit.terms.apply_terms` of eq. 5 and the cosine lobe also samples the fill.
 
 The basis encoding uses that ``q`` and ``-q`` are the same rotation and that the 180-degree
 turns about t, b and n leave ``S`` unchanged (:func:`pilefit.model.symmetry_variants`): of the
@@ -54,7 +61,7 @@ import numpy as np
 
 from ..params import check_params as _check
 
-__all__ = ["MAPS", "encode_maps", "decode_maps", "check_params", "register", "PLUGIN"]
+__all__ = ["MAPS", "TERMS_MAP", "encode_maps", "decode_maps", "check_params", "register", "PLUGIN"]
 
 #: The plugin's name in scene files.
 PLUGIN = "pilefit_sggx"
@@ -62,10 +69,15 @@ PLUGIN = "pilefit_sggx"
 #: Map names, in the order the plugin reads them (file ``<name>.exr`` in an exported scene).
 MAPS = ("kd", "ks", "sigma", "basis")
 
+#: The optional fifth map (``terms.exr``): R = masking, G = multiscatter, B = 0.
+TERMS_MAP = "terms"
+
 
 def check_params(params, name="texture"):
     """Check a params dict for export (:func:`pilefit.params.check_params`, any non-zero quaternion).
 
+    The optional light-transport channels (``masking``, ``multiscatter``, ``terms``) are checked
+    there too (one value per texel, finite, in range).
     Raises :class:`ValueError` naming ``name``, the key and how many texels are bad.
     Returns ``(H, W)``.
     """
@@ -84,9 +96,12 @@ def encode_maps(params):
     Returns
     -------
     dict of (H, W, 3) float32 arrays ``kd``, ``ks``, ``sigma`` (sx, sy, 1) and ``basis``
-    (x, y, z of the equivalent quaternion with the largest ``w``, see the module docstring).
+    (x, y, z of the equivalent quaternion with the largest ``w``, see the module docstring),
+    and ``terms`` (s, m, 0) only when ``params`` has a ``masking`` or
+    ``multiscatter`` channel (:func:`pilefit.terms.terms_of`).
     """
     from ..model import normalize, symmetry_variants
+    from ..terms import terms_of
 
     check_params(params)
     q = normalize(np.asarray(params["basis"], dtype=np.float64))
@@ -95,29 +110,38 @@ def encode_maps(params):
     best = np.take_along_axis(var, k[..., None, None], axis=-2)[..., 0, :]
     best = best * np.where(best[..., 3:4] < 0, -1.0, 1.0)
     sig = np.asarray(params["sigma"], dtype=np.float32)
-    return {
+    maps = {
         "kd": np.asarray(params["kd"], dtype=np.float32),
         "ks": np.asarray(params["ks"], dtype=np.float32),
         "sigma": np.concatenate([sig, np.ones(sig.shape[:-1] + (1,), np.float32)], axis=-1),
         "basis": best[..., :3].astype(np.float32),
     }
+    tm = terms_of(params)
+    if tm is not None:
+        maps[TERMS_MAP] = np.stack([tm[0], tm[1], np.zeros_like(tm[0])], axis=-1).astype(np.float32)
+    return maps
 
 
 def decode_maps(maps):
     """Inverse of :func:`encode_maps` (what the plugin computes per texel): a params dict.
 
-    The quaternion is ``(x, y, z, sqrt(max(0, 1 - x^2 - y^2 - z^2)))``, normalised.
+    The quaternion is ``(x, y, z, sqrt(max(0, 1 - x^2 - y^2 - z^2)))``, normalised; a ``terms``
+    map gives ``masking`` and ``multiscatter``.
     """
     from ..model import normalize
 
     xyz = np.asarray(maps["basis"], dtype=np.float64)
     w = np.sqrt(np.maximum(0.0, 1.0 - np.sum(xyz * xyz, axis=-1, keepdims=True)))
-    return {
+    out = {
         "kd": np.asarray(maps["kd"], dtype=np.float32),
         "ks": np.asarray(maps["ks"], dtype=np.float32),
         "sigma": np.asarray(maps["sigma"], dtype=np.float32)[..., :2],
         "basis": normalize(np.concatenate([xyz, w], axis=-1)).astype(np.float32),
     }
+    if TERMS_MAP in maps:
+        tm = np.asarray(maps[TERMS_MAP], dtype=np.float32)
+        out["masking"], out["multiscatter"] = tm[..., 0], tm[..., 1]
+    return out
 
 
 def register():

@@ -5,6 +5,10 @@ Scene parameters (XML / ``mi.load_dict``)
 ``kd``, ``ks``, ``sigma``, ``basis``
     Textures (normally ``bitmap`` with ``raw=true``, ``filter_type=nearest``), encoded as in
     :mod:`pilefit.mitsuba` (``sigma``: R, G = sx, sy; ``basis``: RGB = quaternion x, y, z).
+``terms``
+    Optional texture of the light-transport terms of :mod:`pilefit.terms` (R = ``masking`` s,
+    G = ``multiscatter`` m, B unused; ``bitmap`` with ``raw=true``, ``filter_type=nearest``).
+    Without it the plugin evaluates eq. 5 alone (s = m = 0), by the same code as before.
 ``to_uv``
     Optional affine transform applied to the surface's ``(u, v)`` before the lookups and used
     for the texture frame (e.g. ``scale(1, -1)`` then ``translate(0, 1)`` flips rows, a scale
@@ -15,10 +19,14 @@ What the methods return (Mitsuba's contract)
 ``si.wi`` and ``wo`` are in the local shading frame (z = shading normal); the plugin rotates
 them into the texel's frame (see :mod:`pilefit.mitsuba`, "Frames") and evaluates
 
-* ``eval`` = ``f(wi, wo) cos_o`` (the cosine of the sampled / light direction included);
+* ``eval`` = ``f(wi, wo) cos_o`` (the cosine of the sampled / light direction included); with
+  the ``terms`` texture ``f = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo) / (2 pi)``
+  (:func:`pilefit.terms.apply_terms`);
 * ``pdf`` = ``p_s D(h) / (4 sigma(wi)) + (1 - p_s) cos_o / pi`` per steradian of ``wo``
-  (both cosines > 0, else 0), with the lobe weight ``p_s = mean(ks) / (mean(ks) + mean(kd))``
-  per texel (0.5 where both are 0; 1 or 0 when the context enables only one lobe);
+  (both cosines > 0, else 0), with the lobe weight ``p_s = mean(ks) / (mean(ks) + mean(kd) +
+  m mean(ks))`` per texel (``m = 0`` without terms; 0.5 where all are 0; 1 or 0 when the
+  context enables only one lobe): the multiple-scattering fill is sampled with the cosine
+  lobe, whose weight for it, ``(1 + wi . wo) / 2``, stays <= 1;
 * ``sample``: with probability ``p_s`` a visible normal of the SGGX (Heitz et al. 2015, the
   algorithm of :func:`pilefit.model.sample_visible_normal`: ``v = S^(1/2) wi`` normalised, a
   uniform disk point lifted to the hemisphere around ``v``, ``m = S^(1/2) u`` normalised) and
@@ -28,7 +36,8 @@ them into the texel's frame (see :mod:`pilefit.mitsuba`, "Frames") and evaluates
 
 ``f`` is 0 when ``cos_i <= 0`` or ``cos_o <= 0`` (one-sided, as :mod:`pilefit.render`);
 ``F = 1`` (as the authors rendered). Lobes: component 0 ``GlossyReflection`` (the SGGX term),
-component 1 ``DiffuseReflection``; ``ctx`` can switch either off.
+component 1 ``DiffuseReflection`` (the Lambert term and the multiple-scattering fill); ``ctx``
+can switch either off. The masking factor ``g(cos_i) g(cos_o)`` multiplies both components.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ __all__ = ["register", "make_class"]
 #: Guard for denominators (representable in float32), as :data:`pilefit.model.TINY`.
 TINY = 1e-30
 _INV_PI = 1.0 / math.pi
+_INV_2PI = 0.5 / math.pi
 
 _CLASSES = {}
 
@@ -63,7 +73,13 @@ def make_class():
     import drjit as dr
     import mitsuba as mi
 
+    from ..terms import MASKING_MU0, MULTISCATTER_MAX
+
     F = mi.Float
+
+    def _masking(mu, s):
+        """``g(mu) = 1 - s exp(-max(mu, 0) / MASKING_MU0)`` (:func:`pilefit.terms.masking_factor`)."""
+        return 1.0 - s * dr.exp(-dr.maximum(mu, 0.0) * (1.0 / MASKING_MU0))
 
     def _local(r, x, y, z):
         """``R^T w`` for ``r = (r00, r01, ..., r22)`` row-major: components along t, b, n."""
@@ -99,6 +115,7 @@ def make_class():
             self.m_ks = props.get_texture("ks")
             self.m_sigma = props.get_texture("sigma")
             self.m_basis = props.get_texture("basis")
+            self.m_terms = props.get_texture("terms") if "terms" in props else None
             A, t = _affine_2d(props)
             self.m_uv = (A, t)
             self.m_uv_identity = bool(np.allclose(A, np.eye(2)) and np.allclose(t, 0))
@@ -150,9 +167,15 @@ def make_class():
             h = dr.select(s * vl.x - c * vl.y < 0.0, -1.0, 1.0)  # sign of y.(-dp/dv')
             ms = dr.maximum((ks.x + ks.y + ks.z) / 3.0, 0.0)
             md = dr.maximum((kd.x + kd.y + kd.z) / 3.0, 0.0)
+            out = dict(kd=kd, ks=ks, sx=sx, sy=sy, r=r, c=c, s=s, h=h)
+            if self.m_terms is not None:
+                tm = self.m_terms.eval(si2, active)
+                out["mask"] = dr.clip(tm.x, 0.0, 1.0)
+                out["ms"] = dr.clip(tm.y, 0.0, MULTISCATTER_MAX)
+                md = md + out["ms"] * ms  # the fill is sampled with the cosine lobe
             tot = ms + md
-            p_spec = dr.select(tot > 0.0, ms / dr.maximum(tot, TINY), 0.5)
-            return dict(kd=kd, ks=ks, sx=sx, sy=sy, r=r, c=c, s=s, h=h, p_spec=p_spec)
+            out["p_spec"] = dr.select(tot > 0.0, ms / dr.maximum(tot, TINY), 0.5)
+            return out
 
         @staticmethod
         def _to_texel(p, w):
@@ -198,6 +221,10 @@ def make_class():
                 value += p["ks"] * spec
             if use_d:
                 value += p["kd"] * _INV_PI
+            if self.m_terms is not None:  # pilefit.terms.apply_terms
+                value = value * (_masking(cos_i, p["mask"]) * _masking(cos_o, p["mask"]))
+                if use_d:
+                    value += p["ks"] * (p["ms"] * (1.0 + dr.dot(si.wi, wo)) * _INV_2PI)
             value = value * cos_o
             if use_s and use_d:
                 ps = p["p_spec"]
@@ -261,7 +288,7 @@ def make_class():
 
         def to_string(self):
             return (f"PilefitSGGX[kd={self.m_kd}, ks={self.m_ks}, sigma={self.m_sigma}, "
-                    f"basis={self.m_basis}, to_uv={self.m_uv[0].tolist()} + {self.m_uv[1].tolist()}]")
+                    f"basis={self.m_basis}, terms={self.m_terms}, to_uv={self.m_uv[0].tolist()} + {self.m_uv[1].tolist()}]")
 
     return PilefitSGGX
 

@@ -15,6 +15,10 @@ What the folder holds
     orthographic camera, directional light.
 ``kd.exr``, ``ks.exr``, ``sigma.exr``, ``basis.exr``
     The maps of :func:`pilefit.mitsuba.encode_maps`, linear float32 RGB OpenEXR.
+``terms.exr``
+    Only when the texture has the light-transport channels ``masking`` / ``multiscatter``
+    (:mod:`pilefit.terms`): R = masking, G = multiscatter, B = 0; the plugin's ``terms``
+    texture. Without them the folder is exactly what it was before these terms existed.
 ``README.md``, ``pilefit-scene.json``
     How to render; provenance (source texture, size, light and view directions).
 
@@ -40,7 +44,8 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from . import MAPS, PLUGIN, check_params, encode_maps
+from ..terms import MASKING_MU0, MULTISCATTER_MAX
+from . import MAPS, PLUGIN, TERMS_MAP, check_params, encode_maps
 
 __all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera",
            "DEFAULT_PLANE_LIGHT", "DEFAULT_PLANE_VIEW", "DEFAULT_SPHERE_LIGHT", "DEFAULT_SPHERE_VIEW",
@@ -133,10 +138,11 @@ def _vec(tag, name, v):
     return _el(tag, name=name, x=v[0], y=v[1], z=v[2])
 
 
-def _bsdf(to_uv):
-    """The eq. 5 BSDF with its four nearest-neighbour raw maps; ``to_uv``: transform elements."""
+def _bsdf(to_uv, maps=MAPS):
+    """The eq. 5 BSDF with its nearest-neighbour raw maps (``maps``: the four of :data:`MAPS`,
+    and ``terms`` where the texture has the light-transport terms); ``to_uv``: transform elements."""
     tex = [_el("texture", _value("string", "filename", f"{m}.exr"), _value("boolean", "raw", "true"),
-               _value("string", "filter_type", "nearest"), type_="bitmap", name=m) for m in MAPS]
+               _value("string", "filter_type", "nearest"), type_="bitmap", name=m) for m in maps]
     return _el("bsdf", *tex, _el("transform", *to_uv, name="to_uv"), type_=PLUGIN, id="fabric")
 
 
@@ -180,7 +186,8 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
     Parameters
     ----------
     params : dict
-        ``kd``, ``ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2).
+        ``kd``, ``ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2); optional
+        ``masking``, ``multiscatter`` (H, W) (then ``terms.exr`` is written too).
     directory : str or Path
         Target folder; files in it are overwritten (use :func:`export_scene` for the atomic,
         checked version).
@@ -197,7 +204,8 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
     maps = encode_maps(params)
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    for name in MAPS:
+    names = MAPS + ((TERMS_MAP,) if TERMS_MAP in maps else ())
+    for name in names:
         _write_rgb_exr(d / f"{name}.exr", maps[name])
     pl, pv = _dir(plane_light), _dir(plane_view)
     sl, sv = _dir(sphere_light), _dir(sphere_view)
@@ -205,19 +213,19 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
     flip = (_el("scale", x="1", y="-1"), _el("translate", x="0", y="1"))
     plane = _scene_xml(
         f"pilefit texture {W} x {H} texels: the flat patch, one texel per pixel (as pilefit render).",
-        plane_camera(pv, W, H), 8.0 * max(W, H), W, H, pl, _bsdf(flip),
+        plane_camera(pv, W, H), 8.0 * max(W, H), W, H, pl, _bsdf(flip, names),
         _el("shape", _el("transform", _el("scale", x=W / 2, y=H / 2, z="1"), name="to_world"), fabric,
             type_="rectangle"))
     tiles = (_el("scale", x=str(SPHERE_TILES[0]), y=str(SPHERE_TILES[1])),)
     sphere = _scene_xml(
         f"pilefit texture {W} x {H} texels on a unit sphere, repeated {SPHERE_TILES[0]} x {SPHERE_TILES[1]}.",
-        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf(tiles),
+        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf(tiles, names),
         _el("shape", fabric, type_="sphere"), defaults=[("resolution", str(int(sphere_resolution)))])
     (d / "plane.xml").write_text(plane)
     (d / "sphere.xml").write_text(sphere)
     record = {
         "format": "pilefit Mitsuba 3 scene", "plugin": PLUGIN, "source": None if source is None else str(source),
-        "width": W, "height": H, "maps": [f"{m}.exr" for m in MAPS],
+        "width": W, "height": H, "maps": [f"{m}.exr" for m in names],
         "plane": {"light": pl.tolist(), "view": pv.tolist()},
         "sphere": {"light": sl.tolist(), "view": sv.tolist(), "tiles": list(SPHERE_TILES)},
     }
@@ -275,7 +283,11 @@ Both use a directional light of unit irradiance and the `path` integrator with `
   sqrt(1 - x^2 - y^2 - z^2) >= 0.5 (of the equivalent quaternions the one with the largest w
   is stored). Keep this map at `nearest`: neighbouring texels may store different equivalent
   quaternions.
-"""
+""" + ("" if "terms.exr" not in rec["maps"] else f"""- `terms.exr`: the light-transport terms of the fit, R = masking s (grazing shadowing and
+  masking, in [0, 1]), G = multiscatter m (multiple-scattering fill, in [0, {MULTISCATTER_MAX:g}]), B
+  unused. The material is then f = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi.wo) / (2 pi) with
+  g(mu) = 1 - s exp(-mu / {MASKING_MU0:g}).
+""")
 
 
 def _check_output(out):
@@ -341,6 +353,7 @@ def export_command(texture_path, output, args):
     done = export_scene(texture_path, output)
     if not getattr(args, "quiet", False):
         for src, folder in done:
-            print(f"{src} -> {folder}/ (plane.xml, sphere.xml, {', '.join(m + '.exr' for m in MAPS)})")
+            rec = json.loads((folder / MARKER).read_text())
+            print(f"{src} -> {folder}/ (plane.xml, sphere.xml, {', '.join(rec['maps'])})")
         print(f"render: python -m pilefit.mitsuba {done[0][1]}/sphere.xml -o sphere.png")
     return 0

@@ -18,6 +18,13 @@ strength:
 compiled eq. 5 core the kernels and the synthesiser share) inside the compiled loops; 0 where
 the light or the viewer is below a texel's horizon. :func:`tonemap` turns radiance into 8-bit sRGB.
 
+Where the texture has the light-transport channels ``masking`` / ``multiscatter``
+(:mod:`pilefit.terms`), ``f`` is the BRDF with the terms,
+``g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo) / (2 pi)`` (compiled twin
+:func:`pilefit.kernels.terms_factors`), in every renderer here; without them the eq. 5 loops run
+unchanged. No renderer here samples the BRDF (lights are evaluated directly and environment maps
+by a deterministic quadrature), so the terms change the value only, never a sampling weight.
+
 Geometry
 --------
 * ``plane`` (:func:`render_flat`): the flat patch as the BTF saw it -- orthographic, one
@@ -45,6 +52,7 @@ from .compare import comparison_image, render_comparison
 from .environment import environment_samples
 from .image import MAX_EXPOSURE, tonemap, write_png
 from .shade import _camera, _shade, _shade_env, _unit  # noqa: F401  (used by tests and pilefit.mitsuba)
+from .shade import _shade_env_terms, _shade_terms  # noqa: F401  (used by tests)
 from .shade import direction, render_flat, render_memory, render_mesh, render_sphere, texture_params
 
 __all__ = [

@@ -2,8 +2,11 @@
 (:func:`render_sphere`) and UV-mapped meshes (:func:`render_mesh`), with their memory estimate.
 
 The numba loops :func:`_shade` (directional / point lights) and :func:`_shade_env` (environment
-quadrature) evaluate eq. 5 per pixel; :func:`_rasterize` is the z-buffer of :func:`render_mesh`.
-See :mod:`pilefit.render` for what a rendered pixel holds and the frames.
+quadrature) evaluate eq. 5 per pixel; :func:`_shade_terms` and :func:`_shade_env_terms` are the
+same loops with the light-transport terms of :mod:`pilefit.terms` (used when the texture has a
+``masking`` or ``multiscatter`` channel; without them the eq. 5 loops run, unchanged);
+:func:`_rasterize` is the z-buffer of :func:`render_mesh`. See :mod:`pilefit.render` for what a
+rendered pixel holds and the frames.
 """
 
 from __future__ import annotations
@@ -13,8 +16,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
+from ..kernels import brdf_from_lobe, brdf_with_terms, quat_to_matrix_into, specular_value, terms_factors
 from ..params import COMPONENT_COUNTS, check_params
+from ..terms import terms_of
 from .environment import environment_samples
 
 __all__ = ["direction", "texture_params", "render_flat", "render_sphere", "render_mesh", "render_memory"]
@@ -39,15 +43,19 @@ def texture_params(params):
 
     Checked with :func:`pilefit.params.check_params` (keys ``kd``, ``ks``, ``basis``, ``sigma``,
     finite values, any non-zero quaternion: the kernels normalise); raises :class:`ValueError`
-    naming the offending key. Returns ``(arrays, (H, W))``.
+    naming the offending key. Returns ``(arrays, (H, W))``. When the texture has the
+    light-transport channels (``masking``, ``multiscatter``: :func:`pilefit.terms.terms_of`)
+    ``arrays`` also holds them, ``(N,)`` each (an absent one as 0), and the renderers shade with
+    the terms.
     """
     shape = check_params(params, where="parameter set", valid_only=False, unit_basis=False)
     out = {key: np.ascontiguousarray(np.asarray(params[key], dtype=np.float64).reshape(-1, c))
            for key, c in COMPONENT_COUNTS.items()}
+    st = terms_of(params)
+    if st is not None:
+        out["masking"], out["multiscatter"] = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
     return out, shape
 
-
-# --------------------------------------------------------------------------- compiled shading
 
 # --------------------------------------------------------------------------- compiled shading
 
@@ -112,6 +120,67 @@ def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
                 out[n, c] += brdf_from_lobe(ks[j, c], kd[j, c], s) * lz * env_w[m, c]
 
 
+@njit(cache=True, fastmath=False, parallel=True)
+def _shade_terms(texel, wi, wo, scale, quat, sigma, ks, kd, ms, mm, out):
+    """:func:`_shade` with the light-transport terms: ``out[n] = f_terms(wi[n], wo[n]) cos_i scale[n]``.
+
+    ``f_terms = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo) / (2 pi)`` (:mod:`pilefit.terms`,
+    :func:`pilefit.kernels.terms_factors`); ``ms``, ``mm`` (T,) the masking and multiple-scattering
+    weights by texel. The same zeros as :func:`_shade` (background, light or camera below the horizon).
+    """
+    N = texel.shape[0]
+    C = ks.shape[1]
+    nchunk = (N + _CHUNK - 1) // _CHUNK
+    for b in prange(nchunk):
+        R = np.empty((3, 3))
+        for n in range(b * _CHUNK, min(N, (b + 1) * _CHUNK)):
+            j = _pixel_texel(texel, wo, n, out)
+            wiz = wi[n, 2]
+            if j < 0 or not wiz > 0.0:  # light below the horizon: the documented 0
+                continue
+            quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
+            s = specular_value(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
+            g, fill = terms_factors(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], ms[j], mm[j])
+            w = wiz * scale[n]
+            for c in range(C):
+                out[n, c] = brdf_with_terms(ks[j, c], kd[j, c], s, g, fill) * w
+
+
+@njit(cache=True, fastmath=False, parallel=True)
+def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, ms, mm, out):
+    """:func:`_shade_env` with the light-transport terms (as :func:`_shade_terms`): the same
+    deterministic quadrature ``out[n] = sum_m f_terms(wi_m, wo) cos_i env_w[m]``."""
+    N = texel.shape[0]
+    M = env_dir.shape[0]
+    C = ks.shape[1]
+    for n in prange(N):
+        j = _pixel_texel(texel, wo, n, out)
+        if j < 0:
+            continue
+        R = np.empty((3, 3))
+        quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
+        for m in range(M):
+            dx, dy, dz = env_dir[m, 0], env_dir[m, 1], env_dir[m, 2]
+            lx = frame[n, 0, 0] * dx + frame[n, 1, 0] * dy + frame[n, 2, 0] * dz
+            ly = frame[n, 0, 1] * dx + frame[n, 1, 1] * dy + frame[n, 2, 1] * dz
+            lz = frame[n, 0, 2] * dx + frame[n, 1, 2] * dy + frame[n, 2, 2] * dz
+            if not lz > 0.0:
+                continue
+            s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
+            g, fill = terms_factors(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], ms[j], mm[j])
+            for c in range(C):
+                out[n, c] += brdf_with_terms(ks[j, c], kd[j, c], s, g, fill) * lz * env_w[m, c]
+
+
+def _shade_any(p, texel, wi, wo, scale, out):
+    """:func:`_shade` for kernel arrays ``p`` of :func:`texture_params`, with the terms if ``p`` has them."""
+    if "masking" in p:
+        _shade_terms(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], p["masking"],
+                     p["multiscatter"], out)
+    else:
+        _shade(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], out)
+
+
 def _unit(v, name):
     v = np.asarray(v, dtype=np.float64)
     if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
@@ -140,8 +209,8 @@ def render_flat(params, light, view):
     wo = _unit(view, "view direction")
     N = H * W
     out = np.empty((N, 3))
-    _shade(np.arange(N, dtype=np.int64), np.broadcast_to(wi, (N, 3)), np.broadcast_to(wo, (N, 3)),
-           np.ones(N), p["basis"], p["sigma"], p["ks"], p["kd"], out)
+    _shade_any(p, np.arange(N, dtype=np.int64), np.broadcast_to(wi, (N, 3)), np.broadcast_to(wo, (N, 3)),
+               np.ones(N), out)
     return out.reshape(H, W, 3).astype(np.float32)
 
 
@@ -189,12 +258,16 @@ def _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size):
     wo = np.ascontiguousarray(to_local(np.broadcast_to(v, (N, 3))))
     if environment is not None:
         dirs, wts = environment_samples(environment, env_max_size)
-        _shade_env(texel, np.ascontiguousarray(frame), wo, dirs, wts,
-                   p["basis"], p["sigma"], p["ks"], p["kd"], out)
+        if "masking" in p:
+            _shade_env_terms(texel, np.ascontiguousarray(frame), wo, dirs, wts,
+                             p["basis"], p["sigma"], p["ks"], p["kd"], p["masking"], p["multiscatter"], out)
+        else:
+            _shade_env(texel, np.ascontiguousarray(frame), wo, dirs, wts,
+                       p["basis"], p["sigma"], p["ks"], p["kd"], out)
     if light is not None:
         wi, scale = _light_terms(light, P, to_local)
         tmp = np.empty((N, 3))
-        _shade(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], tmp)
+        _shade_any(p, texel, wi, wo, scale, tmp)
         out += tmp
     return out
 

@@ -7,7 +7,11 @@
 //       D in the division-free form sx^3 sy^3 / (pi Q^2), Q = sy^2 m_t^2 + sx^2 m_b^2 + sx^2 sy^2 m_n^2;
 //   * the state blend of pilefit.brush.blend_states / pilefit.model.interpolate_params
 //     (nearest symmetry variant, slerp on the basis, linear on kd, ks, sigma);
-//   * the edits of pilefit.brush.edit_params.
+//   * the edits of pilefit.brush.edit_params;
+//   * the optional light-transport terms of pilefit.terms.apply_terms (uTerms == 1):
+//       f = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi.wo) / (2 pi),  g(mu) = 1 - s exp(-max(mu, 0) / mu0),
+//     s = masking, m = multiscatter (blended between states linearly, like kd and ks).
+//     With uTerms == 0 (no state has the channels) the terms are skipped: plain eq. 5.
 // tests/test_viewer.py checks both against the Python code.
 
 const float PI = 3.14159265358979;
@@ -17,6 +21,10 @@ const int NSTATES = 8;
 uniform highp sampler2DArray uStateA;   // layer k: kd.rgb, sigma.x of state k
 uniform highp sampler2DArray uStateB;   // ks.rgb, sigma.y
 uniform highp sampler2DArray uStateC;   // basis quaternion (x, y, z, w)
+uniform highp sampler2DArray uStateD;   // rg: masking s, multiscatter m (read only when uTerms == 1)
+uniform int uTerms;                     // 1: apply the light-transport terms
+uniform float uMaskingMu0;              // pilefit.terms.MASKING_MU0
+uniform float uMultiscatterMax;         // pilefit.terms.MULTISCATTER_MAX
 uniform highp sampler2D uStretch;       // rg: stretch vector (x right, y toward row 0), field size
 uniform ivec2 uTexSize;                 // (W, H) of the state textures
 uniform ivec2 uFieldSize;               // (Fw, Fh) of the stretch field; the textures repeat across it
@@ -83,7 +91,7 @@ vec4 slerpQuat(vec4 q0, vec4 q1, float t) {
     return normalize(w0 * q0 + w1 * q1);
 }
 
-struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; };
+struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; vec2 tm; };  // tm: masking s, multiscatter m
 
 Params stateParams(ivec2 tx, int k) {
     vec4 a = texelFetch(uStateA, ivec3(tx, k), 0);
@@ -91,6 +99,7 @@ Params stateParams(ivec2 tx, int k) {
     Params p;
     p.kd = a.rgb; p.ks = b.rgb; p.sigma = vec2(a.a, b.a);
     p.q = texelFetch(uStateC, ivec3(tx, k), 0);
+    p.tm = uTerms == 1 ? texelFetch(uStateD, ivec3(tx, k), 0).rg : vec2(0.0);
     return p;
 }
 
@@ -112,6 +121,7 @@ Params blendedParams(ivec2 fx) {
     p.sigma = mix(pa.sigma, pb.sigma, t);
     p.kd = mix(pa.kd, pb.kd, t);
     p.ks = mix(pa.ks, pb.ks, t);
+    p.tm = mix(pa.tm, pb.tm, t);
     return p;
 }
 
@@ -139,12 +149,24 @@ float specularValue(vec3 wi, vec3 wo, mat3 R, float sx, float sy) {
     return D / max(4.0 * (so * wi.z + si * wo.z), TINY);  // guard: both grazing
 }
 
+// pilefit.terms.masking_factor: g(mu) = 1 - s exp(-max(mu, 0) / mu0), s in [0, 1].
+float maskingFactor(float mu, float s) { return 1.0 - clamp(s, 0.0, 1.0) * exp(-max(mu, 0.0) / uMaskingMu0); }
+
+// pilefit.terms.apply_terms of eq. 5's value f, both directions above the horizon (the caller checks).
+vec3 applyTerms(vec3 f, Params p, vec3 wi, vec3 wo) {
+    float g = maskingFactor(wi.z, p.tm.x) * maskingFactor(wo.z, p.tm.x);
+    float m = clamp(p.tm.y, 0.0, uMultiscatterMax);
+    return g * f + (m * (1.0 + dot(wi, wo)) / (2.0 * PI)) * p.ks;
+}
+
 // Reflected radiance f cos_i for a unit-irradiance directional light (pilefit.render.render_flat);
 // R = quatToMatrix(p.q), computed once per fragment by the caller.
 vec3 radianceR(Params p, mat3 R, vec3 wi, vec3 wo) {
     if (!(wi.z > 0.0 && wo.z > 0.0)) return vec3(0.0);
     float s = specularValue(wi, wo, R, p.sigma.x, p.sigma.y);
-    return (p.ks * s + p.kd / PI) * wi.z;
+    vec3 f = p.ks * s + p.kd / PI;
+    if (uTerms == 1) f = applyTerms(f, p, wi, wo);
+    return f * wi.z;
 }
 
 vec3 radiance(Params p, vec3 wi, vec3 wo) { return radianceR(p, quatToMatrix(p.q), wi, wo); }

@@ -3,10 +3,12 @@
 layout(location = 0) out vec4 outA;  // kd.rgb, sigma.x
 layout(location = 1) out vec4 outB;  // ks.rgb, sigma.y
 layout(location = 2) out vec4 outC;  // basis quaternion
+layout(location = 3) out vec4 outD;  // masking s, multiscatter m (0 without the terms), 0, 0
 
 void main() {
     Params p = editParams(blendedParams(fragTexel()));
     outA = vec4(p.kd, p.sigma.x);
     outB = vec4(p.ks, p.sigma.y);
     outC = p.q;
+    outD = vec4(p.tm, 0.0, 0.0);
 }

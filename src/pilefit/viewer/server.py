@@ -6,11 +6,16 @@ Routes (GET and HEAD only):
     the static assets of :mod:`pilefit.viewer`;
 ``/api/manifest.json``
     ``{"width": W, "height": H, "states": [...], "radius": 15.0, "layout": ..., "objects": {...},
-    "sky": {"dirs": [[x, y, z], ...], "weights": [[r, g, b], ...]}}``;
+    "sky": {"dirs": [[x, y, z], ...], "weights": [[r, g, b], ...]}, "terms": bool,
+    "maskingMu0": ..., "multiscatterMax": ...}`` (the constants of :mod:`pilefit.terms`);
 ``/api/states.bin``
     little-endian float32, shape ``(3, 8, H, W, 4)``: plane 0 = ``kd.rgb, sigma.x``,
     plane 1 = ``ks.rgb, sigma.y``, plane 2 = ``basis.xyzw``, states in
     :data:`pilefit.states.STATES` order, rows top to bottom;
+``/api/terms.bin``
+    only when a state has the light-transport channels (manifest ``"terms": true``):
+    little-endian float32, shape ``(8, H, W, 2)``: ``masking`` (s), ``multiscatter`` (m) of
+    :mod:`pilefit.terms`, 0 where a state lacks a channel (:func:`pack_terms`);
 ``/api/mesh/<object>.bin``
     the meshes of :mod:`.scene` (:func:`.scene.pack_mesh`).
 
@@ -35,9 +40,10 @@ import numpy as np
 
 from ..brush import DEFAULT_RADIUS, load_states, stack_states
 from ..states import STATES
+from ..terms import MASKING_MU0, MULTISCATTER_MAX, terms_of
 from . import scene
 
-__all__ = ["HOST", "ASSETS", "pack_states", "make_server", "start_background", "serve",
+__all__ = ["HOST", "ASSETS", "pack_states", "pack_terms", "make_server", "start_background", "serve",
            "DEFAULT_TIMEOUT", "DEFAULT_MAX_THREADS"]
 
 #: The only interface the viewer listens on.
@@ -72,6 +78,30 @@ def pack_states(states):
     if not np.all(np.isfinite(packed)):
         raise ValueError("state textures contain NaN or Inf; the viewer cannot show them")
     return np.ascontiguousarray(packed)
+
+
+def pack_terms(states):
+    """Pack the light-transport terms of eight params dicts for ``/api/terms.bin``.
+
+    Returns ``(8, H, W, 2)`` float32 (``masking`` s in [0, 1], ``multiscatter`` m in
+    [0, MULTISCATTER_MAX], clipped by :func:`pilefit.terms.terms_of`; 0 where a state lacks the
+    channel), or None when no state has either channel (plain eq. 5: the viewer skips the terms).
+    """
+    per = [terms_of(s) for s in states]
+    if all(t is None for t in per):
+        return None
+    H, W = np.asarray(states[0]["kd"]).shape[:2]
+    out = np.zeros((len(states), H, W, 2), "<f4")
+    for k, t in enumerate(per):
+        if t is None:
+            continue
+        s, m = t
+        if s.shape != (H, W):
+            raise ValueError(f"state {k}: masking / multiscatter cover {s.shape} texels, kd {(H, W)}")
+        out[k, ..., 0], out[k, ..., 1] = s, m
+    if not np.all(np.isfinite(out)):
+        raise ValueError("masking / multiscatter channels contain NaN; the viewer cannot show them")
+    return np.ascontiguousarray(out)
 
 
 class _Server(ThreadingHTTPServer):
@@ -195,6 +225,7 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
     else:
         states, _ = load_states(source, dataset)
     blob = pack_states(states).tobytes()
+    terms = pack_terms(states)
     H, W = states[0]["kd"].shape[:2]
     meshes = _meshes(mesh)
     objects = {name: dict(info) for name, info in scene.OBJECTS.items()}
@@ -205,10 +236,14 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
     manifest = json.dumps({"width": int(W), "height": int(H), "states": list(STATES),
                            "radius": DEFAULT_RADIUS, "objects": objects, "maxField": scene.MAX_FIELD,
                            "sky": {"dirs": dirs.tolist(), "weights": weights.tolist()},
-                           "layout": "float32 (3, 8, H, W, 4): [kd, sigma.x], [ks, sigma.y], basis"}).encode()
+                           "layout": "float32 (3, 8, H, W, 4): [kd, sigma.x], [ks, sigma.y], basis",
+                           "terms": terms is not None, "maskingMu0": MASKING_MU0,
+                           "multiscatterMax": MULTISCATTER_MAX}).encode()
     files = {name: ((lambda n=name: (_HERE / n).read_bytes()), ctype) for name, ctype in ASSETS.items()}
     files["api/manifest.json"] = (manifest, "application/json")
     files["api/states.bin"] = (blob, "application/octet-stream")
+    if terms is not None:
+        files["api/terms.bin"] = (terms.tobytes(), "application/octet-stream")
     for name, (mblob, _) in meshes.items():
         files[f"api/mesh/{name}.bin"] = (mblob, "application/octet-stream")
     server = _Server((HOST, port), None, max_threads, timeout)

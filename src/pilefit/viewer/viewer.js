@@ -3,7 +3,8 @@
 // The brushing model is pilefit.brush, line by line, in float64 (Float64Array): a unit stretch
 // vector per texel of a *field* laid over the object's chart (scene.py), capsule strokes with
 // linear fall-off, the vector turning toward the stroke direction. The state blend, the edits of
-// section 5 and eq. 5 run in the fragment shaders (common.glsl, scene.glsl); post.glsl tone maps
+// section 5 and eq. 5 (with the optional light-transport terms of pilefit.terms where the textures
+// have them) run in the fragment shaders (common.glsl, scene.glsl); post.glsl tone maps
 // and meters the automatic exposure. Test hooks live on window.pilefit (bottom of this file).
 // One file (over 500 lines) on purpose: the page's one job, drawing and brushing one scene, shares a
 // single closure (GL context, targets, stroke field, controls); server.py serves a fixed file list.
@@ -28,7 +29,7 @@
   const statusEl = document.getElementById("status");
   const hudEl = document.getElementById("hud");
   let gl, W, H, FW = 0, FH = 0, V, manifest;
-  let texA, texB, texC, texStretch = null, triVao;
+  let texA, texB, texC, texD, texStretch = null, triVao;
   let progs = {}, fboScene = null, texScene = null, texChart = null, fboReduce = null;
   let fboLinear = null, fboParams = null, flatSize = [0, 0];
   const objects = {};
@@ -256,12 +257,14 @@
   const VS_TRI = "#version 300 es\nvoid main() { vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));" +
     " gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n";
 
-  function floatTexArray(data) {
+  // Float texture array (w x h x layers): RGBA by default, RG for the light-transport terms.
+  function floatTexArray(data, rg, w, h, layers) {
     const t = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D_ARRAY, t);
     gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, gl.RGBA32F, W, H, NSTATES, 0, gl.RGBA, gl.FLOAT, data);
+    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, rg ? gl.RG32F : gl.RGBA32F, w || W, h || H, layers || NSTATES, 0,
+                  rg ? gl.RG : gl.RGBA, gl.FLOAT, data);
     return t;
   }
   function tex2d(internal, w, h) {
@@ -349,7 +352,7 @@
   function ensureFlatTargets() {
     if (flatSize[0] === FW && flatSize[1] === FH) return;
     fboLinear = makeFbo(FW, FH, 1, false);
-    fboParams = makeFbo(FW, FH, 3, false);
+    fboParams = makeFbo(FW, FH, 4, false);  // kd + sigma.x, ks + sigma.y, basis, terms
     flatSize = [FW, FH];
   }
 
@@ -361,6 +364,10 @@
     gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texB); gl.uniform1i(p.u("uStateB"), 1);
     gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texC); gl.uniform1i(p.u("uStateC"), 2);
     gl.activeTexture(gl.TEXTURE3); gl.bindTexture(gl.TEXTURE_2D, texStretch); gl.uniform1i(p.u("uStretch"), 3);
+    gl.activeTexture(gl.TEXTURE4); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texD); gl.uniform1i(p.u("uStateD"), 4);
+    gl.uniform1i(p.u("uTerms"), manifest.terms ? 1 : 0);
+    gl.uniform1f(p.u("uMaskingMu0"), manifest.maskingMu0);
+    gl.uniform1f(p.u("uMultiscatterMax"), manifest.multiscatterMax);
     gl.uniform2i(p.u("uTexSize"), W, H);
     gl.uniform2i(p.u("uFieldSize"), FW, FH);
     gl.uniform2f(p.u("uViewport"), vw, vh);
@@ -748,7 +755,8 @@
     const st = { width: FW, height: FH, stretch: Array.from(V),
                  kd: readTarget(0, [0, 1, 2], FW, FH), sigma_x: readTarget(0, [3], FW, FH),
                  ks: readTarget(1, [0, 1, 2], FW, FH), sigma_y: readTarget(1, [3], FW, FH),
-                 basis: readTarget(2, [0, 1, 2, 3], FW, FH) };
+                 basis: readTarget(2, [0, 1, 2, 3], FW, FH),
+                 masking: readTarget(3, [0], FW, FH), multiscatter: readTarget(3, [1], FW, FH) };
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     return st;
   };
@@ -804,7 +812,7 @@
   api.info = () => ({ width: W, height: H, field: [FW, FH], canvas: [canvas.width, canvas.height], object: ui.object,
                       objects: Object.keys(objects), exposure: exposure(), autoExposure: ui.exposureAuto,
                       light: ui.light, camera: Object.assign({}, ui.cam), sky: ui.sky, initialState: ui.initialState,
-                      blend: ui.blend, renderer: gl.getParameter(gl.RENDERER) });
+                      blend: ui.blend, terms: !!manifest.terms, renderer: gl.getParameter(gl.RENDERER) });
 
   // ------------------------------------------------------------------ start
 
@@ -833,6 +841,16 @@
     texA = floatTexArray(all.subarray(0, plane));
     texB = floatTexArray(all.subarray(plane, 2 * plane));
     texC = floatTexArray(all.subarray(2 * plane, 3 * plane));
+    // light-transport terms (masking, multiscatter), only where the textures have them; else a
+    // 1-texel placeholder the shaders never read (uTerms = 0: plain eq. 5)
+    manifest.terms = !!man.terms;
+    if (manifest.terms) {
+      const tm = new Float32Array(await get("api/terms.bin", "arrayBuffer"));
+      if (tm.length !== NSTATES * H * W * 2) fail("terms.bin has the wrong size");
+      texD = floatTexArray(tm, true);
+    } else {
+      texD = floatTexArray(new Float32Array(2), true, 1, 1, 1);
+    }
     const attribs = ["aPos", "aNrm", "aTan", "aST"];
     progs.mesh = link("#version 300 es\n#define VERTEX\n" + sceneSrc, FS_HEAD + common + "\n" + sceneSrc, attribs);
     progs.sphere = link("#version 300 es\n#define VERTEX\n#define SPHERE\n" + sceneSrc, FS_HEAD + "#define SPHERE\n" + common + "\n" + sceneSrc);

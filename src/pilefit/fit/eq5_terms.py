@@ -1,0 +1,355 @@
+"""The least-squares problem of eq. 5 with the light-transport terms of :mod:`pilefit.terms`.
+
+Model of pair ``p``, channel ``c`` (BTF values ``y = f cos_i``)::
+
+    y_pc ~ ks_c a_p + kd_c b_p,   a_p = cos_i (G_p spec_p + m L_p),   b_p = cos_i G_p / pi
+
+with ``G_p = g(cos_i) g(cos_o)``, ``g(mu) = 1 - s exp(-mu / MASKING_MU0)`` (masking) and
+``L_p = (1 + wi . wo) / (2 pi)`` (multiple scattering). Still linear in ``(ks_c, kd_c)``, so
+they are eliminated by variable projection as in :mod:`.eq5`; the non-linear parameters are
+7: the local rotation ``omega`` (3), ``u = log sigma`` (2), ``s`` in [0, 1] and ``m`` in
+[0, MULTISCATTER_MAX]. Unlike eq. 5 alone, ``b`` depends on a parameter (``s``), so Kaufman's
+reduced Jacobian of channel ``c`` is ``(I - P_F) H_c`` with ``H_c = ks_c dA + kd_c dB`` and
+``P_F`` the projector on the free columns ``F`` of ``[a b]`` (those whose coefficient is not
+at its bound 0). Everything comes from Gram sums, as in :mod:`.eq5`.
+
+A tie matrix ``T`` (7, k) of :func:`pilefit.fit.solve_terms.fit_texel_terms` leaves terms
+out (their parameter stays at 0): with no term free the problem is eq. 5 (but this module's
+arithmetic, not :mod:`.eq5`'s bit-exact one).
+
+State vector of one texel: ``x = [u_x, u_y, R_00 .. R_22, s, m]`` (13 numbers).
+
+The per-pair passes are compiled with ``error_model="numpy"`` (no zero-division checks, which
+would keep LLVM from vectorising them; no divisor there can be 0, as in :mod:`.eq5`).
+
+Guards: ``s`` and ``m`` are clipped to their ranges by :func:`retract`; a parameter at a
+bound whose gradient points out of the range is frozen for that step (:func:`freeze_bounds`);
+the cost from the sums is floored at 0 (cancellation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from ..kernels import INV_PI, _spec_core, _spec_grad_core, so3_exp_nb
+from ..terms import MASKING_MU0, MULTISCATTER_MAX
+from .eq5 import nnls2
+
+__all__ = ["TermsData", "texel_data", "cost", "albedo", "linearize", "retract", "freeze_bounds",
+           "normal_matrix", "STATE_SIZE", "N_GEOM"]
+
+#: Length of a texel's state vector ``[u_x, u_y, R row-major, s, m]``.
+STATE_SIZE = 13
+
+#: Non-linear parameters ``(omega_t, omega_b, omega_n, u_x, u_y, s, m)``.
+N_GEOM = 7
+
+_S, _M = 11, 12  # positions of s and m in the state
+_MU0 = MASKING_MU0
+_MMAX = MULTISCATTER_MAX
+
+#: One texel's data: ``W`` (6, P') directions of the pairs above both horizons, ``ci`` (P',),
+#: ``Y`` (C, P') values, ``yy`` (C,) ``y_c . y_c`` over ALL pairs, ``L`` (P',) the
+#: multiple-scattering lobe, ``ei, eo`` (P',) ``exp(-cos / MASKING_MU0)`` of light and view,
+#: ``lo, hi`` the bounds of ``log sigma``; ``A, B`` (P',), ``DA`` (7, P'), ``DB`` (P',) work
+#: space for the columns and their derivatives (``DB`` = d b / d s, the only non-zero one).
+TermsData = namedtuple("TermsData", ["W", "ci", "Y", "yy", "L", "ei", "eo", "lo", "hi", "A", "B", "DA", "DB"])
+
+
+@njit(cache=True)
+def texel_data(wi, wo, y, lo, hi):
+    """Pack the pairs of one texel: ``wi, wo`` (P, 3), ``y`` (P, C) -> :data:`TermsData`."""
+    P, C = y.shape
+    keep = 0
+    for p in range(P):
+        # guard: a pair below either horizon is 0 in the model: it only adds to y.y
+        if float(wi[p, 2]) > 0.0 and float(wo[p, 2]) > 0.0:
+            keep += 1
+    W = np.empty((6, keep))
+    ci = np.empty(keep)
+    Y = np.empty((C, keep))
+    L = np.empty(keep)
+    ei = np.empty(keep)
+    eo = np.empty(keep)
+    yy = np.zeros(C)
+    q = 0
+    for p in range(P):
+        for c in range(C):
+            yv = float(y[p, c])
+            yy[c] += yv * yv
+        if not (float(wi[p, 2]) > 0.0 and float(wo[p, 2]) > 0.0):
+            continue
+        dot = 0.0
+        for k in range(3):
+            W[k, q] = float(wi[p, k])
+            W[3 + k, q] = float(wo[p, k])
+            dot += W[k, q] * W[3 + k, q]
+        ci[q] = W[2, q]
+        L[q] = (1.0 + dot) * 0.5 * INV_PI
+        ei[q] = math.exp(-W[2, q] / _MU0)
+        eo[q] = math.exp(-W[5, q] / _MU0)
+        for c in range(C):
+            Y[c, q] = float(y[p, c])
+        q += 1
+    return TermsData(W, ci, Y, yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep),
+                     np.empty((N_GEOM, keep)), np.empty(keep))
+
+
+@njit(cache=True, error_model="numpy")
+def _value_columns(x, d):
+    """``A[p] = a_p``, ``B[p] = b_p`` at the state ``x`` (no derivatives)."""
+    sx, sy = math.exp(x[0]), math.exp(x[1])
+    sx2, sy2 = sx * sx, sy * sy
+    cst = (sx2 * sx) * (sy2 * sy) / math.pi
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10]
+    s, m = x[_S], x[_M]
+    W = d.W
+    for p in range(d.ci.shape[0]):
+        sp = _spec_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
+                        r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, cst)
+        G = (1.0 - s * d.ei[p]) * (1.0 - s * d.eo[p])
+        c0 = d.ci[p]
+        d.A[p] = c0 * (G * sp + m * d.L[p])
+        d.B[p] = c0 * G * INV_PI
+
+
+@njit(cache=True, error_model="numpy")
+def _derivative_columns(x, d):
+    """The columns and ``DA[j, p] = d a_p / d theta_j``, ``DB[p] = d b_p / d s``."""
+    sx, sy = math.exp(x[0]), math.exp(x[1])
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10]
+    s, m = x[_S], x[_M]
+    W = d.W
+    DA = d.DA
+    for p in range(d.ci.shape[0]):
+        f, g0, g1, g2, g3, g4 = _spec_grad_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
+                                                r00, r01, r02, r10, r11, r12, r20, r21, r22, sx, sy)
+        gi = 1.0 - s * d.ei[p]
+        go = 1.0 - s * d.eo[p]
+        G = gi * go
+        dG = -(d.ei[p] * go + gi * d.eo[p])  # d G / d s
+        c0 = d.ci[p]
+        cG = c0 * G
+        d.A[p] = c0 * (G * f + m * d.L[p])
+        d.B[p] = cG * INV_PI
+        DA[0, p] = cG * g0
+        DA[1, p] = cG * g1
+        DA[2, p] = cG * g2
+        DA[3, p] = cG * g3 * sx  # d/du_x = sx d/dsx (log-parameter)
+        DA[4, p] = cG * g4 * sy
+        DA[5, p] = c0 * f * dG
+        DA[6, p] = c0 * d.L[p]
+        d.DB[p] = c0 * dG * INV_PI
+
+
+@njit(cache=True)
+def _linear_sums(d):
+    """``a.a, a.b, b.b`` and ``a.y_c, b.y_c`` (C,) from the value columns."""
+    C = d.Y.shape[0]
+    aa = ab = bb = 0.0
+    ay = np.zeros(C)
+    by = np.zeros(C)
+    for p in range(d.A.shape[0]):
+        a = d.A[p]
+        b = d.B[p]
+        aa += a * a
+        ab += a * b
+        bb += b * b
+    for c in range(C):
+        t = u = 0.0
+        yc = d.Y[c]
+        for p in range(d.A.shape[0]):
+            t += d.A[p] * yc[p]
+            u += d.B[p] * yc[p]
+        ay[c] = t
+        by[c] = u
+    return aa, ab, bb, ay, by
+
+
+@njit(cache=True)
+def _cost_from_sums(aa, ab, bb, ay, by, yy, ks, kd):
+    """``0.5 sum_c |y_c - ks_c a - kd_c b|^2`` from the sums; fills ks, kd (NNLS)."""
+    total = 0.0
+    for c in range(ay.shape[0]):
+        k, e = nnls2(aa, ab, bb, ay[c], by[c])
+        ks[c] = k
+        kd[c] = e
+        r2 = yy[c] - 2 * k * ay[c] - 2 * e * by[c] + k * k * aa + 2 * k * e * ab + e * e * bb
+        total += 0.5 * max(r2, 0.0)  # guard: cancellation can make r2 slightly negative
+    return total
+
+
+@njit(cache=True)
+def albedo(x, d, ks, kd):
+    """``ks, kd`` (C,) >= 0 by variable projection at the state ``x``; returns the cost."""
+    _value_columns(x, d)
+    aa, ab, bb, ay, by = _linear_sums(d)
+    return _cost_from_sums(aa, ab, bb, ay, by, d.yy, ks, kd)
+
+
+@njit(cache=True)
+def cost(x, d):
+    """Cost ``0.5 RSS`` at the state ``x`` with the optimal ``ks, kd``."""
+    C = d.Y.shape[0]
+    return albedo(x, d, np.empty(C), np.empty(C))
+
+
+@njit(cache=True)
+def _gram(d):
+    """Sums over pairs of the columns and derivatives (after :func:`_derivative_columns`).
+
+    Returns ``aa, ab, bb, ay (C,), by (C,), GG (7, 7) = DA DA^T, Ga = DA a, Gb = DA b,
+    Gy (7, C) = DA y, Ba = DB.a, Bb = DB.b, BG (7,) = DA DB, BB = DB.DB, By (C,) = DB.y``
+    (matrix products: BLAS).
+    """
+    aa, ab, bb, ay, by = _linear_sums(d)
+    DA = d.DA
+    GG = DA @ DA.T
+    Ga = DA @ d.A
+    Gb = DA @ d.B
+    BG = DA @ d.DB
+    Gy = DA @ d.Y.T
+    By = d.Y @ d.DB
+    Ba = np.dot(d.DB, d.A)
+    Bb = np.dot(d.DB, d.B)
+    BB = np.dot(d.DB, d.DB)
+    return aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By
+
+
+@njit(cache=True)
+def linearize(x, d, JtJ, g):
+    """Kaufman variable-projection normal equations of the 7 non-linear parameters.
+
+    Fills ``JtJ`` (7, 7) and ``g = J^T r`` (7,) at ``x``; returns the cost.
+    """
+    _derivative_columns(x, d)
+    aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By = _gram(d)
+    C = ay.shape[0]
+    n = N_GEOM
+    ks = np.empty(C)
+    kd = np.empty(C)
+    total = _cost_from_sums(aa, ab, bb, ay, by, d.yy, ks, kd)
+    JtJ[:, :] = 0.0
+    g[:] = 0.0
+    det = aa * bb - ab * ab
+    Ha = np.empty(n)
+    Hb = np.empty(n)
+    for c in range(C):
+        k = ks[c]
+        e = kd[c]
+        if k <= 0.0 and e <= 0.0:  # both at their bound: the channel does not see the parameters
+            continue
+        for i in range(n):  # H = k DA + e DB (DB only along s)
+            Ha[i] = k * Ga[i]
+            Hb[i] = k * Gb[i]
+        Ha[5] += e * Ba
+        Hb[5] += e * Bb
+        for i in range(n):
+            Hy = k * Gy[i, c] + (e * By[c] if i == 5 else 0.0)
+            g[i] += k * Ha[i] + e * Hb[i] - Hy  # H^T r, r = k a + e b - y
+            for j in range(i + 1):
+                hh = k * k * GG[i, j]
+                if i == 5:
+                    hh += k * e * BG[j]
+                if j == 5:
+                    hh += k * e * BG[i]
+                if i == 5 and j == 5:
+                    hh += e * e * BB
+                if k > 0.0 and e > 0.0 and det > 0.0:  # both free: project on span(a, b)
+                    proj = (Ha[i] * (bb * Ha[j] - ab * Hb[j]) + Hb[i] * (aa * Hb[j] - ab * Ha[j])) / det
+                elif k > 0.0 and aa > 0.0:  # kd at 0: project on a only
+                    proj = Ha[i] * Ha[j] / aa
+                elif e > 0.0 and bb > 0.0:  # ks at 0: project on b only
+                    proj = Hb[i] * Hb[j] / bb
+                else:
+                    proj = 0.0
+                JtJ[i, j] += hh - proj
+    for i in range(n):
+        for j in range(i):
+            JtJ[j, i] = JtJ[i, j]
+    return total
+
+
+@njit(cache=True)
+def freeze_bounds(x, JtJ, g):
+    """Freeze ``s`` or ``m`` for this step where it sits at a bound and descent points outward.
+
+    Zeroes its row, column and gradient entry (the damped LM then leaves it in place).
+    """
+    for i, v, hi in ((5, x[_S], 1.0), (6, x[_M], _MMAX)):
+        if (v <= 0.0 and g[i] > 0.0) or (v >= hi and g[i] < 0.0):
+            for j in range(JtJ.shape[0]):
+                JtJ[i, j] = 0.0
+                JtJ[j, i] = 0.0
+            g[i] = 0.0
+
+
+@njit(cache=True)
+def retract(x, dx, d, x_new):
+    """``R <- R expm([dx_0:3]_x)`` (re-orthonormalised), ``u``, ``s``, ``m`` clipped to their ranges."""
+    x_new[0] = min(max(x[0] + dx[3], d.lo), d.hi)
+    x_new[1] = min(max(x[1] + dx[4], d.lo), d.hi)
+    x_new[_S] = min(max(x[_S] + dx[5], 0.0), 1.0)
+    x_new[_M] = min(max(x[_M] + dx[6], 0.0), _MMAX)
+    E = so3_exp_nb(dx[0], dx[1], dx[2])
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            t = 0.0
+            for k in range(3):
+                t += x[2 + 3 * i + k] * E[k, j]
+            R[i, j] = t
+    # Gram-Schmidt on the columns keeps R a rotation despite round-off
+    for j in range(3):
+        for k in range(j):
+            dd = R[0, j] * R[0, k] + R[1, j] * R[1, k] + R[2, j] * R[2, k]
+            for i in range(3):
+                R[i, j] -= dd * R[i, k]
+        nrm = math.sqrt(R[0, j] ** 2 + R[1, j] ** 2 + R[2, j] ** 2)
+        for i in range(3):
+            R[i, j] /= nrm
+    for i in range(3):
+        for j in range(3):
+            x_new[2 + 3 * i + j] = R[i, j]
+
+
+@njit(cache=True)
+def normal_matrix(x, d, ks, kd, M):
+    """Full Gauss-Newton matrix ``J^T J`` of all parameters at ``x`` (standard errors).
+
+    Order: ``omega_t, omega_b, omega_n, u_x, u_y, s, m``, then ``ks_0, kd_0, ks_1, ...``;
+    ``M`` (7 + 2C, 7 + 2C) is filled.
+    """
+    _derivative_columns(x, d)
+    aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By = _gram(d)
+    n = N_GEOM
+    C = ks.shape[0]
+    M[:, :] = 0.0
+    for c in range(C):
+        k = ks[c]
+        e = kd[c]
+        ik = n + 2 * c
+        for i in range(n):
+            for j in range(n):
+                hh = k * k * GG[i, j]
+                if i == 5:
+                    hh += k * e * BG[j]
+                if j == 5:
+                    hh += k * e * BG[i]
+                if i == 5 and j == 5:
+                    hh += e * e * BB
+                M[i, j] += hh
+            ha = k * Ga[i] + (e * Ba if i == 5 else 0.0)
+            hb = k * Gb[i] + (e * Bb if i == 5 else 0.0)
+            M[i, ik] = ha
+            M[ik, i] = ha
+            M[i, ik + 1] = hb
+            M[ik + 1, i] = hb
+        M[ik, ik] = aa
+        M[ik, ik + 1] = ab
+        M[ik + 1, ik] = ab
+        M[ik + 1, ik + 1] = bb

@@ -1,0 +1,258 @@
+"""Light-transport terms per texel, only where they pay: :func:`fit_terms`.
+
+After the eq. 5 fit (:func:`pilefit.fit.fit_pairs`) of a chunk, each texel is fitted again
+with the requested terms of :mod:`pilefit.terms` free (``options['terms']``), started from
+its eq. 5 solution with ``s = m = 0`` (:mod:`.solve_terms`). Then, per texel and per term
+(``options['term_selection']``):
+
+``'bic'`` (default)
+    a term is kept where its Wald statistic ``(estimate / standard error)^2`` exceeds
+    ``ln n`` (``n = P C`` fitted values): the BIC's price of one parameter, so that keeping
+    it lowers the BIC to first order. Where some but not all terms are kept, the texel is
+    fitted again with the kept ones; the result is finally compared with eq. 5 by the BIC
+    itself (``n ln(RSS / n) + k ln n``) and eq. 5 wins a tie.
+``'holdout'``
+    the candidate (eq. 5, all terms, the Wald-reduced set) that predicts the texel's
+    held-out pairs best; needs held-out pairs. The held-out PSNR is then no longer an
+    unbiased measure of that texel (the held-out pairs took part in a choice).
+``'always'``
+    every requested term that the texel can identify.
+
+A term the data cannot identify is never fitted and is flagged: ``masking`` needs at least
+:data:`MIN_GRAZING_PAIRS` pairs with ``min(cos_i, cos_o) < 2 MASKING_MU0`` (the grazing
+pairs where the factor differs from 1); ``multiscatter`` needs ``ks > 0`` (the fill is
+``m ks``). The ``terms`` channel holds the bits of the kept terms
+(:data:`pilefit.terms.TERM_BITS`: 1 masking, 2 multiscatter) plus 4 (masking) and 8
+(multiscatter) where the term was requested but not identifiable.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..model import matrix_to_quat, quat_to_matrix
+from ..params import predict
+from ..terms import MASKING_MU0, TERM_BITS, UNIDENTIFIED_BITS, parse_terms
+from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, prepare_pairs, psnr_db
+from .solve_terms import fit_batch_terms, normal_matrix_batch, tie_matrix
+
+__all__ = ["fit_terms", "MIN_GRAZING_PAIRS", "UNIDENTIFIED_BITS", "TERM_SELECTIONS"]
+
+#: Fewest grazing pairs (``min(cos_i, cos_o) < 2 MASKING_MU0``, below 17.5 deg elevation)
+#: with which the masking term is fitted.
+MIN_GRAZING_PAIRS = 8
+
+
+#: Values of ``options['term_selection']``.
+TERM_SELECTIONS = ("bic", "holdout", "always")
+
+_SLOT = {"masking": 5, "multiscatter": 6}  # position among the 7 non-linear parameters
+_STATE = {"masking": 11, "multiscatter": 12}  # position in the 13-number state
+
+
+def _state(base, N):
+    """13-number states from an eq. 5 params dict (N, ...): ``[log sigma, R, s = 0, m = 0]``."""
+    x = np.zeros((N, 13))
+    x[:, :2] = np.log(np.clip(np.asarray(base["sigma"], dtype=np.float64), 1e-12, None))
+    x[:, 2:11] = quat_to_matrix(np.asarray(base["basis"], dtype=np.float64)).reshape(N, 9)
+    return x
+
+
+def _run(wi, wo, y, x0, active, bits, options):
+    """Fit the texels of ``active`` with the terms of the bit mask ``bits`` free.
+
+    Returns ``x, ks, kd, cost, iters, jtj`` (the last: (N, 7, 7) profiled normal matrices).
+    """
+    N, _, C = y.shape
+    x = x0.copy()
+    ks = np.zeros((N, C))
+    kd = np.zeros((N, C))
+    cost = np.zeros(N)
+    iters = np.zeros(N, dtype=np.int64)
+    status = np.zeros(N, dtype=np.int64)
+    jtj = np.zeros((N, 7, 7))
+    if active.any():
+        lo, hi = np.log(options["sigma_bounds"])
+        T = tie_matrix(bool(bits & 1), bool(bits & 2))
+        with numba.parallel_chunksize(_CHUNK_TEXELS):
+            fit_batch_terms(wi, wo, y, x0, active, T, options["max_iterations"], options["ftol"],
+                            options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status, jtj)
+    return x, ks, kd, cost, iters, jtj
+
+
+def _free(bits, C):
+    """Indices of the free parameters among ``(omega, u, s, m, ks_0, kd_0, ...)`` for a bit mask."""
+    return list(range(5)) + [_SLOT[t] for t in TERM_BITS if bits & TERM_BITS[t]] + list(range(7, 7 + 2 * C))
+
+
+def _as_params(x, ks, kd, chroma):
+    """A params dict (N, ...) of RGB albedos from 13-number states and the fitted channels."""
+    N = x.shape[0]
+    if chroma is not None:
+        ks, kd = ks * chroma, kd * chroma
+    return {"basis": matrix_to_quat(x[:, 2:11].reshape(N, 3, 3)), "sigma": np.exp(x[:, :2]),
+            "ks": ks, "kd": kd, "masking": x[:, 11].copy(), "multiscatter": x[:, 12].copy()}
+
+
+def _bic(rss, n, k):
+    return n * np.log(np.maximum(rss, 1e-300) / n) + k * np.log(n)
+
+
+def _n_terms(bits):
+    return (np.asarray(bits) & 1) + ((np.asarray(bits) >> 1) & 1)
+
+
+def fit_terms(wi, wo, values, base, options, holdout=None):
+    """Add the requested light-transport terms to an eq. 5 fit, per texel where they pay.
+
+    Parameters
+    ----------
+    wi, wo, values : ndarray (N, P, 3)   the pairs the eq. 5 fit ``base`` was fitted to
+    base : dict (N, ...)   :func:`pilefit.fit.fit_pairs` result (anisotropic eq. 5)
+    options : dict   resolved options (``terms``, ``term_selection``; LM settings)
+    holdout : (wi, wo, values) (N, Q, 3) or None   held-out pairs (``psnr_holdout``; the
+        ``'holdout'`` criterion)
+
+    Returns
+    -------
+    A new params dict (N, ...): ``base``'s keys, replaced where terms were kept, plus
+    ``masking``, ``multiscatter`` (0 where not kept) and ``terms`` (bits, module docstring).
+    ``iterations`` adds the terms fit's iterations.
+    """
+    names = parse_terms(options["terms"])
+    out = {k: np.array(v, copy=True) for k, v in base.items()}
+    N, P, _ = np.shape(values)
+    out["masking"] = np.zeros(N)
+    out["multiscatter"] = np.zeros(N)
+    out["terms"] = np.zeros(N)
+    if not names or N == 0:
+        return out
+    rule = options["term_selection"]
+    if rule not in TERM_SELECTIONS:
+        raise ValueError(f"option 'term_selection': expected one of {TERM_SELECTIONS}, got {rule!r}")
+    if rule == "holdout" and (holdout is None or np.shape(holdout[2])[1] == 0):
+        raise ValueError("option term_selection='holdout' needs held-out pairs (holdout > 0 and n_pairs > 0)")
+    if options["solver"] != "lm":
+        raise ValueError("the light-transport terms are fitted by the 'lm' solver only")
+    wi_c, wo_c, vals, y, chroma, valid, _ = prepare_pairs(wi, wo, values, options)
+    C = y.shape[-1]
+    fitted = valid & (np.asarray(base["valid"]) > 0) & (np.asarray(base["model"]) == 2)
+    # which requested terms each texel can identify (bit masks)
+    ci, co = np.asarray(wi_c[..., 2], np.float64), np.asarray(wo_c[..., 2], np.float64)
+    grazing = ((ci > 0) & (co > 0) & (np.minimum(ci, co) < 2 * MASKING_MU0)).sum(axis=1)
+    can = {"masking": grazing >= MIN_GRAZING_PAIRS, "multiscatter": np.asarray(base["ks"]).max(axis=1) > 0}
+    full = np.zeros(N, dtype=np.int64)
+    flags = np.zeros(N, dtype=np.int64)
+    for t in names:
+        full[fitted & can[t]] |= TERM_BITS[t]
+        flags[fitted & ~can[t]] |= UNIDENTIFIED_BITS[t]
+    x0 = _state(base, N)
+    n_vals = P * C
+
+    def fit_sets(sets):
+        """Fit each texel with its own terms (``sets`` (N,) bit masks; 0: left out)."""
+        res = [x0.copy(), np.zeros((N, C)), np.zeros((N, C)), np.zeros(N), np.zeros(N, np.int64),
+               np.zeros((N, 7, 7))]
+        for b in np.unique(sets[sets > 0]):
+            act = sets == b
+            for r, v in zip(res, _run(wi_c, wo_c, y, x0, act, int(b), options)):
+                r[act] = v[act]
+        return res
+
+    x, ks, kd, cost, it, jtj = fit_sets(full)
+    chosen = full.copy()
+    if rule != "always":  # Wald statistics of the terms from the profiled normal matrix
+        for b in np.unique(full[full > 0]):
+            sel = np.flatnonzero(full == b)
+            free = _free(int(b), C)[:-2 * C]  # the non-linear ones
+            dof = max(n_vals - len(free) - 2 * C, 1)
+            sub = jtj[sel][:, free][:, :, free]
+            # a term frozen at a bound has a zero row (solve_terms): decouple it (unit
+            # diagonal), so the others' variances are those of the texel's free parameters
+            diag = np.einsum("nii->ni", sub)
+            frozen = diag <= 0.0
+            sub[frozen[:, :, None] & np.eye(len(free), dtype=bool)[None]] = 1.0
+            ok = np.linalg.eigvalsh(sub)[:, 0] > 1e-12 * np.abs(sub).max(axis=(1, 2))
+            inv = np.full(sub.shape, np.inf)
+            if ok.any():
+                inv[ok] = np.linalg.inv(sub[ok])
+            for t in TERM_BITS:
+                if not b & TERM_BITS[t]:
+                    continue
+                j = free.index(_SLOT[t])
+                value = x[sel, _STATE[t]]
+                var = inv[:, j, j] * 2 * cost[sel] / dof
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    z2 = np.where(var > 0, value ** 2 / var, 0.0)
+                # frozen at 0: not wanted; frozen at the upper bound: wanted as much as it can be
+                z2 = np.where(frozen[:, j], np.where(value > 0, np.inf, 0.0), z2)
+                weak = ~(z2 > np.log(n_vals))
+                chosen[sel[weak]] &= ~TERM_BITS[t]
+        # texels whose kept terms differ from the full set are fitted again with the kept ones
+        redo = np.where((chosen > 0) & (chosen != full), chosen, 0)
+        res = fit_sets(redo)
+        for a, r in zip((x, ks, kd, cost, it, jtj), res):
+            a[redo > 0] = r[redo > 0]
+    if rule == "holdout":  # among eq. 5, all terms and the kept terms: the best held-out prediction
+        peak = fit_peak(values)
+        cands = [holdout_psnr(*holdout, out, peak)]
+        xF, ksF, kdF, costF, itF, _ = fit_sets(full) if np.any(chosen != full) else (x, ks, kd, cost, it, jtj)
+        for xc, kc, dc, bits in ((xF, ksF, kdF, full), (x, ks, kd, chosen)):
+            p = _as_params(xc, kc, dc, chroma)
+            p["valid"] = (bits > 0).astype(float)
+            cands.append(holdout_psnr(*holdout, p, peak))
+        best = np.argmax(np.nan_to_num(np.stack(cands, 1), nan=-np.inf), axis=1)  # ties: the simplest
+        use_full = (best == 1) & (full > 0)
+        for a, b in ((x, xF), (ks, ksF), (kd, kdF), (cost, costF), (it, itF)):
+            a[use_full] = b[use_full]
+        chosen = np.where(use_full, full, np.where(best == 2, chosen, 0))
+    act = chosen > 0
+    if not act.any():
+        out["terms"] = flags.astype(np.float64)
+        return out
+    # the RGB residuals of the texels with terms (rgb mode: 2 cost; luminance: the RGB model)
+    p = _as_params(x[act], ks[act], kd[act], None if chroma is None else chroma[act])
+    if chroma is None:
+        rss = 2 * cost[act]
+    else:
+        pred = predict(wi_c[act], wo_c[act], p)
+        rss = np.square(np.subtract(vals[act], pred, dtype=np.float64)).sum(axis=(1, 2))
+    if rule == "bic":  # the final model against eq. 5 by the BIC itself, on RGB (eq. 5 wins a tie)
+        base_rss = np.asarray(base["rmse"], np.float64)[act] ** 2 * (P * 3)
+        k = 5 + 2 * C + _n_terms(chosen[act])
+        better = _bic(rss, 3 * P, k) < _bic(base_rss, 3 * P, 5 + 2 * C)
+        keep = np.flatnonzero(act)[better]
+        act[:] = False
+        act[keep] = True
+        chosen[~act] = 0
+        p = {key: v[better] for key, v in p.items()}
+        rss = rss[better]
+    out["terms"] = (chosen | flags).astype(np.float64)
+    if not act.any():
+        return out
+    for key in ("basis", "sigma", "ks", "kd", "masking", "multiscatter"):
+        out[key][act] = p[key]
+    peak = fit_peak(vals[act])
+    rmse = np.sqrt(rss / (P * 3))
+    out["rmse"][act] = rmse
+    out["psnr"][act] = psnr_db(peak, rmse)
+    out["iterations"][act] = out["iterations"][act] + it[act]
+    # standard errors: the full Gauss-Newton matrix at the chosen model
+    JtJ = np.zeros((N, 7 + 2 * C, 7 + 2 * C))
+    normal_matrix_batch(wi_c, wo_c, y, x, ks, kd, act, JtJ)
+    for b in np.unique(chosen[act]):
+        sel = act & (chosen == b)
+        free = _free(int(b), C)
+        e = gauss_newton_stderr(JtJ[sel][:, free][:, :, free], 2 * cost[sel], n_vals - len(free))
+        nt = len(free) - 5 - 2 * C
+        e_ks, e_kd = e[:, 5 + nt::2], e[:, 6 + nt::2]
+        if chroma is not None:
+            e_ks, e_kd = e_ks * chroma[sel], e_kd * chroma[sel]
+        out["stderr_angle"][sel] = e[:, 0:3]
+        out["stderr_sigma"][sel] = out["sigma"][sel] * e[:, 3:5]
+        out["stderr_ks"][sel] = e_ks
+        out["stderr_kd"][sel] = e_kd
+    if holdout is not None:
+        out["psnr_holdout"] = holdout_psnr(*holdout, out, fit_peak(values))
+    return out

@@ -1,0 +1,55 @@
+"""The light-transport terms in the pipeline: the terms map is a diagnostic only when the fit has
+terms (dry runs), and one real run with `fit: {terms: all}` on a tiny synthetic state."""
+
+import numpy as np
+import pytest
+import yaml
+
+from test_workflow import TINY, dry_run, snakemake, write_config
+
+
+@pytest.mark.slow  # two dry runs: about 10 s on the shared 2-core machine
+def test_terms_map_only_when_the_fit_has_terms(tmp_path):
+    assert "terms_map" not in dry_run(tmp_path, "diagnostics")  # the default: eq. 5 alone
+    fit = dict(yaml.safe_load(TINY.read_text())["fit"], terms="all")
+    counts = dry_run(tmp_path, "diagnostics", configfile=write_config(tmp_path / "c.yaml", fit=fit))
+    assert counts["terms_map"] == len(yaml.safe_load(TINY.read_text())["states"])
+    assert counts["psnr_map"] == counts["terms_map"]
+
+
+@pytest.mark.slow
+def test_terms_run_writes_the_channels_the_map_and_the_summary(tmp_path):
+    from matplotlib.image import imread
+
+    from pilefit.diagnostics import term_summary
+    from pilefit.terms import MULTISCATTER_MAX
+    from pilefit.textures import read_texture
+
+    fit = dict(yaml.safe_load(TINY.read_text())["fit"], terms="all")
+    # one tile (one fitting process: the terms' kernels compile once where their cache is cold)
+    cfg = write_config(tmp_path / "c.yaml", states=["top_right"], fit=fit, tile_size=16,
+                       outputs=["textures", "diagnostics"])
+    res = tmp_path / "results" / "synthetic"
+    targets = [f"results/synthetic/{p}" for p in ("svbrdf/top_right.exr", "diagnostics/top_right/terms.png",
+                                                  "diagnostics/summary.html")]
+    snakemake(tmp_path, "--cores", "2", *targets, configfile=cfg)
+    tex = read_texture(res / "svbrdf" / "top_right.exr")
+    assert "pilefit.terms" in tex["_attributes"]  # the formula in the header
+    s, m, bits = tex["masking"], tex["multiscatter"], tex["terms"]
+    assert s.shape == m.shape == bits.shape == (16, 16)
+    assert np.all((s >= 0) & (s <= 1)) and np.all((m >= 0) & (m <= MULTISCATTER_MAX))
+    assert np.all(bits == np.round(bits)) and np.all((bits >= 0) & (bits <= 15))
+    b = bits.astype(int)
+    # a term not kept has no weight; one not identifiable was not kept
+    assert np.all(s[(b & 1) == 0] == 0) and np.all(m[(b & 2) == 0] == 0)
+    assert not np.any((b & 1) & ((b & 4) >> 2)) and not np.any((b & 2) & ((b & 8) >> 3))
+    png = res / "diagnostics" / "top_right" / "terms.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and imread(png)[..., :3].std() > 0.03
+    # the page across states carries the shares of the texture
+    tsv = (res / "diagnostics" / "summary.tsv").read_text().splitlines()
+    row = dict(zip(tsv[0].split("\t"), tsv[1].split("\t")))
+    ts = term_summary(tex)
+    assert float(row["masking_kept_share"]) == pytest.approx(np.mean((b & 1) > 0), abs=1e-6)
+    assert float(row["multiscatter_unidentified_share"]) == pytest.approx(np.mean((b & 8) > 0), abs=1e-6)
+    assert float(row["masking_median"]) == pytest.approx(ts["medians"]["masking"], rel=1e-5)
+    assert "light-transport terms" in (res / "diagnostics" / "summary.html").read_text()
