@@ -15,19 +15,15 @@ import pytest
 
 from pilefit import kernels, model, render
 from pilefit.btf import synth_render
+from pilefit.rotations import normalize
+from pilefit.testing import direction
 
 #: float64 paths: the kernels reorder the arithmetic of the model (same formula and guards).
 RTOL64 = 1e-10
 
 
 def unit(v):
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _dir(theta_deg, phi_deg):
-    t, p = np.radians(theta_deg), np.radians(phi_deg)
-    return np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
+    return normalize(np.asarray(v, dtype=np.float64))
 
 
 @pytest.fixture(scope="module")
@@ -57,15 +53,15 @@ def _pairs(q, rng, P=24):
     wi[..., 2], wo[..., 2] = np.abs(wi[..., 2]), np.abs(wo[..., 2])
     n = model.quat_to_matrix(q)[:, :, 2]  # the ellipsoid's normal, (T, 3)
     n = np.where(n[:, 2:] < 0, -n, n)
-    a = _dir(40, 25)
+    a = direction(40, 25)
     wi[:, 0] = a
     wo[:, 0] = unit(2 * (n @ a)[:, None] * n - a)  # mirror about n (may dip below the horizon)
-    wi[:, 1], wo[:, 1] = _dir(89.99, 10), _dir(89.99, 190)  # both grazing, opposite
-    wi[:, 2], wo[:, 2] = _dir(89.99, 10), _dir(89.99, 10)  # grazing retro-reflection
-    wi[:, 3], wo[:, 3] = _dir(0, 0), _dir(0, 0)  # normal incidence and view
-    wi[:, 4], wo[:, 4] = _dir(90, 0), _dir(30, 0)  # light exactly at the horizon: 0
-    wi[:, 5], wo[:, 5] = _dir(95, 0), _dir(30, 0)  # light below the horizon
-    wi[:, 6], wo[:, 6] = _dir(30, 0), _dir(100, 40)  # view below the horizon
+    wi[:, 1], wo[:, 1] = direction(89.99, 10), direction(89.99, 190)  # both grazing, opposite
+    wi[:, 2], wo[:, 2] = direction(89.99, 10), direction(89.99, 10)  # grazing retro-reflection
+    wi[:, 3], wo[:, 3] = direction(0, 0), direction(0, 0)  # normal incidence and view
+    wi[:, 4], wo[:, 4] = direction(90, 0), direction(30, 0)  # light exactly at the horizon: 0
+    wi[:, 5], wo[:, 5] = direction(95, 0), direction(30, 0)  # light below the horizon
+    wi[:, 6], wo[:, 6] = direction(30, 0), direction(100, 40)  # view below the horizon
     return wi, wo
 
 
@@ -137,8 +133,8 @@ def test_renderer_environment_loop_matches_model(texels):
     frame = model.quat_to_matrix(unit(rng.normal(size=(N, 4))))  # columns: tangent-frame axes, world
     wo = unit(rng.normal(size=(N, 3)))
     wo[:, 2] = np.abs(wo[:, 2])
-    wo[7] = _dir(89.99, 0)
-    wo[8] = _dir(120, 0)  # camera below this texel's horizon: 0
+    wo[7] = direction(89.99, 0)
+    wo[8] = direction(120, 0)  # camera below this texel's horizon: 0
     env_dir = unit(rng.normal(size=(M, 3)))  # about half below each tangent plane
     env_w = rng.uniform(0, 2, size=(M, 3))
     out = np.empty((N, 3))
@@ -156,8 +152,8 @@ def test_synthesiser_table_and_values_match_model(texels):
     """``synth_render._specular_table`` (float32 lobe) and ``render_btf_values`` without effects
     (tests/test_btf_synth.py compares realistic parameters on every run)."""
     q, sigma, ks, kd = texels
-    lights = np.stack([_dir(t, p) for t, p in [(0, 0), (40, 25), (75, 300), (89.99, 10), (90, 0), (95, 0)]])
-    views = np.stack([_dir(t, p) for t, p in [(0, 0), (40, 205), (60, 120), (89.99, 190), (89.99, 10)]])
+    lights = np.stack([direction(t, p) for t, p in [(0, 0), (40, 25), (75, 300), (89.99, 10), (90, 0), (95, 0)]])
+    views = np.stack([direction(t, p) for t, p in [(0, 0), (40, 205), (60, 120), (89.99, 190), (89.99, 10)]])
     R = model.quat_to_matrix(q)
     table = synth_render._specular_table(R, sigma, lights, views)  # (T, V, L)
     spec = model.eval_brdf(lights[None, None], views[None, :, None], q[:, None, None], sigma[:, None, None],

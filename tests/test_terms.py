@@ -19,6 +19,8 @@ from pilefit.post import postprocess_states
 from pilefit.states import STATES
 from pilefit.textures import load_params, read_texture, save_params, write_texture
 from pilefit.tiles import merge_tiles
+from pilefit.rotations import normalize
+from pilefit.testing import direction
 
 RTOL = 1e-12
 #: compiled loops vs the NumPy model (the eq. 5 core reorders the arithmetic, as tests/test_render_oracle.py)
@@ -26,13 +28,7 @@ RTOL_RENDER = 1e-10
 
 
 def unit(v):
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _dir(theta_deg, phi_deg):
-    t, p = np.radians(theta_deg), np.radians(phi_deg)
-    return np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
+    return normalize(np.asarray(v, dtype=np.float64))
 
 
 @pytest.fixture(scope="module")
@@ -57,14 +53,14 @@ def _pairs(T, rng, P=20):
     wi = unit(rng.normal(size=(T, P, 3)))
     wo = unit(rng.normal(size=(T, P, 3)))
     wi[..., 2], wo[..., 2] = np.abs(wi[..., 2]), np.abs(wo[..., 2])
-    wi[:, 0], wo[:, 0] = _dir(89.99, 10), _dir(89.99, 190)  # both grazing, opposite
-    wi[:, 1], wo[:, 1] = _dir(89.99, 10), _dir(89.99, 10)  # grazing retro-reflection
-    wi[:, 2], wo[:, 2] = _dir(0, 0), _dir(0, 0)  # normal incidence and view
-    wi[:, 3], wo[:, 3] = np.array([1.0, 0, 0]), _dir(30, 0)  # light exactly at the horizon (cos = 0)
-    wi[:, 4], wo[:, 4] = _dir(30, 0), np.array([0, 1.0, 0])  # view exactly at the horizon
+    wi[:, 0], wo[:, 0] = direction(89.99, 10), direction(89.99, 190)  # both grazing, opposite
+    wi[:, 1], wo[:, 1] = direction(89.99, 10), direction(89.99, 10)  # grazing retro-reflection
+    wi[:, 2], wo[:, 2] = direction(0, 0), direction(0, 0)  # normal incidence and view
+    wi[:, 3], wo[:, 3] = np.array([1.0, 0, 0]), direction(30, 0)  # light exactly at the horizon (cos = 0)
+    wi[:, 4], wo[:, 4] = direction(30, 0), np.array([0, 1.0, 0])  # view exactly at the horizon
     wi[:, 5], wo[:, 5] = np.array([1.0, 0, 0]), np.array([-1.0, 0, 0])  # both at the horizon
-    wi[:, 6], wo[:, 6] = _dir(95, 0), _dir(30, 0)  # light below the horizon
-    wi[:, 7], wo[:, 7] = _dir(30, 0), _dir(100, 40)  # view below the horizon
+    wi[:, 6], wo[:, 6] = direction(95, 0), direction(30, 0)  # light below the horizon
+    wi[:, 7], wo[:, 7] = direction(30, 0), direction(100, 40)  # view below the horizon
     return wi, wo
 
 
@@ -227,7 +223,7 @@ def test_renderer_environment_loop_matches_reference(texels):
     frame = model.quat_to_matrix(unit(rng.normal(size=(N, 4))))
     wo = unit(rng.normal(size=(N, 3)))
     wo[:, 2] = np.abs(wo[:, 2])
-    wo[7] = _dir(89.99, 0)
+    wo[7] = direction(89.99, 0)
     wo[8] = np.array([0.0, 1.0, 0.0])  # camera exactly at the horizon: 0
     env_dir = unit(rng.normal(size=(M, 3)))
     env_w = rng.uniform(0, 2, size=(M, 3))

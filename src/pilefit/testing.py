@@ -17,7 +17,7 @@ import numpy as np
 from .post import QUARTER_N, TURN_N, TURN_T
 from .rotations import matrix_to_quat, normalize, quat_multiply, so3_exp
 
-__all__ = ["synthetic_truth", "inject", "random_texture"]
+__all__ = ["synthetic_truth", "inject", "random_texture", "direction"]
 
 
 def synthetic_truth(H=48, W=48, phi0=np.radians(30), wobble=np.radians(25), noise_deg=0.0, seed=0):
@@ -99,3 +99,9 @@ def random_texture(H=12, W=16, seed=3):
         "sigma": np.stack([sx, sy], -1).astype(np.float32),
         "psnr": np.full((H, W), 30.0, np.float32),
     }
+
+
+def direction(theta_deg, phi_deg):
+    """Unit vector (3,) at polar angle ``theta_deg`` from +z and azimuth ``phi_deg`` (degrees)."""
+    t, p = np.radians(theta_deg), np.radians(phi_deg)
+    return np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])

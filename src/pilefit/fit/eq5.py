@@ -48,7 +48,7 @@ from numba import njit
 from ..kernels import INV_PI, TINY, _spec_core, _spec_grad_core, so3_exp_nb
 
 __all__ = ["TexelData", "texel_data", "nnls2", "gram_sums", "linear_sums", "cost", "albedo",
-           "linearize", "retract", "STATE_SIZE"]
+           "linearize", "retract", "rotate_basis", "STATE_SIZE"]
 
 #: Length of a texel's state vector ``[u_x, u_y, R row-major]``.
 STATE_SIZE = 11
@@ -323,6 +323,16 @@ def retract(x, dx, d, x_new):
     """``R <- R expm([dx_0:3]_x)`` (re-orthonormalised), ``u <- clip(u + dx_3:5, lo, hi)``."""
     x_new[0] = min(max(x[0] + dx[3], d.lo), d.hi)
     x_new[1] = min(max(x[1] + dx[4], d.lo), d.hi)
+    rotate_basis(x, dx, x_new)
+
+
+@njit(cache=True)
+def rotate_basis(x, dx, x_new):
+    """``x_new[2:11] = R expm([dx_0:3]_x)`` of ``R = x[2:11]`` (row-major), re-orthonormalised.
+
+    The manifold update of the rotation shared by every problem whose state starts with
+    ``[u_x, u_y, R]`` (this module, :mod:`.eq5_terms`).
+    """
     E = so3_exp_nb(dx[0], dx[1], dx[2])
     R = np.empty((3, 3))
     for i in range(3):

@@ -35,9 +35,9 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from ..kernels import INV_PI, _spec_core, _spec_grad_core, so3_exp_nb
+from ..kernels import INV_PI, _spec_core, _spec_grad_core
 from ..terms import MASKING_MU0, MULTISCATTER_MAX
-from .eq5 import nnls2
+from .eq5 import nnls2, rotate_basis
 
 __all__ = ["TermsData", "texel_data", "cost", "albedo", "linearize", "retract", "freeze_bounds",
            "normal_matrix", "STATE_SIZE", "N_GEOM"]
@@ -220,6 +220,19 @@ def _gram(d):
     return aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By
 
 
+@njit(cache=True, inline="always")
+def _hh(k, e, GG, BG, BB, i, j):
+    """``(H^T H)_ij`` of one channel, ``H = k DA + e DB`` (``DB`` only along ``s``, index 5)."""
+    hh = k * k * GG[i, j]
+    if i == 5:
+        hh += k * e * BG[j]
+    if j == 5:
+        hh += k * e * BG[i]
+    if i == 5 and j == 5:
+        hh += e * e * BB
+    return hh
+
+
 @njit(cache=True)
 def linearize(x, d, JtJ, g):
     """Kaufman variable-projection normal equations of the 7 non-linear parameters.
@@ -252,13 +265,7 @@ def linearize(x, d, JtJ, g):
             Hy = k * Gy[i, c] + (e * By[c] if i == 5 else 0.0)
             g[i] += k * Ha[i] + e * Hb[i] - Hy  # H^T r, r = k a + e b - y
             for j in range(i + 1):
-                hh = k * k * GG[i, j]
-                if i == 5:
-                    hh += k * e * BG[j]
-                if j == 5:
-                    hh += k * e * BG[i]
-                if i == 5 and j == 5:
-                    hh += e * e * BB
+                hh = _hh(k, e, GG, BG, BB, i, j)
                 if k > 0.0 and e > 0.0 and det > 0.0:  # both free: project on span(a, b)
                     proj = (Ha[i] * (bb * Ha[j] - ab * Hb[j]) + Hb[i] * (aa * Hb[j] - ab * Ha[j])) / det
                 elif k > 0.0 and aa > 0.0:  # kd at 0: project on a only
@@ -295,26 +302,7 @@ def retract(x, dx, d, x_new):
     x_new[1] = min(max(x[1] + dx[4], d.lo), d.hi)
     x_new[_S] = min(max(x[_S] + dx[5], 0.0), 1.0)
     x_new[_M] = min(max(x[_M] + dx[6], 0.0), _MMAX)
-    E = so3_exp_nb(dx[0], dx[1], dx[2])
-    R = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            t = 0.0
-            for k in range(3):
-                t += x[2 + 3 * i + k] * E[k, j]
-            R[i, j] = t
-    # Gram-Schmidt on the columns keeps R a rotation despite round-off
-    for j in range(3):
-        for k in range(j):
-            dd = R[0, j] * R[0, k] + R[1, j] * R[1, k] + R[2, j] * R[2, k]
-            for i in range(3):
-                R[i, j] -= dd * R[i, k]
-        nrm = math.sqrt(R[0, j] ** 2 + R[1, j] ** 2 + R[2, j] ** 2)
-        for i in range(3):
-            R[i, j] /= nrm
-    for i in range(3):
-        for j in range(3):
-            x_new[2 + 3 * i + j] = R[i, j]
+    rotate_basis(x, dx, x_new)
 
 
 @njit(cache=True)
@@ -335,14 +323,7 @@ def normal_matrix(x, d, ks, kd, M):
         ik = n + 2 * c
         for i in range(n):
             for j in range(n):
-                hh = k * k * GG[i, j]
-                if i == 5:
-                    hh += k * e * BG[j]
-                if j == 5:
-                    hh += k * e * BG[i]
-                if i == 5 and j == 5:
-                    hh += e * e * BB
-                M[i, j] += hh
+                M[i, j] += _hh(k, e, GG, BG, BB, i, j)
             ha = k * Ga[i] + (e * Ba if i == 5 else 0.0)
             hb = k * Gb[i] + (e * Bb if i == 5 else 0.0)
             M[i, ik] = ha

@@ -92,6 +92,14 @@ def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, out):
                 out[n, c] = brdf_from_lobe(ks[j, c], kd[j, c], s) * g
 
 
+@njit(cache=True, inline="always")
+def _to_tangent(frame, n, dx, dy, dz):
+    """World direction ``(dx, dy, dz)`` in the tangent frame of pixel ``n`` (``frame[n]`` has the axes as columns)."""
+    return (frame[n, 0, 0] * dx + frame[n, 1, 0] * dy + frame[n, 2, 0] * dz,
+            frame[n, 0, 1] * dx + frame[n, 1, 1] * dy + frame[n, 2, 1] * dz,
+            frame[n, 0, 2] * dx + frame[n, 1, 2] * dy + frame[n, 2, 2] * dz)
+
+
 @njit(cache=True, fastmath=False, parallel=True)
 def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
     """Environment lighting: ``out[n] = sum_m f(wi_m, wo) cos_i env_w[m]``.
@@ -109,10 +117,7 @@ def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
         R = np.empty((3, 3))
         quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
         for m in range(M):
-            dx, dy, dz = env_dir[m, 0], env_dir[m, 1], env_dir[m, 2]
-            lx = frame[n, 0, 0] * dx + frame[n, 1, 0] * dy + frame[n, 2, 0] * dz
-            ly = frame[n, 0, 1] * dx + frame[n, 1, 1] * dy + frame[n, 2, 1] * dz
-            lz = frame[n, 0, 2] * dx + frame[n, 1, 2] * dy + frame[n, 2, 2] * dz
+            lx, ly, lz = _to_tangent(frame, n, env_dir[m, 0], env_dir[m, 1], env_dir[m, 2])
             if not lz > 0.0:
                 continue
             s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
@@ -160,10 +165,7 @@ def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, ms, 
         R = np.empty((3, 3))
         quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
         for m in range(M):
-            dx, dy, dz = env_dir[m, 0], env_dir[m, 1], env_dir[m, 2]
-            lx = frame[n, 0, 0] * dx + frame[n, 1, 0] * dy + frame[n, 2, 0] * dz
-            ly = frame[n, 0, 1] * dx + frame[n, 1, 1] * dy + frame[n, 2, 1] * dz
-            lz = frame[n, 0, 2] * dx + frame[n, 1, 2] * dy + frame[n, 2, 2] * dz
+            lx, ly, lz = _to_tangent(frame, n, env_dir[m, 0], env_dir[m, 1], env_dir[m, 2])
             if not lz > 0.0:
                 continue
             s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
