@@ -16,7 +16,7 @@ overrides and, for the registration rows, :mod:`pilefit.register` before the fit
   periodic borders as the synthetic fabric is), the views resampled, the result written as a
   DFMF file with the source's K (as the pipeline's ``register`` stage does) and fitted; where
   the model selection of the estimate finds no parallax (height 0) the source is fitted as is;
-* ``+ masking``, ``+ multiscatter`` -- the fit option ``terms`` (per-texel selection by the default
+* ``+ masking``, ``+ multiscatter``, ``+ lobe2`` -- the fit option ``terms`` (per-texel selection by the default
   ``term_selection``);
 * ``+ all terms, selection`` -- ``terms: all`` with ``term_selection: bic``;
 * ``everything on`` -- registration and all terms with selection.
@@ -71,6 +71,7 @@ CONFIGS = [
     {"label": "+ registration", "register": True, "overrides": {}},
     {"label": "+ masking", "register": False, "overrides": {"terms": "masking"}},
     {"label": "+ multiscatter", "register": False, "overrides": {"terms": "multiscatter"}},
+    {"label": "+ lobe2", "register": False, "overrides": {"terms": "lobe2"}},
     {"label": "+ all terms, selection", "register": False,
      "overrides": {"terms": "all", "term_selection": "bic"}},
     {"label": "everything on", "register": True, "overrides": {"terms": "all", "term_selection": "bic"}},
@@ -121,11 +122,11 @@ CLEAN_SLACK = {"normal_deg_median": 0.01, "tangent_deg_median": 0.01, "sigma_rel
 
 COLUMNS = ["label", "normal_deg_median", "normal_deg_p95", "tangent_deg_median", "sigma_rel_median",
            "ks_rel_median", "kd_rel_median", "psnr_median", "psnr_holdout_median", "holdout_20db_share",
-           "masking_share", "multiscatter_share", "masking_median", "multiscatter_median",
-           "ms_per_texel", "register_ms_per_texel"]
+           "masking_share", "multiscatter_share", "lobe2_share", "masking_median", "multiscatter_median",
+           "lobe2_median", "ms_per_texel", "register_ms_per_texel"]
 HEADERS = ["configuration", "normal deg", "normal p95", "tangent deg", "sigma rel", "ks rel", "kd rel",
            "fit PSNR", "held-out PSNR", "held-out >= 20 dB", "masking share", "multiscatter share",
-           "s median", "m median", "ms/texel/core", "of which registration"]
+           "lobe2 share", "s median", "m median", "w median", "ms/texel/core", "of which registration"]
 
 
 def available(cfg):
@@ -275,7 +276,7 @@ def verdicts(rows):
 #: Cell formats of the tables (others: 3 significant digits).
 _FORMATS = {"normal_deg_median": ".2f", "normal_deg_p95": ".1f", "tangent_deg_median": ".2f", "psnr_median": ".1f",
             "psnr_holdout_median": ".1f", "holdout_20db_share": ".3f", "masking_share": ".3f",
-            "multiscatter_share": ".3f", "ms_per_texel": ".2f", "register_ms_per_texel": ".2f"}
+            "multiscatter_share": ".3f", "lobe2_share": ".3f", "ms_per_texel": ".2f", "register_ms_per_texel": ".2f"}
 
 
 def _cells(row):
@@ -310,11 +311,12 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
          "`pilefit.diagnostics.parameter_errors` (normal, tangent: degrees; sigma, ks, kd: relative); "
          "*normal p95* the 95th percentile. *fit PSNR*: median angular PSNR over the fitted pairs; "
          "*held-out PSNR*: median of the `psnr_holdout` channel (10 % extra pairs the fit never saw), "
-         "*held-out >= 20 dB* the share of texels reaching 20 dB. *masking / multiscatter share*: share "
-         "of texels whose `terms` channel has the term's bit (1, 2); *s / m median*: the fitted "
-         "`masking` / `multiscatter` weight, median over the texels that kept the term (the synthetic "
+         "*held-out >= 20 dB* the share of texels reaching 20 dB. *masking / multiscatter / lobe2 share*: "
+         "share of texels whose `terms` channel has the term's bit (1, 2, 4); *s / m / w median*: the fitted "
+         "`masking` / `multiscatter` / `lobe2` weight, median over the texels that kept the term (the synthetic "
          f"truth: shadowing s = {DEFAULT_EFFECTS['shadowing']}, interreflection m = "
-         f"{DEFAULT_EFFECTS['interreflection']}, the same formulas as the terms). Empty: not fitted."
+         f"{DEFAULT_EFFECTS['interreflection']}, the same formulas as the terms; no second lobe). Empty: not "
+         "fitted."
          + (f" The fabric's true kd is small (median {kd_true:.3g} against ks {ks_true:.3g}): kd rel is "
             "relative to these small values, and a kd fitted as 0 gives kd rel = 1." if kd_true is not None
             else ""), ""]

@@ -6,14 +6,16 @@ One state (``center_right``) of the synthetic fabric, rendered with
 
 * ``terms``: the synthetic masking (``shadowing = 0.5``) and interreflection (``0.05``) effects,
   1 % noise, a 2e-4 noise floor, stored losslessly;
+* ``lobe2``: a second specular lobe (``second_lobe = 0.4``), 1 % noise, a 2e-4 noise floor,
+  lossless;
 * ``default``: the realistic default effects without their parallax (DFMF K = 64);
 * ``clean``: eq. 5 + 1 % noise, lossless (nothing to explain);
 
-is fitted with eq. 5 alone and with ``terms: all`` under each ``term_selection``. Printed per
-row: medians of the normal, tangent, sigma, ks and kd errors against the truth
-(:func:`pilefit.diagnostics.parameter_errors`), the fit and held-out PSNR, the kept terms
-(texels with none / masking / multiscatter / both), the median fitted ``s`` and ``m``, and
-ms per texel (one thread; the eq. 5 row first, so its time includes nothing of the terms).
+is fitted with eq. 5 alone, with ``terms: masking+multiscatter`` and with ``terms: all`` under
+each ``term_selection``. Printed per row: medians of the normal, tangent, sigma, ks and kd errors
+against the truth (:func:`pilefit.diagnostics.parameter_errors`), the fit and held-out PSNR, the
+share of texels that kept each term and its median fitted weight where kept, and ms per texel
+(one thread; the eq. 5 row first, so its time includes nothing of the terms).
 """
 
 from __future__ import annotations
@@ -33,9 +35,11 @@ from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, render_btf_
 from pilefit.diagnostics import parameter_errors
 from pilefit.fit import fit_block
 from pilefit.fit.options import resolve_options
+from pilefit.terms import TERM_BITS, TERM_CHANNELS
 
 DATA = {
     "terms": (dict(CLEAN_EFFECTS, shadowing=0.5, interreflection=0.05, noise_floor=2e-4), None),
+    "lobe2": (dict(CLEAN_EFFECTS, second_lobe=0.4, noise_floor=2e-4), None),
     "default": (dict(DEFAULT_EFFECTS, parallax=0.0), 64),
     "clean": (dict(CLEAN_EFFECTS), None),
 }
@@ -45,8 +49,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--size", type=int, default=16)
     ap.add_argument("--preset", default="balanced")
-    ap.add_argument("--data", default="all", help="terms, default, clean or all")
+    ap.add_argument("--data", default="all", help="terms, lobe2, default, clean or all")
     ap.add_argument("--selection", default="bic,holdout,always")
+    ap.add_argument("--pair", action=argparse.BooleanOptionalAction, default=True,
+                    help="also a row with terms=masking+multiscatter (bic)")
     args = ap.parse_args(argv)
     dirs = dome1_directions()
     size = args.size
@@ -62,7 +68,8 @@ def main(argv=None):
             btf = read_btf(path)
             if warm is None:  # compile (or load) the kernels outside the timings
                 warm = fit_block(btf, 0, 0, 2, 2, resolve_options(args.preset, {"threads": 1, "terms": "all"}))
-            rows = [("none", "-")] + [("all", s) for s in args.selection.split(",")]
+            rows = [("none", "-")] + ([("masking+multiscatter", "bic")] if args.pair else [])
+            rows += [("all", s) for s in args.selection.split(",")]
             for terms, sel in rows:
                 over = {"threads": 1, "terms": terms}
                 if sel != "-":
@@ -72,18 +79,17 @@ def main(argv=None):
                 fit = fit_block(btf, 0, 0, size, size, opts)
                 ms = (time.perf_counter() - t0) / size ** 2 * 1e3
                 e = parameter_errors(fit, truth)
-                bits = fit.get("terms", np.zeros((size, size))).astype(int) & 3
-                kept = np.bincount(bits.ravel(), minlength=4).tolist()
-                sm = ""
-                if "masking" in fit:
-                    s = fit["masking"][(bits & 1) > 0]
-                    m = fit["multiscatter"][(bits & 2) > 0]
-                    sm = (f" s {np.median(s):.4f}" if s.size else " s -") + (f" m {np.median(m):.4f}" if m.size else " m -")
-                print(f"{name:8s} {args.preset:9s} terms={terms:4s} sel={sel:8s} "
+                bits = fit.get("terms", np.zeros((size, size))).astype(int)
+                kept = ""
+                for t_, b in TERM_BITS.items():
+                    on = (bits & b) > 0
+                    med = f"{np.median(fit[TERM_CHANNELS[t_]][on]):.4f}" if on.any() else "-"
+                    kept += f" {t_} {100 * on.mean():.1f} % ({med})"
+                print(f"{name:8s} {args.preset:9s} terms={terms:20s} sel={sel:8s} "
                       f"normal {np.median(e['normal_deg']):.4f} deg  tangent {np.median(e['tangent_deg']):.4f} deg  "
                       f"sigma {100 * np.median(e['sigma_rel']):.3f} %  ks {100 * np.median(e['ks_rel']):.3f} %  "
                       f"kd {100 * np.median(e['kd_rel']):.2f} %  PSNR {np.median(fit['psnr']):.2f} dB  "
-                      f"held-out {np.nanmedian(fit['psnr_holdout']):.2f} dB  kept (none/mask/ms/both) {kept}{sm}  "
+                      f"held-out {np.nanmedian(fit['psnr_holdout']):.2f} dB  kept:{kept}  "
                       f"{ms:.2f} ms/texel", flush=True)
 
 

@@ -55,7 +55,7 @@ def test_quick_numbers_are_finite(quick):
     assert {"today", "+ registration"} <= {r["label"] for r in measured}
     for r in measured:
         for col in ablation.COLUMNS[1:]:
-            if col.startswith(("masking", "multiscatter")):
+            if col.startswith(("masking", "multiscatter", "lobe2")):
                 if "terms" not in next(c for c in ablation.CONFIGS if c["label"] == r["label"])["overrides"]:
                     assert r[col] == "", (r["label"], col)  # not fitted: empty
                     continue

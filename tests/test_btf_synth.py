@@ -94,6 +94,20 @@ def test_each_effect_is_switchable_and_physical(dirs):
     lobe = (1 + dirs @ dirs.T) / (2 * np.pi)  # (V, L)
     expect = 0.1 * p["ks"][:, :, None, None, :] * lobe[None, None, :, :, None] * cos_i[None, None, None, :, None]
     np.testing.assert_allclose(extra, expect, rtol=1e-4, atol=1e-7)
+    # second lobe: eq. 5 with the lobe2 term of pilefit.terms (params.predict), truth and PSNR of eq. 5
+    from pilefit.params import predict
+
+    sl, psnr_sl = render_btf_values(p, dirs, dirs, effects=dict(second_lobe=0.4))
+    H, W = p["kd"].shape[:2]
+    flat = {k: np.asarray(v, np.float64).reshape(H * W, -1) for k, v in p.items() if k in ("kd", "ks", "basis", "sigma")}
+    V, L = len(dirs), len(dirs)
+    wi = np.broadcast_to(np.tile(dirs, (V, 1)), (H * W, V * L, 3))  # pair (v, l): light l
+    wo = np.broadcast_to(np.repeat(dirs, L, axis=0), (H * W, V * L, 3))
+    ref = predict(wi, wo, dict(flat, lobe2=np.full(H * W, 0.4))).reshape(H, W, V, L, -1)
+    np.testing.assert_allclose(sl, ref, rtol=1e-5, atol=1e-8)
+    assert not np.allclose(sl, base, rtol=1e-3) and np.all(np.isfinite(psnr_sl)) and np.all(psnr_sl < 60)
+    with pytest.raises(ValueError, match="second_lobe"):
+        render_btf_values(p, dirs, dirs, effects=dict(second_lobe=1.5))
     # parallax: grazing views see a displaced texel, the normal view does not
     off = parallax_offsets(dirs, 1.0)
     assert np.all(off[0] == 0) and np.abs(off).max() >= 3

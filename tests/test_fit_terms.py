@@ -23,7 +23,7 @@ def _pairs(N, n_pairs, seed, min_cos=0.0):
     return d[li], d[vi]
 
 
-def _truth(N, seed, s=0.5, m=0.05):
+def _truth(N, seed, s=0.5, m=0.05, w=0.0):
     rng = np.random.default_rng(seed)
     # bases with n within ~35 deg of +z (a pile, not a wall): small rotations about random axes
     axis = rng.normal(size=(N, 3))
@@ -31,7 +31,8 @@ def _truth(N, seed, s=0.5, m=0.05):
     half = rng.uniform(0, 0.3, N)
     q = np.concatenate([axis * np.sin(half)[:, None], np.cos(half)[:, None]], axis=1)
     return {"basis": q, "sigma": rng.uniform(0.2, 0.6, (N, 2)), "ks": rng.uniform(0.3, 1.0, (N, 3)),
-            "kd": rng.uniform(0.05, 0.3, (N, 3)), "masking": np.full(N, s), "multiscatter": np.full(N, m)}
+            "kd": rng.uniform(0.05, 0.3, (N, 3)), "masking": np.full(N, s), "multiscatter": np.full(N, m),
+            "lobe2": np.full(N, w)}
 
 
 def _data(N=24, n_pairs=1024, seed=0, noise=0.01, **kw):
@@ -42,26 +43,29 @@ def _data(N=24, n_pairs=1024, seed=0, noise=0.01, **kw):
     return wi, wo, y, truth
 
 
-def _state(truth, i, s, m):
-    x = np.zeros(13)
+def _state(truth, i, s, m, w=0.0):
+    x = np.zeros(14)
     x[:2] = np.log(truth["sigma"][i])
     x[2:11] = quat_to_matrix(truth["basis"][i]).ravel()
-    x[11], x[12] = s, m
+    x[11], x[12], x[13] = s, m, w
     return x
 
 
-def test_linearize_gradient_matches_finite_differences():
-    wi, wo, y, truth = _data(N=3, n_pairs=400, seed=3)
+@pytest.mark.parametrize("lobe", [False, True])
+def test_linearize_gradient_matches_finite_differences(lobe):
+    wi, wo, y, truth = _data(N=3, n_pairs=400, seed=3, w=0.3 if lobe else 0.0)
     for i in range(3):
-        d = P.texel_data(wi[i], wo[i], y[i] * 1.3, -7.0, 7.0)  # off the optimum: a real gradient
-        x = _state(truth, i, 0.3, 0.2)
-        JtJ = np.zeros((7, 7))
-        g = np.zeros(7)
+        d = P.texel_data(wi[i], wo[i], y[i] * 1.3, -7.0, 7.0, lobe)  # off the optimum: a real gradient
+        x = _state(truth, i, 0.3, 0.2, 0.4 if lobe else 0.0)
+        JtJ = np.zeros((8, 8))
+        g = np.zeros(8)
         c0 = P.linearize(x, d, JtJ, g)
         assert np.isclose(c0, P.cost(x, d), rtol=1e-10)
-        xt = np.empty(13)
-        for j in range(7):
-            e = np.zeros(7)
+        if not lobe:  # w is not evaluated: its row is 0
+            assert np.all(JtJ[7] == 0) and g[7] == 0
+        xt = np.empty(14)
+        for j in range(8 if lobe else 7):
+            e = np.zeros(8)
             h = 1e-6
             e[j] = h
             P.retract(x, e, d, xt)
@@ -81,7 +85,11 @@ def test_terms_fit_recovers_known_terms():
     opts = resolve_options("balanced", {"terms": "all", "n_pairs": 1024})
     base = fit_pairs(wi, wo, y, {"basis": truth["basis"], "sigma": truth["sigma"]}, opts)
     out = fit_terms(wi, wo, y, base, opts)
-    assert np.all(out["terms"] == 3)
+    bits = out["terms"].astype(int)
+    assert np.all(bits & 3 == 3)
+    # lobe2 is not in the data: dropped at most texels (the 1 % noise is relative, which the BIC
+    # does not assume), and small where kept
+    assert np.mean(bits & 4 > 0) <= 0.25 and np.all(out["lobe2"] < 0.1)
     assert np.median(np.abs(out["masking"] - 0.5)) < 0.02
     assert np.median(np.abs(out["multiscatter"] - 0.05)) < 0.005
     kd_rel = np.abs(out["kd"] - truth["kd"]) / truth["kd"]
@@ -97,7 +105,7 @@ def test_clean_data_keeps_eq5_mostly_and_loses_no_accuracy():
     opts = resolve_options("balanced", {"terms": "all", "n_pairs": 1024})
     base = fit_pairs(wi, wo, y, {"basis": truth["basis"], "sigma": truth["sigma"]}, opts)
     out = fit_terms(wi, wo, y, base, opts)
-    bits = out["terms"].astype(int) & 3
+    bits = out["terms"].astype(int) & 7
     assert (bits == 0).mean() >= 0.75  # eq. 5 is enough for most texels
     for k in ("kd", "ks", "sigma"):
         e_out = np.median(np.abs(out[k] - truth[k]) / truth[k])
@@ -108,6 +116,7 @@ def test_clean_data_keeps_eq5_mostly_and_loses_no_accuracy():
     for k in ("kd", "ks", "basis", "sigma", "psnr"):
         assert np.array_equal(out[k][same], base[k][same])
     assert np.all(out["masking"][same] == 0) and np.all(out["multiscatter"][same] == 0)
+    assert np.all(out["lobe2"][same] == 0)
 
 
 def test_unidentifiable_terms_are_flagged_and_left_out():
@@ -122,6 +131,7 @@ def test_unidentifiable_terms_are_flagged_and_left_out():
     bits = out["terms"].astype(int)
     assert np.all(bits[:3] & UNIDENTIFIED_BITS["multiscatter"])
     assert np.all((bits[:3] & 2) == 0) and np.all(out["multiscatter"][:3] == 0)
+    assert np.all(bits[:3] & UNIDENTIFIED_BITS["lobe2"]) and np.all(out["lobe2"][:3] == 0)
     # no grazing pair: the masking term cannot be identified
     wi2, wo2 = _pairs(N, 512, 11, min_cos=0.5)
     y2 = predict(wi2, wo2, truth)
@@ -168,14 +178,22 @@ def test_lm_driver_respects_bounds():
     it = np.zeros(4, np.int64)
     st = np.zeros(4, np.int64)
     fit_batch_terms(wi, wo, y, x0, np.ones(4, bool), tie_matrix(True, True), 100, 1e-10, 1e-10, 1e-12,
-                    np.log(1e-3), np.log(1e3), x, ks, kd, c, it, st, np.zeros((4, 7, 7)))
+                    np.log(1e-3), np.log(1e3), x, ks, kd, c, it, st, np.zeros((4, 8, 8)))
     assert np.all((x[:, 11] >= 0) & (x[:, 11] <= 1) & (x[:, 12] >= 0) & (x[:, 12] <= 1))
+    # the second lobe at its upper bound: w stays in [0, 1]
+    y = predict(wi, wo, dict(truth, masking=np.zeros(4), multiscatter=np.zeros(4), lobe2=np.ones(4)))
+    x = x0.copy()
+    fit_batch_terms(wi, wo, y, x0, np.ones(4, bool), tie_matrix(False, False, True), 100, 1e-10, 1e-10, 1e-12,
+                    np.log(1e-3), np.log(1e3), x, ks, kd, c, it, st, np.zeros((4, 8, 8)))
+    assert np.all((x[:, 13] >= 0) & (x[:, 13] <= 1)) and np.all(np.isfinite(x)) and np.all(st >= 0)
+    assert np.median(x[:, 13]) > 0.9
     assert np.all(np.isfinite(x)) and np.all(st >= 0)
 
 
 def test_options_check_terms():
     assert resolve_options(None, {"terms": "multiscatter,masking"})["terms"] == "masking+multiscatter"
-    assert resolve_options(None, {"terms": "all"})["terms"] == "masking+multiscatter"
+    assert resolve_options(None, {"terms": "all"})["terms"] == "masking+multiscatter+lobe2"
+    assert resolve_options(None, {"terms": "lobe2+masking"})["terms"] == "masking+lobe2"
     assert resolve_options(None)["terms"] == "none"
     with pytest.raises(ValueError, match="option 'terms'.*shine"):
         resolve_options(None, {"terms": "shine"})
@@ -203,3 +221,38 @@ def test_one_term_at_its_bound_does_not_hide_the_other():
     assert np.all(bits & 1)
     assert np.mean((bits & 2) > 0) <= 0.25
     assert np.median(np.abs(out["masking"] - 0.5)) < 0.02
+
+
+def test_second_lobe_is_recovered_where_the_data_have_it():
+    """Data with a second lobe (w = 0.4) and no other term: lobe2 is kept, w and the albedos
+    come back, and eq. 5 alone is visibly biased."""
+    wi, wo, y, truth = _data(N=16, n_pairs=1024, seed=23, s=0.0, m=0.0, w=0.4)
+    truth["sigma"][:] = np.random.default_rng(24).uniform(0.15, 0.35, (16, 2))  # lobes well apart
+    y = predict(wi, wo, truth) * (1 + 0.01 * np.random.default_rng(25).standard_normal(y.shape))
+    opts = resolve_options("balanced", {"terms": "all", "n_pairs": 1024})
+    base = fit_pairs(wi, wo, y, {"basis": truth["basis"], "sigma": truth["sigma"]}, opts)
+    out = fit_terms(wi, wo, y, base, opts)
+    bits = out["terms"].astype(int)
+    assert np.mean(bits & 4 > 0) >= 0.9
+    assert np.median(np.abs(out["lobe2"] - 0.4)) < 0.03
+    for k in ("ks", "sigma"):
+        e_out = np.median(np.abs(out[k] - truth[k]) / truth[k])
+        e_base = np.median(np.abs(base[k] - truth[k]) / truth[k])
+        assert e_out < 0.05 < e_base, (k, e_out, e_base)
+    assert np.median(out["psnr"]) > np.median(base["psnr"]) + 3
+    # the prediction with the fitted second lobe is the data's
+    assert np.median(out["psnr"]) > 35
+
+
+def test_second_lobe_is_not_identifiable_at_an_isotropic_lobe():
+    N = 4
+    wi, wo, _, truth = _data(N=N, n_pairs=512, seed=27)
+    truth["sigma"][:] = 1.0  # sigma ** LOBE2_EXPONENT = sigma: one lobe
+    y = predict(wi, wo, truth)
+    opts = resolve_options("balanced", {"terms": "lobe2", "term_selection": "always", "n_pairs": 512})
+    base = fit_pairs(wi, wo, y, {"basis": truth["basis"], "sigma": truth["sigma"]}, opts)
+    base["sigma"][:] = 1.0
+    out = fit_terms(wi, wo, y, base, opts)
+    bits = out["terms"].astype(int)
+    assert np.all(bits & UNIDENTIFIED_BITS["lobe2"]) and np.all((bits & 4) == 0)
+    assert np.all(out["lobe2"] == 0)

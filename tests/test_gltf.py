@@ -213,6 +213,98 @@ def test_fit_texture_to_eq5(small_texture):
                                                         <= gfit.UPPER[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]])
 
 
+# --------------------------------------------------------------------------- the second lobe in the reference
+
+
+def _flat_material(n_x, n_y, seed):
+    """Flattened eq. 5 maps (N, ...) of the synthetic fabric, float64."""
+    p = synthetic_params(n_x, n_y, seed=seed)
+    return {k: np.asarray(p[k], np.float64).reshape(n_x * n_y, -1) for k in ("kd", "ks", "basis", "sigma")}
+
+
+def _full_reference(flat, wi, wo, s, m, w):
+    """The BRDF with terms times cos_i (N, P, 3), written out from the formula with the NumPy eq. 5
+    of pilefit.model: g(ci) g(co) ((1 - w) f(sigma) + w f(sqrt(sigma))) + m ks (1 + wi.wo) / (2 pi),
+    g(mu) = 1 - s exp(-mu / 0.15)."""
+    args = [flat["basis"][:, None], flat["ks"][:, None], flat["kd"][:, None]]
+    f1 = model.eval_brdf(wi[None], wo[None], args[0], flat["sigma"][:, None], args[1], args[2])
+    f2 = model.eval_brdf(wi[None], wo[None], args[0], np.sqrt(flat["sigma"])[:, None], args[1], args[2])
+    g = (1 - s[:, None] * np.exp(-wi[None, :, 2] / 0.15)) * (1 - s[:, None] * np.exp(-wo[None, :, 2] / 0.15))
+    fill = m[:, None] * (1 + np.sum(wi * wo, -1))[None] / (2 * np.pi)
+    f = g[..., None] * ((1 - w[:, None, None]) * f1 + w[:, None, None] * f2) + fill[..., None] * args[1]
+    return f * wi[None, :, 2:3]
+
+
+def test_fit_target_includes_the_second_lobe():
+    """With ``lobe2`` the glTF fit's target is the BRDF with the second lobe: that of params.predict,
+    the formula written out here, and not eq. 5 alone; ``lobe2 = 0`` is eq. 5 bit for bit."""
+    from pilefit import params as P
+
+    flat = _flat_material(4, 3, seed=5)
+    N = len(flat["kd"])
+    rng = np.random.default_rng(11)
+    w = rng.uniform(0.3, 0.9, N)
+    dirs, li, vi = gfit.fit_pairs(300, seed=0)
+    wi, wo = dirs[li], dirs[vi]
+    W = np.broadcast_to(wi, (N,) + wi.shape)
+    V = np.broadcast_to(wo, (N,) + wo.shape)
+    assert "lobe2" in gfit.MATERIAL_KEYS and "lobe2" in gfit.material_keys(dict(flat, lobe2=w))
+    plain = gfit.eq5_values(flat, wi, wo)
+    zeros = np.zeros(N)
+    for terms in ({"lobe2": w},
+                  {"masking": rng.uniform(0.3, 0.9, N), "multiscatter": rng.uniform(0.2, 0.8, N), "lobe2": w}):
+        full = dict(flat, **terms)
+        got = gfit.eq5_values(full, wi, wo)
+        np.testing.assert_allclose(got, P.predict(W, V, full), rtol=1e-13, atol=0)
+        ref = _full_reference(flat, wi, wo, terms.get("masking", zeros), terms.get("multiscatter", zeros), w)
+        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-14)
+    # the second lobe alone moves the target: relative RMS change per texel, measured 0.062 to
+    # 0.336, median 0.17 (w 0.3 to 0.9)
+    got = gfit.eq5_values(dict(flat, lobe2=w), wi, wo)
+    rel = np.sqrt(np.mean((got - plain) ** 2, axis=(1, 2)) / np.mean(plain ** 2, axis=(1, 2)))
+    assert np.all(rel > 0.03) and np.median(rel) > 0.1, rel
+    # lobe2 = 0: eq. 5 alone, bit for bit
+    assert np.array_equal(gfit.eq5_values(dict(flat, lobe2=zeros), wi, wo), plain)
+
+
+def test_fit_and_error_with_the_second_lobe():
+    """fit_texture with ``lobe2``: the fit approaches the full material (its error against it is
+    above that of the same fit to eq. 5 alone) and the error map is measured against it."""
+    n = 2
+    p = synthetic_params(n, n, seed=2)
+    base = {k: np.asarray(p[k], np.float64) for k in ("kd", "ks", "basis", "sigma")}
+    full = dict(base, lobe2=np.full((n, n), 0.7))
+    with_lobe = gfit.fit_texture(full, n_pairs=192, max_iter=20, error_pairs=2000)
+    without = gfit.fit_texture(base, n_pairs=192, max_iter=20, error_pairs=2000)
+    flat_full = {k: v.reshape(n * n, -1) if v.ndim == 3 else v.reshape(n * n) for k, v in full.items()}
+    pairs = gfit.fit_pairs(2000, 1)  # fit_texture's error pairs (seed + 1)
+    err_full, _ = gfit.approximation_error(flat_full, with_lobe["theta"].reshape(n * n, -1), pairs)
+    np.testing.assert_allclose(with_lobe["error_db"].ravel(), err_full, rtol=1e-12)
+    err_ignored, _ = gfit.approximation_error(flat_full, without["theta"].reshape(n * n, -1), pairs)
+    print(f"median error vs eq. 5 + second lobe: fitted to it {np.median(err_full):.2f} dB, "
+          f"fitted to eq. 5 alone {np.median(err_ignored):.2f} dB")
+    assert np.all(np.isfinite(err_full))
+    assert np.median(err_full) > np.median(err_ignored) + 1.0
+
+
+def test_export_reads_the_second_lobe_and_names_it(tmp_path):
+    """The export loads ``lobe2`` with the eq. 5 maps and its error definition names the terms present."""
+    from pilefit.gltf.export import _error_definition, load_texture
+
+    p = synthetic_params(5, 4, seed=1)
+    p["lobe2"] = np.full((4, 5), 0.4, np.float32)
+    p["psnr"] = np.full((4, 5), 30.0, np.float32)
+    write_texture(tmp_path / "l2.exr", p)
+    tex = load_texture(tmp_path / "l2.exr")
+    np.testing.assert_allclose(tex["lobe2"], 0.4, rtol=1e-6)
+    assert "masking" not in tex and "multiscatter" not in tex
+    text = _error_definition(tex)
+    assert "(second specular lobe; glTF has no such terms" in text and "masking" not in text
+    both = _error_definition(dict(tex, masking=tex["lobe2"]))
+    assert "(masking-shadowing, second specular lobe;" in both
+    assert "f_eq5 cos_i" in _error_definition({k: tex[k] for k in ("kd", "ks", "basis", "sigma")})
+
+
 # --------------------------------------------------------------------------- the file and the CLI
 
 

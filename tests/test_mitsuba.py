@@ -14,7 +14,7 @@ import pytest
 from pilefit import model
 from pilefit.cli import main
 from pilefit.render import direction, render_flat, render_sphere
-from pilefit.terms import MULTISCATTER_MAX, apply_terms
+from pilefit.terms import MULTISCATTER_MAX, apply_terms, lobe2_sigma, mix_lobes
 from pilefit.testing import random_texture as synthetic_params
 from pilefit.textures import read_texture, write_texture
 
@@ -69,11 +69,13 @@ def bitmap(a):
 
 
 def constant_bsdf(pm, kd, ks, basis, sigma, terms=None):
-    """One texel as a plugin dict; ``terms = (s, m)`` adds the light-transport terms map."""
+    """One texel as a plugin dict; ``terms = (s, m)`` or ``(s, m, w)`` adds the light-transport
+    terms map (``w``, the second lobe's weight, 0 when not given)."""
     params = {k: np.asarray(v, dtype=np.float64)[None, None] for k, v in
               (("kd", kd), ("ks", ks), ("basis", basis), ("sigma", sigma))}
     if terms is not None:
-        params["masking"], params["multiscatter"] = np.full((1, 1), terms[0]), np.full((1, 1), terms[1])
+        for name, value in zip(("masking", "multiscatter", "lobe2"), terms):
+            params[name] = np.full((1, 1), value)
     maps = pm.encode_maps(params)
     return {"type": "pilefit_sggx", **{k: bitmap(v) for k, v in maps.items()}}
 
@@ -83,6 +85,26 @@ ROTATED = model.matrix_to_quat(model.so3_exp(np.array([0.5, -0.3, 0.8])))
 
 def rel_rmse(a, b):
     return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2)))
+
+
+def terms3(terms):
+    """``(s, m, w)`` of a test's ``terms`` tuple (``w = 0`` when only ``(s, m)`` is given)."""
+    return tuple(terms) + (0.0,) * (3 - len(terms))
+
+
+def numpy_brdf(wi, wo, basis, sigma, ks, kd, terms=None):
+    """The NumPy oracle of the plugin's ``f`` (..., 3): eq. 5 (:func:`pilefit.model.eval_brdf`),
+    with ``terms`` the second lobe mixed in (:func:`pilefit.terms.mix_lobes` of eq. 5 at
+    ``sigma`` and at :func:`pilefit.terms.lobe2_sigma`) and then :func:`pilefit.terms.apply_terms`."""
+    basis, sigma = np.asarray(basis, float), np.asarray(sigma, float)
+    ks, kd = np.asarray(ks, float), np.asarray(kd, float)
+    f = model.eval_brdf(wi, wo, basis, sigma, ks, kd)
+    if terms is None:
+        return f
+    s, m, w = terms3(terms)
+    if np.any(np.asarray(w) > 0):
+        f = mix_lobes(f, model.eval_brdf(wi, wo, basis, lobe2_sigma(sigma), ks, kd), w)
+    return apply_terms(f, wi, wo, ks, s, m)
 
 
 # --------------------------------------------------------------------------- maps (no Mitsuba)
@@ -115,17 +137,25 @@ def test_terms_map_encoding():
     rng = np.random.default_rng(1)
     p["masking"] = rng.uniform(0, 1, (5, 7)).astype(np.float32)
     p["multiscatter"] = rng.uniform(0, MULTISCATTER_MAX, (5, 7)).astype(np.float32)
+    p["lobe2"] = rng.uniform(0, 1, (5, 7)).astype(np.float32)
     maps = pm.encode_maps(p)
     assert maps["terms"].shape == (5, 7, 3) and maps["terms"].dtype == np.float32
     back = pm.decode_maps(maps)
-    np.testing.assert_array_equal(back["masking"], p["masking"])
-    np.testing.assert_array_equal(back["multiscatter"], p["multiscatter"])
-    assert np.all(maps["terms"][..., 2] == 0)
-    only = {k: v for k, v in p.items() if k != "masking"}  # one channel: the other is 0
+    for name in ("masking", "multiscatter", "lobe2"):
+        np.testing.assert_array_equal(back[name], p[name])
+    np.testing.assert_array_equal(maps["terms"][..., 2], p["lobe2"])
+    old = {k: v for k, v in p.items() if k != "lobe2"}  # a texture from before the second lobe: B = 0
+    assert np.all(pm.encode_maps(old)["terms"][..., 2] == 0)
+    only = {k: v for k, v in p.items() if k != "masking"}  # a channel absent: 0
     assert np.all(pm.encode_maps(only)["terms"][..., 0] == 0)
-    for value, msg in ((np.nan, "'masking' has NaN or Inf in 1 of 35 texels"), (1.5, "'masking' lies outside")):
-        bad = dict(p, masking=p["masking"].copy())
-        bad["masking"][2, 3] = value
+    lobe2_only = {k: v for k, v in p.items() if k not in ("masking", "multiscatter")}  # lobe2 alone: a terms map
+    np.testing.assert_array_equal(pm.encode_maps(lobe2_only)["terms"],
+                                  np.stack([np.zeros((5, 7)), np.zeros((5, 7)), p["lobe2"]], -1).astype(np.float32))
+    for key, value, msg in (("masking", np.nan, "'masking' has NaN or Inf in 1 of 35 texels"),
+                            ("masking", 1.5, "'masking' lies outside"), ("lobe2", 1.5, "'lobe2' lies outside"),
+                            ("lobe2", -0.1, "'lobe2' lies outside")):
+        bad = dict(p, **{key: p[key].copy()})
+        bad[key][2, 3] = value
         with pytest.raises(ValueError, match=msg):
             pm.encode_maps(bad)
 
@@ -156,23 +186,39 @@ def test_plane_render_equals_pilefit_render(tmp_path, variant, light, view, requ
         assert err <= 1e-3, (name, err)  # measured ~1e-7 (float32); the issue asks <= 1 %
 
 
-def _with_terms(p, seed=4):
-    """``p`` with masking / multiscatter channels spanning their ranges (float32, as stored)."""
+def _with_terms(p, seed=4, lobe2=True):
+    """``p`` with masking / multiscatter (and, with ``lobe2``, lobe2) channels spanning their
+    ranges (float32, as stored)."""
     rng = np.random.default_rng(seed)
     shape = p["kd"].shape[:2]
-    return dict(p, masking=rng.uniform(0, 1, shape).astype(np.float32),
-                multiscatter=rng.uniform(0, MULTISCATTER_MAX, shape).astype(np.float32))
+    out = dict(p, masking=rng.uniform(0, 1, shape).astype(np.float32),
+               multiscatter=rng.uniform(0, MULTISCATTER_MAX, shape).astype(np.float32))
+    if lobe2:
+        out["lobe2"] = rng.uniform(0, 1, shape).astype(np.float32)
+    return out
+
+
+def _predict_flat(p, wi, wo):
+    """``pilefit.params.predict`` (f cos_i) of every texel of ``p`` for one pair: (H, W, 3)."""
+    from pilefit.params import predict
+
+    H, W = p["kd"].shape[:2]
+    flat = {k: np.asarray(v).reshape(H * W, *np.shape(v)[2:]) for k, v in p.items() if k != "_attributes"}
+    pair = lambda d: np.broadcast_to(np.asarray(d, np.float64), (H * W, 1, 3))  # noqa: E731
+    return predict(pair(wi), pair(wo), flat).reshape(H, W, 3)
 
 
 @pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
-def test_plane_render_with_terms_equals_numpy_model(tmp_path, variant):
+@pytest.mark.parametrize("lobe2", [False, True])
+def test_plane_render_with_terms_equals_numpy_model(tmp_path, variant, lobe2):
     """A texture with the light-transport channels: the export writes terms.exr and plane.xml
-    uses it; the render equals apply_terms(model.eval_brdf) cos_i per texel (NumPy) and
+    uses it; the render equals the NumPy oracle (apply_terms of eq. 5, with ``lobe2`` the
+    second lobe mixed in) times cos_i per texel, and pilefit.params.predict; without lobe2 also
     pilefit.render.render_flat; the same texture without the channels still gives eq. 5."""
     use(variant)
     from pilefit.mitsuba.export import export_scene
 
-    p = _with_terms(synthetic_params())
+    p = _with_terms(synthetic_params(), lobe2=lobe2)
     write_texture(tmp_path / "t.exr", p)
     export_scene(tmp_path / "t.exr", tmp_path / "s", plane_light=(75, 20), plane_view=(80, 200))
     assert "terms.exr" in json.loads((tmp_path / "s" / "pilefit-scene.json").read_text())["maps"]
@@ -180,12 +226,17 @@ def test_plane_render_with_terms_equals_numpy_model(tmp_path, variant):
     img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "plane.xml"), spp=1)))[..., :3]
     wi, wo = direction(75, 20), direction(80, 200)
     P = {k: np.asarray(v, np.float64) for k, v in p.items()}
-    ref = apply_terms(model.eval_brdf(wi, wo, P["basis"], P["sigma"], P["ks"], P["kd"]), wi, wo, P["ks"],
-                      P["masking"], P["multiscatter"]) * wi[2]
+    terms = (P["masking"], P["multiscatter"]) + ((P["lobe2"],) if lobe2 else ())
+    ref = numpy_brdf(wi, wo, P["basis"], P["sigma"], P["ks"], P["kd"], terms) * wi[2]
     plain = model.eval_brdf(wi, wo, P["basis"], P["sigma"], P["ks"], P["kd"]) * wi[2]
     assert rel_rmse(img, ref) <= 1e-3, rel_rmse(img, ref)
-    assert rel_rmse(img, render_flat(p, wi, wo)) <= 1e-3
+    assert rel_rmse(img, _predict_flat(p, wi, wo)) <= 1e-3, rel_rmse(img, _predict_flat(p, wi, wo))
     assert rel_rmse(plain, ref) > 0.1  # the terms matter at these grazing directions
+    if lobe2:
+        one = numpy_brdf(wi, wo, P["basis"], P["sigma"], P["ks"], P["kd"], terms[:2]) * wi[2]
+        assert rel_rmse(one, ref) > 0.05  # and so does the second lobe
+    else:
+        assert rel_rmse(img, render_flat(p, wi, wo)) <= 1e-3
 
 
 @pytest.mark.slow
@@ -217,13 +268,18 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
 # --------------------------------------------------------------------------- plugin vs NumPy model
 
 
-@pytest.mark.parametrize("terms", [None, (0.7, 0.6), (1.0, MULTISCATTER_MAX)])
+@pytest.mark.parametrize("terms", [None, (0.7, 0.6), (1.0, MULTISCATTER_MAX), (0.0, 0.0, 0.35),
+                                   (0.7, 0.6, 0.6), (1.0, MULTISCATTER_MAX, 1.0)])
 @pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
 def test_eval_pdf_sample_match_numpy_model(variant, terms):
-    """eval = f cos_o (pilefit.model.eval_brdf; with ``terms = (s, m)`` through
-    pilefit.terms.apply_terms), pdf = mixture of D/(4 sigma_i) and cos/pi (the fill m ks joins
-    the cosine lobe's weight), sample = model.sample_specular for the specular branch; in both
-    variants."""
+    """eval = f cos_o (pilefit.model.eval_brdf; with ``terms = (s, m[, w])`` the second lobe
+    mixed in by pilefit.terms.mix_lobes and then pilefit.terms.apply_terms; the same as
+    pilefit.kernels.eval_brdf_terms_batch), pdf = mixture of ``(1 - w) D_1/(4 sigma_1(wi)) +
+    w D_2/(4 sigma_2(wi))`` and cos/pi (the fill m ks joins the cosine lobe's weight), sample =
+    model.sample_specular of lobe 1 for ``sample1`` in ``[p_s w, p_s)`` and of lobe 2 (sigma2)
+    below ``p_s w``; in both variants."""
+    from pilefit.kernels import eval_brdf_terms_batch
+
     pm = use(variant)
     kd, ks, sig = np.array([0.05, 0.1, 0.02]), np.array([0.5, 0.7, 0.2]), np.array([0.3, 0.9])
     b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sig, terms))
@@ -235,38 +291,48 @@ def test_eval_pdf_sample_match_numpy_model(variant, terms):
     wi = model.normalize(wi)
     wo = model.normalize(rng.normal(size=(n, 3)))  # both hemispheres
     u1, u2 = rng.random(n), rng.random(n)
-    f = model.eval_brdf(wi, wo, ROTATED, sig, ks, kd)
-    m = 0.0
-    if terms is not None:
-        f = apply_terms(f, wi, wo, ks, *terms)
-        m = terms[1]
-    f = f * np.maximum(wo[:, 2:3], 0)
+    s, m, w = (0.0, 0.0, 0.0) if terms is None else terms3(terms)
+    f = numpy_brdf(wi, wo, ROTATED, sig, ks, kd, terms) * np.maximum(wo[:, 2:3], 0)
+    # the compiled twin agrees with the NumPy oracle (one texel, n pairs)
+    tw = [None if terms is None else np.array([x]) for x in (s, m, w)]
+    fk = eval_brdf_terms_batch(wi[None], wo[None], model.quat_to_matrix(ROTATED)[None], sig[None], ks[None],
+                               kd[None], *tw)[0] * np.maximum(wo[:, 2:3], 0)
+    np.testing.assert_allclose(fk, f, rtol=1e-12, atol=1e-15)
     ps = ks.mean() / (ks.mean() + kd.mean() + m * ks.mean())
-    pdf = np.where(wo[:, 2] > 0, ps * model.pdf_specular(wi, wo, ROTATED, sig) + (1 - ps) * wo[:, 2] / np.pi, 0)
-    ws, _ = model.sample_specular(wi, ROTATED, sig, u1, u2)
+    sig2 = lobe2_sigma(sig)
+    pdf_s = (1 - w) * model.pdf_specular(wi, wo, ROTATED, sig) + w * model.pdf_specular(wi, wo, ROTATED, sig2)
+    pdf = np.where(wo[:, 2] > 0, ps * pdf_s + (1 - ps) * wo[:, 2] / np.pi, 0)
+    # sample1: lobe 2 (below ps w) in every other sample where w > 0, lobe 1 (in [ps w, ps)) else
+    second = ((np.arange(n) % 2 == 0) & (w > 0)) | (w >= 1)  # w = 1: lobe 2 only
+    s1 = np.where(second, 0.5 * ps * w, ps * (w + 0.5 * (1 - w))).astype(np.float32)
+    ws = np.where(second[:, None], model.sample_specular(wi, ROTATED, sig2, u1, u2)[0],
+                  model.sample_specular(wi, ROTATED, sig, u1, u2)[0])
     if variant.startswith("scalar"):
         got_f, got_p, got_w = [], [], []
         for i in range(n):
             si = mi.SurfaceInteraction3f()
             si.wi = mi.Vector3f(*map(float, wi[i]))
             v, p = b.eval_pdf(ctx, si, mi.Vector3f(*map(float, wo[i])))
-            bs, _ = b.sample(ctx, si, 0.0, mi.Point2f(float(u1[i]), float(u2[i])))  # 0 < ps: specular
+            bs, _ = b.sample(ctx, si, float(s1[i]), mi.Point2f(float(u1[i]), float(u2[i])))  # s1 < ps: specular
             got_f.append(list(v)), got_p.append(p), got_w.append(list(bs.wo))
         got_f, got_p, got_w = np.array(got_f), np.array(got_p), np.array(got_w)
     else:
         si = dr.zeros(mi.SurfaceInteraction3f, n)
         si.wi = mi.Vector3f(wi.T.astype(np.float32))
         v, p = b.eval_pdf(ctx, si, mi.Vector3f(wo.T.astype(np.float32)))
-        bs, _ = b.sample(ctx, si, mi.Float(np.zeros(n, np.float32)), mi.Point2f(u1.astype(np.float32), u2.astype(np.float32)))
+        bs, _ = b.sample(ctx, si, mi.Float(s1), mi.Point2f(u1.astype(np.float32), u2.astype(np.float32)))
         got_f, got_p, got_w = np.array(v).T, np.array(p), np.array(bs.wo).T
     np.testing.assert_allclose(got_f, f, rtol=2e-4, atol=1e-7)
     np.testing.assert_allclose(got_p, pdf, rtol=2e-4, atol=1e-7)
     np.testing.assert_allclose(got_w, ws, atol=2e-4)
+    if w > 0:  # the second lobe is in the values: one lobe alone is far off
+        one = numpy_brdf(wi, wo, ROTATED, sig, ks, kd, (s, m)) * np.maximum(wo[:, 2:3], 0)
+        assert np.max(np.abs(one - f) / np.maximum(np.abs(f), 1e-3)) > 0.05
 
 
 def test_zero_terms_map_is_bit_identical_to_none():
-    """A terms map of zeros (s = m = 0) gives eval, pdf and the sampled direction, pdf and weight
-    bit for bit as the plugin without the map (eq. 5 alone)."""
+    """A terms map of zeros (s = m = w = 0) gives eval, pdf and the sampled direction, pdf and
+    weight bit for bit as the plugin without the map (eq. 5 alone, one lobe)."""
     pm = use("llvm_ad_rgb")
     kd, ks, sig = (0.05, 0.1, 0.02), (0.5, 0.7, 0.2), (0.3, 0.9)
     rng = np.random.default_rng(3)
@@ -275,7 +341,7 @@ def test_zero_terms_map_is_bit_identical_to_none():
     wo = model.normalize(rng.normal(size=(n, 3)))
     u = rng.random((3, n)).astype(np.float32)
     out = []
-    for terms in (None, (0.0, 0.0)):
+    for terms in (None, (0.0, 0.0, 0.0)):
         b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sig, terms))
         si = dr.zeros(mi.SurfaceInteraction3f, n)
         si.wi = mi.Vector3f(wi.T.astype(np.float32))
@@ -341,38 +407,43 @@ def test_energy_diffuse_lobe_is_exact():
 
 
 def _numpy_albedo_quadrature(wi, basis, sigma, ks, kd, terms, n_theta=400, n_phi=800):
-    """The same midpoint rule on the NumPy oracle: apply_terms(model.eval_brdf) cos_o."""
+    """The same midpoint rule on the NumPy oracle (:func:`numpy_brdf`, apply_terms of eq. 5 with
+    the second lobe) times cos_o."""
     mu = (np.arange(n_theta) + 0.5) / n_theta
     ph = (np.arange(n_phi) + 0.5) / n_phi * 2 * np.pi
     M, P = np.meshgrid(mu, ph, indexing="ij")
     st = np.sqrt(1 - M ** 2)
     wo = np.stack([st * np.cos(P), st * np.sin(P), M], -1).reshape(-1, 3)
-    ks, kd = np.asarray(ks, float), np.asarray(kd, float)
-    f = apply_terms(model.eval_brdf(wi, wo, np.asarray(basis, float), np.asarray(sigma, float), ks, kd),
-                    wi, wo, ks, *terms)
+    f = numpy_brdf(wi, wo, basis, sigma, ks, kd, terms)
     return (f * wo[:, 2:3]).sum(0) * (1.0 / n_theta) * (2 * np.pi / n_phi)
 
 
-@pytest.mark.parametrize("kd,terms", [((0, 0, 0), (0.0, 0.5)), ((0, 0, 0), (0.8, 0.0)), ((0.2, 0.1, 0.05), (0.7, 1.0))])
+@pytest.mark.parametrize("kd,terms", [((0, 0, 0), (0.0, 0.5)), ((0, 0, 0), (0.8, 0.0)), ((0.2, 0.1, 0.05), (0.7, 1.0)),
+                                     ((0, 0, 0), (0.0, 0.0, 0.6)), ((0.2, 0.1, 0.05), (0.7, 1.0, 1.0))])
 def test_energy_with_terms_sampled_matches_quadrature(kd, terms):
     """With the light-transport terms, the mean sampling weight (eval / pdf of the sampled
     direction) matches the quadrature of eval: sample stays unbiased; the quadrature equals the
-    NumPy oracle's, and the fill alone (s = 0) adds its closed form m ks (1/2 + cos_i / 3)."""
+    NumPy oracle's, the fill alone (s = 0) adds its closed form m ks (1/2 + cos_i / 3), and the
+    second lobe alone (s = m = 0) gives the mixture ``(1 - w) A(sigma) + w A(sigma2)`` of the
+    one-lobe albedos."""
     pm = use("llvm_ad_rgb")
     ks, sigma = (1.0, 0.8, 0.6), (0.15, 0.6)
     b = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sigma, terms))
     plain = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, sigma))
+    broad = mi.load_dict(constant_bsdf(pm, kd, ks, ROTATED, tuple(lobe2_sigma(sigma))))
+    s, m_, w = terms3(terms)
     for theta in (0.0, 40.0, 75.0, 88.0):
         wi = direction(theta, 30.0)
         q = _albedo_quadrature(b, wi)
         m, se = _albedo_sampled(b, wi)
         np.testing.assert_allclose(m, q, atol=5 * se.max() + 2e-3 * q.max())
         np.testing.assert_allclose(q, _numpy_albedo_quadrature(wi, ROTATED, sigma, ks, kd, terms), rtol=1e-4, atol=1e-6)
-        if terms[0] == 0:
-            fill = terms[1] * np.asarray(ks) * (0.5 + wi[2] / 3)
-            np.testing.assert_allclose(q - _albedo_quadrature(plain, wi), fill, rtol=1e-4, atol=1e-6)
-        else:
-            assert np.all(q < _albedo_quadrature(plain, wi) + terms[1] * np.asarray(ks) * (0.5 + wi[2] / 3))
+        mixed = (1 - w) * _albedo_quadrature(plain, wi) + (w * _albedo_quadrature(broad, wi) if w > 0 else 0)
+        fill = m_ * np.asarray(ks) * (0.5 + wi[2] / 3)
+        if s == 0:  # no masking: the lobes' mixture plus the fill's closed form
+            np.testing.assert_allclose(q, mixed + fill, rtol=1e-4, atol=1e-6)
+        else:  # the masking takes energy away
+            assert np.all(q < mixed + fill)
 
 
 def test_white_furnace_render():
@@ -384,7 +455,7 @@ def test_white_furnace_render():
     from pilefit.mitsuba.export import plane_camera
 
     flip = mi.ScalarTransform4f().translate([0.0, 1.0, 0.0]).scale([1.0, -1.0, 1.0])
-    for view, terms in (((0.0, 0.0), None), ((60.0, 120.0), None), ((70.0, 120.0), (0.8, 0.5))):
+    for view, terms in (((0.0, 0.0), None), ((60.0, 120.0), None), ((70.0, 120.0), (0.8, 0.5, 0.6))):
         wv = direction(*view)
         for to_uv, w_tex in ((flip, wv), (None, wv * [1, -1, 1])):
             bsdf = constant_bsdf(pm, (0, 0, 0), (1, 1, 1), ROTATED, (0.15, 0.6), terms)
@@ -410,12 +481,17 @@ def test_white_furnace_render():
 # --------------------------------------------------------------------------- (c) chi-square
 
 
-def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6), terms=None):
+def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6), terms=None, pdf_terms=None):
+    """Mitsuba's chi-square test of the plugin's ``sample`` against its ``pdf``; ``pdf_terms``
+    (if given) takes the pdf from a plugin with other terms (a deliberately wrong pdf)."""
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     wi = model.normalize(np.asarray(wi, dtype=np.float64))
     d = constant_bsdf(pm, kd, (0.6, 0.6, 0.6), ROTATED, sigma, terms)
     sample_func, pdf_func = BSDFAdapter("pilefit_sggx", d, wi=[float(x) for x in wi])
+    if pdf_terms is not None:
+        _, pdf_func = BSDFAdapter("pilefit_sggx", constant_bsdf(pm, kd, (0.6, 0.6, 0.6), ROTATED, sigma, pdf_terms),
+                                  wi=[float(x) for x in wi])
     if pdf_scale is not None:  # a deliberately wrong pdf, to show the test's power
         inner = pdf_func
 
@@ -430,11 +506,15 @@ def _chi2(pm, kd, wi, pdf_scale=None, sigma=(0.15, 0.6), terms=None):
                                          ((0, 0, 0), (0.95, 0.1, 0.08), None), ((0.3, 0.2, 0.1), (0.8, 0.1, 0.2), None),
                                          ((0.3, 0.2, 0.1), (0.0, 0.0, 1.0), None),
                                          ((0, 0, 0), (0.8, 0.1, 0.2), (0.8, 0.6)),
-                                         ((0.3, 0.2, 0.1), (-0.6, 0.5, 0.3), (1.0, 1.0))])
+                                         ((0.3, 0.2, 0.1), (-0.6, 0.5, 0.3), (1.0, 1.0)),
+                                         ((0, 0, 0), (0.3, -0.2, 0.9), (0.0, 0.0, 0.5)),
+                                         ((0, 0, 0), (0.95, 0.1, 0.08), (0.0, 0.0, 1.0)),
+                                         ((0.3, 0.2, 0.1), (0.8, 0.1, 0.2), (0.8, 0.6, 0.7))])
 def test_chi_square_sample_against_pdf(kd, wi, terms, tmp_path, monkeypatch):
     """mitsuba.chi2.ChiSquareTest through the plugin's own sample / pdf (BSDFAdapter), rotated
     anisotropic S (sx = 0.15, sy = 0.6), with and without the diffuse lobe and the terms (whose
-    fill shifts the lobe weight toward the cosine lobe)."""
+    fill shifts the lobe weight toward the cosine lobe, and whose second lobe, w > 0, joins the
+    specular branch's sampling in the proportion w)."""
     pm = use("llvm_ad_rgb")
     monkeypatch.chdir(tmp_path)  # a failing ChiSquareTest writes chi2_data.py into the cwd
     ok, test = _chi2(pm, kd, wi, terms=terms)
@@ -446,6 +526,10 @@ def test_chi_square_rejects_a_wrong_pdf(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the rejected test writes chi2_data.py into the cwd
     ok, _ = _chi2(pm, (0, 0, 0), (0.3, -0.2, 0.9), pdf_scale=0.1)
     assert not ok
+    # the second lobe's share of the samples is seen: sampling with w = 0.5 against the
+    # one-lobe pdf (w = 0) is rejected
+    ok, test = _chi2(pm, (0, 0, 0), (0.3, -0.2, 0.9), terms=(0.0, 0.0, 0.5), pdf_terms=(0.0, 0.0, 0.0))
+    assert not ok and test.p_value < 1e-6, test.p_value
 
 
 # --------------------------------------------------------------------------- (e) export command
@@ -483,8 +567,9 @@ def test_export_command_writes_a_scene_folder(tmp_path, capsys):
 
 
 def test_export_with_terms_writes_the_terms_map(tmp_path, capsys):
-    """masking / multiscatter channels -> terms.exr (R, G exactly), in both scenes and the README;
-    the other maps and the XML otherwise as without the channels."""
+    """masking / multiscatter / lobe2 channels -> terms.exr (R, G, B exactly), in both scenes and
+    the README; the other maps and the XML otherwise as without the channels; lobe2 alone also
+    writes terms.exr (R = G = 0)."""
     import OpenEXR
 
     p = synthetic_params(6, 10)
@@ -501,13 +586,20 @@ def test_export_with_terms_writes_the_terms_map(tmp_path, capsys):
         assert sorted(ch) == ["B", "G", "R"]
         np.testing.assert_array_equal(ch["R"].pixels, pt["masking"])
         np.testing.assert_array_equal(ch["G"].pixels, pt["multiscatter"])
-        assert np.all(ch["B"].pixels == 0)
+        np.testing.assert_array_equal(ch["B"].pixels, pt["lobe2"])
     for xml in ("plane.xml", "sphere.xml"):
         ta, tb = (a / xml).read_text(), (b / xml).read_text()
         assert 'name="terms"' in tb and tb.replace(str(b), str(a)).count("<texture") == ta.count("<texture") + 1
-    assert "terms.exr" in (b / "README.md").read_text() and "terms.exr" not in (a / "README.md").read_text()
+    readme = (b / "README.md").read_text()
+    assert "terms.exr" in readme and "lobe2" in readme and "terms.exr" not in (a / "README.md").read_text()
     for m in ("kd", "ks", "sigma", "basis"):
         assert (a / f"{m}.exr").read_bytes() == (b / f"{m}.exr").read_bytes()
+    write_texture(tmp_path / "lobe2.exr", dict(p, lobe2=pt["lobe2"]))
+    assert main(["export", str(tmp_path / "lobe2.exr"), "--to", "mitsuba", "-o", str(tmp_path / "l2"), "--quiet"]) == 0
+    with OpenEXR.File(str(tmp_path / "l2" / "terms.exr"), separate_channels=True) as f:
+        ch = f.channels()
+        assert np.all(ch["R"].pixels == 0) and np.all(ch["G"].pixels == 0)
+        np.testing.assert_array_equal(ch["B"].pixels, pt["lobe2"])
 
 
 def test_export_a_folder_of_textures(tmp_path):

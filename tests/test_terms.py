@@ -5,7 +5,8 @@ Oracle: the NumPy reference :func:`pilefit.terms.apply_terms` on top of :func:`p
 ``check_params``, the renderer's shading loops (directional / point, environment quadrature,
 ``render_flat``), texture and parameter-file IO, tiles, post-processing, brushing and the glTF fit's
 target; bit-identity without the channels (and with them at 0); finiteness at the extremes
-(s, m at 0 and 1 and outside their ranges, grazing directions, cosines exactly 0).
+(s, m, w at 0 and 1 and outside their ranges, grazing directions, cosines exactly 0). The second
+lobe (w, ``lobe2``) is checked against :func:`pilefit.terms.mix_lobes` of two eq. 5 evaluations.
 """
 
 import json
@@ -33,7 +34,7 @@ def unit(v):
 
 @pytest.fixture(scope="module")
 def texels():
-    """T texels: quaternions, sigma, ks, kd and term weights (s, m), with the extremes of s, m."""
+    """T texels: quaternions, sigma, ks, kd and term weights (s, m, w), with the extremes of s, m, w."""
     rng = np.random.default_rng(14)
     T = 24
     q = unit(rng.normal(size=(T, 4)))
@@ -42,10 +43,12 @@ def texels():
     kd = rng.uniform(0, 1, size=(T, 3))
     s = rng.uniform(0, 1, T)
     m = rng.uniform(0, terms.MULTISCATTER_MAX, T)
-    s[:4], m[:4] = [0, 1, 0, 1], [0, 0, 1, 1]
+    w = rng.uniform(0, 1, T)
+    s[:4], m[:4], w[:4] = [0, 1, 0, 1], [0, 0, 1, 1], [0, 1, 1, 0]
     ks[4] = 0.0  # diffuse only: the fill is 0
     sigma[5] = (1e-4, 1e-4)  # needle-thin lobe
-    return q, sigma, ks, kd, s, m
+    w[6] = 0.0
+    return q, sigma, ks, kd, s, m, w
 
 
 def _pairs(T, rng, P=20):
@@ -64,9 +67,13 @@ def _pairs(T, rng, P=20):
     return wi, wo
 
 
-def _reference(wi, wo, q, sigma, ks, kd, s, m):
-    """f with terms by the NumPy reference: model.eval_brdf then terms.apply_terms, (T, P, 3)."""
+def _reference(wi, wo, q, sigma, ks, kd, s, m, w=None):
+    """f with terms by the NumPy reference: model.eval_brdf (twice with the second lobe, mixed by
+    terms.mix_lobes), then terms.apply_terms, (T, P, 3)."""
     f = model.eval_brdf(wi, wo, q[:, None], sigma[:, None], ks[:, None], kd[:, None])
+    if w is not None:
+        f2 = model.eval_brdf(wi, wo, q[:, None], terms.lobe2_sigma(sigma)[:, None], ks[:, None], kd[:, None])
+        f = terms.mix_lobes(f, f2, w[:, None])
     return terms.apply_terms(f, wi, wo, ks[:, None], s[:, None], m[:, None])
 
 
@@ -136,7 +143,7 @@ def _flat(q, sigma, ks, kd, **extra):
 
 
 def test_predict_without_and_with_terms(texels):
-    q, sigma, ks, kd, s, m = texels
+    q, sigma, ks, kd, s, m, w = texels
     wi, wo = _pairs(len(q), np.random.default_rng(2))
     plain = P.predict(wi, wo, _flat(q, sigma, ks, kd))
     zero = P.predict(wi, wo, _flat(q, sigma, ks, kd, masking=np.zeros(len(q)), multiscatter=np.zeros(len(q))))
@@ -150,6 +157,14 @@ def test_predict_without_and_with_terms(texels):
     # one channel alone: the other is 0
     got_m = P.predict(wi, wo, _flat(q, sigma, ks, kd, multiscatter=m))
     _assert_close(got_m, _reference(wi, wo, q, sigma, ks, kd, 0 * s, m) * np.maximum(wi[..., 2:], 0), RTOL_RENDER)
+    # the second lobe, alone and with the others; at w = 0 the result is eq. 5's bit for bit
+    assert np.array_equal(P.predict(wi, wo, _flat(q, sigma, ks, kd, lobe2=np.zeros(len(q)))), plain)
+    got_w = P.predict(wi, wo, _flat(q, sigma, ks, kd, lobe2=w))
+    _assert_close(got_w, _reference(wi, wo, q, sigma, ks, kd, 0 * s, 0 * m, w) * np.maximum(wi[..., 2:], 0),
+                  RTOL_RENDER)
+    assert np.array_equal(got_w[w == 0], plain[w == 0]) and not np.allclose(got_w, plain)
+    got_all = P.predict(wi, wo, _flat(q, sigma, ks, kd, masking=s, multiscatter=m, lobe2=w))
+    _assert_close(got_all, _reference(wi, wo, q, sigma, ks, kd, s, m, w) * np.maximum(wi[..., 2:], 0), RTOL_RENDER)
 
 
 def _grid(H=3, W=4, seed=5):
@@ -157,7 +172,7 @@ def _grid(H=3, W=4, seed=5):
     return {"kd": rng.uniform(0, 1, (H, W, 3)), "ks": rng.uniform(0, 1, (H, W, 3)),
             "basis": unit(rng.normal(size=(H, W, 4))), "sigma": rng.uniform(0.1, 1, (H, W, 2)),
             "masking": rng.uniform(0, 1, (H, W)), "multiscatter": rng.uniform(0, 1, (H, W)),
-            "terms": rng.integers(0, 4, (H, W)).astype(np.float32)}
+            "lobe2": rng.uniform(0, 1, (H, W)), "terms": rng.integers(0, 64, (H, W)).astype(np.float32)}
 
 
 @pytest.mark.parametrize("key,value,what", [
@@ -167,7 +182,10 @@ def _grid(H=3, W=4, seed=5):
     ("multiscatter", terms.MULTISCATTER_MAX + 0.01, "'multiscatter' lies outside"),
     ("multiscatter", -1.0, "'multiscatter' lies outside"),
     ("multiscatter", np.inf, "'multiscatter' has NaN or Inf"),
-    ("terms", 16, r"'terms' lies outside \[0, 15\]"),
+    ("lobe2", 1.01, r"'lobe2' lies outside \[0, 1\]"),
+    ("lobe2", -0.5, "'lobe2' lies outside"),
+    ("lobe2", np.nan, "'lobe2' has NaN or Inf"),
+    ("terms", 64, r"'terms' lies outside \[0, 63\]"),
     ("terms", -1, "'terms' lies outside"),
     ("terms", 1.5, "'terms' is not a whole-number bit mask"),
 ])
@@ -194,7 +212,7 @@ def test_check_params_terms_shape():
 
 
 def test_renderer_directional_loop_matches_reference(texels):
-    q, sigma, ks, kd, s, m = texels
+    q, sigma, ks, kd, s, m, w = texels
     T = len(q)
     wi, wo = _pairs(T, np.random.default_rng(3))
     Pn = wi.shape[1]
@@ -202,19 +220,21 @@ def test_renderer_directional_loop_matches_reference(texels):
     texel[::13] = -1
     scale = np.random.default_rng(4).uniform(0.1, 5.0, T * Pn)
     out = np.empty((T * Pn, 3))
-    render._shade_terms(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, s, m, out)
-    ref = (_reference(wi, wo, q, sigma, ks, kd, s, m) * np.maximum(wi[..., 2:], 0)).reshape(-1, 3) * scale[:, None]
+    s2 = terms.lobe2_sigma(sigma)
+    render._shade_terms(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, s2, ks, kd, s, m, w, out)
+    ref = (_reference(wi, wo, q, sigma, ks, kd, s, m, w) * np.maximum(wi[..., 2:], 0)).reshape(-1, 3) * scale[:, None]
     ref[texel < 0] = 0.0
     _assert_close(out, ref, RTOL_RENDER)
-    # with s = m = 0 the loop gives the eq. 5 loop's numbers bit for bit
+    # with s = m = w = 0 the loop gives the eq. 5 loop's numbers bit for bit
     z, e = np.empty_like(out), np.empty_like(out)
-    render._shade_terms(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, 0 * s, 0 * m, z)
+    render._shade_terms(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, s2, ks, kd, 0 * s, 0 * m,
+                        0 * w, z)
     render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, e)
     assert np.array_equal(z, e)
 
 
 def test_renderer_environment_loop_matches_reference(texels):
-    q, sigma, ks, kd, s, m = texels
+    q, sigma, ks, kd, s, m, w = texels
     T = len(q)
     rng = np.random.default_rng(5)
     N, M = 2 * T, 50
@@ -228,10 +248,14 @@ def test_renderer_environment_loop_matches_reference(texels):
     env_dir = unit(rng.normal(size=(M, 3)))
     env_w = rng.uniform(0, 2, size=(M, 3))
     out = np.empty((N, 3))
-    render._shade_env_terms(texel, frame, wo, env_dir, env_w, q, sigma, ks, kd, s, m, out)
+    render._shade_env_terms(texel, frame, wo, env_dir, env_w, q, sigma, terms.lobe2_sigma(sigma), ks, kd, s, m, w,
+                            out)
     wl = np.einsum("nki,mk->nmi", frame, env_dir)
     j = np.maximum(texel, 0)
     f = model.eval_brdf(wl, wo[:, None], q[j][:, None], sigma[j][:, None], ks[j][:, None], kd[j][:, None])
+    f2 = model.eval_brdf(wl, wo[:, None], q[j][:, None], terms.lobe2_sigma(sigma[j])[:, None], ks[j][:, None],
+                         kd[j][:, None])
+    f = terms.mix_lobes(f, f2, w[j][:, None])
     f = terms.apply_terms(f, wl, wo[:, None], ks[j][:, None], s[j][:, None], m[j][:, None])
     ref = np.sum(f * np.maximum(wl[..., 2:], 0) * env_w[None], axis=1)
     ref[texel < 0] = 0.0
@@ -239,21 +263,24 @@ def test_renderer_environment_loop_matches_reference(texels):
 
 
 def test_render_flat_and_sphere_with_terms(texels):
-    q, sigma, ks, kd, s, m = texels
+    q, sigma, ks, kd, s, m, w = texels
     p = {"kd": kd.reshape(4, 6, 3), "ks": ks.reshape(4, 6, 3), "basis": q.reshape(4, 6, 4),
          "sigma": sigma.reshape(4, 6, 2)}
-    pt = dict(p, masking=s.reshape(4, 6), multiscatter=m.reshape(4, 6), terms=np.full((4, 6), 3.0))
+    pt = dict(p, masking=s.reshape(4, 6), multiscatter=m.reshape(4, 6), lobe2=w.reshape(4, 6),
+              terms=np.full((4, 6), 7.0))
     for light, view in [((40, 25), (40, 205)), ((89.99, 10), (89.99, 190)), ((0, 0), (75, 300)), ((90, 0), (10, 0)),
                         ((91, 0), (10, 0))]:
         wi, wo = render.direction(*light), render.direction(*view)
         img = render.render_flat(pt, wi, wo)
         f = model.eval_brdf(wi, wo, p["basis"], p["sigma"], p["ks"], p["kd"])
+        f2 = model.eval_brdf(wi, wo, p["basis"], terms.lobe2_sigma(p["sigma"]), p["ks"], p["kd"])
+        f = terms.mix_lobes(f, f2, pt["lobe2"])
         ref = terms.apply_terms(f, wi, wo, p["ks"], pt["masking"], pt["multiscatter"]) * max(wi[2], 0.0)
         assert img.dtype == np.float32
         _assert_close(img, ref, 1e-7)  # float32 rounding of the float64 result
     # zero terms: the sphere (directional light + environment) is the eq. 5 one bit for bit
     env = np.random.default_rng(6).uniform(0, 1, (8, 16, 3))
-    zero = dict(p, masking=np.zeros((4, 6)), multiscatter=np.zeros((4, 6)))
+    zero = dict(p, masking=np.zeros((4, 6)), multiscatter=np.zeros((4, 6)), lobe2=np.zeros((4, 6)))
     a, _ = render.render_sphere(p, light=(0.3, 0.2, 1.0), size=24, environment=env, env_max_size=8)
     b, _ = render.render_sphere(zero, light=(0.3, 0.2, 1.0), size=24, environment=env, env_max_size=8)
     c, _ = render.render_sphere(pt, light=(0.3, 0.2, 1.0), size=24, environment=env, env_max_size=8)
@@ -265,7 +292,7 @@ def test_render_finite_at_extreme_terms():
     """s = 1 makes g(0) = 0 at the horizon; m = 1 the largest fill: finite, non-negative, zeros kept."""
     p = {"kd": np.full((2, 2, 3), 0.2), "ks": np.full((2, 2, 3), 4.0), "basis": np.tile([0, 0, 0, 1.0], (2, 2, 1)),
          "sigma": np.full((2, 2, 2), 1e-4), "masking": np.array([[0.0, 1.0], [1.0, 0.0]]),
-         "multiscatter": np.array([[0.0, 0.0], [1.0, 1.0]])}
+         "multiscatter": np.array([[0.0, 0.0], [1.0, 1.0]]), "lobe2": np.array([[1.0, 0.0], [1.0, 0.5]])}
     z, x, y = np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0])  # cos exactly 1 or 0
     for light, view in [(z, z), (render.direction(89.999, 0), render.direction(89.999, 180)), (x, z), (z, y),
                         (x, -x)]:
@@ -286,10 +313,11 @@ def test_texture_and_parameter_file_round_trip(tmp_path):
     path = tmp_path / "t.exr"
     write_texture(path, p)
     got = read_texture(path)
-    for k in ("masking", "multiscatter", "terms"):
+    for k in ("masking", "multiscatter", "lobe2", "terms"):
         assert got[k].shape == (5, 7)
         np.testing.assert_array_equal(got[k], np.asarray(p[k], np.float32))  # float32 channels, as stored
     assert "multiscatter ks (1 + wi.wo)" in got["_attributes"]["pilefit.terms"]
+    assert f"lobe2 D(sigma ** {terms.LOBE2_EXPONENT:g})" in got["_attributes"]["pilefit.terms"]
     assert P.check_params(got, where=str(path)) == (5, 7)
     # without the channels: no header attribute
     write_texture(tmp_path / "plain.exr", {k: p[k] for k in ("kd", "ks", "basis", "sigma", "psnr")})
@@ -309,7 +337,7 @@ def test_tiles_merge_carries_the_channels():
     p = _grid(6, 8)
     parts = [((x0, y0, 4, 3), {k: v[y0:y0 + 3, x0:x0 + 4] for k, v in p.items()}) for y0 in (0, 3) for x0 in (0, 4)]
     merged = merge_tiles(parts, 8, 6)
-    for k in ("masking", "multiscatter", "terms"):
+    for k in ("masking", "multiscatter", "lobe2", "terms"):
         np.testing.assert_array_equal(merged[k], p[k])
 
 
@@ -320,7 +348,7 @@ def test_postprocessing_passes_the_channels_through():
     scr = inject(truth, seed=3)
     rng = np.random.default_rng(7)
     extra = {"masking": rng.uniform(0, 1, (12, 14)), "multiscatter": rng.uniform(0, 1, (12, 14)),
-             "terms": rng.integers(0, 4, (12, 14)).astype(np.float64)}
+             "lobe2": rng.uniform(0, 1, (12, 14)), "terms": rng.integers(0, 64, (12, 14)).astype(np.float64)}
     done, _ = postprocess_states({"top_left": dict(scr, **extra)})
     for k, v in extra.items():
         np.testing.assert_array_equal(done["top_left"][k], v)
@@ -332,6 +360,7 @@ def _term_states(shape=(10, 12), seed=0):
     for i, st in enumerate(states):
         st["masking"] = rng.uniform(0, 1, shape)
         st["multiscatter"] = rng.uniform(0, 1, shape)
+        st["lobe2"] = rng.uniform(0, 1, shape)
         st["terms"] = np.full(shape, float(1 << (i % 2)))  # states alternate: masking only / multiscatter only
     return states
 
@@ -346,7 +375,7 @@ def test_blend_interpolates_terms_and_ors_the_masks():
     out = brush.blend_states(stack, V)
     k0, k1, t = brush.stretch_to_states(V)
     rows, cols = np.indices((H, W))
-    for key in ("masking", "multiscatter"):
+    for key in ("masking", "multiscatter", "lobe2"):
         ref = (1 - t) * stack[key][k0, rows, cols] + t * stack[key][k1, rows, cols]
         np.testing.assert_array_equal(out[key], ref)
         lo = np.minimum(stack[key][k0, rows, cols], stack[key][k1, rows, cols])
@@ -376,7 +405,7 @@ def test_cli_brush_writes_the_channels(tmp_path):
     assert main(["brush", str(tmp_path), "--strokes", str(tmp_path / "s.json"), "-o", str(out)]) == 0
     got = read_texture(out, require=())
     ref, _ = brush.brush_states(brush.load_states([tmp_path])[0], doc)
-    for k in ("masking", "multiscatter", "terms"):
+    for k in ("masking", "multiscatter", "lobe2", "terms"):
         np.testing.assert_allclose(got[k], ref[k], rtol=1e-6, atol=1e-7)
     assert set(np.unique(got["terms"])) <= {1.0, 2.0, 3.0}
     assert P.check_params(got, where=str(out)) == (16, 20)

@@ -397,27 +397,60 @@ def _extreme_params(H=8, W=16, seed=55):
     return {k: v.astype(np.float32) for k, v in p.items()}
 
 
-def _glsl_vs_numpy(page, ref_p, shape, terms=None):
-    """Max relative error of the viewer's flat render against eq. 5 (pilefit.model.eval_brdf),
-    with ``terms = (s, m)`` through pilefit.terms.apply_terms, x cos_i, over GLSL_PAIRS."""
-    from pilefit.terms import apply_terms
+def _reference(wi, wo, ref_p, terms=None):
+    """NumPy reference ``f cos_i`` (H, W, 3): eq. 5 (pilefit.model.eval_brdf) and, with ``terms =
+    (s, m, w)`` (H, W) each, the second lobe (pilefit.terms.mix_lobes of eq. 5 at sigma and at
+    pilefit.terms.lobe2_sigma(sigma)) and then masking and fill (pilefit.terms.apply_terms)."""
+    from pilefit.terms import apply_terms, lobe2_sigma, mix_lobes
 
-    worst = top = 0.0
+    f = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"])
+    if terms is not None:
+        s, m, w = terms
+        if np.any(w > 0):  # w = 0 everywhere: mix_lobes would return f unchanged
+            f2 = model.eval_brdf(wi, wo, ref_p["basis"], lobe2_sigma(ref_p["sigma"]), ref_p["ks"], ref_p["kd"])
+            f = mix_lobes(f, f2, w)
+        f = apply_terms(f, wi, wo, ref_p["ks"], s, m)
+    return f * max(wi[2], 0.0)
+
+
+def _predicted(wi, wo, ref_p, terms=None):
+    """The same through the library's evaluation, pilefit.params.predict (compiled kernels), (H, W, 3)."""
+    from pilefit.params import predict
+    from pilefit.terms import TERM_CHANNELS, TERM_NAMES
+
+    H, W = ref_p["kd"].shape[:2]
+    flat = {k: v.reshape(H * W, -1) for k, v in ref_p.items()}
+    if terms is not None:
+        flat.update({TERM_CHANNELS[t]: np.reshape(v, -1) for t, v in zip(TERM_NAMES, terms)})
+
+    def pairs(d):  # one direction for every texel: (N, 1, 3)
+        return np.broadcast_to(np.asarray(d, np.float64), (H * W, 1, 3))
+
+    return predict(pairs(wi), pairs(wo), flat).reshape(H, W, 3)
+
+
+def _glsl_vs_numpy(page, ref_p, shape, terms=None):
+    """Max relative errors of the viewer's flat render over GLSL_PAIRS against :func:`_reference`
+    (NumPy) and :func:`_predicted` (pilefit.params.predict), and the largest reference value;
+    ``terms = (s, m, w)`` per texel or None (eq. 5 alone)."""
+    worst = worst_pred = top = 0.0
     for light, view in GLSL_PAIRS:
         wi, wo = render.direction(*light), render.direction(*view)
         gpu = render_gpu(page, light, view, shape)
-        ref = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"])
-        if terms is not None:
-            ref = apply_terms(ref, wi, wo, ref_p["ks"], *terms)
-        ref = ref * max(wi[2], 0.0)
+        ref = _reference(wi, wo, ref_p, terms)
+        pred = _predicted(wi, wo, ref_p, terms)
         if wi[2] <= 0 or wo[2] <= 0:
             assert np.all(gpu == 0), f"light {light} view {view}: below the horizon must be 0"
+            assert np.all(ref == 0) and np.all(pred == 0)
             continue
-        rel = np.abs(gpu - ref) / ref  # ref > 0 above the horizon (kd or ks > 0 at every texel)
+        # the two CPU evaluations agree to float64 rounding (ref > 0: kd or ks > 0 at every texel)
+        assert np.max(np.abs(pred - ref) / ref) < 1e-9, f"light {light} view {view}: predict vs NumPy"
+        rel = np.abs(gpu - ref) / ref
         assert rel.max() <= GLSL_RTOL, f"light {light} view {view}: max rel err {rel.max():.3g}"
         worst = max(worst, float(rel.max()))
+        worst_pred = max(worst_pred, float(np.max(np.abs(gpu - pred) / pred)))
         top = max(top, float(ref.max()))
-    return worst, top
+    return worst, worst_pred, top
 
 
 def test_shader_eq5_matches_numpy_model(browser):
@@ -430,64 +463,98 @@ def test_shader_eq5_matches_numpy_model(browser):
     server, page = open_viewer(browser, [p] * 8, f"repeats=1&ss=1&w={8 * W}&h={8 * H}")
     try:
         assert page.evaluate("window.pilefit.info().terms") is False
-        worst, top = _glsl_vs_numpy(page, ref_p, (H, W))
-        print(f"\nGLSL eq. 5 vs pilefit.model.eval_brdf: max relative error {worst:.2e} (tolerance "
-              f"{GLSL_RTOL:g}), values up to {top:.3g}")
+        worst, worst_pred, top = _glsl_vs_numpy(page, ref_p, (H, W))
+        print(f"\nGLSL eq. 5 vs pilefit.model.eval_brdf: max relative error {worst:.2e} (vs "
+              f"pilefit.params.predict {worst_pred:.2e}; tolerance {GLSL_RTOL:g}), values up to {top:.3g}")
     finally:
         page.close()
         server.shutdown()
 
 
-def test_shader_terms_match_numpy_model(browser):
-    """The light-transport terms in GLSL against pilefit.terms.apply_terms on eq. 5: the eight
-    states share eq. 5's parameters and differ in masking / multiscatter, a stretch sweep blends
-    them (linearly, like kd and ks), and every texel's s, m and radiance are compared with NumPy.
-    Textures whose terms are all 0 render bit for bit as textures without the channels."""
+def _terms_sweep(H, W):
+    """Per-state terms (8, H, W) each, float32: s, m, w random (w in (0, 1]) with the corners of
+    the ranges at row 0 in every state (s, m at columns 0-3; w = 0 at columns 4-5, the second lobe
+    skipped, and w = 1 at 6-7), and a stretch sweep (H, W, 2) that gives every texel its own blend."""
     from pilefit.terms import MULTISCATTER_MAX
 
-    H, W = 8, 16
-    p = _extreme_params(H, W)
     rng = np.random.default_rng(56)
     s = rng.uniform(0, 1, size=(8, H, W)).astype(np.float32)
     m = rng.uniform(0, MULTISCATTER_MAX, size=(8, H, W)).astype(np.float32)
-    s[:, 0, :4], m[:, 0, :4] = [0, 1, 0, 1], [0, 0, 1, 1]  # the corners of the ranges, in every state
-    states = [dict(p, masking=s[k], multiscatter=m[k]) for k in range(8)]
-    ang = np.radians(np.arange(H * W) * 360.0 / (H * W) + 0.37)  # every texel its own blend
+    w = (1.0 - rng.uniform(0, 1, size=(8, H, W))).astype(np.float32)  # (0, 1]
+    s[:, 0, :4], m[:, 0, :4] = [0, 1, 0, 1], [0, 0, 1, 1]
+    w[:, 0, 4:6], w[:, 0, 6:8] = 0, 1
+    ang = np.radians(np.arange(H * W) * 360.0 / (H * W) + 0.37)
     V = np.stack([np.cos(ang), np.sin(ang)], -1).reshape(H, W, 2)
+    return {"masking": s, "multiscatter": m, "lobe2": w}, V
+
+
+@pytest.mark.parametrize("channels", [("masking", "multiscatter"), ("masking", "multiscatter", "lobe2"), ("lobe2",)],
+                         ids="+".join)
+def test_shader_terms_match_numpy_model(browser, channels):
+    """The light-transport terms in GLSL against NumPy (pilefit.terms.mix_lobes and apply_terms on
+    pilefit.model.eval_brdf) and pilefit.params.predict: the eight states share eq. 5's parameters
+    and differ in the terms' channels, a stretch sweep blends them (linearly, like kd and ks), and
+    every texel's s, m, w and radiance are compared. A set without ``lobe2`` is shaded with one
+    lobe (w = 0), a set with only ``lobe2`` with s = m = 0."""
+    from pilefit.terms import TERM_NAMES
+
+    H, W = 8, 16
+    p = _extreme_params(H, W)
+    per_state, V = _terms_sweep(H, W)
+    states = [dict(p, **{c: per_state[c][k] for c in channels}) for k in range(8)]
     k0, k1, t = brush.stretch_to_states(V)
     rows, cols = np.indices((H, W))
-    s_ref = (1 - t) * s[k0, rows, cols] + t * s[k1, rows, cols]
-    m_ref = (1 - t) * m[k0, rows, cols] + t * m[k1, rows, cols]
+    blended = {c: ((1 - t) * per_state[c][k0, rows, cols] + t * per_state[c][k1, rows, cols]) if c in channels
+               else np.zeros((H, W)) for c in TERM_NAMES}
+    terms = tuple(blended[c] for c in TERM_NAMES)  # (s, m, w)
     ref_p = {k: v.astype(np.float64) for k, v in p.items()}
-    query = f"repeats=1&ss=1&w={8 * W}&h={8 * H}"
-    server, page = open_viewer(browser, states, query)
+    server, page = open_viewer(browser, states, f"repeats=1&ss=1&w={8 * W}&h={8 * H}")
     try:
         assert page.evaluate("window.pilefit.info().terms") is True
         page.evaluate("(v) => window.pilefit.setStretch(v)", V.ravel().tolist())
         st = page.evaluate("window.pilefit.readState()")
-        got_s = np.asarray(st["masking"], np.float64).reshape(H, W)
-        got_m = np.asarray(st["multiscatter"], np.float64).reshape(H, W)
-        blend_err = max(np.abs(got_s - s_ref).max(), np.abs(got_m - m_ref).max())
+        got = {c: np.asarray(st[c], np.float64).reshape(H, W) for c in TERM_NAMES}
+        blend_err = max(float(np.abs(got[c] - blended[c]).max()) for c in TERM_NAMES)
         assert blend_err < 1e-5, f"blended terms differ by {blend_err:.3g}"
+        for c in TERM_NAMES:  # an absent channel reads 0 exactly
+            assert c in channels or np.all(got[c] == 0), c
         assert_params_close({k: np.asarray(st[k], np.float64).reshape(H, W, -1) for k in ("kd", "ks", "basis")}
                             | {"sigma": np.stack([st["sigma_x"], st["sigma_y"]], -1).reshape(H, W, 2)}, ref_p)
-        worst, top = _glsl_vs_numpy(page, ref_p, (H, W), terms=(s_ref, m_ref))
+        worst, worst_pred, top = _glsl_vs_numpy(page, ref_p, (H, W), terms=terms)
         # the terms are not negligible at these directions: without them the error would be large
-        wi, wo = render.direction(85, 10), render.direction(85, 190)
-        plain = model.eval_brdf(wi, wo, ref_p["basis"], ref_p["sigma"], ref_p["ks"], ref_p["kd"]) * wi[2]
-        gpu = render_gpu(page, (85, 10), (85, 190), (H, W))
-        assert np.max(np.abs(gpu - plain) / plain) > 0.5
-        print(f"\nGLSL eq. 5 + terms vs pilefit.terms.apply_terms(pilefit.model.eval_brdf): max relative "
-              f"error {worst:.2e} (tolerance {GLSL_RTOL:g}), values up to {top:.3g}; blended s, m to {blend_err:.1e}")
+        if "masking" in channels:  # grazing light and view: the masking
+            wi, wo = render.direction(85, 10), render.direction(85, 190)
+            plain = _reference(wi, wo, ref_p)
+            assert np.max(np.abs(render_gpu(page, (85, 10), (85, 190), (H, W)) - plain) / plain) > 0.5
+        lobe2_effect = None
+        if "lobe2" in channels:  # the mirror direction of the unrotated texels: the peak of the first lobe
+            wi, wo = render.direction(40, 25), render.direction(40, 205)
+            one_lobe = _reference(wi, wo, ref_p, terms[:2] + (np.zeros((H, W)),))
+            lobe2_effect = float(np.max(np.abs(render_gpu(page, (40, 25), (40, 205), (H, W)) - one_lobe) / one_lobe))
+            assert lobe2_effect > 0.5
+        print(f"\nGLSL eq. 5 + terms ({'+'.join(channels)}) vs NumPy (pilefit.terms.mix_lobes, apply_terms of "
+              f"pilefit.model.eval_brdf): max relative error {worst:.2e}, vs pilefit.params.predict "
+              f"{worst_pred:.2e} (tolerance {GLSL_RTOL:g}), values up to {top:.3g}; blended terms to "
+              f"{blend_err:.1e}" + ("" if lobe2_effect is None else
+                                    f"; one lobe instead would be off by up to {lobe2_effect:.2f}"))
     finally:
         page.close()
         server.shutdown()
-    # all-zero terms == no terms, bit for bit (g = 1 - 0 exp(.) = 1, + 0 ks lobe)
+
+
+def test_shader_zero_terms_render_as_eq5(browser):
+    """Textures whose terms are all 0 (masking, multiscatter and lobe2 channels present) render bit
+    for bit as textures without the channels (g = 1 - 0 exp(.) = 1, + 0 ks fill, w = 0 skips the
+    second lobe)."""
+    H, W = 8, 16
+    p = _extreme_params(H, W)
+    _, V = _terms_sweep(H, W)
+    zero = np.zeros((H, W), np.float32)
     images = []
-    for src in ([dict(p, masking=np.zeros((H, W), np.float32), multiscatter=np.zeros((H, W), np.float32))] * 8,
-                [p] * 8):
-        server, page = open_viewer(browser, src, query)
+    for src in ([dict(p, masking=zero, multiscatter=zero, lobe2=zero)] * 8, [p] * 8):
+        server, page = open_viewer(browser, src, f"repeats=1&ss=1&w={8 * W}&h={8 * H}")
         try:
+            assert page.evaluate("window.pilefit.info().terms") is ("lobe2" in src[0])
             page.evaluate("(v) => window.pilefit.setStretch(v)", V.ravel().tolist())
             images.append([render_gpu(page, light, view, (H, W)) for light, view in GLSL_PAIRS])
         finally:
@@ -495,6 +562,7 @@ def test_shader_terms_match_numpy_model(browser):
             server.shutdown()
     for a, b in zip(*images):
         np.testing.assert_array_equal(a, b)
+    assert max(float(a.max()) for a in images[0]) > 0
 
 
 # --------------------------------------------------------------------------- browser: objects
@@ -741,26 +809,34 @@ def test_server_routes_and_localhost_only(textures):
 
 
 def test_server_sends_the_terms_only_when_present(textures, terms_textures):
-    """/api/terms.bin: (8, H, W, 2) float32 s, m of the states (0 for a state without them), only
-    for textures with the channels; the manifest says which, with the constants of pilefit.terms."""
+    """/api/terms.bin: (8, H, W, 3) float32 s, m, w of the states (0 for a state or channel
+    without them), only for textures with a channel; the manifest says which, with the constants
+    of pilefit.terms."""
     from pilefit import terms
     from pilefit.viewer.server import pack_terms, start_background
 
-    for src, has in ((textures, False), (terms_textures, True)):
+    # the EXR set with masking and multiscatter only; in memory a set with the second lobe too
+    rng = np.random.default_rng(14)
+    lobe2_states = [dict(p, multiscatter=rng.uniform(0, 1, (48, 64)), lobe2=rng.uniform(0, 1, (48, 64)))
+                    for p in brush.demo_states((48, 64), seed=11)]
+    k = STATES.index("center_right")
+    for src, has in ((textures, False), (terms_textures, True), (lobe2_states, True)):
         server, url = start_background(src)
         try:
             man = json.loads(urllib.request.urlopen(url + "api/manifest.json", timeout=10).read())
             assert man["terms"] is has
-            assert (man["maskingMu0"], man["multiscatterMax"]) == (terms.MASKING_MU0, terms.MULTISCATTER_MAX)
+            assert (man["maskingMu0"], man["multiscatterMax"], man["lobe2Exponent"]) == (
+                terms.MASKING_MU0, terms.MULTISCATTER_MAX, terms.LOBE2_EXPONENT)
             if not has:
                 with pytest.raises(urllib.error.HTTPError):
                     urllib.request.urlopen(url + "api/terms.bin", timeout=10)
                 continue
             blob = np.frombuffer(urllib.request.urlopen(url + "api/terms.bin", timeout=10).read(), "<f4")
-            ref = read_texture(src / "center_right.exr")
-            tm = blob.reshape(8, 48, 64, 2)[STATES.index("center_right")]
-            np.testing.assert_array_equal(tm[..., 0], ref["masking"])
-            np.testing.assert_array_equal(tm[..., 1], ref["multiscatter"])
+            tm = blob.reshape(8, 48, 64, 3)[k]
+            ref = read_texture(src / "center_right.exr") if isinstance(src, Path) else src[k]
+            for c, name in enumerate(("masking", "multiscatter", "lobe2")):
+                want = np.asarray(ref.get(name, 0.0), np.float32)  # EXR: float32 already; dicts: rounded once
+                np.testing.assert_array_equal(tm[..., c], np.broadcast_to(want, (48, 64)), err_msg=name)
         finally:
             server.shutdown()
             server.server_close()
@@ -768,7 +844,11 @@ def test_server_sends_the_terms_only_when_present(textures, terms_textures):
     assert pack_terms(states) is None
     states[2] = dict(states[2], multiscatter=np.full((3, 4), 0.5))  # one state, one channel
     tm = pack_terms(states)
-    assert tm.shape == (8, 3, 4, 2) and tm[2, ..., 1].min() == 0.5 and np.count_nonzero(tm) == 12
+    assert tm.shape == (8, 3, 4, 3) and tm[2, ..., 1].min() == 0.5 and np.count_nonzero(tm) == 12
+    states[5] = dict(states[5], lobe2=np.full((3, 4), 1.5))  # the second lobe alone, clipped to [0, 1]
+    tm = pack_terms(states)
+    assert np.all(tm[5, ..., 2] == 1.0) and np.count_nonzero(tm[..., 2]) == 12 and np.count_nonzero(tm) == 24
+    assert pack_terms([dict(states[0], lobe2=np.full((3, 4), 0.25))] + states[1:])[0, 0, 0].tolist() == [0, 0, 0.25]
     states[2]["multiscatter"][0, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         pack_terms(states)

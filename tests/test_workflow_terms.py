@@ -22,7 +22,7 @@ def test_terms_run_writes_the_channels_the_map_and_the_summary(tmp_path):
     from matplotlib.image import imread
 
     from pilefit.diagnostics import term_summary
-    from pilefit.terms import MULTISCATTER_MAX
+    from pilefit.terms import MULTISCATTER_MAX, TERM_BITS, TERM_CHANNELS, TERMS_MAX, UNIDENTIFIED_BITS
     from pilefit.textures import read_texture
 
     fit = dict(yaml.safe_load(TINY.read_text())["fit"], terms="all")
@@ -35,14 +35,15 @@ def test_terms_run_writes_the_channels_the_map_and_the_summary(tmp_path):
     snakemake(tmp_path, "--cores", "2", *targets, configfile=cfg)
     tex = read_texture(res / "svbrdf" / "top_right.exr")
     assert "pilefit.terms" in tex["_attributes"]  # the formula in the header
-    s, m, bits = tex["masking"], tex["multiscatter"], tex["terms"]
-    assert s.shape == m.shape == bits.shape == (16, 16)
-    assert np.all((s >= 0) & (s <= 1)) and np.all((m >= 0) & (m <= MULTISCATTER_MAX))
-    assert np.all(bits == np.round(bits)) and np.all((bits >= 0) & (bits <= 15))
+    s, m, w, bits = tex["masking"], tex["multiscatter"], tex["lobe2"], tex["terms"]
+    assert s.shape == m.shape == w.shape == bits.shape == (16, 16)
+    assert np.all((s >= 0) & (s <= 1)) and np.all((m >= 0) & (m <= MULTISCATTER_MAX)) and np.all((w >= 0) & (w <= 1))
+    assert np.all(bits == np.round(bits)) and np.all((bits >= 0) & (bits <= TERMS_MAX))
     b = bits.astype(int)
     # a term not kept has no weight; one not identifiable was not kept
-    assert np.all(s[(b & 1) == 0] == 0) and np.all(m[(b & 2) == 0] == 0)
-    assert not np.any((b & 1) & ((b & 4) >> 2)) and not np.any((b & 2) & ((b & 8) >> 3))
+    for t, bit in TERM_BITS.items():
+        assert np.all(tex[TERM_CHANNELS[t]][(b & bit) == 0] == 0), t
+        assert not np.any((b & bit) & (b & UNIDENTIFIED_BITS[t])), t
     png = res / "diagnostics" / "top_right" / "terms.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and imread(png)[..., :3].std() > 0.03
     # the page across states carries the shares of the texture
@@ -50,6 +51,7 @@ def test_terms_run_writes_the_channels_the_map_and_the_summary(tmp_path):
     row = dict(zip(tsv[0].split("\t"), tsv[1].split("\t")))
     ts = term_summary(tex)
     assert float(row["masking_kept_share"]) == pytest.approx(np.mean((b & 1) > 0), abs=1e-6)
-    assert float(row["multiscatter_unidentified_share"]) == pytest.approx(np.mean((b & 8) > 0), abs=1e-6)
+    assert float(row["multiscatter_unidentified_share"]) == pytest.approx(np.mean((b & UNIDENTIFIED_BITS["multiscatter"]) > 0),
+                                                                        abs=1e-6)
     assert float(row["masking_median"]) == pytest.approx(ts["medians"]["masking"], rel=1e-5)
     assert "light-transport terms" in (res / "diagnostics" / "summary.html").read_text()

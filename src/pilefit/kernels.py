@@ -507,9 +507,10 @@ def brdf_from_lobe(ks_c, kd_c, spec):
 # cosines clipped at 0, the fill 0 below either horizon). With ``s = m = 0`` they return eq. 5's
 # value unchanged bit for bit (``1 f + 0 ks = f``).
 
-from .terms import MASKING_MU0, MULTISCATTER_MAX  # noqa: E402  (appended section)
+from .terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, lobe2_sigma, mix_lobes  # noqa: E402
 
-__all__ += ["terms_factors", "apply_terms_batch", "apply_terms_batch_nb", "brdf_with_terms"]
+__all__ += ["terms_factors", "apply_terms_batch", "apply_terms_batch_nb", "brdf_with_terms", "specular_mixed",
+            "eval_brdf_terms_batch"]
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
 
@@ -583,6 +584,20 @@ def apply_terms_batch(f, wi, wo, ks, s, m):
 
 
 @njit(cache=True, fastmath=False, inline="always")
+def specular_mixed(wix, wiy, wiz, wox, woy, woz, R, sx, sy, sx2, sy2, w):
+    """The specular lobe with the second lobe of :mod:`pilefit.terms`, ``ks = 1``:
+    ``(1 - w) spec(sigma) + w spec(sigma2)`` (:func:`specular_value` at ``(sx, sy)`` and at the
+    second lobe's ``(sx2, sy2) = sigma ** LOBE2_EXPONENT``), ``w`` clipped to [0, 1]; ``w = 0``
+    is :func:`specular_value` exactly (the second lobe is not evaluated). 0 below the horizon.
+    """
+    s = specular_value(wix, wiy, wiz, wox, woy, woz, R, sx, sy)
+    wc = min(max(w, 0.0), 1.0)
+    if wc > 0.0:
+        s = (1.0 - wc) * s + wc * specular_value(wix, wiy, wiz, wox, woy, woz, R, sx2, sy2)
+    return s
+
+
+@njit(cache=True, fastmath=False, inline="always")
 def brdf_with_terms(ks_c, kd_c, spec, g, fill):
     """One colour channel of the BRDF with terms from the lobe: ``g (ks spec + kd / pi) + fill ks``.
 
@@ -590,3 +605,32 @@ def brdf_with_terms(ks_c, kd_c, spec, g, fill):
     only, as :func:`brdf_from_lobe` (the renderer's shading loops with terms).
     """
     return g * brdf_from_lobe(ks_c, kd_c, spec) + fill * ks_c
+
+
+def eval_brdf_terms_batch(wi, wo, R, sigma, ks, kd, s=None, m=None, w=None):
+    """The BRDF with the light-transport terms of :mod:`pilefit.terms` for per-texel pairs.
+
+    Parameters
+    ----------
+    wi, wo : ndarray (N, P, 3)   unit directions per texel and pair (float64)
+    R : ndarray (N, 3, 3)        bases; ``sigma`` (N, 2); ``ks``, ``kd`` (N, C)
+    s, m, w : ndarray (N,) or None   masking, multiple-scattering and second-lobe weights
+        (None: that term off)
+
+    Returns
+    -------
+    ndarray (N, P, C) float64: ``g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) +
+    m ks (1 + wi . wo) / (2 pi)`` (0 below the horizon). With every term None it is
+    :func:`eval_brdf_batch` unchanged; a term of 0 everywhere changes nothing bit for bit.
+    """
+    f = eval_brdf_batch(wi, wo, R, sigma, ks, kd)
+    if w is not None and np.any(np.asarray(w) > 0):  # the second lobe: eq. 5 once more at sigma2
+        f2 = eval_brdf_batch(wi, wo, R, np.ascontiguousarray(lobe2_sigma(sigma)), ks, kd)
+        f = np.ascontiguousarray(mix_lobes(f, f2, np.reshape(w, (-1, 1))), dtype=f.dtype)  # w per texel
+    if s is not None or m is not None:
+        N = f.shape[0]
+        zero = np.zeros(N)
+        apply_terms_batch(f, wi, wo, np.ascontiguousarray(ks, dtype=np.float64),
+                          zero if s is None else np.ascontiguousarray(np.reshape(s, -1), dtype=np.float64),
+                          zero if m is None else np.ascontiguousarray(np.reshape(m, -1), dtype=np.float64))
+    return f

@@ -17,8 +17,9 @@ psnr        scalar       angular PSNR of the fit, dB
 Optional scalar channels are not checked here (e.g. ``psnr_holdout``, the PSNR on held-out
 pairs, NaN where not measured: a consumer must not require it to be finite), except the
 light-transport terms of :mod:`pilefit.terms` when present (:data:`TERM_KEYS`): ``masking``
-in [0, 1], ``multiscatter`` in [0, ``MULTISCATTER_MAX``], ``terms`` a whole-number bit mask
-in 0..15 (bits 1, 2: the kept terms; 4, 8: requested but not identifiable; absent channels
+in [0, 1], ``multiscatter`` in [0, ``MULTISCATTER_MAX``], ``lobe2`` in [0, 1], ``terms`` a
+whole-number bit mask in 0..63 (bits 1, 2, 4: the kept terms; 8, 16, 32: requested but not
+identifiable; absent channels
 mean 0: eq. 5 alone).
 
 :func:`check_params` is the one validation every consumer of fitted textures runs (brushing,
@@ -41,7 +42,7 @@ COMPONENT_COUNTS = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
 MODEL_KEYS = ("kd", "ks", "basis", "sigma")
 
 #: The optional per-texel scalar channels of the light-transport terms (:mod:`pilefit.terms`).
-TERM_KEYS = ("masking", "multiscatter", "terms")
+TERM_KEYS = ("masking", "multiscatter", "lobe2", "terms")
 
 #: Tolerance on the quaternion norm (float32 storage, half precision excluded).
 _NORM_TOL = 1e-3
@@ -54,7 +55,7 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
     present: the key exists, the trailing component count, one texel shape for all keys,
     finite values, ``kd, ks >= 0``, ``sigma > 0``, the light-transport channels of
     :data:`TERM_KEYS` where present (one value per texel, ``masking`` in [0, 1],
-    ``multiscatter`` in [0, MULTISCATTER_MAX], ``terms`` a whole number in 0..15) and unit quaternions (to 1e-3; with
+    ``multiscatter`` in [0, MULTISCATTER_MAX], ``lobe2`` in [0, 1], ``terms`` a whole number in 0..63) and unit quaternions (to 1e-3; with
     ``unit_basis=False`` only non-zero ones, for consumers that normalise; with
     ``unit_basis="valid"`` unit ones on the texels with ``valid != 0`` and non-zero ones on the
     others, for consumers that compute on every texel but pass the valid ones on), at least one
@@ -139,12 +140,12 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
 
 def _check_terms(params, shape, where, bad):
     """The channels of :data:`TERM_KEYS` present in ``params``: shape ``shape``, finite, in range."""
-    from .terms import MULTISCATTER_MAX
+    from .terms import TERM_CHANNELS, TERM_MAX, TERMS_MAX
 
-    # bits 1, 2: the kept terms (TERM_BITS); 4, 8: requested but not identifiable
-    # (pilefit.fit.terms_fit.UNIDENTIFIED_BITS)
-    top = 15
-    for key, lo, hi in (("masking", 0.0, 1.0), ("multiscatter", 0.0, MULTISCATTER_MAX), ("terms", 0, top)):
+    # the terms channel: bits of the kept terms (TERM_BITS) and of the requested but not
+    # identifiable ones (UNIDENTIFIED_BITS)
+    ranges = [(TERM_CHANNELS[t], 0.0, hi) for t, hi in TERM_MAX.items()] + [("terms", 0, TERMS_MAX)]
+    for key, lo, hi in ranges:
         if key not in params:
             continue
         a = np.asarray(params[key])
@@ -248,26 +249,25 @@ def predict(wi, wo, params):
     diffuse-only model is ``ks = 0``). Zero below the horizon. Numba:
     :func:`pilefit.kernels.eval_brdf_batch`.
 
-    With ``masking`` and / or ``multiscatter`` (N,) in ``params`` (:func:`pilefit.terms.terms_of`)
-    ``f`` is the BRDF with the light-transport terms, ``g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo)
-    / (2 pi)`` (:func:`pilefit.kernels.apply_terms_batch`, twin of :func:`pilefit.terms.apply_terms`);
-    without either channel the eq. 5 path is untouched (and with both 0 the result is the same
+    With ``masking``, ``multiscatter`` and / or ``lobe2`` (N,) in ``params``
+    (:func:`pilefit.terms.terms_of`) ``f`` is the BRDF with the light-transport terms,
+    ``g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) + m ks (1 + wi . wo) / (2 pi)``
+    (:func:`pilefit.kernels.eval_brdf_terms_batch`, twin of :mod:`pilefit.terms`); without
+    those channels the eq. 5 path is untouched (and with all of them 0 the result is the same
     bit for bit).
     """
     # imported here: the kernels pull in numba, which readers of the contract alone never need
-    from .kernels import apply_terms_batch, eval_brdf_batch
+    from .kernels import eval_brdf_terms_batch
     from .rotations import quat_to_matrix
     from .terms import terms_of
 
     wi = np.ascontiguousarray(wi, dtype=np.float64)
     wo = np.ascontiguousarray(wo, dtype=np.float64)
     R = quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
-    f = eval_brdf_batch(wi, wo, np.ascontiguousarray(R),
-                        np.ascontiguousarray(params["sigma"], dtype=np.float64),
-                        np.ascontiguousarray(params["ks"], dtype=np.float64),
-                        np.ascontiguousarray(params["kd"], dtype=np.float64))
     st = terms_of(params)
-    if st is not None:
-        s, m = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
-        apply_terms_batch(f, wi, wo, np.ascontiguousarray(params["ks"], dtype=np.float64), s, m)
+    s, m, w = (None, None, None) if st is None else (np.reshape(a, -1) for a in st)
+    f = eval_brdf_terms_batch(wi, wo, np.ascontiguousarray(R),
+                              np.ascontiguousarray(params["sigma"], dtype=np.float64),
+                              np.ascontiguousarray(params["ks"], dtype=np.float64),
+                              np.ascontiguousarray(params["kd"], dtype=np.float64), s, m, w)
     return f * np.clip(wi[..., 2], 0, None)[..., None]

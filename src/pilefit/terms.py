@@ -1,8 +1,9 @@
-"""Light-transport terms beyond eq. 5: grazing masking-shadowing and a multiple-scattering fill.
+"""Terms beyond eq. 5: grazing masking-shadowing, a multiple-scattering fill, a second lobe.
 
-The paper's model (eq. 5) is single scattering from an unoccluded microflake layer. A
-real pile also shadows and masks itself at grazing angles and scatters light more than
-once among its fibres. pilefit can add two optional, per-texel terms:
+The paper's model (eq. 5) is single scattering from an unoccluded microflake layer with one
+lobe. A real pile also shadows and masks itself at grazing angles, scatters light more than
+once among its fibres, and may reflect through a second, broader lobe. pilefit can add three
+optional, per-texel terms:
 
 ``masking`` (``s``, in [0, 1])
     ``g(mu) = 1 - s exp(-mu / MASKING_MU0)`` with ``mu = max(cos, 0)``: 1 at the normal,
@@ -11,28 +12,36 @@ once among its fibres. pilefit can add two optional, per-texel terms:
 ``multiscatter`` (``m``, in [0, MULTISCATTER_MAX])
     a smooth fill proportional to the specular albedo, ``m ks (1 + wi . wo) / (2 pi)``
     (forward-leaning, energy ``m ks`` over the hemisphere pair), added after the masking.
+``lobe2`` (``w``, in [0, 1])
+    a second specular lobe with the same basis and the broader standard deviations
+    ``sigma ** LOBE2_EXPONENT`` per axis (half-way to the isotropic distribution in
+    ``log sigma``, :func:`lobe2_sigma`); the specular part of eq. 5 becomes the mixture
+    ``ks ((1 - w) D-term(sigma) + w D-term(sigma2))``, so the specular albedo stays ``ks``.
+    As ``kd / pi`` is common to both, eq. 5 with the second lobe is
+    ``(1 - w) f_eq5(sigma) + w f_eq5(sigma2)`` (:func:`mix_lobes`).
 
 So the BRDF with terms is::
 
-    f = g(cos_i) g(cos_o) (ks D-term + kd / pi) + m ks (1 + wi . wo) / (2 pi)
+    f = g(cos_i) g(cos_o) (ks ((1 - w) D(sigma) + w D(sigma2)) + kd / pi) + m ks (1 + wi . wo) / (2 pi)
 
-and with ``s = m = 0`` it is eq. 5 exactly (the texture channels ``masking`` and
-``multiscatter`` absent mean 0). The ``terms`` channel records which terms the fit kept per
+and with ``s = m = w = 0`` it is eq. 5 exactly (the texture channels ``masking``,
+``multiscatter`` and ``lobe2`` absent mean 0). The ``terms`` channel records which terms the fit kept per
 texel (:data:`TERM_BITS`, a bit mask; 0: eq. 5). Everything that evaluates the material
 (the fit's PSNR, the renderers, the viewer, the exports) uses these functions or their
 compiled twins in :mod:`pilefit.kernels`.
 
-Degenerate cases: directions below the horizon give ``f = 0`` (as eq. 5); ``s`` and ``m``
-are clipped to their ranges by the functions that take them.
+Degenerate cases: directions below the horizon give ``f = 0`` (as eq. 5); ``s``, ``m`` and
+``w`` are clipped to their ranges by the functions that take them; ``sigma2`` is finite and
+positive for every positive ``sigma`` (``sigma = 1``, the isotropic lobe, maps to itself).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MASKING_MU0", "MULTISCATTER_MAX", "TERM_BITS", "TERM_NAMES", "TERM_CHANNELS",
-           "masking_factor", "multiscatter_lobe", "apply_terms", "terms_of", "parse_terms",
-           "UNIDENTIFIED_BITS", "term_shares", "describe_terms"]
+__all__ = ["MASKING_MU0", "MULTISCATTER_MAX", "LOBE2_EXPONENT", "TERM_BITS", "TERM_NAMES", "TERM_CHANNELS",
+           "masking_factor", "multiscatter_lobe", "lobe2_sigma", "mix_lobes", "apply_terms", "terms_of",
+           "parse_terms", "has_terms", "TERM_MAX", "UNIDENTIFIED_BITS", "TERMS_MAX", "term_shares", "describe_terms"]
 
 #: Width of the grazing fall-off of :func:`masking_factor` in ``cos theta``: at
 #: ``cos theta = 0.15`` (81.4 deg from the normal) the loss is ``s / e``, at the lowest ring of
@@ -43,14 +52,22 @@ MASKING_MU0 = 0.15
 #: the single-scattering albedo: beyond it the term is no longer a fill).
 MULTISCATTER_MAX = 1.0
 
+#: Exponent of the second lobe's standard deviations, ``sigma2 = sigma ** LOBE2_EXPONENT``
+#: per axis: 0.5 puts it half-way between the first lobe and the isotropic sphere
+#: (``sigma = 1``) in ``log sigma`` (e.g. 0.09 -> 0.3, 0.25 -> 0.5; a fibre-like 4 -> 2).
+LOBE2_EXPONENT = 0.5
+
 #: Bit of each term in the ``terms`` channel.
-TERM_BITS = {"masking": 1, "multiscatter": 2}
+TERM_BITS = {"masking": 1, "multiscatter": 2, "lobe2": 4}
 
 #: The terms, in bit order.
 TERM_NAMES = tuple(TERM_BITS)
 
 #: Texture channel of each term's parameter.
-TERM_CHANNELS = {"masking": "masking", "multiscatter": "multiscatter"}
+TERM_CHANNELS = {"masking": "masking", "multiscatter": "multiscatter", "lobe2": "lobe2"}
+
+#: Upper bound of each term's parameter (the lower bound is 0).
+TERM_MAX = {"masking": 1.0, "multiscatter": MULTISCATTER_MAX, "lobe2": 1.0}
 
 
 def parse_terms(value):
@@ -85,17 +102,43 @@ def multiscatter_lobe(wi, wo):
     return np.where(above, (1.0 + np.sum(wi * wo, axis=-1)) / (2 * np.pi), 0.0)
 
 
-def terms_of(params):
-    """``(s, m)`` per texel from a params dict: the ``masking`` and ``multiscatter`` channels, 0 if absent.
+def lobe2_sigma(sigma):
+    """The second lobe's standard deviations ``sigma ** LOBE2_EXPONENT`` (..., 2), broadcast.
 
-    Returns None when the set has neither channel (eq. 5 alone: callers skip the terms).
+    Guard: ``sigma`` is floored at the smallest positive float64 (a 0 would give 0).
     """
-    if "masking" not in params and "multiscatter" not in params:
+    return np.power(np.maximum(np.asarray(sigma, dtype=np.float64), np.finfo(np.float64).tiny), LOBE2_EXPONENT)
+
+
+def mix_lobes(f1, f2, w):
+    """Eq. 5 with the second lobe from eq. 5 at ``sigma`` (``f1``) and at ``lobe2_sigma(sigma)`` (``f2``).
+
+    ``(1 - w) f1 + w f2`` (..., C), ``w`` (...) clipped to [0, 1]; ``w = 0`` returns ``f1``'s
+    values bit for bit (``1 f1 + 0 f2``, ``f2`` finite).
+    """
+    w = np.clip(np.asarray(w, dtype=np.float64), 0.0, 1.0)[..., None]
+    return (1.0 - w) * np.asarray(f1, dtype=np.float64) + w * np.asarray(f2, dtype=np.float64)
+
+
+def has_terms(params):
+    """True where a params dict carries any light-transport channel (``masking``, ``multiscatter``, ``lobe2``)."""
+    return any(c in params for c in TERM_CHANNELS.values())
+
+
+def terms_of(params):
+    """``(s, m, w)`` per texel from a params dict: the ``masking``, ``multiscatter`` and
+    ``lobe2`` channels, 0 where absent, clipped to their ranges.
+
+    Returns None when the set has none of them (eq. 5 alone: callers skip the terms).
+    """
+    if not has_terms(params):
         return None
     ref = np.asarray(params["kd"])[..., 0]
-    s = np.broadcast_to(np.asarray(params.get("masking", 0.0), dtype=np.float64), ref.shape)
-    m = np.broadcast_to(np.asarray(params.get("multiscatter", 0.0), dtype=np.float64), ref.shape)
-    return np.clip(s, 0.0, 1.0), np.clip(m, 0.0, MULTISCATTER_MAX)
+    out = []
+    for t in TERM_NAMES:
+        v = np.broadcast_to(np.asarray(params.get(TERM_CHANNELS[t], 0.0), dtype=np.float64), ref.shape)
+        out.append(np.clip(v, 0.0, TERM_MAX[t]))
+    return tuple(out)
 
 
 def apply_terms(f, wi, wo, ks, s, m):
@@ -121,7 +164,10 @@ def apply_terms(f, wi, wo, ks, s, m):
 
 
 #: Bit of the ``terms`` channel saying a requested term was not identifiable at the texel.
-UNIDENTIFIED_BITS = {"masking": 4, "multiscatter": 8}
+UNIDENTIFIED_BITS = {t: b << len(TERM_BITS) for t, b in TERM_BITS.items()}  # 8, 16, 32
+
+#: Largest value of the ``terms`` channel (every bit set).
+TERMS_MAX = (1 << (2 * len(TERM_BITS))) - 1
 
 
 def term_shares(terms, valid=None):

@@ -15,9 +15,9 @@ psnr       (H, W)       psnr             angular-domain PSNR of the fit, dB
 
 The fit also writes scalar channels such as ``psnr_holdout`` (PSNR of the fit's prediction of
 held-out pairs, dB; NaN = not measured), ``rmse``, ``valid`` (``docs/textures.md``), and, with
-the light-transport terms (:mod:`pilefit.terms`), ``masking``, ``multiscatter`` and the bit mask
-``terms`` (stored as float32 like ``valid`` and ``model``: the layout has no integer channels;
-absent channels mean 0). A file with ``masking`` or ``multiscatter`` also records their formula
+the light-transport terms (:mod:`pilefit.terms`), ``masking``, ``multiscatter``, ``lobe2`` and
+the bit mask ``terms`` (stored as float32 like ``valid`` and ``model``: the layout has no integer
+channels; absent channels mean 0). A file with any of the first three also records their formula
 in the header (``pilefit.terms``, :data:`TERMS_CONVENTION`).
 
 Any other key becomes extra channels with dotted names: a 2-D array ``name`` is the
@@ -48,7 +48,7 @@ import OpenEXR
 
 from .atomic import atomic_path
 from .post import is_canonical
-from .terms import MASKING_MU0
+from .terms import LOBE2_EXPONENT, MASKING_MU0, has_terms
 
 __all__ = [
     "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
@@ -72,9 +72,11 @@ CONVENTIONS = {
 }
 
 #: Header attribute ``pilefit.terms`` of a texture with the light-transport channels (:mod:`pilefit.terms`).
-TERMS_CONVENTION = ("f = g(cos_i) g(cos_o) f_eq5 + multiscatter ks (1 + wi.wo) / (2 pi), "
-                    f"g(mu) = 1 - masking exp(-max(mu, 0) / {MASKING_MU0:g}); terms: bit mask of the terms "
-                    "kept (1 masking, 2 multiscatter); absent channels mean 0")
+TERMS_CONVENTION = ("f = g(cos_i) g(cos_o) f_eq5' + multiscatter ks (1 + wi.wo) / (2 pi), "
+                    f"g(mu) = 1 - masking exp(-max(mu, 0) / {MASKING_MU0:g}), f_eq5' = eq. 5 with the "
+                    f"specular lobe ks ((1 - lobe2) D(sigma) + lobe2 D(sigma ** {LOBE2_EXPONENT:g})); terms: "
+                    "bit mask of the terms kept (1 masking, 2 multiscatter, 4 lobe2) and requested but not "
+                    "identifiable (8, 16, 32); absent channels mean 0")
 
 #: Values of the ``pilefit.bases`` header attribute.
 BASES = {
@@ -162,7 +164,7 @@ def write_texture(path, params, half=(), attributes=None, require=REQUIRED, base
         for name, plane in zip(names, planes):
             channels[name] = np.ascontiguousarray(plane, dtype=dt)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    terms = {"pilefit.terms": TERMS_CONVENTION} if ("masking" in params or "multiscatter" in params) else {}
+    terms = {"pilefit.terms": TERMS_CONVENTION} if has_terms(params) else {}
     for k, v in {**CONVENTIONS, **terms, **({"pilefit.bases": BASES[bases]} if bases else {}),
                  **(attributes or {})}.items():
         header[str(k)] = str(v)

@@ -208,7 +208,7 @@ DIAG_PER_STATE = ["psnr", "glyphs", "tangents", "before_after", "histograms"]
 
 def fit_has_terms():
     """The fit tries light-transport terms (`fit: {terms: ...}` other than none): the textures
-    carry the channels masking, multiscatter, terms, and the diagnostics draw the terms map."""
+    carry the channels masking, multiscatter, lobe2, terms, and the diagnostics draw the terms map."""
     return PIPELINE.options["terms"] != "none"
 
 

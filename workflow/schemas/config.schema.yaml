@@ -57,6 +57,13 @@ definitions:
                   shadowing: {type: number, minimum: 0, maximum: 1}
                   interreflection: {type: number, minimum: 0}
                   parallax: {type: number, minimum: 0}
+                  second_lobe:
+                    description: >
+                      a second, broader specular lobe of this weight (off unless given; the lobe2 term of
+                      docs/light-transport.md)
+                    type: number
+                    minimum: 0
+                    maximum: 1
                   compression: {oneOf: [{type: "null"}, {type: integer, minimum: 1}]}
                   height_field:
                     description: >
@@ -126,7 +133,7 @@ properties:
       dtype: {type: string, enum: [float64, float32], default: float64, description: storage of the pairs}
       model_selection: {type: string, enum: [none, bic, psnr_target], default: none, description: per-texel model choice}
       psnr_target: {type: number, default: 30.0, description: "dB, for model_selection: psnr_target"}
-      terms: {type: string, pattern: "^(none|all|(masking|multiscatter)([+,](masking|multiscatter))*)$", default: none, description: "light-transport terms beyond eq. 5 tried per texel (docs/light-transport.md): none, masking, multiscatter, all, or names joined by +"}
+      terms: {type: string, pattern: "^(none|all|(masking|multiscatter|lobe2)([+,](masking|multiscatter|lobe2))*)$", default: none, description: "light-transport terms beyond eq. 5 tried per texel (docs/light-transport.md): none, masking, multiscatter, lobe2 (a second, broader specular lobe), all, or names joined by +"}
       term_selection: {type: string, enum: [bic, holdout, always], default: bic, description: "which texels keep a term: bic (it lowers the BIC), holdout (it predicts the held-out pairs better; needs holdout > 0), always (wherever identifiable)"}
       fresnel_ior: {type: "null", default: null, description: "must be null (F = 1, as the authors rendered)"}
       seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: seed of every random choice, combined with the texel position}

@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from pilefit import model
+from pilefit.params import TERM_KEYS as _TERM_KEYS
 from pilefit.states import STATES, state_angle
+from pilefit.terms import TERM_CHANNELS
 
 from .stretch import StrokeError, _check_stretch, apply_strokes, initial_stretch, stretch_to_states
 from .strokes import validate_strokes
@@ -22,9 +24,10 @@ __all__ = ["PARAM_KEYS", "TERM_KEYS", "stack_states", "blend_states", "edit_para
 PARAM_KEYS = ("kd", "ks", "basis", "sigma")
 
 #: Optional per-texel channels of the light-transport terms (:mod:`pilefit.terms`) that brushing
-#: carries when a state has them: ``masking``, ``multiscatter`` blended linearly, ``terms`` (bit
-#: mask) the OR of the states that contribute.
-TERM_KEYS = ("masking", "multiscatter", "terms")
+#: carries when a state has them (:data:`pilefit.params.TERM_KEYS`): ``masking``,
+#: ``multiscatter``, ``lobe2`` blended linearly, ``terms`` (bit mask) the OR of the states that
+#: contribute.
+TERM_KEYS = _TERM_KEYS
 
 
 def stack_states(states):
@@ -76,9 +79,9 @@ def blend_states(stack, V):
     Returns
     -------
     params : dict of ndarray (H, W, C), float64: ``kd``, ``ks``, ``basis``, ``sigma``; and, where
-    ``stack`` has them, the light-transport channels (H, W): ``masking`` and ``multiscatter``
-    interpolated linearly with the same weight as ks, kd and sigma (so the blend's ``s`` and ``m``
-    stay in their ranges), ``terms`` the bitwise OR of the masks of the states with a non-zero
+    ``stack`` has them, the light-transport channels (H, W): ``masking``, ``multiscatter`` and
+    ``lobe2`` interpolated linearly with the same weight as ks, kd and sigma (so the blend's
+    ``s``, ``m`` and ``w`` stay in their ranges), ``terms`` the bitwise OR of the masks of the states with a non-zero
     weight (a term is on where a contributing state has it on; at a weight of exactly 0 or 1 the
     texel is the one state's, mask included).
     """
@@ -92,7 +95,7 @@ def blend_states(stack, V):
     b = {key: stack[key][k1, rows, cols] for key in PARAM_KEYS}
     out = model.interpolate_params(a, b, t)
     t = np.asarray(t, dtype=np.float64)
-    for key in ("masking", "multiscatter"):
+    for key in TERM_CHANNELS.values():
         if key in stack:
             out[key] = (1 - t) * stack[key][k0, rows, cols] + t * stack[key][k1, rows, cols]
     if "terms" in stack:

@@ -178,7 +178,7 @@ def render_with_height(params, lights, views, eff, seed, cosine_divided, region,
     out = np.empty((C, N, V, L), np.float32)
     sse = np.zeros(N)
     vmax = np.zeros(N)
-    others = {k: eff[k] for k in ("shadowing", "interreflection")}
+    others = {k: eff[k] for k in ("shadowing", "interreflection", "second_lobe") if k in eff}
     own = {k: a[tex][None] for k, a in flat.items()}
     vc = max(1, min(V, int(chunk_bytes // max(4 * C * L * N * 4, 1))))
     dz = min(0.1, 0.25 / max(np.hypot(t[:, 0], t[:, 1]).max(), 1e-12))  # the same for every chunk

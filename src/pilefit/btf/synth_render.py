@@ -16,6 +16,10 @@ directions with switchable effects the model lacks:
     light scattered more than once among the fibres: an extra smooth term
     ``interreflection ks (1 + wi.wo) / (2 pi)`` added to ``f`` (the ``multiscatter`` term of
     :mod:`pilefit.terms` with ``m = interreflection``).
+``second_lobe`` (opt-in, not in :data:`DEFAULT_EFFECTS`; 0: off)
+    a second, broader specular lobe of weight ``w`` in [0, 1]: the specular part becomes
+    ``ks ((1 - w) D(sigma) + w D(sigma ** LOBE2_EXPONENT))`` (the ``lobe2`` term of
+    :mod:`pilefit.terms`); the truth and the PSNR stay those of eq. 5 with one lobe.
 ``parallax``
     misregistration of grazing views: view ``v`` sees the texel displaced by
     ``parallax tan(theta_o)`` texels along the view's azimuth (nearest texel, periodic).
@@ -42,7 +46,7 @@ from ..kernels import INV_PI, brdf_from_lobe, specular_value
 from ..model import quat_to_matrix
 from .directions import dome1_directions
 from .noise import _gauss2
-from ..terms import masking_factor
+from ..terms import lobe2_sigma, masking_factor
 from .synth_height import render_with_height, resolve_height_field
 
 __all__ = ["DEFAULT_EFFECTS", "CLEAN_EFFECTS", "resolve_effects", "parallax_offsets", "render_btf_values",
@@ -59,7 +63,7 @@ CLEAN_EFFECTS = dict(noise=0.01, noise_floor=0.0, shadowing=0.0, interreflection
 #: Every effect off: a missing key in an ``effects`` dict means this.
 _OFF = dict(noise=0.0, noise_floor=0.0, shadowing=0.0, interreflection=0.0, parallax=0.0, compression=None)
 
-_KEYS = set(DEFAULT_EFFECTS) | {"height_field"}  # height_field: opt-in, absent unless given
+_KEYS = set(DEFAULT_EFFECTS) | {"height_field", "second_lobe"}  # opt-in, absent unless given
 
 
 def resolve_effects(effects):
@@ -80,6 +84,12 @@ def resolve_effects(effects):
     c = eff["compression"]
     if c is not None and (int(c) != c or c < 1):
         raise ValueError(f"effect compression must be None or a component count >= 1, got {c!r}")
+    if "second_lobe" in eff:  # kept out of the dict when off, so the defaults stay as they were
+        v = float(eff.pop("second_lobe"))
+        if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+            raise ValueError(f"effect second_lobe must be in [0, 1], got {v!r}")
+        if v > 0:
+            eff["second_lobe"] = v
     if "height_field" in eff:  # kept out of the dict when off, so the defaults stay as they were
         hf = resolve_height_field(eff.pop("height_field"))
         if hf is not None:
@@ -121,12 +131,13 @@ def _specular_table(R, sig, lights, views):
 
 
 @njit(cache=True, parallel=True)
-def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
+def _render_kernel(spec, spec_own, ks, kd, lights, views, src, tex_id, cosine_divided,
                    noise, floor, shadowing, interrefl, seed, g_light, g_view):
     """Stage 2: values (C, N, V, L) float32 and, per texel, the squared error and max against eq. 5.
 
     Texel ``n`` (parameters at row ``n``) seen from view ``v`` shows texel ``src[v, n]``
-    (parallax); its truth is its own eq. 5 value.
+    (parallax) with the lobe table ``spec`` (the second lobe mixed in, if any); its truth is
+    its own eq. 5 value, from ``spec_own`` (the same array without a second lobe).
     """
     N = src.shape[1]
     V, L, C = views.shape[0], lights.shape[0], ks.shape[1]
@@ -145,7 +156,7 @@ def _render_kernel(spec, ks, kd, lights, views, src, tex_id, cosine_divided,
                 wix, wiy, wiz = lights[l, 0], lights[l, 1], lights[l, 2]
                 above = wiz > 0.0 and woz > 0.0
                 s = spec[m, v, l]
-                s_own = spec[n, v, l]
+                s_own = spec_own[n, v, l]
                 cosf = 1.0 if cosine_divided else max(wiz, 0.0)
                 gi = g_light[l]
                 lobe = (1.0 + wix * wox + wiy * woy + wiz * woz) * 0.5 * INV_PI
@@ -230,8 +241,14 @@ def render_btf_values(params, lights=None, views=None, effects=None, seed=0, cos
     remap = np.empty(len(used), np.int64)
     remap[order] = np.arange(len(used))
     sel = used[order]
-    spec = _specular_table(np.ascontiguousarray(R[sel]), np.ascontiguousarray(sig[sel]), lights, views)
-    vals, sse, vmax = _render_kernel(spec, np.ascontiguousarray(ks[sel]), np.ascontiguousarray(kd[sel]),
+    R_sel, sig_sel = np.ascontiguousarray(R[sel]), np.ascontiguousarray(sig[sel])
+    spec_own = _specular_table(R_sel, sig_sel, lights, views)
+    spec = spec_own
+    w2 = eff.get("second_lobe", 0.0)
+    if w2 > 0:  # the second lobe: the mixture of the two lobes' tables (float64, stored as float32)
+        spec2 = _specular_table(R_sel, np.ascontiguousarray(lobe2_sigma(sig_sel)), lights, views)
+        spec = ((1.0 - w2) * spec_own.astype(np.float64) + w2 * spec2.astype(np.float64)).astype(np.float32)
+    vals, sse, vmax = _render_kernel(spec, spec_own, np.ascontiguousarray(ks[sel]), np.ascontiguousarray(kd[sel]),
                                      lights, views, np.ascontiguousarray(remap[srcc]),
                                      tex.astype(np.int64), bool(cosine_divided), eff["noise"],
                                      eff["noise_floor"], eff["shadowing"], eff["interreflection"],

@@ -24,6 +24,7 @@ def run(args):
     import numpy as np
 
     from ..brush import brush_states, initial_stretch, load_states, read_strokes
+    from ..params import TERM_KEYS
     from ..post import canonical_form
     from ..textures import write_texture
 
@@ -38,7 +39,7 @@ def run(args):
     # the blend of canonical states, relabelled per texel where the slerp left another axis
     # nearest +z (S unchanged), so the output has the canonical form of every pilefit texture
     out = canonical_form({k: params[k] for k in ("kd", "ks", "basis", "sigma")})
-    out.update({k: params[k] for k in ("masking", "multiscatter", "terms") if k in params})  # light-transport terms
+    out.update({k: params[k] for k in TERM_KEYS if k in params})  # light-transport terms
     out["stretch"] = V
     write_texture(args.output, out, require=(), attributes={"pilefit": "brush", "strokes": args.strokes},
                   bases="canonical")

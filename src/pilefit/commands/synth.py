@@ -22,6 +22,7 @@ def _k(text):
 
 def register(sub):
     from ..btf.synth import DEFAULT_EFFECTS, DENSE_VALUES_MAX
+    from ..terms import LOBE2_EXPONENT
     from ..states import STATES
 
     p = sub.add_parser("synth", help="synthesise brushed-fabric BTFs (DFMF) with ground-truth textures",
@@ -42,6 +43,9 @@ def register(sub):
                    help=f"grazing shadowing/masking strength in [0, 1] (default {DEFAULT_EFFECTS['shadowing']})")
     p.add_argument("--interreflection", type=float, default=None,
                    help=f"interreflection strength (default {DEFAULT_EFFECTS['interreflection']})")
+    p.add_argument("--second-lobe", type=float, default=None, metavar="W",
+                   help="a second, broader specular lobe of weight W in [0, 1] (off by default): the specular "
+                        f"part becomes ks ((1 - W) D(sigma) + W D(sigma ** {LOBE2_EXPONENT:g}))")
     p.add_argument("--parallax", type=float, default=None,
                    help=f"misregistration, texels per unit tan(theta_o) (default {DEFAULT_EFFECTS['parallax']})")
     p.add_argument("--height-field", type=float, default=None, metavar="AMPLITUDE",
@@ -107,8 +111,11 @@ def run(args):
             eff[key] = v
     if args.compression is not _DEFAULT:
         eff["compression"] = args.compression
+    if args.second_lobe is not None:
+        eff["second_lobe"] = args.second_lobe
     if args.height_field is not None:
         eff["height_field"] = {"amplitude": args.height_field, "seed": args.seed}
+    if args.height_field is not None or args.second_lobe is not None:
         eff = resolve_effects(eff)  # checked before any work
     _check_request(args, eff)
     res = synthesize_dataset(args.out_dir, width=args.width, height=args.height, states=args.states,

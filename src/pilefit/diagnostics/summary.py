@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .terms_map import term_summary
+from pilefit.terms import TERM_NAMES
+from .terms_map import TERM_LABELS, term_summary
 
 __all__ = ["MODEL_NAMES", "ERROR_QUANTITIES", "TERM_COLUMNS", "state_summary", "read_errors_tsv", "summary_html",
            "summary_tsv"]
@@ -32,14 +33,14 @@ ERROR_QUANTITIES = (
 
 #: Columns of the light-transport terms (fits with ``terms``): (key of ``state_summary()["terms"]``,
 #: column title, kind): "share" of all texels or "median" over the texels that kept the term.
-TERM_COLUMNS = (
-    ("masking_kept", "masking kept<br>(%)", "share"),
-    ("masking_unidentified", "masking not identifiable<br>(%)", "share"),
-    ("masking_median", "median s", "median"),
-    ("multiscatter_kept", "multiscatter kept<br>(%)", "share"),
-    ("multiscatter_unidentified", "multiscatter not identifiable<br>(%)", "share"),
-    ("multiscatter_median", "median m", "median"),
-)
+#: Three per term of :data:`pilefit.terms.TERM_NAMES` (masking ``s``, multiscatter ``m``, lobe2
+#: ``w``): kept, not identifiable, median weight.
+TERM_COLUMNS = tuple(
+    col for t in TERM_NAMES for col in (
+        (f"{t}_kept", f"{t} kept<br>(%)", "share"),
+        (f"{t}_unidentified", f"{t} not identifiable<br>(%)", "share"),
+        (f"{t}_median", f"median {TERM_LABELS[t][0] if t in TERM_LABELS else t}", "median"),
+    ))
 
 
 def state_summary(params, errors=None, good_db=20.0):
@@ -64,10 +65,11 @@ def state_summary(params, errors=None, good_db=20.0):
         of all texels with a held-out PSNR; 0 when the key is absent); ``valid``, ``converged`` (shares of
         all texels; NaN when the key is absent); ``models`` ({code: count}, empty when absent);
         ``errors`` (as given, or {}); only when the set has light-transport channels
-        (``masking``, ``multiscatter``, ``terms``: :func:`pilefit.diagnostics.terms_map.term_summary`),
-        ``terms``: the keys of :data:`TERM_COLUMNS` (shares of all texels that kept a term or
-        where it was requested but not identifiable; medians of ``s`` and ``m`` over the texels
-        that kept the term, NaN where none did).
+        (``masking``, ``multiscatter``, ``lobe2``, ``terms``:
+        :func:`pilefit.diagnostics.terms_map.term_summary`), ``terms``: the keys of
+        :data:`TERM_COLUMNS` (shares of all texels that kept a term or where it was requested but
+        not identifiable; medians of ``s``, ``m`` and ``w`` over the texels that kept the term,
+        NaN where none did).
     """
     if "psnr" not in params:
         raise ValueError("params: missing key 'psnr'")
@@ -116,7 +118,7 @@ def state_summary(params, errors=None, good_db=20.0):
     }
     if ts is not None:  # a fit with light-transport terms (absent otherwise: the page is as without)
         out["terms"] = {**{k: ts["shares"][k] for k, _, kind in TERM_COLUMNS if kind == "share"},
-                        **{f"{t}_median": ts["medians"][t] for t in ("masking", "multiscatter")}}
+                        **{f"{t}_median": ts["medians"][t] for t in TERM_NAMES}}
     return out
 
 
@@ -249,11 +251,12 @@ def summary_html(rows, dataset, links=None):
                      "relative errors in percent.")
     if with_terms:
         notes.append("Light-transport terms (the fit option terms): the share of all texels that kept the "
-                     "masking (s) or multiple-scattering (m) term, with or without the other, and where the "
-                     "term was requested but the texel cannot identify it (masking: too few grazing "
-                     "light-view pairs; multiple scattering: no specular albedo); median s and m over the "
-                     "texels that kept the term (&ndash;: none did). All states: shares over all texels, "
-                     "medians of the state medians. The maps are in each state's terms.png.")
+                     "masking (s), multiple-scattering (m) or second-lobe (lobe2, w) term, with or without "
+                     "the others, and where the term was requested but the texel cannot identify it "
+                     "(masking: too few grazing light-view pairs; multiple scattering and the second "
+                     "lobe: no specular albedo); median s, m and w over the texels that kept the term "
+                     "(&ndash;: none did). All states: shares over all texels, medians of the state "
+                     "medians. The maps are in each state's terms.png.")
     if links:
         notes.append("The 3D links open self-contained interactive scenes (they work offline) when this "
                      "page is opened from its folder, results/&lt;dataset&gt;/diagnostics/; inside the "

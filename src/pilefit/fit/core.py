@@ -50,6 +50,7 @@ import numpy as np
 from .. import kernels
 from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
 from ..params import predict
+from ..terms import TERM_CHANNELS
 from . import solve
 
 __all__ = ["fit_pairs", "prepare_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
@@ -175,7 +176,7 @@ def holdout_psnr(wi, wo, values, params, peak):
         ok &= np.asarray(params["valid"]) > 0
     if not ok.any():
         return out
-    sub = {k: np.asarray(params[k])[ok] for k in ("basis", "sigma", "ks", "kd", "masking", "multiscatter")
+    sub = {k: np.asarray(params[k])[ok] for k in ("basis", "sigma", "ks", "kd", *TERM_CHANNELS.values())
            if k in params}
     out[ok] = psnr_rmse(values[ok], predict(wi[ok], wo[ok], sub), np.asarray(peak)[ok])[0]
     return out

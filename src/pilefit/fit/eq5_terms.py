@@ -4,25 +4,27 @@ Model of pair ``p``, channel ``c`` (BTF values ``y = f cos_i``)::
 
     y_pc ~ ks_c a_p + kd_c b_p,   a_p = cos_i (G_p spec_p + m L_p),   b_p = cos_i G_p / pi
 
-with ``G_p = g(cos_i) g(cos_o)``, ``g(mu) = 1 - s exp(-mu / MASKING_MU0)`` (masking) and
-``L_p = (1 + wi . wo) / (2 pi)`` (multiple scattering). Still linear in ``(ks_c, kd_c)``, so
-they are eliminated by variable projection as in :mod:`.eq5`; the non-linear parameters are
-7: the local rotation ``omega`` (3), ``u = log sigma`` (2), ``s`` in [0, 1] and ``m`` in
-[0, MULTISCATTER_MAX]. Unlike eq. 5 alone, ``b`` depends on a parameter (``s``), so Kaufman's
+with ``G_p = g(cos_i) g(cos_o)``, ``g(mu) = 1 - s exp(-mu / MASKING_MU0)`` (masking),
+``L_p = (1 + wi . wo) / (2 pi)`` (multiple scattering) and ``spec_p = (1 - w) D_p(sigma) +
+w D_p(sigma ** LOBE2_EXPONENT)`` (the second lobe; ``D_p`` eq. 5's specular lobe). Still
+linear in ``(ks_c, kd_c)``, so they are eliminated by variable projection as in :mod:`.eq5`;
+the non-linear parameters are 8: the local rotation ``omega`` (3), ``u = log sigma`` (2),
+``s`` in [0, 1], ``m`` in [0, MULTISCATTER_MAX] and ``w`` in [0, 1]. The second lobe is
+evaluated only where it is free or non-zero (``TermsData.lobe``). Unlike eq. 5 alone, ``b`` depends on a parameter (``s``), so Kaufman's
 reduced Jacobian of channel ``c`` is ``(I - P_F) H_c`` with ``H_c = ks_c dA + kd_c dB`` and
 ``P_F`` the projector on the free columns ``F`` of ``[a b]`` (those whose coefficient is not
 at its bound 0). Everything comes from Gram sums, as in :mod:`.eq5`.
 
-A tie matrix ``T`` (7, k) of :func:`pilefit.fit.solve_terms.fit_texel_terms` leaves terms
+A tie matrix ``T`` (8, k) of :func:`pilefit.fit.solve_terms.fit_texel_terms` leaves terms
 out (their parameter stays at 0): with no term free the problem is eq. 5 (but this module's
 arithmetic, not :mod:`.eq5`'s bit-exact one).
 
-State vector of one texel: ``x = [u_x, u_y, R_00 .. R_22, s, m]`` (13 numbers).
+State vector of one texel: ``x = [u_x, u_y, R_00 .. R_22, s, m, w]`` (14 numbers).
 
 The per-pair passes are compiled with ``error_model="numpy"`` (no zero-division checks, which
 would keep LLVM from vectorising them; no divisor there can be 0, as in :mod:`.eq5`).
 
-Guards: ``s`` and ``m`` are clipped to their ranges by :func:`retract`; a parameter at a
+Guards: ``s``, ``m`` and ``w`` are clipped to their ranges by :func:`retract`; a parameter at a
 bound whose gradient points out of the range is frozen for that step (:func:`freeze_bounds`);
 the cost from the sums is floored at 0 (cancellation).
 """
@@ -36,33 +38,37 @@ import numpy as np
 from numba import njit
 
 from ..kernels import INV_PI, _spec_core, _spec_grad_core
-from ..terms import MASKING_MU0, MULTISCATTER_MAX
+from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX
 from .eq5 import nnls2, rotate_basis
 
 __all__ = ["TermsData", "texel_data", "cost", "albedo", "linearize", "retract", "freeze_bounds",
            "normal_matrix", "STATE_SIZE", "N_GEOM"]
 
-#: Length of a texel's state vector ``[u_x, u_y, R row-major, s, m]``.
-STATE_SIZE = 13
+#: Length of a texel's state vector ``[u_x, u_y, R row-major, s, m, w]``.
+STATE_SIZE = 14
 
-#: Non-linear parameters ``(omega_t, omega_b, omega_n, u_x, u_y, s, m)``.
-N_GEOM = 7
+#: Non-linear parameters ``(omega_t, omega_b, omega_n, u_x, u_y, s, m, w)``.
+N_GEOM = 8
 
-_S, _M = 11, 12  # positions of s and m in the state
+_S, _M, _W = 11, 12, 13  # positions of s, m and w in the state
 _MU0 = MASKING_MU0
 _MMAX = MULTISCATTER_MAX
+_GAMMA = LOBE2_EXPONENT
 
 #: One texel's data: ``W`` (6, P') directions of the pairs above both horizons, ``ci`` (P',),
 #: ``Y`` (C, P') values, ``yy`` (C,) ``y_c . y_c`` over ALL pairs, ``L`` (P',) the
 #: multiple-scattering lobe, ``ei, eo`` (P',) ``exp(-cos / MASKING_MU0)`` of light and view,
-#: ``lo, hi`` the bounds of ``log sigma``; ``A, B`` (P',), ``DA`` (7, P'), ``DB`` (P',) work
-#: space for the columns and their derivatives (``DB`` = d b / d s, the only non-zero one).
-TermsData = namedtuple("TermsData", ["W", "ci", "Y", "yy", "L", "ei", "eo", "lo", "hi", "A", "B", "DA", "DB"])
+#: ``lo, hi`` the bounds of ``log sigma``; ``A, B`` (P',), ``DA`` (8, P'), ``DB`` (P',) work
+#: space for the columns and their derivatives (``DB`` = d b / d s, the only non-zero one);
+#: ``lobe`` whether the second lobe is evaluated (False: ``w`` is taken as 0).
+TermsData = namedtuple("TermsData", ["W", "ci", "Y", "yy", "L", "ei", "eo", "lo", "hi", "A", "B", "DA", "DB",
+                                     "lobe"])
 
 
 @njit(cache=True)
-def texel_data(wi, wo, y, lo, hi):
-    """Pack the pairs of one texel: ``wi, wo`` (P, 3), ``y`` (P, C) -> :data:`TermsData`."""
+def texel_data(wi, wo, y, lo, hi, lobe):
+    """Pack the pairs of one texel: ``wi, wo`` (P, 3), ``y`` (P, C) -> :data:`TermsData`
+    (``lobe``: evaluate the second lobe)."""
     P, C = y.shape
     keep = 0
     for p in range(P):
@@ -96,7 +102,7 @@ def texel_data(wi, wo, y, lo, hi):
             Y[c, q] = float(y[p, c])
         q += 1
     return TermsData(W, ci, Y, yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep),
-                     np.empty((N_GEOM, keep)), np.empty(keep))
+                     np.zeros((N_GEOM, keep)), np.empty(keep), lobe)
 
 
 @njit(cache=True, error_model="numpy")
@@ -105,12 +111,20 @@ def _value_columns(x, d):
     sx, sy = math.exp(x[0]), math.exp(x[1])
     sx2, sy2 = sx * sx, sy * sy
     cst = (sx2 * sx) * (sy2 * sy) / math.pi
+    tx, ty = math.exp(_GAMMA * x[0]), math.exp(_GAMMA * x[1])  # the second lobe's sigma
+    tx2, ty2 = tx * tx, ty * ty
+    cst2 = (tx2 * tx) * (ty2 * ty) / math.pi
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10]
     s, m = x[_S], x[_M]
+    w = x[_W] if d.lobe else 0.0
     W = d.W
     for p in range(d.ci.shape[0]):
         sp = _spec_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
                         r00, r01, r02, r10, r11, r12, r20, r21, r22, sx2, sy2, cst)
+        if d.lobe:
+            sp2 = _spec_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
+                             r00, r01, r02, r10, r11, r12, r20, r21, r22, tx2, ty2, cst2)
+            sp = (1.0 - w) * sp + w * sp2
         G = (1.0 - s * d.ei[p]) * (1.0 - s * d.eo[p])
         c0 = d.ci[p]
         d.A[p] = c0 * (G * sp + m * d.L[p])
@@ -121,13 +135,28 @@ def _value_columns(x, d):
 def _derivative_columns(x, d):
     """The columns and ``DA[j, p] = d a_p / d theta_j``, ``DB[p] = d b_p / d s``."""
     sx, sy = math.exp(x[0]), math.exp(x[1])
+    tx, ty = math.exp(_GAMMA * x[0]), math.exp(_GAMMA * x[1])  # the second lobe's sigma
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10]
     s, m = x[_S], x[_M]
+    w = x[_W] if d.lobe else 0.0
     W = d.W
     DA = d.DA
     for p in range(d.ci.shape[0]):
         f, g0, g1, g2, g3, g4 = _spec_grad_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
                                                 r00, r01, r02, r10, r11, r12, r20, r21, r22, sx, sy)
+        g3 *= sx  # d/du_x = sx d/dsx (log-parameter)
+        g4 *= sy
+        dlobe = 0.0
+        if d.lobe:  # the mixture (1 - w) D(sigma) + w D(sigma^gamma); d/du of the second: gamma t d/dt
+            f2, h0, h1, h2, h3, h4 = _spec_grad_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
+                                                     r00, r01, r02, r10, r11, r12, r20, r21, r22, tx, ty)
+            dlobe = f2 - f  # d spec / d w
+            f = (1.0 - w) * f + w * f2
+            g0 = (1.0 - w) * g0 + w * h0
+            g1 = (1.0 - w) * g1 + w * h1
+            g2 = (1.0 - w) * g2 + w * h2
+            g3 = (1.0 - w) * g3 + w * h3 * _GAMMA * tx
+            g4 = (1.0 - w) * g4 + w * h4 * _GAMMA * ty
         gi = 1.0 - s * d.ei[p]
         go = 1.0 - s * d.eo[p]
         G = gi * go
@@ -139,10 +168,11 @@ def _derivative_columns(x, d):
         DA[0, p] = cG * g0
         DA[1, p] = cG * g1
         DA[2, p] = cG * g2
-        DA[3, p] = cG * g3 * sx  # d/du_x = sx d/dsx (log-parameter)
-        DA[4, p] = cG * g4 * sy
+        DA[3, p] = cG * g3
+        DA[4, p] = cG * g4
         DA[5, p] = c0 * f * dG
         DA[6, p] = c0 * d.L[p]
+        DA[7, p] = cG * dlobe
         d.DB[p] = c0 * dG * INV_PI
 
 
@@ -235,9 +265,9 @@ def _hh(k, e, GG, BG, BB, i, j):
 
 @njit(cache=True)
 def linearize(x, d, JtJ, g):
-    """Kaufman variable-projection normal equations of the 7 non-linear parameters.
+    """Kaufman variable-projection normal equations of the 8 non-linear parameters.
 
-    Fills ``JtJ`` (7, 7) and ``g = J^T r`` (7,) at ``x``; returns the cost.
+    Fills ``JtJ`` (8, 8) and ``g = J^T r`` (8,) at ``x``; returns the cost.
     """
     _derivative_columns(x, d)
     aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By = _gram(d)
@@ -283,11 +313,11 @@ def linearize(x, d, JtJ, g):
 
 @njit(cache=True)
 def freeze_bounds(x, JtJ, g):
-    """Freeze ``s`` or ``m`` for this step where it sits at a bound and descent points outward.
+    """Freeze ``s``, ``m`` or ``w`` for this step where it sits at a bound and descent points outward.
 
     Zeroes its row, column and gradient entry (the damped LM then leaves it in place).
     """
-    for i, v, hi in ((5, x[_S], 1.0), (6, x[_M], _MMAX)):
+    for i, v, hi in ((5, x[_S], 1.0), (6, x[_M], _MMAX), (7, x[_W], 1.0)):
         if (v <= 0.0 and g[i] > 0.0) or (v >= hi and g[i] < 0.0):
             for j in range(JtJ.shape[0]):
                 JtJ[i, j] = 0.0
@@ -297,11 +327,12 @@ def freeze_bounds(x, JtJ, g):
 
 @njit(cache=True)
 def retract(x, dx, d, x_new):
-    """``R <- R expm([dx_0:3]_x)`` (re-orthonormalised), ``u``, ``s``, ``m`` clipped to their ranges."""
+    """``R <- R expm([dx_0:3]_x)`` (re-orthonormalised), ``u``, ``s``, ``m``, ``w`` clipped to their ranges."""
     x_new[0] = min(max(x[0] + dx[3], d.lo), d.hi)
     x_new[1] = min(max(x[1] + dx[4], d.lo), d.hi)
     x_new[_S] = min(max(x[_S] + dx[5], 0.0), 1.0)
     x_new[_M] = min(max(x[_M] + dx[6], 0.0), _MMAX)
+    x_new[_W] = min(max(x[_W] + dx[7], 0.0), 1.0)
     rotate_basis(x, dx, x_new)
 
 
@@ -309,8 +340,8 @@ def retract(x, dx, d, x_new):
 def normal_matrix(x, d, ks, kd, M):
     """Full Gauss-Newton matrix ``J^T J`` of all parameters at ``x`` (standard errors).
 
-    Order: ``omega_t, omega_b, omega_n, u_x, u_y, s, m``, then ``ks_0, kd_0, ks_1, ...``;
-    ``M`` (7 + 2C, 7 + 2C) is filled.
+    Order: ``omega_t, omega_b, omega_n, u_x, u_y, s, m, w``, then ``ks_0, kd_0, ks_1, ...``;
+    ``M`` (8 + 2C, 8 + 2C) is filled.
     """
     _derivative_columns(x, d)
     aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By = _gram(d)

@@ -42,7 +42,8 @@ psnr_target : float
 terms : str
     Light-transport terms beyond eq. 5 to try per texel (:mod:`pilefit.terms`): ``'none'``
     (eq. 5 alone, the paper's model), ``'masking'`` (grazing masking-shadowing),
-    ``'multiscatter'`` (a multiple-scattering fill), ``'all'``, or names joined by ``+``.
+    ``'multiscatter'`` (a multiple-scattering fill), ``'lobe2'`` (a second, broader specular
+    lobe), ``'all'``, or names joined by ``+``.
     Each texel keeps a term only where ``term_selection`` says it pays
     (:func:`pilefit.fit.terms_fit.fit_terms`); LM solver only.
 term_selection : str

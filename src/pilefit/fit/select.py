@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..terms import TERM_BITS, TERM_CHANNELS
 from .core import fit_pairs, fit_peak, holdout_psnr, invalid_reasons, psnr_rmse
 
 __all__ = ["fit_diffuse", "bic", "select_models", "N_PARAMS"]
@@ -80,7 +81,7 @@ def select_models(wi, wo, values, aniso, options, holdout=None):
         k = [np.full(N, N_PARAMS[m](C), dtype=np.float64) for m in (0, 1, 2)]
         if "terms" in aniso:  # the light-transport terms kept per texel are parameters too
             bits = np.asarray(aniso["terms"]).astype(np.int64)
-            k[2] = k[2] + (bits & 1) + ((bits >> 1) & 1)
+            k[2] = k[2] + sum((bits & b) > 0 for b in TERM_BITS.values())
         score = np.stack([bic(cands[m]["rmse"], P * 3, k[m]) for m in (0, 1, 2)], 1)
         choice = np.argmin(score, axis=1)
     elif options["model_selection"] == "psnr_target":
@@ -96,11 +97,12 @@ def select_models(wi, wo, values, aniso, options, holdout=None):
                 out[k][sel] = cands[m][k][sel]
     out["model"] = np.where(aniso["valid"] > 0, choice, 0).astype(np.float64)
     simpler = choice != 2
-    for key in ("masking", "multiscatter"):  # the simpler models are eq. 5 without terms
+    for key in TERM_CHANNELS.values():  # the simpler models are eq. 5 without terms
         if key in out:
             out[key][simpler] = 0.0
     if "terms" in out:
-        out["terms"][simpler] = (out["terms"][simpler].astype(np.int64) & ~3).astype(np.float64)
+        kept = sum(TERM_BITS.values())
+        out["terms"][simpler] = (out["terms"][simpler].astype(np.int64) & ~kept).astype(np.float64)
     out["psnr_holdout"] = (np.full(N, np.nan) if holdout is None
                            else holdout_psnr(*holdout, out, fit_peak(values)))
     return out

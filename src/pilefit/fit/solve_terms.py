@@ -1,8 +1,8 @@
 """The fit of eq. 5 with light-transport terms (:mod:`.eq5_terms`) by the generic LM of :mod:`.lm`.
 
-The same loop as :mod:`.solve`, with the 7 non-linear parameters of :mod:`.eq5_terms` and
+The same loop as :mod:`.solve`, with the 8 non-linear parameters of :mod:`.eq5_terms` and
 a tie matrix that says which terms are free (:func:`tie_matrix`). Started from the eq. 5
-solution with ``s = m = 0``.
+solution with ``s = m = w = 0``.
 """
 
 from __future__ import annotations
@@ -16,34 +16,37 @@ from .lm import LM_STATE, lm_accepted, lm_iterations, lm_judge, lm_propose, lm_s
 __all__ = ["tie_matrix", "fit_texel_terms", "fit_batch_terms", "normal_matrix_batch"]
 
 
-def tie_matrix(masking, multiscatter, isotropic=False):
-    """``T`` (7, k): the free parameters among ``(omega (3), u (2), s, m)``.
+def tie_matrix(masking, multiscatter, lobe2=False, isotropic=False):
+    """``T`` (8, k): the free parameters among ``(omega (3), u (2), s, m, w)``.
 
     The geometry is always free (anisotropic: 5; ``isotropic``: tilt of n and one common
-    ``u``); ``s`` and ``m`` only when their term is on.
+    ``u``); ``s``, ``m`` and ``w`` only when their term is on.
     """
+    e = np.eye(P.N_GEOM)
     cols = []
     if isotropic:
-        cols += [[1, 0, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0, 0], [0, 0, 0, 1, 1, 0, 0]]
+        cols += [e[0], e[1], e[3] + e[4]]
     else:
-        cols += [list(np.eye(7)[i]) for i in range(5)]
-    if masking:
-        cols.append([0, 0, 0, 0, 0, 1, 0])
-    if multiscatter:
-        cols.append([0, 0, 0, 0, 0, 0, 1])
+        cols += [e[i] for i in range(5)]
+    for on, i in ((masking, 5), (multiscatter, 6), (lobe2, 7)):
+        if on:
+            cols.append(e[i])
     return np.ascontiguousarray(np.array(cols, dtype=np.float64).T)
 
 
 @njit(cache=True)
 def fit_texel_terms(wi, wo, y, x0, T, max_iter, ftol, xtol, gtol, lo, hi, x_out, ks_out, kd_out, jtj_out):
-    """Fit one texel: ``x0`` (13,) initial state; fills ``x_out`` (13,), ``ks_out, kd_out`` (C,)
-    and ``jtj_out`` (7, 7), the variable-projection normal matrix at the solution (the linear
-    parameters profiled out: its inverse is the marginal covariance of the 7 non-linear ones,
-    up to ``s^2``; the row of a term frozen at its bound is 0).
+    """Fit one texel: ``x0`` (14,) initial state; fills ``x_out`` (14,), ``ks_out, kd_out`` (C,)
+    and ``jtj_out`` (8, 8), the variable-projection normal matrix at the solution (the linear
+    parameters profiled out: its inverse is the marginal covariance of the 8 non-linear ones,
+    up to ``s^2``; the row of a term frozen at its bound or tied off is 0).
 
     Returns ``(cost, iterations, status)`` (cost = 0.5 RSS; status codes of :mod:`.lm`).
     """
-    d = P.texel_data(wi, wo, y, lo, hi)
+    lobe = x0[13] > 0.0  # the second lobe is evaluated where it is free or already non-zero
+    for a in range(T.shape[1]):
+        lobe = lobe or T[7, a] != 0.0
+    d = P.texel_data(wi, wo, y, lo, hi, lobe)
     fatol = 1e-14 * 0.5 * d.yy.sum()  # guard: cancellation floor of the cost from Gram sums
     n = P.N_GEOM
     k = T.shape[1]
@@ -88,7 +91,7 @@ def fit_texel_terms(wi, wo, y, x0, T, max_iter, ftol, xtol, gtol, lo, hi, x_out,
 def fit_batch_terms(wi, wo, y, x0, active, T, max_iter, ftol, xtol, gtol, lo, hi,
                     x_out, ks_out, kd_out, cost_out, iter_out, status_out, jtj_out):
     """:func:`fit_texel_terms` for every active texel, in parallel (``x0, x_out`` (N, 13),
-    ``jtj_out`` (N, 7, 7))."""
+    ``jtj_out`` (N, 8, 8))."""
     N = wi.shape[0]
     C = y.shape[2]
     for i in prange(N):
@@ -109,9 +112,10 @@ def fit_batch_terms(wi, wo, y, x0, active, T, max_iter, ftol, xtol, gtol, lo, hi
 
 @njit(cache=True, parallel=True)
 def normal_matrix_batch(wi, wo, y, x, ks, kd, active, out):
-    """:func:`pilefit.fit.eq5_terms.normal_matrix` per active texel; ``out`` (N, 7 + 2C, 7 + 2C)."""
+    """:func:`pilefit.fit.eq5_terms.normal_matrix` per active texel; ``out`` (N, 8 + 2C, 8 + 2C)
+    (the ``w`` row is that of the second lobe wherever ``w > 0``, else 0)."""
     for i in prange(wi.shape[0]):
         if not active[i]:
             continue
-        d = P.texel_data(wi[i], wo[i], y[i], 0.0, 0.0)
+        d = P.texel_data(wi[i], wo[i], y[i], 0.0, 0.0, x[i, 13] > 0.0)
         P.normal_matrix(x[i], d, ks[i], kd[i], out[i])

@@ -2,7 +2,7 @@
 
 After the eq. 5 fit (:func:`pilefit.fit.fit_pairs`) of a chunk, each texel is fitted again
 with the requested terms of :mod:`pilefit.terms` free (``options['terms']``), started from
-its eq. 5 solution with ``s = m = 0`` (:mod:`.solve_terms`). Then, per texel and per term
+its eq. 5 solution with ``s = m = w = 0`` (:mod:`.solve_terms`). Then, per texel and per term
 (``options['term_selection']``):
 
 ``'bic'`` (default)
@@ -20,10 +20,12 @@ its eq. 5 solution with ``s = m = 0`` (:mod:`.solve_terms`). Then, per texel and
 
 A term the data cannot identify is never fitted and is flagged: ``masking`` needs at least
 :data:`MIN_GRAZING_PAIRS` pairs with ``min(cos_i, cos_o) < 2 MASKING_MU0`` (the grazing
-pairs where the factor differs from 1); ``multiscatter`` needs ``ks > 0`` (the fill is
-``m ks``). The ``terms`` channel holds the bits of the kept terms
-(:data:`pilefit.terms.TERM_BITS`: 1 masking, 2 multiscatter) plus 4 (masking) and 8
-(multiscatter) where the term was requested but not identifiable.
+pairs where the factor differs from 1); ``multiscatter`` and ``lobe2`` need ``ks > 0`` (the
+fill is ``m ks``, the second lobe ``w ks``), ``lobe2`` also ``max |log sigma| >=``
+:data:`LOBE2_MIN_LOG_SIGMA` (else both lobes are the same). The ``terms`` channel holds the bits of the kept
+terms (:data:`pilefit.terms.TERM_BITS`: 1 masking, 2 multiscatter, 4 lobe2) plus
+:data:`pilefit.terms.UNIDENTIFIED_BITS` (8, 16, 32) where the term was requested but not
+identifiable.
 """
 
 from __future__ import annotations
@@ -33,27 +35,34 @@ import numpy as np
 
 from ..model import matrix_to_quat, quat_to_matrix
 from ..params import predict
-from ..terms import MASKING_MU0, TERM_BITS, UNIDENTIFIED_BITS, parse_terms
+from ..terms import MASKING_MU0, TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
 from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, prepare_pairs, psnr_db
 from .solve_terms import fit_batch_terms, normal_matrix_batch, tie_matrix
 
-__all__ = ["fit_terms", "MIN_GRAZING_PAIRS", "UNIDENTIFIED_BITS", "TERM_SELECTIONS"]
+__all__ = ["fit_terms", "MIN_GRAZING_PAIRS", "LOBE2_MIN_LOG_SIGMA", "UNIDENTIFIED_BITS", "TERM_SELECTIONS"]
 
 #: Fewest grazing pairs (``min(cos_i, cos_o) < 2 MASKING_MU0``, below 17.5 deg elevation)
 #: with which the masking term is fitted.
 MIN_GRAZING_PAIRS = 8
 
 
+#: Smallest ``max |log sigma|`` of the eq. 5 fit with which the second lobe is fitted: with
+#: ``sigma`` near 1 (the isotropic lobe) ``sigma ** LOBE2_EXPONENT`` is the same lobe and ``w``
+#: cannot be told apart (0.2: the two lobes' sigma differ by at least 10 %).
+LOBE2_MIN_LOG_SIGMA = 0.2
+
 #: Values of ``options['term_selection']``.
 TERM_SELECTIONS = ("bic", "holdout", "always")
 
-_SLOT = {"masking": 5, "multiscatter": 6}  # position among the 7 non-linear parameters
-_STATE = {"masking": 11, "multiscatter": 12}  # position in the 13-number state
+_SLOT = {"masking": 5, "multiscatter": 6, "lobe2": 7}  # position among the 8 non-linear parameters
+_STATE = {"masking": 11, "multiscatter": 12, "lobe2": 13}  # position in the 14-number state
+_NG = 8  # non-linear parameters
+_NX = 14  # state size
 
 
 def _state(base, N):
-    """13-number states from an eq. 5 params dict (N, ...): ``[log sigma, R, s = 0, m = 0]``."""
-    x = np.zeros((N, 13))
+    """14-number states from an eq. 5 params dict (N, ...): ``[log sigma, R, s = m = w = 0]``."""
+    x = np.zeros((N, _NX))
     x[:, :2] = np.log(np.clip(np.asarray(base["sigma"], dtype=np.float64), 1e-12, None))
     x[:, 2:11] = quat_to_matrix(np.asarray(base["basis"], dtype=np.float64)).reshape(N, 9)
     return x
@@ -62,7 +71,7 @@ def _state(base, N):
 def _run(wi, wo, y, x0, active, bits, options):
     """Fit the texels of ``active`` with the terms of the bit mask ``bits`` free.
 
-    Returns ``x, ks, kd, cost, iters, jtj`` (the last: (N, 7, 7) profiled normal matrices).
+    Returns ``x, ks, kd, cost, iters, jtj`` (the last: (N, 8, 8) profiled normal matrices).
     """
     N, _, C = y.shape
     x = x0.copy()
@@ -71,10 +80,10 @@ def _run(wi, wo, y, x0, active, bits, options):
     cost = np.zeros(N)
     iters = np.zeros(N, dtype=np.int64)
     status = np.zeros(N, dtype=np.int64)
-    jtj = np.zeros((N, 7, 7))
+    jtj = np.zeros((N, _NG, _NG))
     if active.any():
         lo, hi = np.log(options["sigma_bounds"])
-        T = tie_matrix(bool(bits & 1), bool(bits & 2))
+        T = tie_matrix(*(bool(bits & TERM_BITS[t]) for t in TERM_BITS))
         with numba.parallel_chunksize(_CHUNK_TEXELS):
             fit_batch_terms(wi, wo, y, x0, active, T, options["max_iterations"], options["ftol"],
                             options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status, jtj)
@@ -82,17 +91,18 @@ def _run(wi, wo, y, x0, active, bits, options):
 
 
 def _free(bits, C):
-    """Indices of the free parameters among ``(omega, u, s, m, ks_0, kd_0, ...)`` for a bit mask."""
-    return list(range(5)) + [_SLOT[t] for t in TERM_BITS if bits & TERM_BITS[t]] + list(range(7, 7 + 2 * C))
+    """Indices of the free parameters among ``(omega, u, s, m, w, ks_0, kd_0, ...)`` for a bit mask."""
+    return list(range(5)) + [_SLOT[t] for t in TERM_BITS if bits & TERM_BITS[t]] + list(range(_NG, _NG + 2 * C))
 
 
 def _as_params(x, ks, kd, chroma):
-    """A params dict (N, ...) of RGB albedos from 13-number states and the fitted channels."""
+    """A params dict (N, ...) of RGB albedos from 14-number states and the fitted channels."""
     N = x.shape[0]
     if chroma is not None:
         ks, kd = ks * chroma, kd * chroma
-    return {"basis": matrix_to_quat(x[:, 2:11].reshape(N, 3, 3)), "sigma": np.exp(x[:, :2]),
-            "ks": ks, "kd": kd, "masking": x[:, 11].copy(), "multiscatter": x[:, 12].copy()}
+    out = {"basis": matrix_to_quat(x[:, 2:11].reshape(N, 3, 3)), "sigma": np.exp(x[:, :2]), "ks": ks, "kd": kd}
+    out.update({TERM_CHANNELS[t]: x[:, _STATE[t]].copy() for t in TERM_BITS})
+    return out
 
 
 def _bic(rss, n, k):
@@ -100,7 +110,8 @@ def _bic(rss, n, k):
 
 
 def _n_terms(bits):
-    return (np.asarray(bits) & 1) + ((np.asarray(bits) >> 1) & 1)
+    """Number of kept terms per texel of a bit mask."""
+    return sum((np.asarray(bits) & b) > 0 for b in TERM_BITS.values()).astype(np.int64)
 
 
 def fit_terms(wi, wo, values, base, options, holdout=None):
@@ -117,14 +128,15 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     Returns
     -------
     A new params dict (N, ...): ``base``'s keys, replaced where terms were kept, plus
-    ``masking``, ``multiscatter`` (0 where not kept) and ``terms`` (bits, module docstring).
+    ``masking``, ``multiscatter``, ``lobe2`` (0 where not kept) and ``terms`` (bits, module
+    docstring).
     ``iterations`` adds the terms fit's iterations.
     """
     names = parse_terms(options["terms"])
     out = {k: np.array(v, copy=True) for k, v in base.items()}
     N, P, _ = np.shape(values)
-    out["masking"] = np.zeros(N)
-    out["multiscatter"] = np.zeros(N)
+    for t in TERM_BITS:
+        out[TERM_CHANNELS[t]] = np.zeros(N)
     out["terms"] = np.zeros(N)
     if not names or N == 0:
         return out
@@ -141,7 +153,10 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     # which requested terms each texel can identify (bit masks)
     ci, co = np.asarray(wi_c[..., 2], np.float64), np.asarray(wo_c[..., 2], np.float64)
     grazing = ((ci > 0) & (co > 0) & (np.minimum(ci, co) < 2 * MASKING_MU0)).sum(axis=1)
-    can = {"masking": grazing >= MIN_GRAZING_PAIRS, "multiscatter": np.asarray(base["ks"]).max(axis=1) > 0}
+    specular = np.asarray(base["ks"]).max(axis=1) > 0
+    # the second lobe differs from the first only where sigma is away from 1 (sigma2 = sigma^gamma)
+    apart = np.abs(np.log(np.clip(np.asarray(base["sigma"], np.float64), 1e-300, None))).max(axis=1) >= LOBE2_MIN_LOG_SIGMA
+    can = {"masking": grazing >= MIN_GRAZING_PAIRS, "multiscatter": specular, "lobe2": specular & apart}
     full = np.zeros(N, dtype=np.int64)
     flags = np.zeros(N, dtype=np.int64)
     for t in names:
@@ -153,7 +168,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     def fit_sets(sets):
         """Fit each texel with its own terms (``sets`` (N,) bit masks; 0: left out)."""
         res = [x0.copy(), np.zeros((N, C)), np.zeros((N, C)), np.zeros(N), np.zeros(N, np.int64),
-               np.zeros((N, 7, 7))]
+               np.zeros((N, _NG, _NG))]
         for b in np.unique(sets[sets > 0]):
             act = sets == b
             for r, v in zip(res, _run(wi_c, wo_c, y, x0, act, int(b), options)):
@@ -231,7 +246,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     out["terms"] = (chosen | flags).astype(np.float64)
     if not act.any():
         return out
-    for key in ("basis", "sigma", "ks", "kd", "masking", "multiscatter"):
+    for key in ("basis", "sigma", "ks", "kd", *TERM_CHANNELS.values()):
         out[key][act] = p[key]
     peak = fit_peak(vals[act])
     rmse = np.sqrt(rss / (P * 3))
@@ -239,7 +254,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     out["psnr"][act] = psnr_db(peak, rmse)
     out["iterations"][act] = out["iterations"][act] + it[act]
     # standard errors: the full Gauss-Newton matrix at the chosen model
-    JtJ = np.zeros((N, 7 + 2 * C, 7 + 2 * C))
+    JtJ = np.zeros((N, _NG + 2 * C, _NG + 2 * C))
     normal_matrix_batch(wi_c, wo_c, y, x, ks, kd, act, JtJ)
     for b in np.unique(chosen[act]):
         sel = act & (chosen == b)

@@ -15,10 +15,11 @@ What is written
 * ``OUT.error.png``: the per-texel approximation error map (dB, colour bar), beside the fit PSNR
   of eq. 5 when the texture has one.
 
-A texture with the light-transport channels ``masking`` / ``multiscatter`` (:mod:`pilefit.terms`)
-is fitted as the full material, eq. 5 with those terms (:func:`pilefit.gltf.fit.eq5_values`), and
-the error is measured against that; glTF has no extension for either term, so the standard
-material absorbs them as well as it can (``docs/gltf.md``).
+A texture with any of the light-transport channels ``masking``, ``multiscatter``, ``lobe2``
+(:data:`pilefit.terms.TERM_CHANNELS`) is fitted as the full material, eq. 5 with those terms
+(:func:`pilefit.gltf.fit.eq5_values`), and the error is measured against that; glTF has no
+extension for any of them, so the standard material absorbs them as well as it can
+(``docs/gltf.md``).
 * ``OUT.params.exr``: the glTF parameters as the textures store them (8-bit, decoded) as float
   channels (:data:`PARAM_NAMES`) and the channels ``error_db`` and ``rmse`` of that material.
 
@@ -42,6 +43,7 @@ import numpy as np
 
 from ..atomic import atomic_path
 from ..params import check_params
+from ..terms import TERM_CHANNELS, TERM_NAMES, has_terms
 from ..textures import TextureError, read_texture, write_texture
 from .brdf import PARAM_NAMES
 
@@ -50,6 +52,10 @@ __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images"
 
 EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen")
 _NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
+
+#: How the error definition names each light-transport term (:data:`pilefit.terms.TERM_NAMES`).
+_TERM_WORDS = {"masking": "masking-shadowing", "multiscatter": "multiple-scattering fill",
+               "lobe2": "second specular lobe"}
 
 
 class GltfExportError(ValueError):
@@ -72,7 +78,8 @@ def _check_paths(texture_path, output):
 
 def load_texture(texture_path):
     """Read and check the eq. 5 maps of a pilefit texture: dict of (H, W, C) float64 arrays
-    (with ``masking``, ``multiscatter`` (H, W) where the texture has them, and ``psnr``)."""
+    (with the light-transport channels ``masking``, ``multiscatter``, ``lobe2`` (H, W) where the
+    texture has them, and ``psnr``)."""
     path = Path(texture_path)
     try:
         tex = read_texture(path, require=tuple(_NEEDED))
@@ -83,7 +90,7 @@ def load_texture(texture_path):
     except ValueError as exc:
         raise GltfExportError(str(exc)) from None
     out = {key: np.asarray(tex[key], dtype=np.float64) for key in _NEEDED}
-    for key in ("masking", "multiscatter"):  # the light-transport terms: the fit's target includes them
+    for key in TERM_CHANNELS.values():  # the light-transport terms: the fit's target includes them
         if key in tex:
             out[key] = np.asarray(tex[key], dtype=np.float64)
     if "psnr" in tex:
@@ -191,8 +198,8 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
     """The report figure: per-texel approximation error (dB) and what it looks like.
 
     Top row: the eq. 5 fit PSNR against the data (if the texture has one) and the glTF
-    approximation error against eq. 5 (with the light-transport terms where ``params`` has
-    ``masking`` / ``multiscatter``), on one colour scale, plus their histograms. Bottom row
+    approximation error against eq. 5 (with the light-transport terms where ``params`` has any
+    of ``masking``, ``multiscatter``, ``lobe2``), on one colour scale, plus their histograms. Bottom row
     (when ``params`` and ``theta`` are given): eq. 5 and the fitted glTF material shaded for one
     light and view (``(theta, phi)`` in degrees, one texel per pixel, the same exposure), and
     their difference.
@@ -204,7 +211,7 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
 
     err = np.asarray(error_db, dtype=np.float64)
     # the reference: eq. 5, or eq. 5 with the light-transport terms where the texture has them
-    ref = "eq. 5 + terms" if params is not None and ("masking" in params or "multiscatter" in params) else "eq. 5"
+    ref = "eq. 5 + terms" if params is not None and has_terms(params) else "eq. 5"
     panels = [(err, f"glTF material vs {ref}")]
     if fit_psnr is not None:
         panels.insert(0, (np.asarray(fit_psnr, dtype=np.float64), "eq. 5 fit vs data (fit PSNR)"))
@@ -399,13 +406,9 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
     err = res["error_db"]
     seconds = time.time() - t0
-    with_terms = "masking" in tex or "multiscatter" in tex
     summary = {
         "source": texture_path.name,
-        "error_definition": "20 log10(max / RMSE) of (f_gltf n.l) against (f_eq5 cos_i) over the Dome 1 pairs, dB"
-        if not with_terms else "20 log10(max / RMSE) of (f_gltf n.l) against (f cos_i) over the Dome 1 pairs, dB, "
-        "f = eq. 5 with the texture's masking and multiple-scattering terms (glTF has no such terms: fitted into "
-        "the standard material)",
+        "error_definition": _error_definition(tex),
         "median_error_db": round(float(np.median(err)), 3),
         "p5_error_db": round(float(np.percentile(err, 5)), 3),
         "fit_pairs": int(n_pairs),
@@ -439,6 +442,16 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
                                                              "pilefit_gltf_pairs": str(n_pairs)})
     paths.append(params_exr)
     return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res}
+
+
+def _error_definition(tex):
+    """The ``extras.pilefit.error_definition`` text: the reference names the texture's terms, if any."""
+    head = "20 log10(max / RMSE) of (f_gltf n.l) against "
+    if not has_terms(tex):
+        return head + "(f_eq5 cos_i) over the Dome 1 pairs, dB"
+    words = [_TERM_WORDS.get(t, t) for t in TERM_NAMES if TERM_CHANNELS[t] in tex]
+    return (head + "(f cos_i) over the Dome 1 pairs, dB, f = eq. 5 with the texture's light-transport terms ("
+            + ", ".join(words) + "; glTF has no such terms: fitted into the standard material)")
 
 
 def export_command(texture_path, output, args):

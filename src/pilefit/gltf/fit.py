@@ -5,10 +5,11 @@ For every texel, the 13 glTF parameters (:data:`pilefit.gltf.brdf.PARAM_NAMES`) 
     sum over pairs p and channels c of (f_gltf(l_p, v_p) (n.l_p) - f_eq5(l_p, v_p) cos_i)^2
 
 over a fixed subset of the Dome 1 light x view pairs (:func:`fit_pairs`), where ``f_eq5`` is the
-texture's eq. 5 BRDF (evaluated by :func:`pilefit.kernels.eval_brdf_batch`), or, where the texture
-has the light-transport channels ``masking`` / ``multiscatter`` (:mod:`pilefit.terms`), its BRDF
-with those terms (:func:`pilefit.kernels.apply_terms_batch`): the glTF material then approximates
-the full material, and the error is measured against it. The solver is a
+texture's eq. 5 BRDF, or, where the texture has any of the light-transport channels ``masking``,
+``multiscatter``, ``lobe2`` (:data:`pilefit.terms.TERM_CHANNELS`), its BRDF with those terms
+(masking-shadowing, multiple-scattering fill, second specular lobe), both evaluated by
+:func:`pilefit.kernels.eval_brdf_terms_batch` as :func:`pilefit.params.predict` does: the glTF
+material then approximates the full material, and the error is measured against it. The solver is a
 batched, box-projected Levenberg-Marquardt (one texel per numba ``prange`` item): the Jacobian
 columns of base colour, metallic and sheen colour are analytic (the model is bilinear in them),
 the six others (roughness, anisotropy strength and angle, sheen roughness, normal slopes) are
@@ -21,7 +22,8 @@ fitted deterministically and independently of the others.
 
 The approximation error (:func:`approximation_error`) uses exactly the fit PSNR of pilefit
 (:func:`pilefit.fit.core.psnr_rmse`): ``20 log10(max / RMSE)`` over the texel's pairs and RGB
-channels, max = the texel's largest eq. 5 value, by default over all 151 x 151 Dome 1 pairs.
+channels, max = the texel's largest reference value (eq. 5, with the terms where the texture has
+them), by default over all 151 x 151 Dome 1 pairs.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from numba import njit, prange
 
 from .. import kernels, model
 from ..btf.directions import dome1_directions
+from ..terms import TERM_CHANNELS, terms_of
 from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _sheen_lambda,
                    _table_lookup, combine, sheen_albedo_table)
 
@@ -66,8 +69,9 @@ def fit_pairs(n_pairs=384, seed=0):
     return d, li[idx], vi[idx]
 
 
-#: The texture channels the fit reads: eq. 5's maps and, where present, the light-transport terms.
-MATERIAL_KEYS = ("kd", "ks", "basis", "sigma", "masking", "multiscatter")
+#: The texture channels the fit reads: eq. 5's maps and, where present, the light-transport terms
+#: (:data:`pilefit.terms.TERM_CHANNELS`: ``masking``, ``multiscatter``, ``lobe2``).
+MATERIAL_KEYS = ("kd", "ks", "basis", "sigma") + tuple(TERM_CHANNELS.values())
 
 
 def material_keys(params):
@@ -76,25 +80,38 @@ def material_keys(params):
 
 
 def eq5_values(params, wi, wo):
-    """Eq. 5 times ``cos_i`` for texels ``params`` (flattened (N, ...)) at pairs (P, 3): (N, P, 3).
+    """The reference BRDF times ``cos_i`` for texels ``params`` (flattened (N, ...)) at pairs (P, 3): (N, P, 3).
 
-    Uses :func:`pilefit.kernels.eval_brdf_batch` (the eq. 5 kernel of pilefit). Where ``params``
-    has ``masking`` and / or ``multiscatter`` (N,) (:func:`pilefit.terms.terms_of`) the value is
-    that of the BRDF with the light-transport terms (:func:`pilefit.kernels.apply_terms_batch`,
-    as :func:`pilefit.params.predict`); without them eq. 5 alone, unchanged.
+    The material the glTF fit approximates: eq. 5, or, where ``params`` has any of the
+    light-transport channels ``masking``, ``multiscatter``, ``lobe2`` (N,)
+    (:func:`pilefit.terms.terms_of`; an absent one is 0), the BRDF with those terms,
+    ``g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) + m ks (1 + wi . wo) / (2 pi)``.
+    Evaluated by :func:`pilefit.kernels.eval_brdf_terms_batch`, the kernel of
+    :func:`pilefit.params.predict`, so the values are those of ``predict`` (cosine
+    ``wi[:, 2]``; the pairs lie above the horizon). Without any term channel eq. 5 alone,
+    unchanged bit for bit (and with every term 0 too).
+
+    Parameters
+    ----------
+    params : dict of flattened arrays: ``kd, ks`` (N, 3), ``basis`` (N, 4), ``sigma`` (N, 2),
+        optionally ``masking``, ``multiscatter``, ``lobe2`` (N,)
+    wi, wo : ndarray (P, 3)   unit light and view directions, the same for every texel
+
+    Returns
+    -------
+    ndarray (N, P, 3) float64, ``f cos_i`` (1/sr times the cosine).
     """
-    from ..terms import terms_of
-
     N = len(params["kd"])
     R = model.quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
     W = np.broadcast_to(wi, (N,) + wi.shape).copy()
     V = np.broadcast_to(wo, (N,) + wo.shape).copy()
-    f = kernels.eval_brdf_batch(W, V, np.ascontiguousarray(R), np.asarray(params["sigma"], np.float64),
-                                np.asarray(params["ks"], np.float64), np.asarray(params["kd"], np.float64))
-    st = terms_of(params)
-    if st is not None:
-        s, m = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
-        kernels.apply_terms_batch(f, W, V, np.ascontiguousarray(params["ks"], dtype=np.float64), s, m)
+    st = terms_of(params)  # None: no term channel, eq. 5 alone
+    s, m, w = (None, None, None) if st is None else (
+        np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
+    f = kernels.eval_brdf_terms_batch(W, V, np.ascontiguousarray(R),
+                                      np.ascontiguousarray(params["sigma"], dtype=np.float64),
+                                      np.ascontiguousarray(params["ks"], dtype=np.float64),
+                                      np.ascontiguousarray(params["kd"], dtype=np.float64), s, m, w)
     return f * wi[None, :, 2:3]
 
 
@@ -422,14 +439,14 @@ def fit_gltf(y, dirs, li, vi, theta0, max_iter=40, tol=1e-6):
 
 
 def approximation_error(params, theta, pairs=None, chunk=64):
-    """Per-texel approximation error of the glTF material against eq. 5, dB.
+    """Per-texel approximation error of the glTF material against eq. 5 (with terms where given), dB.
 
     ``20 log10(max / RMSE)`` over the pairs and RGB channels, max = the texel's largest eq. 5
-    value (``f cos_i``) over them: :func:`pilefit.fit.core.psnr_rmse`, the fit PSNR's
+    value (``f cos_i``, the reference's) over them: :func:`pilefit.fit.core.psnr_rmse`, the fit PSNR's
     definition. ``params``: flattened eq. 5 arrays (N, ...); ``theta`` (N, 13);
     ``pairs``: ``(dirs, li, vi)`` as :func:`fit_pairs` (default all 22,801 Dome 1 pairs). With
-    ``masking`` / ``multiscatter`` (N,) in ``params`` the reference is the BRDF with those terms
-    (:func:`eq5_values`).
+    any of ``masking``, ``multiscatter``, ``lobe2`` (N,) in ``params`` the reference (and its max)
+    is the BRDF with those terms (:func:`eq5_values`).
 
     Returns ``(psnr_db (N,), rmse (N,))``.
     """
@@ -455,8 +472,8 @@ def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, deco
     Parameters
     ----------
     params : dict   eq. 5 maps ``kd, ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2);
-        optionally ``masking``, ``multiscatter`` (H, W): the fit's target and the error's
-        reference are then the BRDF with these light-transport terms.
+        optionally ``masking``, ``multiscatter``, ``lobe2`` (H, W): the fit's target and the
+        error's reference are then the BRDF with these light-transport terms (:func:`eq5_values`).
     n_pairs : int   Dome 1 pairs used by the fit (:func:`fit_pairs`).
     max_iter : int  LM iterations.
     seed : int      the pair subset's seed.

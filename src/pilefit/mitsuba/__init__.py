@@ -29,11 +29,15 @@ them with ``raw=true`` and ``filter_type=nearest``):
 ``sigma``   R = sx, G = sy (SGGX standard deviations along t and b), B = 1 (unused)
 ``basis``   R, G, B = x, y, z of the basis quaternion; w = sqrt(1 - x^2 - y^2 - z^2) >= 0.5
 ``terms``   only for textures with the light-transport channels (:mod:`pilefit.terms`):
-            R = ``masking`` s, G = ``multiscatter`` m, B = 0 (unused)
+            R = ``masking`` s, G = ``multiscatter`` m, B = ``lobe2`` w (absent: 0)
 ==========  ====================================================================
 
-Without the ``terms`` map the plugin evaluates eq. 5 alone (``s = m = 0``); with it, ``eval``
-is :func:`pilefit.terms.apply_terms` of eq. 5 and the cosine lobe also samples the fill.
+Without the ``terms`` map the plugin evaluates eq. 5 alone (``s = m = w = 0``); with it,
+``eval`` is :func:`pilefit.terms.apply_terms` of eq. 5 with the second specular lobe
+(``ks ((1 - w) D-term(sigma) + w D-term(sigma2))``, ``sigma2 = sigma ** LOBE2_EXPONENT`` per
+axis, :func:`pilefit.terms.lobe2_sigma`), the specular branch samples the two lobes' visible
+normals in the proportions ``1 - w`` and ``w``, and the cosine lobe also samples the fill. A
+``terms`` map written before the second lobe existed has B = 0: one lobe, as then.
 
 The basis encoding uses that ``q`` and ``-q`` are the same rotation and that the 180-degree
 turns about t, b and n leave ``S`` unchanged (:func:`pilefit.model.symmetry_variants`): of the
@@ -69,14 +73,14 @@ PLUGIN = "pilefit_sggx"
 #: Map names, in the order the plugin reads them (file ``<name>.exr`` in an exported scene).
 MAPS = ("kd", "ks", "sigma", "basis")
 
-#: The optional fifth map (``terms.exr``): R = masking, G = multiscatter, B = 0.
+#: The optional fifth map (``terms.exr``): R = masking, G = multiscatter, B = lobe2.
 TERMS_MAP = "terms"
 
 
 def check_params(params, name="texture"):
     """Check a params dict for export (:func:`pilefit.params.check_params`, any non-zero quaternion).
 
-    The optional light-transport channels (``masking``, ``multiscatter``, ``terms``) are checked
+    The optional light-transport channels (``masking``, ``multiscatter``, ``lobe2``, ``terms``) are checked
     there too (one value per texel, finite, in range).
     Raises :class:`ValueError` naming ``name``, the key and how many texels are bad.
     Returns ``(H, W)``.
@@ -97,11 +101,12 @@ def encode_maps(params):
     -------
     dict of (H, W, 3) float32 arrays ``kd``, ``ks``, ``sigma`` (sx, sy, 1) and ``basis``
     (x, y, z of the equivalent quaternion with the largest ``w``, see the module docstring),
-    and ``terms`` (s, m, 0) only when ``params`` has a ``masking`` or
-    ``multiscatter`` channel (:func:`pilefit.terms.terms_of`).
+    and ``terms`` (s, m, w) only when ``params`` has a ``masking``, ``multiscatter`` or
+    ``lobe2`` channel (:func:`pilefit.terms.has_terms`; absent ones are 0,
+    :func:`pilefit.terms.terms_of`).
     """
     from ..model import normalize, symmetry_variants
-    from ..terms import terms_of
+    from ..terms import has_terms, terms_of
 
     check_params(params)
     q = normalize(np.asarray(params["basis"], dtype=np.float64))
@@ -116,9 +121,9 @@ def encode_maps(params):
         "sigma": np.concatenate([sig, np.ones(sig.shape[:-1] + (1,), np.float32)], axis=-1),
         "basis": best[..., :3].astype(np.float32),
     }
-    tm = terms_of(params)
-    if tm is not None:
-        maps[TERMS_MAP] = np.stack([tm[0], tm[1], np.zeros_like(tm[0])], axis=-1).astype(np.float32)
+    if has_terms(params):
+        s, m, w = terms_of(params)
+        maps[TERMS_MAP] = np.stack([s, m, w], axis=-1).astype(np.float32)
     return maps
 
 
@@ -126,7 +131,7 @@ def decode_maps(maps):
     """Inverse of :func:`encode_maps` (what the plugin computes per texel): a params dict.
 
     The quaternion is ``(x, y, z, sqrt(max(0, 1 - x^2 - y^2 - z^2)))``, normalised; a ``terms``
-    map gives ``masking`` and ``multiscatter``.
+    map gives ``masking``, ``multiscatter`` and ``lobe2``.
     """
     from ..model import normalize
 
@@ -140,7 +145,7 @@ def decode_maps(maps):
     }
     if TERMS_MAP in maps:
         tm = np.asarray(maps[TERMS_MAP], dtype=np.float32)
-        out["masking"], out["multiscatter"] = tm[..., 0], tm[..., 1]
+        out["masking"], out["multiscatter"], out["lobe2"] = tm[..., 0], tm[..., 1], tm[..., 2]
     return out
 
 

@@ -7,8 +7,9 @@ Scene parameters (XML / ``mi.load_dict``)
     :mod:`pilefit.mitsuba` (``sigma``: R, G = sx, sy; ``basis``: RGB = quaternion x, y, z).
 ``terms``
     Optional texture of the light-transport terms of :mod:`pilefit.terms` (R = ``masking`` s,
-    G = ``multiscatter`` m, B unused; ``bitmap`` with ``raw=true``, ``filter_type=nearest``).
-    Without it the plugin evaluates eq. 5 alone (s = m = 0), by the same code as before.
+    G = ``multiscatter`` m, B = ``lobe2`` w; ``bitmap`` with ``raw=true``,
+    ``filter_type=nearest``). Without it the plugin evaluates eq. 5 alone (s = m = w = 0), by
+    the same code as before; a map written before the second lobe existed has B = 0 (w = 0).
 ``to_uv``
     Optional affine transform applied to the surface's ``(u, v)`` before the lookups and used
     for the texture frame (e.g. ``scale(1, -1)`` then ``translate(0, 1)`` flips rows, a scale
@@ -20,24 +21,33 @@ What the methods return (Mitsuba's contract)
 them into the texel's frame (see :mod:`pilefit.mitsuba`, "Frames") and evaluates
 
 * ``eval`` = ``f(wi, wo) cos_o`` (the cosine of the sampled / light direction included); with
-  the ``terms`` texture ``f = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo) / (2 pi)``
-  (:func:`pilefit.terms.apply_terms`);
-* ``pdf`` = ``p_s D(h) / (4 sigma(wi)) + (1 - p_s) cos_o / pi`` per steradian of ``wo``
-  (both cosines > 0, else 0), with the lobe weight ``p_s = mean(ks) / (mean(ks) + mean(kd) +
-  m mean(ks))`` per texel (``m = 0`` without terms; 0.5 where all are 0; 1 or 0 when the
-  context enables only one lobe): the multiple-scattering fill is sampled with the cosine
-  lobe, whose weight for it, ``(1 + wi . wo) / 2``, stays <= 1;
-* ``sample``: with probability ``p_s`` a visible normal of the SGGX (Heitz et al. 2015, the
-  algorithm of :func:`pilefit.model.sample_visible_normal`: ``v = S^(1/2) wi`` normalised, a
-  uniform disk point lifted to the hemisphere around ``v``, ``m = S^(1/2) u`` normalised) and
-  ``wo`` = ``wi`` reflected about ``m``; otherwise a cosine-weighted direction. The returned
-  ``pdf`` is the mixture pdf above (one-sample MIS), the weight ``eval / pdf``. Samples below
-  the horizon get weight 0 and pdf 0.
+  the ``terms`` texture ``f = g(cos_i) g(cos_o) (ks ((1 - w) D-term(sigma) + w D-term(sigma2))
+  + kd / pi) + m ks (1 + wi . wo) / (2 pi)`` with ``sigma2 = sigma ** LOBE2_EXPONENT`` per axis
+  (same basis; :func:`pilefit.terms.lobe2_sigma`, :func:`pilefit.terms.mix_lobes`,
+  :func:`pilefit.terms.apply_terms`);
+* ``pdf`` = ``p_s ((1 - w) p_1 + w p_2) + (1 - p_s) cos_o / pi`` per steradian of ``wo``
+  (both cosines > 0, else 0), ``p_k = D_k(h) / (4 sigma_k(wi))`` the visible-normal pdf of
+  lobe ``k`` (``w = 0`` without terms: ``p_1`` alone), with the lobe weight ``p_s = mean(ks) /
+  (mean(ks) + mean(kd) + m mean(ks))`` per texel (``m = 0`` without terms; 0.5 where all are
+  0; 1 or 0 when the context enables only one lobe): the multiple-scattering fill is sampled
+  with the cosine lobe, whose weight for it, ``(1 + wi . wo) / 2``, stays <= 1; the two
+  specular lobes share ``p_s`` because their mixture has the albedo of one (``ks``);
+* ``sample``: with probability ``p_s`` the specular branch, in which lobe 2 is taken with
+  probability ``w`` (``sample1 < p_s w``; only the specular lobe enabled: ``sample1 < w``) and
+  lobe 1 otherwise; the chosen lobe's SGGX visible normal (Heitz et al. 2015, the algorithm of
+  :func:`pilefit.model.sample_visible_normal`: ``v = S^(1/2) wi`` normalised, a uniform disk
+  point lifted to the hemisphere around ``v``, ``m = S^(1/2) u`` normalised) and ``wo`` =
+  ``wi`` reflected about ``m``; otherwise a cosine-weighted direction. The returned ``pdf`` is
+  the three-way mixture pdf above (one-sample MIS), the weight ``eval / pdf``: unbiased
+  because every direction any branch can produce has that pdf. Samples below the horizon get
+  weight 0 and pdf 0. With ``w = 0`` the second lobe is never chosen and its terms are
+  multiplied by 0, so ``eval``, ``pdf`` and ``sample`` equal the one-lobe plugin bit for bit.
 
 ``f`` is 0 when ``cos_i <= 0`` or ``cos_o <= 0`` (one-sided, as :mod:`pilefit.render`);
 ``F = 1`` (as the authors rendered). Lobes: component 0 ``GlossyReflection`` (the SGGX term),
 component 1 ``DiffuseReflection`` (the Lambert term and the multiple-scattering fill); ``ctx``
-can switch either off. The masking factor ``g(cos_i) g(cos_o)`` multiplies both components.
+can switch either off (the second lobe belongs to component 0). The masking factor
+``g(cos_i) g(cos_o)`` multiplies both components.
 """
 
 from __future__ import annotations
@@ -73,9 +83,18 @@ def make_class():
     import drjit as dr
     import mitsuba as mi
 
-    from ..terms import MASKING_MU0, MULTISCATTER_MAX
+    from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX
 
     F = mi.Float
+
+    def _lobe2_sigma(x):
+        """``max(x, TINY) ** LOBE2_EXPONENT`` (:func:`pilefit.terms.lobe2_sigma`), one axis.
+
+        Guard: ``x`` floored at TINY (a 0 would give 0). For the exponent 0.5 the square root
+        (correctly rounded) replaces ``dr.power`` (``exp2(e log2 x)``, a few ulp off).
+        """
+        x = dr.maximum(x, TINY)
+        return dr.sqrt(x) if LOBE2_EXPONENT == 0.5 else dr.power(x, LOBE2_EXPONENT)
 
     def _masking(mu, s):
         """``g(mu) = 1 - s exp(-max(mu, 0) / MASKING_MU0)`` (:func:`pilefit.terms.masking_factor`)."""
@@ -172,6 +191,8 @@ def make_class():
                 tm = self.m_terms.eval(si2, active)
                 out["mask"] = dr.clip(tm.x, 0.0, 1.0)
                 out["ms"] = dr.clip(tm.y, 0.0, MULTISCATTER_MAX)
+                out["w2"] = dr.clip(tm.z, 0.0, 1.0)
+                out["sx2"], out["sy2"] = _lobe2_sigma(sx), _lobe2_sigma(sy)
                 md = md + out["ms"] * ms  # the fill is sampled with the cosine lobe
             tot = ms + md
             out["p_spec"] = dr.select(tot > 0.0, ms / dr.maximum(tot, TINY), 0.5)
@@ -194,17 +215,33 @@ def make_class():
         # ------------------------------------------------------------------ eq. 5
 
         def _spec_and_pdf(self, p, wi_t, wo_t):
-            """Eq. 5 specular lobe (``ks = 1``) and ``D(h) / (4 sigma(wi))``, both cosines > 0."""
-            r, sx, sy = p["r"], p["sx"], p["sy"]
+            """The specular lobe (``ks = 1``) and its sampling pdf, both cosines > 0.
+
+            Eq. 5's ``D(h) / (4 (sigma(wo) cos_i + sigma(wi) cos_o))`` and ``D(h) / (4 sigma(wi))``
+            at the texel's ``sigma``; with the ``terms`` map the mixtures ``(1 - w) x_1 + w x_2``
+            of both with the second lobe's (``sigma2``, :func:`pilefit.terms.mix_lobes`).
+            """
+            spec, pdf = self._lobe(p["r"], p["sx"], p["sy"], wi_t, wo_t)
+            if self.m_terms is not None:
+                w = p["w2"]
+                spec2, pdf2 = self._lobe(p["r"], p["sx2"], p["sy2"], wi_t, wo_t)
+                # w = 0: 1 x + 0 x_2 = x bit for bit (x_2 finite by the guards of _lobe)
+                spec = (1.0 - w) * spec + w * spec2
+                pdf = (1.0 - w) * pdf + w * pdf2
+            return spec, pdf
+
+        @staticmethod
+        def _lobe(r, sx, sy, wi_t, wo_t):
+            """One SGGX lobe at ``(sx, sy)``: eq. 5's D-term (``ks = 1``) and ``D(h) / (4 sigma(wi))``."""
             a0, a1, a2 = _local(r, *wi_t)
             b0, b1, b2 = _local(r, *wo_t)
             m0, m1, m2 = a0 + b0, a1 + b1, a2 + b2
             hh = dr.maximum(m0 * m0 + m1 * m1 + m2 * m2, TINY)  # |wi + wo|^2 > 0 above the horizon
-            sx2, sy2 = sx * sx, sy * sy
-            q = (sy2 * m0 * m0 + sx2 * m1 * m1 + sx2 * sy2 * m2 * m2) / hh
-            d = (sx2 * sx) * (sy2 * sy) * _INV_PI / dr.maximum(q * q, TINY)  # D(h), 1/sr
-            sig_i = dr.sqrt(sx2 * a0 * a0 + sy2 * a1 * a1 + a2 * a2)
-            sig_o = dr.sqrt(sx2 * b0 * b0 + sy2 * b1 * b1 + b2 * b2)
+            sxx, syy = sx * sx, sy * sy
+            q = (syy * m0 * m0 + sxx * m1 * m1 + sxx * syy * m2 * m2) / hh
+            d = (sxx * sx) * (syy * sy) * _INV_PI / dr.maximum(q * q, TINY)  # D(h), 1/sr
+            sig_i = dr.sqrt(sxx * a0 * a0 + syy * a1 * a1 + a2 * a2)
+            sig_o = dr.sqrt(sxx * b0 * b0 + syy * b1 * b1 + b2 * b2)
             den = 4.0 * (sig_o * wi_t[2] + sig_i * wo_t[2])
             spec = d / dr.maximum(den, TINY)  # guard: both directions grazing
             pdf = d / (4.0 * dr.maximum(sig_i, TINY))
@@ -254,10 +291,16 @@ def make_class():
             p = self._lookup(si, active)
             if use_s and use_d:
                 choose_s = sample1 < p["p_spec"]
+                cut2 = p["p_spec"]  # lobe 2 where sample1 < p_spec w: probability w within the branch
             else:
                 choose_s = mi.Bool(use_s)
-            # specular: SGGX visible normal, reflect wi (texel frame)
+                cut2 = 1.0
+            # specular: SGGX visible normal of the chosen lobe, reflect wi (texel frame)
             r, sx, sy = p["r"], p["sx"], p["sy"]
+            if self.m_terms is not None:
+                second = sample1 < cut2 * p["w2"]  # never for w = 0
+                sx = dr.select(second, p["sx2"], sx)
+                sy = dr.select(second, p["sy2"], sy)
             wx, wy, wz = self._to_texel(p, si.wi)
             vx, vy, vz = _normalized(*_sqrt_s(r, sx, sy, wx, wy, wz))
             e1, e2 = mi.coordinate_system(mi.Vector3f(vx, vy, vz))

@@ -16,9 +16,10 @@ What the folder holds
 ``kd.exr``, ``ks.exr``, ``sigma.exr``, ``basis.exr``
     The maps of :func:`pilefit.mitsuba.encode_maps`, linear float32 RGB OpenEXR.
 ``terms.exr``
-    Only when the texture has the light-transport channels ``masking`` / ``multiscatter``
-    (:mod:`pilefit.terms`): R = masking, G = multiscatter, B = 0; the plugin's ``terms``
-    texture. Without them the folder is exactly what it was before these terms existed.
+    Only when the texture has any of the light-transport channels ``masking`` /
+    ``multiscatter`` / ``lobe2`` (:func:`pilefit.terms.has_terms`): R = masking, G =
+    multiscatter, B = lobe2 (an absent channel is 0); the plugin's ``terms`` texture. Without
+    them the folder is exactly what it was before these terms existed.
 ``README.md``, ``pilefit-scene.json``
     How to render; provenance (source texture, size, light and view directions).
 
@@ -44,7 +45,7 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from ..terms import MASKING_MU0, MULTISCATTER_MAX
+from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, has_terms
 from . import MAPS, PLUGIN, TERMS_MAP, check_params, encode_maps
 
 __all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera",
@@ -187,7 +188,8 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
     ----------
     params : dict
         ``kd``, ``ks`` (H, W, 3), ``basis`` (H, W, 4), ``sigma`` (H, W, 2); optional
-        ``masking``, ``multiscatter`` (H, W) (then ``terms.exr`` is written too).
+        ``masking``, ``multiscatter``, ``lobe2`` (H, W) (with any of them ``terms.exr`` is
+        written too).
     directory : str or Path
         Target folder; files in it are overwritten (use :func:`export_scene` for the atomic,
         checked version).
@@ -204,7 +206,7 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
     maps = encode_maps(params)
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    names = MAPS + ((TERMS_MAP,) if TERMS_MAP in maps else ())
+    names = MAPS + ((TERMS_MAP,) if has_terms(params) else ())
     for name in names:
         _write_rgb_exr(d / f"{name}.exr", maps[name])
     pl, pv = _dir(plane_light), _dir(plane_view)
@@ -284,9 +286,11 @@ Both use a directional light of unit irradiance and the `path` integrator with `
   is stored). Keep this map at `nearest`: neighbouring texels may store different equivalent
   quaternions.
 """ + ("" if "terms.exr" not in rec["maps"] else f"""- `terms.exr`: the light-transport terms of the fit, R = masking s (grazing shadowing and
-  masking, in [0, 1]), G = multiscatter m (multiple-scattering fill, in [0, {MULTISCATTER_MAX:g}]), B
-  unused. The material is then f = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi.wo) / (2 pi) with
-  g(mu) = 1 - s exp(-mu / {MASKING_MU0:g}).
+  masking, in [0, 1]), G = multiscatter m (multiple-scattering fill, in [0, {MULTISCATTER_MAX:g}]), B =
+  lobe2 w (weight of a second, broader specular lobe, in [0, 1]). The material is then
+  f = g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) + m ks (1 + wi.wo) / (2 pi)
+  with g(mu) = 1 - s exp(-mu / {MASKING_MU0:g}) and sigma2 = sigma ^ {LOBE2_EXPONENT:g} per axis
+  (same basis).
 """)
 
 

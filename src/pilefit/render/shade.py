@@ -4,7 +4,7 @@
 The numba loops :func:`_shade` (directional / point lights) and :func:`_shade_env` (environment
 quadrature) evaluate eq. 5 per pixel; :func:`_shade_terms` and :func:`_shade_env_terms` are the
 same loops with the light-transport terms of :mod:`pilefit.terms` (used when the texture has a
-``masking`` or ``multiscatter`` channel; without them the eq. 5 loops run, unchanged);
+``masking``, ``multiscatter`` or ``lobe2`` channel; without them the eq. 5 loops run, unchanged);
 :func:`_rasterize` is the z-buffer of :func:`render_mesh`. See :mod:`pilefit.render` for what a
 rendered pixel holds and the frames.
 """
@@ -16,9 +16,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..kernels import brdf_from_lobe, brdf_with_terms, quat_to_matrix_into, specular_value, terms_factors
+from ..kernels import (brdf_from_lobe, brdf_with_terms, quat_to_matrix_into, specular_mixed, specular_value,
+                       terms_factors)
 from ..params import COMPONENT_COUNTS, check_params
-from ..terms import terms_of
+from ..terms import lobe2_sigma, terms_of
 from .environment import environment_samples
 
 __all__ = ["direction", "texture_params", "render_flat", "render_sphere", "render_mesh", "render_memory"]
@@ -44,16 +45,18 @@ def texture_params(params):
     Checked with :func:`pilefit.params.check_params` (keys ``kd``, ``ks``, ``basis``, ``sigma``,
     finite values, any non-zero quaternion: the kernels normalise); raises :class:`ValueError`
     naming the offending key. Returns ``(arrays, (H, W))``. When the texture has the
-    light-transport channels (``masking``, ``multiscatter``: :func:`pilefit.terms.terms_of`)
-    ``arrays`` also holds them, ``(N,)`` each (an absent one as 0), and the renderers shade with
-    the terms.
+    light-transport channels (``masking``, ``multiscatter``, ``lobe2``: :func:`pilefit.terms.terms_of`)
+    ``arrays`` also holds them, ``(N,)`` each (an absent one as 0), and ``sigma2`` (N, 2), the
+    second lobe's standard deviations, and the renderers shade with the terms.
     """
     shape = check_params(params, where="parameter set", valid_only=False, unit_basis=False)
     out = {key: np.ascontiguousarray(np.asarray(params[key], dtype=np.float64).reshape(-1, c))
            for key, c in COMPONENT_COUNTS.items()}
     st = terms_of(params)
     if st is not None:
-        out["masking"], out["multiscatter"] = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
+        out["masking"], out["multiscatter"], out["lobe2"] = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64)
+                                                             for a in st)
+        out["sigma2"] = np.ascontiguousarray(lobe2_sigma(out["sigma"]))
     return out, shape
 
 
@@ -126,12 +129,15 @@ def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
 
 
 @njit(cache=True, fastmath=False, parallel=True)
-def _shade_terms(texel, wi, wo, scale, quat, sigma, ks, kd, ms, mm, out):
+def _shade_terms(texel, wi, wo, scale, quat, sigma, sigma2, ks, kd, ms, mm, ml, out):
     """:func:`_shade` with the light-transport terms: ``out[n] = f_terms(wi[n], wo[n]) cos_i scale[n]``.
 
-    ``f_terms = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo) / (2 pi)`` (:mod:`pilefit.terms`,
-    :func:`pilefit.kernels.terms_factors`); ``ms``, ``mm`` (T,) the masking and multiple-scattering
-    weights by texel. The same zeros as :func:`_shade` (background, light or camera below the horizon).
+    ``f_terms = g(cos_i) g(cos_o) f_eq5' + m ks (1 + wi . wo) / (2 pi)`` with ``f_eq5'`` eq. 5
+    with the second lobe (:mod:`pilefit.terms`, :func:`pilefit.kernels.terms_factors`,
+    :func:`pilefit.kernels.specular_mixed`); ``ms``, ``mm``, ``ml`` (T,) the masking,
+    multiple-scattering and second-lobe weights by texel, ``sigma2`` (T, 2) the second lobe's
+    standard deviations. The same zeros as :func:`_shade` (background, light or camera below
+    the horizon).
     """
     N = texel.shape[0]
     C = ks.shape[1]
@@ -144,7 +150,8 @@ def _shade_terms(texel, wi, wo, scale, quat, sigma, ks, kd, ms, mm, out):
             if j < 0 or not wiz > 0.0:  # light below the horizon: the documented 0
                 continue
             quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
-            s = specular_value(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
+            s = specular_mixed(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1],
+                               sigma2[j, 0], sigma2[j, 1], ml[j])
             g, fill = terms_factors(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], ms[j], mm[j])
             w = wiz * scale[n]
             for c in range(C):
@@ -152,7 +159,7 @@ def _shade_terms(texel, wi, wo, scale, quat, sigma, ks, kd, ms, mm, out):
 
 
 @njit(cache=True, fastmath=False, parallel=True)
-def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, ms, mm, out):
+def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, sigma2, ks, kd, ms, mm, ml, out):
     """:func:`_shade_env` with the light-transport terms (as :func:`_shade_terms`): the same
     deterministic quadrature ``out[n] = sum_m f_terms(wi_m, wo) cos_i env_w[m]``."""
     N = texel.shape[0]
@@ -168,7 +175,8 @@ def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, ms, 
             lx, ly, lz = _to_tangent(frame, n, env_dir[m, 0], env_dir[m, 1], env_dir[m, 2])
             if not lz > 0.0:
                 continue
-            s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
+            s = specular_mixed(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1],
+                               sigma2[j, 0], sigma2[j, 1], ml[j])
             g, fill = terms_factors(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], ms[j], mm[j])
             for c in range(C):
                 out[n, c] += brdf_with_terms(ks[j, c], kd[j, c], s, g, fill) * lz * env_w[m, c]
@@ -177,8 +185,8 @@ def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, ms, 
 def _shade_any(p, texel, wi, wo, scale, out):
     """:func:`_shade` for kernel arrays ``p`` of :func:`texture_params`, with the terms if ``p`` has them."""
     if "masking" in p:
-        _shade_terms(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], p["masking"],
-                     p["multiscatter"], out)
+        _shade_terms(texel, wi, wo, scale, p["basis"], p["sigma"], p["sigma2"], p["ks"], p["kd"], p["masking"],
+                     p["multiscatter"], p["lobe2"], out)
     else:
         _shade(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], out)
 
@@ -262,7 +270,8 @@ def _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size):
         dirs, wts = environment_samples(environment, env_max_size)
         if "masking" in p:
             _shade_env_terms(texel, np.ascontiguousarray(frame), wo, dirs, wts,
-                             p["basis"], p["sigma"], p["ks"], p["kd"], p["masking"], p["multiscatter"], out)
+                             p["basis"], p["sigma"], p["sigma2"], p["ks"], p["kd"], p["masking"], p["multiscatter"],
+                             p["lobe2"], out)
         else:
             _shade_env(texel, np.ascontiguousarray(frame), wo, dirs, wts,
                        p["basis"], p["sigma"], p["ks"], p["kd"], out)

@@ -8,9 +8,12 @@
 //   * the state blend of pilefit.brush.blend_states / pilefit.model.interpolate_params
 //     (nearest symmetry variant, slerp on the basis, linear on kd, ks, sigma);
 //   * the edits of pilefit.brush.edit_params;
-//   * the optional light-transport terms of pilefit.terms.apply_terms (uTerms == 1):
-//       f = g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi.wo) / (2 pi),  g(mu) = 1 - s exp(-max(mu, 0) / mu0),
-//     s = masking, m = multiscatter (blended between states linearly, like kd and ks).
+//   * the optional light-transport terms of pilefit.terms (uTerms == 1):
+//       f = g(cos_i) g(cos_o) (ks ((1 - w) D'(sigma) + w D'(sigma2)) + kd / pi) + m ks (1 + wi.wo) / (2 pi),
+//       g(mu) = 1 - s exp(-max(mu, 0) / mu0),  sigma2 = sigma ** uLobe2Exponent per axis
+//     (D' the specular term of eq. 5 with ks = 1), s = masking, m = multiscatter, w = lobe2
+//     (blended between states linearly, like kd and ks); the second lobe is evaluated only
+//     where w > 0, so w = 0 gives eq. 5's value bit for bit.
 //     With uTerms == 0 (no state has the channels) the terms are skipped: plain eq. 5.
 // tests/test_viewer.py checks both against the Python code.
 
@@ -21,10 +24,11 @@ const int NSTATES = 8;
 uniform highp sampler2DArray uStateA;   // layer k: kd.rgb, sigma.x of state k
 uniform highp sampler2DArray uStateB;   // ks.rgb, sigma.y
 uniform highp sampler2DArray uStateC;   // basis quaternion (x, y, z, w)
-uniform highp sampler2DArray uStateD;   // rg: masking s, multiscatter m (read only when uTerms == 1)
+uniform highp sampler2DArray uStateD;   // rgb: masking s, multiscatter m, lobe2 w (read only when uTerms == 1)
 uniform int uTerms;                     // 1: apply the light-transport terms
 uniform float uMaskingMu0;              // pilefit.terms.MASKING_MU0
 uniform float uMultiscatterMax;         // pilefit.terms.MULTISCATTER_MAX
+uniform float uLobe2Exponent;           // pilefit.terms.LOBE2_EXPONENT
 uniform highp sampler2D uStretch;       // rg: stretch vector (x right, y toward row 0), field size
 uniform ivec2 uTexSize;                 // (W, H) of the state textures
 uniform ivec2 uFieldSize;               // (Fw, Fh) of the stretch field; the textures repeat across it
@@ -91,7 +95,7 @@ vec4 slerpQuat(vec4 q0, vec4 q1, float t) {
     return normalize(w0 * q0 + w1 * q1);
 }
 
-struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; vec2 tm; };  // tm: masking s, multiscatter m
+struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; vec3 tm; };  // tm: masking s, multiscatter m, lobe2 w
 
 Params stateParams(ivec2 tx, int k) {
     vec4 a = texelFetch(uStateA, ivec3(tx, k), 0);
@@ -99,7 +103,7 @@ Params stateParams(ivec2 tx, int k) {
     Params p;
     p.kd = a.rgb; p.ks = b.rgb; p.sigma = vec2(a.a, b.a);
     p.q = texelFetch(uStateC, ivec3(tx, k), 0);
-    p.tm = uTerms == 1 ? texelFetch(uStateD, ivec3(tx, k), 0).rg : vec2(0.0);
+    p.tm = uTerms == 1 ? texelFetch(uStateD, ivec3(tx, k), 0).rgb : vec3(0.0);
     return p;
 }
 
@@ -152,6 +156,21 @@ float specularValue(vec3 wi, vec3 wo, mat3 R, float sx, float sy) {
 // pilefit.terms.masking_factor: g(mu) = 1 - s exp(-max(mu, 0) / mu0), s in [0, 1].
 float maskingFactor(float mu, float s) { return 1.0 - clamp(s, 0.0, 1.0) * exp(-max(mu, 0.0) / uMaskingMu0); }
 
+// pilefit.terms.lobe2_sigma: the second lobe's sigma ** uLobe2Exponent per axis; guard: sigma
+// floored at TINY (GLSL's pow(x, e) is undefined for x < 0, and for x = 0 with e <= 0).
+vec2 lobe2Sigma(vec2 sigma) { return pow(max(sigma, vec2(TINY)), vec2(uLobe2Exponent)); }
+
+// The specular D-term (ks = 1) with the second lobe, (1 - w) D'(sigma) + w D'(sigma2) with w in
+// [0, 1] (pilefit.terms.mix_lobes; pilefit.kernels.specular_mixed); w = 0 returns D'(sigma) alone,
+// without evaluating the second lobe.
+float specularMixed(vec3 wi, vec3 wo, mat3 R, vec2 sigma, float w) {
+    float s1 = specularValue(wi, wo, R, sigma.x, sigma.y);
+    w = clamp(w, 0.0, 1.0);
+    if (!(w > 0.0)) return s1;
+    vec2 sigma2 = lobe2Sigma(sigma);
+    return (1.0 - w) * s1 + w * specularValue(wi, wo, R, sigma2.x, sigma2.y);
+}
+
 // pilefit.terms.apply_terms of eq. 5's value f, both directions above the horizon (the caller checks).
 vec3 applyTerms(vec3 f, Params p, vec3 wi, vec3 wo) {
     float g = maskingFactor(wi.z, p.tm.x) * maskingFactor(wo.z, p.tm.x);
@@ -163,7 +182,8 @@ vec3 applyTerms(vec3 f, Params p, vec3 wi, vec3 wo) {
 // R = quatToMatrix(p.q), computed once per fragment by the caller.
 vec3 radianceR(Params p, mat3 R, vec3 wi, vec3 wo) {
     if (!(wi.z > 0.0 && wo.z > 0.0)) return vec3(0.0);
-    float s = specularValue(wi, wo, R, p.sigma.x, p.sigma.y);
+    // with the terms, the specular lobe is the mixture with the second lobe (w = p.tm.z)
+    float s = uTerms == 1 ? specularMixed(wi, wo, R, p.sigma, p.tm.z) : specularValue(wi, wo, R, p.sigma.x, p.sigma.y);
     vec3 f = p.ks * s + p.kd / PI;
     if (uTerms == 1) f = applyTerms(f, p, wi, wo);
     return f * wi.z;

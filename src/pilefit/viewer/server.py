@@ -7,15 +7,16 @@ Routes (GET and HEAD only):
 ``/api/manifest.json``
     ``{"width": W, "height": H, "states": [...], "radius": 15.0, "layout": ..., "objects": {...},
     "sky": {"dirs": [[x, y, z], ...], "weights": [[r, g, b], ...]}, "terms": bool,
-    "maskingMu0": ..., "multiscatterMax": ...}`` (the constants of :mod:`pilefit.terms`);
+    "maskingMu0": ..., "multiscatterMax": ..., "lobe2Exponent": ...}`` (the constants
+    ``MASKING_MU0``, ``MULTISCATTER_MAX``, ``LOBE2_EXPONENT`` of :mod:`pilefit.terms`);
 ``/api/states.bin``
     little-endian float32, shape ``(3, 8, H, W, 4)``: plane 0 = ``kd.rgb, sigma.x``,
     plane 1 = ``ks.rgb, sigma.y``, plane 2 = ``basis.xyzw``, states in
     :data:`pilefit.states.STATES` order, rows top to bottom;
 ``/api/terms.bin``
-    only when a state has the light-transport channels (manifest ``"terms": true``):
-    little-endian float32, shape ``(8, H, W, 2)``: ``masking`` (s), ``multiscatter`` (m) of
-    :mod:`pilefit.terms`, 0 where a state lacks a channel (:func:`pack_terms`);
+    only when a state has a light-transport channel (manifest ``"terms": true``):
+    little-endian float32, shape ``(8, H, W, 3)``: ``masking`` (s), ``multiscatter`` (m),
+    ``lobe2`` (w) of :mod:`pilefit.terms`, 0 where a state lacks a channel (:func:`pack_terms`);
 ``/api/mesh/<object>.bin``
     the meshes of :mod:`.scene` (:func:`.scene.pack_mesh`).
 
@@ -40,7 +41,7 @@ import numpy as np
 
 from ..brush import DEFAULT_RADIUS, load_states, stack_states
 from ..states import STATES
-from ..terms import MASKING_MU0, MULTISCATTER_MAX, terms_of
+from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, TERM_NAMES, terms_of
 from . import scene
 
 __all__ = ["HOST", "ASSETS", "pack_states", "pack_terms", "make_server", "start_background", "serve",
@@ -83,24 +84,35 @@ def pack_states(states):
 def pack_terms(states):
     """Pack the light-transport terms of eight params dicts for ``/api/terms.bin``.
 
-    Returns ``(8, H, W, 2)`` float32 (``masking`` s in [0, 1], ``multiscatter`` m in
-    [0, MULTISCATTER_MAX], clipped by :func:`pilefit.terms.terms_of`; 0 where a state lacks the
-    channel), or None when no state has either channel (plain eq. 5: the viewer skips the terms).
+    Parameters
+    ----------
+    states : list of eight params dicts, ``kd`` (H, W, 3)
+
+    Returns
+    -------
+    ndarray (8, H, W, 3) float32 or None
+        Per state and texel ``masking`` s in [0, 1], ``multiscatter`` m in [0, MULTISCATTER_MAX]
+        and ``lobe2`` w in [0, 1] (the order of :data:`pilefit.terms.TERM_NAMES`, clipped by
+        :func:`pilefit.terms.terms_of`; 0 where a state lacks the channel); None when no state has
+        any of them (plain eq. 5: the viewer skips the terms).
+
+    Raises ValueError when a channel covers other texels than ``kd`` or holds NaN.
     """
     per = [terms_of(s) for s in states]
     if all(t is None for t in per):
         return None
     H, W = np.asarray(states[0]["kd"]).shape[:2]
-    out = np.zeros((len(states), H, W, 2), "<f4")
+    names = " / ".join(TERM_NAMES)
+    out = np.zeros((len(states), H, W, len(TERM_NAMES)), "<f4")
     for k, t in enumerate(per):
-        if t is None:
+        if t is None:  # this state has none of the channels: all terms 0
             continue
-        s, m = t
-        if s.shape != (H, W):
-            raise ValueError(f"state {k}: masking / multiscatter cover {s.shape} texels, kd {(H, W)}")
-        out[k, ..., 0], out[k, ..., 1] = s, m
+        if t[0].shape != (H, W):
+            raise ValueError(f"state {k}: {names} cover {t[0].shape} texels, kd {(H, W)}")
+        for c, v in enumerate(t):  # (s, m, w)
+            out[k, ..., c] = v
     if not np.all(np.isfinite(out)):
-        raise ValueError("masking / multiscatter channels contain NaN; the viewer cannot show them")
+        raise ValueError(f"{names} channels contain NaN; the viewer cannot show them")
     return np.ascontiguousarray(out)
 
 
@@ -238,7 +250,7 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
                            "sky": {"dirs": dirs.tolist(), "weights": weights.tolist()},
                            "layout": "float32 (3, 8, H, W, 4): [kd, sigma.x], [ks, sigma.y], basis",
                            "terms": terms is not None, "maskingMu0": MASKING_MU0,
-                           "multiscatterMax": MULTISCATTER_MAX}).encode()
+                           "multiscatterMax": MULTISCATTER_MAX, "lobe2Exponent": LOBE2_EXPONENT}).encode()
     files = {name: ((lambda n=name: (_HERE / n).read_bytes()), ctype) for name, ctype in ASSETS.items()}
     files["api/manifest.json"] = (manifest, "application/json")
     files["api/states.bin"] = (blob, "application/octet-stream")

@@ -257,14 +257,14 @@
   const VS_TRI = "#version 300 es\nvoid main() { vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));" +
     " gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n";
 
-  // Float texture array (w x h x layers): RGBA by default, RG for the light-transport terms.
-  function floatTexArray(data, rg, w, h, layers) {
+  // Float texture array (w x h x layers): RGBA by default, RGB for the light-transport terms.
+  function floatTexArray(data, rgb, w, h, layers) {
     const t = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D_ARRAY, t);
     gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, rg ? gl.RG32F : gl.RGBA32F, w || W, h || H, layers || NSTATES, 0,
-                  rg ? gl.RG : gl.RGBA, gl.FLOAT, data);
+    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, rgb ? gl.RGB32F : gl.RGBA32F, w || W, h || H, layers || NSTATES, 0,
+                  rgb ? gl.RGB : gl.RGBA, gl.FLOAT, data);
     return t;
   }
   function tex2d(internal, w, h) {
@@ -368,6 +368,7 @@
     gl.uniform1i(p.u("uTerms"), manifest.terms ? 1 : 0);
     gl.uniform1f(p.u("uMaskingMu0"), manifest.maskingMu0);
     gl.uniform1f(p.u("uMultiscatterMax"), manifest.multiscatterMax);
+    gl.uniform1f(p.u("uLobe2Exponent"), manifest.lobe2Exponent);
     gl.uniform2i(p.u("uTexSize"), W, H);
     gl.uniform2i(p.u("uFieldSize"), FW, FH);
     gl.uniform2f(p.u("uViewport"), vw, vh);
@@ -756,7 +757,8 @@
                  kd: readTarget(0, [0, 1, 2], FW, FH), sigma_x: readTarget(0, [3], FW, FH),
                  ks: readTarget(1, [0, 1, 2], FW, FH), sigma_y: readTarget(1, [3], FW, FH),
                  basis: readTarget(2, [0, 1, 2, 3], FW, FH),
-                 masking: readTarget(3, [0], FW, FH), multiscatter: readTarget(3, [1], FW, FH) };
+                 masking: readTarget(3, [0], FW, FH), multiscatter: readTarget(3, [1], FW, FH),
+                 lobe2: readTarget(3, [2], FW, FH) };
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     return st;
   };
@@ -841,15 +843,17 @@
     texA = floatTexArray(all.subarray(0, plane));
     texB = floatTexArray(all.subarray(plane, 2 * plane));
     texC = floatTexArray(all.subarray(2 * plane, 3 * plane));
-    // light-transport terms (masking, multiscatter), only where the textures have them; else a
-    // 1-texel placeholder the shaders never read (uTerms = 0: plain eq. 5)
+    // light-transport terms (masking s, multiscatter m, lobe2 w), only where the textures have
+    // them; else a 1-texel placeholder the shaders never read (uTerms = 0: plain eq. 5)
     manifest.terms = !!man.terms;
     if (manifest.terms) {
+      for (const k of ["maskingMu0", "multiscatterMax", "lobe2Exponent"])
+        if (!Number.isFinite(man[k])) fail("manifest lacks " + k + " (a server of another version?)");
       const tm = new Float32Array(await get("api/terms.bin", "arrayBuffer"));
-      if (tm.length !== NSTATES * H * W * 2) fail("terms.bin has the wrong size");
+      if (tm.length !== NSTATES * H * W * 3) fail("terms.bin has the wrong size");
       texD = floatTexArray(tm, true);
     } else {
-      texD = floatTexArray(new Float32Array(2), true, 1, 1, 1);
+      texD = floatTexArray(new Float32Array(3), true, 1, 1, 1);
     }
     const attribs = ["aPos", "aNrm", "aTan", "aST"];
     progs.mesh = link("#version 300 es\n#define VERTEX\n" + sceneSrc, FS_HEAD + common + "\n" + sceneSrc, attribs);
