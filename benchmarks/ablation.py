@@ -201,6 +201,8 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
         for cfg in configs:
             if available(cfg):
                 fit_block(btf, 0, 0, 2, 2, resolve_options(preset, dict(base, **cfg["overrides"])))
+        if any(c["register"] for c in configs):  # the registration's kernels, on 8 x 8 texels
+            register_values(btf.block(0, 0, min(8, btf.width), min(8, btf.height)), btf.views, mode="wrap")
         for name, eff in datasets.items():
             tag = "".join(c if c.isalnum() else "-" for c in name)
             path, truth = make_synthetic(out / "data" / f"{tag}-{size}-seed{seed}-{state}", size, seed, state,

@@ -3,8 +3,9 @@
 Run: ``.venv/bin/python benchmarks/bench_gltf_terms.py [--size 16] [--seed 0]``
 
 On ``size x size`` texels of the synthetic fabric's parameters
-(:func:`pilefit.btf.synth.synthetic_params`) with per-texel masking ``s`` and multiple-scattering
-weight ``m`` drawn uniformly (``--s-range``, ``--m-range``), the glTF material is fitted per texel
+(:func:`pilefit.btf.synth.synthetic_params`) with per-texel masking ``s``, multiple-scattering
+weight ``m`` and second-lobe weight ``w`` drawn uniformly (``--s-range``, ``--m-range``,
+``--w-range``; ``0 0`` leaves a term out), the glTF material is fitted per texel
 (:func:`pilefit.gltf.fit.fit_texture`, the export's settings: 384 pairs, 40 iterations, the 8-bit
 decoding of the textures) and its error is measured over all 22,801 Dome 1 pairs, in dB
 (``20 log10(max / RMSE)``, the fit PSNR's definition), against:
@@ -33,6 +34,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--s-range", type=float, nargs=2, default=(0.3, 0.9))
     ap.add_argument("--m-range", type=float, nargs=2, default=(0.2, 0.8))
+    ap.add_argument("--w-range", type=float, nargs=2, default=(0.0, 0.0))
     args = ap.parse_args(argv)
 
     from pilefit.btf.synth import synthetic_params
@@ -45,6 +47,8 @@ def main(argv=None):
     base = {k: np.asarray(p[k], dtype=np.float64) for k in ("kd", "ks", "basis", "sigma")}
     rng = np.random.default_rng([args.seed, 14])
     full = dict(base, masking=rng.uniform(*args.s_range, (n, n)), multiscatter=rng.uniform(*args.m_range, (n, n)))
+    if args.w_range[1] > 0:
+        full["lobe2"] = rng.uniform(*args.w_range, (n, n))
     decode = lambda th: decode_images(material_images(th))  # noqa: E731  (the export's 8-bit textures)
 
     t0 = time.time()
@@ -66,7 +70,7 @@ def main(argv=None):
             ("B full material, glTF fitted to eq. 5 alone (terms ignored)", err_b),
             ("C eq. 5 alone, glTF fitted to eq. 5 alone (no terms)", res_plain["error_db"].ravel()),
             ("D full material vs eq. 5 itself", err_d)]
-    print(f"{n} x {n} texels, s in {args.s_range}, m in {args.m_range}, seed {args.seed}; "
+    print(f"{n} x {n} texels, s in {args.s_range}, m in {args.m_range}, w in {args.w_range}, seed {args.seed}; "
           f"{secs:.1f} s wall, load average {os.getloadavg()[0]:.1f}")
     for name, e in rows:
         print(f"{name:62s} median {np.median(e):6.2f} dB   5th pct {np.percentile(e, 5):6.2f} dB")

@@ -9,8 +9,9 @@ its eq. 5 solution with ``s = m = w = 0`` (:mod:`.solve_terms`). Then, per texel
     a term is kept where its Wald statistic ``(estimate / standard error)^2`` exceeds
     ``ln n`` (``n = P C`` fitted values): the BIC's price of one parameter, so that keeping
     it lowers the BIC to first order. Where some but not all terms are kept, the texel is
-    fitted again with the kept ones; the result is finally compared with eq. 5 by the BIC
-    itself (``n ln(RSS / n) + k ln n``) and eq. 5 wins a tie.
+    fitted again with the kept ones (started from the full fit with the dropped terms at 0);
+    the result is finally compared with eq. 5 by the BIC itself (``n ln(RSS / n) + k ln n``)
+    and eq. 5 wins a tie.
 ``'holdout'``
     the candidate (eq. 5, all terms, the Wald-reduced set) that predicts the texel's
     held-out pairs best; needs held-out pairs. The held-out PSNR is then no longer an
@@ -165,13 +166,13 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     x0 = _state(base, N)
     n_vals = P * C
 
-    def fit_sets(sets):
-        """Fit each texel with its own terms (``sets`` (N,) bit masks; 0: left out)."""
-        res = [x0.copy(), np.zeros((N, C)), np.zeros((N, C)), np.zeros(N), np.zeros(N, np.int64),
+    def fit_sets(sets, start=x0):
+        """Fit each texel with its own terms (``sets`` (N,) bit masks; 0: left out), from ``start``."""
+        res = [start.copy(), np.zeros((N, C)), np.zeros((N, C)), np.zeros(N), np.zeros(N, np.int64),
                np.zeros((N, _NG, _NG))]
         for b in np.unique(sets[sets > 0]):
             act = sets == b
-            for r, v in zip(res, _run(wi_c, wo_c, y, x0, act, int(b), options)):
+            for r, v in zip(res, _run(wi_c, wo_c, y, start, act, int(b), options)):
                 r[act] = v[act]
         return res
 
@@ -206,7 +207,12 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
                 chosen[sel[weak]] &= ~TERM_BITS[t]
         # texels whose kept terms differ from the full set are fitted again with the kept ones
         redo = np.where((chosen > 0) & (chosen != full), chosen, 0)
-        res = fit_sets(redo)
+        # started from the full fit with the dropped terms at 0: the kept ones are near their
+        # optimum already (the dropped ones were not significant), so few iterations remain
+        warm = x.copy()
+        for t in TERM_BITS:
+            warm[(redo & TERM_BITS[t]) == 0, _STATE[t]] = 0.0
+        res = fit_sets(redo, warm)
         for a, r in zip((x, ks, kd, cost, it, jtj), res):
             a[redo > 0] = r[redo > 0]
     if rule == "holdout":  # among eq. 5, all terms and the kept terms: the best held-out prediction
