@@ -153,30 +153,25 @@ def test_terms_map_count_panel_term_panels_and_hatches(tmp_path):
             return rr.min(), cc.min(), (rr.max() - rr.min() + 1) / 32
         return rr.min(), cc.min(), (cc.max() - cc.min() + 1) / 32  # the top half: full width
 
-    # top right: masking, kept in the right half of the map
-    mt, ml, mp = term_panel((0, W2), "left")
-    assert abs(mp - t) < 0.2 * t
     box = lambda t0, l0, px, i0, i1, j0, j1: img[int(t0 + i0 * px):int(t0 + i1 * px), int(l0 + j0 * px):int(l0 + j1 * px)]
-    assert 0.05 < _dark(box(mt, ml, mp, 3, 7, 3, 7)) < 0.7  # masking not identifiable: hatched
-    assert _dark(box(mt, ml, mp, 10.5, 13.5, 3, 7)) == 0  # lobe2's block: not hatched here
-    # the weight's colour: viridis over 0 .. the 99th percentile of the kept s
-    kept = (p["terms"].astype(int) & 1) > 0
-    lo, hi, _, _ = robust_range(p["masking"][kept], 1, 99, zero=True)
-    r, c = int(mt + 8.5 * mp), int(ml + 24.5 * mp)
-    want = colormaps["viridis"]((0.2 + 0.6 * 24 / 32 - lo) / (hi - lo))[:3]
-    assert np.mean(_near(img[r - 2:r + 2, c - 2:c + 2], want, 0.03)) > 0.9
 
-    # bottom right: lobe2, kept in the bottom half of the map
-    lt, ll, lp = term_panel((H2, W2), "top")
-    assert abs(lp - t) < 0.2 * t
-    assert 0.05 < _dark(box(lt, ll, lp, 10.5, 13.5, 3, 7)) < 0.7  # lobe2 not identifiable: hatched
-    assert _dark(box(lt, ll, lp, 3, 7, 3, 7)) == 0  # masking's block: not hatched here
-    kept = (p["terms"].astype(int) & 4) > 0
-    lo, hi, _, _ = robust_range(p["lobe2"][kept], 1, 99, zero=True)
-    r, c = int(lt + 24.5 * lp), int(ll + 4.5 * lp)
-    want = colormaps["viridis"]((0.1 + 0.5 * 4 / 32 - lo) / (hi - lo))[:3]
-    assert np.mean(_near(img[r - 2:r + 2, c - 2:c + 2], want, 0.03)) > 0.9
+    def check_panel(origin, not_kept_half, hatched, clear, channel, bit, rc, value):
+        """A term panel: its size, the hatched block where the term is not identifiable, no hatch
+        on the other term's block, and the viridis colour of the weight at the texel ``rc``."""
+        pt, pl, pp = term_panel(origin, not_kept_half)
+        assert abs(pp - t) < 0.2 * t
+        assert 0.05 < _dark(box(pt, pl, pp, *hatched)) < 0.7  # not identifiable: hatched
+        assert _dark(box(pt, pl, pp, *clear)) == 0  # the other term's block: not hatched here
+        kept = (p["terms"].astype(int) & bit) > 0  # viridis over 0 .. the 99th percentile of the kept values
+        lo, hi, _, _ = robust_range(p[channel][kept], 1, 99, zero=True)
+        r, c = int(pt + rc[0] * pp), int(pl + rc[1] * pp)
+        want = colormaps["viridis"]((value - lo) / (hi - lo))[:3]
+        assert np.mean(_near(img[r - 2:r + 2, c - 2:c + 2], want, 0.03)) > 0.9
 
+    # top right: masking, kept in the right half of the map; its unidentifiable block top left
+    check_panel((0, W2), "left", (3, 7, 3, 7), (10.5, 13.5, 3, 7), "masking", 1, (8.5, 24.5), 0.2 + 0.6 * 24 / 32)
+    # bottom right: lobe2, kept in the bottom half of the map; its unidentifiable block lower left
+    check_panel((H2, W2), "top", (10.5, 13.5, 3, 7), (3, 7, 3, 7), "lobe2", 4, (24.5, 4.5), 0.1 + 0.5 * 4 / 32)
 
 def test_terms_map_needs_the_channels(tmp_path):
     with pytest.raises(ValueError, match="no light-transport term channel"):

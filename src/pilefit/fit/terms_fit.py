@@ -38,6 +38,7 @@ from ..model import matrix_to_quat, quat_to_matrix
 from ..params import predict
 from ..terms import MASKING_MU0, TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
 from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, prepare_pairs, psnr_db
+from .eq5_terms import N_GEOM as _NG, STATE_SIZE as _NX
 from .solve_terms import fit_batch_terms, normal_matrix_batch, tie_matrix
 
 __all__ = ["fit_terms", "MIN_GRAZING_PAIRS", "LOBE2_MIN_LOG_SIGMA", "UNIDENTIFIED_BITS", "TERM_SELECTIONS"]
@@ -56,9 +57,8 @@ LOBE2_MIN_LOG_SIGMA = 0.2
 TERM_SELECTIONS = ("bic", "holdout", "always")
 
 _SLOT = {"masking": 5, "multiscatter": 6, "lobe2": 7}  # position among the 8 non-linear parameters
-_STATE = {"masking": 11, "multiscatter": 12, "lobe2": 13}  # position in the 14-number state
-_NG = 8  # non-linear parameters
-_NX = 14  # state size
+# position in the state [log sigma (2), R (9), s, m, w]: the 5 geometric parameters are 11 numbers
+_STATE = {t: i + (_NX - _NG) for t, i in _SLOT.items()}
 
 
 def _state(base, N):

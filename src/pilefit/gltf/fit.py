@@ -33,9 +33,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .. import kernels, model
+from .. import model
 from ..btf.directions import dome1_directions
-from ..terms import TERM_CHANNELS, terms_of
+from ..params import predict
+from ..terms import TERM_CHANNELS
 from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _sheen_lambda,
                    _table_lookup, combine, sheen_albedo_table)
 
@@ -86,9 +87,8 @@ def eq5_values(params, wi, wo):
     light-transport channels ``masking``, ``multiscatter``, ``lobe2`` (N,)
     (:func:`pilefit.terms.terms_of`; an absent one is 0), the BRDF with those terms,
     ``g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) + m ks (1 + wi . wo) / (2 pi)``.
-    Evaluated by :func:`pilefit.kernels.eval_brdf_terms_batch`, the kernel of
-    :func:`pilefit.params.predict`, so the values are those of ``predict`` (cosine
-    ``wi[:, 2]``; the pairs lie above the horizon). Without any term channel eq. 5 alone,
+    This is :func:`pilefit.params.predict` (kernel :func:`pilefit.kernels.eval_brdf_terms_batch`)
+    with the same pairs for every texel. Without any term channel eq. 5 alone,
     unchanged bit for bit (and with every term 0 too).
 
     Parameters
@@ -102,17 +102,7 @@ def eq5_values(params, wi, wo):
     ndarray (N, P, 3) float64, ``f cos_i`` (1/sr times the cosine).
     """
     N = len(params["kd"])
-    R = model.quat_to_matrix(np.asarray(params["basis"], dtype=np.float64))
-    W = np.broadcast_to(wi, (N,) + wi.shape).copy()
-    V = np.broadcast_to(wo, (N,) + wo.shape).copy()
-    st = terms_of(params)  # None: no term channel, eq. 5 alone
-    s, m, w = (None, None, None) if st is None else (
-        np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64) for a in st)
-    f = kernels.eval_brdf_terms_batch(W, V, np.ascontiguousarray(R),
-                                      np.ascontiguousarray(params["sigma"], dtype=np.float64),
-                                      np.ascontiguousarray(params["ks"], dtype=np.float64),
-                                      np.ascontiguousarray(params["kd"], dtype=np.float64), s, m, w)
-    return f * wi[None, :, 2:3]
+    return predict(np.broadcast_to(wi, (N,) + wi.shape), np.broadcast_to(wo, (N,) + wo.shape), params)
 
 
 def initial_guess(params):
