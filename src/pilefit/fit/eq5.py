@@ -136,7 +136,18 @@ def _value_column(x, W, ci, A):
 @njit(cache=True, error_model="numpy")
 def _pair_columns(x, W, ci, A, G):
     """``A[p] = a_p`` and ``G[j, p] = d a_p / d theta_j``, theta = (omega, log sx, log sy)."""
-    sx, sy = math.exp(x[0]), math.exp(x[1])
+    pair_columns_at(x, math.exp(x[0]), math.exp(x[1]), W, ci, A, G)
+
+
+@njit(cache=True, error_model="numpy")
+def pair_columns_at(x, sx, sy, W, ci, A, G):
+    """:func:`_pair_columns` with the lobe's ``sigma = (sx, sy)`` given, the basis ``R`` from ``x``.
+
+    ``A[p] = spec_p cos_i``, ``G[j, p]`` its derivatives along ``(omega, log sx, log sy)``
+    (also the second lobe of :mod:`.eq5_terms`, whose sigma is not ``exp(x[0:2])``). Its
+    own loop over few arrays, so that LLVM vectorises it (more arrays in one loop need more
+    run-time alias checks than the vectoriser makes).
+    """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10]
     for p in range(ci.shape[0]):
         f, g0, g1, g2, g3, g4 = _spec_grad_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],

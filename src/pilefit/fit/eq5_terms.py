@@ -37,9 +37,9 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from ..kernels import INV_PI, _spec_core, _spec_grad_core
+from ..kernels import INV_PI, _spec_core
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX
-from .eq5 import nnls2, rotate_basis
+from .eq5 import nnls2, pair_columns_at, rotate_basis
 
 __all__ = ["TermsData", "texel_data", "cost", "albedo", "linearize", "retract", "freeze_bounds",
            "normal_matrix", "STATE_SIZE", "N_GEOM"]
@@ -59,10 +59,12 @@ _GAMMA = LOBE2_EXPONENT
 #: ``Y`` (C, P') values, ``yy`` (C,) ``y_c . y_c`` over ALL pairs, ``L`` (P',) the
 #: multiple-scattering lobe, ``ei, eo`` (P',) ``exp(-cos / MASKING_MU0)`` of light and view,
 #: ``lo, hi`` the bounds of ``log sigma``; ``A, B`` (P',), ``DA`` (8, P'), ``DB`` (P',) work
-#: space for the columns and their derivatives (``DB`` = d b / d s, the only non-zero one);
-#: ``lobe`` whether the second lobe is evaluated (False: ``w`` is taken as 0).
+#: space for the columns and their derivatives (``DB`` = d b / d s, the only non-zero one;
+#: ``DA[6] = cos_i L`` is constant and filled once); ``lobe`` whether the second lobe is
+#: evaluated (False: ``w`` is taken as 0); ``S`` (P',), ``SG`` (5, P') and, with ``lobe``,
+#: ``S2``, ``SG2`` work space of the lobe passes (:func:`_derivative_columns`).
 TermsData = namedtuple("TermsData", ["W", "ci", "Y", "yy", "L", "ei", "eo", "lo", "hi", "A", "B", "DA", "DB",
-                                     "lobe"])
+                                     "lobe", "S", "SG", "S2", "SG2"])
 
 
 @njit(cache=True)
@@ -101,8 +103,12 @@ def texel_data(wi, wo, y, lo, hi, lobe):
         for c in range(C):
             Y[c, q] = float(y[p, c])
         q += 1
-    return TermsData(W, ci, Y, yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep),
-                     np.zeros((N_GEOM, keep)), np.empty(keep), lobe)
+    DA = np.zeros((N_GEOM, keep))
+    for p in range(keep):
+        DA[6, p] = ci[p] * L[p]  # d a / d m: constant
+    k2 = keep if lobe else 0
+    return TermsData(W, ci, Y, yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep), DA, np.empty(keep),
+                     lobe, np.empty(keep), np.empty((5, keep)), np.empty(k2), np.empty((5, k2)))
 
 
 @njit(cache=True, error_model="numpy")
@@ -132,48 +138,73 @@ def _value_columns(x, d):
 
 
 @njit(cache=True, error_model="numpy")
-def _derivative_columns(x, d):
-    """The columns and ``DA[j, p] = d a_p / d theta_j``, ``DB[p] = d b_p / d s``."""
-    sx, sy = math.exp(x[0]), math.exp(x[1])
-    tx, ty = math.exp(_GAMMA * x[0]), math.exp(_GAMMA * x[1])  # the second lobe's sigma
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10]
-    s, m = x[_S], x[_M]
-    w = x[_W] if d.lobe else 0.0
-    W = d.W
-    DA = d.DA
-    for p in range(d.ci.shape[0]):
-        f, g0, g1, g2, g3, g4 = _spec_grad_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
-                                                r00, r01, r02, r10, r11, r12, r20, r21, r22, sx, sy)
-        g3 *= sx  # d/du_x = sx d/dsx (log-parameter)
-        g4 *= sy
-        dlobe = 0.0
-        if d.lobe:  # the mixture (1 - w) D(sigma) + w D(sigma^gamma); d/du of the second: gamma t d/dt
-            f2, h0, h1, h2, h3, h4 = _spec_grad_core(W[0, p], W[1, p], W[2, p], W[3, p], W[4, p], W[5, p],
-                                                     r00, r01, r02, r10, r11, r12, r20, r21, r22, tx, ty)
-            dlobe = f2 - f  # d spec / d w
-            f = (1.0 - w) * f + w * f2
-            g0 = (1.0 - w) * g0 + w * h0
-            g1 = (1.0 - w) * g1 + w * h1
-            g2 = (1.0 - w) * g2 + w * h2
-            g3 = (1.0 - w) * g3 + w * h3 * _GAMMA * tx
-            g4 = (1.0 - w) * g4 + w * h4 * _GAMMA * ty
-        gi = 1.0 - s * d.ei[p]
-        go = 1.0 - s * d.eo[p]
+def _mix_lobes(w, S, SG, S2, SG2):
+    """The mixture ``(1 - w) D(sigma) + w D(sigma^gamma)`` and its derivatives, in place.
+
+    In: ``S, SG`` the first lobe's column and derivatives (:func:`pair_columns_at`),
+    ``S2, SG2`` the second's (its sigma derivatives along ``log sigma^gamma``). Out: ``S,
+    SG`` the mixture's (``d/du`` of the second lobe is ``gamma`` times its ``d/d log t``),
+    ``S2`` its derivative along ``w``, ``S2 - S``.
+    """
+    v = 1.0 - w
+    for p in range(S.shape[0]):
+        f, f2 = S[p], S2[p]
+        S2[p] = f2 - f
+        S[p] = v * f + w * f2
+        SG[0, p] = v * SG[0, p] + w * SG2[0, p]
+        SG[1, p] = v * SG[1, p] + w * SG2[1, p]
+        SG[2, p] = v * SG[2, p] + w * SG2[2, p]
+        SG[3, p] = v * SG[3, p] + w * _GAMMA * SG2[3, p]
+        SG[4, p] = v * SG[4, p] + w * _GAMMA * SG2[4, p]
+
+
+@njit(cache=True, error_model="numpy")
+def _term_columns(s, m, ci, ei, eo, L, S, SG, A, B, DA, DB):
+    """``a, b`` and their derivatives from the lobe's ``S = cos_i spec``, ``SG`` (5, P').
+
+    ``a = G S + m cos_i L``, ``b = cos_i G / pi``; ``DA[0:5] = G SG``, ``DA[5] = S dG/ds``,
+    ``DB = cos_i (dG/ds) / pi`` (``DA[6]`` is constant, ``DA[7]``: :func:`_lobe_column`).
+    """
+    for p in range(S.shape[0]):
+        gi = 1.0 - s * ei[p]
+        go = 1.0 - s * eo[p]
         G = gi * go
-        dG = -(d.ei[p] * go + gi * d.eo[p])  # d G / d s
-        c0 = d.ci[p]
-        cG = c0 * G
-        d.A[p] = c0 * (G * f + m * d.L[p])
-        d.B[p] = cG * INV_PI
-        DA[0, p] = cG * g0
-        DA[1, p] = cG * g1
-        DA[2, p] = cG * g2
-        DA[3, p] = cG * g3
-        DA[4, p] = cG * g4
-        DA[5, p] = c0 * f * dG
-        DA[6, p] = c0 * d.L[p]
-        DA[7, p] = cG * dlobe
-        d.DB[p] = c0 * dG * INV_PI
+        dG = -(ei[p] * go + gi * eo[p])  # d G / d s
+        c0 = ci[p]
+        f = S[p]
+        A[p] = G * f + m * c0 * L[p]
+        B[p] = c0 * G * INV_PI
+        DA[0, p] = G * SG[0, p]
+        DA[1, p] = G * SG[1, p]
+        DA[2, p] = G * SG[2, p]
+        DA[3, p] = G * SG[3, p]
+        DA[4, p] = G * SG[4, p]
+        DA[5, p] = f * dG
+        DB[p] = c0 * dG * INV_PI
+
+
+@njit(cache=True, error_model="numpy")
+def _lobe_column(s, ei, eo, S2, DA):
+    """``DA[7] = d a / d w = G cos_i (D(sigma^gamma) - D(sigma))`` from ``S2`` of :func:`_mix_lobes`."""
+    for p in range(S2.shape[0]):
+        DA[7, p] = (1.0 - s * ei[p]) * (1.0 - s * eo[p]) * S2[p]
+
+
+@njit(cache=True)
+def _derivative_columns(x, d):
+    """The columns and ``DA[j, p] = d a_p / d theta_j``, ``DB[p] = d b_p / d s``.
+
+    Passes over the pairs, each over few arrays so that LLVM vectorises it (one loop over
+    all of them was 3-5 times slower): the lobe (eq. 5's pass), with ``d.lobe`` the second
+    lobe and their mixture, then the terms.
+    """
+    pair_columns_at(x, math.exp(x[0]), math.exp(x[1]), d.W, d.ci, d.S, d.SG)
+    if d.lobe:  # d/du of the second lobe: gamma d/d(log sigma^gamma)
+        pair_columns_at(x, math.exp(_GAMMA * x[0]), math.exp(_GAMMA * x[1]), d.W, d.ci, d.S2, d.SG2)
+        _mix_lobes(x[_W], d.S, d.SG, d.S2, d.SG2)
+    _term_columns(x[_S], x[_M], d.ci, d.ei, d.eo, d.L, d.S, d.SG, d.A, d.B, d.DA, d.DB)
+    if d.lobe:
+        _lobe_column(x[_S], d.ei, d.eo, d.S2, d.DA)
 
 
 @njit(cache=True)
