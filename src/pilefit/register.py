@@ -154,15 +154,12 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     tu = t[use]
     zs = np.arange(zmin, zmax + 0.5 * z_step, z_step)
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
-    flat_imgs = norm.reshape(len(tu), H * W)
-    vi = np.arange(len(tu))[:, None, None, None] * (H * W)
+    norm = np.ascontiguousarray(norm, dtype=np.float64)
+    tu = np.ascontiguousarray(tu, dtype=np.float64)
 
     def cost_at(z):
         """Spread of the views looked up at X - z t_v, aggregated over the window, (H, W)."""
-        idx, w = bilinear_taps(xx[None] - z * tu[:, 0, None, None], yy[None] - z * tu[:, 1, None, None],
-                               W, H, mode)  # (Vu, H, W, 4)
-        warped = np.einsum("vhwk,vhwk->vhw", w, flat_imgs.ravel()[idx + vi])
-        c = warped.var(axis=0)
+        c = _view_spread(norm, tu, float(z), mode == "wrap")
         return gaussian_filter(c, window, mode="wrap" if mode == "wrap" else "nearest") if window > 0 else c
 
     cost = np.stack([cost_at(z) for z in zs])
@@ -245,6 +242,30 @@ def _tap(img, x, y, wrap):
         r1 = min(r0 + 1, H - 1)
     return ((1 - fy) * ((1 - fx) * img[r0, c0] + fx * img[r0, c1])
             + fy * ((1 - fx) * img[r1, c0] + fx * img[r1, c1]))
+
+
+@njit(cache=True, parallel=True)
+def _view_spread(imgs, t, z, wrap):
+    """Variance over the views of ``imgs[v]`` looked up at ``X - z t_v`` (bilinear), (H, W).
+
+    ``imgs`` (V, H, W) standardised view images, ``t`` (V, 2) view shifts, ``z`` the candidate
+    height (texels). Two passes per texel (the mean, then the squared deviations), as
+    ``numpy.var``; no sample is stored.
+    """
+    V, H, W = imgs.shape
+    out = np.empty((H, W))
+    for r in prange(H):
+        for c in range(W):
+            s = 0.0
+            for v in range(V):
+                s += _tap(imgs[v], c - z * t[v, 0], r - z * t[v, 1], wrap)
+            mean = s / V
+            q = 0.0
+            for v in range(V):
+                e = _tap(imgs[v], c - z * t[v, 0], r - z * t[v, 1], wrap) - mean
+                q += e * e
+            out[r, c] = q / V
+    return out
 
 
 @njit(cache=True, parallel=True)

@@ -135,6 +135,7 @@ properties:
       psnr_target: {type: number, default: 30.0, description: "dB, for model_selection: psnr_target"}
       terms: {type: string, pattern: "^(none|all|(masking|multiscatter|lobe2)([+,](masking|multiscatter|lobe2))*)$", default: none, description: "light-transport terms beyond eq. 5 tried per texel (docs/light-transport.md): none, masking, multiscatter, lobe2 (a second, broader specular lobe), all, or names joined by +"}
       term_selection: {type: string, enum: [bic, holdout, always], default: bic, description: "which texels keep a term: bic (it lowers the BIC), holdout (it predicts the held-out pairs better; needs holdout > 0), always (wherever identifiable)"}
+      terms_ftol: {type: number, minimum: 0, default: 1.0e-6, description: "ftol of the terms fit (started from the converged eq. 5 solution; 1e-6: a third fewer iterations than 1e-10, no median error moved by more than 0.001 deg or 0.1 %)"}
       fresnel_ior: {type: "null", default: null, description: "must be null (F = 1, as the authors rendered)"}
       seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: seed of every random choice, combined with the texel position}
       sigma_bounds:

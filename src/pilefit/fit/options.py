@@ -46,6 +46,11 @@ terms : str
     lobe), ``'all'``, or names joined by ``+``.
     Each texel keeps a term only where ``term_selection`` says it pays
     (:func:`pilefit.fit.terms_fit.fit_terms`); LM solver only.
+terms_ftol : float
+    ``ftol`` of the terms fit (:func:`pilefit.fit.terms_fit.fit_terms`), which starts from
+    the converged eq. 5 solution: measured on the realistic default data (``docs/light-transport.md``),
+    1e-6 needs a third fewer LM iterations than 1e-10 and moves no median error by more
+    than 0.001 deg or 0.1 %.
 term_selection : str
     ``'bic'`` (a term stays where its Wald statistic beats the BIC's price of a parameter and
     the final model beats eq. 5 by the BIC), ``'holdout'`` (the candidate that predicts the
@@ -89,6 +94,7 @@ DEFAULTS = {
     "psnr_target": 30.0,
     "terms": "none",
     "term_selection": "bic",
+    "terms_ftol": 1e-6,
     "fresnel_ior": None,
     "seed": 0,
     "sigma_bounds": (1e-3, 1e3),
@@ -116,7 +122,7 @@ PRESETS = {
     "fast": {"n_pairs": 256, "ndf_resolution": 16, "ndf_samples": 1, "max_iterations": 25,
              "ftol": 1e-6, "dtype": "float32"},
     "balanced": {},
-    "accurate": {"n_pairs": 0},
+    "accurate": {"n_pairs": 0, "terms_ftol": 1e-10},
 }
 
 #: Knobs that change only speed or peak memory, never a result: the fits and the NDF maps are
@@ -244,7 +250,7 @@ def resolve_options(preset=None, overrides=None):
             raise ValueError(f"option {key!r} must be <= {hi}, got {opts[key]}")
     if not 0 <= opts["holdout"] <= 1:
         raise ValueError(f"option 'holdout' must be a fraction of n_pairs in [0, 1], got {opts['holdout']}")
-    for key in ("ftol", "xtol", "gtol", "psnr_target"):
+    for key in ("ftol", "xtol", "gtol", "terms_ftol", "psnr_target"):
         if not math.isfinite(opts[key]) or (key != "psnr_target" and not opts[key] >= 0):
             raise ValueError(f"option {key!r} must be a finite number"
                              + (" >= 0" if key != "psnr_target" else "") + f", got {opts[key]}")

@@ -86,7 +86,7 @@ def _run(wi, wo, y, x0, active, bits, options):
         lo, hi = np.log(options["sigma_bounds"])
         T = tie_matrix(*(bool(bits & TERM_BITS[t]) for t in TERM_BITS))
         with numba.parallel_chunksize(_CHUNK_TEXELS):
-            fit_batch_terms(wi, wo, y, x0, active, T, options["max_iterations"], options["ftol"],
+            fit_batch_terms(wi, wo, y, x0, active, T, options["max_iterations"], options["terms_ftol"],
                             options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status, jtj)
     return x, ks, kd, cost, iters, jtj
 
