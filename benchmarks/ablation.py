@@ -187,8 +187,9 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
 
     ``rows``: one dict per (dataset, configuration) with the keys of :data:`COLUMNS` (missing
     where not measured) plus ``dataset``, ``available``, ``register_rewrite_s``, ``texels``.
-    ``repeat``: fits per configuration on the datasets of :data:`MUST_SHOW_DATA` (the shortest
-    CPU time counts; the results are the same bit for bit); once elsewhere.
+    ``repeat``: rounds on the datasets of :data:`MUST_SHOW_DATA`, each fitting every
+    configuration once (and registering once); the shortest CPU time of each counts (the
+    results are the same bit for bit); one round elsewhere.
     """
     datasets = DATASETS if datasets is None else datasets
     configs = CONFIGS if configs is None else configs
@@ -207,34 +208,38 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
             tag = "".join(c if c.isalnum() else "-" for c in name)
             path, truth = make_synthetic(out / "data" / f"{tag}-{size}-seed{seed}-{state}", size, seed, state,
                                          eff)
-            reg = None
+            n = size * size
+            live = [cfg for cfg in configs if available(cfg)]
+            fits, cpu = {}, {cfg["label"]: math.inf for cfg in live}
+            reg, reg_cpu = None, math.inf
+            # rounds: every configuration once per round, the shortest CPU time of each counts, so
+            # a slow spell of the machine hits all configurations alike (the results are the same
+            # bit for bit in every round)
+            for _ in range(repeat if name in MUST_SHOW_DATA else 1):
+                if any(c["register"] for c in live):  # the same registered file for every row using it
+                    reg = registered_file(path, work)
+                    reg_cpu = min(reg_cpu, reg[1])
+                    notes[name] = reg[3]
+                for cfg in live:
+                    opts = resolve_options(preset, dict(base, **cfg["overrides"]))
+                    fbtf = read_btf(reg[0] if cfg["register"] else path)
+                    c0 = time.process_time()
+                    fits[cfg["label"]] = fit_block(fbtf, 0, 0, size, size, opts)
+                    cpu[cfg["label"]] = min(cpu[cfg["label"]], time.process_time() - c0)
             for cfg in configs:
-                row = {"dataset": name, "label": cfg["label"], "available": available(cfg), "texels": size * size}
+                row = {"dataset": name, "label": cfg["label"], "available": available(cfg), "texels": n}
                 if not row["available"]:
                     missing = [k for k in cfg["overrides"] if k not in DEFAULTS]
                     row["label"] += f" (not available: no option {', '.join(missing)})"
                     rows.append(row)
                     continue
-                opts = resolve_options(preset, dict(base, **cfg["overrides"]))
-                fit_path, reg_cpu, rewrite = path, 0.0, 0.0
-                if cfg["register"]:
-                    if reg is None:  # once per dataset: the same registered file for every row using it
-                        reg = registered_file(path, work)
-                        notes[name] = reg[3]
-                    fit_path, reg_cpu, rewrite = reg[0], reg[1], reg[2]
-                fbtf = read_btf(fit_path)
-                fit_cpu = math.inf
-                for _ in range(repeat if name in MUST_SHOW_DATA else 1):  # the least disturbed run
-                    c0 = time.process_time()
-                    fit = fit_block(fbtf, 0, 0, size, size, opts)
-                    fit_cpu = min(fit_cpu, time.process_time() - c0)
-                row.update(metrics(fit, truth))
+                row.update(metrics(fits[cfg["label"]], truth))
                 row["truth_kd_median"] = float(np.median(truth["kd"]))
                 row["truth_ks_median"] = float(np.median(truth["ks"]))
-                n = size * size
-                row["ms_per_texel"] = 1e3 * (fit_cpu + reg_cpu) / n
-                row["register_ms_per_texel"] = 1e3 * reg_cpu / n if cfg["register"] else 0.0
-                row["register_rewrite_s"] = rewrite
+                r_cpu = reg_cpu if cfg["register"] else 0.0
+                row["ms_per_texel"] = 1e3 * (cpu[cfg["label"]] + r_cpu) / n
+                row["register_ms_per_texel"] = 1e3 * r_cpu / n
+                row["register_rewrite_s"] = reg[2] if cfg["register"] else 0.0
                 rows.append(row)
                 log(f"[{name}] {cfg['label']:<24} normal {row['normal_deg_median']:6.2f} deg  "
                     f"tangent {row['tangent_deg_median']:6.2f}  held-out {row['psnr_holdout_median']:6.2f} dB  "
@@ -308,7 +313,9 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
          "pipeline's `register` stage also does, is listed below and not included). The lossless datasets "
          "(those on top of `CLEAN_EFFECTS`) are full-rank DFMF files (K = texels), whose pairs cost more "
          "to decode than the K = 64 files': compare times within a dataset. On the must-show datasets "
-         f"(**{'**, **'.join(MUST_SHOW_DATA)}**) each fit ran {repeat} time(s) and the shortest CPU time counts.", "",
+         f"(**{'**, **'.join(MUST_SHOW_DATA)}**) the fits ran in {repeat} round(s), each fitting every "
+         "configuration once and registering once, and the shortest CPU time of each counts (a slow spell "
+         "of the machine then hits every configuration alike).", "",
          "Errors against the synthetic truth are medians over texels of "
          "`pilefit.diagnostics.parameter_errors` (normal, tangent: degrees; sigma, ks, kd: relative); "
          "*normal p95* the 95th percentile. *fit PSNR*: median angular PSNR over the fitted pairs; "
@@ -387,8 +394,8 @@ def main(argv=None):
     ap.add_argument("--docs", default=None, help="markdown report (default docs/ablation.md; OUT/ablation.md "
                                                  "with --quick)")
     ap.add_argument("--repeat", type=int, default=None,
-                    help="fits per configuration on the must-show datasets, the shortest CPU time counts "
-                         "(default 3; 1 with --quick)")
+                    help="rounds on the must-show datasets (every configuration fitted once per round), "
+                         "the shortest CPU time of each counts (default 4; 1 with --quick)")
     ap.add_argument("--quick", action="store_true",
                     help="tiny version for the tests: 6 x 6 texels, the fast preset, default and clean data")
     a = ap.parse_args(argv)
@@ -403,7 +410,7 @@ def main(argv=None):
     command = ".venv/bin/python benchmarks/ablation.py" + (f" --size {size}" if a.size is not None else "") + (
         " --quick" if a.quick else "")
     t0 = time.perf_counter()
-    repeat = a.repeat if a.repeat is not None else (1 if a.quick else 3)
+    repeat = a.repeat if a.repeat is not None else (1 if a.quick else 4)
     if repeat < 1:
         ap.error(f"--repeat must be >= 1, got {repeat}")
     try:

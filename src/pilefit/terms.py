@@ -41,7 +41,8 @@ import numpy as np
 
 __all__ = ["MASKING_MU0", "MULTISCATTER_MAX", "LOBE2_EXPONENT", "TERM_BITS", "TERM_NAMES", "TERM_CHANNELS",
            "masking_factor", "multiscatter_lobe", "lobe2_sigma", "mix_lobes", "apply_terms", "terms_of",
-           "parse_terms", "has_terms", "TERM_MAX", "UNIDENTIFIED_BITS", "TERMS_MAX", "term_shares", "describe_terms"]
+           "parse_terms", "has_terms", "TERM_MAX", "TERM_WORDS", "UNIDENTIFIED_BITS", "TERMS_MAX", "term_shares",
+           "describe_terms"]
 
 #: Width of the grazing fall-off of :func:`masking_factor` in ``cos theta``: at
 #: ``cos theta = 0.15`` (81.4 deg from the normal) the loss is ``s / e``, at the lowest ring of
@@ -68,6 +69,15 @@ TERM_CHANNELS = {"masking": "masking", "multiscatter": "multiscatter", "lobe2": 
 
 #: Upper bound of each term's parameter (the lower bound is 0).
 TERM_MAX = {"masking": 1.0, "multiscatter": MULTISCATTER_MAX, "lobe2": 1.0}
+
+#: How reports, figures and exports name each term: ``(symbol of its weight, name, what the
+#: weight is, why a texel cannot identify it)``.
+TERM_WORDS = {
+    "masking": ("s", "masking-shadowing", "loss of the masking factor g at the horizon", "too few grazing pairs"),
+    "multiscatter": ("m", "multiple-scattering fill", "weight of the fill (times ks)", "no specular albedo"),
+    "lobe2": ("w", "second specular lobe", "weight of the second specular lobe",
+              "no specular albedo, or an isotropic lobe"),
+}
 
 
 def parse_terms(value):

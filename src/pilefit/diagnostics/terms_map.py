@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pilefit.terms import TERM_BITS, TERM_CHANNELS, TERM_MAX, TERM_NAMES, TERMS_MAX, UNIDENTIFIED_BITS
+from pilefit.terms import TERM_BITS, TERM_CHANNELS, TERM_MAX, TERM_NAMES, TERM_WORDS, TERMS_MAX, UNIDENTIFIED_BITS
 from .scales import robust_range
 from ._common import _figure, _save
 
@@ -24,12 +24,8 @@ __all__ = ["TERM_COMBINATIONS", "COUNT_COLOURS", "TERM_LABELS", "UNIDENTIFIED_BI
            "plot_terms_map"]
 
 #: How the figures and tables name each term: (symbol of its weight, what the weight is, why a
-#: texel cannot identify it).
-TERM_LABELS = {
-    "masking": ("s", "s: loss of the masking factor g at the horizon", "too few grazing pairs"),
-    "multiscatter": ("m", "m: weight of the fill (times ks)", "no specular albedo"),
-    "lobe2": ("w", "w: weight of the second specular lobe", "no specular albedo, or an isotropic lobe"),
-}
+#: texel cannot identify it), from :data:`pilefit.terms.TERM_WORDS`.
+TERM_LABELS = {t: (sym, f"{sym}: {what}", why) for t, (sym, _, what, why) in TERM_WORDS.items()}
 
 
 def _combinations():

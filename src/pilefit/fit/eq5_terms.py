@@ -67,6 +67,24 @@ TermsData = namedtuple("TermsData", ["W", "ci", "Y", "yy", "L", "ei", "eo", "lo"
                                      "lobe", "S", "SG", "S2", "SG2"])
 
 
+@njit(cache=True, error_model="numpy")
+def _pair_constants(W, ci, L, ei, eo, DA):
+    """The per-pair constants of :data:`TermsData` from the packed directions ``W`` (6, P').
+
+    ``ci = cos_i``, ``L = (1 + wi . wo) / (2 pi)``, ``ei, eo = exp(-cos / MASKING_MU0)``,
+    ``DA[6] = cos_i L`` (``d a / d m``); a loop of its own over packed columns, which LLVM
+    vectorises (the exponentials dominate).
+    """
+    for q in range(ci.shape[0]):
+        dot = W[0, q] * W[3, q] + W[1, q] * W[4, q] + W[2, q] * W[5, q]
+        c0 = W[2, q]
+        ci[q] = c0
+        L[q] = (1.0 + dot) * 0.5 * INV_PI
+        ei[q] = math.exp(-c0 / _MU0)
+        eo[q] = math.exp(-W[5, q] / _MU0)
+        DA[6, q] = c0 * L[q]
+
+
 @njit(cache=True)
 def texel_data(wi, wo, y, lo, hi, lobe):
     """Pack the pairs of one texel: ``wi, wo`` (P, 3), ``y`` (P, C) -> :data:`TermsData`
@@ -91,21 +109,14 @@ def texel_data(wi, wo, y, lo, hi, lobe):
             yy[c] += yv * yv
         if not (float(wi[p, 2]) > 0.0 and float(wo[p, 2]) > 0.0):
             continue
-        dot = 0.0
         for k in range(3):
             W[k, q] = float(wi[p, k])
             W[3 + k, q] = float(wo[p, k])
-            dot += W[k, q] * W[3 + k, q]
-        ci[q] = W[2, q]
-        L[q] = (1.0 + dot) * 0.5 * INV_PI
-        ei[q] = math.exp(-W[2, q] / _MU0)
-        eo[q] = math.exp(-W[5, q] / _MU0)
         for c in range(C):
             Y[c, q] = float(y[p, c])
         q += 1
     DA = np.zeros((N_GEOM, keep))
-    for p in range(keep):
-        DA[6, p] = ci[p] * L[p]  # d a / d m: constant
+    _pair_constants(W, ci, L, ei, eo, DA)
     k2 = keep if lobe else 0
     return TermsData(W, ci, Y, yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep), DA, np.empty(keep),
                      lobe, np.empty(keep), np.empty((5, keep)), np.empty(k2), np.empty((5, k2)))

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..atomic import atomic_path
 from ..params import check_params
-from ..terms import TERM_CHANNELS, TERM_NAMES, has_terms
+from ..terms import TERM_CHANNELS, TERM_NAMES, TERM_WORDS, has_terms
 from ..textures import TextureError, read_texture, write_texture
 from .brdf import PARAM_NAMES
 
@@ -54,10 +54,6 @@ EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen")
 _NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
 
 #: How the error definition names each light-transport term (:data:`pilefit.terms.TERM_NAMES`).
-_TERM_WORDS = {"masking": "masking-shadowing", "multiscatter": "multiple-scattering fill",
-               "lobe2": "second specular lobe"}
-
-
 class GltfExportError(ValueError):
     """Input or output the glTF export cannot use (names the file and the problem)."""
 
@@ -449,7 +445,7 @@ def _error_definition(tex):
     head = "20 log10(max / RMSE) of (f_gltf n.l) against "
     if not has_terms(tex):
         return head + "(f_eq5 cos_i) over the Dome 1 pairs, dB"
-    words = [_TERM_WORDS.get(t, t) for t in TERM_NAMES if TERM_CHANNELS[t] in tex]
+    words = [TERM_WORDS[t][1] for t in TERM_NAMES if TERM_CHANNELS[t] in tex]
     return (head + "(f cos_i) over the Dome 1 pairs, dB, f = eq. 5 with the texture's light-transport terms ("
             + ", ".join(words) + "; glTF has no such terms: fitted into the standard material)")
 
