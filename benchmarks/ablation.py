@@ -19,7 +19,9 @@ overrides and, for the registration rows, :mod:`pilefit.register` before the fit
 * ``+ masking``, ``+ multiscatter``, ``+ lobe2`` -- the fit option ``terms`` (per-texel selection by the default
   ``term_selection``);
 * ``+ all terms, selection`` -- ``terms: all`` with ``term_selection: bic``;
-* ``everything on`` -- registration and all terms with selection.
+* ``+ registration, masking+multiscatter`` -- registration and the two terms the realistic data
+  have (no second lobe), the cheaper choice;
+* ``everything on`` -- registration and all terms with selection (the must-show row: the last).
 
 A row whose options this version of :data:`pilefit.fit.options.DEFAULTS` lacks is listed as
 not available, not measured.
@@ -74,6 +76,8 @@ CONFIGS = [
     {"label": "+ lobe2", "register": False, "overrides": {"terms": "lobe2"}},
     {"label": "+ all terms, selection", "register": False,
      "overrides": {"terms": "all", "term_selection": "bic"}},
+    {"label": "+ registration, masking+multiscatter", "register": True,
+     "overrides": {"terms": "masking+multiscatter", "term_selection": "bic"}},
     {"label": "everything on", "register": True, "overrides": {"terms": "all", "term_selection": "bic"}},
 ]
 

@@ -54,7 +54,7 @@ from ..terms import TERM_CHANNELS
 from . import solve
 
 __all__ = ["fit_pairs", "prepare_pairs", "validate_pairs", "invalid_reasons", "INVALID_REASONS", "MAX_VALUE", "apply_threads", "psnr_rmse", "gauss_newton_stderr", "luminance_split",
-           "predict", "holdout_psnr", "fit_peak",
+           "predict", "holdout_psnr", "fit_peak", "lm_outputs",
            "MIN_PAIRS", "PSNR_CAP"]
 
 MIN_PAIRS = 12
@@ -256,6 +256,13 @@ def prepare_pairs(wi, wo, values, options):
     return wi_c, wo_c, vals, np.asarray(y, dtype=dtype), chroma, valid, reason
 
 
+def lm_outputs(N, C):
+    """Zeroed per-texel outputs of a batched LM fit: ``ks, kd`` (N, C), ``cost`` (N,),
+    ``iterations, status`` (N,) int64."""
+    return (np.zeros((N, C)), np.zeros((N, C)), np.zeros(N), np.zeros(N, dtype=np.int64),
+            np.zeros(N, dtype=np.int64))
+
+
 def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", holdout=None):
     """Fit eq. 5 to each texel's pairs with the solver of ``options['solver']``.
 
@@ -305,11 +312,7 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", h
     solver = options["solver"]
     if solver == "lm":
         x = x0.copy()
-        ks = np.zeros((N, C))
-        kd = np.zeros((N, C))
-        cost = np.zeros(N)
-        iters = np.zeros(N, dtype=np.int64)
-        status = np.zeros(N, dtype=np.int64)
+        ks, kd, cost, iters, status = lm_outputs(N, C)
         T = solve.ISOTROPIC if tie == "isotropic" else solve.ANISOTROPIC
         # texels take from 1 to max_iterations iterations: small chunks balance the threads
         with numba.parallel_chunksize(_CHUNK_TEXELS):

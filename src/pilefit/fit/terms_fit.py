@@ -37,7 +37,7 @@ import numpy as np
 from ..model import matrix_to_quat, quat_to_matrix
 from ..params import predict
 from ..terms import MASKING_MU0, TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
-from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, prepare_pairs, psnr_db
+from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, lm_outputs, prepare_pairs, psnr_db
 from .eq5_terms import N_GEOM as _NG, STATE_SIZE as _NX
 from .solve_terms import fit_batch_terms, normal_matrix_batch, tie_matrix
 
@@ -76,11 +76,7 @@ def _run(wi, wo, y, x0, active, bits, options):
     """
     N, _, C = y.shape
     x = x0.copy()
-    ks = np.zeros((N, C))
-    kd = np.zeros((N, C))
-    cost = np.zeros(N)
-    iters = np.zeros(N, dtype=np.int64)
-    status = np.zeros(N, dtype=np.int64)
+    ks, kd, cost, iters, status = lm_outputs(N, C)
     jtj = np.zeros((N, _NG, _NG))
     if active.any():
         lo, hi = np.log(options["sigma_bounds"])
