@@ -40,6 +40,7 @@ from numba import njit
 from ..kernels import INV_PI, _spec_core
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX
 from .eq5 import nnls2, pair_columns_at, rotate_basis
+from .eq5 import texel_data as eq5_texel_data
 
 __all__ = ["TermsData", "texel_data", "cost", "albedo", "linearize", "retract", "freeze_bounds",
            "normal_matrix", "STATE_SIZE", "N_GEOM"]
@@ -68,58 +69,39 @@ TermsData = namedtuple("TermsData", ["W", "ci", "Y", "yy", "L", "ei", "eo", "lo"
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_constants(W, ci, L, ei, eo, DA):
+def _pair_constants(W, L, ei, eo, DA):
     """The per-pair constants of :data:`TermsData` from the packed directions ``W`` (6, P').
 
-    ``ci = cos_i``, ``L = (1 + wi . wo) / (2 pi)``, ``ei, eo = exp(-cos / MASKING_MU0)``,
-    ``DA[6] = cos_i L`` (``d a / d m``); a loop of its own over packed columns, which LLVM
-    vectorises (the exponentials dominate).
+    ``L = (1 + wi . wo) / (2 pi)``, ``ei, eo = exp(-cos / MASKING_MU0)``, ``DA[6] = cos_i L``
+    (``d a / d m``); a loop of its own over packed columns, which LLVM vectorises.
     """
-    for q in range(ci.shape[0]):
+    for q in range(L.shape[0]):
         dot = W[0, q] * W[3, q] + W[1, q] * W[4, q] + W[2, q] * W[5, q]
-        c0 = W[2, q]
-        ci[q] = c0
         L[q] = (1.0 + dot) * 0.5 * INV_PI
-        ei[q] = math.exp(-c0 / _MU0)
+        ei[q] = math.exp(-W[2, q] / _MU0)
         eo[q] = math.exp(-W[5, q] / _MU0)
-        DA[6, q] = c0 * L[q]
+        DA[6, q] = W[2, q] * L[q]
 
 
 @njit(cache=True)
 def texel_data(wi, wo, y, lo, hi, lobe):
     """Pack the pairs of one texel: ``wi, wo`` (P, 3), ``y`` (P, C) -> :data:`TermsData`
-    (``lobe``: evaluate the second lobe)."""
-    P, C = y.shape
-    keep = 0
-    for p in range(P):
-        # guard: a pair below either horizon is 0 in the model: it only adds to y.y
-        if float(wi[p, 2]) > 0.0 and float(wo[p, 2]) > 0.0:
-            keep += 1
-    W = np.empty((6, keep))
-    ci = np.empty(keep)
-    Y = np.empty((C, keep))
+    (``lobe``: evaluate the second lobe).
+
+    The pairs above both horizons are packed as for eq. 5 (:func:`pilefit.fit.eq5.texel_data`,
+    whose work columns serve as ``S``, ``SG``); a pair below either horizon is 0 in the model
+    and only adds to ``y.y``.
+    """
+    e = eq5_texel_data(wi, wo, y, lo, hi)
+    keep = e.ci.shape[0]
     L = np.empty(keep)
     ei = np.empty(keep)
     eo = np.empty(keep)
-    yy = np.zeros(C)
-    q = 0
-    for p in range(P):
-        for c in range(C):
-            yv = float(y[p, c])
-            yy[c] += yv * yv
-        if not (float(wi[p, 2]) > 0.0 and float(wo[p, 2]) > 0.0):
-            continue
-        for k in range(3):
-            W[k, q] = float(wi[p, k])
-            W[3 + k, q] = float(wo[p, k])
-        for c in range(C):
-            Y[c, q] = float(y[p, c])
-        q += 1
     DA = np.zeros((N_GEOM, keep))
-    _pair_constants(W, ci, L, ei, eo, DA)
+    _pair_constants(e.W, L, ei, eo, DA)
     k2 = keep if lobe else 0
-    return TermsData(W, ci, Y, yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep), DA, np.empty(keep),
-                     lobe, np.empty(keep), np.empty((5, keep)), np.empty(k2), np.empty((5, k2)))
+    return TermsData(e.W, e.ci, e.Y, e.yy, L, ei, eo, lo, hi, np.empty(keep), np.empty(keep), DA, np.empty(keep),
+                     lobe, e.A, e.G, np.empty(k2), np.empty((5, k2)))
 
 
 @njit(cache=True, error_model="numpy")
