@@ -29,6 +29,7 @@ def test_string_overrides_are_coerced():
     ({"solver": "nlopt:NOT_AN_ALGORITHM"}, "solver"), ({"solver": "bfgs"}, "solver"),
     ({"sigma_bounds": (2, 1)}, "sigma_bounds"), ({"max_iterations": 0}, "max_iterations"),
     ({"fresnel_ior": 1.5}, "fresnel_ior"), ({"n_pairs": 2.5}, "n_pairs"),
+    ({"terms_ftol": -1e-6}, "terms_ftol"), ({"terms_ftol": float("nan")}, "terms_ftol"),
 ])
 def test_bad_values_name_the_key(bad, key):
     with pytest.raises(ValueError, match=key):
@@ -38,3 +39,10 @@ def test_bad_values_name_the_key(bad, key):
 def test_unknown_preset():
     with pytest.raises(ValueError, match="preset"):
         resolve_options("turbo")
+
+
+def test_terms_ftol_defaults_and_accurate_preset():
+    # the terms fit's own tolerance: 1e-6 by default, the accurate preset converges as far as eq. 5
+    assert resolve_options("balanced")["terms_ftol"] == 1e-6
+    assert resolve_options("accurate")["terms_ftol"] == 1e-10
+    assert resolve_options("balanced", {"terms_ftol": "1e-8"})["terms_ftol"] == 1e-8

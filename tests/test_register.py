@@ -38,6 +38,23 @@ def test_bilinear_is_exact_on_a_linear_function_and_wraps():
         bilinear_taps([0.0], [0.0], 3, 3, "mirror")
 
 
+@pytest.mark.parametrize("mode", ["nearest", "wrap"])
+def test_view_spread_is_the_variance_of_the_bilinear_lookups(mode):
+    # the compiled plane-sweep cost against NumPy: bilinear taps, then numpy.var over the views
+    from pilefit.register import _view_spread
+
+    rng = np.random.default_rng(5)
+    V, H, W = 7, 9, 11
+    imgs = rng.normal(size=(V, H, W))
+    t = rng.normal(scale=1.5, size=(V, 2))
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    for z in (-1.0, 0.0, 0.37, 2.5):
+        idx, w = bilinear_taps(xx[None] - z * t[:, 0, None, None], yy[None] - z * t[:, 1, None, None], W, H, mode)
+        vals = np.einsum("vhwk,vhwk->vhw", w, imgs.reshape(V, H * W)[np.arange(V)[:, None, None, None], idx])
+        np.testing.assert_allclose(_view_spread(imgs, t, z, mode == "wrap"), vals.var(axis=0), rtol=1e-12,
+                                   atol=1e-14)
+
+
 def test_height_field_is_opt_in_and_checked():
     assert resolve_effects(None) == DEFAULT_EFFECTS  # the default dataset's effects: unchanged
     assert "height_field" not in resolve_effects({"height_field": None})
