@@ -189,15 +189,14 @@ def _derivative_columns(x, d):
 
     Passes over the pairs, each over few arrays so that LLVM vectorises it (one loop over
     all of them was 3-5 times slower): the lobe (eq. 5's pass), with ``d.lobe`` the second
-    lobe and their mixture, then the terms.
+    lobe, their mixture and ``d a / d w``, then the terms.
     """
     pair_columns_at(x, math.exp(x[0]), math.exp(x[1]), d.W, d.ci, d.S, d.SG)
     if d.lobe:  # d/du of the second lobe: gamma d/d(log sigma^gamma)
         pair_columns_at(x, math.exp(_GAMMA * x[0]), math.exp(_GAMMA * x[1]), d.W, d.ci, d.S2, d.SG2)
         _mix_lobes(x[_W], d.S, d.SG, d.S2, d.SG2)
-    _term_columns(x[_S], x[_M], d.ci, d.ei, d.eo, d.L, d.S, d.SG, d.A, d.B, d.DA, d.DB)
-    if d.lobe:
         _lobe_column(x[_S], d.ei, d.eo, d.S2, d.DA)
+    _term_columns(x[_S], x[_M], d.ci, d.ei, d.eo, d.L, d.S, d.SG, d.A, d.B, d.DA, d.DB)
 
 
 @njit(cache=True)

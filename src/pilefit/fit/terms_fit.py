@@ -164,8 +164,8 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
 
     def fit_sets(sets, start=x0):
         """Fit each texel with its own terms (``sets`` (N,) bit masks; 0: left out), from ``start``."""
-        res = [start.copy(), np.zeros((N, C)), np.zeros((N, C)), np.zeros(N), np.zeros(N, np.int64),
-               np.zeros((N, _NG, _NG))]
+        ks, kd, cost, iters, _ = lm_outputs(N, C)
+        res = [start.copy(), ks, kd, cost, iters, np.zeros((N, _NG, _NG))]
         for b in np.unique(sets[sets > 0]):
             act = sets == b
             for r, v in zip(res, _run(wi_c, wo_c, y, start, act, int(b), options)):
