@@ -16,11 +16,14 @@ overrides and, for the registration rows, :mod:`pilefit.register` before the fit
   periodic borders as the synthetic fabric is), the views resampled, the result written as a
   DFMF file with the source's K (as the pipeline's ``register`` stage does) and fitted; where
   the model selection of the estimate finds no parallax (height 0) the source is fitted as is;
-* ``+ masking``, ``+ multiscatter``, ``+ lobe2`` -- the fit option ``terms`` (per-texel selection by the default
-  ``term_selection``);
+* ``+ masking``, ``+ multiscatter``, ``+ lobe2`` -- the fit option ``terms`` (the default
+  ``term_scope: sample``: one weight per term for the state, from a subsample; per-texel
+  selection by the default ``term_selection``);
 * ``+ all terms, selection`` -- ``terms: all`` with ``term_selection: bic``;
 * ``+ registration, masking+multiscatter`` -- registration and the two terms the realistic data
   have (no second lobe), the cheaper choice;
+* ``everything on, per-texel weights`` -- the same with ``term_scope: texel`` (each texel fits
+  its own weights);
 * ``everything on`` -- registration and all terms with selection (the must-show row: the last).
 
 A row whose options this version of :data:`pilefit.fit.options.DEFAULTS` lacks is listed as
@@ -78,6 +81,8 @@ CONFIGS = [
      "overrides": {"terms": "all", "term_selection": "bic"}},
     {"label": "+ registration, masking+multiscatter", "register": True,
      "overrides": {"terms": "masking+multiscatter", "term_selection": "bic"}},
+    {"label": "everything on, per-texel weights", "register": True,
+     "overrides": {"terms": "all", "term_selection": "bic", "term_scope": "texel"}},
     {"label": "everything on", "register": True, "overrides": {"terms": "all", "term_selection": "bic"}},
 ]
 

@@ -192,6 +192,21 @@ class PipelineConfig:
         d = entry.get("direction")
         return [float(v) for v in (d if d is not None else brushing_direction(state))]
 
+    def needs_pool(self):
+        """Whether the tiles need the state's term weights (:func:`pilefit.fit.tile.needs_pool`)."""
+        from .fit.tile import needs_pool
+
+        return needs_pool(self.options)
+
+    def pool_box(self, texels=False):
+        """The block the term-weight job holds at once (one :data:`pilefit.fit.tile.POOL_BLOCK`
+        block); ``texels=True``: a box with the subsample's texels, for its run time."""
+        from .fit.tile import POOL_BLOCK
+
+        if texels:
+            return (0, 0, int(self.options["term_pool_texels"]), 1)
+        return (0, 0, POOL_BLOCK, POOL_BLOCK)
+
     def stage_options(self, stage):
         """The resolved options that ``stage`` (one of :data:`STAGES`) reads, plain and sorted.
 

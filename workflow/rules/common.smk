@@ -37,6 +37,7 @@ PATHS = {
     "register_height": "{dataset}/register/{state}.exr",
     "register_btf": "{dataset}/register/{state}.btf",
     # stage 2, fit.smk
+    "terms_pool": "{dataset}/terms/{state}.json",
     "tile_fit": "{dataset}/tiles/{state}/{tile}.fit.npz",
     "ndf_maps": "{dataset}/diagnostics/{state}/ndf/{tile}.npz",
     # stage 3, merge.smk
@@ -161,6 +162,15 @@ def fitted_btf():
     return result("register_btf" if config["register"]["enabled"] else "btf")
 
 
+def fit_inputs(wildcards):
+    """A tile's inputs: the BTF it is fitted to and, with `fit: {terms: ..., term_scope: sample}`
+    (the default scope), the state's term weights (rule pool_terms)."""
+    out = {"btf": fitted_btf()}
+    if PIPELINE.needs_pool():
+        out["pool"] = result("terms_pool")
+    return {k: v.format(**wildcards) for k, v in out.items()}
+
+
 def stage_options(stage):
     """The resolved options the stage 'fit' or 'ndf' reads: the stage's params, so that Snakemake
     re-runs its jobs (and the jobs after them) when one of them changes, and only then."""
@@ -177,6 +187,15 @@ def tile_mem_mb(wildcards, attempt=1):
 
 def tile_runtime_min(wildcards, attempt=1):
     return PIPELINE.tile_runtime_min(wildcards.dataset, tile_box(wildcards), attempt)
+
+
+def pool_mem_mb(wildcards, attempt=1):
+    """The term-weight job fits one pool block at a time: a tile job's memory for that block."""
+    return PIPELINE.tile_mem_mb(wildcards.dataset, PIPELINE.pool_box(), attempt)
+
+
+def pool_runtime_min(wildcards, attempt=1):
+    return PIPELINE.tile_runtime_min(wildcards.dataset, PIPELINE.pool_box(texels=True), attempt)
 
 
 def synth_mem_mb(wildcards, attempt=1):

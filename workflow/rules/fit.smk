@@ -5,9 +5,33 @@
 # in parallel; on SLURM the profile bundles them into group jobs (workflow/profiles/slurm).
 
 
-rule fit_tile:
+rule pool_terms:
+    """One state's light-transport term weights (`fit: {terms: ..., term_scope: sample}`): the
+    median over a seeded subsample of texels, each fitted with its own weights
+    (pilefit.fit.tile.pool_terms); every tile of the state is then fitted with them fixed."""
     input:
         btf=fitted_btf(),
+    output:
+        result("terms_pool"),
+    params:
+        options=stage_options("fit"),
+    log:
+        log_of("pool_terms/{state}"),
+    benchmark:
+        benchmark_of("pool_terms/{state}")
+    threads: threads_for("tile")
+    resources:
+        mem_mb=pool_mem_mb,
+        runtime=pool_runtime_min,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/pool_terms.py"
+
+
+rule fit_tile:
+    input:
+        unpack(fit_inputs),
     output:
         temp(result("tile_fit")),
     params:

@@ -263,7 +263,7 @@ def lm_outputs(N, C):
             np.zeros(N, dtype=np.int64))
 
 
-def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", holdout=None):
+def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", holdout=None, prepared=None):
     """Fit eq. 5 to each texel's pairs with the solver of ``options['solver']``.
 
     Parameters
@@ -283,6 +283,9 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", h
     holdout : (wi, wo, values) of shapes (N, Q, 3), (N, Q, 3), (N, Q, 3), optional
         Held-out pairs: never fitted (the result is the same bit for bit without them), only
         predicted, for ``psnr_holdout`` (:func:`holdout_psnr`); without them it is NaN.
+    prepared : tuple, optional
+        :func:`prepare_pairs` of these pairs and options, when the caller has it already (the
+        terms fit of the same chunk reuses it); computed here otherwise.
 
     Returns
     -------
@@ -301,7 +304,8 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", h
         raise ValueError("option 'fresnel_ior': a Fresnel factor is not supported by the solvers")
     apply_threads(options)
     N, P, _ = wi.shape
-    wi_c, wo_c, vals, y, chroma, valid, reason = prepare_pairs(wi, wo, values, options)
+    wi_c, wo_c, vals, y, chroma, valid, reason = (prepare_pairs(wi, wo, values, options) if prepared is None
+                                                  else prepared)
     C = y.shape[-1]
     x0 = _state_from_init(init, N)
     lo, hi = np.log(options["sigma_bounds"])

@@ -55,6 +55,15 @@ term_selection : str
     ``'bic'`` (a term stays where its Wald statistic beats the BIC's price of a parameter and
     the final model beats eq. 5 by the BIC), ``'holdout'`` (the candidate that predicts the
     held-out pairs best; needs ``holdout > 0``) or ``'always'`` (every identifiable term).
+term_scope : str
+    ``'sample'`` (one weight per term for the whole state: the median over a seeded
+    subsample of ``term_pool_texels`` texels, each fitted with its own weights; every texel
+    is then refitted with them fixed, :func:`pilefit.fit.tile.pool_terms`) or ``'texel'``
+    (each texel fits its own weights). Measured on the realistic default data
+    (``docs/light-transport.md``): ``'sample'`` is both more accurate and cheaper.
+term_pool_texels : int
+    Texels of the subsample that estimates the sample's weights (``term_scope: sample``),
+    taken as seeded random 8 x 8 blocks; all texels when the state has fewer.
 fresnel_ior : float or None
     Must be ``None`` (F = 1, as the authors rendered); a dielectric Fresnel factor is
     not supported by the compiled kernels and is rejected with a ValueError.
@@ -95,6 +104,8 @@ DEFAULTS = {
     "terms": "none",
     "term_selection": "bic",
     "terms_ftol": 1e-6,
+    "term_scope": "sample",
+    "term_pool_texels": 64,
     "fresnel_ior": None,
     "seed": 0,
     "sigma_bounds": (1e-3, 1e3),
@@ -112,6 +123,7 @@ MAXIMA = {
     "ndf_samples": 65536,
     "max_iterations": 1_000_000,
     "chunk_texels": 1 << 20,
+    "term_pool_texels": 1 << 24,
     "threads": 4096,
     "seed": 2**63 - 1,
 }
@@ -122,7 +134,7 @@ PRESETS = {
     "fast": {"n_pairs": 256, "ndf_resolution": 16, "ndf_samples": 1, "max_iterations": 25,
              "ftol": 1e-6, "dtype": "float32"},
     "balanced": {},
-    "accurate": {"n_pairs": 0, "terms_ftol": 1e-10},
+    "accurate": {"n_pairs": 0, "terms_ftol": 1e-10, "term_pool_texels": 256},
 }
 
 #: Knobs that change only speed or peak memory, never a result: the fits and the NDF maps are
@@ -142,6 +154,7 @@ _CHOICES = {
     "dtype": ("float64", "float32"),
     "model_selection": ("none", "bic", "psnr_target"),
     "term_selection": ("bic", "holdout", "always"),
+    "term_scope": ("sample", "texel"),
 }
 
 
@@ -239,7 +252,7 @@ def resolve_options(preset=None, overrides=None):
     for key, choices in _CHOICES.items():
         if opts[key] not in choices:
             raise ValueError(f"option {key!r}: expected one of {choices}, got {opts[key]!r}")
-    for key in ("ndf_resolution", "ndf_samples", "max_iterations", "chunk_texels"):
+    for key in ("ndf_resolution", "ndf_samples", "max_iterations", "chunk_texels", "term_pool_texels"):
         if opts[key] < 1:
             raise ValueError(f"option {key!r} must be >= 1, got {opts[key]}")
     for key in ("n_pairs", "threads", "seed"):

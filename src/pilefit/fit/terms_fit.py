@@ -27,6 +27,14 @@ fill is ``m ks``, the second lobe ``w ks``), ``lobe2`` also ``max |log sigma| >=
 terms (:data:`pilefit.terms.TERM_BITS`: 1 masking, 2 multiscatter, 4 lobe2) plus
 :data:`pilefit.terms.UNIDENTIFIED_BITS` (8, 16, 32) where the term was requested but not
 identifiable.
+
+With ``options['term_scope'] = 'sample'`` (the default of the file-level fits) the weights
+are the sample's, not the texel's: :func:`pilefit.fit.tile.pool_terms` fits a seeded subsample
+of the state's texels as above and takes, per term, the median weight over them (0 where a
+texel dropped the term, so a term kept by fewer than half of them is off); :func:`fit_terms`
+then fixes those weights (``pooled=``) and refits each texel's geometry and albedos, keeping
+the terms where they pay. Interreflection and shadowing are properties of the pile, and one
+weight per state no longer trades against ``kd``, ``ks`` and ``sigma`` texel by texel.
 """
 
 from __future__ import annotations
@@ -111,7 +119,43 @@ def _n_terms(bits):
     return sum((np.asarray(bits) & b) > 0 for b in TERM_BITS.values()).astype(np.int64)
 
 
-def fit_terms(wi, wo, values, base, options, holdout=None):
+def _wald_kept(full, x, jtj, cost, n_vals, C):
+    """The terms each texel keeps after its full fit: Wald statistic ``> ln n`` (module docstring).
+
+    ``full`` (N,) the bit masks fitted, ``x`` (N, 14) states, ``jtj`` (N, 8, 8) profiled normal
+    matrices, ``cost`` (N,) half the RSS, ``n_vals`` fitted values per texel. Returns (N,) bit masks.
+    """
+    chosen = full.copy()
+    for b in np.unique(full[full > 0]):
+        sel = np.flatnonzero(full == b)
+        free = _free(int(b), C)[:-2 * C]  # the non-linear ones
+        dof = max(n_vals - len(free) - 2 * C, 1)
+        sub = jtj[sel][:, free][:, :, free]
+        # a term frozen at a bound has a zero row (solve_terms): decouple it (unit
+        # diagonal), so the others' variances are those of the texel's free parameters
+        diag = np.einsum("nii->ni", sub)
+        frozen = diag <= 0.0
+        sub[frozen[:, :, None] & np.eye(len(free), dtype=bool)[None]] = 1.0
+        ok = np.linalg.eigvalsh(sub)[:, 0] > 1e-12 * np.abs(sub).max(axis=(1, 2))
+        inv = np.full(sub.shape, np.inf)
+        if ok.any():
+            inv[ok] = np.linalg.inv(sub[ok])
+        for t in TERM_BITS:
+            if not b & TERM_BITS[t]:
+                continue
+            j = free.index(_SLOT[t])
+            value = x[sel, _STATE[t]]
+            var = inv[:, j, j] * 2 * cost[sel] / dof
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z2 = np.where(var > 0, value ** 2 / var, 0.0)
+            # frozen at 0: not wanted; frozen at the upper bound: wanted as much as it can be
+            z2 = np.where(frozen[:, j], np.where(value > 0, np.inf, 0.0), z2)
+            weak = ~(z2 > np.log(n_vals))
+            chosen[sel[weak]] &= ~TERM_BITS[t]
+    return chosen
+
+
+def fit_terms(wi, wo, values, base, options, holdout=None, pooled=None, prepared=None):
     """Add the requested light-transport terms to an eq. 5 fit, per texel where they pay.
 
     Parameters
@@ -121,6 +165,16 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     options : dict   resolved options (``terms``, ``term_selection``; LM settings)
     holdout : (wi, wo, values) (N, Q, 3) or None   held-out pairs (``psnr_holdout``; the
         ``'holdout'`` criterion)
+    pooled : dict or None   the sample's term weights (:func:`pilefit.fit.tile.pool_terms`:
+        ``masking``, ``multiscatter``, ``lobe2`` floats, 0 for a term the sample does not
+        have, and ``unidentified`` {term: bool}). Given, every fitted texel gets those weights
+        fixed (only its geometry and albedos are fitted again) and keeps them where
+        ``term_selection`` says they pay (``'bic'``: a lower RSS, since the weights are not the
+        texel's own parameters; ``'holdout'``: a better held-out prediction); a term the sample
+        could not identify is flagged on every texel. None: each texel fits its own weights
+        (``term_scope: texel``).
+    prepared : tuple, optional   :func:`pilefit.fit.core.prepare_pairs` of these pairs and
+        options (the eq. 5 fit's), computed here otherwise
 
     Returns
     -------
@@ -144,7 +198,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
         raise ValueError("option term_selection='holdout' needs held-out pairs (holdout > 0 and n_pairs > 0)")
     if options["solver"] != "lm":
         raise ValueError("the light-transport terms are fitted by the 'lm' solver only")
-    wi_c, wo_c, vals, y, chroma, valid, _ = prepare_pairs(wi, wo, values, options)
+    wi_c, wo_c, vals, y, chroma, valid, _ = prepare_pairs(wi, wo, values, options) if prepared is None else prepared
     C = y.shape[-1]
     fitted = valid & (np.asarray(base["valid"]) > 0) & (np.asarray(base["model"]) == 2)
     # which requested terms each texel can identify (bit masks)
@@ -172,45 +226,32 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
                 r[act] = v[act]
         return res
 
-    x, ks, kd, cost, it, jtj = fit_sets(full)
-    chosen = full.copy()
-    if rule != "always":  # Wald statistics of the terms from the profiled normal matrix
-        for b in np.unique(full[full > 0]):
-            sel = np.flatnonzero(full == b)
-            free = _free(int(b), C)[:-2 * C]  # the non-linear ones
-            dof = max(n_vals - len(free) - 2 * C, 1)
-            sub = jtj[sel][:, free][:, :, free]
-            # a term frozen at a bound has a zero row (solve_terms): decouple it (unit
-            # diagonal), so the others' variances are those of the texel's free parameters
-            diag = np.einsum("nii->ni", sub)
-            frozen = diag <= 0.0
-            sub[frozen[:, :, None] & np.eye(len(free), dtype=bool)[None]] = 1.0
-            ok = np.linalg.eigvalsh(sub)[:, 0] > 1e-12 * np.abs(sub).max(axis=(1, 2))
-            inv = np.full(sub.shape, np.inf)
-            if ok.any():
-                inv[ok] = np.linalg.inv(sub[ok])
+    if pooled is not None:  # the sample's weights, fixed: only the geometry is fitted again
+        on = 0
+        for t in names:
+            if pooled["unidentified"].get(t, False):
+                flags[fitted] |= UNIDENTIFIED_BITS[t]
+            elif pooled[t] > 0:
+                on |= TERM_BITS[t]
+                x0[:, _STATE[t]] = pooled[t]
+        full = np.where(fitted, on, 0)
+        x, ks, kd, cost, it, jtj = _run(wi_c, wo_c, y, x0, full > 0, 0, options)  # terms tied off
+        chosen = full.copy()
+    else:
+        x, ks, kd, cost, it, jtj = fit_sets(full)
+        chosen = full.copy()
+        if rule != "always":
+            chosen = _wald_kept(full, x, jtj, cost, n_vals, C)
+            # texels whose kept terms differ from the full set are fitted again with the kept ones
+            redo = np.where((chosen > 0) & (chosen != full), chosen, 0)
+            # started from the full fit with the dropped terms at 0: the kept ones are near their
+            # optimum already (the dropped ones were not significant), so few iterations remain
+            warm = x.copy()
             for t in TERM_BITS:
-                if not b & TERM_BITS[t]:
-                    continue
-                j = free.index(_SLOT[t])
-                value = x[sel, _STATE[t]]
-                var = inv[:, j, j] * 2 * cost[sel] / dof
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    z2 = np.where(var > 0, value ** 2 / var, 0.0)
-                # frozen at 0: not wanted; frozen at the upper bound: wanted as much as it can be
-                z2 = np.where(frozen[:, j], np.where(value > 0, np.inf, 0.0), z2)
-                weak = ~(z2 > np.log(n_vals))
-                chosen[sel[weak]] &= ~TERM_BITS[t]
-        # texels whose kept terms differ from the full set are fitted again with the kept ones
-        redo = np.where((chosen > 0) & (chosen != full), chosen, 0)
-        # started from the full fit with the dropped terms at 0: the kept ones are near their
-        # optimum already (the dropped ones were not significant), so few iterations remain
-        warm = x.copy()
-        for t in TERM_BITS:
-            warm[(redo & TERM_BITS[t]) == 0, _STATE[t]] = 0.0
-        res = fit_sets(redo, warm)
-        for a, r in zip((x, ks, kd, cost, it, jtj), res):
-            a[redo > 0] = r[redo > 0]
+                warm[(redo & TERM_BITS[t]) == 0, _STATE[t]] = 0.0
+            res = fit_sets(redo, warm)
+            for a, r in zip((x, ks, kd, cost, it, jtj), res):
+                a[redo > 0] = r[redo > 0]
     if rule == "holdout":  # among eq. 5, all terms and the kept terms: the best held-out prediction
         peak = fit_peak(values)
         cands = [holdout_psnr(*holdout, out, peak)]
@@ -237,7 +278,8 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
         rss = np.square(np.subtract(vals[act], pred, dtype=np.float64)).sum(axis=(1, 2))
     if rule == "bic":  # the final model against eq. 5 by the BIC itself, on RGB (eq. 5 wins a tie)
         base_rss = np.asarray(base["rmse"], np.float64)[act] ** 2 * (P * 3)
-        k = 5 + 2 * C + _n_terms(chosen[act])
+        # the sample's weights are not the texel's parameters: the same k as eq. 5
+        k = 5 + 2 * C + (0 if pooled is not None else _n_terms(chosen[act]))
         better = _bic(rss, 3 * P, k) < _bic(base_rss, 3 * P, 5 + 2 * C)
         keep = np.flatnonzero(act)[better]
         act[:] = False
@@ -260,7 +302,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None):
     normal_matrix_batch(wi_c, wo_c, y, x, ks, kd, act, JtJ)
     for b in np.unique(chosen[act]):
         sel = act & (chosen == b)
-        free = _free(int(b), C)
+        free = _free(0 if pooled is not None else int(b), C)
         e = gauss_newton_stderr(JtJ[sel][:, free][:, :, free], 2 * cost[sel], n_vals - len(free))
         nt = len(free) - 5 - 2 * C
         e_ks, e_kd = e[:, 5 + nt::2], e[:, 6 + nt::2]

@@ -13,17 +13,120 @@ import time
 import numpy as np
 
 from ..params import flatten, unflatten
-from .core import fit_pairs
+from .core import fit_pairs, prepare_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
 from .pairs import holdout_size, read_holdout, read_pairs, row_chunks
 from .select import select_models
+from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
 from .terms_fit import fit_terms
 
-__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
+__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory",
+           "pool_terms", "needs_pool", "POOL_BLOCK", "write_pool", "read_pool"]
+
+#: Side of the blocks (texels) the sample's term weights are estimated on (:func:`pool_terms`).
+POOL_BLOCK = 8
 
 
-def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None):
+def needs_pool(options):
+    """Whether a fit with these options needs the sample's term weights (:func:`pool_terms`)."""
+    return options["terms"] != "none" and options["term_scope"] == "sample"
+
+
+def pool_blocks(width, height, n_texels, seed):
+    """Seeded random blocks ``(x0, y0, w, h)`` of :data:`POOL_BLOCK` texels a side (clipped at
+    the border), at least ``n_texels`` texels together, none twice; all blocks when there
+    are too few."""
+    grid = tile_grid(width, height, POOL_BLOCK)
+    order = np.random.default_rng([int(seed), 0x706F6F6C]).permutation(len(grid))  # "pool"
+    out, n = [], 0
+    for i in order:
+        if n >= n_texels:
+            break
+        out.append(grid[i])
+        n += grid[i][2] * grid[i][3]
+    return sorted(out, key=lambda b: (b[1], b[0]))
+
+
+def pool_terms(btf, options, progress=None):
+    """The sample's light-transport term weights (``term_scope: sample``).
+
+    The texels of :func:`pool_blocks` (``options['term_pool_texels']``, over the whole
+    BTF) are fitted with their own weights (``term_scope: texel``: each keeps a term where
+    ``term_selection`` says it pays). Per requested term, the sample's weight is the median
+    over the valid texels of their weights, 0 where a texel dropped it: a term that fewer
+    than half of them keep is off (weight 0). A term that fewer than half of them can
+    identify (too few grazing pairs, ks = 0, sigma near 1) is marked ``unidentified``.
+
+    Parameters
+    ----------
+    btf : pilefit.btf.BTF
+    options : dict   resolved options
+    progress : callable(done_texels, total_texels), optional
+
+    Returns
+    -------
+    dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
+    ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
+    texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
+    ``[x0, y0, w, h]``).
+    """
+    names = parse_terms(options["terms"])
+    blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
+    own = dict(options, term_scope="texel")
+    fits, done, total = [], 0, sum(b[2] * b[3] for b in blocks)
+    for (x, y, w, h) in blocks:
+        fits.append({k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in
+                     fit_block(btf, x, y, w, h, own).items() if k in ("valid", "terms", *TERM_CHANNELS.values())})
+        done += w * h
+        if progress is not None:
+            progress(done, total)
+    fit = {k: np.concatenate([f[k] for f in fits]) for k in fits[0]} if fits else {}
+    valid = np.asarray(fit.get("valid", np.zeros(0))) > 0
+    bits = np.asarray(fit.get("terms", np.zeros(0))).astype(np.int64)[valid]
+    out = {t: 0.0 for t in TERM_BITS}
+    out.update(unidentified={}, kept_share={}, texels=int(valid.sum()), blocks=[list(b) for b in blocks])
+    for t in names:
+        # guard: no valid texel in the subsample -> the term cannot be identified
+        unid = not valid.any() or np.mean((bits & UNIDENTIFIED_BITS[t]) > 0) > 0.5
+        kept = (bits & TERM_BITS[t]) > 0
+        out["unidentified"][t] = bool(unid)
+        out["kept_share"][t] = float(kept.mean()) if valid.any() else 0.0
+        if not unid:
+            w = np.where(kept, np.asarray(fit[TERM_CHANNELS[t]], np.float64)[valid], 0.0)
+            out[t] = float(np.median(w))
+    return out
+
+
+def write_pool(path, pooled):
+    """Write :func:`pool_terms`' result as JSON, atomically."""
+    import json
+
+    from ..atomic import write_text
+
+    return write_text(path, json.dumps(pooled, indent=1, sort_keys=True) + "\n")
+
+
+def read_pool(path):
+    """Read a :func:`write_pool` file; ValueError naming the file for anything else."""
+    import json
+    import math
+
+    try:
+        with open(path) as fh:
+            pooled = json.load(fh)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a term-weight file ({exc})") from None
+    if not isinstance(pooled, dict) or not isinstance(pooled.get("unidentified"), dict):
+        raise ValueError(f"{path}: not a term-weight file (no 'unidentified' table)")
+    for t in TERM_BITS:
+        v = pooled.get(t)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"{path}: term weight {t!r} must be a finite number >= 0, got {v!r}")
+    return pooled
+
+
+def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None, pooled=None):
     """Fit eq. 5 to every texel of a block of a BTF.
 
     Parameters
@@ -37,6 +140,8 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     pairs : (wi, wo, values) flattened as :func:`read_pairs` returns, optional; by default
         they are read chunk by chunk (``chunk_texels``), which bounds the memory
     timings : dict, optional   seconds are added to its ``pairs`` (reading) and ``fit`` keys
+    pooled : dict, optional   the sample's term weights (:func:`pool_terms`); needed when
+        :func:`needs_pool` (``terms`` on, ``term_scope: sample``)
 
     The held-out pairs (``options['holdout']``, :func:`pilefit.fit.pairs.read_holdout`) are
     read from ``btf`` with each chunk and only predicted (``psnr_holdout``): the fitted
@@ -46,6 +151,8 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     -------
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
     """
+    if needs_pool(options) and pooled is None:
+        raise ValueError("term_scope 'sample' needs the sample's term weights (pooled=, from pool_terms)")
     N = w * h
     init = flatten(init_params, keys=("basis", "sigma"), texel_shape=(h, w))[0]
     parts = []
@@ -60,9 +167,11 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
         held = read_holdout(btf, x0, y0 + r0, w, hh, options)
         t1 = time.perf_counter()
         sub = {k: v[sl] for k, v in init.items()}
-        part = fit_pairs(wi, wo, vals, sub, options, holdout=held)
+        prep = prepare_pairs(wi, wo, vals, options)  # once for eq. 5 and the terms
+        part = fit_pairs(wi, wo, vals, sub, options, holdout=held, prepared=prep)
         if options["terms"] != "none":
-            part = fit_terms(wi, wo, vals, part, options, holdout=held)
+            part = fit_terms(wi, wo, vals, part, options, holdout=held, prepared=prep,
+                             pooled=pooled if options["term_scope"] == "sample" else None)
         if options["model_selection"] != "none":
             part = select_models(wi, wo, vals, part, options, holdout=held)
         parts.append(part)
@@ -77,7 +186,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     return unflatten(out, (h, w))
 
 
-def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
+def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=None):
     """The whole per-tile stage: NDF (eq. 7-8) -> initial axes (eq. 9-12) -> fit (eq. 13-15).
 
     Nothing is written and nothing is decoded twice: the NDF maps are computed from the
@@ -95,6 +204,9 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
     options : dict   resolved options
     progress : callable(done_texels, total_texels), optional
     timings : dict, optional   seconds are added to its ``ndf``, ``init``, ``pairs``, ``fit`` keys
+        (and ``pool``, the sample's term weights, when computed here)
+    pooled : dict, optional   the sample's term weights (:func:`pool_terms`); when they are
+        needed (:func:`needs_pool`) and not given they are computed here, over the whole BTF
 
     Returns
     -------
@@ -103,6 +215,11 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
     Peak memory: the block's NDF maps, ``8 w h R^2`` bytes for ``R = ndf_resolution``, plus
     one chunk of pairs and the solver's arrays (:func:`fit_memory`).
     """
+    if needs_pool(options) and pooled is None:
+        t0 = time.perf_counter()
+        pooled = pool_terms(btf, options)
+        if timings is not None:
+            timings["pool"] = timings.get("pool", 0.0) + time.perf_counter() - t0
     t0 = time.perf_counter()
     nd = estimate_ndf(btf, x0, y0, w, h, options)
     t1 = time.perf_counter()
@@ -113,7 +230,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None):
         timings["ndf"] = timings.get("ndf", 0.0) + (t1 - t0)
         timings["init"] = timings.get("init", 0.0) + (t2 - t1)
     init = unflatten({"basis": basis, "sigma": sigma}, (h, w))
-    return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings)
+    return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings, pooled=pooled)
 
 
 def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32):
@@ -174,7 +291,7 @@ def tile_grid(width, height, tile):
             for y in range(0, height, tile) for x in range(0, width, tile)]
 
 
-def fit_btf(btf, options, tile=32, progress=None, region=None):
+def fit_btf(btf, options, tile=32, progress=None, region=None, pooled=None):
     """Fit a whole BTF (or a region ``(x0, y0, w, h)``): :func:`fit_block` per tile.
 
     Returns ``(params, timings)``: params of ``(H, W, ...)`` arrays, timings a dict of
@@ -182,14 +299,22 @@ def fit_btf(btf, options, tile=32, progress=None, region=None):
     the maps), ``pairs`` (reading the pairs, once) and ``fit``. Peak memory grows with
     ``tile`` up to ``chunk_texels`` texels: the NDF maps of a tile and the pairs of one
     chunk are held at once (about 150 MB for 32 x 32 texels and 4096 pairs).
+
+    With ``term_scope: sample`` the sample's term weights (:func:`pool_terms`, over the whole
+    BTF, also with a ``region``) are computed once, first, unless ``pooled`` gives them;
+    ``timings['pool']`` is their time.
     """
     X0, Y0, W, H = (0, 0, btf.width, btf.height) if region is None else region
     out = None
     timings = {"ndf": 0.0, "pairs": 0.0, "init": 0.0, "fit": 0.0}
+    if needs_pool(options) and pooled is None:
+        t0 = time.perf_counter()
+        pooled = pool_terms(btf, options)
+        timings["pool"] = time.perf_counter() - t0
     done = 0
     for (x, y, w, h) in tile_grid(W, H, tile):
         x, y = x + X0, y + Y0
-        res = fit_block(btf, x, y, w, h, options, timings=timings)
+        res = fit_block(btf, x, y, w, h, options, timings=timings, pooled=pooled)
         if out is None:
             out = {k: np.zeros((H, W) + v.shape[2:], v.dtype) for k, v in res.items()}
         for k, v in res.items():

@@ -1,0 +1,173 @@
+"""The sample's light-transport term weights (``term_scope: sample``): pilefit.fit.tile.pool_terms,
+the fixed-weight fit of pilefit.fit.terms_fit.fit_terms(pooled=...), and the term-weight file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pilefit.btf import CLEAN_EFFECTS, read_btf, synthesize_dataset
+from pilefit.fit import fit_block, fit_btf, fit_pairs, fit_terms, fit_tile, resolve_options
+from pilefit.fit.tile import POOL_BLOCK, needs_pool, pool_blocks, pool_terms, read_pool, write_pool
+from pilefit.params import predict
+from pilefit.terms import TERM_BITS, UNIDENTIFIED_BITS
+
+from test_fit_terms import _data
+
+# small and quick: 256 pairs (still >= 8 grazing ones per texel), 16 x 16 NDF maps
+QUICK = {"n_pairs": 256, "ndf_resolution": 16, "max_iterations": 30, "terms": "all", "term_pool_texels": 64}
+
+
+@pytest.fixture(scope="module")
+def btfs(tmp_path_factory):
+    """12 x 12 texels of one state: with shadowing 0.5 and interreflection 0.05 (the
+    synthetic truth's formulas are the terms'), and clean (eq. 5 and 1 % noise)."""
+    out = {}
+    for name, eff in (("terms", dict(CLEAN_EFFECTS, shadowing=0.5, interreflection=0.05)),
+                      ("clean", CLEAN_EFFECTS)):
+        d = tmp_path_factory.mktemp(name)
+        synthesize_dataset(d, width=12, height=12, states=["top_left"], seed=4, effects=eff)
+        out[name] = read_btf(d / "top_left.btf")
+    return out
+
+
+def test_pool_blocks_are_seeded_distinct_and_inside():
+    a = pool_blocks(20, 13, 100, seed=3)
+    assert a == pool_blocks(20, 13, 100, seed=3)
+    assert a != pool_blocks(20, 13, 100, seed=4)
+    assert len(set(a)) == len(a)
+    assert sum(w * h for _, _, w, h in a) >= 100
+    for x, y, w, h in a:
+        assert x % POOL_BLOCK == 0 and y % POOL_BLOCK == 0
+        assert 1 <= w <= POOL_BLOCK and 1 <= h <= POOL_BLOCK and x + w <= 20 and y + h <= 13
+    # fewer texels than asked: all of them; one texel asked: one block
+    assert pool_blocks(5, 5, 1000, seed=0) == [(0, 0, 5, 5)]
+    assert len(pool_blocks(64, 64, 1, seed=0)) == 1
+
+
+def test_pool_recovers_the_sample_weights(btfs):
+    opts = resolve_options("fast", QUICK)
+    pooled = pool_terms(btfs["terms"], opts)
+    assert 64 <= pooled["texels"] == sum(w * h for _, _, w, h in pooled["blocks"]) < 144
+    assert pooled["masking"] == pytest.approx(0.5, abs=0.05)
+    assert pooled["multiscatter"] == pytest.approx(0.05, abs=0.01)
+    assert pooled["lobe2"] == 0.0  # not in the data: kept by fewer than half
+    assert pooled["kept_share"]["masking"] > 0.5 and pooled["kept_share"]["lobe2"] < 0.5
+    assert not any(pooled["unidentified"].values())
+
+
+def test_fit_block_fixes_the_pooled_weights_and_finds_them_itself(btfs):
+    btf = btfs["terms"]
+    opts = resolve_options("fast", QUICK)
+    pooled = pool_terms(btf, opts)
+    timings = {}
+    own = fit_block(btf, 2, 3, 7, 6, opts, timings=timings)  # computes the weights itself
+    given = fit_block(btf, 2, 3, 7, 6, opts, pooled=pooled)
+    assert timings["pool"] > 0
+    for k in given:
+        np.testing.assert_array_equal(own[k], given[k], err_msg=k)
+    bits = given["terms"].astype(int)
+    for t in ("masking", "multiscatter"):
+        kept = (bits & TERM_BITS[t]) > 0
+        assert kept.mean() > 0.8, t
+        assert np.all(given[t][kept] == pooled[t]) and np.all(given[t][~kept] == 0), t
+    assert np.all(given["lobe2"] == 0) and not np.any(bits & TERM_BITS["lobe2"])
+    # the texture of the whole BTF uses the same weights (fit_btf pools once, over the whole BTF)
+    whole, t = fit_btf(btf, opts, tile=5, region=(2, 3, 7, 6))
+    np.testing.assert_array_equal(whole["masking"], given["masking"])
+    assert t["pool"] > 0
+
+
+def test_clean_data_pool_is_off_and_the_fit_is_eq5_bit_for_bit(btfs):
+    btf = btfs["clean"]
+    opts = resolve_options("fast", QUICK)
+    pooled = pool_terms(btf, opts)
+    assert all(pooled[t] == 0 for t in TERM_BITS)
+    with_terms = fit_block(btf, 0, 0, 6, 6, opts, pooled=pooled)
+    plain = fit_block(btf, 0, 0, 6, 6, dict(opts, terms="none"))
+    for k in ("basis", "sigma", "ks", "kd", "psnr", "psnr_holdout", "stderr_kd"):
+        np.testing.assert_array_equal(with_terms[k], plain[k], err_msg=k)
+    assert np.all(with_terms["terms"] == 0)
+
+
+def test_fit_tile_needs_the_weights(btfs):
+    opts = resolve_options("fast", QUICK)
+    assert needs_pool(opts) and not needs_pool(dict(opts, term_scope="texel"))
+    assert not needs_pool(dict(opts, terms="none"))
+    init = {"basis": np.tile([0, 0, 0, 1.0], (2, 2, 1)), "sigma": np.full((2, 2, 2), 0.5)}
+    with pytest.raises(ValueError, match="term weights"):
+        fit_tile(btfs["terms"], 0, 0, 2, 2, init, opts)
+
+
+def test_fixed_weights_at_the_truth_recover_kd_and_count_no_parameter():
+    wi, wo, y, truth = _data(N=16, n_pairs=1024, seed=5)
+    opts = resolve_options("balanced", {"terms": "all", "n_pairs": 1024})
+    base = fit_pairs(wi, wo, y, {"basis": truth["basis"], "sigma": truth["sigma"]}, opts)
+    pooled = {"masking": 0.5, "multiscatter": 0.05, "lobe2": 0.0,
+              "unidentified": {"masking": False, "multiscatter": False, "lobe2": True}}
+    out = fit_terms(wi, wo, y, base, opts, pooled=pooled)
+    bits = out["terms"].astype(int)
+    assert np.all(bits & 3 == 3)  # the true terms lower the RSS everywhere
+    assert np.all(bits & UNIDENTIFIED_BITS["lobe2"])  # the sample could not identify it: said so
+    assert np.all(out["masking"] == 0.5) and np.all(out["multiscatter"] == 0.05) and np.all(out["lobe2"] == 0)
+    kd_rel = np.median(np.abs(out["kd"] - truth["kd"]) / truth["kd"])
+    base_kd_rel = np.median(np.abs(base["kd"] - truth["kd"]) / truth["kd"])
+    assert kd_rel < 0.03 < base_kd_rel
+    for k in ("psnr", "rmse", "stderr_kd", "stderr_ks", "stderr_sigma", "stderr_angle"):
+        assert np.isfinite(out[k]).all(), k
+    # the RSS of the kept model is the texel's, with the model as written to the channels
+    res = y - predict(wi, wo, out)
+    assert np.allclose(out["rmse"], np.sqrt(np.mean(res ** 2, axis=(1, 2))), rtol=1e-6)
+    # wrong weights: a texel keeps them only where they lower its RSS (BIC with equal k)
+    wrong = dict(pooled, masking=1.0, multiscatter=0.5)
+    bad = fit_terms(wi, wo, y, base, opts, pooled=wrong)
+    kept = (bad["terms"].astype(int) & 3) > 0
+    assert np.all(bad["rmse"][kept] < base["rmse"][kept])
+    assert np.array_equal(bad["kd"][~kept], base["kd"][~kept])
+
+
+def test_term_weight_file_round_trip_and_errors(tmp_path):
+    pooled = {"masking": 0.5, "multiscatter": 0.05, "lobe2": 0.0, "unidentified": {"lobe2": False},
+              "kept_share": {"lobe2": 0.1}, "texels": 64, "blocks": [[0, 0, 8, 8]]}
+    p = write_pool(tmp_path / "w.json", pooled)
+    assert read_pool(p) == pooled
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="bad.json: not a term-weight file"):
+        read_pool(tmp_path / "bad.json")
+    (tmp_path / "neg.json").write_text(json.dumps(dict(pooled, masking=-1)))
+    with pytest.raises(ValueError, match="neg.json: term weight 'masking'"):
+        read_pool(tmp_path / "neg.json")
+    (tmp_path / "list.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="list.json"):
+        read_pool(tmp_path / "list.json")
+    with pytest.raises(ValueError, match="missing.json"):
+        read_pool(tmp_path / "missing.json")
+
+
+def test_options_check_the_scope_and_the_subsample():
+    assert resolve_options(None)["term_scope"] == "sample"
+    assert resolve_options(None)["term_pool_texels"] == 64
+    assert resolve_options("accurate")["term_pool_texels"] == 256
+    assert resolve_options(None, {"term_scope": "texel"})["term_scope"] == "texel"
+    with pytest.raises(ValueError, match="term_scope"):
+        resolve_options(None, {"term_scope": "state"})
+    with pytest.raises(ValueError, match="term_pool_texels"):
+        resolve_options(None, {"term_pool_texels": 0})
+
+
+def test_fit_command_pools_once_and_records_the_weights(btfs, tmp_path, capsys):
+    from pilefit.cli import main
+    from pilefit.textures import read_texture
+
+    btf = btfs["terms"]
+    sets = [a for k, v in QUICK.items() for a in ("--set", f"{k}={v}")]
+    out = tmp_path / "t.exr"
+    assert main(["fit", str(btf.path), "-o", str(out), "--preset", "fast", *sets, "--region", "0", "0", "6", "6",
+                 "--raw"]) == 0
+    err = capsys.readouterr().err
+    assert "term weights of the sample" in err
+    tex = read_texture(out)
+    recorded = json.loads(tex["_attributes"]["pilefit.term_weights"])
+    assert recorded == json.loads(json.dumps(pool_terms(btf, resolve_options("fast", QUICK))))
+    kept = (tex["terms"].astype(int) & TERM_BITS["masking"]) > 0
+    assert kept.any() and np.allclose(tex["masking"][kept], recorded["masking"], rtol=1e-6)
