@@ -20,11 +20,13 @@ overrides and, for the registration rows, :mod:`pilefit.register` before the fit
   ``term_scope: sample``: one weight per term for the state, from a subsample; per-texel
   selection by the default ``term_selection``);
 * ``+ all terms, selection`` -- ``terms: all`` with ``term_selection: bic``;
-* ``+ registration, masking+multiscatter`` -- registration and the two terms the realistic data
-  have (no second lobe), the cheaper choice;
-* ``everything on, per-texel weights`` -- the same with ``term_scope: texel`` (each texel fits
-  its own weights);
-* ``everything on`` -- registration and all terms with selection (the must-show row: the last).
+* ``+ registration, view-noise pairs`` -- registration and ``pair_weights: view_noise`` (the fit
+  pairs drawn by the inverse noise variance of their view, :mod:`pilefit.fit.pool`);
+* ``everything on, per-texel term weights`` -- everything but with ``term_scope: texel`` (each
+  texel fits its own term weights);
+* ``everything on, uniform pairs`` -- everything but with uniformly drawn pairs;
+* ``everything on`` -- registration, all terms with selection, view-noise pairs (the must-show
+  row: the last).
 
 A row whose options this version of :data:`pilefit.fit.options.DEFAULTS` lacks is listed as
 not available, not measured.
@@ -79,11 +81,12 @@ CONFIGS = [
     {"label": "+ lobe2", "register": False, "overrides": {"terms": "lobe2"}},
     {"label": "+ all terms, selection", "register": False,
      "overrides": {"terms": "all", "term_selection": "bic"}},
-    {"label": "+ registration, masking+multiscatter", "register": True,
-     "overrides": {"terms": "masking+multiscatter", "term_selection": "bic"}},
-    {"label": "everything on, per-texel weights", "register": True,
-     "overrides": {"terms": "all", "term_selection": "bic", "term_scope": "texel"}},
-    {"label": "everything on", "register": True, "overrides": {"terms": "all", "term_selection": "bic"}},
+    {"label": "+ registration, view-noise pairs", "register": True, "overrides": {"pair_weights": "view_noise"}},
+    {"label": "everything on, per-texel term weights", "register": True,
+     "overrides": {"terms": "all", "term_selection": "bic", "term_scope": "texel", "pair_weights": "view_noise"}},
+    {"label": "everything on, uniform pairs", "register": True, "overrides": {"terms": "all", "term_selection": "bic"}},
+    {"label": "everything on", "register": True,
+     "overrides": {"terms": "all", "term_selection": "bic", "pair_weights": "view_noise"}},
 ]
 
 #: Texels per side of the study (whole study about 10 minutes on 2 shared cores).

@@ -11,14 +11,14 @@ import numpy as np
 
 from pilefit.btf import read_btf
 from pilefit.fit import fit_block
-from pilefit.fit.tile import read_pool
+from pilefit.fit.pool import read_pool
 from pilefit.workflow_config import job_options
 from pilefit.textures import save_params
 
 opts = job_options(snakemake.params.options, snakemake.threads)  # checked when the workflow was parsed
 x0, y0, w, h = snakemake.params.tile
 timings = {}
-pooled = read_pool(snakemake.input.pool) if "pool" in snakemake.input.keys() else None  # term_scope: sample
+pooled = read_pool(snakemake.input.pool) if "pool" in snakemake.input.keys() else None  # the state's pooled estimates
 params = fit_block(read_btf(snakemake.input.btf), x0, y0, w, h, opts, timings=timings, pooled=pooled)
 save_params(snakemake.output[0], params)
 psnr = np.asarray(params.get("psnr", np.nan))

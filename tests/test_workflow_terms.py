@@ -11,16 +11,16 @@ from test_workflow import TINY, dry_run, snakemake, write_config
 @pytest.mark.slow  # three dry runs: about 15 s on the shared 2-core machine
 def test_terms_map_only_when_the_fit_has_terms(tmp_path):
     plain = dry_run(tmp_path, "diagnostics")  # the default: eq. 5 alone
-    assert "terms_map" not in plain and "pool_terms" not in plain
+    assert "terms_map" not in plain and "pool_state" not in plain
     fit = dict(yaml.safe_load(TINY.read_text())["fit"], terms="all")
     counts = dry_run(tmp_path, "diagnostics", configfile=write_config(tmp_path / "c.yaml", fit=fit))
     n_states = len(yaml.safe_load(TINY.read_text())["states"])
     assert counts["terms_map"] == n_states
     assert counts["psnr_map"] == counts["terms_map"]
     # the default term_scope (sample): one term-weight job per state, before its tiles
-    assert counts["pool_terms"] == n_states
+    assert counts["pool_state"] == n_states
     own = dry_run(tmp_path, "diagnostics", configfile=write_config(tmp_path / "t.yaml", fit=dict(fit, term_scope="texel")))
-    assert "pool_terms" not in own and own["terms_map"] == n_states
+    assert "pool_state" not in own and own["terms_map"] == n_states
 
 
 @pytest.mark.slow
@@ -43,9 +43,9 @@ def test_terms_run_writes_the_channels_the_map_and_the_summary(tmp_path):
     snakemake(tmp_path, "--cores", "2", *targets, configfile=cfg)
     tex = read_texture(res / "svbrdf" / "top_right.exr")
     # the state's term weights (term_scope: sample) are a result of their own, and the texture's
-    from pilefit.fit.tile import read_pool
+    from pilefit.fit.pool import read_pool
 
-    pooled = read_pool(res / "terms" / "top_right.json")
+    pooled = read_pool(res / "pool" / "top_right.json")
     assert pooled["texels"] >= 64 and pooled["masking"] > 0 and pooled["multiscatter"] > 0
     assert "pilefit.terms" in tex["_attributes"]  # the formula in the header
     s, m, w, bits = tex["masking"], tex["multiscatter"], tex["lobe2"], tex["terms"]

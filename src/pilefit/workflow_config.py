@@ -193,15 +193,15 @@ class PipelineConfig:
         return [float(v) for v in (d if d is not None else brushing_direction(state))]
 
     def needs_pool(self):
-        """Whether the tiles need the state's term weights (:func:`pilefit.fit.tile.needs_pool`)."""
-        from .fit.tile import needs_pool
+        """Whether the tiles need the state's pooled estimates (:func:`pilefit.fit.pool.needs_pool`)."""
+        from .fit.pool import needs_pool
 
         return needs_pool(self.options)
 
     def pool_box(self, texels=False):
-        """The block the term-weight job holds at once (one :data:`pilefit.fit.tile.POOL_BLOCK`
+        """The block the pooled-estimates job holds at once (one :data:`pilefit.fit.pool.POOL_BLOCK`
         block); ``texels=True``: a box with the subsample's texels, for its run time."""
-        from .fit.tile import POOL_BLOCK
+        from .fit.pool import POOL_BLOCK
 
         if texels:
             return (0, 0, int(self.options["term_pool_texels"]), 1)

@@ -37,7 +37,7 @@ PATHS = {
     "register_height": "{dataset}/register/{state}.exr",
     "register_btf": "{dataset}/register/{state}.btf",
     # stage 2, fit.smk
-    "terms_pool": "{dataset}/terms/{state}.json",
+    "pool": "{dataset}/pool/{state}.json",
     "tile_fit": "{dataset}/tiles/{state}/{tile}.fit.npz",
     "ndf_maps": "{dataset}/diagnostics/{state}/ndf/{tile}.npz",
     # stage 3, merge.smk
@@ -164,10 +164,11 @@ def fitted_btf():
 
 def fit_inputs(wildcards):
     """A tile's inputs: the BTF it is fitted to and, with `fit: {terms: ..., term_scope: sample}`
-    (the default scope), the state's term weights (rule pool_terms)."""
+    (the default scope) or `fit: {pair_weights: view_noise}`, the state's pooled estimates
+    (rule pool_state)."""
     out = {"btf": fitted_btf()}
     if PIPELINE.needs_pool():
-        out["pool"] = result("terms_pool")
+        out["pool"] = result("pool")
     return {k: v.format(**wildcards) for k, v in out.items()}
 
 
@@ -190,7 +191,7 @@ def tile_runtime_min(wildcards, attempt=1):
 
 
 def pool_mem_mb(wildcards, attempt=1):
-    """The term-weight job fits one pool block at a time: a tile job's memory for that block."""
+    """The pooled-estimates job fits one 8 x 8 block at a time: a tile job's memory for it."""
     return PIPELINE.tile_mem_mb(wildcards.dataset, PIPELINE.pool_box(), attempt)
 
 

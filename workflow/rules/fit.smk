@@ -5,20 +5,22 @@
 # in parallel; on SLURM the profile bundles them into group jobs (workflow/profiles/slurm).
 
 
-rule pool_terms:
-    """One state's light-transport term weights (`fit: {terms: ..., term_scope: sample}`): the
-    median over a seeded subsample of texels, each fitted with its own weights
-    (pilefit.fit.tile.pool_terms); every tile of the state is then fitted with them fixed."""
+rule pool_state:
+    """One state's pooled estimates (pilefit.fit.pool.pool_state), from a seeded subsample of
+    its texels fitted with their own term weights: the light-transport term weights
+    (`fit: {terms: ..., term_scope: sample}`), which every tile of the state then fixes, and the
+    noise per view zenith angle (`fit: {pair_weights: view_noise}`), by which the tiles draw
+    their pairs."""
     input:
         btf=fitted_btf(),
     output:
-        result("terms_pool"),
+        result("pool"),
     params:
         options=stage_options("fit"),
     log:
-        log_of("pool_terms/{state}"),
+        log_of("pool_state/{state}"),
     benchmark:
-        benchmark_of("pool_terms/{state}")
+        benchmark_of("pool_state/{state}")
     threads: threads_for("tile")
     resources:
         mem_mb=pool_mem_mb,
@@ -26,7 +28,7 @@ rule pool_terms:
     conda:
         "../envs/pilefit.yaml"
     script:
-        "../../scripts/pool_terms.py"
+        "../../scripts/pool_state.py"
 
 
 rule fit_tile:

@@ -137,7 +137,8 @@ properties:
       term_selection: {type: string, enum: [bic, holdout, always], default: bic, description: "which texels keep a term: bic (it lowers the BIC), holdout (it predicts the held-out pairs better; needs holdout > 0), always (wherever identifiable)"}
       terms_ftol: {type: number, minimum: 0, default: 1.0e-6, description: "ftol of the terms fit (started from the converged eq. 5 solution; 1e-6: a third fewer iterations than 1e-10, no median error moved by more than 0.001 deg or 0.1 %)"}
       term_scope: {type: string, enum: [sample, texel], default: sample, description: "sample: one weight per term for the state (the median over a seeded subsample of term_pool_texels texels), fixed in every texel's fit; texel: each texel fits its own weights"}
-      term_pool_texels: {type: integer, minimum: 1, maximum: 16777216, default: 64, description: "texels (seeded random 8 x 8 blocks) whose own fits give the sample's term weights (term_scope: sample)"}
+      term_pool_texels: {type: integer, minimum: 1, maximum: 16777216, default: 64, description: "texels (seeded random 8 x 8 blocks) whose own fits give the state's pooled estimates: the term weights (term_scope: sample) and the view noise (pair_weights: view_noise)"}
+      pair_weights: {type: string, enum: [uniform, view_noise], default: uniform, description: "uniform: the fit pairs drawn uniformly (the paper's); view_noise: drawn by the inverse noise variance of their view's zenith angle, measured on the subsample of term_pool_texels (for registered, compressed data, whose grazing views are noisier)"}
       fresnel_ior: {type: "null", default: null, description: "must be null (F = 1, as the authors rendered)"}
       seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: seed of every random choice, combined with the texel position}
       sigma_bounds:

@@ -296,12 +296,14 @@ class BTF:
             out = to_brdf(out, self.lights[None, :, :], self.cosine_divided)
         return out
 
-    def pair_indices(self, x, y, n_pairs, seed):
+    def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
         """Row indices ``v L + l`` of the light-view pairs of texel ``(x, y)``, sorted.
 
         A random subset of ``n_pairs`` distinct pairs drawn with
         ``numpy.random.default_rng([seed, x, y])``, so it depends only on the seed and the
         texel's position. ``n_pairs`` None or ``>= L V``: all pairs in order.
+        ``view_weights`` (V,) non-negative, optional: a pair is drawn with probability
+        proportional to its view's weight (without replacement); None: uniformly.
         """
         total = len(self.lights) * len(self.views)
         if n_pairs is None or n_pairs >= total:
@@ -311,9 +313,56 @@ class BTF:
         if seed < 0:
             raise ValueError(f"{self.path}: seed must be >= 0, got {seed}")
         rng = np.random.default_rng([int(seed), int(x), int(y)])
-        return np.sort(rng.choice(total, size=int(n_pairs), replace=False))
+        if view_weights is None:
+            return np.sort(rng.choice(total, size=int(n_pairs), replace=False))
+        key = (np.asarray(view_weights, dtype=np.float64).tobytes(), int(n_pairs))
+        if getattr(self, "_strata_memo", (None,))[0] != key:  # the same for every texel of a fit
+            self._strata_memo = (key, self._strata(view_weights, int(n_pairs)))
+        views, counts = self._strata_memo[1]
+        L = len(self.lights)
+        rows = []
+        for v, n in zip(views, counts):  # uniformly within each stratum
+            pick = rng.choice(len(v) * L, size=int(n), replace=False)
+            rows.append(v[pick // L] * L + pick % L)
+        return np.sort(np.concatenate(rows))
 
-    def pairs(self, x0, y0, w, h, n_pairs=4096, seed=0, brdf=False):
+    def _strata(self, view_weights, n_pairs):
+        """Strata of views with equal weight and the pairs drawn from each: ``(views, counts)``.
+
+        Each stratum gets a share of ``n_pairs`` proportional to its pairs times its weight,
+        capped at its pairs (the excess goes to the others, in proportion again), rounded by
+        largest remainder: pairs drawn with probability proportional to their view's weight,
+        stratified. ValueError naming the file for weights of the wrong shape, negative or
+        non-finite, or leaving fewer than ``n_pairs`` pairs with a positive weight.
+        """
+        L, V = len(self.lights), len(self.views)
+        w = np.asarray(view_weights, dtype=np.float64)
+        if w.shape != (V,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"{self.path}: view_weights must be {V} finite numbers >= 0, got shape {w.shape}")
+        levels, which = np.unique(w, return_inverse=True)
+        size = np.bincount(which, minlength=len(levels)) * L
+        if size[levels > 0].sum() < n_pairs:  # guard: not enough pairs to draw distinct ones
+            raise ValueError(f"{self.path}: view_weights leave {size[levels > 0].sum()} pairs, fewer than "
+                             f"n_pairs={n_pairs}")
+        share = np.zeros(len(levels))
+        full = np.zeros(len(levels), dtype=bool)
+        for _ in range(len(levels)):  # water-filling: at most one stratum fills up per round
+            rest = n_pairs - size[full].sum()
+            mass = np.where(full | (levels <= 0), 0.0, size * levels)
+            share = np.where(full, size, rest * mass / max(mass.sum(), 1e-300))
+            over = ~full & (share > size)
+            if not over.any():
+                break
+            full |= over
+        counts = np.floor(share).astype(np.int64)
+        left = n_pairs - counts.sum()
+        if left > 0:  # largest remainders, among the strata with room
+            frac = np.where(counts < size, share - counts, -1.0)
+            counts[np.argsort(-frac, kind="stable")[:left]] += 1
+        keep = np.flatnonzero(counts > 0)
+        return [np.flatnonzero(which == k) for k in keep], counts[keep]
+
+    def pairs(self, x0, y0, w, h, n_pairs=4096, seed=0, brdf=False, view_weights=None):
         """A seeded random subset of light-view pairs for every texel of a block.
 
         Parameters
@@ -326,6 +375,7 @@ class BTF:
             Each texel's subset is drawn from ``default_rng([seed, x, y])``
             (:meth:`pair_indices`): it does not depend on the block.
         brdf : bool   return ``f`` instead of the stored values.
+        view_weights : (V,) array, optional   draw pairs by their view's weight (:meth:`pair_indices`)
 
         Returns
         -------
@@ -340,17 +390,20 @@ class BTF:
         if full:
             rows = np.broadcast_to(np.arange(L * V), (len(t), L * V))
         else:
-            rows = np.stack([self.pair_indices(x0 + i % w, y0 + i // w, n_pairs, seed)
+            rows = np.stack([self.pair_indices(x0 + i % w, y0 + i // w, n_pairs, seed, view_weights)
                              for i in range(len(t))])
         return self._pairs_at(t, rows, h, w, full, brdf, f"pairs of block x0={x0} y0={y0}")
 
-    def holdout_indices(self, x, y, n_pairs, n_holdout, seed):
+    def holdout_indices(self, x, y, n_pairs, n_holdout, seed, view_weights=None):
         """Row indices ``v L + l`` of ``n_holdout`` held-out pairs of texel ``(x, y)``, sorted.
 
         Drawn without replacement from the pairs that :meth:`pair_indices` ``(x, y, n_pairs,
         seed)`` does not choose (so the two sets are disjoint and the fit pairs are the same
         whatever ``n_holdout`` is), with ``numpy.random.default_rng([seed, x, y, 1])``: a stream
         of its own that depends only on the seed and the texel's position.
+
+        ``view_weights``: those of the fit pairs (:meth:`pair_indices`); the held-out pairs are
+        drawn uniformly from the rest either way.
 
         Raises ValueError when ``n_pairs`` covers all pairs (None or ``>= L V``: nothing is
         left to hold out) or when fewer than ``n_holdout`` pairs remain.
@@ -362,12 +415,12 @@ class BTF:
             raise ValueError(f"{self.path}: n_holdout must be in [0, {total - n_pairs}] (the pairs left after "
                              f"n_pairs={n_pairs} of {total}), got {n_holdout}")
         free = np.ones(total, dtype=bool)
-        free[self.pair_indices(x, y, n_pairs, seed)] = False
+        free[self.pair_indices(x, y, n_pairs, seed, view_weights)] = False
         rest = np.flatnonzero(free)
         rng = np.random.default_rng([int(seed), int(x), int(y), 1])
         return np.sort(rest[rng.choice(len(rest), size=int(n_holdout), replace=False)])
 
-    def holdout_pairs(self, x0, y0, w, h, n_pairs, n_holdout, seed=0, brdf=False):
+    def holdout_pairs(self, x0, y0, w, h, n_pairs, n_holdout, seed=0, brdf=False, view_weights=None):
         """The held-out light-view pairs of every texel of a block (:meth:`holdout_indices`).
 
         Same layout as :meth:`pairs`: ``wi, wo (h, w, n_holdout, 3)``, ``values (h, w,
@@ -376,7 +429,7 @@ class BTF:
         """
         self._check_block(x0, y0, w, h)
         t = self._texels(x0, y0, w, h)
-        rows = np.stack([self.holdout_indices(x0 + i % w, y0 + i // w, n_pairs, n_holdout, seed)
+        rows = np.stack([self.holdout_indices(x0 + i % w, y0 + i // w, n_pairs, n_holdout, seed, view_weights)
                          for i in range(len(t))])
         return self._pairs_at(t, rows, h, w, False, brdf, f"held-out pairs of block x0={x0} y0={y0}")
 

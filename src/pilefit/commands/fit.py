@@ -50,7 +50,7 @@ def run(args):
     from ..btf import read_btf
     from ..fit import fit_btf, resolve_options
     from ..fit.pairs import holdout_size
-    from ..fit.tile import needs_pool, pool_terms
+    from ..fit.pool import describe_pool, needs_pool, pool_state
     from ..post import POST_DEFAULTS, postprocess_states
     from ..terms import describe_terms
     from ..textures import write_texture
@@ -78,24 +78,22 @@ def run(args):
                   f"{done / max(el, 1e-9):.0f} texels/s", end="", file=sys.stderr, flush=True)
 
     pooled = None
-    if needs_pool(opts):  # term_scope: sample, the state's term weights first, from a subsample
+    if needs_pool(opts):  # the state's pooled estimates first (term weights, view noise), from a subsample
         def pool_progress(done, total):
             if not args.quiet:
-                print(f"\rterm weights {args.btf}: {done}/{total} texels of the subsample, "
+                print(f"\rpooled estimates {args.btf}: {done}/{total} texels of the subsample, "
                       f"{time.perf_counter() - t0:.1f} s", end="", file=sys.stderr, flush=True)
 
-        pooled = pool_terms(btf, opts, progress=pool_progress)
+        pooled = pool_state(btf, opts, progress=pool_progress)
         if not args.quiet:
             print(file=sys.stderr)
-            print(f"term weights of the sample ({pooled['texels']} texels): " + ", ".join(
-                f"{t} {pooled[t]:.4g}" + (" (unidentified)" if pooled["unidentified"][t] else "")
-                for t in pooled["kept_share"]), file=sys.stderr)
+            print(describe_pool(pooled), file=sys.stderr)
     params, timings = fit_btf(btf, opts, tile=args.tile, progress=progress, region=region, pooled=pooled)
     if not args.quiet:
         print(file=sys.stderr)
     attrs = {"pilefit.options": json.dumps(opts, sort_keys=True, default=str), "pilefit.source": str(args.btf)}
     if pooled is not None:
-        attrs["pilefit.term_weights"] = json.dumps(pooled, sort_keys=True)
+        attrs["pilefit.pool"] = json.dumps(pooled, sort_keys=True)
     if not args.raw:  # the post-processing of the pipeline (section 4.3), for one state
         state = _state_of(args.btf, args.state)
         name = state or "state"

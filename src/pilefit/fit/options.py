@@ -58,12 +58,18 @@ term_selection : str
 term_scope : str
     ``'sample'`` (one weight per term for the whole state: the median over a seeded
     subsample of ``term_pool_texels`` texels, each fitted with its own weights; every texel
-    is then refitted with them fixed, :func:`pilefit.fit.tile.pool_terms`) or ``'texel'``
+    is then refitted with them fixed, :func:`pilefit.fit.pool.pool_state`) or ``'texel'``
     (each texel fits its own weights). Measured on the realistic default data
     (``docs/light-transport.md``): ``'sample'`` is both more accurate and cheaper.
 term_pool_texels : int
-    Texels of the subsample that estimates the sample's weights (``term_scope: sample``),
-    taken as seeded random 8 x 8 blocks; all texels when the state has fewer.
+    Texels of the subsample that gives the state's pooled estimates (the term weights of
+    ``term_scope: sample``, the view noise of ``pair_weights: view_noise``), taken as seeded
+    random 8 x 8 blocks; all texels when the state has fewer (:mod:`pilefit.fit.pool`).
+pair_weights : str
+    ``'uniform'`` (the fit pairs drawn uniformly, the paper's) or ``'view_noise'`` (drawn with
+    probability proportional to ``1 / rms^2`` of their view's zenith-angle bin, the rms noise
+    measured on the subsample's residuals: inverse-variance weighting, for registered,
+    compressed data whose grazing views are noisier; :mod:`pilefit.fit.pool`).
 fresnel_ior : float or None
     Must be ``None`` (F = 1, as the authors rendered); a dielectric Fresnel factor is
     not supported by the compiled kernels and is rejected with a ValueError.
@@ -106,6 +112,7 @@ DEFAULTS = {
     "terms_ftol": 1e-6,
     "term_scope": "sample",
     "term_pool_texels": 64,
+    "pair_weights": "uniform",
     "fresnel_ior": None,
     "seed": 0,
     "sigma_bounds": (1e-3, 1e3),
@@ -155,6 +162,7 @@ _CHOICES = {
     "model_selection": ("none", "bic", "psnr_target"),
     "term_selection": ("bic", "holdout", "always"),
     "term_scope": ("sample", "texel"),
+    "pair_weights": ("uniform", "view_noise"),
 }
 
 

@@ -11,14 +11,17 @@ import numpy as np
 __all__ = ["read_pairs", "row_chunks", "holdout_size", "read_holdout"]
 
 
-def read_pairs(btf, x0, y0, w, h, options):
+def read_pairs(btf, x0, y0, w, h, options, view_weights=None):
     """The seeded pairs of a block, flattened: ``wi, wo (N, P, 3), values (N, P, C)``, ``N = w h``.
 
     ``options['n_pairs']`` pairs per texel (0: all), drawn from ``options['seed']`` and the
-    texel's (x, y) by :meth:`pilefit.btf.BTF.pairs`, so they do not depend on the block.
+    texel's (x, y) by :meth:`pilefit.btf.BTF.pairs`, so they do not depend on the block;
+    ``view_weights`` (V,): each pair drawn with probability proportional to its view's weight
+    (:func:`pilefit.fit.pool.view_weights`), None: uniformly.
     """
     n = options["n_pairs"] or None
-    wi, wo, vals = btf.pairs(x0, y0, w, h, n_pairs=n, seed=options["seed"])
+    extra = {} if view_weights is None else {"view_weights": view_weights}
+    wi, wo, vals = btf.pairs(x0, y0, w, h, n_pairs=n, seed=options["seed"], **extra)
     N = w * h
     return (np.asarray(wi).reshape(N, -1, 3), np.asarray(wo).reshape(N, -1, 3),
             np.asarray(vals).reshape(N, -1, np.shape(vals)[-1]))
@@ -46,12 +49,17 @@ def holdout_size(options, n_total):
     return k, None
 
 
-def read_holdout(btf, x0, y0, w, h, options):
-    """The held-out pairs of a block, flattened like :func:`read_pairs`, or None (see :func:`holdout_size`)."""
+def read_holdout(btf, x0, y0, w, h, options, view_weights=None):
+    """The held-out pairs of a block, flattened like :func:`read_pairs`, or None (see :func:`holdout_size`).
+
+    ``view_weights``: those the fit pairs were drawn with (the held-out pairs are drawn
+    uniformly from the pairs the fit does not use either way).
+    """
     k, _ = holdout_size(options, len(btf.lights) * len(btf.views))
     if k == 0:
         return None
-    wi, wo, vals = btf.holdout_pairs(x0, y0, w, h, options["n_pairs"], k, seed=options["seed"])
+    extra = {} if view_weights is None else {"view_weights": view_weights}
+    wi, wo, vals = btf.holdout_pairs(x0, y0, w, h, options["n_pairs"], k, seed=options["seed"], **extra)
     N = w * h
     return (np.asarray(wi).reshape(N, k, 3), np.asarray(wo).reshape(N, k, 3),
             np.asarray(vals).reshape(N, k, np.shape(vals)[-1]))

@@ -18,113 +18,10 @@ from .init import axes_from_ndf
 from .ndf import estimate_ndf
 from .pairs import holdout_size, read_holdout, read_pairs, row_chunks
 from .select import select_models
-from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
+from .pool import needs_pool, pool_state, view_weights
 from .terms_fit import fit_terms
 
-__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory",
-           "pool_terms", "needs_pool", "POOL_BLOCK", "write_pool", "read_pool"]
-
-#: Side of the blocks (texels) the sample's term weights are estimated on (:func:`pool_terms`).
-POOL_BLOCK = 8
-
-
-def needs_pool(options):
-    """Whether a fit with these options needs the sample's term weights (:func:`pool_terms`)."""
-    return options["terms"] != "none" and options["term_scope"] == "sample"
-
-
-def pool_blocks(width, height, n_texels, seed):
-    """Seeded random blocks ``(x0, y0, w, h)`` of :data:`POOL_BLOCK` texels a side (clipped at
-    the border), at least ``n_texels`` texels together, none twice; all blocks when there
-    are too few."""
-    grid = tile_grid(width, height, POOL_BLOCK)
-    order = np.random.default_rng([int(seed), 0x706F6F6C]).permutation(len(grid))  # "pool"
-    out, n = [], 0
-    for i in order:
-        if n >= n_texels:
-            break
-        out.append(grid[i])
-        n += grid[i][2] * grid[i][3]
-    return sorted(out, key=lambda b: (b[1], b[0]))
-
-
-def pool_terms(btf, options, progress=None):
-    """The sample's light-transport term weights (``term_scope: sample``).
-
-    The texels of :func:`pool_blocks` (``options['term_pool_texels']``, over the whole
-    BTF) are fitted with their own weights (``term_scope: texel``: each keeps a term where
-    ``term_selection`` says it pays). Per requested term, the sample's weight is the median
-    over the valid texels of their weights, 0 where a texel dropped it: a term that fewer
-    than half of them keep is off (weight 0). A term that fewer than half of them can
-    identify (too few grazing pairs, ks = 0, sigma near 1) is marked ``unidentified``.
-
-    Parameters
-    ----------
-    btf : pilefit.btf.BTF
-    options : dict   resolved options
-    progress : callable(done_texels, total_texels), optional
-
-    Returns
-    -------
-    dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
-    ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
-    texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
-    ``[x0, y0, w, h]``).
-    """
-    names = parse_terms(options["terms"])
-    blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
-    own = dict(options, term_scope="texel")
-    fits, done, total = [], 0, sum(b[2] * b[3] for b in blocks)
-    for (x, y, w, h) in blocks:
-        fits.append({k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in
-                     fit_block(btf, x, y, w, h, own).items() if k in ("valid", "terms", *TERM_CHANNELS.values())})
-        done += w * h
-        if progress is not None:
-            progress(done, total)
-    fit = {k: np.concatenate([f[k] for f in fits]) for k in fits[0]} if fits else {}
-    valid = np.asarray(fit.get("valid", np.zeros(0))) > 0
-    bits = np.asarray(fit.get("terms", np.zeros(0))).astype(np.int64)[valid]
-    out = {t: 0.0 for t in TERM_BITS}
-    out.update(unidentified={}, kept_share={}, texels=int(valid.sum()), blocks=[list(b) for b in blocks])
-    for t in names:
-        # guard: no valid texel in the subsample -> the term cannot be identified
-        unid = not valid.any() or np.mean((bits & UNIDENTIFIED_BITS[t]) > 0) > 0.5
-        kept = (bits & TERM_BITS[t]) > 0
-        out["unidentified"][t] = bool(unid)
-        out["kept_share"][t] = float(kept.mean()) if valid.any() else 0.0
-        if not unid:
-            w = np.where(kept, np.asarray(fit[TERM_CHANNELS[t]], np.float64)[valid], 0.0)
-            out[t] = float(np.median(w))
-    return out
-
-
-def write_pool(path, pooled):
-    """Write :func:`pool_terms`' result as JSON, atomically."""
-    import json
-
-    from ..atomic import write_text
-
-    return write_text(path, json.dumps(pooled, indent=1, sort_keys=True) + "\n")
-
-
-def read_pool(path):
-    """Read a :func:`write_pool` file; ValueError naming the file for anything else."""
-    import json
-    import math
-
-    try:
-        with open(path) as fh:
-            pooled = json.load(fh)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a term-weight file ({exc})") from None
-    if not isinstance(pooled, dict) or not isinstance(pooled.get("unidentified"), dict):
-        raise ValueError(f"{path}: not a term-weight file (no 'unidentified' table)")
-    for t in TERM_BITS:
-        v = pooled.get(t)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            raise ValueError(f"{path}: term weight {t!r} must be a finite number >= 0, got {v!r}")
-    return pooled
-
+__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
 
 def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None, pooled=None):
     """Fit eq. 5 to every texel of a block of a BTF.
@@ -140,8 +37,9 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     pairs : (wi, wo, values) flattened as :func:`read_pairs` returns, optional; by default
         they are read chunk by chunk (``chunk_texels``), which bounds the memory
     timings : dict, optional   seconds are added to its ``pairs`` (reading) and ``fit`` keys
-    pooled : dict, optional   the sample's term weights (:func:`pool_terms`); needed when
-        :func:`needs_pool` (``terms`` on, ``term_scope: sample``)
+    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.pool.pool_state`):
+        term weights and view noise; needed when :func:`~pilefit.fit.pool.needs_pool`
+        (``terms`` on with ``term_scope: sample``, or ``pair_weights: view_noise``)
 
     The held-out pairs (``options['holdout']``, :func:`pilefit.fit.pairs.read_holdout`) are
     read from ``btf`` with each chunk and only predicted (``psnr_holdout``): the fitted
@@ -152,7 +50,11 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
     """
     if needs_pool(options) and pooled is None:
-        raise ValueError("term_scope 'sample' needs the sample's term weights (pooled=, from pool_terms)")
+        raise ValueError("term_scope 'sample' and pair_weights 'view_noise' need the state's pooled estimates "
+                         "(pooled=, from pilefit.fit.pool.pool_state)")
+    vw = None
+    if options["pair_weights"] == "view_noise":  # pairs drawn by the inverse noise variance of their view
+        vw = view_weights(btf.views, pooled["view_noise"])
     N = w * h
     init = flatten(init_params, keys=("basis", "sigma"), texel_shape=(h, w))[0]
     parts = []
@@ -161,10 +63,10 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
         sl = slice(r0 * w, (r0 + hh) * w)
         t0 = time.perf_counter()
         if pairs is None:  # read the pairs chunk by chunk: bounded memory
-            wi, wo, vals = read_pairs(btf, x0, y0 + r0, w, hh, options)
+            wi, wo, vals = read_pairs(btf, x0, y0 + r0, w, hh, options, view_weights=vw)
         else:
             wi, wo, vals = (a[sl] for a in pairs)
-        held = read_holdout(btf, x0, y0 + r0, w, hh, options)
+        held = read_holdout(btf, x0, y0 + r0, w, hh, options, view_weights=vw)
         t1 = time.perf_counter()
         sub = {k: v[sl] for k, v in init.items()}
         prep = prepare_pairs(wi, wo, vals, options)  # once for eq. 5 and the terms
@@ -204,9 +106,10 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     options : dict   resolved options
     progress : callable(done_texels, total_texels), optional
     timings : dict, optional   seconds are added to its ``ndf``, ``init``, ``pairs``, ``fit`` keys
-        (and ``pool``, the sample's term weights, when computed here)
-    pooled : dict, optional   the sample's term weights (:func:`pool_terms`); when they are
-        needed (:func:`needs_pool`) and not given they are computed here, over the whole BTF
+        (and ``pool``, the state's pooled estimates, when computed here)
+    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.pool.pool_state`);
+        when they are needed (:func:`~pilefit.fit.pool.needs_pool`) and not given they are
+        computed here, over the whole BTF
 
     Returns
     -------
@@ -217,7 +120,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     """
     if needs_pool(options) and pooled is None:
         t0 = time.perf_counter()
-        pooled = pool_terms(btf, options)
+        pooled = pool_state(btf, options)
         if timings is not None:
             timings["pool"] = timings.get("pool", 0.0) + time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -300,8 +203,9 @@ def fit_btf(btf, options, tile=32, progress=None, region=None, pooled=None):
     ``tile`` up to ``chunk_texels`` texels: the NDF maps of a tile and the pairs of one
     chunk are held at once (about 150 MB for 32 x 32 texels and 4096 pairs).
 
-    With ``term_scope: sample`` the sample's term weights (:func:`pool_terms`, over the whole
-    BTF, also with a ``region``) are computed once, first, unless ``pooled`` gives them;
+    Where they are needed (``term_scope: sample`` with terms, ``pair_weights: view_noise``) the
+    state's pooled estimates (:func:`pilefit.fit.pool.pool_state`, over the whole BTF, also
+    with a ``region``) are computed once, first, unless ``pooled`` gives them;
     ``timings['pool']`` is their time.
     """
     X0, Y0, W, H = (0, 0, btf.width, btf.height) if region is None else region
@@ -309,7 +213,7 @@ def fit_btf(btf, options, tile=32, progress=None, region=None, pooled=None):
     timings = {"ndf": 0.0, "pairs": 0.0, "init": 0.0, "fit": 0.0}
     if needs_pool(options) and pooled is None:
         t0 = time.perf_counter()
-        pooled = pool_terms(btf, options)
+        pooled = pool_state(btf, options)
         timings["pool"] = time.perf_counter() - t0
     done = 0
     for (x, y, w, h) in tile_grid(W, H, tile):

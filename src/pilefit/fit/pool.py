@@ -1,0 +1,233 @@
+"""The state's pooled estimates: light-transport term weights and the noise of the views.
+
+Two things are properties of the whole captured state rather than of one texel, and one
+subsample of its texels estimates both (:func:`pool_state`):
+
+* the light-transport term weights (``term_scope: sample``, :mod:`pilefit.fit.terms_fit`):
+  shadowing and interreflection belong to the pile; a texel's own weights trade against its
+  ``kd``, ``ks`` and sigma;
+* the noise of the measured values as a function of the view's zenith angle
+  (``pair_weights: view_noise``): the DFMF compression of a BTF whose views are shifted by
+  parallax loses most at grazing views (the shift grows with ``tan theta_o``), so those views
+  are several times noisier after registration. The fit pairs are then drawn with
+  probability proportional to the inverse noise variance of their view
+  (:func:`view_weights`): inverse-variance weighting by sampling, with the kernels unchanged.
+
+The subsample is :func:`pool_blocks` (seeded random 8 x 8 blocks, ``term_pool_texels``
+texels), fitted by :func:`pilefit.fit.fit_block` with each texel's own weights and uniform
+pairs. :func:`write_pool` / :func:`read_pool` store the result as JSON (the pipeline's
+``pool/<state>.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from ..params import predict
+from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
+from .pairs import read_pairs
+
+__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "pool_state", "view_noise",
+           "view_weights", "write_pool", "read_pool", "describe_pool"]
+
+#: Side of the blocks (texels) the sample's term weights are estimated on (:func:`pool_state`).
+POOL_BLOCK = 8
+
+
+#: Edges of the view zenith-angle bins of the noise estimate (degrees; the Bonn dome's views
+#: reach 75 deg).
+NOISE_EDGES_DEG = (0.0, 15.0, 30.0, 45.0, 55.0, 65.0, 90.0)
+
+
+def needs_pool(options):
+    """Whether a fit with these options needs the state's pooled estimates (:func:`pool_state`):
+    light-transport terms with ``term_scope: sample``, or ``pair_weights: view_noise``."""
+    return (options["terms"] != "none" and options["term_scope"] == "sample") or options["pair_weights"] == "view_noise"
+
+
+def pool_blocks(width, height, n_texels, seed):
+    """Seeded random blocks ``(x0, y0, w, h)`` of :data:`POOL_BLOCK` texels a side (clipped at
+    the border), at least ``n_texels`` texels together, none twice; all blocks when there
+    are too few."""
+    from .tile import tile_grid  # the fitter's grid (tile imports this module)
+
+    grid = tile_grid(width, height, POOL_BLOCK)
+    order = np.random.default_rng([int(seed), 0x706F6F6C]).permutation(len(grid))  # "pool"
+    out, n = [], 0
+    for i in order:
+        if n >= n_texels:
+            break
+        out.append(grid[i])
+        n += grid[i][2] * grid[i][3]
+    return sorted(out, key=lambda b: (b[1], b[0]))
+
+
+def view_noise(wo, residuals, edges=NOISE_EDGES_DEG):
+    """Root-mean-square residual per view zenith-angle bin.
+
+    Parameters
+    ----------
+    wo : ndarray (N, P, 3)   view directions of the pairs (local frame)
+    residuals : ndarray (N, P, C)   measured minus fitted values (non-finite ones are ignored)
+    edges : sequence of B + 1 angles, degrees
+
+    Returns
+    -------
+    list of B floats: the rms residual of the pairs whose view lies in each bin. Guards: a bin
+    without pairs takes the value of the nearest bin with pairs; all bins empty or zero gives
+    ones (uniform).
+    """
+    th = np.degrees(np.arccos(np.clip(np.asarray(wo, np.float64)[..., 2], -1.0, 1.0)))
+    r2 = np.where(np.isfinite(residuals), np.square(residuals, dtype=np.float64), np.nan)
+    r2 = np.nanmean(r2, axis=-1) if r2.size else r2.sum(axis=-1)
+    B = len(edges) - 1
+    rms = np.full(B, np.nan)
+    for b in range(B):
+        m = (th >= edges[b]) & ((th < edges[b + 1]) | (b == B - 1)) & np.isfinite(r2)
+        if m.any():
+            rms[b] = math.sqrt(float(np.mean(r2[m])))
+    have = np.flatnonzero(np.isfinite(rms) & (rms > 0))
+    if have.size == 0:
+        return [1.0] * B
+    for b in range(B):  # guard: an empty bin borrows its nearest neighbour's value
+        if not (np.isfinite(rms[b]) and rms[b] > 0):
+            rms[b] = rms[have[np.argmin(np.abs(have - b))]]
+    return [float(v) for v in rms]
+
+
+def view_weights(views, noise):
+    """Sampling weight of each view, ``1 / rms^2`` of its zenith-angle bin (:func:`view_noise`).
+
+    Parameters
+    ----------
+    views : ndarray (V, 3)   the BTF's view directions
+    noise : dict   ``edges_deg`` (B + 1,) and ``rms`` (B,), as :func:`pool_state` stores them
+
+    Returns
+    -------
+    ndarray (V,) float64, summing to 1. Guard: rms values are floored at 1e-6 of their
+    largest, so no view gets an infinite weight.
+    """
+    edges = np.asarray(noise["edges_deg"], np.float64)
+    rms = np.asarray(noise["rms"], np.float64)
+    rms = np.maximum(rms, 1e-6 * rms.max())
+    th = np.degrees(np.arccos(np.clip(np.asarray(views, np.float64)[:, 2], -1.0, 1.0)))
+    b = np.clip(np.searchsorted(edges, th, side="right") - 1, 0, len(rms) - 1)
+    w = 1.0 / np.square(rms[b])
+    return w / w.sum()
+
+
+def pool_state(btf, options, progress=None):
+    """The state's pooled estimates: light-transport term weights and the views' noise.
+
+    The texels of :func:`pool_blocks` (``options['term_pool_texels']``, over the whole
+    BTF) are fitted with their own weights (``term_scope: texel``: each keeps a term where
+    ``term_selection`` says it pays) and uniformly drawn pairs. Per requested term, the
+    state's weight is the median over the valid texels of their weights, 0 where a texel
+    dropped it: a term that fewer than half of them keep is off (weight 0). A term that fewer
+    than half of them can identify (too few grazing pairs, ks = 0, sigma near 1) is marked
+    ``unidentified``. With ``pair_weights: view_noise`` the residuals of those fits give
+    the rms noise per view zenith-angle bin (:func:`view_noise`).
+
+    Parameters
+    ----------
+    btf : pilefit.btf.BTF
+    options : dict   resolved options
+    progress : callable(done_texels, total_texels), optional
+
+    Returns
+    -------
+    dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
+    ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
+    texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
+    ``[x0, y0, w, h]``), ``view_noise`` (``{"edges_deg": [...], "rms": [...]}`` or None).
+    """
+    from .tile import fit_block  # the per-tile stage (tile imports this module)
+
+    names = parse_terms(options["terms"])
+    blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
+    own = dict(options, term_scope="texel", pair_weights="uniform")
+    noisy = options["pair_weights"] == "view_noise"
+    fits, res, wos, done, total = [], [], [], 0, sum(b[2] * b[3] for b in blocks)
+    for (x, y, w, h) in blocks:
+        f = {k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in fit_block(btf, x, y, w, h, own).items()}
+        fits.append({k: f[k] for k in ("valid", "terms", *TERM_CHANNELS.values()) if k in f})
+        if noisy:  # the residuals of the valid texels at their own fit pairs
+            wi, wo, vals = read_pairs(btf, x, y, w, h, own)
+            ok = f["valid"] > 0
+            res.append(np.asarray(vals, np.float64)[ok] - predict(wi[ok], wo[ok], {k: v[ok] for k, v in f.items()}))
+            wos.append(wo[ok])
+        done += w * h
+        if progress is not None:
+            progress(done, total)
+    fit = {k: np.concatenate([f[k] for f in fits]) for k in fits[0]} if fits else {}
+    valid = np.asarray(fit.get("valid", np.zeros(0))) > 0
+    bits = np.asarray(fit.get("terms", np.zeros(len(valid)))).astype(np.int64)[valid]
+    out = {t: 0.0 for t in TERM_BITS}
+    out.update(unidentified={}, kept_share={}, texels=int(valid.sum()), blocks=[list(b) for b in blocks],
+               view_noise=None)
+    for t in names:
+        # guard: no valid texel in the subsample -> the term cannot be identified
+        unid = not valid.any() or np.mean((bits & UNIDENTIFIED_BITS[t]) > 0) > 0.5
+        kept = (bits & TERM_BITS[t]) > 0
+        out["unidentified"][t] = bool(unid)
+        out["kept_share"][t] = float(kept.mean()) if valid.any() else 0.0
+        if not unid:
+            w = np.where(kept, np.asarray(fit[TERM_CHANNELS[t]], np.float64)[valid], 0.0)
+            out[t] = float(np.median(w))
+    if noisy:
+        wo = np.concatenate(wos) if wos else np.zeros((0, 0, 3))
+        r = np.concatenate(res) if res else np.zeros((0, 0, 3))
+        out["view_noise"] = {"edges_deg": list(NOISE_EDGES_DEG), "rms": view_noise(wo, r)}
+    return out
+
+
+def describe_pool(pooled):
+    """One line of text: the term weights (with the share of the subsample keeping each) and
+    the view noise per zenith-angle bin."""
+    parts = [f"{t} {pooled[t]:.4g} (kept by {100 * pooled['kept_share'][t]:.0f} %"
+             + (", unidentified" if pooled["unidentified"][t] else "") + ")" for t in pooled["kept_share"]]
+    noise = pooled.get("view_noise")
+    if noise:
+        e, r = noise["edges_deg"], noise["rms"]
+        parts.append("view noise rms " + ", ".join(f"{e[i]:g}-{e[i + 1]:g} deg {r[i]:.3g}" for i in range(len(r))))
+    return f"pooled over {pooled['texels']} texels: " + ("; ".join(parts) or "nothing requested")
+
+
+def write_pool(path, pooled):
+    """Write :func:`pool_state`' result as JSON, atomically."""
+    from ..atomic import write_text
+
+    return write_text(path, json.dumps(pooled, indent=1, sort_keys=True) + "\n")
+
+
+def _number(v):
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def read_pool(path):
+    """Read a :func:`write_pool` file; ValueError naming the file and the problem otherwise."""
+    try:
+        with open(path) as fh:
+            pooled = json.load(fh)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a pooled-estimates file ({exc})") from None
+    if not isinstance(pooled, dict) or not isinstance(pooled.get("unidentified"), dict):
+        raise ValueError(f"{path}: not a pooled-estimates file (no 'unidentified' table)")
+    for t in TERM_BITS:
+        v = pooled.get(t)
+        if not _number(v) or v < 0:
+            raise ValueError(f"{path}: term weight {t!r} must be a finite number >= 0, got {v!r}")
+    noise = pooled.get("view_noise")
+    if noise is not None:
+        edges = noise.get("edges_deg") if isinstance(noise, dict) else None
+        rms = noise.get("rms") if isinstance(noise, dict) else None
+        if not (isinstance(edges, list) and isinstance(rms, list) and len(edges) == len(rms) + 1 >= 2
+                and all(_number(e) for e in edges) and all(_number(r) and r > 0 for r in rms)
+                and all(a < b for a, b in zip(edges, edges[1:]))):
+            raise ValueError(f"{path}: 'view_noise' must hold increasing 'edges_deg' and one positive "
+                             f"'rms' per bin, got {noise!r}")
+    return pooled
