@@ -16,7 +16,8 @@ Criteria (``options['model_selection']``):
 
 Unfitted parameters of a simpler model get standard error 0. When ``aniso`` carries the
 light-transport terms of :func:`pilefit.fit.terms_fit.fit_terms`, its kept terms count as
-parameters, and a texel that takes a simpler model takes it without terms. (The optional
+parameters where the texel fitted their weights itself (``term_scope: texel``), and a texel that
+takes a simpler model takes it without terms. (The optional
 second specular lobe is not implemented.)
 """
 
@@ -79,7 +80,9 @@ def select_models(wi, wo, values, aniso, options, holdout=None):
              2: aniso}
     if options["model_selection"] == "bic":
         k = [np.full(N, N_PARAMS[m](C), dtype=np.float64) for m in (0, 1, 2)]
-        if "terms" in aniso:  # the light-transport terms kept per texel are parameters too
+        if "terms" in aniso and options["term_scope"] == "texel":
+            # the light-transport weights a texel fitted itself are parameters too (the state's
+            # weights of term_scope 'sample' are not the texel's)
             bits = np.asarray(aniso["terms"]).astype(np.int64)
             k[2] = k[2] + sum((bits & b) > 0 for b in TERM_BITS.values())
         score = np.stack([bic(cands[m]["rmse"], P * 3, k[m]) for m in (0, 1, 2)], 1)
