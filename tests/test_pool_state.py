@@ -99,6 +99,9 @@ def test_fit_tile_needs_the_pooled_estimates(btfs):
     init = {"basis": np.tile([0, 0, 0, 1.0], (2, 2, 1)), "sigma": np.full((2, 2, 2), 0.5)}
     with pytest.raises(ValueError, match="pooled estimates"):
         fit_tile(btfs["terms"], 0, 0, 2, 2, init, opts)
+    no_noise = {t: 0.0 for t in TERM_BITS} | {"unidentified": {}, "view_noise": None}
+    with pytest.raises(ValueError, match="no view noise"):
+        fit_tile(btfs["terms"], 0, 0, 2, 2, init, dict(opts, pair_weights="view_noise"), pooled=no_noise)
 
 
 def test_fixed_weights_at_the_truth_recover_kd_and_count_no_parameter():

@@ -33,7 +33,7 @@ from .pairs import read_pairs
 __all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "pool_state", "view_noise",
            "view_weights", "write_pool", "read_pool", "describe_pool"]
 
-#: Side of the blocks (texels) the sample's term weights are estimated on (:func:`pool_state`).
+#: Side of the blocks (texels) of the subsample the state's estimates come from (:func:`pool_state`).
 POOL_BLOCK = 8
 
 

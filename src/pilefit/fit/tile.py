@@ -17,11 +17,12 @@ from .core import fit_pairs, prepare_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
 from .pairs import holdout_size, read_holdout, read_pairs, row_chunks
-from .select import select_models
 from .pool import needs_pool, pool_state, view_weights
+from .select import select_models
 from .terms_fit import fit_terms
 
 __all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
+
 
 def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None, pooled=None):
     """Fit eq. 5 to every texel of a block of a BTF.
@@ -50,10 +51,13 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
     """
     if needs_pool(options) and pooled is None:
-        raise ValueError("term_scope 'sample' and pair_weights 'view_noise' need the state's pooled estimates "
-                         "(pooled=, from pilefit.fit.pool.pool_state)")
+        raise ValueError("term_scope 'sample' (with terms) and pair_weights 'view_noise' need the state's pooled "
+                         "estimates (pooled=, from pilefit.fit.pool.pool_state)")
     vw = None
     if options["pair_weights"] == "view_noise":  # pairs drawn by the inverse noise variance of their view
+        if not pooled.get("view_noise"):  # guard: estimates pooled with pair_weights 'uniform'
+            raise ValueError("pair_weights 'view_noise': the pooled estimates have no view noise "
+                             "(pooled with pair_weights 'uniform'?)")
         vw = view_weights(btf.views, pooled["view_noise"])
     N = w * h
     init = flatten(init_params, keys=("basis", "sigma"), texel_shape=(h, w))[0]
