@@ -6,7 +6,8 @@ sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
 from pilefit.btf import read_btf
-from pilefit.fit.pool import describe_pool, pool_state, write_pool
+from pilefit.fit.pool import describe_pool, write_pool
+from pilefit.fit.tile import pool_state
 from pilefit.workflow_config import job_options
 
 opts = job_options(snakemake.params.options, snakemake.threads)  # checked when the workflow was parsed

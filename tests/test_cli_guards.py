@@ -370,7 +370,7 @@ import pilefit.fit
 from pilefit.atomic import atomic_path
 from pilefit.cli import main
 
-def slow_fit(btf, opts, tile=32, progress=None, region=None):
+def slow_fit(btf, opts, tile=32, progress=None, region=None, pooled=None):
     with atomic_path(sys.argv[2] + ".partial") as tmp:
         tmp.write_bytes(b"half")
         print("fitting", file=sys.stderr, flush=True)

@@ -9,7 +9,8 @@ import pytest
 
 from pilefit.btf import CLEAN_EFFECTS, read_btf, synthesize_dataset
 from pilefit.fit import fit_block, fit_btf, fit_pairs, fit_terms, fit_tile, resolve_options
-from pilefit.fit.pool import (POOL_BLOCK, describe_pool, needs_pool, pool_blocks, pool_state, read_pool,
+from pilefit.fit.tile import pool_state
+from pilefit.fit.pool import (POOL_BLOCK, describe_pool, needs_pool, pool_blocks, read_pool,
                               view_noise, view_weights, write_pool)
 from pilefit.params import predict
 from pilefit.terms import TERM_BITS, UNIDENTIFIED_BITS

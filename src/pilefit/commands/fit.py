@@ -50,7 +50,8 @@ def run(args):
     from ..btf import read_btf
     from ..fit import fit_btf, resolve_options
     from ..fit.pairs import holdout_size
-    from ..fit.pool import describe_pool, needs_pool, pool_state
+    from ..fit.pool import describe_pool, needs_pool
+    from ..fit.tile import pool_state
     from ..post import POST_DEFAULTS, postprocess_states
     from ..terms import describe_terms
     from ..textures import write_texture

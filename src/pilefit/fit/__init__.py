@@ -14,12 +14,12 @@ from .ndf import estimate_ndf, ndf_from_function, ndf_sample_pairs
 from .options import DEFAULTS, PRESETS, resolve_options
 from .select import select_models
 from .terms_fit import fit_terms
-from .tile import fit_block, fit_btf, fit_tile, read_pairs, tile_grid
+from .tile import fit_block, fit_btf, fit_tile, pool_state, read_pairs, tile_grid
 
 __all__ = [
     "DEFAULTS", "PRESETS", "resolve_options",
     "estimate_ndf", "ndf_from_function", "ndf_sample_pairs",
     "initial_guess", "axes_from_ndf", "linear_albedo",
-    "fit_pairs", "fit_tile", "fit_block", "fit_btf", "read_pairs", "tile_grid",
+    "fit_pairs", "fit_tile", "fit_block", "fit_btf", "pool_state", "read_pairs", "tile_grid",
     "select_models", "fit_terms", "psnr_rmse", "validate_pairs",
 ]

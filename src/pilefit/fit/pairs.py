@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["read_pairs", "row_chunks", "holdout_size", "read_holdout"]
+__all__ = ["read_pairs", "row_chunks", "tile_grid", "holdout_size", "read_holdout"]
 
 
 def read_pairs(btf, x0, y0, w, h, options, view_weights=None):
@@ -69,3 +69,9 @@ def row_chunks(w, h, chunk_texels):
     """``(first row, rows)`` of the chunks of whole rows with about ``chunk_texels`` texels."""
     rows = max(1, min(h, chunk_texels // max(w, 1)))
     return [(r0, min(rows, h - r0)) for r0 in range(0, h, rows)]
+
+
+def tile_grid(width, height, tile):
+    """Blocks ``(x0, y0, w, h)`` covering a ``width x height`` image in ``tile``-sized steps."""
+    return [(x, y, min(tile, width - x), min(tile, height - y))
+            for y in range(0, height, tile) for x in range(0, width, tile)]

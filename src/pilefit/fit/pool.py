@@ -1,7 +1,8 @@
 """The state's pooled estimates: light-transport term weights and the noise of the views.
 
 Two things are properties of the whole captured state rather than of one texel, and one
-subsample of its texels estimates both (:func:`pool_state`):
+subsample of its texels estimates both (:func:`pilefit.fit.tile.pool_state`, beside the
+per-tile fit it runs on the subsample; this module holds the pieces it is made of):
 
 * the light-transport term weights (``term_scope: sample``, :mod:`pilefit.fit.terms_fit`):
   shadowing and interreflection belong to the pile; a texel's own weights trade against its
@@ -26,14 +27,13 @@ import math
 
 import numpy as np
 
-from ..params import predict
-from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
-from .pairs import read_pairs
+from ..terms import TERM_BITS
+from .pairs import tile_grid
 
-__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "pool_state", "view_noise",
+__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "view_noise",
            "view_weights", "write_pool", "read_pool", "describe_pool"]
 
-#: Side of the blocks (texels) of the subsample the state's estimates come from (:func:`pool_state`).
+#: Side of the blocks (texels) of the subsample the state's estimates come from.
 POOL_BLOCK = 8
 
 
@@ -43,8 +43,8 @@ NOISE_EDGES_DEG = (0.0, 15.0, 30.0, 45.0, 55.0, 65.0, 90.0)
 
 
 def needs_pool(options):
-    """Whether a fit with these options needs the state's pooled estimates (:func:`pool_state`):
-    light-transport terms with ``term_scope: sample``, or ``pair_weights: view_noise``."""
+    """Whether a fit with these options needs the state's pooled estimates
+    (:func:`pilefit.fit.tile.pool_state`): light-transport terms with ``term_scope: sample``, or ``pair_weights: view_noise``."""
     return (options["terms"] != "none" and options["term_scope"] == "sample") or options["pair_weights"] == "view_noise"
 
 
@@ -52,8 +52,6 @@ def pool_blocks(width, height, n_texels, seed):
     """Seeded random blocks ``(x0, y0, w, h)`` of :data:`POOL_BLOCK` texels a side (clipped at
     the border), at least ``n_texels`` texels together, none twice; all blocks when there
     are too few."""
-    from .tile import tile_grid  # the fitter's grid (tile imports this module)
-
     grid = tile_grid(width, height, POOL_BLOCK)
     order = np.random.default_rng([int(seed), 0x706F6F6C]).permutation(len(grid))  # "pool"
     out, n = [], 0
@@ -104,7 +102,7 @@ def view_weights(views, noise):
     Parameters
     ----------
     views : ndarray (V, 3)   the BTF's view directions
-    noise : dict   ``edges_deg`` (B + 1,) and ``rms`` (B,), as :func:`pool_state` stores them
+    noise : dict   ``edges_deg`` (B + 1,) and ``rms`` (B,), as :func:`pilefit.fit.tile.pool_state` stores them
 
     Returns
     -------
@@ -120,71 +118,6 @@ def view_weights(views, noise):
     return w / w.sum()
 
 
-def pool_state(btf, options, progress=None):
-    """The state's pooled estimates: light-transport term weights and the views' noise.
-
-    The texels of :func:`pool_blocks` (``options['term_pool_texels']``, over the whole
-    BTF) are fitted with their own weights (``term_scope: texel``: each keeps a term where
-    ``term_selection`` says it pays) and uniformly drawn pairs. Per requested term, the
-    state's weight is the median over the valid texels of their weights, 0 where a texel
-    dropped it: a term that fewer than half of them keep is off (weight 0). A term that fewer
-    than half of them can identify (too few grazing pairs, ks = 0, sigma near 1) is marked
-    ``unidentified``. With ``pair_weights: view_noise`` the residuals of those fits give
-    the rms noise per view zenith-angle bin (:func:`view_noise`).
-
-    Parameters
-    ----------
-    btf : pilefit.btf.BTF
-    options : dict   resolved options
-    progress : callable(done_texels, total_texels), optional
-
-    Returns
-    -------
-    dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
-    ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
-    texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
-    ``[x0, y0, w, h]``), ``view_noise`` (``{"edges_deg": [...], "rms": [...]}`` or None).
-    """
-    from .tile import fit_block  # the per-tile stage (tile imports this module)
-
-    names = parse_terms(options["terms"])
-    blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
-    own = dict(options, term_scope="texel", pair_weights="uniform")
-    noisy = options["pair_weights"] == "view_noise"
-    fits, res, wos, done, total = [], [], [], 0, sum(b[2] * b[3] for b in blocks)
-    for (x, y, w, h) in blocks:
-        f = {k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in fit_block(btf, x, y, w, h, own).items()}
-        fits.append({k: f[k] for k in ("valid", "terms", *TERM_CHANNELS.values()) if k in f})
-        if noisy:  # the residuals of the valid texels at their own fit pairs
-            wi, wo, vals = read_pairs(btf, x, y, w, h, own)
-            ok = f["valid"] > 0
-            res.append(np.asarray(vals, np.float64)[ok] - predict(wi[ok], wo[ok], {k: v[ok] for k, v in f.items()}))
-            wos.append(wo[ok])
-        done += w * h
-        if progress is not None:
-            progress(done, total)
-    fit = {k: np.concatenate([f[k] for f in fits]) for k in fits[0]} if fits else {}
-    valid = np.asarray(fit.get("valid", np.zeros(0))) > 0
-    bits = np.asarray(fit.get("terms", np.zeros(len(valid)))).astype(np.int64)[valid]
-    out = {t: 0.0 for t in TERM_BITS}
-    out.update(unidentified={}, kept_share={}, texels=int(valid.sum()), blocks=[list(b) for b in blocks],
-               view_noise=None)
-    for t in names:
-        # guard: no valid texel in the subsample -> the term cannot be identified
-        unid = not valid.any() or np.mean((bits & UNIDENTIFIED_BITS[t]) > 0) > 0.5
-        kept = (bits & TERM_BITS[t]) > 0
-        out["unidentified"][t] = bool(unid)
-        out["kept_share"][t] = float(kept.mean()) if valid.any() else 0.0
-        if not unid:
-            w = np.where(kept, np.asarray(fit[TERM_CHANNELS[t]], np.float64)[valid], 0.0)
-            out[t] = float(np.median(w))
-    if noisy:
-        wo = np.concatenate(wos) if wos else np.zeros((0, 0, 3))
-        r = np.concatenate(res) if res else np.zeros((0, 0, 3))
-        out["view_noise"] = {"edges_deg": list(NOISE_EDGES_DEG), "rms": view_noise(wo, r)}
-    return out
-
-
 def describe_pool(pooled):
     """One line of text: the term weights (with the share of the subsample keeping each) and
     the view noise per zenith-angle bin."""
@@ -198,7 +131,7 @@ def describe_pool(pooled):
 
 
 def write_pool(path, pooled):
-    """Write :func:`pool_state`' result as JSON, atomically."""
+    """Write :func:`pilefit.fit.tile.pool_state`'s result as JSON, atomically."""
     from ..atomic import write_text
 
     return write_text(path, json.dumps(pooled, indent=1, sort_keys=True) + "\n")

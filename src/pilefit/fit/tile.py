@@ -12,16 +12,17 @@ import time
 
 import numpy as np
 
-from ..params import flatten, unflatten
+from ..params import flatten, predict, unflatten
+from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
 from .core import fit_pairs, prepare_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
-from .pairs import holdout_size, read_holdout, read_pairs, row_chunks
-from .pool import needs_pool, pool_state, view_weights
+from .pairs import holdout_size, read_holdout, read_pairs, row_chunks, tile_grid
+from .pool import NOISE_EDGES_DEG, needs_pool, pool_blocks, view_noise, view_weights
 from .select import select_models
 from .terms_fit import fit_terms
 
-__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory"]
+__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory", "pool_state"]
 
 
 def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None, pooled=None):
@@ -38,7 +39,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     pairs : (wi, wo, values) flattened as :func:`read_pairs` returns, optional; by default
         they are read chunk by chunk (``chunk_texels``), which bounds the memory
     timings : dict, optional   seconds are added to its ``pairs`` (reading) and ``fit`` keys
-    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.pool.pool_state`):
+    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.tile.pool_state`):
         term weights and view noise; needed when :func:`~pilefit.fit.pool.needs_pool`
         (``terms`` on with ``term_scope: sample``, or ``pair_weights: view_noise``)
 
@@ -52,7 +53,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     """
     if needs_pool(options) and pooled is None:
         raise ValueError("term_scope 'sample' (with terms) and pair_weights 'view_noise' need the state's pooled "
-                         "estimates (pooled=, from pilefit.fit.pool.pool_state)")
+                         "estimates (pooled=, from pilefit.fit.tile.pool_state)")
     vw = None
     if options["pair_weights"] == "view_noise":  # pairs drawn by the inverse noise variance of their view
         if not pooled.get("view_noise"):  # guard: estimates pooled with pair_weights 'uniform'
@@ -111,7 +112,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     progress : callable(done_texels, total_texels), optional
     timings : dict, optional   seconds are added to its ``ndf``, ``init``, ``pairs``, ``fit`` keys
         (and ``pool``, the state's pooled estimates, when computed here)
-    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.pool.pool_state`);
+    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.tile.pool_state`);
         when they are needed (:func:`~pilefit.fit.pool.needs_pool`) and not given they are
         computed here, over the whole BTF
 
@@ -138,6 +139,69 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
         timings["init"] = timings.get("init", 0.0) + (t2 - t1)
     init = unflatten({"basis": basis, "sigma": sigma}, (h, w))
     return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings, pooled=pooled)
+
+
+def pool_state(btf, options, progress=None):
+    """The state's pooled estimates: light-transport term weights and the views' noise.
+
+    The texels of :func:`pool_blocks` (``options['term_pool_texels']``, over the whole
+    BTF) are fitted with their own weights (``term_scope: texel``: each keeps a term where
+    ``term_selection`` says it pays) and uniformly drawn pairs. Per requested term, the
+    state's weight is the median over the valid texels of their weights, 0 where a texel
+    dropped it: a term that fewer than half of them keep is off (weight 0). A term that fewer
+    than half of them can identify (too few grazing pairs, ks = 0, sigma near 1) is marked
+    ``unidentified``. With ``pair_weights: view_noise`` the residuals of those fits give
+    the rms noise per view zenith-angle bin (:func:`view_noise`).
+
+    Parameters
+    ----------
+    btf : pilefit.btf.BTF
+    options : dict   resolved options
+    progress : callable(done_texels, total_texels), optional
+
+    Returns
+    -------
+    dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
+    ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
+    texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
+    ``[x0, y0, w, h]``), ``view_noise`` (``{"edges_deg": [...], "rms": [...]}`` or None).
+    """
+    names = parse_terms(options["terms"])
+    blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
+    own = dict(options, term_scope="texel", pair_weights="uniform")
+    noisy = options["pair_weights"] == "view_noise"
+    fits, res, wos, done, total = [], [], [], 0, sum(b[2] * b[3] for b in blocks)
+    for (x, y, w, h) in blocks:
+        f = {k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in fit_block(btf, x, y, w, h, own).items()}
+        fits.append({k: f[k] for k in ("valid", "terms", *TERM_CHANNELS.values()) if k in f})
+        if noisy:  # the residuals of the valid texels at their own fit pairs
+            wi, wo, vals = read_pairs(btf, x, y, w, h, own)
+            ok = f["valid"] > 0
+            res.append(np.asarray(vals, np.float64)[ok] - predict(wi[ok], wo[ok], {k: v[ok] for k, v in f.items()}))
+            wos.append(wo[ok])
+        done += w * h
+        if progress is not None:
+            progress(done, total)
+    fit = {k: np.concatenate([f[k] for f in fits]) for k in fits[0]} if fits else {}
+    valid = np.asarray(fit.get("valid", np.zeros(0))) > 0
+    bits = np.asarray(fit.get("terms", np.zeros(len(valid)))).astype(np.int64)[valid]
+    out = {t: 0.0 for t in TERM_BITS}
+    out.update(unidentified={}, kept_share={}, texels=int(valid.sum()), blocks=[list(b) for b in blocks],
+               view_noise=None)
+    for t in names:
+        # guard: no valid texel in the subsample -> the term cannot be identified
+        unid = not valid.any() or np.mean((bits & UNIDENTIFIED_BITS[t]) > 0) > 0.5
+        kept = (bits & TERM_BITS[t]) > 0
+        out["unidentified"][t] = bool(unid)
+        out["kept_share"][t] = float(kept.mean()) if valid.any() else 0.0
+        if not unid:
+            w = np.where(kept, np.asarray(fit[TERM_CHANNELS[t]], np.float64)[valid], 0.0)
+            out[t] = float(np.median(w))
+    if noisy:
+        wo = np.concatenate(wos) if wos else np.zeros((0, 0, 3))
+        r = np.concatenate(res) if res else np.zeros((0, 0, 3))
+        out["view_noise"] = {"edges_deg": list(NOISE_EDGES_DEG), "rms": view_noise(wo, r)}
+    return out
 
 
 def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32):
@@ -192,12 +256,6 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
             + 4 * (n_channels + 1) * LV * B + 500e6)
 
 
-def tile_grid(width, height, tile):
-    """Blocks ``(x0, y0, w, h)`` covering a ``width x height`` image in ``tile``-sized steps."""
-    return [(x, y, min(tile, width - x), min(tile, height - y))
-            for y in range(0, height, tile) for x in range(0, width, tile)]
-
-
 def fit_btf(btf, options, tile=32, progress=None, region=None, pooled=None):
     """Fit a whole BTF (or a region ``(x0, y0, w, h)``): :func:`fit_block` per tile.
 
@@ -208,7 +266,7 @@ def fit_btf(btf, options, tile=32, progress=None, region=None, pooled=None):
     chunk are held at once (about 150 MB for 32 x 32 texels and 4096 pairs).
 
     Where they are needed (``term_scope: sample`` with terms, ``pair_weights: view_noise``) the
-    state's pooled estimates (:func:`pilefit.fit.pool.pool_state`, over the whole BTF, also
+    state's pooled estimates (:func:`pilefit.fit.tile.pool_state`, over the whole BTF, also
     with a ``region``) are computed once, first, unless ``pooled`` gives them;
     ``timings['pool']`` is their time.
     """
