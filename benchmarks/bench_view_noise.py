@@ -29,7 +29,7 @@ from pilefit.btf import read_btf  # noqa: E402
 from pilefit.btf.synth_render import DEFAULT_EFFECTS  # noqa: E402
 from pilefit.fit.options import resolve_options  # noqa: E402
 from pilefit.fit.pairs import read_pairs  # noqa: E402
-from pilefit.fit.pool import NOISE_EDGES_DEG, view_weights  # noqa: E402
+from pilefit.fit.pool import NOISE_EDGES_DEG, view_weights, zenith_bin  # noqa: E402
 from pilefit.fit.tile import pool_state  # noqa: E402
 from pilefit.params import predict  # noqa: E402
 
@@ -74,24 +74,21 @@ def main(argv=None):
              lobe2=np.zeros(N))
     model = predict(wi, wo, t)
     res = np.asarray(vals, np.float64) - model
-    theta = np.degrees(np.arccos(np.clip(wo[..., 2], -1, 1)))
+    bins = zenith_bin(wo)  # the pairs' view zenith-angle bins, as view_noise counts them
     est = pooled["view_noise"]["rms"]
     print(f"{a.size} x {a.size} texels of the default data, registered from the compressed file; "
           f"{wi.shape[1]} fit pairs per texel")
     print("| view zenith angle | pairs | rms (data - true model) | rms signal | ratio | estimate from the subsample |")
     print("|---|---|---|---|---|---|")
     for i, (lo, hi) in enumerate(zip(NOISE_EDGES_DEG[:-1], NOISE_EDGES_DEG[1:])):
-        m = (theta >= lo) & (theta < hi)
+        m = bins == i
         if not m.any():
             continue
         r, s = np.sqrt(np.mean(res[m] ** 2)), np.sqrt(np.mean(model[m] ** 2))
         print(f"| {lo:g}-{hi:g} deg | {m.sum()} | {r:.3g} | {s:.3g} | {r / s:.3f} | {est[i]:.3g} |")
     w = view_weights(btf.views, pooled["view_noise"])
-    # each pair's weight is its view's, which is that of its zenith-angle bin
-    edges = np.asarray(pooled["view_noise"]["edges_deg"])
-    rms = np.asarray(est)
-    pair_w = 1.0 / np.square(rms[np.clip(np.searchsorted(edges, theta, side="right") - 1, 0, len(rms) - 1)])
-    for name, weight in (("uniform", np.ones(theta.shape)), ("view_noise weights", np.sqrt(pair_w))):
+    pair_w = 1.0 / np.square(np.asarray(est)[bins])  # each pair's weight is its view's bin's
+    for name, weight in (("uniform", np.ones(bins.shape)), ("view_noise weights", np.sqrt(pair_w))):
         kd_e, ks_e = _albedo_error(wi, wo, np.asarray(vals, np.float64), t, weight)
         print(f"true geometry and terms, ks and kd by least squares ({name}): median kd error {100 * kd_e:.1f} %, "
               f"ks {100 * ks_e:.1f} %")

@@ -30,7 +30,7 @@ import numpy as np
 from ..terms import TERM_BITS
 from .pairs import tile_grid
 
-__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "view_noise",
+__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "zenith_bin", "view_noise",
            "view_weights", "write_pool", "read_pool", "describe_pool"]
 
 #: Side of the blocks (texels) of the subsample the state's estimates come from.
@@ -63,8 +63,25 @@ def pool_blocks(width, height, n_texels, seed):
     return sorted(out, key=lambda b: (b[1], b[0]))
 
 
+def zenith_bin(dirs, edges=NOISE_EDGES_DEG):
+    """Index of the zenith-angle bin of each direction: ``b`` with ``edges[b] <= theta < edges[b + 1]``.
+
+    Parameters
+    ----------
+    dirs : ndarray (..., 3)   unit directions (local frame)
+    edges : sequence of B + 1 increasing angles, degrees
+
+    Returns
+    -------
+    int ndarray (...): in [0, B - 1]; guard: angles outside the edges go to the nearest end bin
+    (the last bin includes its upper edge).
+    """
+    th = np.degrees(np.arccos(np.clip(np.asarray(dirs, np.float64)[..., 2], -1.0, 1.0)))
+    return np.clip(np.searchsorted(np.asarray(edges, np.float64), th, side="right") - 1, 0, len(edges) - 2)
+
+
 def view_noise(wo, residuals, edges=NOISE_EDGES_DEG):
-    """Root-mean-square residual per view zenith-angle bin.
+    """Root-mean-square residual per view zenith-angle bin (:func:`zenith_bin`).
 
     Parameters
     ----------
@@ -78,21 +95,20 @@ def view_noise(wo, residuals, edges=NOISE_EDGES_DEG):
     without pairs takes the value of the nearest bin with pairs; all bins empty or zero gives
     ones (uniform).
     """
-    th = np.degrees(np.arccos(np.clip(np.asarray(wo, np.float64)[..., 2], -1.0, 1.0)))
     r2 = np.where(np.isfinite(residuals), np.square(residuals, dtype=np.float64), np.nan)
     r2 = np.nanmean(r2, axis=-1) if r2.size else r2.sum(axis=-1)
+    ok = np.isfinite(r2)
     B = len(edges) - 1
-    rms = np.full(B, np.nan)
-    for b in range(B):
-        m = (th >= edges[b]) & ((th < edges[b + 1]) | (b == B - 1)) & np.isfinite(r2)
-        if m.any():
-            rms[b] = math.sqrt(float(np.mean(r2[m])))
+    b = zenith_bin(wo, edges)[ok]
+    n = np.bincount(b, minlength=B)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(np.bincount(b, weights=r2[ok], minlength=B) / n)  # NaN where a bin is empty
     have = np.flatnonzero(np.isfinite(rms) & (rms > 0))
     if have.size == 0:
         return [1.0] * B
-    for b in range(B):  # guard: an empty bin borrows its nearest neighbour's value
-        if not (np.isfinite(rms[b]) and rms[b] > 0):
-            rms[b] = rms[have[np.argmin(np.abs(have - b))]]
+    for k in range(B):  # guard: an empty bin borrows its nearest neighbour's value
+        if not (np.isfinite(rms[k]) and rms[k] > 0):
+            rms[k] = rms[have[np.argmin(np.abs(have - k))]]
     return [float(v) for v in rms]
 
 
@@ -109,12 +125,9 @@ def view_weights(views, noise):
     ndarray (V,) float64, summing to 1. Guard: rms values are floored at 1e-6 of their
     largest, so no view gets an infinite weight.
     """
-    edges = np.asarray(noise["edges_deg"], np.float64)
     rms = np.asarray(noise["rms"], np.float64)
     rms = np.maximum(rms, 1e-6 * rms.max())
-    th = np.degrees(np.arccos(np.clip(np.asarray(views, np.float64)[:, 2], -1.0, 1.0)))
-    b = np.clip(np.searchsorted(edges, th, side="right") - 1, 0, len(rms) - 1)
-    w = 1.0 / np.square(rms[b])
+    w = 1.0 / np.square(rms[zenith_bin(views, noise["edges_deg"])])
     return w / w.sum()
 
 
