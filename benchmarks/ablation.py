@@ -11,11 +11,11 @@ Rows (:data:`CONFIGS`) are fit configurations, each the ``balanced`` preset plus
 overrides and, for the registration rows, :mod:`pilefit.register` before the fit:
 
 * ``today`` -- the ``balanced`` preset as it is (plain eq. 5);
-* ``+ registration`` -- the height is estimated from the decoded BTF (:func:`pilefit.register.register_values`:
-  :func:`~pilefit.register.estimate_height` and :func:`~pilefit.register.register_block`,
-  periodic borders as the synthetic fabric is), the views resampled, the result written as a
-  DFMF file with the source's K (as the pipeline's ``register`` stage does) and fitted; where
-  the model selection of the estimate finds no parallax (height 0) the source is fitted as is;
+* ``+ registration`` -- the height is estimated from the file's view images
+  (:func:`pilefit.register.estimate_height`, periodic borders as the synthetic fabric is) and the
+  fit reads the source through it (:class:`pilefit.registered.RegisteredBTF`), as the pipeline's
+  ``register`` stage and tiles do; where the model selection of the estimate finds no parallax
+  (height 0) the source is fitted as is;
 * ``+ masking``, ``+ multiscatter``, ``+ lobe2`` -- the fit option ``terms`` (the default
   ``term_scope: sample``: one weight per term for the state, from a subsample; per-texel
   selection by the default ``term_selection``);
@@ -51,7 +51,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -63,11 +62,11 @@ import numpy as np  # noqa: E402
 from pilefit import bench  # noqa: E402
 from pilefit.atomic import write_text  # noqa: E402
 from pilefit.btf import CLEAN_EFFECTS, DEFAULT_EFFECTS, read_btf  # noqa: E402
-from pilefit.btf.dfmf_write import write_btf  # noqa: E402
 from pilefit.diagnostics import error_summary, parameter_errors  # noqa: E402
 from pilefit.fit import fit_block  # noqa: E402
 from pilefit.fit.options import DEFAULTS, resolve_options  # noqa: E402
-from pilefit.register import register_values  # noqa: E402
+from pilefit.register import btf_view_images, estimate_height  # noqa: E402
+from pilefit.registered import RegisteredBTF  # noqa: E402
 from pilefit.terms import TERM_BITS  # noqa: E402
 
 __all__ = ["CONFIGS", "DATASETS", "MUST_SHOW", "COLUMNS", "run", "main"]
@@ -170,35 +169,31 @@ def metrics(fit, truth):
     return row
 
 
-def registered_file(src_path, work):
-    """Registration as the pipeline does it, on the decoded BTF: ``(path to fit, CPU s, rewrite s, note)``.
+def registration(src_path):
+    """Registration as the pipeline does it: ``(the BTF to fit, CPU s, note)``.
 
-    The estimate and the resampling are timed (CPU); the DFMF rewrite of the registered values
-    (source's K) is timed apart, wall clock. Where the estimate is height 0 everywhere (no
-    parallax found) the source is returned and nothing is rewritten.
+    The height is estimated from the file's view images (:func:`pilefit.register.btf_view_images`,
+    computed on the factors) and the fit reads the source through it
+    (:class:`pilefit.registered.RegisteredBTF`, periodic borders as the synthetic fabric is), as
+    the pipeline's tiles do; the estimate is timed (CPU), the registered reads are the fit's.
+    Where the estimate is height 0 everywhere (no parallax found) the source is fitted as is.
     """
     btf = read_btf(src_path)
     c0 = time.process_time()
-    values = btf.block(0, 0, btf.width, btf.height)
-    reg, est = register_values(values, btf.views, mode="wrap")
+    est = estimate_height(btf_view_images(btf), btf.views, mode="wrap")
     cpu = time.process_time() - c0
-    if not np.any(est["height"]):
-        return Path(src_path), cpu, 0.0, est["note"]
-    lossless = btf.n_components >= min(len(btf.lights) * len(btf.views), btf.width * btf.height)
-    out = Path(work) / f"registered-{Path(src_path).parent.name}.btf"
-    t0 = time.perf_counter()
-    write_btf(out, reg, btf.lights, btf.views, n_components=None if lossless else btf.n_components,
-              cosine_divided=btf.cosine_divided)
+    if not np.any(est["height"]) and not np.any(est["view_offset"]):
+        return btf, cpu, est["note"]
     note = (f"height median {np.median(est['height']):.3f} texels, "
             f"plane offset {est['offset']:.3f}; {est['note']}")
-    return out, cpu, time.perf_counter() - t0, note
+    return RegisteredBTF(btf, est["height"], est["view_offset"], mode="wrap"), cpu, note
 
 
 def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, repeat=1, log=print):
     """Fit every configuration on every dataset; returns ``(rows, notes)``.
 
     ``rows``: one dict per (dataset, configuration) with the keys of :data:`COLUMNS` (missing
-    where not measured) plus ``dataset``, ``available``, ``register_rewrite_s``, ``texels``.
+    where not measured) plus ``dataset``, ``available``, ``texels``.
     ``repeat``: rounds on the datasets of :data:`MUST_SHOW_DATA`, each fitting every
     configuration once (and registering once); the shortest CPU time of each counts (the
     results are the same bit for bit); one round elsewhere.
@@ -207,55 +202,55 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
     configs = CONFIGS if configs is None else configs
     rows, notes = [], {}
     base = {"threads": 1, "seed": seed}
-    with tempfile.TemporaryDirectory(dir=out) as work:
-        # warm-up (not timed): every compiled kernel of every available configuration, on 2 x 2 texels
-        path, _ = make_synthetic(out / "data" / f"clean-{size}-seed{seed}-{state}", size, seed, state, CLEAN_EFFECTS)
-        btf = read_btf(path)
+    # warm-up (not timed): every compiled kernel of every available configuration, on 2 x 2 texels
+    path, _ = make_synthetic(out / "data" / f"clean-{size}-seed{seed}-{state}", size, seed, state, CLEAN_EFFECTS)
+    btf = read_btf(path)
+    for cfg in configs:
+        if available(cfg):
+            fit_block(btf, 0, 0, 2, 2, resolve_options(preset, dict(base, **cfg["overrides"])))
+    if any(c["register"] for c in configs):  # the registration's kernels, on 8 x 8 texels
+        registration(path)
+    for name, eff in datasets.items():
+        tag = "".join(c if c.isalnum() else "-" for c in name)
+        path, truth = make_synthetic(out / "data" / f"{tag}-{size}-seed{seed}-{state}", size, seed, state,
+                                     eff)
+        n = size * size
+        live = [cfg for cfg in configs if available(cfg)]
+        fits, cpu = {}, {cfg["label"]: math.inf for cfg in live}
+        reg, reg_cpu = None, math.inf
+        # rounds: every configuration once per round, the shortest CPU time of each counts, so
+        # a slow spell of the machine hits all configurations alike (the results are the same
+        # bit for bit in every round)
+        for _ in range(repeat if name in MUST_SHOW_DATA else 1):
+            if any(c["register"] for c in live):  # the same registration for every row using it
+                reg = registration(path)
+                reg_cpu = min(reg_cpu, reg[1])
+                notes[name] = reg[2] + ("; the fit reads the source through the height map"
+                                        if isinstance(reg[0], RegisteredBTF) else
+                                        "; nothing resampled, the source fitted as is")
+            for cfg in live:
+                opts = resolve_options(preset, dict(base, **cfg["overrides"]))
+                fbtf = reg[0] if cfg["register"] else read_btf(path)
+                c0 = time.process_time()
+                fits[cfg["label"]] = fit_block(fbtf, 0, 0, size, size, opts)
+                cpu[cfg["label"]] = min(cpu[cfg["label"]], time.process_time() - c0)
         for cfg in configs:
-            if available(cfg):
-                fit_block(btf, 0, 0, 2, 2, resolve_options(preset, dict(base, **cfg["overrides"])))
-        if any(c["register"] for c in configs):  # the registration's kernels, on 8 x 8 texels
-            register_values(btf.block(0, 0, min(8, btf.width), min(8, btf.height)), btf.views, mode="wrap")
-        for name, eff in datasets.items():
-            tag = "".join(c if c.isalnum() else "-" for c in name)
-            path, truth = make_synthetic(out / "data" / f"{tag}-{size}-seed{seed}-{state}", size, seed, state,
-                                         eff)
-            n = size * size
-            live = [cfg for cfg in configs if available(cfg)]
-            fits, cpu = {}, {cfg["label"]: math.inf for cfg in live}
-            reg, reg_cpu = None, math.inf
-            # rounds: every configuration once per round, the shortest CPU time of each counts, so
-            # a slow spell of the machine hits all configurations alike (the results are the same
-            # bit for bit in every round)
-            for _ in range(repeat if name in MUST_SHOW_DATA else 1):
-                if any(c["register"] for c in live):  # the same registered file for every row using it
-                    reg = registered_file(path, work)
-                    reg_cpu = min(reg_cpu, reg[1])
-                    notes[name] = reg[3]
-                for cfg in live:
-                    opts = resolve_options(preset, dict(base, **cfg["overrides"]))
-                    fbtf = read_btf(reg[0] if cfg["register"] else path)
-                    c0 = time.process_time()
-                    fits[cfg["label"]] = fit_block(fbtf, 0, 0, size, size, opts)
-                    cpu[cfg["label"]] = min(cpu[cfg["label"]], time.process_time() - c0)
-            for cfg in configs:
-                row = {"dataset": name, "label": cfg["label"], "available": available(cfg), "texels": n}
-                if not row["available"]:
-                    missing = [k for k in cfg["overrides"] if k not in DEFAULTS]
-                    row["label"] += f" (not available: no option {', '.join(missing)})"
-                    rows.append(row)
-                    continue
-                row.update(metrics(fits[cfg["label"]], truth))
-                row["truth_kd_median"] = float(np.median(truth["kd"]))
-                row["truth_ks_median"] = float(np.median(truth["ks"]))
-                r_cpu = reg_cpu if cfg["register"] else 0.0
-                row["ms_per_texel"] = 1e3 * (cpu[cfg["label"]] + r_cpu) / n
-                row["register_ms_per_texel"] = 1e3 * r_cpu / n
-                row["register_rewrite_s"] = reg[2] if cfg["register"] else 0.0
+            row = {"dataset": name, "label": cfg["label"], "available": available(cfg), "texels": n}
+            if not row["available"]:
+                missing = [k for k in cfg["overrides"] if k not in DEFAULTS]
+                row["label"] += f" (not available: no option {', '.join(missing)})"
                 rows.append(row)
-                log(f"[{name}] {cfg['label']:<24} normal {row['normal_deg_median']:6.2f} deg  "
-                    f"tangent {row['tangent_deg_median']:6.2f}  held-out {row['psnr_holdout_median']:6.2f} dB  "
-                    f"{row['ms_per_texel']:6.2f} ms/texel", flush=True)
+                continue
+            row.update(metrics(fits[cfg["label"]], truth))
+            row["truth_kd_median"] = float(np.median(truth["kd"]))
+            row["truth_ks_median"] = float(np.median(truth["ks"]))
+            r_cpu = reg_cpu if cfg["register"] else 0.0
+            row["ms_per_texel"] = 1e3 * (cpu[cfg["label"]] + r_cpu) / n
+            row["register_ms_per_texel"] = 1e3 * r_cpu / n
+            rows.append(row)
+            log(f"[{name}] {cfg['label']:<24} normal {row['normal_deg_median']:6.2f} deg  "
+                f"tangent {row['tangent_deg_median']:6.2f}  held-out {row['psnr_holdout_median']:6.2f} dB  "
+                f"{row['ms_per_texel']:6.2f} ms/texel", flush=True)
     return rows, notes
 
 
@@ -320,9 +315,9 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
          f"configuration is the `{preset}` preset plus option overrides, fitted by `pilefit.fit.fit_block` "
          "(the pipeline's per-tile stage) with one numba / BLAS thread; all configurations of a dataset "
          "run one after the other in the same process, so their times compare. *ms/texel/core*: CPU "
-         "time per texel of the fit, plus, for the registration rows, of the height estimate and the "
-         "resampling (*of which registration*; the DFMF rewrite of the registered values, which the "
-         "pipeline's `register` stage also does, is listed below and not included). The lossless datasets "
+         "time per texel of the fit, plus, for the registration rows, of the height estimate (*of which "
+         "registration*; as in the pipeline, the fit then reads the source through the height map, and "
+         "those reads are the fit's time). The lossless datasets "
          "(those on top of `CLEAN_EFFECTS`) are full-rank DFMF files (K = texels), whose pairs cost more "
          "to decode than the K = 64 files': compare times within a dataset. On the must-show datasets "
          f"(**{'**, **'.join(MUST_SHOW_DATA)}**) the fits ran in {repeat} round(s), each fitting every "
@@ -359,12 +354,8 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
     for name in dict.fromkeys(r["dataset"] for r in rows):
         rs = [r for r in rows if r["dataset"] == name]
         L += [f"## {name}", "", bench.markdown_table([_cells(r) for r in rs], COLUMNS, HEADERS)]
-        reg = [r for r in rs if r.get("register_rewrite_s")]
         if name in notes:
-            extra = (f"; DFMF rewrite of the registered values {reg[0]['register_rewrite_s']:.1f} s wall "
-                     f"({1e3 * reg[0]['register_rewrite_s'] / reg[0]['texels']:.1f} ms/texel)") if reg else (
-                "; nothing resampled, the source fitted as is")
-            L += [f"Registration: {notes[name]}{extra}.", ""]
+            L += [f"Registration: {notes[name]}.", ""]
     L += ["## Must-show (everything on)", "",
           "The issue's targets for the everything-on row on the **default** data; the same on the data "
           "with the physical parallax (**default + height field**) beside them, where measured.", ""]

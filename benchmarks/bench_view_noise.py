@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_view_noise.py [--size 24]
 
 On the ablation's default data (one state, DFMF K = 64 of views shifted by parallax), registered
-as the pipeline does (:func:`benchmarks.ablation.registered_file`), the fit pairs of every texel
+as the pipeline does (:func:`benchmarks.ablation.registration`), the fit pairs of every texel
 (``balanced``) are compared with the synthetic truth rendered with its own light-transport terms
 (shadowing 0.5, interreflection 0.05): the rms of the difference per view zenith-angle bin
 (:data:`pilefit.fit.pool.NOISE_EDGES_DEG`), relative to the rms of the signal there, beside the
@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 from pathlib import Path
 
 sys.path[:0] = [str(Path(__file__).resolve().parents[1])]  # run as `python benchmarks/bench_view_noise.py`
 
-from benchmarks.ablation import registered_file  # noqa: E402, I001
+from benchmarks.ablation import registration  # noqa: E402, I001
 from benchmarks.common import ROOT, make_synthetic  # noqa: E402
 import numpy as np  # noqa: E402
 from pilefit.btf import read_btf  # noqa: E402
@@ -64,10 +63,9 @@ def main(argv=None):
     path, truth = make_synthetic(out / "data" / f"default-{a.size}-seed0-center_right", a.size, 0, "center_right",
                                  None)
     opts = resolve_options("balanced", {"seed": 0, "terms": "all", "pair_weights": "view_noise"})
-    with tempfile.TemporaryDirectory(dir=out) as work:
-        btf = read_btf(registered_file(path, work)[0])
-        wi, wo, vals = read_pairs(btf, 0, 0, a.size, a.size, opts)
-        pooled = pool_state(btf, opts)
+    btf = registration(path)[0]
+    wi, wo, vals = read_pairs(btf, 0, 0, a.size, a.size, opts)
+    pooled = pool_state(btf, opts)
     N = wi.shape[0]
     t = {k: np.asarray(v, np.float64).reshape(N, *np.shape(v)[2:]) for k, v in truth.items()}
     t.update(masking=np.full(N, DEFAULT_EFFECTS["shadowing"]), multiscatter=np.full(N, DEFAULT_EFFECTS["interreflection"]),
@@ -76,7 +74,7 @@ def main(argv=None):
     res = np.asarray(vals, np.float64) - model
     bins = zenith_bin(wo)  # the pairs' view zenith-angle bins, as view_noise counts them
     est = pooled["view_noise"]["rms"]
-    print(f"{a.size} x {a.size} texels of the default data, registered from the compressed file; "
+    print(f"{a.size} x {a.size} texels of the default data, read through the registration of the compressed file; "
           f"{wi.shape[1]} fit pairs per texel")
     print("| view zenith angle | pairs | rms (data - true model) | rms signal | ratio | estimate from the subsample |")
     print("|---|---|---|---|---|---|")

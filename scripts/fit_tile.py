@@ -9,7 +9,7 @@ import resource
 
 import numpy as np
 
-from pilefit.btf import read_btf
+from pilefit.registered import open_fitted
 from pilefit.fit import fit_block
 from pilefit.fit.pool import read_pool
 from pilefit.workflow_config import job_options
@@ -19,7 +19,9 @@ opts = job_options(snakemake.params.options, snakemake.threads)  # checked when 
 x0, y0, w, h = snakemake.params.tile
 timings = {}
 pooled = read_pool(snakemake.input.pool) if "pool" in snakemake.input.keys() else None  # the state's pooled estimates
-params = fit_block(read_btf(snakemake.input.btf), x0, y0, w, h, opts, timings=timings, pooled=pooled)
+btf = open_fitted(snakemake.input.btf, snakemake.input.get("height"))  # through the height map when registered
+print(f"fitting {btf!r}")
+params = fit_block(btf, x0, y0, w, h, opts, timings=timings, pooled=pooled)
 save_params(snakemake.output[0], params)
 psnr = np.asarray(params.get("psnr", np.nan))
 # the job's own peak memory and CPU time (the benchmark: file samples them every 30 s after 15 s)

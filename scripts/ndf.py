@@ -5,13 +5,13 @@ import sys
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
-from pilefit.btf import read_btf
+from pilefit.registered import open_fitted
 from pilefit.fit import estimate_ndf
 from pilefit.fit.ndf import save_ndf_maps
 from pilefit.workflow_config import job_options
 
 opts = job_options(snakemake.params.options, snakemake.threads)  # checked when the workflow was parsed
 x0, y0, w, h = snakemake.params.tile
-ndf = estimate_ndf(read_btf(snakemake.input.btf), x0, y0, w, h, opts)
+ndf = estimate_ndf(open_fitted(snakemake.input.btf, snakemake.input.get("height")), x0, y0, w, h, opts)
 save_ndf_maps(snakemake.output[0], ndf, (x0, y0, w, h))
 print(f"tile x0={x0} y0={y0} {w}x{h}: NDF maps {ndf.shape}")

@@ -23,8 +23,7 @@ def test_bad_register_knob_is_named(tmp_path):
 
 
 @pytest.mark.slow
-def test_register_run_writes_the_height_and_fits_the_registered_btf(tmp_path):
-    from pilefit.btf import read_btf
+def test_register_run_writes_the_height_and_fits_the_btf_through_it(tmp_path):
     from pilefit.textures import read_texture
 
     datasets = {"synthetic": {"synthetic": {"width": 16, "height": 16, "seed": 0,
@@ -36,7 +35,9 @@ def test_register_run_writes_the_height_and_fits_the_registered_btf(tmp_path):
     h = read_texture(res / "register" / "top_right.exr", require=("height",))["height"]
     truth = read_texture(res / "btf" / "truth" / "top_right.exr")["height"]
     assert float(np.abs(h - truth).mean()) < 0.4  # texels (16 x 16, border texels clamped)
-    assert read_btf(res / "register" / "top_right.btf").width == 16
+    assert not (res / "register" / "top_right.btf").exists()  # no registered copy of the BTF
+    tile_logs = list((res / "logs" / "fit" / "top_right").glob("*.log"))
+    assert tile_logs and all("fitting RegisteredBTF(" in f.read_text() for f in tile_logs)
     assert (res / "svbrdf" / "top_right.exr").is_file()
     log = (res / "logs" / "register" / "top_right.log").read_text()
     assert "plane offset" in log

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RegistrationError", "view_shifts", "bilinear_taps"]
+__all__ = ["RegistrationError", "view_shifts", "bilinear_taps", "whole_views", "registration_taps", "WHOLE_TOL"]
 
 _MODES = ("nearest", "wrap")
 
@@ -73,3 +73,53 @@ def bilinear_taps(x, y, width, height, mode="nearest"):
     idx = np.stack([r0 * width + c0, r0 * width + c1, r1 * width + c0, r1 * width + c1], -1)
     w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], -1)
     return idx, w
+
+
+#: A view whose displacement is within this of whole texels at every texel is copied, not blended.
+WHOLE_TOL = 1e-6
+
+
+def whole_views(height, t, view_offset):
+    """Which views a registration displaces by whole texels everywhere, (V,) bool.
+
+    View ``v`` is displaced by ``height(X) t_v + view_offset_v`` (texels); it is whole where both
+    components are within :data:`WHOLE_TOL` of integers at every texel of ``height`` (H, W). The
+    cheap test first: a displacement that varies over the map's range of heights is not.
+    """
+    h = np.asarray(height, dtype=np.float64)
+    lo, hi = float(h.min()), float(h.max())
+    out = np.zeros(len(t), dtype=bool)
+    for v in range(len(t)):
+        if abs((hi - lo) * t[v, 0]) >= WHOLE_TOL or abs((hi - lo) * t[v, 1]) >= WHOLE_TOL:
+            continue
+        d = h[..., None] * t[v] + view_offset[v]
+        out[v] = bool(np.all(np.abs(d - np.rint(d)) < WHOLE_TOL))
+    return out
+
+
+def registration_taps(height, t, view_offset, texels, views, whole, mode="nearest"):
+    """Where registered texels look up each view: bilinear taps at ``X - height(X) t_v - view_offset_v``.
+
+    Parameters
+    ----------
+    height : (H, W) height map, texels; ``t`` (V, 2) view shifts (:func:`view_shifts`);
+        ``view_offset`` (V, 2) texels (dcol, drow).
+    texels : (N,) flat texel indices ``row W + col`` of the registered texels.
+    views : (V',) view indices; ``whole`` (V,) bool (:func:`whole_views`): those views are
+        looked up at the nearest texel, weights ``(1, 0, 0, 0)`` (a copy, no blending).
+    mode : ``'nearest'`` (clamped at the border) or ``'wrap'`` (periodic).
+
+    Returns
+    -------
+    idx : (N, V', 4) int64 flat source texels; w : (N, V', 4) float64, sum 1.
+    """
+    H, W = np.shape(height)
+    texels = np.asarray(texels, dtype=np.int64)
+    vs = np.asarray(views, dtype=np.int64)
+    col, row = (texels % W).astype(np.float64), (texels // W).astype(np.float64)
+    hh = np.asarray(height, dtype=np.float64).ravel()[texels][:, None]
+    x = col[:, None] - (hh * t[vs, 0] + view_offset[vs, 0])
+    y = row[:, None] - (hh * t[vs, 1] + view_offset[vs, 1])
+    wv = np.asarray(whole, dtype=bool)[vs]
+    x[:, wv], y[:, wv] = np.rint(x[:, wv]), np.rint(y[:, wv])  # exact taps (1, 0, 0, 0)
+    return bilinear_taps(x, y, W, H, mode)

@@ -41,10 +41,10 @@ import numpy as np
 from numba import njit, prange
 from scipy.ndimage import gaussian_filter
 
-from .parallax import RegistrationError, bilinear_taps, view_shifts
+from .parallax import RegistrationError, bilinear_taps, registration_taps, view_shifts, whole_views
 
 __all__ = ["view_shifts", "bilinear_taps", "sample_bilinear", "view_images", "estimate_height", "refine_view_shifts",
-           "register_values", "register_block", "register_btf_file", "RegistrationError", "MIN_VIEW_GAIN"]
+           "register_values", "register_block", "btf_view_images", "write_height_map", "register_btf_file", "RegistrationError", "MIN_VIEW_GAIN"]
 
 def sample_bilinear(img, x, y, mode="nearest"):
     """Bilinear lookup of ``img`` (H, W, ...) at positions ``x, y`` (...) -> (..., img.shape[2:])."""
@@ -458,7 +458,9 @@ def register_block(values, views, height, mode="nearest", out=None, view_offset=
     ``registered[X, v] = values[X - height(X) t_v - view_offset_v, v]`` (bilinear,
     :func:`view_shifts`): the inverse of the rectification model of the module docstring,
     with the per-view translation of :func:`refine_view_shifts`. Where a view's displacement
-    is a whole number of texels everywhere (within 1e-6), its texels are copied, not blended.
+    is a whole number of texels everywhere (:func:`pilefit.parallax.whole_views`), its texels
+    are copied, not blended; the taps are :func:`pilefit.parallax.registration_taps`, those a
+    registered read of a file takes (:class:`pilefit.registered.RegisteredBTF`).
 
     Parameters
     ----------
@@ -486,19 +488,15 @@ def register_block(values, views, height, mode="nearest", out=None, view_offset=
         raise RegistrationError(f"view_offset must be a finite ({V}, 2) array, got shape {e.shape}")
     if out is None:
         out = np.empty(vals.shape, np.float32)
-    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    whole = whole_views(h, t, e)
+    texels = np.arange(H * W)
     for v in range(V):
-        x = xx - (h * t[v, 0] + e[v, 0])
-        y = yy - (h * t[v, 1] + e[v, 1])
-        rx, ry = np.rint(x), np.rint(y)
-        if np.abs(x - rx).max() < 1e-6 and np.abs(y - ry).max() < 1e-6:  # whole texels: a copy
-            idx, _ = bilinear_taps(rx, ry, W, H, mode)
-            out[:, :, v] = vals[:, :, v].reshape(H * W, L, C)[idx[..., 0]]
-            continue
-        idx, w = bilinear_taps(x, y, W, H, mode)
+        idx, w = registration_taps(h, t, e, texels, [v], whole, mode)
         src = vals[:, :, v].reshape(H * W, L * C)
-        res = np.einsum("hwk,hwkc->hwc", w, src[idx])
-        out[:, :, v] = res.reshape(H, W, L, C)
+        if whole[v]:  # whole texels: a copy
+            out[:, :, v] = src[idx[:, 0, 0]].reshape(H, W, L, C)
+        else:
+            out[:, :, v] = np.einsum("nk,nkc->nc", w[:, 0], src[idx[:, 0]]).reshape(H, W, L, C)
     return out
 
 
@@ -522,18 +520,63 @@ def register_values(values, views, mode="nearest", **estimate_kw):
     return register_block(values, views, est["height"], mode=mode, view_offset=est["view_offset"]), est
 
 
-def register_btf_file(btf, out_btf, out_height, block=32, progress=None, **estimate_kw):
-    """The pipeline's ``register`` stage: a BTF file in, its height map and the registered BTF out.
+def btf_view_images(btf):
+    """One image per view of a BTF file: the mean over lights and channels, (V, H, W) float64.
 
-    Reads the per-view images band by band (:func:`view_images`), estimates the height
-    (:func:`estimate_height`, ``mode='nearest'``: measured images are not periodic), writes it
-    as an OpenEXR texture (channels ``height``, ``relative``, ``confidence``; header
-    attributes ``pilefit.register.*``: offset, tilt, note, model, view_offsets -- the per-view
-    displacements, ``dcol drow`` per view in the file's view order) and the registered values as a
-    DFMF file with the source's K, colour model, scalar and cosine convention. The values are
-    registered block by block (each ``block`` x ``block`` block read with a halo of
-    ``ceil(max_v (max |h| tan(theta_v) + |view_offset_v|)) + 1`` texels, ``h`` over the block),
-    so memory stays at a block.
+    As :func:`view_images` of the whole decoded BTF, computed on the factors where the colour
+    model is linear (:meth:`pilefit.btf.BTF.view_means`), so the state is never decoded whole.
+    """
+    img = np.moveaxis(np.asarray(btf.view_means(), dtype=np.float64), -1, 0)
+    return np.where(np.isfinite(img), img, 0.0)
+
+
+def write_height_map(btf, out_height, progress=None, **estimate_kw):
+    """The pipeline's ``register`` stage: a BTF file in, its height map out (a texture).
+
+    Estimates the height (:func:`estimate_height`, ``mode='nearest'``: measured images are not
+    periodic) from the per-view images (:func:`btf_view_images`) and writes it as an OpenEXR
+    texture, atomically: channels ``height``, ``relative``, ``confidence``; header attributes
+    ``pilefit.register.*``: offset, tilt, note, views_used, model, view_offsets (the per-view
+    displacements, ``dcol drow`` per view in the file's view order). The fit reads the BTF
+    through it (:func:`pilefit.registered.open_fitted`); nothing is resampled or rewritten.
+
+    Parameters
+    ----------
+    btf : pilefit.btf.BTF or path
+    out_height : path
+    progress : callable(str), optional   one line per step.
+    estimate_kw : options of :func:`estimate_height` (``mode`` is ``'nearest'``).
+
+    Returns
+    -------
+    dict  :func:`estimate_height`'s result (``height``, ``view_offset`` and the scalars).
+    """
+    from .btf import read_btf
+    from .textures import write_texture
+
+    src = read_btf(btf) if not hasattr(btf, "block") else btf
+    est = estimate_height(btf_view_images(src), src.views, mode="nearest", **estimate_kw)
+    (progress or (lambda s: None))(
+        f"height: median {np.median(est['height']):.3f} texels, plane offset {est['offset']:.3f}, "
+        f"tilt {est['tilt'][0]:+.4f} {est['tilt'][1]:+.4f}; {est['note']}")
+    attrs = {"pilefit.register.offset": repr(est["offset"]),
+             "pilefit.register.tilt": " ".join(repr(float(a)) for a in est["tilt"]),
+             "pilefit.register.note": est["note"], "pilefit.register.views_used": str(est["views_used"]),
+             "pilefit.register.model": est["model"],
+             "pilefit.register.view_offsets": " ".join(repr(round(float(a), 9)) for a in est["view_offset"].ravel())}
+    write_texture(out_height, {k: est[k].astype(np.float32) for k in ("height", "relative", "confidence")},
+                  attributes=attrs, require=())
+    return est
+
+
+def register_btf_file(btf, out_btf, out_height, block=32, progress=None, **estimate_kw):
+    """A registered copy of a BTF file: its height map (:func:`write_height_map`) and the resampled BTF.
+
+    The pipeline does not write the copy (the fit reads through the height map,
+    :class:`pilefit.registered.RegisteredBTF`); this is for tools that need the registered
+    values as a file. They are read block by block through the height map as written (its
+    float32 channels) and written as a DFMF file with the source's K, colour model, scalar and
+    cosine convention, atomically, so memory stays at a block.
 
     Parameters
     ----------
@@ -545,56 +588,26 @@ def register_btf_file(btf, out_btf, out_height, block=32, progress=None, **estim
 
     Returns
     -------
-    dict  :func:`estimate_height`'s result (without the maps) plus ``halo`` (the largest, texels)
-        and the writer's dict.
+    dict  :func:`estimate_height`'s result (without the maps) plus ``halo`` (the largest
+        displacement, texels, rounded up, plus 1) and the writer's dict.
     """
     from .btf import read_btf
     from .btf.dfmf_write import write_btf
-    from .textures import write_texture
+    from .registered import open_fitted
 
     src = read_btf(btf) if not hasattr(btf, "block") else btf
     W, H = src.width, src.height
-    V = len(src.views)
     say = progress or (lambda s: None)
-    imgs = np.empty((V, H, W))
-    for y0 in range(0, H, block):
-        h = min(block, H - y0)
-        imgs[:, y0:y0 + h] = view_images(src.block(0, y0, W, h))
-    est = estimate_height(imgs, src.views, mode="nearest", **estimate_kw)
-    say(f"height: median {np.median(est['height']):.3f} texels, plane offset {est['offset']:.3f}, "
-        f"tilt {est['tilt'][0]:+.4f} {est['tilt'][1]:+.4f}; {est['note']}")
-    attrs = {"pilefit.register.offset": repr(est["offset"]),
-             "pilefit.register.tilt": " ".join(repr(float(a)) for a in est["tilt"]),
-             "pilefit.register.note": est["note"], "pilefit.register.views_used": str(est["views_used"]),
-             "pilefit.register.model": est["model"],
-             "pilefit.register.view_offsets": " ".join(repr(round(float(a), 9)) for a in est["view_offset"].ravel())}
-    write_texture(out_height, {k: est[k].astype(np.float32) for k in ("height", "relative", "confidence")},
-                  attributes=attrs, require=())
+    est = write_height_map(src, out_height, progress=say, **estimate_kw)
+    reg = open_fitted(src, out_height)
     t = view_shifts(src.views)
-    tan = np.hypot(t[:, 0], t[:, 1])
-    hmap, voff = est["height"], est["view_offset"]
-    vmax = np.abs(voff).max(axis=1)
-
-    def reach(hm):
-        """The largest displacement |h t_v + view_offset_v| over a height map's range, texels."""
-        return float(np.max(np.abs(hm).max() * tan + vmax))
-
-    halo = int(math.ceil(reach(hmap))) + 1
-
-    def values(x0, y0, w, h):
-        # texel X looks up X - h(X) t_v - view_offset_v: the halo is the block's own largest shift
-        halo = int(math.ceil(reach(hmap[y0:y0 + h, x0:x0 + w]))) + 1
-        ax, ay = max(x0 - halo, 0), max(y0 - halo, 0)
-        bx, by = min(x0 + w + halo, W), min(y0 + h + halo, H)
-        vals = src.block(ax, ay, bx - ax, by - ay)
-        reg = register_block(vals, src.views, hmap[ay:by, ax:bx], mode="nearest", view_offset=voff)
-        return reg[y0 - ay:y0 - ay + h, x0 - ax:x0 - ax + w]
-
-    rows, texels = V * len(src.lights), W * H
+    halo = int(math.ceil(float(np.max(np.abs(est["height"]).max() * np.hypot(t[:, 0], t[:, 1])
+                                      + np.abs(est["view_offset"]).max(axis=1))))) + 1
+    rows, texels = len(src.views) * len(src.lights), W * H
     k = max(src.components)
     lossless = k >= min(rows, texels)
     scalar = {2: "half", 4: "float", 8: "double"}[src.scalar_size]
-    res = write_btf(out_btf, values, src.lights, src.views, n_components=None if lossless else k,
+    res = write_btf(out_btf, reg.block, src.lights, src.views, n_components=None if lossless else k,
                     colour_model=src.colour_model, scalar=scalar, cosine_divided=src.cosine_divided,
                     width=W, height=H, block_size=block)
     say(f"registered BTF: {W} x {H} texels, K = {'lossless' if lossless else k}, halo {halo} texels")

@@ -35,7 +35,6 @@ PATHS = {
     "truth": "{dataset}/btf/truth/{state}.exr",
     # opt-in parallax registration, register.smk
     "register_height": "{dataset}/register/{state}.exr",
-    "register_btf": "{dataset}/register/{state}.btf",
     # stage 2, fit.smk
     "pool": "{dataset}/pool/{state}.json",
     "tile_fit": "{dataset}/tiles/{state}/{tile}.fit.npz",
@@ -157,19 +156,23 @@ def tile_fits(wc, names):
     return [result("tile_fit", dataset=wc.dataset, state=wc.state, tile=t) for t in names]
 
 
-def fitted_btf():
-    """The BTF the tiles are fitted to: the registered one when `register: {enabled: true}`."""
-    return result("register_btf" if config["register"]["enabled"] else "btf")
+def fitted_inputs(wildcards):
+    """What the tiles are fitted to: the BTF and, with `register: {enabled: true}`, its height
+    map, through which the fit reads it (the registration is never written out as a BTF)."""
+    out = {"btf": result("btf")}
+    if config["register"]["enabled"]:
+        out["height"] = result("register_height")
+    return {k: v.format(**wildcards) for k, v in out.items()}
 
 
 def fit_inputs(wildcards):
-    """A tile's inputs: the BTF it is fitted to and, with `fit: {terms: ..., term_scope: sample}`
-    (the default scope) or `fit: {pair_weights: view_noise}`, the state's pooled estimates
-    (rule pool_state)."""
-    out = {"btf": fitted_btf()}
+    """A tile's inputs: what it is fitted to (fitted_inputs) and, with `fit: {terms: ...,
+    term_scope: sample}` (the default scope) or `fit: {pair_weights: view_noise}`, the state's
+    pooled estimates (rule pool_state)."""
+    out = fitted_inputs(wildcards)
     if PIPELINE.needs_pool():
-        out["pool"] = result("pool")
-    return {k: v.format(**wildcards) for k, v in out.items()}
+        out["pool"] = result("pool").format(**wildcards)
+    return out
 
 
 def stage_options(stage):

@@ -12,7 +12,7 @@ rule pool_state:
     noise per view zenith angle (`fit: {pair_weights: view_noise}`), by which the tiles draw
     their pairs."""
     input:
-        btf=fitted_btf(),
+        unpack(fitted_inputs),
     output:
         result("pool"),
     params:
@@ -61,7 +61,7 @@ rule ndf_maps:
     re-fits nothing.
     """
     input:
-        btf=fitted_btf(),
+        unpack(fitted_inputs),
     output:
         result("ndf_maps"),
     params:

@@ -1,17 +1,16 @@
 # Opt-in stage between the data and the fit (`register: {enabled: true}`, docs/registration.md):
 # per state, the pile's height field estimated from cross-view consistency (a displacement map
 # for renderers; with each view's own refined shift, whole texels where the data were shifted by
-# whole texels) and the BTF with every view resampled by it, which the tiles are then fitted to
-# (fitted_btf() in common.smk). Off by default: the DAG is then the paper's.
+# whole texels). The tiles read the BTF through it (fitted_inputs() in common.smk): no
+# registered copy of the BTF is written. Off by default: the DAG is then the paper's.
 
 
 rule register:
-    """One state's height map and registered BTF (pilefit.register.register_btf_file)."""
+    """One state's height map (pilefit.register.write_height_map)."""
     input:
         btf=result("btf"),
     output:
         height=result("register_height"),
-        btf=result("register_btf"),
     params:
         # every knob of the estimate: changing one re-registers and re-fits
         options=lambda wc: plain({k: v for k, v in config["register"].items() if k != "enabled"}),

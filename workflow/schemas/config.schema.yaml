@@ -175,9 +175,9 @@ properties:
     default: {}
     description: >
       parallax registration before the fit (pilefit.register, docs/registration.md): per state, the
-      height map results/<dataset>/register/<state>.exr and the registered BTF the tiles are fitted to
+      height map results/<dataset>/register/<state>.exr, through which the tiles read the BTF
     properties:
-      enabled: {type: boolean, default: false, description: "estimate the height field and fit the registered BTF"}
+      enabled: {type: boolean, default: false, description: "estimate the height field and fit the BTF through it"}
       max_tan: {type: number, exclusiveMinimum: 0, default: 2.0, description: "only views with tan(theta_o) up to this vote for the height"}
       z_min: {type: number, default: -1.0, description: "lowest candidate height, texels"}
       z_max: {type: number, default: 5.0, description: "highest candidate height, texels (above z_min)"}

@@ -29,9 +29,11 @@ __all__ = ["BTF", "read_btf", "btf_header", "to_brdf"]
 
 
 @njit(cache=True, parallel=True, fastmath={"reassoc", "contract"})
-def _gather_pairs(U, S, rows):
-    """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, n, k]``; U (C, R, K), S (C, N, K) float32.
+def _gather_pairs(U, S, rows, src):
+    """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, src[n, p], k]``; U (C, R, K), S (C, M, K) float32.
 
+    ``src`` (N, P) indexes the texels of ``S`` (a texel's own row of ``S`` for a plain read,
+    the source texel of a registered read, :class:`pilefit.registered.RegisteredBTF`).
     float32 dot products over K (reassociated so they vectorise, as BLAS would).
     """
     C, _, K = U.shape
@@ -39,9 +41,9 @@ def _gather_pairs(U, S, rows):
     out = np.empty((N, P, C), np.float32)
     for n in prange(N):
         for c in range(C):
-            s = S[c, n]
             for p in range(P):
                 u = U[c, rows[n, p]]
+                s = S[c, src[n, p]]
                 acc = np.float32(0.0)
                 for k in range(K):
                     acc += u[k] * s[k]
@@ -245,7 +247,7 @@ class BTF:
             out[c, :, :f["K"]] = f["SxV"][texels]
         return out
 
-    def _finish(self, raw, what):
+    def finish(self, raw, what):
         """Raw factor products -> RGB values, checked finite."""
         out = decode_colour(raw, self.colour_model).astype(np.float32, copy=False)
         if not np.all(np.isfinite(out)):
@@ -255,14 +257,51 @@ class BTF:
 
     def _decode_rows(self, texels, rows):
         """Values at (texel n, row index rows[n, p]) for the DFMF rows ``v L + l``: (N, P, C)."""
+        own = np.broadcast_to(np.arange(len(texels))[:, None], rows.shape)
+        return self.decode_at(texels, own, rows)
+
+    def coefficients(self, texels):
+        """The stored texel factors ``SxV`` of the texels ``texels`` (M,): (C', M, Kmax) float32, zero-padded.
+
+        One matrix per stored channel (C' = C for DFMF, 1 for FMF). A value is the dot product of
+        a texel's coefficients with a row of ``U`` (:meth:`decode_at`), so for the linear colour
+        model (0) a weighted sum of coefficients decodes to the same weighted sum of values.
+        """
+        return self._sxv32(np.asarray(texels, dtype=np.int64))
+
+    def decode_at(self, texels, src, rows, coefficients=None):
+        """Raw factor products at (texel ``texels[src[n, p]]``, row ``rows[n, p]``): (N, P, C) float32.
+
+        ``texels`` (M,) flat texel indices ``y W + x``; ``src`` (N, P) indices into them; ``rows``
+        (N, P) the rows ``v L + l``. ``coefficients`` (C', M, Kmax), optional: used instead of the
+        texels' own (:meth:`coefficients`; ``texels`` is then ignored). Before the colour model
+        (:meth:`finish` decodes them).
+        """
+        src = np.ascontiguousarray(src, dtype=np.int64)
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        S = self.coefficients(texels) if coefficients is None else np.ascontiguousarray(coefficients, np.float32)
         if self.format == "DFMF":
-            return _gather_pairs(self._u32(), self._sxv32(texels), rows)
+            return _gather_pairs(self._u32(), S, rows, src)
         C = self.n_channels
-        U = self._u32()[0]
-        S = self._sxv32(texels)[0]
-        rr = (rows[..., None] * C + np.arange(C)).reshape(len(texels), -1)
-        out = _gather_pairs(U[None], S[None], rr)
-        return out.reshape(len(texels), rows.shape[1], C)
+        N, P = rows.shape
+        rr = (rows[..., None] * C + np.arange(C)).reshape(N, -1)
+        ss = np.repeat(src, C, axis=1)
+        return _gather_pairs(self._u32()[:1], S[:1], rr, ss).reshape(N, P, C)
+
+    def decode_rows(self, coefficients, rows=None):
+        """Raw values of every coefficient vector (C', M, Kmax) at the rows ``rows`` (R,; None: all
+        ``V L``): (M, R, C) float32, before the colour model (:meth:`decode_at`)."""
+        U = self._u32()
+        C = self.n_channels
+        M = coefficients.shape[1]
+        if self.format == "DFMF":
+            Ur = U if rows is None else U[:, np.asarray(rows, dtype=np.int64)]
+            out = np.empty((M, Ur.shape[1], C), np.float32)
+            for c in range(C):
+                out[:, :, c] = coefficients[c] @ Ur[c].T
+            return out
+        Ur = U[0] if rows is None else U[0, (np.asarray(rows, dtype=np.int64)[:, None] * C + np.arange(C)).ravel()]
+        return (coefficients[0] @ Ur.T).reshape(M, -1, C)
 
     # ------------------------------------------------------------------ decoders
 
@@ -281,19 +320,47 @@ class BTF:
         values : ndarray, shape (h, w, V, L, C), float32.
         """
         self._check_block(x0, y0, w, h)
-        t = self._texels(x0, y0, w, h)
         L, V, C = len(self.lights), len(self.views), self.n_channels
-        U = self._u32()
-        S = self._sxv32(t)
-        if self.format == "DFMF":
-            raw = np.empty((len(t), V * L, C), np.float32)
-            for c in range(C):
-                raw[:, :, c] = S[c] @ U[c].T
-        else:
-            raw = (S[0] @ U[0].T).reshape(len(t), V * L, C)
-        out = self._finish(raw, f"block x0={x0} y0={y0} w={w} h={h}").reshape(h, w, V, L, C)
+        out = self.texel_values(self._texels(x0, y0, w, h), f"block x0={x0} y0={y0} w={w} h={h}")
+        out = out.reshape(h, w, V, L, C)
         if brdf:
             out = to_brdf(out, self.lights[None, :, :], self.cosine_divided)
+        return out
+
+    def texel_values(self, texels, what="texels", rows=None):
+        """The light-view values of the texels ``texels`` (N,) (flat ``y W + x``): (N, R, C) float32.
+
+        ``rows`` (R,): the rows ``v L + l`` to decode (None: all ``V L``, in that order).
+        ``SxV[texels] @ U[rows]^T`` per channel, then the colour model; checked finite.
+        """
+        return self.finish(self.decode_rows(self._sxv32(np.asarray(texels, dtype=np.int64)), rows), what)
+
+    def view_means(self, band=32):
+        """Every texel's mean over the lights and channels of each view: (H, W, V) float32.
+
+        For the linear colour models (DFMF model 0 and FMF) the mean is taken on the factors
+        (``SxV . mean_l U``), which costs ``V`` instead of ``V L`` dot products per texel; for
+        the others the values are decoded ``band`` rows at a time and averaged.
+        """
+        L, V, C = len(self.lights), len(self.views), self.n_channels
+        H, W = self.height, self.width
+        if self.colour_model != 0:
+            out = np.empty((H, W, V), np.float32)
+            for y0 in range(0, H, band):
+                h = min(band, H - y0)
+                out[y0:y0 + h] = self.block(0, y0, W, h).mean(axis=(3, 4))
+            return out
+        U = self._u32()
+        per = V * L * (C if self.format == "FMF" else 1)
+        acc = np.zeros((H * W, V), np.float64)
+        for c, f in enumerate(self._factors):
+            ubar = U[c, :per].reshape(V, -1, U.shape[2]).mean(axis=1, dtype=np.float64)  # (V, K)
+            for t0 in range(0, H * W, band * W):  # bands of texels: memory stays at a band of SxV
+                t1 = min(H * W, t0 + band * W)
+                acc[t0:t1] += np.asarray(f["SxV"][t0:t1], dtype=np.float64) @ ubar[:, :f["K"]].T
+        out = (acc / len(self._factors)).astype(np.float32).reshape(H, W, V)
+        if not np.all(np.isfinite(out)):
+            raise BTFError(f"{self.path}: the view means overflow (NaN or Inf)")
         return out
 
     def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
@@ -433,13 +500,17 @@ class BTF:
                          for i in range(len(t))])
         return self._pairs_at(t, rows, h, w, False, brdf, f"held-out pairs of block x0={x0} y0={y0}")
 
+    def _values_at(self, t, rows, what):
+        """RGB values of texels ``t`` (N,) at the rows ``rows`` (N, P): (N, P, C) float32, checked finite."""
+        return self.finish(self._decode_rows(t, rows), what)
+
     def _pairs_at(self, t, rows, h, w, full, brdf, what):
         """Decode texels ``t`` at the rows ``rows`` (N, P); directions and values (h, w, P, .)."""
         L, V = len(self.lights), len(self.views)
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         P = rows.shape[1]
         if P:
-            vals = self._finish(self._decode_rows(t, rows), what)
+            vals = self._values_at(t, rows, what)
         else:
             vals = np.empty((len(t), 0, self.n_channels), np.float32)
         l32 = self.lights.astype(np.float32)
@@ -469,7 +540,7 @@ class BTF:
             f = self._factors[0 if self.format == "FMF" else c]
             rr = r * C + c if self.format == "FMF" else r
             raw[:, c] = np.asarray(f["SxV"], dtype=np.float32) @ U[0 if self.format == "FMF" else c, rr, :f["K"]]
-        out = self._finish(raw, f"image (view {view_index}, light {light_index})")
+        out = self.finish(raw, f"image (view {view_index}, light {light_index})")
         out = out.reshape(self.height, self.width, C)
         if brdf:
             out = to_brdf(out, self.lights[light_index], self.cosine_divided)

@@ -1,4 +1,4 @@
-"""``pilefit fit IN.btf -o OUT.exr [--preset NAME] [--set key=value ...]``: fit a BTF to a texture.
+"""``pilefit fit IN.btf -o OUT.exr [--preset NAME] [--set key=value ...] [--height H.exr]``: fit a BTF to a texture.
 
 NDF (eq. 7-8), initial guess (eq. 9-12) and least squares (eq. 13-15) tile by tile, with
 the library code the pipeline's rules use (:func:`pilefit.fit.fit_btf`), then the
@@ -38,6 +38,9 @@ def register(sub):
     p.add_argument("--state", choices=STATES, default=None,
                    help="brushing state of the sample: orient the tangents along its brushing direction "
                         "(default: the state named by the file name, if any)")
+    p.add_argument("--height", default=None, metavar="HEIGHT.exr",
+                   help="read the BTF through this parallax height map (from pilefit register or the pipeline's "
+                        "register stage; recorded in the EXR header)")
     p.add_argument("--raw", action="store_true",
                    help="keep the solver's bases (no post-processing; recorded in the EXR header)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -47,23 +50,23 @@ def register(sub):
 def run(args):
     import numpy as np
 
-    from ..btf import read_btf
     from ..fit import fit_btf, resolve_options
     from ..fit.pairs import holdout_size
     from ..fit.pool import describe_pool, needs_pool
     from ..fit.tile import pool_state
     from ..post import POST_DEFAULTS, postprocess_states
+    from ..registered import open_fitted
     from ..terms import describe_terms
     from ..textures import write_texture
 
     from ._guards import check_fit_memory, check_writable, refuse_overwrite
 
     opts = resolve_options(args.preset, args.overrides)
-    refuse_overwrite(args.output, [args.btf])
+    refuse_overwrite(args.output, [args.btf] + ([args.height] if args.height else []))
     check_writable(args.output)
     if args.tile < 1:
         raise ValueError(f"--tile must be >= 1, got {args.tile}")
-    btf = read_btf(args.btf)
+    btf = open_fitted(args.btf, args.height)  # through the height map, if one is given
     region = tuple(args.region) if args.region else None
     if region is not None:
         x0, y0, w, h = region
@@ -93,6 +96,8 @@ def run(args):
     if not args.quiet:
         print(file=sys.stderr)
     attrs = {"pilefit.options": json.dumps(opts, sort_keys=True, default=str), "pilefit.source": str(args.btf)}
+    if args.height:
+        attrs["pilefit.height"] = str(args.height)
     if pooled is not None:
         attrs["pilefit.pool"] = json.dumps(pooled, sort_keys=True)
     if not args.raw:  # the post-processing of the pipeline (section 4.3), for one state

@@ -1,0 +1,55 @@
+"""``pilefit register IN.btf -o HEIGHT.exr [--set key=value ...]``: a BTF's parallax height map.
+
+The pipeline's ``register`` stage for one file (:func:`pilefit.register.write_height_map`): the
+pile's height field from cross-view consistency and each view's own shift, written as a texture
+(channels ``height``, ``relative``, ``confidence``). ``pilefit fit IN.btf --height HEIGHT.exr``
+then fits the BTF read through it.
+"""
+
+from __future__ import annotations
+
+#: The estimate's knobs (the config's ``register`` section), their types and defaults.
+KNOBS = {"max_tan": 2.0, "z_min": -1.0, "z_max": 5.0, "z_step": 0.1, "window": 0.5, "min_confidence": 0.05,
+         "min_gain": 0.3, "view_search": 0.6}
+
+
+def register(sub):
+    p = sub.add_parser("register", help="estimate the parallax height map of a BTF file (an EXR texture)")
+    p.add_argument("btf", help="input .btf (DFMF)")
+    p.add_argument("-o", "--output", required=True, help="output .exr (the height map)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one knob of the estimate (repeatable): "
+                        + ", ".join(f"{k} (default {v:g})" for k, v in KNOBS.items()))
+    p.set_defaults(func=run)
+
+
+def parse_knobs(items):
+    """``KEY=VALUE`` strings -> the estimate's knobs (:data:`KNOBS` with the overrides); ValueError naming a bad one."""
+    knobs = dict(KNOBS)
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in KNOBS:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE with KEY one of {', '.join(KNOBS)}")
+        try:
+            knobs[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--set {item!r}: {value!r} is not a number") from None
+    return knobs
+
+
+def run(args):
+    from ..btf import read_btf
+    from ..register import write_height_map
+
+    from ._guards import check_writable, refuse_overwrite
+
+    k = parse_knobs(args.overrides)
+    refuse_overwrite(args.output, [args.btf])
+    check_writable(args.output)
+    btf = read_btf(args.btf)
+    est = write_height_map(btf, args.output, max_tan=k["max_tan"], z_range=(k["z_min"], k["z_max"]),
+                           z_step=k["z_step"], window=k["window"], min_confidence=k["min_confidence"],
+                           min_gain=k["min_gain"], view_search=k["view_search"])
+    print(f"wrote {args.output}: model {est['model']}, plane offset {est['offset']:.3f} texels, tilt "
+          f"{est['tilt'][0]:+.4f} {est['tilt'][1]:+.4f}, {est['views_used']} views; {est['note']}")
+    return 0
