@@ -241,8 +241,9 @@ def test_fit_command_pools_once_and_records_the_weights(btfs, tmp_path, capsys):
     out = tmp_path / "t.exr"
     assert main(["fit", str(btf.path), "-o", str(out), "--preset", "fast", *sets, "--region", "0", "0", "6", "6",
                  "--raw"]) == 0
-    err = capsys.readouterr().err
-    assert "pooled over" in err and "masking" in err
+    cap = capsys.readouterr()
+    assert "pooled over" in cap.err and "masking" in cap.err
+    assert "pooled estimates" in cap.out  # the closing line times them with the other steps
     tex = read_texture(out)
     recorded = json.loads(tex["_attributes"]["pilefit.pool"])
     assert recorded == json.loads(json.dumps(pool_state(btf, resolve_options("fast", QUICK))))

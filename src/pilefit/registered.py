@@ -177,9 +177,11 @@ class RegisteredBTF:
         texels = src._texels(x0, y0, w, h)
         out = np.zeros((h * w, V, L, C), np.float32)
         if src.colour_model == 0:  # linear: each view's rows decoded from the blended coefficients
-            S = self.blended_coefficients(texels).reshape(-1, h * w, V, max(src.components))
-            for v in range(V):
-                out[:, v] = src.finish(src.decode_rows(S[:, :, v], v * L + np.arange(L)), what)
+            for i in range(0, h * w, TEXELS_PER_READ):  # a group of texels at a time: bounded memory
+                t = texels[i:i + TEXELS_PER_READ]
+                S = self.blended_coefficients(t).reshape(-1, len(t), V, max(src.components))
+                for v in range(V):
+                    out[i:i + len(t), v] = src.finish(src.decode_rows(S[:, :, v], v * L + np.arange(L)), what)
         else:  # each view's rows decoded at its taps' texels, then blended
             idx, wt = self.taps(texels)  # (n, V, 4)
             for v in range(V):

@@ -81,7 +81,7 @@ def run(args):
             print(f"\rfit {args.btf}: {done}/{total} texels, {el:.1f} s, "
                   f"{done / max(el, 1e-9):.0f} texels/s", end="", file=sys.stderr, flush=True)
 
-    pooled = None
+    pooled, pool_s = None, None
     if needs_pool(opts):  # the state's pooled estimates first (term weights, view noise), from a subsample
         def pool_progress(done, total):
             if not args.quiet:
@@ -89,6 +89,7 @@ def run(args):
                       f"{time.perf_counter() - t0:.1f} s", end="", file=sys.stderr, flush=True)
 
         pooled = pool_state(btf, opts, progress=pool_progress)
+        pool_s = time.perf_counter() - t0
         if not args.quiet:
             print(file=sys.stderr)
             print(describe_pool(pooled), file=sys.stderr)
@@ -123,6 +124,7 @@ def run(args):
     if "terms" in params:
         held_text += "; " + describe_terms(params["terms"], params["valid"])
     print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, {held_text}, "
-          f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
+          + (f"pooled estimates {pool_s:.1f} s, " if pool_s is not None else "")
+          + f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
           f"fit {timings['fit']:.1f} s")
     return 0
