@@ -5,13 +5,14 @@ import sys
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
-from pilefit.btf import read_btf
 from pilefit.diagnostics import plot_render_comparison
+from pilefit.registered import open_fitted
 from pilefit.render import direction, render_comparison
 from pilefit.textures import load_params
 
 params = load_params(snakemake.input.params)
-btf = read_btf(snakemake.input.btf)
+btf = open_fitted(snakemake.input.btf, snakemake.input.get("height"))  # the data the fit saw
+print(f"measured: {btf!r}")
 results = []
 for light, view in snakemake.params.pairs:  # (theta, phi) in degrees, snapped to measured directions
     result = render_comparison(params, btf, direction(*light), direction(*view))

@@ -16,6 +16,22 @@ def test_register_is_off_by_default_and_feeds_the_fit_when_on(tmp_path):
     assert counts["fit_tile"] == dry_run(tmp_path, "textures")["fit_tile"]
 
 
+def test_every_reader_of_the_fitted_data_reads_through_the_height_map(tmp_path):
+    """The tiles and the fit-vs-BTF render take the height map as an input; nothing reads a registered copy."""
+    cfg = write_config(tmp_path / "c.yaml", register={"enabled": True}, fit={"terms": "all"})
+    proc = snakemake(tmp_path, "-n", "--cores", "2", "textures", "results/synthetic/diagnostics/top_right/render.png",
+                     configfile=cfg)
+    jobs = (proc.stdout + proc.stderr).split("\nrule ")
+    inputs = {}
+    for job in jobs[1:]:
+        name = job.split(":", 1)[0]
+        line = next((ln for ln in job.splitlines() if ln.strip().startswith("input:")), "")
+        inputs.setdefault(name, []).append(line)
+    for rule in ("fit_tile", "pool_state", "render"):
+        assert inputs.get(rule) and all("register/" in ln and ".exr" in ln for ln in inputs[rule]), (rule, inputs)
+    assert "register/top_right.btf" not in proc.stdout + proc.stderr
+
+
 def test_bad_register_knob_is_named(tmp_path):
     cfg = write_config(tmp_path / "c.yaml", register={"enabled": True, "z_step": 0})
     proc = snakemake(tmp_path, "-n", "--cores", "1", "textures", configfile=cfg, check=False)

@@ -113,10 +113,11 @@ rule error_maps:
 
 
 rule render:
-    """Flat-patch render of the fit next to the measured BTF, with the error image."""
+    """Flat-patch render of the fit next to the measured BTF (read through the height map with
+    `register: {enabled: true}`: the data the fit saw), with the error image."""
     input:
+        unpack(fitted_inputs),
         params=result("post"),
-        btf=result("btf"),
     output:
         report_png("render", "Renders", "render"),
     params:
