@@ -21,8 +21,8 @@ refinement (``view_search=0``), registered by the truth, and -- for the rounded 
 parameters rendered without parallax (the floor any registration can reach); these rows register
 the rendered values and compress the result (K of the case). The last row of the compressed cases
 takes the pipeline's order instead: the rendered values compressed first (the measured file),
-registered from it by the ``register`` stage (:func:`register_btf_file`, borders clamped), then
-fitted. Per row: median normal and tangent errors (degrees,
+its height map estimated by the ``register`` stage (:func:`write_height_map`, borders clamped),
+then the file fitted through it (:func:`pilefit.registered.open_fitted`). Per row: median normal and tangent errors (degrees,
 :func:`pilefit.diagnostics.parameter_errors`) and median fit PSNR
 (dB). Last, the cost of the registration (estimate + resampling) per texel beside the fit's,
 measured in the same run.
@@ -46,7 +46,8 @@ from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_of
 from pilefit.diagnostics import parameter_errors
 from pilefit.fit import fit_block
 from pilefit.fit.options import resolve_options
-from pilefit.register import estimate_height, register_block, register_btf_file, view_images, view_shifts
+from pilefit.register import estimate_height, register_block, view_images, view_shifts, write_height_map
+from pilefit.registered import open_fitted
 
 CASES = {
     "default": ("realistic defaults (rounded 0.5 texel parallax)", DEFAULT_EFFECTS, False),
@@ -127,17 +128,17 @@ def run_case(key, size, amplitude, preset, work, seed=0, fit=True):
         n, t, ps = fit_errors(v, dirs, p, opts, work, eff["compression"])
         print(f"| {label} | {n:.2f} | {t:.2f} | {ps:.2f} |", flush=True)
     if eff["compression"] is not None and est["model"] != "none":
-        # the pipeline's order: the data compressed first (as measured), registered from the file
-        # (register_btf_file: clamped borders, re-compressed with the source's K), then fitted
+        # the pipeline's order: the data compressed first (as measured), the height map estimated
+        # from the file (write_height_map: clamped borders) and the fit reading the file through it
         src = Path(work) / "measured.btf"
         write_btf(src, vals, dirs, dirs, n_components=eff["compression"])
-        out = Path(work) / "registered.btf"
+        hpath = Path(work) / "height.exr"
         t0 = time.perf_counter()
-        res = register_btf_file(src, out, Path(work) / "height.exr", block=16)
+        res = write_height_map(src, hpath)
         t_stage = time.perf_counter() - t0
-        fit = fit_block(read_btf(out), 0, 0, size, size, opts)
+        fit = fit_block(open_fitted(src, hpath), 0, 0, size, size, opts)
         e = parameter_errors(fit, p)
-        for f in (src, out, Path(work) / "height.exr"):
+        for f in (src, hpath):
             f.unlink()
         print(f"| registered from the compressed file (pipeline stage {t_stage:.1f} s; model {res['model']}) | "
               f"{np.median(e['normal_deg']):.2f} | {np.median(e['tangent_deg']):.2f} | "

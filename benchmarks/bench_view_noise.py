@@ -24,7 +24,6 @@ sys.path[:0] = [str(Path(__file__).resolve().parents[1])]  # run as `python benc
 from benchmarks.ablation import registration  # noqa: E402, I001
 from benchmarks.common import ROOT, make_synthetic  # noqa: E402
 import numpy as np  # noqa: E402
-from pilefit.btf import read_btf  # noqa: E402
 from pilefit.btf.synth_render import DEFAULT_EFFECTS  # noqa: E402
 from pilefit.fit.options import resolve_options  # noqa: E402
 from pilefit.fit.pairs import read_pairs  # noqa: E402

@@ -43,7 +43,6 @@ def test_registered_reads_equal_resampling_the_decoded_state(height_field_btf):
     np.testing.assert_allclose(reg.block(3, 2, 5, 4), whole[2:6, 3:8], rtol=0, atol=tol)  # a block = its crop
     np.testing.assert_allclose(reg.image(17, 5), whole[:, :, 17, 5], rtol=0, atol=tol)
     # the pairs: the source's draw (rows, directions), the registered values at those rows
-    L = len(src.lights)
     wi, wo, vals = reg.pairs(2, 3, 6, 5, n_pairs=200, seed=4)
     swi, swo, _ = src.pairs(2, 3, 6, 5, n_pairs=200, seed=4)
     np.testing.assert_array_equal(wi, swi)
