@@ -10,7 +10,11 @@ as the pipeline does (:func:`benchmarks.ablation.registration`), the fit pairs o
 estimate that ``pair_weights: view_noise`` takes from a fitted subsample
 (:func:`pilefit.fit.tile.pool_state`). Last, ``ks`` and ``kd`` are solved per texel by least
 squares (non-negative, per channel) with the true geometry and terms fixed, uniformly and
-weighted as ``view_noise`` weights the pairs: the kd error no fit of these data can beat.
+weighted as ``view_noise`` weights the pairs: the kd error no fit of these data can beat. Then
+what the everything-on fit's kd error comes from: the same least squares on its own pairs with its
+geometry and terms, and with each of them in turn replaced by the truth. The kd and ks errors here
+are per-channel relative errors averaged over R, G, B (the ablation's are relative errors of the
+RGB vectors, e.g. 67 % against 66 % for the same fit).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from benchmarks.ablation import registration  # noqa: E402, I001
 from benchmarks.common import ROOT, make_synthetic  # noqa: E402
 import numpy as np  # noqa: E402
 from pilefit.btf.synth_render import DEFAULT_EFFECTS  # noqa: E402
+from pilefit.fit import fit_block  # noqa: E402
 from pilefit.fit.options import resolve_options  # noqa: E402
 from pilefit.fit.pairs import read_pairs  # noqa: E402
 from pilefit.fit.pool import NOISE_EDGES_DEG, view_weights, zenith_bin  # noqa: E402
@@ -90,7 +95,30 @@ def main(argv=None):
         print(f"true geometry and terms, ks and kd by least squares ({name}): median kd error {100 * kd_e:.1f} %, "
               f"ks {100 * ks_e:.1f} %")
     print(f"(view weights of the BTF's {len(w)} views: max / min {w.max() / w.min():.1f})")
+    _kd_drivers(btf, t, pooled, opts, a.size)
     return 0
+
+
+def _kd_drivers(btf, t, pooled, opts, size):
+    """What the fit's kd error comes from: NNLS ks, kd on the fit's own pairs, each piece of its
+    geometry and terms in turn replaced by the truth (everything on, the pooled estimates given)."""
+    fit = fit_block(btf, 0, 0, size, size, dict(opts, threads=1), pooled=pooled)
+    wi, wo, vals = read_pairs(btf, 0, 0, size, size, opts, view_weights=view_weights(btf.views, pooled["view_noise"]))
+    N = size * size
+    f = {k: np.asarray(v, np.float64).reshape(N, *np.shape(v)[2:]) for k, v in fit.items() if not k.startswith("_")}
+    for k in ("masking", "multiscatter", "lobe2"):
+        f.setdefault(k, np.zeros(N))
+    y = np.asarray(vals, np.float64)
+    kd_fit = np.median(np.mean(np.abs(f["kd"] - t["kd"]) / t["kd"], -1))
+    print(f"everything on, the fit: median kd error {100 * kd_fit:.1f} %; ks and kd by least squares on its "
+          "(view_noise) pairs with:")
+    terms = ("masking", "multiscatter", "lobe2")
+    for label, true in (("its own geometry and terms", ()), ("the true sigma", ("sigma",)),
+                        ("the true basis", ("basis",)), ("the true terms", terms),
+                        ("the true basis and sigma", ("basis", "sigma")), ("everything true", ("basis", "sigma") + terms)):
+        geo = dict(f, **{k: t[k] for k in true})
+        kd_e, ks_e = _albedo_error(wi, wo, y, dict(geo, kd=t["kd"], ks=t["ks"]), np.ones(y.shape[:2]))
+        print(f"  {label}: median kd error {100 * kd_e:.1f} %, ks {100 * ks_e:.1f} %")
 
 
 if __name__ == "__main__":
