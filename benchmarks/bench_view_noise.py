@@ -115,7 +115,8 @@ def _kd_drivers(btf, t, pooled, opts, size):
     terms = ("masking", "multiscatter", "lobe2")
     for label, true in (("its own geometry and terms", ()), ("the true sigma", ("sigma",)),
                         ("the true basis", ("basis",)), ("the true terms", terms),
-                        ("the true basis and sigma", ("basis", "sigma")), ("everything true", ("basis", "sigma") + terms)):
+                        ("the true basis and sigma", ("basis", "sigma")),
+                        ("everything true", ("basis", "sigma") + terms)):
         geo = dict(f, **{k: t[k] for k in true})
         kd_e, ks_e = _albedo_error(wi, wo, y, dict(geo, kd=t["kd"], ks=t["ks"]), np.ones(y.shape[:2]))
         print(f"  {label}: median kd error {100 * kd_e:.1f} %, ks {100 * ks_e:.1f} %")

@@ -44,7 +44,8 @@ from scipy.ndimage import gaussian_filter
 from .parallax import RegistrationError, bilinear_taps, registration_taps, view_shifts, whole_views
 
 __all__ = ["view_shifts", "bilinear_taps", "sample_bilinear", "view_images", "estimate_height", "refine_view_shifts",
-           "register_values", "register_block", "btf_view_images", "write_height_map", "register_btf_file", "RegistrationError", "MIN_VIEW_GAIN"]
+           "register_values", "register_block", "btf_view_images", "write_height_map", "register_btf_file",
+           "RegistrationError", "MIN_VIEW_GAIN"]
 
 def sample_bilinear(img, x, y, mode="nearest"):
     """Bilinear lookup of ``img`` (H, W, ...) at positions ``x, y`` (...) -> (..., img.shape[2:])."""

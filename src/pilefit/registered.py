@@ -13,7 +13,8 @@ from the source file through that map: the pairs are drawn exactly as from the s
 seeds, rows and directions) and only their values are looked up at the displaced texels, so a
 registered read costs one to four decodes of a pair instead of a decoded, resampled and
 recompressed copy of the whole state. Views whose displacement is a whole number of texels
-everywhere (:func:`pilefit.parallax.whole_views`: the default synthetic parallax) are copied from one texel, not blended.
+everywhere (:func:`pilefit.parallax.whole_views`: the default synthetic parallax) are copied from
+one texel, not blended.
 
 :func:`open_fitted` opens what a fit reads: the BTF alone, or the BTF through a height map.
 """
@@ -219,7 +220,8 @@ def open_fitted(btf, height=None):
     h, e, _ = read_height_map(height)
     if h.shape != (src.height, src.width) or len(e) != len(src.views):
         raise RegistrationError(f"{height}: a {h.shape[1]} x {h.shape[0]} height map with {len(e)} view offsets "
-                                f"does not match {src.path} ({src.width} x {src.height} texels, {len(src.views)} views)")
+                                f"does not match {src.path} ({src.width} x {src.height} texels, "
+                                f"{len(src.views)} views)")
     if not np.any(h) and not np.any(e):
         return src
     return RegisteredBTF(src, h, e)
