@@ -19,4 +19,5 @@ for light, view in snakemake.params.pairs:  # (theta, phi) in degrees, snapped t
     print(f"light {light} view {view}: light #{result['light_index']} view #{result['view_index']} "
           f"RMSE {result['rmse']:.4g}")
     results.append(result)
-plot_render_comparison(results, snakemake.output[0])
+label = "measured (BTF, registered)" if "height" in snakemake.input.keys() else "measured (BTF)"
+plot_render_comparison(results, snakemake.output[0], measured_label=label)

@@ -279,7 +279,7 @@ def _angles(w):
     return float(np.degrees(np.arccos(np.clip(w[2], -1, 1)))), float(np.degrees(np.arctan2(w[1], w[0])) % 360)
 
 
-def plot_render_comparison(results, path, error_range=None):
+def plot_render_comparison(results, path, error_range=None, measured_label="measured (BTF)"):
     """Measured | fitted | error for light-view pairs, one row each, labelled.
 
     Parameters
@@ -292,6 +292,8 @@ def plot_render_comparison(results, path, error_range=None):
     error_range : float, optional
         Top of the error colour scale in percent; default the 99th percentile of all error
         panels (at least 1 %).
+    measured_label : str   the title of the measured panels (e.g. that the BTF was read
+        through its height map).
 
     The measured and fitted panels of a row share one exposure (the 99th percentile of the
     measured luminance is white, sRGB). The error panel is the luminance of
@@ -325,7 +327,7 @@ def plot_render_comparison(results, path, error_range=None):
         a1.imshow(tonemap(r["rendered"], exposure), interpolation="nearest")
         im = a2.imshow(np.clip(rel, 0, error_range), cmap="inferno", vmin=0, vmax=error_range,
                        interpolation="nearest")
-        a0.set_title("measured (BTF)", fontsize=9)
+        a0.set_title(measured_label, fontsize=9)
         a1.set_title("fitted (eq. 5 rendered)", fontsize=9)
         a2.set_title(f"|fitted - measured|, RMSE {r['rmse']:.3g}", fontsize=9)
         a0.set_ylabel(f"pair {row + 1}: light theta {lt:.0f}, phi {lp:.0f} deg (#{r['light_index']})\n"
