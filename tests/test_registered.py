@@ -42,18 +42,44 @@ def test_registered_reads_equal_resampling_the_decoded_state(height_field_btf):
     np.testing.assert_allclose(reg.block(0, 0, 13, 10), whole, rtol=0, atol=tol)
     np.testing.assert_allclose(reg.block(3, 2, 5, 4), whole[2:6, 3:8], rtol=0, atol=tol)  # a block = its crop
     np.testing.assert_allclose(reg.image(17, 5), whole[:, :, 17, 5], rtol=0, atol=tol)
-    # the pairs: the source's draw (rows, directions), the registered values at those rows
+    # the pairs: the registered draw (rows, directions), the registered values at those rows
+    L = len(src.lights)
     wi, wo, vals = reg.pairs(2, 3, 6, 5, n_pairs=200, seed=4)
-    swi, swo, _ = src.pairs(2, 3, 6, 5, n_pairs=200, seed=4)
-    np.testing.assert_array_equal(wi, swi)
-    np.testing.assert_array_equal(wo, swo)
-    for (r, c) in ((0, 0), (4, 5), (2, 3)):
-        rows = src.pair_indices(2 + c, 3 + r, 200, 4)
-        np.testing.assert_allclose(vals[r, c], whole[3 + r, 2 + c].reshape(-1, 3)[rows], rtol=0, atol=tol)
+    for r in range(5):
+        for c in range(6):
+            rows = reg.pair_indices(2 + c, 3 + r, 200, 4)
+            np.testing.assert_array_equal(wi[r, c], src.lights[rows % L].astype(np.float32))
+            np.testing.assert_array_equal(wo[r, c], src.views[rows // L].astype(np.float32))
+            np.testing.assert_allclose(vals[r, c], whole[3 + r, 2 + c].reshape(-1, 3)[rows], rtol=0, atol=tol)
     hwi, _, hv = reg.holdout_pairs(2, 3, 6, 5, 200, 30, seed=4)
-    rows = src.holdout_indices(7, 7, 200, 30, 4)
+    rows = reg.holdout_indices(7, 7, 200, 30, 4)
+    assert not set(rows) & set(reg.pair_indices(7, 7, 200, 4))  # disjoint from the fit pairs
     np.testing.assert_allclose(hv[4, 5], whole[7, 7].reshape(-1, 3)[rows], rtol=0, atol=tol)
     assert hwi.shape == (5, 6, 30, 3)
+
+
+def test_border_texels_draw_from_the_views_inside_the_image(height_field_btf):
+    """Clamped reads: a texel whose grazing views leave the image draws its pairs from the others."""
+    src, hpath, _ = height_field_btf
+    h, e, _ = read_height_map(hpath)
+    reg = RegisteredBTF(src, h, e)
+    L = len(src.lights)
+    n_border = 0
+    for y in range(src.height):
+        for x in range(src.width):
+            inside = reg._views_inside(x, y)
+            rows = reg.pair_indices(x, y, 100, 3)
+            if inside is None:  # every lookup inside: the source's draw, unchanged
+                np.testing.assert_array_equal(rows, src.pair_indices(x, y, 100, 3))
+                continue
+            n_border += 1
+            assert inside.any() and not inside.all()
+            assert inside[rows // L].all()  # no pair from a view that leaves the image
+            held = reg.holdout_indices(x, y, 100, 20, 3)
+            assert inside[held // L].all() and not set(held) & set(rows)
+    assert 0 < n_border < src.width * src.height
+    # periodic reads never leave the image
+    assert RegisteredBTF(src, h, e, mode="wrap")._views_inside(0, 0) is None
 
 
 def test_whole_texel_views_are_copied_bit_for_bit(tmp_path):

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RegistrationError", "view_shifts", "bilinear_taps", "whole_views", "registration_taps", "WHOLE_TOL"]
+__all__ = ["RegistrationError", "view_shifts", "bilinear_taps", "whole_views", "registration_taps", "registration_positions",
+           "WHOLE_TOL"]
 
 _MODES = ("nearest", "wrap")
 
@@ -114,6 +115,17 @@ def registration_taps(height, t, view_offset, texels, views, whole, mode="neares
     idx : (N, V', 4) int64 flat source texels; w : (N, V', 4) float64, sum 1.
     """
     H, W = np.shape(height)
+    x, y = registration_positions(height, t, view_offset, texels, views, whole)
+    return bilinear_taps(x, y, W, H, mode)
+
+
+def registration_positions(height, t, view_offset, texels, views, whole):
+    """The source positions ``X - height(X) t_v - view_offset_v`` of :func:`registration_taps`, unclamped.
+
+    Returns ``x, y`` (N, V') float64, columns and rows; a whole view's are rounded to the texel.
+    Positions outside ``[0, W - 1] x [0, H - 1]`` are clamped (or wrapped) by the taps.
+    """
+    H, W = np.shape(height)
     texels = np.asarray(texels, dtype=np.int64)
     vs = np.asarray(views, dtype=np.int64)
     col, row = (texels % W).astype(np.float64), (texels // W).astype(np.float64)
@@ -122,4 +134,4 @@ def registration_taps(height, t, view_offset, texels, views, whole, mode="neares
     y = row[:, None] - (hh * t[vs, 1] + view_offset[vs, 1])
     wv = np.asarray(whole, dtype=bool)[vs]
     x[:, wv], y[:, wv] = np.rint(x[:, wv]), np.rint(y[:, wv])  # exact taps (1, 0, 0, 0)
-    return bilinear_taps(x, y, W, H, mode)
+    return x, y

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from .btf.dfmf_read import BTF, read_btf
-from .parallax import RegistrationError, registration_taps, view_shifts, whole_views
+from .parallax import RegistrationError, registration_positions, registration_taps, view_shifts, whole_views
 
 __all__ = ["RegisteredBTF", "read_height_map", "open_fitted", "TEXELS_PER_READ"]
 
@@ -74,9 +74,11 @@ class RegisteredBTF:
     ``path``, ``pair_indices`` ...) is the source's; the pairs, blocks and images are registered.
     """
 
-    # the draw and the layout of the pairs are the source's: only _values_at differs
+    # the draw and the layout of the pairs are the source's: only _values_at differs, and the
+    # views a texel near the border draws from (pair_indices, _views_inside)
     pairs = BTF.pairs
     holdout_pairs = BTF.holdout_pairs
+    holdout_indices = BTF.holdout_indices
     _pairs_at = BTF._pairs_at
 
     def __init__(self, source, height, view_offset=None, mode="nearest"):
@@ -118,6 +120,39 @@ class RegisteredBTF:
         """
         vs = np.arange(len(self._t)) if views is None else views
         return registration_taps(self.height_map, self._t, self.view_offset, texels, vs, self._whole, self.mode)
+
+    def _views_inside(self, x, y):
+        """Views whose lookup for texel ``(x, y)`` stays inside the image, (V,) bool; None: all of them.
+
+        Clamped (``'nearest'``) reads only: a texel near the border reads a grazing view at a
+        displaced position that can leave the image, where the clamp would give it the edge
+        texel's appearance instead of its own.
+        """
+        if self.mode == "wrap":
+            return None
+        W, H = self.source.width, self.source.height
+        px, py = registration_positions(self.height_map, self._t, self.view_offset, [int(y) * W + int(x)],
+                                        np.arange(len(self._t)), self._whole)
+        inside = (px[0] >= 0) & (px[0] <= W - 1) & (py[0] >= 0) & (py[0] <= H - 1)
+        return None if inside.all() else inside
+
+    def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
+        """The source's draw (:meth:`pilefit.btf.BTF.pair_indices`), from the views inside the image.
+
+        Where a view's lookup leaves the image (:meth:`_views_inside`) it gets weight 0, so the
+        texel's pairs are drawn (stratified by weight) from the others; where fewer than
+        ``n_pairs`` pairs would remain, or all pairs are taken, the draw is the source's.
+        """
+        src = self.source
+        L, V = len(src.lights), len(src.views)
+        inside = None if n_pairs is None or n_pairs >= L * V else self._views_inside(x, y)
+        if inside is None:
+            return src.pair_indices(x, y, n_pairs, seed, view_weights)
+        w = np.ones(V) if view_weights is None else np.asarray(view_weights, dtype=np.float64)
+        w = np.where(inside, w, 0.0)
+        if np.count_nonzero(w) * L < n_pairs:  # guard: too few views inside: clamped reads, as before
+            return src.pair_indices(x, y, n_pairs, seed, view_weights)
+        return src.pair_indices(x, y, n_pairs, seed, w)
 
     def _values_at(self, t, rows, what):
         """Registered RGB values of texels ``t`` (N,) at the rows ``rows`` (N, P): (N, P, C) float32.

@@ -461,6 +461,14 @@ class BTF:
                              for i in range(len(t))])
         return self._pairs_at(t, rows, h, w, full, brdf, f"pairs of block x0={x0} y0={y0}")
 
+    def _views_inside(self, x, y):
+        """The views whose values texel ``(x, y)`` reads from inside the image, (V,) bool, or None: all.
+
+        Always None for a file read as it is; a registered read (:class:`pilefit.registered.RegisteredBTF`)
+        looks views up at displaced texels, which near the border can leave the image.
+        """
+        return None
+
     def holdout_indices(self, x, y, n_pairs, n_holdout, seed, view_weights=None):
         """Row indices ``v L + l`` of ``n_holdout`` held-out pairs of texel ``(x, y)``, sorted.
 
@@ -470,7 +478,8 @@ class BTF:
         of its own that depends only on the seed and the texel's position.
 
         ``view_weights``: those of the fit pairs (:meth:`pair_indices`); the held-out pairs are
-        drawn uniformly from the rest either way.
+        drawn uniformly from the rest either way (from the views inside the image, where a
+        registered read has views that leave it and enough pairs remain: :meth:`_views_inside`).
 
         Raises ValueError when ``n_pairs`` covers all pairs (None or ``>= L V``: nothing is
         left to hold out) or when fewer than ``n_holdout`` pairs remain.
@@ -483,6 +492,11 @@ class BTF:
                              f"n_pairs={n_pairs} of {total}), got {n_holdout}")
         free = np.ones(total, dtype=bool)
         free[self.pair_indices(x, y, n_pairs, seed, view_weights)] = False
+        inside = self._views_inside(x, y)
+        if inside is not None:  # a registered texel near the border: not from views that leave the image
+            keep = free & np.repeat(inside, len(self.lights))
+            if keep.sum() >= n_holdout:
+                free = keep
         rest = np.flatnonzero(free)
         rng = np.random.default_rng([int(seed), int(x), int(y), 1])
         return np.sort(rest[rng.choice(len(rest), size=int(n_holdout), replace=False)])
