@@ -71,13 +71,14 @@ class RegisteredBTF:
     mode : ``'nearest'`` (measured images: clamped at the border) or ``'wrap'`` (periodic).
 
     Every attribute the fit reads (``width``, ``lights``, ``views``, ``cosine_divided``,
-    ``path``, ``pair_indices`` ...) is the source's; the pairs, blocks and images are registered.
+    ``path``, ``to_brdf`` ...) is the source's; the pairs, blocks and images are registered.
     """
 
     # the draw and the layout of the pairs are the source's: only _values_at differs, and the
-    # views a texel near the border draws from (pair_indices, _views_inside)
+    # views a texel near the border draws from (_views_inside, which the draws consult)
     pairs = BTF.pairs
     holdout_pairs = BTF.holdout_pairs
+    pair_indices = BTF.pair_indices
     holdout_indices = BTF.holdout_indices
     _pairs_at = BTF._pairs_at
 
@@ -135,24 +136,6 @@ class RegisteredBTF:
                                         np.arange(len(self._t)), self._whole)
         inside = (px[0] >= 0) & (px[0] <= W - 1) & (py[0] >= 0) & (py[0] <= H - 1)
         return None if inside.all() else inside
-
-    def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
-        """The source's draw (:meth:`pilefit.btf.BTF.pair_indices`), from the views inside the image.
-
-        Where a view's lookup leaves the image (:meth:`_views_inside`) it gets weight 0, so the
-        texel's pairs are drawn (stratified by weight) from the others; where fewer than
-        ``n_pairs`` pairs would remain, or all pairs are taken, the draw is the source's.
-        """
-        src = self.source
-        L, V = len(src.lights), len(src.views)
-        inside = None if n_pairs is None or n_pairs >= L * V else self._views_inside(x, y)
-        if inside is None:
-            return src.pair_indices(x, y, n_pairs, seed, view_weights)
-        w = np.ones(V) if view_weights is None else np.asarray(view_weights, dtype=np.float64)
-        w = np.where(inside, w, 0.0)
-        if np.count_nonzero(w) * L < n_pairs:  # guard: too few views inside: clamped reads, as before
-            return src.pair_indices(x, y, n_pairs, seed, view_weights)
-        return src.pair_indices(x, y, n_pairs, seed, w)
 
     def _values_at(self, t, rows, what):
         """Registered RGB values of texels ``t`` (N,) at the rows ``rows`` (N, P): (N, P, C) float32.

@@ -371,14 +371,24 @@ class BTF:
         texel's position. ``n_pairs`` None or ``>= L V``: all pairs in order.
         ``view_weights`` (V,) non-negative, optional: a pair is drawn with probability
         proportional to its view's weight (without replacement); None: uniformly.
+        Views that leave the image for this texel (:meth:`_views_inside`, a registered read
+        near the border) get weight 0, unless fewer than ``n_pairs`` pairs would remain.
         """
-        total = len(self.lights) * len(self.views)
+        L, V = len(self.lights), len(self.views)
+        total = L * V
         if n_pairs is None or n_pairs >= total:
             return np.arange(total)
         if n_pairs < 1:
             raise ValueError(f"{self.path}: n_pairs must be >= 1, got {n_pairs}")
         if seed < 0:
             raise ValueError(f"{self.path}: seed must be >= 0, got {seed}")
+        inside = self._views_inside(x, y)
+        if inside is not None:  # a registered texel near the border: not from views that leave the image
+            w = np.ones(V) if view_weights is None else np.asarray(view_weights, dtype=np.float64)
+            if w.shape == (V,):  # (other shapes: the named error of _strata below)
+                w = np.where(inside, w, 0.0)
+                if np.count_nonzero(w) * L >= n_pairs:  # guard: too few views inside: the clamped draw
+                    view_weights = w
         rng = np.random.default_rng([int(seed), int(x), int(y)])
         if view_weights is None:
             return np.sort(rng.choice(total, size=int(n_pairs), replace=False))
