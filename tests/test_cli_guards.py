@@ -399,7 +399,7 @@ def test_ctrl_c_during_a_fit(small_btf, tmp_path):
     assert rc == 130, err
     assert err.strip() == "pilefit fit: interrupted" and "Traceback" not in err
     assert not out.exists()
-    assert [p.name for p in out.parent.iterdir()] == []  # the temporary file was removed
+    assert not out.parent.exists()  # the temporary file was removed, and the folder the command created
 
 
 def test_closed_stdout_pipe_is_quiet(small_btf):
