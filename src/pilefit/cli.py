@@ -18,7 +18,7 @@ import sys
 
 from . import __version__, commands
 
-__all__ = ["main", "build_parser", "plain_text"]
+__all__ = ["main", "build_parser", "plain_text", "one_line", "OUTPUT_FORMATS"]
 
 
 def build_parser():
@@ -31,7 +31,11 @@ def build_parser():
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):
             continue
-        importlib.import_module(f"{commands.__name__}.{info.name}").register(sub)
+        module = importlib.import_module(f"{commands.__name__}.{info.name}")
+        before = set(sub.choices)
+        module.register(sub)
+        for name in set(sub.choices) - before:  # a command without a description: its module's docstring
+            sub.choices[name].description = sub.choices[name].description or module.__doc__
     for action in sub._choices_actions:  # the one-line summaries of ``pilefit --help``
         action.help = plain_text(action.help)
     for subparser in sub.choices.values():
@@ -55,6 +59,40 @@ def plain_text(text):
         return text
     text = _ROLE.sub(lambda m: m.group(1), text)
     return _LITERAL.sub(lambda m: m.group(1) or m.group(2), text)
+
+
+#: The format written to ``-o`` by the commands that do not check its extension themselves
+#: (``fit``, ``brush``, ``render`` and ``export`` call :func:`pilefit.commands._guards.check_suffix`
+#: after their output-is-not-an-input check): accepted extensions and the format's name, checked
+#: before any work (a texture named ``.png`` would mislead every reader).
+OUTPUT_FORMATS = {
+    "register": ((".exr",), "an OpenEXR texture"),
+}
+
+
+def one_line(text):
+    """``text`` with its control characters escaped as in ``repr`` (a newline -> ``\\n``), so an
+    error naming a file with a newline in its name stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def _parse(parser, argv):
+    """Parse ``argv``; an unknown option is reported by the subcommand's parser, with its usage."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        command = getattr(args, "command", None)
+        sub = parser._subparsers._group_actions[0].choices.get(command) if command else None
+        (sub or parser).error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
+
+
+def _check_output_format(args):
+    """Refuse an ``-o`` whose extension is not the format the command writes (:data:`OUTPUT_FORMATS`)."""
+    from .commands._guards import check_suffix
+
+    fmt = OUTPUT_FORMATS.get(args.command)
+    if fmt is not None and getattr(args, "output", None) is not None:
+        check_suffix(args.output, *fmt)
 
 
 #: Exit status after Ctrl-C (128 + SIGINT) and after the reader of stdout went away
@@ -84,19 +122,20 @@ def main(argv=None):
     name = "pilefit"
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = _parse(parser, argv)
         if not getattr(args, "func", None):
             parser.print_help()
             return 0
         name = f"pilefit {args.command}"
         try:
+            _check_output_format(args)
             status = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
             return status
         except BrokenPipeError:
             raise
         except (ValueError, OSError) as exc:  # library errors name the file and the problem
-            print(f"{name}: error: {exc}", file=sys.stderr)
+            print(f"{name}: error: {one_line(exc)}", file=sys.stderr)
             return 2
         except MemoryError:
             print(f"{name}: error: out of memory; reduce the size options", file=sys.stderr)

@@ -8,7 +8,11 @@ nothing and destroys nothing:
 - :func:`check_writable`: the output's folder must exist (or be creatable) and accept a
   new file, tested by creating and removing a probe file there;
 - :func:`check_memory`: an estimate of the memory a request needs, compared with the
-  memory of this machine (:func:`available_memory`).
+  memory of this machine (:func:`available_memory`);
+- :func:`check_suffix`: the output's extension names the format the command writes;
+- :func:`check_outputs`: the output-is-not-an-input and writability checks for every file a
+  command writes (side files, reports), not only ``-o``;
+- :func:`check_input_size`: an input read whole is a regular file below a stated size.
 
 Each raises :class:`GuardError` (a ``ValueError``), which the console command prints as
 one line, exit status 2.
@@ -17,13 +21,15 @@ one line, exit status 2.
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
-from ..atomic import nearest_existing
+from ..atomic import OutputError, check_replaceable, nearest_existing
 
 __all__ = ["GuardError", "refuse_overwrite", "check_writable", "check_memory", "available_memory",
-           "format_bytes", "check_finite_range"]
+           "format_bytes", "check_finite_range", "check_suffix", "check_outputs", "check_input_size",
+           "MAX_READ_BYTES", "MAX_STROKES_BYTES"]
 
 
 class GuardError(ValueError):
@@ -47,7 +53,7 @@ def _inside(path, folder):
     return p == f or p.startswith(f.rstrip(os.sep) + os.sep)
 
 
-def refuse_overwrite(output, inputs, option="-o", folder=False):
+def refuse_overwrite(output, inputs, option="-o", folder=False, side_of=None):
     """Refuse an output path that names one of the inputs.
 
     Parameters
@@ -61,6 +67,9 @@ def refuse_overwrite(output, inputs, option="-o", folder=False):
     folder : bool
         ``output`` is a folder the command replaces as a whole: then an input anywhere
         inside it is refused too.
+    side_of : str or Path, optional
+        ``output`` is a file written beside this ``-o`` (a side file, a report): named so in
+        the message.
 
     Raises
     ------
@@ -73,7 +82,8 @@ def refuse_overwrite(output, inputs, option="-o", folder=False):
             continue
         if _same_file(output, src) or (folder and _inside(src, output)):
             what = "is" if _same_file(output, src) else "holds"
-            raise GuardError(f"{option} {output} {what} the input {src}; refusing to overwrite it "
+            name = f"{option} {output}" if side_of is None else f"{option} {side_of} writes {output}, which"
+            raise GuardError(f"{name} {what} the input {src}; refusing to overwrite it "
                              f"(choose another output path)")
 
 
@@ -95,13 +105,18 @@ def check_writable(output, folder=False, replaced=False):
     Raises
     ------
     GuardError
-        ``output`` is an existing folder (file outputs) or file (folder outputs), a parent is
-        a file, or creating a probe file in the nearest existing folder fails (no permission,
-        read-only file system, a pseudo file system such as ``/proc``).
+        ``output`` is an existing folder (file outputs) or file (folder outputs), a device,
+        FIFO or socket (the final rename would replace it), a parent is a file, or creating a
+        probe file in the nearest existing folder fails (no permission, read-only file system,
+        a pseudo file system such as ``/proc``).
     """
     out = Path(output)
     if str(output) == "":
         raise GuardError("the output path is empty")
+    try:
+        check_replaceable(out)
+    except OutputError as exc:
+        raise GuardError(str(exc)) from None
     if out.exists():
         if folder and not out.is_dir():
             raise GuardError(f"{output}: exists and is not a folder")
@@ -202,3 +217,70 @@ def check_fit_memory(options, btf, region=None, tile=32):
     need = fit_memory(options, w, h, len(btf.lights), len(btf.views), btf.n_channels, tile)
     knobs = ", ".join(f"{k}={options[k]}" for k in ("ndf_resolution", "ndf_samples", "n_pairs"))
     check_memory(need, f"the fit ({knobs}, tile {tile})")
+
+
+def check_suffix(output, suffixes, what, option="-o"):
+    """Refuse an output whose extension does not name the format written.
+
+    Parameters
+    ----------
+    output : str or Path
+        The output path.
+    suffixes : sequence of str
+        The accepted extensions, lower case with the dot (``(".exr",)``); compared ignoring case.
+    what : str
+        The format, for the message (``"an OpenEXR texture"``).
+
+    Raises
+    ------
+    GuardError
+        e.g. ``-o x.png: the output is an OpenEXR texture, but its extension is '.png'; give a
+        .exr file name``.
+    """
+    suffix = Path(output).suffix
+    if suffix.lower() not in suffixes:
+        names = " or ".join(suffixes)
+        has = f"its extension is {suffix!r}" if suffix else "it has no extension"
+        raise GuardError(f"{option} {output}: the output is {what}, but {has}; give a {names} file name")
+
+
+def check_outputs(output, side_files, inputs, option="-o"):
+    """:func:`refuse_overwrite` and :func:`check_writable` for the side files of ``output``.
+
+    Every file a command writes besides ``-o`` (a glTF's ``.bin``, PNGs, error map and
+    parameter texture; the reports of ``pilefit post``) gets the checks ``-o`` gets: it must
+    not be an input, must not be a device, FIFO or socket, and its folder must accept files.
+    """
+    for side in side_files:
+        refuse_overwrite(side, inputs, option=option, side_of=output)
+        check_writable(side)
+
+
+#: Largest input read whole into memory, bytes, unless a command states its own limit.
+MAX_READ_BYTES = 256 * 1024 * 1024
+
+#: Largest stroke list ``pilefit brush --strokes`` reads, bytes (a JSON file: millions of strokes).
+MAX_STROKES_BYTES = 64 * 1024 * 1024
+
+
+def check_input_size(path, limit=MAX_READ_BYTES, option=None):
+    """An input read whole must be a regular file of at most ``limit`` bytes.
+
+    ``/dev/zero``, a FIFO or a huge file would otherwise be read without bound. A missing file
+    passes (the reader reports it).
+
+    Raises
+    ------
+    GuardError
+        Not a regular file, or larger than ``limit`` (the message states the limit).
+    """
+    name = f"{option} {path}" if option else str(path)
+    try:
+        st = os.stat(path)
+    except OSError:
+        return
+    if not stat.S_ISREG(st.st_mode):
+        raise GuardError(f"{name}: not a regular file (a device, FIFO or socket); give a file")
+    if st.st_size > limit:
+        raise GuardError(f"{name}: {format_bytes(st.st_size)}, more than the {format_bytes(limit)} "
+                         f"this input may have")

@@ -28,10 +28,12 @@ def run(args):
     from ..post import canonical_form
     from ..textures import write_texture
 
-    from ._guards import check_writable, refuse_overwrite
+    from ._guards import MAX_STROKES_BYTES, check_input_size, check_suffix, check_writable, refuse_overwrite
 
     refuse_overwrite(args.output, [args.strokes, *args.states])
     check_writable(args.output)
+    check_suffix(args.output, (".exr",), "an OpenEXR texture")
+    check_input_size(args.strokes, MAX_STROKES_BYTES, "--strokes")  # read whole: bounded
     doc = read_strokes(args.strokes)
     states, paths = load_states(args.states, dataset=args.dataset)
     refuse_overwrite(args.output, paths)  # the state files found in a folder

@@ -31,10 +31,15 @@ def register(sub):
 
 
 def run(args):
-    from ._guards import check_writable, refuse_overwrite
+    from ._guards import check_outputs, check_suffix, check_writable, refuse_overwrite
 
     folder = args.to == "mitsuba"  # a scene folder, replaced as a whole
     refuse_overwrite(args.output, [args.texture], folder=folder)
     check_writable(args.output, folder=folder, replaced=folder)
+    if not folder:  # the extension; the side files (maps, buffer, error map, parameter texture) as -o
+        from ..gltf.export import output_files
+
+        check_suffix(args.output, (".gltf", ".glb"), "a glTF 2.0 file")
+        check_outputs(args.output, output_files(args.output)[1:], [args.texture])
     module, func = TARGETS[args.to]
     return getattr(importlib.import_module(module), func)(args.texture, args.output, args)

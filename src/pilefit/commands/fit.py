@@ -26,7 +26,11 @@ def _state_of(path, state):
 
 
 def register(sub):
-    p = sub.add_parser("fit", help="fit the eq. 5 SVBRDF to a BTF file and write an EXR texture")
+    p = sub.add_parser("fit", help="fit the eq. 5 SVBRDF to a BTF file and write an EXR texture",
+                       description="Fit the eq. 5 SVBRDF (SGGX microflakes + Lambert) to a BTF, tile by tile, "
+                                   "as the pipeline does: NDF, initial guess, least squares, then the "
+                                   "post-processing of the pipeline unless --raw. Writes one OpenEXR texture "
+                                   "(.exr) with the parameters and the fit's diagnostic channels.")
     p.add_argument("btf", help="input .btf (DFMF)")
     p.add_argument("-o", "--output", required=True, help="output .exr")
     p.add_argument("--preset", default=None, help="fast | balanced (default) | accurate")
@@ -59,11 +63,12 @@ def run(args):
     from ..terms import describe_terms
     from ..textures import write_texture
 
-    from ._guards import check_fit_memory, check_writable, refuse_overwrite
+    from ._guards import check_fit_memory, check_suffix, check_writable, refuse_overwrite
 
     opts = resolve_options(args.preset, args.overrides)
     refuse_overwrite(args.output, [args.btf] + ([args.height] if args.height else []))
     check_writable(args.output)
+    check_suffix(args.output, (".exr",), "an OpenEXR texture")
     if args.tile < 1:
         raise ValueError(f"--tile must be >= 1, got {args.tile}")
     btf = open_fitted(args.btf, args.height)  # through the height map, if one is given

@@ -5,7 +5,8 @@ sigma.x <= sigma.y), its tangent field oriented consistently and turned toward t
 brushing direction, and the states aligned with each other (paper section 4.3), with the
 library function of the pipeline's postprocess rule (pilefit.post.postprocess_states). The
 state of each file comes from --states, else from the file name (<state>.exr). None of these
-edits changes the rendered appearance. Writes DIR/<state>.exr and DIR/<state>.json (report).
+edits changes the rendered appearance. Writes DIR/<state>.exr and DIR/<state>.json (report): all of
+them or, when a write fails, none.
 """
 
 from __future__ import annotations
@@ -49,8 +50,8 @@ def _states(paths, given):
 
 
 def run(args):
-    from ..atomic import write_text
-    from ._guards import check_writable, refuse_overwrite
+    from ..atomic import atomic_paths
+    from ._guards import check_outputs, check_writable, refuse_overwrite
     from ..post import postprocess_states
     from ..states import brushing_direction
     from ..textures import read_texture, write_texture
@@ -59,9 +60,11 @@ def run(args):
     names = _states(paths, args.states)
     out_dir = Path(args.output)
     targets = [out_dir / f"{n}.exr" for n in names]
+    reports_at = [out_dir / f"{n}.json" for n in names]
     check_writable(out_dir, folder=True)
     for dst in targets:
         refuse_overwrite(dst, paths)
+    check_outputs(out_dir, targets + reports_at, paths)  # the reports too, and no device or FIFO
     params, attrs = {}, {}
     for name, path in zip(names, paths):
         tex = read_texture(path)
@@ -75,12 +78,14 @@ def run(args):
                "align_states": not args.no_align_states}
     done, reports = postprocess_states(params, {n: brushing_direction(n) for n in names}, options,
                                        where={n: str(p) for n, p in zip(names, paths)}, unit_basis="valid")
-    for name, path, dst in zip(names, paths, targets):
-        a = {k: v for k, v in attrs[name].items() if not k.startswith("pilefit.bases")}
-        a.update({"pilefit.post": json.dumps(options, sort_keys=True), "pilefit.state": name,
-                  "pilefit.source": str(path)})
-        write_texture(dst, done[name], attributes=a, bases="canonical")
-        write_text(out_dir / f"{name}.json", json.dumps(reports[name], indent=1, default=float))
+    with atomic_paths(targets + reports_at) as tmps:  # every file or none
+        for name, path, tmp, tmp_report in zip(names, paths, tmps, tmps[len(names):]):
+            a = {k: v for k, v in attrs[name].items() if not k.startswith("pilefit.bases")}
+            a.update({"pilefit.post": json.dumps(options, sort_keys=True), "pilefit.state": name,
+                      "pilefit.source": str(path)})
+            write_texture(tmp, done[name], attributes=a, bases="canonical")
+            tmp_report.write_text(json.dumps(reports[name], indent=1, default=float))
+    for name, dst in zip(names, targets):
         r = reports[name]
         print(f"{dst}: {100 * r['before']['disagree_share']:.2f}% -> {100 * r['after']['disagree_share']:.2f}% "
               f"of neighbour tangent pairs disagree")

@@ -28,7 +28,7 @@ def _angles(text):
 def _check_args(args):
     """Everything that can be refused before reading a texture (see :mod:`._guards`)."""
     from ..render import MAX_EXPOSURE, render_memory
-    from ._guards import check_finite_range, check_memory, check_writable, refuse_overwrite
+    from ._guards import check_finite_range, check_memory, check_suffix, check_writable, refuse_overwrite
 
     check_finite_range(args.exposure, "--exposure", -MAX_EXPOSURE, MAX_EXPOSURE)
     check_finite_range(args.intensity, "--intensity", 0.0, 1e30)
@@ -38,6 +38,7 @@ def _check_args(args):
         check_memory(render_memory(args.size), f"--size {args.size}")
     refuse_overwrite(args.output, [args.texture, args.btf, args.environment, args.mesh])
     check_writable(args.output)
+    check_suffix(args.output, (".png",), "a PNG image")
 
 
 def register(sub):
@@ -54,15 +55,18 @@ def register(sub):
     p.add_argument("--interpolate", action="store_true",
                    help="with --btf: interpolate the measurement at the exact directions (BTFInterpolator) "
                         "instead of snapping both to the nearest measured ones")
-    p.add_argument("--geometry", choices=("plane", "sphere", "mesh"), default="plane")
+    p.add_argument("--geometry", choices=("plane", "sphere", "mesh"), default="plane",
+                   help="plane: the flat patch, one texel per pixel (default); sphere; mesh: --mesh FILE")
     p.add_argument("--mesh", help="UV-mapped mesh file readable by PyVista (with --geometry mesh)")
     p.add_argument("--point-light", metavar="X,Y,Z", help="point light position instead of --light "
                                                           "(sphere / mesh; intensity --intensity)")
-    p.add_argument("--intensity", type=float, default=1.0)
+    p.add_argument("--intensity", type=float, default=1.0,
+                   help="intensity of the --point-light (default 1)")
     p.add_argument("--environment", help="lat-long environment map (.exr with R, G, B or .npy (H, W, 3))")
     p.add_argument("--size", type=int, default=512, help="image side for sphere / mesh (default 512)")
     p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops, -64 to 64 (default 0)")
-    p.add_argument("--tonemap", choices=("clamp", "reinhard"), default="clamp")
+    p.add_argument("--tonemap", choices=("clamp", "reinhard"), default="clamp",
+                   help="radiance to 8 bits: clamp at 1 (default) or reinhard x / (1 + x), then sRGB")
     p.set_defaults(func=run)
 
 

@@ -27,12 +27,13 @@ def register(sub):
 
     p = sub.add_parser("synth", help="synthesise brushed-fabric BTFs (DFMF) with ground-truth textures",
                        description=__doc__.split("\n\n")[0])
-    p.add_argument("out_dir")
-    p.add_argument("--width", type=int, default=64)
-    p.add_argument("--height", type=int, default=64)
+    p.add_argument("out_dir", help="output folder (created)")
+    p.add_argument("--width", type=int, default=64, help="texels per row (default 64)")
+    p.add_argument("--height", type=int, default=64, help="texel rows (default 64)")
     p.add_argument("--states", nargs="+", default=list(STATES), choices=list(STATES), metavar="STATE",
                    help="brushing states (default: all eight)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the random parameters, noise and height field (default 0)")
     p.add_argument("--clean", action="store_true",
                    help="eq. 5 plus 1%% relative noise only, stored losslessly (overrides the defaults "
                         "below; explicit effect options still apply)")
@@ -54,8 +55,10 @@ def register(sub):
                         "bilinearly along each view ray; its map is written as the truth's height channel")
     p.add_argument("--compression", type=_k, default=_DEFAULT,
                    help=f"DFMF components K, or 'none' for lossless (default {DEFAULT_EFFECTS['compression']})")
-    p.add_argument("--colour-model", type=int, choices=(0, 11), default=0)
-    p.add_argument("--scalar", choices=("half", "float", "double"), default="float")
+    p.add_argument("--colour-model", type=int, choices=(0, 11), default=0,
+                   help="DFMF colour model: 0 plain RGB, 11 log-YUV of btflib (default 0)")
+    p.add_argument("--scalar", choices=("half", "float", "double"), default="float",
+                   help="the type of the stored values (default float)")
     p.add_argument("--in-memory", type=float, default=None, metavar="GB",
                    help="render a state in memory when its values fit in this many GB (default "
                         f"{DENSE_VALUES_MAX / 1e9:g}: 64 x 64 texels); larger states are rendered block by "
