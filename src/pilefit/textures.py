@@ -53,6 +53,7 @@ from .terms import LOBE2_EXPONENT, MASKING_MU0, has_terms
 __all__ = [
     "COMPONENTS", "REQUIRED", "write_texture", "read_texture", "channel_names", "TextureError",
     "save_params", "load_params", "LAYOUT_VERSION", "CONVENTIONS", "BASES", "POST_INPUTS", "TERMS_CONVENTION",
+    "check_texture_memory", "DECODE_BYTES",
 ]
 
 #: Version of the channel layout and conventions below (header attribute ``pilefit.layout``).
@@ -213,16 +214,62 @@ def _library_output():
                 spool.close()
 
 
+#: Peak bytes of :func:`read_texture` per texel and channel: the decoded float32 plane, its
+#: float32 copy and the stacked (H, W, C) array.
+DECODE_BYTES = 12
+
+
+def _declared_size(path):
+    """``(width, height, channels)`` the header of ``path`` declares (its data window), or None
+    when the header cannot be read (the full read then reports why)."""
+    try:
+        with _library_output(), OpenEXR.File(str(path), header_only=True) as f:
+            header = dict(f.header())  # a copy: the file's own dict is emptied when it closes
+        (x0, y0), (x1, y1) = (np.asarray(v, dtype=np.int64) for v in header["dataWindow"])
+        return int(x1 - x0 + 1), int(y1 - y0 + 1), len(header["channels"])
+    except Exception:  # noqa: BLE001 (the bindings raise many types for a bad header)
+        return None
+
+
+def check_texture_memory(path):
+    """Refuse, from its header alone, a texture whose decoded pixels cannot fit in memory.
+
+    The header's data window and channel count give the decoded size (:data:`DECODE_BYTES`
+    per texel and channel), compared with :func:`pilefit.commands._guards.available_memory`
+    before a pixel is decoded: a small file may declare a huge image.
+
+    Raises
+    ------
+    TextureError
+        e.g. ``x.exr: declares 6144 x 6144 texels x 13 channels, ~5.9 GB to decode, more than
+        the 4.0 GB available``.
+    """
+    from .commands._guards import available_memory, format_bytes
+
+    size = _declared_size(path)
+    if size is None:
+        return
+    w, h, c = size
+    need = max(w, 0) * max(h, 0) * c * DECODE_BYTES
+    avail = available_memory()
+    if need > avail:
+        raise TextureError(f"{path}: declares {w} x {h} texels x {c} channels, ~{format_bytes(need)} to "
+                           f"decode, more than the {format_bytes(avail)} available")
+
+
 def read_texture(path, require=REQUIRED):
     """Read a texture written by :func:`write_texture` (or any EXR of that layout).
 
     Returns a dict of float32 arrays (``(H, W)`` or ``(H, W, C)``), grouped by the part of
     the channel name before the last dot, components in the :data:`COMPONENTS` order.
-    Raises :class:`TextureError` naming the file for a missing, unreadable or incomplete file.
+    Raises :class:`TextureError` naming the file for a missing, unreadable or incomplete file,
+    and, before decoding, for one whose declared size cannot fit in memory
+    (:func:`check_texture_memory`).
     """
     path = Path(path)
     if not path.is_file():
         raise TextureError(f"{path}: no such texture file")
+    check_texture_memory(path)
     error = None
     with _library_output() as log:
         try:
