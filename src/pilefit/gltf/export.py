@@ -26,7 +26,9 @@ extension for any of them, so the standard material absorbs them as well as it c
 The error is that of the material as written (after the 8-bit quantisation of the textures),
 not of the fit's float parameters.
 
-Every file is written under a temporary name and renamed. Bad input (not a file, missing
+Every file is written under a temporary name, and all are renamed together at the end
+(:func:`pilefit.atomic.atomic_paths`): a failed or interrupted export (a full disk, Ctrl-C)
+leaves none of them. Bad input (not a file, missing
 channels, NaN / Inf maps, an unknown output extension) raises :class:`GltfExportError` before
 anything is written.
 """
@@ -41,14 +43,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_path
+from ..atomic import atomic_paths
 from ..params import check_params
 from ..terms import TERM_CHANNELS, TERM_NAMES, TERM_WORDS, has_terms
 from ..textures import TextureError, read_texture, write_texture
 from .brdf import PARAM_NAMES
 
 __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
-           "EXTENSIONS", "shaded_images", "decode_images"]
+           "EXTENSIONS", "shaded_images", "decode_images", "MAP_NAMES", "output_files"]
 
 EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen")
 _NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
@@ -56,6 +58,26 @@ _NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
 #: How the error definition names each light-transport term (:data:`pilefit.terms.TERM_NAMES`).
 class GltfExportError(ValueError):
     """Input or output the glTF export cannot use (names the file and the problem)."""
+
+
+#: The material's images (:func:`material_images`), written as ``OUT_<name>.png`` beside a ``.gltf``.
+MAP_NAMES = ("baseColor", "metallicRoughness", "normal", "anisotropy", "sheen")
+
+
+def output_files(output):
+    """Every file the export of ``output`` (``.gltf`` or ``.glb``) writes, ``output`` first.
+
+    ``.glb``: the file, ``OUT.error.png``, ``OUT.params.exr``; ``.gltf`` also ``OUT.bin`` and the
+    PNG maps ``OUT_<map>.png`` (:data:`MAP_NAMES`). The command checks all of them before any
+    work (none may be an input) and writes them together (:func:`pilefit.atomic.atomic_paths`).
+    """
+    output = Path(output)
+    stem = output.stem
+    files = [output]
+    if output.suffix.lower() != ".glb":
+        files += [output.with_name(f"{stem}_{name}.png") for name in MAP_NAMES]
+        files.append(output.with_name(f"{stem}.bin"))
+    return files + [output.with_name(f"{stem}.error.png"), output.with_name(f"{stem}.params.exr")]
 
 
 def _check_paths(texture_path, output):
@@ -124,13 +146,8 @@ def material_images(theta):
     ang = th[..., 6]
     aniso = np.stack([np.cos(ang) * 0.5 + 0.5, np.sin(ang) * 0.5 + 0.5, th[..., 5]], -1)
     sheen = np.concatenate([_srgb8(th[..., 7:10]), _lin8(th[..., 10:11])], -1)
-    return {
-        "baseColor": _srgb8(th[..., 0:3]),
-        "metallicRoughness": _lin8(mr),
-        "normal": _lin8(n * 0.5 + 0.5),
-        "anisotropy": _lin8(aniso),
-        "sheen": sheen,
-    }
+    images = (_srgb8(th[..., 0:3]), _lin8(mr), _lin8(n * 0.5 + 0.5), _lin8(aniso), sheen)
+    return dict(zip(MAP_NAMES, images))
 
 
 def _from_srgb8(c):
@@ -365,11 +382,6 @@ def _glb_bytes(gltf, blob):
             + struct.pack("<I4s", len(bin_), b"BIN\0") + bin_)
 
 
-def _write_bytes(path, data):
-    with atomic_path(path) as tmp:
-        Path(tmp).write_bytes(data)
-
-
 def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None):
     """Fit the glTF material to a pilefit texture and write the glTF (see the module docstring).
 
@@ -411,32 +423,28 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     }
     imgs = material_images(res["theta_fit"])
     pngs = {k: _png_bytes(v) for k, v in imgs.items()}
-    stem = output.stem
     embed = output.suffix.lower() == ".glb"
-    gltf, blob = build_gltf(theta, summary, pngs, embed, stem)
-    paths = []
+    gltf, blob = build_gltf(theta, summary, pngs, embed, output.stem)
     if embed:
-        _write_bytes(output, _glb_bytes(gltf, blob))
+        contents = [_glb_bytes(gltf, blob)]
     else:
-        for name, data in pngs.items():
-            p = output.with_name(f"{stem}_{name}.png")
-            _write_bytes(p, data)
-            paths.append(p)
-        p = output.with_name(f"{stem}.bin")
-        _write_bytes(p, blob)
-        paths.append(p)
-        _write_bytes(output, gltf.to_json(indent=1).encode("utf-8"))
-    paths.insert(0, output)
-    fig = output.with_name(f"{stem}.error.png")
-    plot_error_map(err, fig, tex.get("psnr"), title_prefix=f"{texture_path.name}: ", params=tex, theta=theta)
-    paths.append(fig)
+        contents = [gltf.to_json(indent=1).encode("utf-8"), *(pngs[k] for k in MAP_NAMES), blob]
     chans = {name: theta[..., i].astype(np.float32) for i, name in enumerate(PARAM_NAMES)}
     chans["error_db"] = err.astype(np.float32)
     chans["rmse"] = res["rmse"].astype(np.float32)
-    params_exr = output.with_name(f"{stem}.params.exr")
-    write_texture(params_exr, chans, require=(), attributes={"source": texture_path.name,
-                                                             "pilefit_gltf_pairs": str(n_pairs)})
-    paths.append(params_exr)
+    paths = output_files(output)
+    try:
+        with atomic_paths(paths) as tmps:  # every file or none (a full disk, Ctrl-C)
+            for tmp, data in zip(tmps, contents):
+                tmp.write_bytes(data)
+            plot_error_map(err, tmps[-2], tex.get("psnr"), title_prefix=f"{texture_path.name}: ",
+                           params=tex, theta=theta)
+            write_texture(tmps[-1], chans, require=(), attributes={"source": texture_path.name,
+                                                                   "pilefit_gltf_pairs": str(n_pairs)})
+    except (OSError, TextureError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise GltfExportError(f"{output}: cannot write the export ({reason}); none of its "
+                              f"{len(paths)} files was kept") from None
     return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res}
 
 

@@ -36,6 +36,7 @@ given as the texture exports every ``*.exr`` in it to ``DIR/<name>/``.
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
@@ -45,6 +46,7 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+from ..atomic import make_parents, remove_folders
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, has_terms
 from . import MAPS, PLUGIN, TERMS_MAP, check_params, encode_maps
 
@@ -172,11 +174,15 @@ def _scene_xml(comment, sensor_matrix, far, width, height, light_dir, bsdf, shap
 
 
 def _write_rgb_exr(path, rgb):
+    """Write an (H, W, 3) map as RGB OpenEXR; OSError naming ``path`` when the write fails."""
     rgb = np.asarray(rgb, dtype=np.float32)
     channels = {c: np.ascontiguousarray(rgb[..., i]) for i, c in enumerate("RGB")}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     with OpenEXR.File(header, channels) as f:
-        f.write(str(path))
+        try:
+            f.write(str(path))
+        except RuntimeError as exc:  # the OpenEXR bindings report I/O failures (a full disk) so
+            raise OSError(f"{Path(path).name}: {exc}") from None
 
 
 def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=DEFAULT_PLANE_VIEW,
@@ -310,12 +316,50 @@ def _load(path):
     return params
 
 
+#: Infix of the folders an export assembles its scene in (and moves a replaced scene to):
+#: ``.<output>.pilefit-tmp-<pid>`` and ``.<output>.pilefit-old-<pid>`` beside the output.
+TMP_INFIX, OLD_INFIX = ".pilefit-tmp-", ".pilefit-old-"
+
+
+def _pid_alive(pid):
+    """True if a process ``pid`` runs (on this machine)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):  # someone else's process (or no such number): keep
+        return True
+    return True
+
+
+def clean_stale(output):
+    """Remove the temporary folders a killed export of ``output`` left beside it.
+
+    They are ``.<name>.pilefit-tmp-<pid>`` / ``.<name>.pilefit-old-<pid>`` (:data:`TMP_INFIX`)
+    whose process ``pid`` no longer runs (SIGKILL, a power cut); those of a running export are
+    kept. Returns the folders removed.
+    """
+    out = Path(output)
+    removed = []
+    if not out.parent.is_dir():
+        return removed
+    for infix in (TMP_INFIX, OLD_INFIX):
+        for p in out.parent.glob(f".{glob.escape(out.name)}{infix}*"):
+            pid = p.name[len(f".{out.name}{infix}"):]
+            if pid.isdigit() and p.is_dir() and not p.is_symlink() and not _pid_alive(int(pid)):
+                shutil.rmtree(p, ignore_errors=True)
+                removed.append(p)
+    return removed
+
+
 def export_scene(texture, output, **kw):
     """Read, check and export a texture (or every ``*.exr`` of a folder) to a scene folder.
 
-    Everything is read and checked first, written into ``.<output>.tmp-<pid>`` beside
+    Everything is read and checked first, written into ``.<output>.pilefit-tmp-<pid>`` beside
     ``output`` and renamed into place (a previous export at ``output`` is replaced; any
-    other existing non-empty folder is an error). ``kw`` go to :func:`write_scene`.
+    other existing non-empty folder is an error). Such folders left by a killed export are
+    removed first (:func:`clean_stale`). A failed write (a full disk) raises :class:`OSError`
+    naming ``output`` and leaves nothing. ``kw`` go to :func:`write_scene`.
 
     Returns
     -------
@@ -333,9 +377,10 @@ def export_scene(texture, output, **kw):
         raise ValueError(f"{texture}: no such texture file")
     _check_output(out)
     loaded = [_load(s) for s in sources]  # every check before any write
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    old = out.with_name(f".{out.name}.old-{os.getpid()}")
+    clean_stale(out)
+    created = make_parents(out.parent)  # removed again if the export fails
+    tmp = out.with_name(f".{out.name}{TMP_INFIX}{os.getpid()}")
+    old = out.with_name(f".{out.name}{OLD_INFIX}{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         for src, sub, params in zip(sources, targets, loaded):
@@ -346,6 +391,15 @@ def export_scene(texture, output, **kw):
         if out.exists():
             os.replace(out, old)
         os.replace(tmp, out)
+    except BaseException as exc:  # a full disk, Ctrl-C: nothing of this export stays
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old.exists() and not out.exists():  # the last rename failed: put the previous scene back
+            os.replace(old, out)
+        remove_folders(created)
+        if isinstance(exc, OSError):
+            reason = exc.strerror or str(exc)
+            raise OSError(f"{out}: cannot write the scene ({reason}); nothing was written") from None
+        raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         shutil.rmtree(old, ignore_errors=True)
