@@ -34,6 +34,10 @@ OBJECTS = {
 #: Largest stretch field per axis, texels (memory and brushing cost stay small).
 MAX_FIELD = 2048
 
+#: Largest OBJ file :func:`read_obj` reads, bytes (a few million triangles; ``/dev/zero`` or a
+#: FIFO that never ends is refused at this size instead of filling the memory).
+MAX_OBJ_BYTES = 256 * 1024 * 1024
+
 
 class MeshError(ValueError):
     """A mesh file the viewer cannot use (names the file and the problem)."""
@@ -136,11 +140,17 @@ def read_obj(path):
     Faces with more than three corners are fanned into triangles. A vertex is one distinct
     ``v/vt/vn`` triple. ``vt`` (u, v) maps to the chart as ``s = u``, ``t = 1 - v`` (v grows
     upward in the image, as in :func:`pilefit.render.render_mesh`). Raises :class:`MeshError`
-    naming the file and line for anything else it cannot use.
+    naming the file and line for anything else it cannot use, and for a file larger than
+    :data:`MAX_OBJ_BYTES` (read no further).
     """
     path = Path(path)
     try:
-        text = path.read_text(errors="strict")
+        with open(path, "rb") as f:
+            data = f.read(MAX_OBJ_BYTES + 1)
+        if len(data) > MAX_OBJ_BYTES:
+            raise MeshError(f"{path}: larger than {MAX_OBJ_BYTES // 2**20} MiB, the most an OBJ "
+                            "mesh may have here")
+        text = data.decode("utf-8")
     except FileNotFoundError:
         raise MeshError(f"{path}: no such mesh file") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -24,15 +24,23 @@ Routes (GET and HEAD only):
 
 Hardening (local tool, but a web page in the same browser can reach it): a request whose
 ``Host`` header is not ``127.0.0.1:PORT`` or ``localhost:PORT`` gets 403, so a DNS-rebinding
-page cannot read the textures; an idle or half-sent connection is closed after ``timeout``
-seconds; at most ``max_threads`` connections are served at once (more are closed at once).
+page cannot read the textures. A connection must deliver its whole request (request line and
+headers) within ``timeout`` seconds of being accepted, however it trickles in (a deadline per
+request, not per read), and is closed after ``idle_timeout`` seconds without a byte. At most
+``max_threads`` connections are served at once; when all are taken, the connection that has
+been sending its request the longest (an idle or trickling one: a real request arrives in
+milliseconds) is closed to make room for the new one, so idle connections cannot starve real
+requests.
 """
 
 from __future__ import annotations
 
+import errno
 import json
+import socket
 import sys
 import threading
+import time
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -45,13 +53,16 @@ from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, TERM_NAMES, t
 from . import scene
 
 __all__ = ["HOST", "ASSETS", "pack_states", "pack_terms", "make_server", "start_background", "serve",
-           "DEFAULT_TIMEOUT", "DEFAULT_MAX_THREADS"]
+           "DEFAULT_TIMEOUT", "DEFAULT_IDLE_TIMEOUT", "DEFAULT_MAX_THREADS", "ViewerError"]
 
 #: The only interface the viewer listens on.
 HOST = "127.0.0.1"
 
-#: Seconds an idle or half-sent connection may stay open.
+#: Seconds a connection has to deliver its request (the deadline), and per write of a response.
 DEFAULT_TIMEOUT = 10.0
+
+#: Seconds a connection may stay silent while it sends its request.
+DEFAULT_IDLE_TIMEOUT = 2.0
 
 #: Connections served at the same time (one thread each).
 DEFAULT_MAX_THREADS = 32
@@ -116,24 +127,78 @@ def pack_terms(states):
     return np.ascontiguousarray(out)
 
 
+class ViewerError(ValueError):
+    """The viewer cannot start (names the port or file and the problem)."""
+
+
 class _Server(ThreadingHTTPServer):
-    """ThreadingHTTPServer with a bound on concurrent connections and a per-socket timeout."""
+    """ThreadingHTTPServer with a bound on concurrent connections and a deadline per request.
+
+    Connections still receiving their request are kept in ``_receiving`` (socket -> time
+    accepted); :meth:`service_actions` closes those past the deadline, and a new connection
+    that finds every slot taken closes the oldest of them (:meth:`_evict`).
+    """
 
     daemon_threads = True
     block_on_close = False
+    request_queue_size = 128  # the listen backlog: a burst of connections is accepted, not left to retry SYN
 
     def __init__(self, addr, handler, max_threads, timeout):
         self._slots = threading.BoundedSemaphore(int(max_threads))
         self.conn_timeout = float(timeout)
+        self._receiving = {}
+        self._lock = threading.Lock()
         super().__init__(addr, handler)
 
+    def serve_forever(self, poll_interval=None):
+        """Serve; the deadlines are checked every ``poll_interval`` s (default: a quarter of the timeout)."""
+        if poll_interval is None:
+            poll_interval = min(0.5, self.conn_timeout / 4)
+        super().serve_forever(poll_interval)
+
+    def _close(self, request):
+        """Cut a connection from another thread: its handler's next read returns end of file."""
+        try:
+            request.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+
+    def received(self, request):
+        """The handler of ``request`` has its whole request: the deadline no longer applies."""
+        with self._lock:
+            self._receiving.pop(request, None)
+
+    def service_actions(self):
+        """Close the connections that have not delivered their request within the deadline."""
+        now = time.monotonic()
+        with self._lock:
+            late = [r for r, t in self._receiving.items() if now - t > self.conn_timeout]
+            for r in late:
+                del self._receiving[r]
+        for r in late:
+            self._close(r)
+
+    def _evict(self):
+        """Close the connection that has been sending its request the longest; False if there is none."""
+        with self._lock:
+            if not self._receiving:
+                return False
+            oldest = min(self._receiving, key=self._receiving.get)
+            del self._receiving[oldest]
+        self._close(oldest)
+        return True
+
     def process_request(self, request, client_address):
-        if not self._slots.acquire(blocking=False):  # too many connections: drop this one
-            self.shutdown_request(request)
-            return
+        if not self._slots.acquire(blocking=False):  # every slot taken: make room, or drop this one
+            if not (self._evict() and self._slots.acquire(timeout=1.0)):
+                self.shutdown_request(request)
+                return
+        with self._lock:
+            self._receiving[request] = time.monotonic()
         try:
             super().process_request(request, client_address)
         except Exception:
+            self.received(request)
             self._slots.release()
             raise
 
@@ -146,16 +211,23 @@ class _Server(ThreadingHTTPServer):
         try:
             super().process_request_thread(request, client_address)
         finally:
+            self.received(request)
             self._slots.release()
 
 
-def _handler(files, allowed_hosts, timeout):
+def _handler(files, allowed_hosts, timeout, idle_timeout):
     class Handler(BaseHTTPRequestHandler):
         server_version = "pilefit-viewer"
 
         def setup(self):
-            self.timeout = timeout  # StreamRequestHandler: socket timeout for every read/write
+            self.timeout = idle_timeout  # StreamRequestHandler: socket timeout while the request arrives
             super().setup()
+
+        def parse_request(self):
+            ok = super().parse_request()  # reads the headers: the request is in
+            self.server.received(self.connection)
+            self.connection.settimeout(timeout)  # per write of the response
+            return ok
 
         def log_message(self, fmt, *args):  # quiet: the CLI prints the URL once
             pass
@@ -205,7 +277,7 @@ def _meshes(mesh_path):
 
 
 def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIMEOUT,
-                max_threads=DEFAULT_MAX_THREADS):
+                max_threads=DEFAULT_MAX_THREADS, idle_timeout=DEFAULT_IDLE_TIMEOUT):
     """Create (not start) the viewer's server.
 
     Parameters
@@ -218,9 +290,13 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
     mesh : path, optional
         A Wavefront OBJ with texture coordinates, shown as the object "mesh" (:func:`.scene.read_obj`).
     timeout : float
-        Seconds an idle or half-sent connection may stay open.
+        Seconds a connection has from being accepted to the end of its request headers (a
+        deadline, however slowly the bytes arrive); also the timeout of each write.
     max_threads : int
-        Connections served at once; further ones are closed immediately.
+        Connections served at once; when all are taken, the one that has been sending its
+        request the longest is closed for a new one (else the new one is closed).
+    idle_timeout : float
+        Seconds a connection may stay silent while it sends its request (capped by ``timeout``).
 
     Returns
     -------
@@ -228,8 +304,9 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
     """
     if not (isinstance(port, int) and 0 <= port < 65536):
         raise ValueError(f"port must be 0-65535, got {port!r}")
-    if not (timeout > 0 and int(max_threads) >= 1):
-        raise ValueError(f"timeout must be > 0 and max_threads >= 1, got {timeout!r}, {max_threads!r}")
+    if not (timeout > 0 and idle_timeout > 0 and int(max_threads) >= 1):
+        raise ValueError(f"timeout and idle_timeout must be > 0 and max_threads >= 1, got {timeout!r}, "
+                         f"{idle_timeout!r}, {max_threads!r}")
     if isinstance(source, (str, Path)):
         source = [source]
     if all(isinstance(s, dict) for s in source):
@@ -258,10 +335,22 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
         files["api/terms.bin"] = (terms.tobytes(), "application/octet-stream")
     for name, (mblob, _) in meshes.items():
         files[f"api/mesh/{name}.bin"] = (mblob, "application/octet-stream")
-    server = _Server((HOST, port), None, max_threads, timeout)
+    server = _listen(port, max_threads, timeout)
     bound = server.server_address[1]
-    server.RequestHandlerClass = _handler(files, {f"{HOST}:{bound}", f"localhost:{bound}"}, float(timeout))
+    server.RequestHandlerClass = _handler(files, {f"{HOST}:{bound}", f"localhost:{bound}"}, float(timeout),
+                                          min(float(idle_timeout), float(timeout)))
     return server, f"http://{HOST}:{bound}/"
+
+
+def _listen(port, max_threads, timeout):
+    """The server bound to ``HOST:port``; ViewerError with a hint when the port is taken."""
+    try:
+        return _Server((HOST, port), None, max_threads, timeout)
+    except OSError as exc:
+        what = ("the port is already in use" if exc.errno == errno.EADDRINUSE
+                else f"cannot listen ({exc.strerror or exc})")
+        raise ViewerError(f"{HOST}:{port}: {what}; give another --port, or --port 0 for any free "
+                          "port") from None
 
 
 def start_background(source, port=0, **kwargs):
@@ -272,12 +361,11 @@ def start_background(source, port=0, **kwargs):
 
 
 def serve(source, port=8000, **kwargs):
-    """Serve until interrupted (Ctrl-C); prints the URL."""
+    """Serve until interrupted; prints the URL. Ctrl-C closes the server and raises
+    KeyboardInterrupt on (the command line reports it, exit status 130)."""
     server, url = make_server(source, port, **kwargs)
     print(f"pilefit viewer at {url} (Ctrl-C to stop)", flush=True)
     try:
         server.serve_forever()
-    except KeyboardInterrupt:
-        pass
     finally:
         server.server_close()
