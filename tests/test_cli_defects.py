@@ -321,6 +321,26 @@ def test_gltf_export_writes_every_file(tmp_path, texture, quick_gltf_fit, capsys
     assert _files(tmp_path) == sorted(["tex.exr", *(p.name for p in output_files(out))])
 
 
+def test_post_on_a_full_disk_leaves_nothing(tmp_path, states, monkeypatch, capsys):
+    import pilefit.textures as textures
+
+    real, calls = textures.write_texture, []
+
+    def fail_third(*args, **kwargs):  # two textures written, then the disk is full
+        calls.append(args[0])
+        if len(calls) == 3:
+            _enospc()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(textures, "write_texture", fail_third)
+    out = tmp_path / "post" / "new"
+    before = _files(tmp_path)
+    assert main(["post", *map(str, states), "-o", str(out)]) == 2
+    line = _one_line_error(capsys, "post")
+    assert f"{out}: cannot write" in line and "No space left on device" in line and ".tmp-" not in line
+    assert len(calls) == 3 and _files(tmp_path) == before
+
+
 def test_atomic_paths_all_or_nothing(tmp_path):
     paths = [tmp_path / "a.txt", tmp_path / "sub" / "b.txt"]
     with pytest.raises(OSError):

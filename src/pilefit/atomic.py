@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["atomic_path", "atomic_paths", "write_text", "nearest_existing", "OutputError",
-           "check_replaceable", "temporary_name", "make_parents", "remove_folders"]
+           "check_replaceable", "temporary_name", "make_parents", "remove_folders", "final_names"]
 
 
 class OutputError(ValueError):
@@ -139,6 +139,15 @@ def _unlink(path):
         os.unlink(path)
     except FileNotFoundError:
         pass
+
+
+def final_names(text, tmps, paths):
+    """``text`` (an error message) with each temporary name of :func:`atomic_paths` replaced by
+    its final name, so a failed write names the file the user asked for."""
+    text = str(text)
+    for tmp, path in zip(tmps, paths):
+        text = text.replace(str(tmp), str(path))
+    return text
 
 
 def write_text(path, text):

@@ -50,11 +50,11 @@ def _states(paths, given):
 
 
 def run(args):
-    from ..atomic import atomic_paths
+    from ..atomic import atomic_paths, final_names, temporary_name
     from ._guards import check_outputs, check_writable, refuse_overwrite
     from ..post import postprocess_states
     from ..states import brushing_direction
-    from ..textures import read_texture, write_texture
+    from ..textures import TextureError, read_texture, write_texture
 
     paths = [Path(p) for p in args.textures]
     names = _states(paths, args.states)
@@ -78,13 +78,19 @@ def run(args):
                "align_states": not args.no_align_states}
     done, reports = postprocess_states(params, {n: brushing_direction(n) for n in names}, options,
                                        where={n: str(p) for n, p in zip(names, paths)}, unit_basis="valid")
-    with atomic_paths(targets + reports_at) as tmps:  # every file or none
-        for name, path, tmp, tmp_report in zip(names, paths, tmps, tmps[len(names):]):
-            a = {k: v for k, v in attrs[name].items() if not k.startswith("pilefit.bases")}
-            a.update({"pilefit.post": json.dumps(options, sort_keys=True), "pilefit.state": name,
-                      "pilefit.source": str(path)})
-            write_texture(tmp, done[name], attributes=a, bases="canonical")
-            tmp_report.write_text(json.dumps(reports[name], indent=1, default=float))
+    outputs = targets + reports_at
+    try:
+        with atomic_paths(outputs) as tmps:  # every file or none
+            for name, path, tmp, tmp_report in zip(names, paths, tmps, tmps[len(names):]):
+                a = {k: v for k, v in attrs[name].items() if not k.startswith("pilefit.bases")}
+                a.update({"pilefit.post": json.dumps(options, sort_keys=True), "pilefit.state": name,
+                          "pilefit.source": str(path)})
+                write_texture(tmp, done[name], attributes=a, bases="canonical")
+                tmp_report.write_text(json.dumps(reports[name], indent=1, default=float))
+    except (OSError, TextureError) as exc:
+        reason = final_names(exc, map(temporary_name, outputs), outputs)
+        raise TextureError(f"{out_dir}: cannot write the post-processed textures ({reason}); none of "
+                           f"the {len(outputs)} files was kept") from None
     for name, dst in zip(names, targets):
         r = reports[name]
         print(f"{dst}: {100 * r['before']['disagree_share']:.2f}% -> {100 * r['after']['disagree_share']:.2f}% "

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_paths
+from ..atomic import atomic_paths, final_names, temporary_name
 from ..params import check_params
 from ..terms import TERM_CHANNELS, TERM_NAMES, TERM_WORDS, has_terms
 from ..textures import TextureError, read_texture, write_texture
@@ -442,7 +442,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
             write_texture(tmps[-1], chans, require=(), attributes={"source": texture_path.name,
                                                                    "pilefit_gltf_pairs": str(n_pairs)})
     except (OSError, TextureError) as exc:
-        reason = getattr(exc, "strerror", None) or str(exc)
+        reason = getattr(exc, "strerror", None) or final_names(exc, map(temporary_name, paths), paths)
         raise GltfExportError(f"{output}: cannot write the export ({reason}); none of its "
                               f"{len(paths)} files was kept") from None
     return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res}
