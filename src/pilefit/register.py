@@ -30,7 +30,8 @@ a height map and the per-view offsets (the exact inverse of the model above, bil
 that texel ``X`` holds the appearance of surface point ``X`` in every view before the fit.
 
 Pure functions on arrays; the pipeline's ``register`` stage (``scripts/register.py``) reads
-and writes the files.
+and writes the files. :func:`check_options` checks the estimate's knobs against the config
+schema's bounds (the command line and the config share it).
 """
 
 from __future__ import annotations
@@ -45,7 +46,45 @@ from .parallax import RegistrationError, bilinear_taps, registration_taps, view_
 
 __all__ = ["view_shifts", "bilinear_taps", "sample_bilinear", "view_images", "estimate_height", "refine_view_shifts",
            "register_values", "register_block", "btf_view_images", "write_height_map", "register_btf_file",
-           "RegistrationError", "MIN_VIEW_GAIN"]
+           "RegistrationError", "MIN_VIEW_GAIN", "MAX_CANDIDATES", "check_options"]
+
+#: Most candidate heights of the plane sweep, ``(z_max - z_min) / z_step`` (:func:`estimate_height`).
+MAX_CANDIDATES = 10000
+
+
+def check_options(knobs, prefix="register"):
+    """The estimate's knobs, checked as the config's ``register`` section is: the one validation.
+
+    The config schema's types and bounds (:func:`pilefit.workflow_config.check_section`, finite
+    numbers only), then what the schema cannot say: ``z_max > z_min`` and at most
+    :data:`MAX_CANDIDATES` candidate heights.
+
+    Parameters
+    ----------
+    knobs : dict   ``max_tan``, ``z_min``, ``z_max``, ``z_step``, ``window``, ``min_confidence``,
+        ``min_gain``, ``view_search`` (missing ones take the schema's defaults)
+    prefix : str   how the messages name the section (``'register'``; ``''``: the bare knob)
+
+    Returns
+    -------
+    dict   the knobs, defaults filled in.
+
+    Raises
+    ------
+    ValueError (:class:`pilefit.workflow_config.ConfigError`) naming the knob.
+    """
+    from .workflow_config import ConfigError, check_section
+
+    k = check_section(knobs, ("properties", "register"), prefix)
+    k.pop("enabled", None)
+    name = (lambda key: f"{prefix}.{key}") if prefix else (lambda key: key)
+    if not k["z_max"] > k["z_min"]:
+        raise ConfigError(f"{name('z_max')} ({k['z_max']}) must be above {name('z_min')} ({k['z_min']})")
+    n = (k["z_max"] - k["z_min"]) / k["z_step"]
+    if n > MAX_CANDIDATES:
+        raise ConfigError(f"{name('z_step')} {k['z_step']} gives {n:.3g} candidate heights from {k['z_min']} to "
+                          f"{k['z_max']}, more than {MAX_CANDIDATES}: raise z_step or narrow z_min .. z_max")
+    return k
 
 def sample_bilinear(img, x, y, mode="nearest"):
     """Bilinear lookup of ``img`` (H, W, ...) at positions ``x, y`` (...) -> (..., img.shape[2:])."""

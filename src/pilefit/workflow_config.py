@@ -3,12 +3,23 @@
 ``workflow/rules/common.smk`` calls :func:`load_config` once, when Snakemake parses the
 workflow, with Snakemake's ``config`` dict. That one call
 
-1. validates the config against the JSON schema (``workflow/schemas/config.schema.yaml``),
-   reporting every problem at once, each under its key, and fills in the schema's defaults;
-2. resolves the fitting options: the preset plus only the keys the user wrote under ``fit:``
+1. validates the config against the JSON schema (``workflow/schemas/config.schema.yaml``, the
+   one place of the knobs' bounds), reporting every problem at once, each under its key, refuses
+   every NaN or infinite number (JSON schema bounds let YAML's ``.nan`` through) and fills in
+   the schema's defaults;
+2. checks what the schema cannot say: the registration knobs together
+   (:func:`pilefit.register.check_options`), the synthetic effects
+   (:func:`pilefit.btf.synth_render.resolve_effects`);
+3. resolves the fitting options: the preset plus only the keys the user wrote under ``fit:``
    (:func:`pilefit.fit.options.resolve_options`, the library's own checks);
-3. checks the imported datasets: one readable ``.btf`` file per state, all of one size and one
-   light/view sampling.
+4. bounds the size of the work: at most :data:`MAX_TILE_JOBS` tile jobs (checked from the
+   sizes, before any tile grid is built), and a tile job's memory estimate
+   (:func:`pilefit.fit.tile.fit_memory`) within the memory available, as ``pilefit fit`` checks;
+5. checks the imported datasets: one readable ``.btf`` file per state, a different file for
+   every state (paths resolved through symbolic links, hard links compared by inode), all of
+   one size and one light/view sampling.
+
+The command line checks its options against the same schema (:func:`check_section`).
 
 Everything the rules need from the config then comes from the returned
 :class:`PipelineConfig`: the states to run, the options each stage reads (its Snakemake
@@ -24,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +46,8 @@ from .states import STATES, brushing_direction
 from .tiles import overlapping, parse_tile, tile_grid, tile_name
 
 __all__ = ["ConfigError", "PipelineConfig", "load_config", "check_schema", "job_options", "plain",
-           "STAGES", "MEM_MARGIN"]
+           "STAGES", "MEM_MARGIN", "MAX_TILE_JOBS", "SCHEMA_PATH", "load_schema", "schema_part", "non_finite",
+           "check_section"]
 
 #: The per-tile stages whose params are fitting options: ``'fit'`` (rule fit_tile, and the
 #: merge and region rules after it) reads every knob but the speed knobs; ``'ndf'`` (the opt-in
@@ -43,6 +56,14 @@ STAGES = ("fit", "ndf")
 
 #: Factor on :func:`pilefit.fit.tile.fit_memory` for a tile job's ``mem_mb`` (docs/scaling.md).
 MEM_MARGIN = 1.25
+
+#: Most tile jobs (states x tiles, over every dataset) a config may ask for: Snakemake's DAG
+#: holds every job in memory (a 100000 x 100000 dataset in 32 x 32 tiles grew a dry run past
+#: 16 GB); 100,000 jobs is a 1790 x 1790 state in 32 x 32 tiles, all eight states.
+MAX_TILE_JOBS = 100_000
+
+#: The config's JSON schema: the one place of the knobs' types and bounds.
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
 
 
 class ConfigError(ValueError):
@@ -87,6 +108,94 @@ def _default_filling_validator(schema):
     return validators.extend(Draft202012Validator, {"properties": properties})(schema)
 
 
+def _read_schema(path):
+    import yaml
+
+    try:
+        with open(path) as f:
+            return yaml.safe_load(f)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the config schema {path}: {exc.strerror or exc}") from None
+
+
+def load_schema(path=SCHEMA_PATH):
+    """The parsed config schema (:data:`SCHEMA_PATH`); ConfigError where it cannot be read."""
+    return _read_schema(str(path))
+
+
+def schema_part(*keys, schema=None):
+    """The sub-schema at ``keys`` of the config schema, e.g. ``('properties', 'register')``."""
+    part = load_schema() if schema is None else schema
+    for k in keys:
+        part = part[k]
+    return part
+
+
+def non_finite(value, key=""):
+    """Dotted keys of the NaN and infinite numbers in ``value`` (nested dicts and lists), in order."""
+    if isinstance(value, float):
+        return [] if math.isfinite(value) else [key or "(top level)"]
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    else:
+        return []
+    return [bad for k, v in items for bad in non_finite(v, f"{key}.{k}" if key else str(k))]
+
+
+def _problems(instance, schema, prefix=""):
+    """``'key: message'`` lines: the schema's problems of ``instance`` (defaults filled in) and its
+    non-finite numbers, sorted by key."""
+    validator = _default_filling_validator(schema)
+    found = []
+    for err in validator.iter_errors(instance):
+        if err.context and err.validator in ("oneOf", "anyOf"):  # the deepest problem of a branch names the key
+            sub = max(err.context, key=lambda e: len(e.absolute_path))
+            err = sub if len(sub.absolute_path) > len(err.absolute_path) else err
+        path = [prefix] if prefix else []
+        path += [str(p) for p in err.absolute_path]
+        found.append((".".join(path) or "(top level)", err.message))
+    bad = non_finite(instance, prefix)  # their bound messages ('inf is greater than ...') say less
+    found = [f for f in found if f[0] not in bad]
+    found += [(k, f"{_number(instance, k, prefix)} is not a finite number") for k in bad]
+    return [f"{k}: {m}" for k, m in sorted(found, key=lambda p: p[0])]
+
+
+def _number(instance, key, prefix):
+    """The value at the dotted ``key`` (below ``prefix``) of ``instance``."""
+    parts = key.split(".")[(1 if prefix else 0):] if key != "(top level)" else []
+    for p in parts:
+        instance = instance[int(p)] if isinstance(instance, list) else instance[p]
+    return instance
+
+
+def check_section(values, keys, prefix):
+    """Check ``values`` against the config schema's part at ``keys``: the command line's check.
+
+    Parameters
+    ----------
+    values : dict   e.g. the registration knobs of ``pilefit register --set``
+    keys : tuple of str   the part of the schema, e.g. ``('properties', 'register')``
+    prefix : str   how the messages name the section (``'register'``)
+
+    Returns
+    -------
+    dict   a copy of ``values`` with the schema's defaults filled in.
+
+    Raises
+    ------
+    ConfigError
+        Every problem in one line, ``register.window: 50000000.0 is greater than the maximum
+        of 64; ...`` (types, bounds, NaN and infinities).
+    """
+    out = copy.deepcopy(values)
+    problems = _problems(out, schema_part(*keys), prefix)
+    if problems:
+        raise ConfigError("; ".join(problems))
+    return out
+
+
 def check_schema(conf, schema, name="workflow/schemas/config.schema.yaml"):
     """Validate ``conf`` against the JSON ``schema`` and fill in its defaults, in place.
 
@@ -101,35 +210,52 @@ def check_schema(conf, schema, name="workflow/schemas/config.schema.yaml"):
     ------
     ConfigError
         Listing every problem, one per line, each under the dotted key it concerns
-        (``fit.max_iterations: 'many' is not of type 'integer'``).
+        (``fit.max_iterations: 'many' is not of type 'integer'``), NaN and infinite numbers
+        among them (``datasets.x.btf.top_left.direction.0: nan is not a finite number``).
     """
-    validator = _default_filling_validator(schema)
-    problems = []
-    for err in sorted(validator.iter_errors(conf), key=lambda e: list(map(str, e.absolute_path))):
-        key = ".".join(str(p) for p in err.absolute_path) or "(top level)"
-        problems.append(f"  {key}: {err.message}")
+    problems = [f"  {line}" for line in _problems(conf, schema)]
     if problems:
         raise ConfigError(f"invalid config (schema {name}):\n" + "\n".join(problems))
+
+def _same_files(name, entries, states):
+    """ConfigError where two states of a dataset name one file (through links, resolved)."""
+    seen = {}
+    for state in states:
+        path = entries[state]["path"]
+        try:
+            st = os.stat(path)
+            ident = (st.st_dev, st.st_ino)
+        except OSError:
+            ident = os.path.realpath(path)
+        if ident in seen:
+            other = seen[ident]
+            raise ConfigError(f"invalid config: datasets.{name}.btf.{state}.path and datasets.{name}.btf.{other}.path "
+                              f"are the same file ({entries[state]['path']}, {entries[other]['path']}): each state "
+                              "needs its own measurement")
+        seen[ident] = state
 
 
 def _btf_sampling(name, entries, states):
     """``(width, height, n_lights, n_views)`` of an imported dataset, checked file by file.
 
-    Every state of ``states`` must have a readable ``.btf`` file; all files must have the same
-    size in texels and the same light and view directions (to 1e-6). ConfigError otherwise,
-    naming the key or the file.
+    Every state of ``states`` must have a readable ``.btf`` file of its own (not the file of
+    another state, however the path is spelt); all files must have the same size in texels and
+    the same light and view directions (to 1e-6). ConfigError otherwise, naming the key or the file.
     """
     from .btf import read_btf
 
     missing = [s for s in states if s not in entries]
     if missing:
         raise ConfigError(f"invalid config: datasets.{name}.btf has no file for the state(s) {', '.join(missing)}")
+    for state in states:
+        path = entries[state]["path"]
+        if not Path(path).is_file():
+            raise ConfigError(f"invalid config: datasets.{name}.btf.{state}.path: no such file {path}")
+    _same_files(name, entries, states)
     ref = None
     for state in states:
         path = entries[state]["path"]
         key = f"datasets.{name}.btf.{state}.path"
-        if not Path(path).is_file():
-            raise ConfigError(f"invalid config: {key}: no such file {path}")
         try:
             with read_btf(path) as btf:
                 cur = (state, path, btf.width, btf.height, np.array(btf.lights), np.array(btf.views))
@@ -294,7 +420,7 @@ class PipelineConfig:
 
 
 def load_config(conf, schema_path):
-    """Check ``conf`` once and derive what the rules need (module docstring, steps 1-3).
+    """Check ``conf`` once and derive what the rules need (module docstring, steps 1-5).
 
     Parameters
     ----------
@@ -308,15 +434,16 @@ def load_config(conf, schema_path):
     Raises
     ------
     ConfigError
-        Every schema problem at once; else the first bad fitting option or imported file.
+        Every schema problem at once (NaN and infinities among them); else the first bad
+        registration knob, effect, fitting option, work size or imported file.
     """
-    import yaml
-
     # only the keys written under `fit:` override the preset, not the schema's defaults
     written = sorted(conf["fit"]) if isinstance(conf.get("fit"), dict) else []
-    with open(schema_path) as f:
-        schema = yaml.safe_load(f)
-    check_schema(conf, schema, name=str(schema_path))
+    check_schema(conf, load_schema(schema_path), name=str(schema_path))
+    _check_register(conf["register"])
+    for name, ds in conf["datasets"].items():
+        if "synthetic" in ds:
+            _check_effects(name, ds["synthetic"])
     try:
         options = resolve_options(conf["preset"], {k: conf["fit"][k] for k in written})
     except ValueError as exc:
@@ -324,7 +451,69 @@ def load_config(conf, schema_path):
     states = tuple(s for s in STATES if s in conf["states"])
     sampling = {name: _synthetic_sampling(ds["synthetic"]) if "synthetic" in ds else _btf_sampling(name, ds["btf"], states)
                 for name, ds in conf["datasets"].items()}
-    return PipelineConfig(conf, states, options, sampling)
+    _check_tile_jobs(conf, states, sampling)
+    pipeline = PipelineConfig(conf, states, options, sampling)
+    for name in conf["datasets"]:
+        _check_tile_memory(pipeline, name)
+    return pipeline
+
+
+def _check_register(section):
+    """The registration knobs together (:func:`pilefit.register.check_options`); ConfigError naming them."""
+    from .register import check_options
+
+    knobs = {k: v for k, v in section.items() if k != "enabled"}
+    try:
+        check_options(knobs, prefix="register")
+    except ValueError as exc:
+        raise ConfigError(f"invalid config: {exc}") from None
+
+
+def _check_effects(name, synthetic):
+    """The synthetic effects as the synthesis checks them (:func:`pilefit.btf.synth_render.resolve_effects`)."""
+    from .btf.synth_render import resolve_effects
+
+    try:
+        resolve_effects(plain(synthetic.get("effects")))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"invalid config: datasets.{name}.synthetic.effects: {exc}") from None
+
+
+def _check_tile_jobs(conf, states, sampling):
+    """ConfigError when the tile grids would hold more than :data:`MAX_TILE_JOBS` jobs.
+
+    Counted from the sizes (``sampling``: :attr:`PipelineConfig.sampling`), before any grid is built.
+    """
+    ts = conf["tile_size"]
+    total, sizes = 0, []
+    for name, (w, h, _, _) in sampling.items():
+        n = math.ceil(w / ts) * math.ceil(h / ts) * len(states)
+        total += n
+        sizes.append(f"{name}: {w} x {h} texels, {n} jobs")
+    if total > MAX_TILE_JOBS:
+        raise ConfigError(f"invalid config: {total} tile jobs ({len(states)} states in {ts} x {ts} tiles; "
+                          f"{'; '.join(sizes)}), more than the {MAX_TILE_JOBS} a workflow may hold: "
+                          "raise tile_size or fit a smaller dataset")
+
+
+def _check_tile_memory(pipeline, name):
+    """ConfigError when a tile job of ``name`` would need more memory than is available.
+
+    The check ``pilefit fit`` runs (:func:`pilefit.commands._guards.check_fit_memory`): the
+    largest tile's :func:`pilefit.fit.tile.fit_memory` against the memory available here.
+    """
+    from .commands._guards import available_memory, format_bytes
+    from .fit.tile import fit_memory
+
+    width, height = pipeline.dataset_size(name)
+    ts = pipeline.config["tile_size"]
+    w, h = min(ts, width), min(ts, height)
+    n_lights, n_views = pipeline.dataset_directions(name)
+    need, avail = fit_memory(pipeline.options, w, h, n_lights, n_views, tile=max(w, h)), available_memory()
+    if need > avail:
+        knobs = ", ".join(f"fit.{k}={pipeline.options[k]}" for k in ("ndf_resolution", "ndf_samples", "n_pairs"))
+        raise ConfigError(f"invalid config: a tile job of dataset {name} ({knobs}, tile_size {ts}) needs "
+                          f"~{format_bytes(need)} of memory, more than the {format_bytes(avail)} available")
 
 
 def job_options(stage_options, threads):

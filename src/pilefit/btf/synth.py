@@ -50,7 +50,12 @@ __all__ = [
     "fits_to_params",
     "synth_memory",
     "DENSE_VALUES_MAX",
+    "SEED_MAX",
 ]
+
+#: Largest seed of a synthetic dataset: the noise kernels hash ``seed * 16 + state`` as a signed
+#: 64-bit integer, so ``0 <= seed < 2**59`` (the config schema's bound of ``synthetic.seed``).
+SEED_MAX = 2**59 - 1
 
 #: Statistics of the real fits (see the module docstring).
 _CHROMA = np.array([1.49, 0.90, 0.59])
@@ -230,6 +235,13 @@ def _check_size(name, v):
     return int(v)
 
 
+def _check_seed(seed):
+    """``seed`` as an int in ``[0, SEED_MAX]``; ValueError otherwise."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= SEED_MAX:
+        raise ValueError(f"seed must be a whole number in [0, 2**59 - 1 = {SEED_MAX}], got {seed!r}")
+    return int(seed)
+
+
 def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effects=None,
                        directions=None, colour_model=0, scalar="float", cosine_divided=False,
                        max_bytes=DENSE_VALUES_MAX, keep_blocks=True):
@@ -240,7 +252,7 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
     out_dir : str or Path
     width, height : int >= 1   texels per state.
     states : iterable of str   brushing states (default all eight, :data:`STATES`).
-    seed : int                 fabric and noise seed.
+    seed : int                 fabric and noise seed, ``0 <= seed <= SEED_MAX`` (2**59 - 1).
     effects : dict or None     see :data:`DEFAULT_EFFECTS` (None) and :data:`CLEAN_EFFECTS`;
         missing keys are off.
     directions : (n, 3) or None  lights = views (default: the 151 Dome 1 directions).
@@ -263,6 +275,7 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
 
     t0 = time.perf_counter()
     width, height = _check_size("width", width), _check_size("height", height)
+    seed = _check_seed(seed)
     eff = _effects(effects)
     out = Path(out_dir)
     dirs = dome1_directions() if directions is None else np.asarray(directions, dtype=np.float64)

@@ -24,7 +24,14 @@ def register(sub):
 
 
 def parse_knobs(items):
-    """``KEY=VALUE`` strings -> the estimate's knobs (:data:`KNOBS` with the overrides); ValueError naming a bad one."""
+    """``KEY=VALUE`` strings -> the estimate's knobs (:data:`KNOBS` with the overrides).
+
+    Checked as the config's ``register`` section (:func:`pilefit.register.check_options`: the
+    schema's bounds, finite numbers, ``z_max > z_min``, at most 10000 candidate heights);
+    ValueError naming a bad one.
+    """
+    from ..register import check_options
+
     knobs = dict(KNOBS)
     for item in items:
         key, sep, value = item.partition("=")
@@ -34,7 +41,10 @@ def parse_knobs(items):
             knobs[key] = float(value)
         except ValueError:
             raise ValueError(f"--set {item!r}: {value!r} is not a number") from None
-    return knobs
+    try:
+        return check_options(knobs, prefix="")
+    except ValueError as exc:
+        raise ValueError(f"--set: {exc}") from None
 
 
 def run(args):

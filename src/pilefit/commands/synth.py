@@ -103,8 +103,64 @@ def _check_request(args, eff):
     check_free_space(f"{args.out_dir}/dataset.json", disk)
 
 
+#: The config schema's names of the synthetic dataset's knobs -> this command's options.
+_OPTION = {"effects.height_field.amplitude": "--height-field", "effects.height_field.seed": "--seed",
+           "effects.height_field": "--height-field"}
+
+
+def _option(key):
+    """``'effects.noise_floor'`` -> ``'--noise-floor'``: the option a schema key comes from."""
+    return _OPTION.get(key, "--" + key.rsplit(".", 1)[-1].replace("_", "-"))
+
+
+def _check_schema(args, eff):
+    """The options checked against the config schema's ``synthetic`` bounds: the one validation.
+
+    ``--width``, ``--height`` (at most 65536), ``--seed`` (``0 <= seed < 2**59``) and the
+    effects (finite, e.g. ``--parallax`` at most 1000 texels); ValueError naming the option.
+    """
+    from ..workflow_config import ConfigError, check_section
+
+    section = {"width": args.width, "height": args.height, "seed": args.seed, "effects": eff}
+    try:
+        check_section(section, ("definitions", "dataset", "properties", "synthetic"), "")
+    except ConfigError as exc:
+        lines = []
+        for problem in str(exc).split("; "):
+            key, _, msg = problem.partition(": ")
+            lines.append(f"{_option(key)}: {msg}")
+        raise ValueError("; ".join(lines)) from None
+
+
+def _interrupted(exc):
+    """Whether ``exc`` was caused by Ctrl-C: a KeyboardInterrupt in its ``__cause__`` / ``__context__`` chain.
+
+    A compiled (numba) kernel interrupted by SIGINT returns with the KeyboardInterrupt set, which
+    the interpreter reports as ``SystemError: ... returned a result with an exception set``.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def _synthesize(**kwargs):
+    """:func:`pilefit.btf.synthesize_dataset`; a SystemError caused by Ctrl-C becomes KeyboardInterrupt."""
+    from ..btf.synth import synthesize_dataset
+
+    try:
+        return synthesize_dataset(**kwargs)
+    except SystemError as exc:
+        if _interrupted(exc):
+            raise KeyboardInterrupt from None
+        raise
+
+
 def run(args):
-    from ..btf.synth import CLEAN_EFFECTS, DEFAULT_EFFECTS, synthesize_dataset
+    from ..btf.synth import CLEAN_EFFECTS, DEFAULT_EFFECTS
     from ..btf.synth_render import resolve_effects
 
     eff = dict(CLEAN_EFFECTS if args.clean else DEFAULT_EFFECTS)
@@ -118,11 +174,12 @@ def run(args):
         eff["second_lobe"] = args.second_lobe
     if args.height_field is not None:
         eff["height_field"] = {"amplitude": args.height_field, "seed": args.seed}
+    _check_schema(args, eff)
     if args.height_field is not None or args.second_lobe is not None:
         eff = resolve_effects(eff)  # checked before any work
     _check_request(args, eff)
-    res = synthesize_dataset(args.out_dir, width=args.width, height=args.height, states=args.states,
-                             seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar,
-                             max_bytes=_in_memory(args))
+    res = _synthesize(out_dir=args.out_dir, width=args.width, height=args.height, states=args.states,
+                      seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar,
+                      max_bytes=_in_memory(args))
     print(json.dumps(res, indent=2))
     return 0

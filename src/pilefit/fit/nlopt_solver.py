@@ -65,7 +65,11 @@ def fit_nlopt(wi, wo, y, x0, valid, options, progress=None):
     """
     import nlopt
 
+    from .options import nlopt_algorithms
+
     name = options["solver"].split(":", 1)[1]
+    if name not in nlopt_algorithms():  # options not from resolve_options: not an attribute lookup of anything
+        raise ValueError(f"option 'solver': {name!r} is not an nlopt algorithm this solver can run")
     algorithm = getattr(nlopt, name)
     N = wi.shape[0]
     C = y.shape[2]

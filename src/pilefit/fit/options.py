@@ -22,7 +22,8 @@ ndf_samples : int
 solver : str
     ``'lm'`` (batched Levenberg-Marquardt, numba, variable projection of ks, kd) or
     ``'nlopt:ALGORITHM'`` with an nlopt algorithm name, e.g. ``'nlopt:LD_LBFGS'``
-    (analytic gradient) or ``'nlopt:LN_BOBYQA'`` (derivative-free).
+    (analytic gradient) or ``'nlopt:LN_BOBYQA'`` (derivative-free): one of
+    :func:`nlopt_algorithms` (not those needing a subsidiary optimizer, :data:`NLOPT_UNUSABLE`).
 max_iterations : int
     Iteration cap of the solver (LM iterations; nlopt function evaluations are capped at
     ``20 * max_iterations``).
@@ -88,10 +89,12 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 
 from ..terms import parse_terms
 
-__all__ = ["DEFAULTS", "PRESETS", "MAXIMA", "resolve_options", "parse_override"]
+__all__ = ["DEFAULTS", "PRESETS", "MAXIMA", "resolve_options", "parse_override", "nlopt_algorithms",
+           "NLOPT_UNUSABLE"]
 
 DEFAULTS = {
     "n_pairs": 4096,
@@ -166,15 +169,37 @@ _CHOICES = {
 }
 
 
+#: nlopt's algorithm names (``GN_*``, ``GD_*``, ``LN_*``, ``LD_*``, ``G_*``, ``AUGLAG*``); the
+#: schema's ``fit.solver`` pattern admits upper-case names, this list decides.
+_NLOPT_NAME = re.compile(r"^((GN|GD|LN|LD|G)_[A-Z0-9_]+|AUGLAG(_EQ)?)$")
+
+#: Algorithms nlopt cannot run on their own (a subsidiary local optimizer is required) or that
+#: this build of nlopt lacks (``invalid_argument`` on every call): every texel would fail.
+NLOPT_UNUSABLE = ("AUGLAG", "AUGLAG_EQ", "G_MLSL", "G_MLSL_LDS", "LD_LBFGS_NOCEDAL")
+
+
+def nlopt_algorithms():
+    """The nlopt algorithm names the ``'nlopt:NAME'`` solver accepts, sorted.
+
+    The module's integer constants of the algorithm-name shape (:data:`_NLOPT_NAME`) below
+    ``nlopt.NUM_ALGORITHMS``, less :data:`NLOPT_UNUSABLE`; return codes (``SUCCESS``), classes
+    (``opt``) and dunder names are not algorithms.
+    """
+    import nlopt
+
+    return sorted(n for n in dir(nlopt) if _NLOPT_NAME.match(n) and n not in NLOPT_UNUSABLE
+                  and type(getattr(nlopt, n)) is int and 0 <= getattr(nlopt, n) < nlopt.NUM_ALGORITHMS)
+
+
 def _check_solver(value):
     if value == "lm":
         return value
     if isinstance(value, str) and value.startswith("nlopt:"):
-        import nlopt
-
         name = value.split(":", 1)[1]
-        if not hasattr(nlopt, name):
-            raise ValueError(f"option 'solver': unknown nlopt algorithm {name!r}")
+        known = nlopt_algorithms()
+        if name not in known:
+            raise ValueError(f"option 'solver': {name!r} is not an nlopt algorithm this solver can run; "
+                             f"choose one of {', '.join(known)}")
         return value
     raise ValueError(f"option 'solver': expected 'lm' or 'nlopt:ALGORITHM', got {value!r}")
 

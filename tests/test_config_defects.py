@@ -1,0 +1,216 @@
+"""Regression tests of user-reported defects in the config, the command-line knobs and the file checks.
+
+Each test reproduces one report: a traceback or a late failure becomes a one-line error at
+once (``pilefit CMD: error: ...``, exit 2; a config error when the workflow is parsed, naming
+the key), a silently wrong result becomes a refusal or a correct value. The one test that runs
+Snakemake and the one that interrupts a real synthesis are marked slow.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pilefit.brush import brush_states, demo_states, read_strokes, validate_strokes
+from pilefit.brush.stretch import StrokeError
+from pilefit.cli import main
+from pilefit.fit import resolve_options
+from pilefit.workflow_config import ConfigError, check_section, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEMA = ROOT / "workflow" / "schemas" / "config.schema.yaml"
+TINY = ROOT / "tests" / "data" / "tiny.yaml"
+
+
+def _tiny(**changes):
+    conf = yaml.safe_load(TINY.read_text())
+    conf.update(copy.deepcopy(changes))
+    return conf
+
+
+def _config_error(conf):
+    with pytest.raises(ConfigError) as exc:
+        load_config(conf, SCHEMA)
+    return str(exc.value)
+
+
+def _one_line_error(capsys, argv, *words):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"pilefit {argv[0]}: error: "), err
+    for w in words:
+        assert w in err, (w, err)
+    return err
+
+
+# ----------------------------------------------------------------------- nlopt algorithm names
+
+
+@pytest.mark.parametrize("name", ["opt", "__class__", "SUCCESS", "NUM_ALGORITHMS", "AUGLAG", "LD_NOPE"])
+def test_solver_accepts_only_nlopt_algorithms(name):
+    with pytest.raises(ValueError, match="solver"):
+        resolve_options(None, {"solver": f"nlopt:{name}"})
+    msg = _config_error(_tiny(fit={"solver": f"nlopt:{name}"}))
+    assert "fit" in msg and "solver" in msg and name in msg
+    assert resolve_options(None, {"solver": "nlopt:LN_BOBYQA"})["solver"] == "nlopt:LN_BOBYQA"
+    from pilefit.fit.nlopt_solver import fit_nlopt
+
+    with pytest.raises(ValueError, match="solver"):  # options that bypassed resolve_options
+        fit_nlopt(*[np.zeros((0, 1, 3))] * 3, np.zeros((0, 11)), np.zeros(0, bool),
+                  dict(resolve_options(None), solver=f"nlopt:{name}"))
+
+
+def test_fit_command_refuses_a_bad_nlopt_name(capsys, tmp_path):
+    _one_line_error(capsys, ["fit", str(tmp_path / "none.btf"), "-o", str(tmp_path / "o.exr"),
+                             "--set", "solver=nlopt:__class__"], "solver", "__class__")
+
+
+# ----------------------------------------------------------------------- the registration knobs
+
+
+@pytest.mark.parametrize("item,key", [("window=inf", "window"), ("window=-1", "window"), ("window=nan", "window"),
+                                      ("window=5e7", "window"), ("min_confidence=2", "min_confidence"),
+                                      ("min_confidence=nan", "min_confidence"), ("min_gain=-1", "min_gain"),
+                                      ("min_gain=nan", "min_gain"), ("view_search=1e9", "view_search"),
+                                      ("z_step=1e-9", "z_step"), ("z_max=-5", "z_max"), ("max_tan=nan", "max_tan")])
+def test_register_knobs_are_bounded_before_any_work(capsys, tmp_path, item, key):
+    # the input does not exist: the knobs are refused before it is opened
+    _one_line_error(capsys, ["register", str(tmp_path / "none.btf"), "-o", str(tmp_path / "h.exr"), "--set", item], key)
+
+
+@pytest.mark.parametrize("knobs,key", [({"z_step": float("inf")}, "register.z_step"),
+                                       ({"z_min": 2.0, "z_max": 1.0}, "register.z_max"),
+                                       ({"max_tan": float("nan")}, "register.max_tan"),
+                                       ({"z_step": 1e-9}, "register.z_step"),
+                                       ({"window": 5e7}, "register.window")])
+def test_register_config_is_checked_at_parse_time(knobs, key):
+    assert key in _config_error(_tiny(register={"enabled": True, **knobs}))
+
+
+def test_command_line_and_config_share_the_schema_bounds():
+    schema = yaml.safe_load(SCHEMA.read_text())["properties"]["register"]["properties"]
+    assert schema["window"]["maximum"] == 64
+    with pytest.raises(ConfigError, match=r"register\.window: 65\.0 is greater than the maximum of 64"):
+        check_section({"window": 65.0}, ("properties", "register"), "register")
+    assert check_section({"window": 64.0}, ("properties", "register"), "register")["window"] == 64.0
+
+
+# ----------------------------------------------------------------------- the synthetic seed and effects
+
+
+def test_synth_seed_is_bounded(capsys, tmp_path):
+    from pilefit.btf.synth import SEED_MAX, synthesize_dataset
+
+    big = "100000000000000000000000"
+    _one_line_error(capsys, ["synth", str(tmp_path / "out"), "--seed", big], "--seed", big)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError, match="seed"):
+        synthesize_dataset(tmp_path / "lib", width=1, height=1, states=["top_left"], seed=10**23)
+    syn = yaml.safe_load(SCHEMA.read_text())["definitions"]["dataset"]["properties"]["synthetic"]["properties"]
+    assert syn["seed"]["maximum"] == SEED_MAX == 2**59 - 1
+    msg = _config_error(_tiny(datasets={"synthetic": {"synthetic": {"width": 16, "height": 16, "seed": 10**23}}}))
+    assert "datasets.synthetic.synthetic.seed" in msg
+
+
+@pytest.mark.parametrize("argv,word", [(["--parallax", "1e300"], "--parallax"), (["--noise", "inf"], "--noise"),
+                                       (["--width", "100000"], "--width")])
+def test_synth_effects_are_bounded(capsys, tmp_path, argv, word):
+    _one_line_error(capsys, ["synth", str(tmp_path / "out"), *argv], word)
+
+
+def test_non_finite_effect_is_a_config_error():
+    ds = {"synthetic": {"synthetic": {"width": 16, "height": 16, "effects": {"noise": float("inf")}}}}
+    assert "datasets.synthetic.synthetic.effects.noise: inf is not a finite number" in _config_error(_tiny(datasets=ds))
+
+
+def test_synth_interrupted_in_a_kernel_exits_130(monkeypatch, capsys, tmp_path):
+    import pilefit.btf.synth as synth
+
+    def interrupted(*a, **k):  # what a numba dispatcher raises when SIGINT arrives inside a kernel
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("CPUDispatcher(_render_kernel) returned a result with an exception set") from exc
+
+    monkeypatch.setattr(synth, "synthesize_dataset", interrupted)
+    assert main(["synth", str(tmp_path / "out"), "--width", "2", "--height", "2", "--states", "top_left"]) == 130
+    assert capsys.readouterr().err == "pilefit synth: interrupted\n"
+
+
+@pytest.mark.slow  # five real syntheses interrupted: about 30 s
+def test_ctrl_c_during_synth_rendering_exits_130(tmp_path):
+    for attempt in range(5):
+        out = tmp_path / f"out{attempt}"
+        proc = subprocess.Popen([sys.executable, "-m", "pilefit.cli", "synth", str(out), "--width", "64",
+                                 "--height", "64", "--states", "top_left"], stderr=subprocess.PIPE, text=True)
+        time.sleep(4.0 + 0.5 * attempt)  # start-up, then inside the rendering
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode in (0, 130), err
+        if proc.returncode == 130:
+            assert "Traceback" not in err and err.strip().endswith("pilefit synth: interrupted"), err
+
+
+# ----------------------------------------------------------------------- the config at parse time
+
+
+def test_non_finite_numbers_in_the_config_are_named(tmp_path):
+    btf = {s: {"path": str(tmp_path / f"{s}.btf"), "direction": [float("nan"), 1]} for s in ("center_left", "top_right")}
+    msg = _config_error(_tiny(datasets={"measured": {"btf": btf}}))
+    assert "datasets.measured.btf.center_left.direction.0: nan is not a finite number" in msg
+    msg = _config_error(_tiny(diagnostics={"render_pairs": [[[45, float("nan")], [0, 0]]]}))
+    assert "diagnostics.render_pairs.0.0.1: nan is not a finite number" in msg
+
+
+def test_tile_job_memory_is_checked_like_the_command_line():
+    msg = _config_error(_tiny(fit={"ndf_resolution": 4096, "ndf_samples": 65536}))
+    assert "needs ~" in msg and "fit.ndf_resolution=4096" in msg and "fit.ndf_samples=65536" in msg
+
+
+def test_absurd_dataset_size_is_refused_before_the_tile_grid(monkeypatch):
+    from pilefit import workflow_config
+
+    def no_grid(*a, **k):
+        raise AssertionError("the tile grid was built")
+
+    monkeypatch.setattr(workflow_config, "tile_grid", no_grid)
+    ds = {"synthetic": {"synthetic": {"width": 100000, "height": 100000}}}
+    assert "maximum of 65536" in _config_error(_tiny(datasets=ds))
+    ds = {"synthetic": {"synthetic": {"width": 60000, "height": 60000}}}
+    msg = _config_error(_tiny(datasets=ds))
+    assert "tile jobs" in msg and str(workflow_config.MAX_TILE_JOBS) in msg
+
+
+def test_two_states_with_one_btf_file_are_refused(tmp_path):
+    real = tmp_path / "a.btf"
+    real.write_bytes(b"not read: the check comes first")
+    (tmp_path / "link.btf").symlink_to(real)
+    for other in (tmp_path / "link.btf", tmp_path / "sub" / ".." / "a.btf"):
+        (tmp_path / "sub").mkdir(exist_ok=True)
+        btf = {"center_left": {"path": str(real)}, "top_right": {"path": str(other)}}
+        msg = _config_error(_tiny(datasets={"measured": {"btf": btf}}))
+        assert "same file" in msg and "center_left" in msg and "top_right" in msg
+
+
+@pytest.mark.slow  # Snakemake parses the workflow: about 10 s
+def test_dry_run_fails_at_parse_time_naming_the_key(tmp_path):
+    conf = _tiny(fit={"solver": "nlopt:opt"}, register={"enabled": True, "z_step": float("inf")})
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(conf))
+    snakemake = Path(sys.executable).parent / "snakemake"
+    proc = subprocess.run([str(snakemake), "--snakefile", str(ROOT / "Snakefile"), "--directory", str(tmp_path),
+                           "--configfile", str(path), "-n", "--cores", "1"], capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode != 0 and "register.z_step: inf is not a finite number" in out, out
+    assert "Traceback" not in out and "Job stats" not in out, out
