@@ -214,3 +214,42 @@ def test_dry_run_fails_at_parse_time_naming_the_key(tmp_path):
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0 and "register.z_step: inf is not a finite number" in out, out
     assert "Traceback" not in out and "Job stats" not in out, out
+
+
+# ----------------------------------------------------------------------- stroke files
+
+
+@pytest.mark.parametrize("doc,field", [
+    ({"radius": "5"}, "'radius'"), ({"radius": True}, "'radius'"),
+    ({"strokes": [{"points": [[True, False], [1, 2]]}]}, "stroke 0: point 0 x"),
+    ({"initial_state": True}, "'initial_state'"),
+    ({"radius": int("9" * 400)}, "'radius'"),
+    ({"strokes": [{"points": [[1, 2], [int("9" * 400), 2]]}]}, "stroke 0: point 1 x"),
+    ({"strokes": [{"points": [[1, 2], [3, 4]], "radius": "2"}]}, "stroke 0: 'radius'"),
+    ({"edit": {"kd_tint": [1e308, 1, 1]}}, "'edit.kd_tint'[0]"),
+    ({"edit": {"smoothness": 1e-320}}, "'edit.smoothness'"),
+])
+def test_stroke_files_with_wrong_types_name_the_field(tmp_path, doc, field):
+    path = tmp_path / "strokes.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(StrokeError) as exc:
+        read_strokes(path)
+    assert str(exc.value).startswith(f"{path}: ") and field in str(exc.value), str(exc.value)
+
+
+def test_stroke_file_size_is_bounded(tmp_path):
+    from pilefit.brush.strokes import MAX_FILE_BYTES
+
+    path = tmp_path / "big.json"
+    path.write_text('{"strokes": []}' + " " * MAX_FILE_BYTES)
+    with pytest.raises(StrokeError, match="big.json: a stroke file is at most 64 MiB"):
+        read_strokes(path)
+
+
+def test_brush_refuses_edits_that_do_not_store_as_a_texture():
+    states = demo_states((4, 4))
+    states[0]["kd"] = states[0]["kd"] * 1e38  # in range as float64, times the tint beyond float32
+    with pytest.raises(StrokeError, match="kd.*NaN or Inf"):
+        brush_states(states, {"edit": {"kd_tint": [1000, 1, 1]}})
+    params, _ = brush_states(demo_states((4, 4)), validate_strokes({"edit": {"smoothness": 0.5}}))
+    assert np.all(np.asarray(params["sigma"], np.float32) > 0)

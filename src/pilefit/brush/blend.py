@@ -12,6 +12,7 @@ import numpy as np
 
 from pilefit import model
 from pilefit.params import TERM_KEYS as _TERM_KEYS
+from pilefit.params import check_params
 from pilefit.states import STATES, state_angle
 from pilefit.terms import TERM_CHANNELS
 
@@ -146,6 +147,7 @@ def brush_states(states, doc):
     module docstring). ``params`` holds ``kd``, ``ks``, ``basis``, ``sigma`` (H, W, C) float64
     after the blend and the edits (and the light-transport channels of :data:`TERM_KEYS` where a
     state has them, see :func:`blend_states`); ``V`` is the final stretch field (H, W, 2).
+    StrokeError where the edited parameters would not store as a valid float32 texture.
     """
     doc = validate_strokes(doc)
     stack = stack_states(states)
@@ -159,7 +161,23 @@ def brush_states(states, doc):
                              float(e.get("smoothness", 1.0)), float(e.get("anisotropy", 1.0)))
     except (TypeError, ValueError) as exc:
         raise StrokeError(f"edit: {exc}") from None
+    _check_storable(params)
     return params, V
+
+
+def _check_storable(params):
+    """StrokeError unless ``params`` stored as float32 (the textures) pass :func:`pilefit.params.check_params`.
+
+    The edits are bounded (:data:`pilefit.brush.strokes.EDIT_BOUNDS`), but a state's own values
+    times a factor may still overflow float32 (kd -> Inf) or round to 0 (sigma): a texture that
+    rendering and the exports would refuse is not written.
+    """
+    with np.errstate(over="ignore"):  # an overflow to Inf is what the check reports
+        stored = {k: np.asarray(v, dtype=np.float32) for k, v in params.items() if k in PARAM_KEYS}
+    try:
+        check_params(stored, where="the brushed texture (float32)", valid_only=False)
+    except ValueError as exc:
+        raise StrokeError(f"edit: {exc}; use milder edits") from None
 
 
 def demo_states(shape=(64, 64), seed=0):
