@@ -253,3 +253,40 @@ def test_brush_refuses_edits_that_do_not_store_as_a_texture():
         brush_states(states, {"edit": {"kd_tint": [1000, 1, 1]}})
     params, _ = brush_states(demo_states((4, 4)), validate_strokes({"edit": {"smoothness": 0.5}}))
     assert np.all(np.asarray(params["sigma"], np.float32) > 0)
+
+
+# ----------------------------------------------------------------------- post-processing keeps the errors with their axes
+
+
+def _texel_params(R, sigma):
+    from pilefit.model import matrix_to_quat
+
+    q = matrix_to_quat(np.asarray(R, dtype=np.float64))
+    return {"basis": np.tile(q, (1, 2, 1)), "sigma": np.tile(np.asarray(sigma, float), (1, 2, 1)),
+            "kd": np.full((1, 2, 3), 0.1), "ks": np.full((1, 2, 3), 0.5), "valid": np.ones((1, 2)),
+            "stderr_sigma": np.tile([0.08, 0.03], (1, 2, 1)), "stderr_angle": np.tile([0.1, 0.2, 0.3], (1, 2, 1))}
+
+
+def test_sorted_sigma_carries_its_standard_error():
+    from pilefit.post import postprocess_state, sort_basis
+
+    p = _texel_params(np.eye(3), [0.8, 0.3])  # sx > sy: swapped
+    for out in (sort_basis(p), postprocess_state(p)[0]):
+        assert np.allclose(out["sigma"], [0.3, 0.8])
+        assert np.allclose(out["stderr_sigma"], [0.03, 0.08])  # the error follows its axis
+        assert np.allclose(out["stderr_angle"], [0.2, 0.1, 0.3])
+
+
+def test_relabelled_unit_axis_propagates_or_marks_the_error():
+    from pilefit.post import canonical_form
+
+    # t along +z: the relabelling [b n t] makes t the unit axis; sigma -> (sy / sx, 1 / sx)
+    R = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # columns t = z, b = x, n = y
+    p = _texel_params(R, [0.5, 0.4])
+    out = canonical_form(p)
+    s = np.sort([0.4 / 0.5, 1 / 0.5])
+    assert np.allclose(out["sigma"][0, 0], s)
+    e = out["stderr_sigma"][0, 0]
+    # the reciprocal 1 / sx: stderr(sx) / sx^2; the ratio sy / sx: NaN (no covariance stored)
+    assert np.isnan(e[0 if s[0] == 0.4 / 0.5 else 1]) and np.isclose(np.nanmax(e), 0.08 / 0.5 ** 2)
+    assert sorted(out["stderr_angle"][0, 0]) == pytest.approx([0.1, 0.2, 0.3])

@@ -6,8 +6,9 @@ about an axis (:data:`TURN_T`, :data:`TURN_N`), by the 90-degree turn :data:`QUA
 relabelling :data:`CYCLE` of the axes. The canonical form of a texel (:func:`canonical_form`)
 fixes these choices: ``n`` is the axis nearest ``+z``, ``n.z >= 0``, ``sx <= sy``.
 
-Every function validates its params dict with :func:`pilefit.params.check_params` on every
-texel (the symmetries need finite, non-zero quaternions and positive sigmas even where a fit
+The standard errors (``stderr_sigma``, ``stderr_angle``) follow the axes they belong to
+(:func:`_carry_stderr`). Every function validates its params dict with
+:func:`pilefit.params.check_params` on every texel (the symmetries need finite, non-zero quaternions and positive sigmas even where a fit
 failed) on an ``(H, W)`` grid, and returns new dicts (untouched arrays passed through).
 """
 
@@ -54,12 +55,57 @@ def _apply(q, factor, where):
     return np.where(where[..., None], quat_multiply(q, factor), q)
 
 
-def _out(params, q, sigma=None):
-    """A new params dict with ``basis`` (and ``sigma``) replaced, in the input's dtypes."""
+def _out(params, q, sigma=None, stderr=None):
+    """A new params dict with ``basis`` (and ``sigma``, the standard errors ``stderr``, a dict from
+    :func:`_carry_stderr`) replaced, in the input's dtypes."""
     out = dict(params)
     out["basis"] = q.astype(np.asarray(params["basis"]).dtype, copy=False)  # symmetries keep |q|
     if sigma is not None:
         out["sigma"] = sigma.astype(np.asarray(params["sigma"]).dtype, copy=False)
+    for key, e in (stderr or {}).items():
+        out[key] = e.astype(np.asarray(params[key]).dtype, copy=False)
+    return out
+
+
+#: Where each axis of the new basis comes from, by the relabelling ``k`` of :func:`relabel_unit_axis`
+#: (0 ``[t b n]``, 1 ``[b n t]``, 2 ``[n t b]``) and for the 90-degree turn of :func:`sort_basis`
+#: (``(t, b, n) -> (b, -t, n)``); 180-degree turns only change signs.
+_RELABEL_AXES = (np.array([0, 1, 2]), np.array([1, 2, 0]), np.array([2, 0, 1]))
+_SWAP_AXES = np.array([1, 0, 2])
+
+
+def _carry_stderr(params, s, k, swap):
+    """The standard errors of ``params`` carried through the relabelling ``k`` and the swap ``swap``.
+
+    ``stderr_angle`` (t, b, n) is permuted with the axes (the error of the rotation about an
+    axis follows that axis; a sign flip leaves it). ``stderr_sigma`` follows the swap of ``sx``
+    and ``sy``; where the unit axis is relabelled the sigmas are rescaled, ``[b n t]``:
+    ``(sy / sx, 1 / sx)``, ``[n t b]``: ``(1 / sy, sx / sy)``, and the error of a reciprocal is
+    propagated to first order (``stderr(1 / sx) = stderr(sx) / sx^2``) while that of a ratio is
+    NaN: it needs the covariance of ``sx`` and ``sy``, which the fit does not store.
+
+    Parameters
+    ----------
+    params : dict   may hold ``stderr_angle`` (H, W, 3) and ``stderr_sigma`` (H, W, 2)
+    s : (H, W, 2) the sigmas before the relabelling; k : (H, W) int; swap : (H, W) bool
+
+    Returns
+    -------
+    dict of the keys present, float64.
+    """
+    out = {}
+    if "stderr_angle" in params:
+        e = np.array(params["stderr_angle"], dtype=np.float64)
+        e = np.choose(k[..., None], [e[..., a] for a in _RELABEL_AXES])
+        out["stderr_angle"] = np.where(swap[..., None], e[..., _SWAP_AXES], e)
+    if "stderr_sigma" in params:
+        e = np.array(params["stderr_sigma"], dtype=np.float64)
+        nan = np.full(e.shape[:-1], np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            relabelled = (e, np.stack([nan, e[..., 0] / s[..., 0] ** 2], -1),
+                          np.stack([e[..., 1] / s[..., 1] ** 2, nan], -1))
+        e = np.choose(k[..., None], relabelled)
+        out["stderr_sigma"] = np.where(swap[..., None], e[..., ::-1], e)
     return out
 
 
@@ -127,11 +173,17 @@ def _relabel_up(q, s):
     ``q' = q * CYCLE`` (or its inverse for ``[n t b]``); untouched texels keep their bits.
     Returns (q, sigma, the mask of relabelled texels).
     """
+    q, s, k = _relabel_k(q, s)
+    return q, s, k > 0
+
+
+def _relabel_k(q, s):
+    """:func:`_relabel_up` with the relabelling of each texel, ``k`` (:func:`relabel_unit_axis`)."""
     _, s_new, k = relabel_unit_axis(quat_to_matrix(q), s, np.array([0.0, 0.0, 1.0]))
     inverse = CYCLE * np.array([-1.0, -1.0, -1.0, 1.0])
     q = _apply(_apply(q, CYCLE, k == 1), inverse, k == 2)
     s = np.where((k > 0)[..., None], s_new, s)
-    return q, s, k > 0
+    return q, s, k
 
 
 def canonical_form(params):
@@ -139,13 +191,14 @@ def canonical_form(params):
 
     ``n`` is the axis nearest ``+z`` (:func:`relabel_unit_axis`), ``n.z >= 0``
     (:func:`normal_up`), ``sx <= sy`` (:func:`sort_basis`). ``S`` is unchanged up to the
-    scale eq. 5 does not see. Returns a new params dict.
+    scale eq. 5 does not see. The standard errors follow their axes (:func:`_carry_stderr`).
+    Returns a new params dict.
     """
-    q, s = _arrays(params)
-    q, s, _ = _relabel_up(q, s)
+    q, s0 = _arrays(params)
+    q, s, k = _relabel_k(q, s0)
     q, _ = _normal_up(q)
-    q, s, _ = _sort(q, s)
-    return _out(params, q, s)
+    q, s, swap = _sort(q, s)
+    return _out(params, q, s, _carry_stderr(params, s0, k, swap))
 
 
 def is_canonical(params, atol=1e-5):
@@ -174,11 +227,12 @@ def sort_basis(params):
 
     Returns
     -------
-    dict : a new params dict (other keys passed through).
+    dict : a new params dict (``stderr_sigma`` and ``stderr_angle`` exchanged with their axes,
+    other keys passed through).
     """
     q, s = _arrays(params)
-    q, s, _ = _sort(q, s)
-    return _out(params, q, s)
+    q, s, swap = _sort(q, s)
+    return _out(params, q, s, _carry_stderr(params, s, np.zeros(swap.shape, dtype=np.int64), swap))
 
 
 def _sort(q, s):

@@ -13,7 +13,7 @@ import numpy as np
 from pilefit.model import align_quaternion, normalize, quat_multiply
 from pilefit.states import STATES
 
-from .canonical import TURN_N, _apply, _arrays, _normal_up, _out, _relabel_up, _sort
+from .canonical import TURN_N, _apply, _arrays, _carry_stderr, _normal_up, _out, _relabel_k, _sort
 from .orientation import (align_direction, dominant_direction, label_regions, orient_dominant, orient_regions,
                           orient_spanning_tree, tangent_disagreement, tangent_smoothness, tangents)
 
@@ -114,7 +114,9 @@ def _postprocess(params, q, s, preferred_direction, method, where="params"):
     valid = _valid_mask(params, q.shape[:2], where)
     before = tangent_smoothness(q, valid)
 
-    q, s, relabelled = _relabel_up(q, s)
+    s0 = s
+    q, s, k = _relabel_k(q, s)
+    relabelled = k > 0
     q, down = _normal_up(q)
     q, s, swap = _sort(q, s)
 
@@ -141,7 +143,7 @@ def _postprocess(params, q, s, preferred_direction, method, where="params"):
     q = _apply(q, TURN_N, flip)
     q = align_signs(q, mean_quaternion(q[valid] if valid.any() else q))
 
-    out = _out(params, q, s)
+    out = _out(params, q, s, _carry_stderr(params, s0, k, swap))  # the errors follow their axes
     report = {
         "method": method,
         "before": before,
