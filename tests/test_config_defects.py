@@ -290,3 +290,64 @@ def test_relabelled_unit_axis_propagates_or_marks_the_error():
     # the reciprocal 1 / sx: stderr(sx) / sx^2; the ratio sy / sx: NaN (no covariance stored)
     assert np.isnan(e[0 if s[0] == 0.4 / 0.5 else 1]) and np.isclose(np.nanmax(e), 0.08 / 0.5 ** 2)
     assert sorted(out["stderr_angle"][0, 0]) == pytest.approx([0.1, 0.2, 0.3])
+
+
+# ----------------------------------------------------------------------- height maps belong to their BTF
+
+
+@pytest.fixture(scope="module")
+def two_btfs(tmp_path_factory):
+    from pilefit.btf import dome1_directions, read_btf
+    from pilefit.btf.synth import synthesize_dataset
+
+    d = tmp_path_factory.mktemp("height_source")
+    out = []
+    for seed in (0, 1):
+        res = synthesize_dataset(d / str(seed), width=8, height=8, states=["center_right"], seed=seed,
+                                 effects={"noise": 0.01, "parallax": 1.0}, directions=dome1_directions()[::4])
+        out.append(read_btf(res["states"]["center_right"]["btf"]))
+    return d, out
+
+
+def test_height_map_records_and_checks_its_source(two_btfs):
+    from pilefit.register import read_height_map, write_height_map
+    from pilefit.registered import RegistrationError
+    from pilefit.textures import read_texture
+
+    d, (a, b) = two_btfs
+    path = d / "a.exr"
+    write_height_map(a, path)
+    attrs = read_texture(path, require=("height",))["_attributes"]
+    assert attrs["pilefit.register.source_size"] == str(os.stat(a.path).st_size)
+    assert len(attrs["pilefit.register.source_sha256"]) == 64
+    read_height_map(path, a)  # its own BTF
+    with pytest.raises(RegistrationError, match="estimated from another BTF"):
+        read_height_map(path, b)
+
+
+def _map(path, h, offsets, attrs=None):
+    from pilefit.textures import write_texture
+
+    a = {"pilefit.register.view_offsets": " ".join(repr(float(v)) for v in np.ravel(offsets))}
+    a.update(attrs or {})
+    write_texture(path, {"height": np.asarray(h, np.float32)}, attributes=a, require=())
+    return path
+
+
+def test_absurd_or_unrecorded_height_maps(two_btfs):
+    from pilefit.register import HeightMapWarning, read_height_map
+    from pilefit.registered import RegistrationError
+
+    d, (a, _) = two_btfs
+    V = len(a.views)
+    with pytest.warns(HeightMapWarning, match="does not record its source"):
+        read_height_map(_map(d / "old.exr", np.zeros((8, 8)), np.zeros((V, 2))), a)
+    with pytest.raises(RegistrationError, match="a height of 1e\\+06 texels"):
+        read_height_map(_map(d / "tall.exr", np.full((8, 8), 1e6), np.zeros((V, 2))), a)
+    with pytest.raises(RegistrationError, match="view offset"):
+        read_height_map(_map(d / "far.exr", np.zeros((8, 8)), np.full((V, 2), 50.0)), a)
+    with pytest.raises(RegistrationError, match="does not match"):
+        read_height_map(_map(d / "small.exr", np.zeros((4, 4)), np.zeros((V, 2))), a)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_height_map(d / "old.exr")  # without a BTF: read as it is
