@@ -351,3 +351,15 @@ def test_absurd_or_unrecorded_height_maps(two_btfs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         read_height_map(d / "old.exr")  # without a BTF: read as it is
+
+
+# ----------------------------------------------------------------------- a fit without valid texels says so
+
+
+def test_fit_without_valid_texels_is_reported():
+    from pilefit.fit.validity import validity_warning
+
+    params = {"valid": np.zeros((16, 16)), "invalid_reason": np.full((16, 16), 4.0)}
+    msg = validity_warning(params, "huge.btf")
+    assert "huge.btf: 0 of 256 texels valid" in msg and "256 implausible value" in msg
+    assert validity_warning({"valid": np.ones((4, 4))}, "fine.btf") is None
