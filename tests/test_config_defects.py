@@ -169,6 +169,8 @@ def test_non_finite_numbers_in_the_config_are_named(tmp_path):
     btf = {s: {"path": str(tmp_path / f"{s}.btf"), "direction": [float("nan"), 1]} for s in ("center_left", "top_right")}
     msg = _config_error(_tiny(datasets={"measured": {"btf": btf}}))
     assert "datasets.measured.btf.center_left.direction.0: nan is not a finite number" in msg
+    btf["center_left"]["direction"] = [1e308, 1e308]  # finite, but its norm is not
+    assert "direction.0: 1e+308 is greater than the maximum" in _config_error(_tiny(datasets={"measured": {"btf": btf}}))
     msg = _config_error(_tiny(diagnostics={"render_pairs": [[[45, float("nan")], [0, 0]]]}))
     assert "diagnostics.render_pairs.0.0.1: nan is not a finite number" in msg
 

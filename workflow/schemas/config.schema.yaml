@@ -21,8 +21,8 @@ definitions:
         description: path of the state's DFMF .btf file (relative to the working directory)
       direction:
         type: array
-        description: brushing direction (x, y) in the texture frame, not both zero; default that of the state's name
-        items: {type: number}
+        description: brushing direction (x, y) in the texture frame, not both zero, finite; default that of the state's name
+        items: {type: number, minimum: -1.0e+6, maximum: 1.0e+6}
         minItems: 2
         maxItems: 2
         # a zero vector has no direction: rejected here, before any job, not after the fit
