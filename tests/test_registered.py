@@ -155,3 +155,9 @@ def test_log_yuv_files_are_blended_after_decoding(height_field_btf, tmp_path):
     _, _, vals = reg.pairs(0, 0, 13, 10, n_pairs=100, seed=2)
     rows = b.pair_indices(9, 6, 100, 2)
     np.testing.assert_allclose(vals[6, 9], whole[6, 9].reshape(-1, 3)[rows], rtol=0, atol=tol)
+    # the registered reader's own reads agree bit for bit: pairs, blocks, rows of a block, images
+    blk = reg.block(0, 0, 13, 10)
+    np.testing.assert_array_equal(vals[6, 9], blk[6, 9].reshape(-1, 3)[rows])
+    np.testing.assert_array_equal(reg.block_rows(0, 0, 13, 10, rows)[6 * 13 + 9], vals[6, 9])
+    v, li = divmod(int(rows[3]), len(b.lights))
+    np.testing.assert_array_equal(reg.image(v, li), blk[:, :, v, li])

@@ -95,9 +95,15 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 
 
 def luminance(rgb):
-    """Luminance of linear RGB, shape ``(..., 3) -> (...)``."""
+    """Luminance of linear RGB, shape ``(..., 3) -> (...)``, in the array's float type.
+
+    ``0.2126 R + 0.7152 G + 0.0722 B`` added in that order, element by element (not a BLAS
+    matrix-vector product, whose summation order and use of FMA depend on the array's shape
+    and the CPU): a texel's luminance does not depend on what else is in the array.
+    """
     rgb = np.asarray(rgb)
-    return rgb @ LUMINANCE_WEIGHTS.astype(rgb.dtype if rgb.dtype.kind == "f" else np.float64)
+    w = LUMINANCE_WEIGHTS.astype(rgb.dtype if rgb.dtype.kind == "f" else np.float64)
+    return rgb[..., 0] * w[0] + rgb[..., 1] * w[1] + rgb[..., 2] * w[2]
 
 
 # --------------------------------------------------------------------------- eq. 5

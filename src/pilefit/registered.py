@@ -201,25 +201,38 @@ class RegisteredBTF:
                 S = self.blended_coefficients(t).reshape(-1, len(t), V, max(src.components))
                 for v in range(V):
                     out[i:i + len(t), v] = src.finish(src.decode_rows(S[:, :, v], v * L + np.arange(L)), what)
-        else:  # each view's rows decoded at its taps' texels, then blended
+        else:  # each view's rows decoded at its taps' texels, then blended (as :meth:`_values_of`)
             idx, wt = self.taps(texels)  # (n, V, 4)
             for v in range(V):
                 rows = v * L + np.arange(L)
+                acc = np.zeros((len(texels), L, C), np.float64)
                 for k in range(1 if self._whole[v] else 4):  # a copied view has one tap
                     if np.any(wt[:, v, k]):
-                        out[:, v] += (wt[:, v, k, None, None] * src.texel_values(idx[:, v, k], what, rows)).astype(
-                            np.float32)
+                        acc += wt[:, v, k, None, None] * src.texel_values(idx[:, v, k], what, rows)
+                out[:, v] = acc
         out = out.reshape(h, w, V, L, C)
         if brdf:
             out = src.to_brdf(out, src.lights[None, :, :])
         return out
+
+    def block_rows(self, x0, y0, w, h, rows):
+        """Registered values of a block at the rows ``rows`` (R,) only: (h w, R, C) float32
+        (:meth:`pilefit.btf.BTF.block_rows`; the pairs' read, the same values as :meth:`block`)."""
+        src = self.source
+        src._check_block(x0, y0, w, h)
+        t = src._texels(x0, y0, w, h)
+        rows = np.broadcast_to(np.asarray(rows, dtype=np.int64), (len(t), len(rows)))
+        return self._values_at(t, np.ascontiguousarray(rows), f"block x0={x0} y0={y0} w={w} h={h} (registered)")
 
     def image(self, view_index, light_index, brdf=False):
         """One registered image, (H, W, C) float32 (:meth:`pilefit.btf.BTF.image`)."""
         src = self.source
         img = src.image(view_index, light_index).reshape(src.height * src.width, -1)
         idx, w = self.taps(np.arange(src.height * src.width), [view_index])
-        out = np.einsum("nk,nkc->nc", w[:, 0], img[idx[:, 0]]).astype(np.float32)
+        acc = np.zeros(img.shape, np.float64)
+        for k in range(idx.shape[-1]):  # the taps in order, as every registered read blends them
+            acc += w[:, 0, k, None] * img[idx[:, 0, k]]
+        out = acc.astype(np.float32)
         out = out.reshape(src.height, src.width, -1)
         if brdf:
             out = src.to_brdf(out, src.lights[light_index])
@@ -235,11 +248,10 @@ def open_fitted(btf, height=None):
     src = read_btf(btf) if not hasattr(btf, "pairs") else btf
     if height is None:
         return src
-    h, e, _ = read_height_map(height)
-    if h.shape != (src.height, src.width) or len(e) != len(src.views):
-        raise RegistrationError(f"{height}: a {h.shape[1]} x {h.shape[0]} height map with {len(e)} view offsets "
-                                f"does not match {src.path} ({src.width} x {src.height} texels, "
-                                f"{len(src.views)} views)")
+    from .register import check_height_map  # the register stage's module: imports this one
+
+    h, e, attrs = read_height_map(height)
+    check_height_map(height, h, e, attrs, src)  # its size, recorded source, finite and bounded values
     if not np.any(h) and not np.any(e):
         return src
     return RegisteredBTF(src, h, e)

@@ -28,26 +28,97 @@ __all__ = ["BTF", "read_btf", "btf_header", "to_brdf"]
 # --------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True, parallel=True, fastmath={"reassoc", "contract"})
+# The one decode order. Every value of a DFMF file is a dot product of a texel's coefficients
+# (a row of SxV) with a row of U. All readers (pairs, blocks, images, registered reads) compute it
+# here, as ``acc = 0; acc += u[k] * s[k]`` for k = 0, 1, ..., K-1 in float32, each product and each
+# sum rounded (no fastmath: LLVM may neither reassociate nor fuse into FMA). The value of a texel
+# therefore depends only on its own coefficients and the row, never on how many texels or rows are
+# decoded together, the thread count or the vector width of the CPU (docs/developing.md).
+
+
+@njit(cache=True, fastmath=False, parallel=True)
 def _gather_pairs(U, S, rows, src):
     """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, src[n, p], k]``; U (C, R, K), S (C, M, K) float32.
 
     ``src`` (N, P) indexes the texels of ``S`` (a texel's own row of ``S`` for a plain read,
     the source texel of a registered read, :class:`pilefit.registered.RegisteredBTF`).
-    float32 dot products over K (reassociated so they vectorise, as BLAS would).
+    Each sum in the fixed order k = 0..K-1 (the module's decode order); four pairs at a time,
+    each with its own accumulator, so the additions overlap without being reordered.
     """
     C, _, K = U.shape
     N, P = rows.shape
     out = np.empty((N, P, C), np.float32)
+    P4 = P - P % 4
     for n in prange(N):
         for c in range(C):
-            for p in range(P):
+            for p in range(0, P4, 4):
+                u0, u1, u2, u3 = U[c, rows[n, p]], U[c, rows[n, p + 1]], U[c, rows[n, p + 2]], U[c, rows[n, p + 3]]
+                s0, s1, s2, s3 = S[c, src[n, p]], S[c, src[n, p + 1]], S[c, src[n, p + 2]], S[c, src[n, p + 3]]
+                a0 = np.float32(0.0)
+                a1 = np.float32(0.0)
+                a2 = np.float32(0.0)
+                a3 = np.float32(0.0)
+                for k in range(K):
+                    a0 += u0[k] * s0[k]
+                    a1 += u1[k] * s1[k]
+                    a2 += u2[k] * s2[k]
+                    a3 += u3[k] * s3[k]
+                out[n, p, c] = a0
+                out[n, p + 1, c] = a1
+                out[n, p + 2, c] = a2
+                out[n, p + 3, c] = a3
+            for p in range(P4, P):
                 u = U[c, rows[n, p]]
                 s = S[c, src[n, p]]
                 acc = np.float32(0.0)
                 for k in range(K):
                     acc += u[k] * s[k]
                 out[n, p, c] = acc
+    return out
+
+
+@njit(cache=True, fastmath=False, parallel=True)
+def _decode_dense(UT, S):
+    """``out[m, r, c] = sum_k UT[c, k, r] S[c, m, k]``; UT (C, K, R) (U transposed), S (C, M, K) float32.
+
+    Every row of every texel, in the module's decode order (k = 0..K-1 per value: the loop over
+    rows is the vectorised one, so no sum is reordered); the same values as :func:`_gather_pairs`,
+    bit for bit. Rows in chunks of 1024 keep a texel's partial sums in the cache.
+    """
+    C, K, R = UT.shape
+    M = S.shape[1]
+    out = np.empty((M, R, C), np.float32)
+    for m in prange(M):
+        acc = np.empty(1024, np.float32)
+        for c in range(C):
+            s = S[c, m]
+            for r0 in range(0, R, 1024):
+                r1 = min(R, r0 + 1024)
+                n = r1 - r0
+                for j in range(n):
+                    acc[j] = np.float32(0.0)
+                for k in range(K):
+                    sk = s[k]
+                    u = UT[c, k]
+                    for j in range(n):
+                        acc[j] += u[r0 + j] * sk
+                for j in range(n):
+                    out[m, r0 + j, c] = acc[j]
+    return out
+
+
+@njit(cache=True, fastmath=False, parallel=True)
+def _dot_rows64(A, B):
+    """``out[m, r] = sum_k A[m, k] B[r, k]`` in float64, k = 0..K-1 in order; A (M, K), B (R, K)."""
+    M, K = A.shape
+    R = B.shape[0]
+    out = np.empty((M, R), np.float64)
+    for m in prange(M):
+        for r in range(R):
+            acc = 0.0
+            for k in range(K):
+                acc += np.float64(A[m, k]) * B[r, k]
+            out[m, r] = acc
     return out
 
 
@@ -186,6 +257,7 @@ class BTF:
                            f"the file has {cur.n} ({cur.n - cur.pos} trailing bytes)")
         self.components = [f["K"] for f in self._factors]
         self.scalar_size = self._factors[0]["scalar"]
+        self._U32T = None
         if check_finite:
             for c, f in enumerate(self._factors):
                 for key in ("S", "U", "SxV"):
@@ -202,6 +274,7 @@ class BTF:
         """Release the memory map (arrays decoded earlier stay valid: they are copies)."""
         self._factors = None
         self._U32 = None
+        self._U32T = None
         try:
             self._mmap.close()
         except BufferError:  # a view is still alive somewhere; the map goes with it
@@ -239,6 +312,12 @@ class BTF:
                 out[c, :, :f["K"]] = f["U"]
             self._U32 = out
         return self._U32
+
+    def _u32t(self):
+        """:meth:`_u32` transposed, (C', Kmax, rows) contiguous (the dense decoder's layout); cached."""
+        if getattr(self, "_U32T", None) is None:
+            self._U32T = np.ascontiguousarray(np.swapaxes(self._u32(), 1, 2))
+        return self._U32T
 
     def _sxv32(self, texels):
         kmax = max(self.components)
@@ -290,18 +369,18 @@ class BTF:
 
     def decode_rows(self, coefficients, rows=None):
         """Raw values of every coefficient vector (C', M, Kmax) at the rows ``rows`` (R,; None: all
-        ``V L``): (M, R, C) float32, before the colour model (:meth:`decode_at`)."""
-        U = self._u32()
+        ``V L``): (M, R, C) float32, before the colour model (:meth:`decode_at`, the same values
+        bit for bit: one decode order, :func:`_decode_dense`)."""
+        UT = self._u32t()
         C = self.n_channels
-        M = coefficients.shape[1]
+        S = np.ascontiguousarray(coefficients, dtype=np.float32)
         if self.format == "DFMF":
-            Ur = U if rows is None else U[:, np.asarray(rows, dtype=np.int64)]
-            out = np.empty((M, Ur.shape[1], C), np.float32)
-            for c in range(C):
-                out[:, :, c] = coefficients[c] @ Ur[c].T
-            return out
-        Ur = U[0] if rows is None else U[0, (np.asarray(rows, dtype=np.int64)[:, None] * C + np.arange(C)).ravel()]
-        return (coefficients[0] @ Ur.T).reshape(M, -1, C)
+            Ur = UT if rows is None else np.ascontiguousarray(UT[:, :, np.asarray(rows, dtype=np.int64)])
+            return _decode_dense(Ur, S)
+        if rows is not None:
+            UT = np.ascontiguousarray(UT[:, :, (np.asarray(rows, dtype=np.int64)[:, None] * C + np.arange(C)).ravel()])
+        M = S.shape[1]
+        return _decode_dense(UT, S[:1]).reshape(M, -1, C)
 
     # ------------------------------------------------------------------ decoders
 
@@ -326,6 +405,13 @@ class BTF:
         if brdf:
             out = to_brdf(out, self.lights[None, :, :], self.cosine_divided)
         return out
+
+    def block_rows(self, x0, y0, w, h, rows):
+        """The values of a block's texels at the rows ``rows`` (R,) (``v L + l``) only:
+        (h w, R, C) float32, texels row-major (:meth:`block` restricted to those rows, the same
+        values bit for bit)."""
+        self._check_block(x0, y0, w, h)
+        return self.texel_values(self._texels(x0, y0, w, h), f"block x0={x0} y0={y0} w={w} h={h}", rows)
 
     def texel_values(self, texels, what="texels", rows=None):
         """The light-view values of the texels ``texels`` (N,) (flat ``y W + x``): (N, R, C) float32.
@@ -355,9 +441,10 @@ class BTF:
         acc = np.zeros((H * W, V), np.float64)
         for c, f in enumerate(self._factors):
             ubar = U[c, :per].reshape(V, -1, U.shape[2]).mean(axis=1, dtype=np.float64)  # (V, K)
+            ubar = np.ascontiguousarray(ubar[:, :f["K"]])
             for t0 in range(0, H * W, band * W):  # bands of texels: memory stays at a band of SxV
-                t1 = min(H * W, t0 + band * W)
-                acc[t0:t1] += np.asarray(f["SxV"][t0:t1], dtype=np.float64) @ ubar[:, :f["K"]].T
+                t1 = min(H * W, t0 + band * W)  # (one fixed-order dot per texel and view)
+                acc[t0:t1] += _dot_rows64(np.ascontiguousarray(f["SxV"][t0:t1], dtype=np.float32), ubar)
         out = (acc / len(self._factors)).astype(np.float32).reshape(H, W, V)
         if not np.all(np.isfinite(out)):
             raise BTFError(f"{self.path}: the view means overflow (NaN or Inf)")
@@ -557,13 +644,14 @@ class BTF:
             raise ValueError(f"{self.path}: image index (view {view_index}, light {light_index}) "
                              f"outside {V} views x {L} lights")
         r = view_index * L + light_index
-        U = self._u32()
         C = self.n_channels
+        UT = self._u32t()
         raw = np.empty((self.width * self.height, C), np.float32)
-        for c in range(C):
+        for c in range(C):  # one channel's factors at a time (memory: one SxV in float32)
             f = self._factors[0 if self.format == "FMF" else c]
-            rr = r * C + c if self.format == "FMF" else r
-            raw[:, c] = np.asarray(f["SxV"], dtype=np.float32) @ U[0 if self.format == "FMF" else c, rr, :f["K"]]
+            u = UT[:1, :f["K"], r * C + c] if self.format == "FMF" else UT[c:c + 1, :f["K"], r]
+            S = np.asarray(f["SxV"], dtype=np.float32)[None]
+            raw[:, c] = _decode_dense(np.ascontiguousarray(u[:, :, None]), S)[:, 0, 0]
         out = self.finish(raw, f"image (view {view_index}, light {light_index})")
         out = out.reshape(self.height, self.width, C)
         if brdf:

@@ -48,7 +48,8 @@ import numba
 import numpy as np
 
 from .. import kernels
-from ..model import LUMINANCE_WEIGHTS, matrix_to_quat, quat_to_matrix
+from ..model import luminance, matrix_to_quat, quat_to_matrix
+from ..reduce import pair_sums, texel_sums
 from ..params import predict
 from ..terms import TERM_CHANNELS
 from . import solve
@@ -115,9 +116,9 @@ def luminance_split(values):
     ``rgb ~ Y * chroma`` (the authors' luminance + chromaticity mode). Guard: a texel with
     zero total luminance gets chroma (1, 1, 1).
     """
-    Y = values @ LUMINANCE_WEIGHTS
-    tot = Y.sum(axis=1)
-    chroma = values.sum(axis=1) / np.where(tot > 0, tot, 1.0)[:, None]
+    Y = luminance(np.asarray(values, dtype=np.float64))
+    tot = texel_sums(Y)
+    chroma = pair_sums(values) / np.where(tot > 0, tot, 1.0)[:, None]
     chroma[~(tot > 0)] = 1.0
     return Y[..., None], chroma
 
@@ -129,7 +130,8 @@ def psnr_rmse(measured, model, peak=None):
     ``measured`` per texel.
     """
     err = np.subtract(measured, model, dtype=np.float64)
-    rmse = np.sqrt(np.mean(np.square(err, out=err), axis=(1, 2)))
+    count = int(np.prod(err.shape[1:]))  # values per texel (guard: none gives NaN, as a mean would)
+    rmse = np.sqrt(texel_sums(np.square(err, out=err)) / count) if count else np.full(len(err), np.nan)
     if peak is None:
         peak = np.max(measured, axis=(1, 2))
     return psnr_db(peak, rmse), rmse
@@ -196,8 +198,15 @@ def gauss_newton_stderr(JtJ, rss, dof):
     lmax = np.maximum(lam[:, -1:], 1e-300)
     good = lam > 1e-10 * lmax
     inv = np.where(good, 1.0 / np.where(good, lam, 1.0), 0.0)
-    var = np.einsum("nik,nk,nik->ni", V, inv, V) / (d * d)
-    weight_bad = np.einsum("nik,nk->ni", V * V, (~good).astype(float))
+    # sums over the eigenvectors k in a fixed order, element by element (no einsum or BLAS, whose
+    # order may follow the batch's shape): each texel's error depends on its own matrix only
+    V2 = V * V
+    var = np.zeros(JtJ.shape[:2])
+    weight_bad = np.zeros(JtJ.shape[:2])
+    for k in range(n):
+        var += V2[:, :, k] * inv[:, None, k]
+        weight_bad += V2[:, :, k] * (~good[:, None, k])
+    var /= d * d
     s2 = (rss / max(dof, 1))[:, None]
     se = np.sqrt(np.maximum(var * s2, 0))
     se[weight_bad > 1e-6] = np.inf
@@ -367,7 +376,7 @@ def _finish(wi, wo, values, y, chroma, valid, x, ks, kd, iters, converged, reaso
     model_y = kernels.eval_brdf_batch(np.asarray(wi, np.float64), np.asarray(wo, np.float64), R, sigma, ks, kd)
     model_y *= np.clip(np.asarray(wi[..., 2], np.float64), 0, None)[..., None]
     err = np.subtract(y, model_y, dtype=np.float64)
-    rss = np.sum(np.square(err, out=err), axis=(1, 2))
+    rss = texel_sums(np.square(err, out=err))
     del err
     se = np.zeros((N, 5 + 2 * C))
     if valid.any():

@@ -257,19 +257,40 @@ def _gram(d):
 
     Returns ``aa, ab, bb, ay (C,), by (C,), GG (7, 7) = DA DA^T, Ga = DA a, Gb = DA b,
     Gy (7, C) = DA y, Ba = DB.a, Bb = DB.b, BG (7,) = DA DB, BB = DB.DB, By (C,) = DB.y``
-    (matrix products: BLAS).
+    Each sum runs over the pairs in their order (explicit loops, not BLAS: a BLAS product's
+    summation order depends on its shape, the CPU and its thread count).
     """
     aa, ab, bb, ay, by = _linear_sums(d)
-    DA = d.DA
-    GG = DA @ DA.T
-    Ga = DA @ d.A
-    Gb = DA @ d.B
-    BG = DA @ d.DB
-    Gy = DA @ d.Y.T
-    By = d.Y @ d.DB
-    Ba = np.dot(d.DB, d.A)
-    Bb = np.dot(d.DB, d.B)
-    BB = np.dot(d.DB, d.DB)
+    DA, A, B, DB, Y = d.DA, d.A, d.B, d.DB, d.Y
+    n, P = DA.shape
+    C = Y.shape[0]
+    GG = np.zeros((n, n))
+    Ga = np.zeros(n)
+    Gb = np.zeros(n)
+    BG = np.zeros(n)
+    Gy = np.zeros((n, C))
+    By = np.zeros(C)
+    Ba = 0.0
+    Bb = 0.0
+    BB = 0.0
+    for p in range(P):
+        for i in range(n):
+            di = DA[i, p]
+            for j in range(i + 1):
+                GG[i, j] += di * DA[j, p]
+            Ga[i] += di * A[p]
+            Gb[i] += di * B[p]
+            BG[i] += di * DB[p]
+            for c in range(C):
+                Gy[i, c] += di * Y[c, p]
+        for c in range(C):
+            By[c] += Y[c, p] * DB[p]
+        Ba += DB[p] * A[p]
+        Bb += DB[p] * B[p]
+        BB += DB[p] * DB[p]
+    for i in range(n):
+        for j in range(i):
+            GG[j, i] = GG[i, j]
     return aa, ab, bb, ay, by, GG, Ga, Gb, Gy, Ba, Bb, BG, BB, By
 
 

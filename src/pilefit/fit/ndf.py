@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..model import LUMINANCE_WEIGHTS
+from ..model import luminance
 
 __all__ = ["parabolic_to_direction", "direction_to_parabolic", "map_directions", "cell_solid_angle",
            "ndf_sample_pairs", "ndf_accumulate", "ndf_from_function", "estimate_ndf", "lookup_ndf",
@@ -105,7 +105,7 @@ def ndf_accumulate(f_values, wi, wo, cell, resolution):
     """
     f = np.asarray(f_values, dtype=np.float64)
     if f.ndim == 3:
-        f = f @ LUMINANCE_WEIGHTS if f.shape[-1] == 3 else f.mean(axis=-1)
+        f = luminance(f) if f.shape[-1] == 3 else f.mean(axis=-1)
     f = np.where(np.asarray(wo)[None, :, 2] > 0, f * np.asarray(wi)[None, :, 2], 0.0)
     f = np.nan_to_num(f, nan=0.0, posinf=0.0, neginf=0.0)  # guard: invalid texels give 0 maps
     N = f.shape[0]
@@ -174,31 +174,35 @@ def estimate_ndf(btf, x0, y0, w, h, options, interpolator=None):
         cl = np.asarray(btf.lights, dtype=np.float64)[li, 2]
         wt = np.where(cl > 0, wt / np.where(cl > 0, cl, 1.0), 0.0)
     counts = np.maximum(np.bincount(cell, minlength=R * R), 1).astype(np.float64)
+    # only the rows (v L + l) the samples interpolate from are decoded (a few thousand of the
+    # 22,801 at the fast preset's resolution); ``col`` (K, 9) indexes them
+    L = len(btf.lights)
+    used, col = np.unique(vi * L + li, return_inverse=True)
+    col = col.reshape(vi.shape).astype(np.int64)
     out = np.zeros((h * w, R, R))
-    # chunks of whole rows bound the memory of the decoded block (N x V x L x C floats)
+    # chunks of whole rows bound the memory of the decoded block (N x rows x C floats)
     rows_per_chunk = max(1, min(h, options["chunk_texels"] // 4 // max(w, 1)))
     for r0 in range(0, h, rows_per_chunk):
         hh = min(rows_per_chunk, h - r0)
-        blk = btf.block(x0, y0 + r0, w, hh)
-        blk = blk.reshape(hh * w, *blk.shape[2:])
-        lum = np.ascontiguousarray(blk @ LUMINANCE_WEIGHTS.astype(np.float32))
-        sums = _ndf_kernel(lum, vi, li, wt, cosi, cell, R * R)
+        lum = np.ascontiguousarray(luminance(btf.block_rows(x0, y0 + r0, w, hh, used)))
+        sums = _ndf_kernel(lum, col, wt, cosi, cell, R * R)
         out[r0 * w:(r0 + hh) * w] = (sums / counts).reshape(-1, R, R)
     return out.reshape(h, w, R, R)
 
 
 @njit(cache=True, parallel=True)
-def _ndf_kernel(lum, vi, li, w, cosi, cell, n_cells):
+def _ndf_kernel(lum, col, w, cosi, cell, n_cells):
     """Eq. 7 estimator fused with the 9-term interpolation.
 
-    ``lum`` (N, V, L) luminance of ``f``; ``vi, li, w`` (K, 9) the interpolator's shared
-    weights; ``cosi`` (K,) ``cos_i`` of the sample, 0 where the reflected direction is
-    below the horizon; ``cell`` (K,) -> (N, n_cells) sum of ``f cos_i`` per cell.
-    (Equivalent to ``pilefit.btf.interpolate_values`` followed by a per-cell sum, without
-    the (N, K, C) intermediate.)
+    ``lum`` (N, R') luminance of the stored values at the decoded rows; ``col, w`` (K, 9)
+    the interpolator's shared weights, ``col`` indexing those rows; ``cosi`` (K,) ``cos_i``
+    of the sample (divided by the light's cosine where the file stores ``f cos_i``), 0 where
+    the reflected direction is below the horizon; ``cell`` (K,) -> (N, n_cells) sum of
+    ``f cos_i`` per cell. (Equivalent to ``pilefit.btf.interpolate_values`` followed by a
+    per-cell sum, without the (N, K, C) intermediate.)
     """
     N = lum.shape[0]
-    K = vi.shape[0]
+    K = col.shape[0]
     out = np.zeros((N, n_cells))
     for n in prange(N):
         for k in range(K):
@@ -206,7 +210,7 @@ def _ndf_kernel(lum, vi, li, w, cosi, cell, n_cells):
                 continue
             s = 0.0
             for j in range(9):
-                s += w[k, j] * lum[n, vi[k, j], li[k, j]]
+                s += w[k, j] * lum[n, col[k, j]]
             v = s * cosi[k]
             if math.isfinite(v):  # guard: invalid texels give 0 maps
                 out[n, cell[k]] += v

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..reduce import pair_sums, texel_sums
 from ..terms import TERM_BITS, TERM_CHANNELS
 from .core import fit_pairs, fit_peak, holdout_psnr, invalid_reasons, psnr_rmse
 
@@ -40,11 +41,11 @@ def fit_diffuse(wi, wo, values):
     y = np.nan_to_num(np.asarray(values, dtype=np.float64))
     N, P, C = y.shape
     b = np.clip(wi[..., 2], 0, None) * (wo[..., 2] > 0) / np.pi
-    bb = np.maximum((b * b).sum(1), 1e-300)  # guard: no pair above the horizon
-    kd = np.maximum(np.einsum("np,npc->nc", b, y) / bb[:, None], 0)
+    bb = np.maximum(texel_sums(b * b), 1e-300)  # guard: no pair above the horizon
+    kd = np.maximum(pair_sums(b[..., None] * y) / bb[:, None], 0)
     model = b[..., None] * kd[:, None, :]
     psnr, rmse = psnr_rmse(y, model)
-    rss = ((y - model) ** 2).sum(axis=1)
+    rss = pair_sums((y - model) ** 2)
     se = np.sqrt(rss / max(P - 1, 1) / bb[:, None])
     z = np.zeros((N, 3))
     out = {"kd": kd, "ks": z.copy(), "basis": np.tile([0, 0, 0, 1.0], (N, 1)),

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..model import matrix_to_quat, quat_to_matrix
 from ..params import predict
+from ..reduce import texel_sums
 from ..terms import MASKING_MU0, TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
 from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, lm_outputs, prepare_pairs, psnr_db
 from .eq5_terms import N_GEOM as _NG, STATE_SIZE as _NX
@@ -275,7 +276,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None, pooled=None, prepared
         rss = 2 * cost[act]
     else:
         pred = predict(wi_c[act], wo_c[act], p)
-        rss = np.square(np.subtract(vals[act], pred, dtype=np.float64)).sum(axis=(1, 2))
+        rss = texel_sums(np.square(np.subtract(vals[act], pred, dtype=np.float64)))
     if rule == "bic":  # the final model against eq. 5 by the BIC itself, on RGB (eq. 5 wins a tie)
         base_rss = np.asarray(base["rmse"], np.float64)[act] ** 2 * (P * 3)
         # the sample's weights are not the texel's parameters: the same k as eq. 5
