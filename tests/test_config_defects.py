@@ -365,3 +365,17 @@ def test_fit_without_valid_texels_is_reported():
     msg = validity_warning(params, "huge.btf")
     assert "huge.btf: 0 of 256 texels valid" in msg and "256 implausible value" in msg
     assert validity_warning({"valid": np.ones((4, 4))}, "fine.btf") is None
+
+
+def test_fit_command_warns_when_no_texel_is_valid(capsys, tmp_path):
+    """A BTF of absurd values (1e30) fits with exit 0 but says that no texel is valid, and why."""
+    from pilefit.btf.dfmf_write import write_btf
+    from pilefit.btf.directions import dome1_directions
+
+    d = dome1_directions()[::40]
+    vals = np.full((3, 4, len(d), len(d), 3), 1e30, np.float32)
+    write_btf(tmp_path / "huge.btf", vals, d, d, n_components=2)
+    out = tmp_path / "huge.exr"
+    assert main(["fit", str(tmp_path / "huge.btf"), "-o", str(out), "--preset", "fast", "--raw", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "huge.btf: 0 of 12 texels valid" in err and "implausible value" in err

@@ -18,7 +18,7 @@ import sys
 
 from . import __version__, commands
 
-__all__ = ["main", "build_parser", "plain_text", "one_line", "OUTPUT_FORMATS"]
+__all__ = ["main", "build_parser", "plain_text", "one_line"]
 
 
 def build_parser():
@@ -61,15 +61,6 @@ def plain_text(text):
     return _LITERAL.sub(lambda m: m.group(1) or m.group(2), text)
 
 
-#: The format written to ``-o`` by the commands that do not check its extension themselves
-#: (``fit``, ``brush``, ``render`` and ``export`` call :func:`pilefit.commands._guards.check_suffix`
-#: after their output-is-not-an-input check): accepted extensions and the format's name, checked
-#: before any work (a texture named ``.png`` would mislead every reader).
-OUTPUT_FORMATS = {
-    "register": ((".exr",), "an OpenEXR texture"),
-}
-
-
 def one_line(text):
     """``text`` with its control characters escaped as in ``repr`` (a newline -> ``\\n``), so an
     error naming a file with a newline in its name stays one line."""
@@ -86,19 +77,25 @@ def _parse(parser, argv):
     return args
 
 
-def _check_output_format(args):
-    """Refuse an ``-o`` whose extension is not the format the command writes (:data:`OUTPUT_FORMATS`)."""
-    from .commands._guards import check_suffix
-
-    fmt = OUTPUT_FORMATS.get(args.command)
-    if fmt is not None and getattr(args, "output", None) is not None:
-        check_suffix(args.output, *fmt)
-
-
 #: Exit status after Ctrl-C (128 + SIGINT) and after the reader of stdout went away
 #: (128 + SIGPIPE), as a shell reports a process killed by these signals.
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
+
+
+def interrupted(exc):
+    """Whether ``exc`` was caused by Ctrl-C: a KeyboardInterrupt in its ``__cause__`` / ``__context__`` chain.
+
+    A compiled (numba) kernel interrupted by SIGINT returns with the KeyboardInterrupt set, which
+    the interpreter reports as ``SystemError: ... returned a result with an exception set``.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _silence_stdout():
@@ -128,7 +125,6 @@ def main(argv=None):
             return 0
         name = f"pilefit {args.command}"
         try:
-            _check_output_format(args)
             status = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
             return status
@@ -140,6 +136,10 @@ def main(argv=None):
         except MemoryError:
             print(f"{name}: error: out of memory; reduce the size options", file=sys.stderr)
             return 2
+        except SystemError as exc:  # guard: Ctrl-C inside a compiled kernel (any command)
+            if not interrupted(exc):
+                raise
+            raise KeyboardInterrupt from None
     except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

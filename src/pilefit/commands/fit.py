@@ -58,6 +58,7 @@ def run(args):
     from ..fit.pairs import holdout_size
     from ..fit.pool import describe_pool, needs_pool
     from ..fit.tile import pool_state
+    from ..fit.validity import validity_warning
     from ..post import POST_DEFAULTS, postprocess_states
     from ..registered import open_fitted
     from ..terms import describe_terms
@@ -132,4 +133,7 @@ def run(args):
           + (f"pooled estimates {pool_s:.1f} s, " if pool_s is not None else "")
           + f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
           f"fit {timings['fit']:.1f} s")
+    warning = validity_warning(params, str(args.btf))
+    if warning:  # printed even with --quiet: the fit is not usable as it is
+        print(warning, file=sys.stderr)
     return 0

@@ -14,7 +14,10 @@ KNOBS = {"max_tan": 2.0, "z_min": -1.0, "z_max": 5.0, "z_step": 0.1, "window": 0
 
 
 def register(sub):
-    p = sub.add_parser("register", help="estimate the parallax height map of a BTF file (an EXR texture)")
+    p = sub.add_parser("register", help="estimate the parallax height map of a BTF file (an EXR texture)",
+                       description="Estimate the pile's parallax height map of a BTF file from the consistency "
+                                   "of its views, and write it as an EXR texture (channels height, relative, "
+                                   "confidence) that 'pilefit fit --height' reads.")
     p.add_argument("btf", help="input .btf (DFMF)")
     p.add_argument("-o", "--output", required=True, help="output .exr (the height map)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -51,11 +54,12 @@ def run(args):
     from ..btf import read_btf
     from ..register import write_height_map
 
-    from ._guards import check_writable, refuse_overwrite
+    from ._guards import check_suffix, check_writable, refuse_overwrite
 
     k = parse_knobs(args.overrides)
     refuse_overwrite(args.output, [args.btf])
     check_writable(args.output)
+    check_suffix(args.output, (".exr",), "an OpenEXR texture")
     btf = read_btf(args.btf)
     est = write_height_map(btf, args.output, max_tan=k["max_tan"], z_range=(k["z_min"], k["z_max"]),
                            z_step=k["z_step"], window=k["window"], min_confidence=k["min_confidence"],

@@ -132,33 +132,6 @@ def _check_schema(args, eff):
         raise ValueError("; ".join(lines)) from None
 
 
-def _interrupted(exc):
-    """Whether ``exc`` was caused by Ctrl-C: a KeyboardInterrupt in its ``__cause__`` / ``__context__`` chain.
-
-    A compiled (numba) kernel interrupted by SIGINT returns with the KeyboardInterrupt set, which
-    the interpreter reports as ``SystemError: ... returned a result with an exception set``.
-    """
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, KeyboardInterrupt):
-            return True
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
-    return False
-
-
-def _synthesize(**kwargs):
-    """:func:`pilefit.btf.synthesize_dataset`; a SystemError caused by Ctrl-C becomes KeyboardInterrupt."""
-    from ..btf.synth import synthesize_dataset
-
-    try:
-        return synthesize_dataset(**kwargs)
-    except SystemError as exc:
-        if _interrupted(exc):
-            raise KeyboardInterrupt from None
-        raise
-
-
 def run(args):
     from ..btf.synth import CLEAN_EFFECTS, DEFAULT_EFFECTS
     from ..btf.synth_render import resolve_effects
@@ -178,7 +151,9 @@ def run(args):
     if args.height_field is not None or args.second_lobe is not None:
         eff = resolve_effects(eff)  # checked before any work
     _check_request(args, eff)
-    res = _synthesize(out_dir=args.out_dir, width=args.width, height=args.height, states=args.states,
+    from ..btf.synth import synthesize_dataset
+
+    res = synthesize_dataset(out_dir=args.out_dir, width=args.width, height=args.height, states=args.states,
                       seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar,
                       max_bytes=_in_memory(args))
     print(json.dumps(res, indent=2))
