@@ -233,16 +233,16 @@ def test_truncated_512_file_names_the_file(tmp_path):
 
 def test_cli_refuses_empty_and_huge_sizes(tmp_path, capsys, monkeypatch):
     from pilefit.cli import main
-    from pilefit.commands import _guards
+    from pilefit import memory
 
     assert main(["synth", str(tmp_path / "z"), "--width", "0"]) == 2
-    assert "--width must be >= 1" in capsys.readouterr().err
+    assert "--width: 0 is less than the minimum of 1" in capsys.readouterr().err
     assert main(["synth", str(tmp_path / "z"), "--height", "-3"]) == 2
-    assert "--height must be >= 1" in capsys.readouterr().err
-    monkeypatch.setattr(_guards, "available_memory", lambda: 16e9)
-    assert main(["synth", str(tmp_path / "z"), "--width", "100000"]) == 2
+    assert "--height: -3 is less than the minimum of 1" in capsys.readouterr().err
+    monkeypatch.setattr(memory, "available_memory", lambda: 16e9)
+    assert main(["synth", str(tmp_path / "z"), "--width", "60000"]) == 2
     err = capsys.readouterr().err
-    assert "--width 100000" in err and "GB of memory" in err and "Traceback" not in err
+    assert "--width 60000" in err and "GB of memory" in err and "Traceback" not in err
     assert not (tmp_path / "z").exists() or not any((tmp_path / "z").iterdir())
     with pytest.raises(ValueError, match="width must be"):
         synthetic_params(0, 4)

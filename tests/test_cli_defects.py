@@ -26,55 +26,19 @@ import time
 import urllib.request
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from pilefit import brush, render
+from pilefit import brush, memory
 from pilefit.atomic import OutputError, atomic_path, atomic_paths
 from pilefit.cli import build_parser, main
 from pilefit.commands import _guards
 from pilefit.textures import write_texture
-
-
-def _snapshot(path):
-    st = os.stat(path)
-    return Path(path).read_bytes(), st.st_mtime_ns, st.st_ino
-
-
-def _one_line_error(capsys, cmd):
-    """stderr of the last command: exactly one line, ``pilefit CMD: error: ...``, no traceback."""
-    cap = capsys.readouterr()
-    lines = [ln for ln in cap.err.splitlines() if ln.strip()]
-    assert len(lines) == 1, cap.err
-    assert lines[0].startswith(f"pilefit {cmd}: error: "), cap.err
-    assert "Traceback" not in cap.err
-    return lines[0]
+from tests.cli_support import one_line_error, snapshot
 
 
 def _files(folder):
     """Every entry below ``folder`` (hidden ones too), relative, sorted."""
     return sorted(str(p.relative_to(folder)) for p in Path(folder).rglob("*"))
-
-
-@pytest.fixture
-def texture(tmp_path):
-    path = tmp_path / "tex.exr"
-    write_texture(path, brush.demo_states((6, 5), seed=2)[0])
-    return path
-
-
-@pytest.fixture
-def small_btf(tmp_path):
-    """A tiny valid DFMF file: 4 x 3 texels, 5 lights x 4 views (Lambertian)."""
-    from pilefit.btf import write_btf
-
-    lights = np.array([render.direction(t, f) for t, f in [(0, 0), (30, 20), (45, 135), (60, 250), (75, 300)]])
-    views = np.array([render.direction(t, f) for t, f in [(0, 0), (23.5, 90), (52.5, 200), (67.5, 330)]])
-    vals = np.broadcast_to((0.2 / np.pi * lights[:, 2])[None, None, None, :, None], (3, 4, 4, 5, 3))
-    path = tmp_path / "in.btf"
-    write_btf(path, np.ascontiguousarray(vals, dtype=np.float32), lights, views,
-              metadata={"ppmm": float("nan")})
-    return path
 
 
 @pytest.fixture
@@ -105,7 +69,7 @@ def test_output_suffix_must_name_the_format(cmd, out, tmp_path, small_btf, textu
             "brush": [*map(str, states), "--strokes", str(strokes)], "export": [str(texture), "--to", "gltf"]}[cmd]
     target = tmp_path / out
     assert main([cmd, *args, "-o", str(target)]) == 2
-    line = _one_line_error(capsys, cmd)
+    line = one_line_error(capsys, cmd)
     assert str(target) in line and "give a ." in line
     assert not target.exists()
 
@@ -131,7 +95,7 @@ def test_view_on_a_port_in_use_suggests_port_0(capsys):
         busy.listen()
         port = busy.getsockname()[1]
         assert main(["view", "--demo", "--demo-size", "4", "--port", str(port)]) == 2
-    line = _one_line_error(capsys, "view")
+    line = one_line_error(capsys, "view")
     assert f"127.0.0.1:{port}" in line and "already in use" in line and "--port 0" in line
     assert "Errno" not in line
 
@@ -160,7 +124,7 @@ def test_fifo_output_is_refused_not_replaced(cmd, tmp_path, small_btf, texture, 
     out = tmp_path / ("out.png" if cmd == "render" else "out.exr")
     os.mkfifo(out)
     assert main([cmd, *_writer_args(cmd, small_btf, texture, strokes, states), "-o", str(out)]) == 2
-    line = _one_line_error(capsys, cmd)
+    line = one_line_error(capsys, cmd)
     assert str(out) in line and "not a regular file" in line
     assert stat.S_ISFIFO(os.lstat(out).st_mode)
 
@@ -171,7 +135,7 @@ def test_device_output_is_refused_not_replaced(cmd, tmp_path, small_btf, texture
     out = tmp_path / ("fakenull.png" if cmd == "render" else "fakenull.exr")
     os.mknod(out, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # a second /dev/null
     assert main([cmd, *_writer_args(cmd, small_btf, texture, strokes, states), "-o", str(out)]) == 2
-    line = _one_line_error(capsys, cmd)
+    line = one_line_error(capsys, cmd)
     assert str(out) in line and "not a regular file" in line
     st = os.lstat(out)
     assert stat.S_ISCHR(st.st_mode) and st.st_rdev == os.makedev(1, 3)
@@ -194,23 +158,23 @@ def test_atomic_writes_never_replace_a_fifo(tmp_path):
 def test_gltf_side_file_that_is_the_input_is_refused(name, tmp_path, capsys):
     src = tmp_path / name
     write_texture(src, brush.demo_states((6, 5), seed=2)[0])
-    before = _snapshot(src)
+    before = snapshot(src)
     out = tmp_path / ("X.gltf" if name in ("X_normal.png", "X.bin") else "X.glb")
     assert main(["export", str(src), "--to", "gltf", "-o", str(out)]) == 2
-    line = _one_line_error(capsys, "export")
+    line = one_line_error(capsys, "export")
     assert f"writes {src}" in line and "is the input" in line
-    assert _snapshot(src) == before
+    assert snapshot(src) == before
     assert _files(tmp_path) == [name]
 
 
 def test_post_report_that_is_the_input_is_refused(tmp_path, capsys):
     src = tmp_path / "top_left.json"  # a texture under a report's name
     write_texture(src, brush.demo_states((6, 5), seed=2)[0])
-    before = _snapshot(src)
+    before = snapshot(src)
     assert main(["post", str(src), "--states", "top_left", "-o", str(tmp_path)]) == 2
-    line = _one_line_error(capsys, "post")
+    line = one_line_error(capsys, "post")
     assert f"writes {src}" in line and "is the input" in line
-    assert _snapshot(src) == before
+    assert snapshot(src) == before
     assert _files(tmp_path) == ["top_left.json"]
 
 
@@ -236,13 +200,13 @@ def no_full_decode(monkeypatch):
 def test_texture_declared_too_big_is_refused_before_decoding(cmd, tmp_path, monkeypatch, capsys, no_full_decode):
     src = tmp_path / "top_left.exr"
     write_texture(src, brush.demo_states((32, 24), seed=2)[0])  # 768 texels x 13 channels x 12 B = 120 kB
-    monkeypatch.setattr(_guards, "available_memory", lambda: 100_000)
+    monkeypatch.setattr(memory, "available_memory", lambda: 100_000)
     argv = {"render": ["render", str(src), "-o", str(tmp_path / "r.png")],
             "export gltf": ["export", str(src), "--to", "gltf", "-o", str(tmp_path / "g.glb")],
             "export mitsuba": ["export", str(src), "--to", "mitsuba", "-o", str(tmp_path / "scene")],
             "post": ["post", str(src), "-o", str(tmp_path / "post")]}[cmd]
     assert main(argv) == 2
-    line = _one_line_error(capsys, cmd.split()[0])
+    line = one_line_error(capsys, cmd.split()[0])
     assert f"{src}: declares 24 x 32 texels x 13 channels" in line and "more than the 100 kB available" in line
     assert _files(tmp_path) == ["top_left.exr"]
 
@@ -250,7 +214,7 @@ def test_texture_declared_too_big_is_refused_before_decoding(cmd, tmp_path, monk
 def test_strokes_from_dev_zero_is_refused(tmp_path, states, capsys):
     out = tmp_path / "b.exr"
     assert main(["brush", *map(str, states), "--strokes", "/dev/zero", "-o", str(out)]) == 2
-    line = _one_line_error(capsys, "brush")
+    line = one_line_error(capsys, "brush")
     assert "--strokes /dev/zero: not a regular file" in line
     assert not out.exists()
 
@@ -258,7 +222,7 @@ def test_strokes_from_dev_zero_is_refused(tmp_path, states, capsys):
 def test_strokes_above_the_limit_is_refused(tmp_path, states, strokes, monkeypatch, capsys):
     monkeypatch.setattr(_guards, "MAX_STROKES_BYTES", 20)
     assert main(["brush", *map(str, states), "--strokes", str(strokes), "-o", str(tmp_path / "b.exr")]) == 2
-    line = _one_line_error(capsys, "brush")
+    line = one_line_error(capsys, "brush")
     assert f"--strokes {strokes}: " in line and "more than the 20 B this input may have" in line
 
 
@@ -267,7 +231,7 @@ def test_view_mesh_from_dev_zero_is_bounded(monkeypatch, capsys):
 
     monkeypatch.setattr(scene, "MAX_OBJ_BYTES", 1 << 20)
     assert main(["view", "--demo", "--demo-size", "4", "--port", "0", "--mesh", "/dev/zero"]) == 2
-    line = _one_line_error(capsys, "view")
+    line = one_line_error(capsys, "view")
     assert "/dev/zero: larger than 1 MiB" in line
 
 
@@ -296,7 +260,7 @@ def test_gltf_export_on_a_full_disk_leaves_nothing(name, tmp_path, texture, monk
     monkeypatch.setattr(gexport, "write_texture", _enospc)  # the last of the files fails
     out = tmp_path / name
     assert main(["export", str(texture), "--to", "gltf", "-o", str(out), "--quiet"]) == 2
-    line = _one_line_error(capsys, "export")
+    line = one_line_error(capsys, "export")
     assert str(out) in line and "No space left on device" in line
     assert _files(tmp_path) == ["tex.exr"]  # no .gltf, .bin, PNG, temporary file or new folder
 
@@ -336,7 +300,7 @@ def test_post_on_a_full_disk_leaves_nothing(tmp_path, states, monkeypatch, capsy
     out = tmp_path / "post" / "new"
     before = _files(tmp_path)
     assert main(["post", *map(str, states), "-o", str(out)]) == 2
-    line = _one_line_error(capsys, "post")
+    line = one_line_error(capsys, "post")
     assert f"{out}: cannot write" in line and "No space left on device" in line and ".tmp-" not in line
     assert len(calls) == 3 and _files(tmp_path) == before
 
@@ -380,7 +344,7 @@ def test_mitsuba_export_on_a_full_disk_is_one_line(tmp_path, texture, monkeypatc
         File=_FullDiskExr, ZIP_COMPRESSION=exr.ZIP_COMPRESSION, scanlineimage=exr.scanlineimage))
     out = tmp_path / "new" / "scene"
     assert main(["export", str(texture), "--to", "mitsuba", "-o", str(out)]) == 2
-    line = _one_line_error(capsys, "export")
+    line = one_line_error(capsys, "export")
     assert str(out) in line and "No space left on device" in line
     assert _files(tmp_path) == ["tex.exr"]  # no scene, no temporary folder, no new folder
 
@@ -414,7 +378,7 @@ def test_info_prints_valid_json(small_btf, capsys):
 def test_control_characters_in_a_file_name_stay_on_one_line(tmp_path, capsys):
     bad = tmp_path / "a\nb\x1b[31m.exr"
     assert main(["render", str(bad), "-o", str(tmp_path / "r.png")]) == 2
-    line = _one_line_error(capsys, "render")
+    line = one_line_error(capsys, "render")
     assert "a\\nb\\x1b[31m.exr" in line and "\x1b" not in line
 
 
@@ -424,7 +388,7 @@ def test_failed_write_removes_the_folders_it_created(tmp_path, texture, monkeypa
     monkeypatch.setattr(Image.Image, "save", _enospc)
     out = tmp_path / "new" / "deeper" / "r.png"
     assert main(["render", str(texture), "-o", str(out)]) == 2
-    assert "No space left on device" in _one_line_error(capsys, "render")
+    assert "No space left on device" in one_line_error(capsys, "render")
     assert _files(tmp_path) == ["tex.exr"]
 
 

@@ -22,50 +22,16 @@ import numpy as np
 import pytest
 import yaml
 
-from pilefit import brush, render
+from pilefit import brush, memory, render
 from pilefit.cli import build_parser, main
 from pilefit.commands import _guards
 from pilefit.commands._guards import GuardError, check_memory, check_writable, refuse_overwrite
 from pilefit.states import STATES
 from pilefit.textures import TextureError, read_texture, write_texture
 from tests.fuzzing import corrupted, read_corrupted
+from tests.cli_support import one_line_error, snapshot
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _snapshot(path):
-    st = os.stat(path)
-    return Path(path).read_bytes(), st.st_mtime_ns, st.st_ino
-
-
-def _one_line_error(capsys, cmd):
-    """stderr of the last command: exactly one line, ``pilefit CMD: error: ...``, no traceback."""
-    cap = capsys.readouterr()
-    lines = [ln for ln in cap.err.splitlines() if ln.strip()]
-    assert len(lines) == 1, cap.err
-    assert lines[0].startswith(f"pilefit {cmd}: error: "), cap.err
-    assert "Traceback" not in cap.err
-    return lines[0]
-
-
-@pytest.fixture
-def texture(tmp_path):
-    path = tmp_path / "tex.exr"
-    write_texture(path, brush.demo_states((6, 5), seed=2)[0])
-    return path
-
-
-@pytest.fixture
-def small_btf(tmp_path):
-    """A tiny valid DFMF file: 4 x 3 texels, 5 lights x 4 views (Lambertian)."""
-    from pilefit.btf import write_btf
-
-    lights = np.array([render.direction(t, f) for t, f in [(0, 0), (30, 20), (45, 135), (60, 250), (75, 300)]])
-    views = np.array([render.direction(t, f) for t, f in [(0, 0), (23.5, 90), (52.5, 200), (67.5, 330)]])
-    vals = np.broadcast_to((0.2 / np.pi * lights[:, 2])[None, None, None, :, None], (3, 4, 4, 5, 3))
-    path = tmp_path / "in.btf"
-    write_btf(path, np.ascontiguousarray(vals, dtype=np.float32), lights, views)
-    return path
 
 
 # ------------------------------------------------------------------ 1: output equal to an input
@@ -95,20 +61,20 @@ def test_fit_output_equal_to_input_is_refused_before_reading(tmp_path, capsys):
     # the input is not even a BTF: the refusal comes before any work
     src = tmp_path / "in.btf"
     src.write_bytes(b"not a BTF at all")
-    before = _snapshot(src)
+    before = snapshot(src)
     os.link(src, tmp_path / "hard.btf")
     os.symlink(src, tmp_path / "sym.btf")
     (tmp_path / "x").mkdir()
     for out in (src, tmp_path / "x" / ".." / "in.btf", tmp_path / "hard.btf", tmp_path / "sym.btf"):
         assert main(["fit", str(src), "-o", str(out), "--quiet"]) == 2
-        assert "refusing to overwrite" in _one_line_error(capsys, "fit")
-    assert _snapshot(src) == before
+        assert "refusing to overwrite" in one_line_error(capsys, "fit")
+    assert snapshot(src) == before
 
 
 def test_render_output_equal_to_any_input(tmp_path, texture, small_btf, capsys):
     env = tmp_path / "env.npy"
     np.save(env, np.ones((4, 8, 3)))
-    keep = {p: _snapshot(p) for p in (texture, small_btf, env)}
+    keep = {p: snapshot(p) for p in (texture, small_btf, env)}
     os.symlink(texture, tmp_path / "link.exr")
     cases = [([str(texture), "-o", str(texture)], texture),
              ([str(texture), "-o", str(tmp_path / "link.exr")], texture),
@@ -119,8 +85,8 @@ def test_render_output_equal_to_any_input(tmp_path, texture, small_btf, capsys):
                str(tmp_path / "." / "m.vtk")], None)]
     for args, _ in cases:
         assert main(["render", *args]) == 2
-        assert "refusing to overwrite" in _one_line_error(capsys, "render")
-    assert {p: _snapshot(p) for p in keep} == keep
+        assert "refusing to overwrite" in one_line_error(capsys, "render")
+    assert {p: snapshot(p) for p in keep} == keep
 
 
 def _write_states(folder):
@@ -134,25 +100,25 @@ def test_brush_output_equal_to_a_state_texture_or_the_strokes(tmp_path, capsys):
     paths = _write_states(tmp_path / "svbrdf")
     strokes = tmp_path / "s.json"
     strokes.write_text(json.dumps({"strokes": [{"points": [[1, 1], [4, 4]]}]}))
-    keep = {p: _snapshot(p) for p in [*paths, strokes]}
+    keep = {p: snapshot(p) for p in [*paths, strokes]}
     for states, out in (([str(tmp_path)], paths[3]),                # found in the folder
                         ([str(tmp_path / "svbrdf")], paths[0]),
                         ([str(p) for p in paths], tmp_path / "svbrdf" / ".." / "svbrdf" / paths[5].name),
                         ([str(tmp_path)], strokes)):
         assert main(["brush", *states, "--strokes", str(strokes), "-o", str(out)]) == 2
-        assert "refusing to overwrite" in _one_line_error(capsys, "brush")
-    assert {p: _snapshot(p) for p in keep} == keep
+        assert "refusing to overwrite" in one_line_error(capsys, "brush")
+    assert {p: snapshot(p) for p in keep} == keep
     assert main(["brush", str(tmp_path), "--strokes", str(strokes), "-o", str(tmp_path / "out.exr")]) == 0
 
 
 def test_export_output_equal_to_input(tmp_path, texture, capsys):
-    keep = _snapshot(texture)
+    keep = snapshot(texture)
     assert main(["export", str(texture), "--to", "gltf", "-o", str(texture)]) == 2
-    assert "refusing to overwrite" in _one_line_error(capsys, "export")
+    assert "refusing to overwrite" in one_line_error(capsys, "export")
     # a Mitsuba scene folder is replaced as a whole: it must not hold the input
     assert main(["export", str(texture), "--to", "mitsuba", "-o", str(texture.parent)]) == 2
-    assert "holds the input" in _one_line_error(capsys, "export")
-    assert _snapshot(texture) == keep
+    assert "holds the input" in one_line_error(capsys, "export")
+    assert snapshot(texture) == keep
 
 
 # ------------------------------------------------------------------ 2: unwritable outputs
@@ -184,7 +150,7 @@ def test_read_only_folder(tmp_path, texture, capsys):
         with pytest.raises(GuardError, match="Permission denied"):
             check_writable(ro / "x.png")
         assert main(["render", str(texture), "-o", str(ro / "x.png")]) == 2
-        assert "cannot write in" in _one_line_error(capsys, "render")
+        assert "cannot write in" in one_line_error(capsys, "render")
     finally:
         ro.chmod(0o755)
 
@@ -197,7 +163,7 @@ def test_fit_unwritable_output_is_refused_before_reading(tmp_path, capsys):
                      (str(tmp_path / "some_file.txt" / "out.exr"), "is a file, not a folder"),
                      (str(tmp_path), "is a folder")):
         assert main(["fit", str(src), "-o", out, "--quiet"]) == 2
-        assert msg in _one_line_error(capsys, "fit")
+        assert msg in one_line_error(capsys, "fit")
 
 
 def test_every_writer_command_checks_its_output(tmp_path, texture, capsys):
@@ -209,7 +175,7 @@ def test_every_writer_command_checks_its_output(tmp_path, texture, capsys):
                       ("export", [str(texture), "--to", "gltf"]),
                       ("export", [str(texture), "--to", "mitsuba"])):
         assert main([cmd, *args, "-o", "/proc/pilefit-test-out.exr"]) == 2
-        assert "cannot write in /proc" in _one_line_error(capsys, cmd)
+        assert "cannot write in /proc" in one_line_error(capsys, cmd)
 
 
 def test_write_errors_after_the_work_are_one_line(tmp_path, texture, monkeypatch, capsys):
@@ -222,12 +188,12 @@ def test_write_errors_after_the_work_are_one_line(tmp_path, texture, monkeypatch
     monkeypatch.setattr(_guards, "check_writable", lambda *a, **k: None)
     for out in ("/proc/x.png", str(tmp_path / "f" / "x.png")):
         assert main(["render", str(texture), "-o", out]) == 2
-        _one_line_error(capsys, "render")
+        one_line_error(capsys, "render")
     states = tmp_path / "st"
     _write_states(states)
     (tmp_path / "s.json").write_text("{}")
     assert main(["brush", str(states), "--strokes", str(tmp_path / "s.json"), "-o", "/proc/x.exr"]) == 2
-    assert "cannot write the texture" in _one_line_error(capsys, "brush")
+    assert "cannot write the texture" in one_line_error(capsys, "brush")
     leftovers = [p for p in tmp_path.rglob("*") if ".tmp-" in p.name]
     assert leftovers == []
 
@@ -236,12 +202,12 @@ def test_write_errors_after_the_work_are_one_line(tmp_path, texture, monkeypatch
 
 
 def test_check_memory_message(monkeypatch):
-    monkeypatch.setattr(_guards, "available_memory", lambda: 24e9)
+    monkeypatch.setattr(memory, "available_memory", lambda: 24e9)
     check_memory(1e9, "x")
     with pytest.raises(GuardError, match=r"--size 9 needs ~75 GB of memory, more than the 24 GB available"):
         check_memory(75e9, "--size 9")
-    assert _guards.format_bytes(1.5e12) == "1.5 TB" and _guards.format_bytes(999) == "999 B"
-    assert 1e8 < _guards.available_memory() < 1 << 62
+    assert memory.format_bytes(1.5e12) == "1.5 TB" and memory.format_bytes(999) == "999 B"
+    assert 1e8 < memory.available_memory() < 1 << 62
 
 
 def test_fit_options_are_bounded():
@@ -285,24 +251,24 @@ def test_fit_memory_estimate_grows_as_documented():
 def test_fit_refuses_with_the_memory_figure(small_btf, tmp_path, monkeypatch, capsys):
     out = tmp_path / "o.exr"
     assert main(["fit", str(small_btf), "-o", str(out), "--set", "ndf_resolution=100000"]) == 2
-    assert "ndf_resolution" in _one_line_error(capsys, "fit")
+    assert "ndf_resolution" in one_line_error(capsys, "fit")
     assert main(["fit", str(small_btf), "-o", str(out), "--set", "ndf_resolution=4096",
                  "--set", "ndf_samples=65536"]) == 2
-    msg = _one_line_error(capsys, "fit")
+    msg = one_line_error(capsys, "fit")
     assert re.search(r"needs ~[\d.]+ (TB|GB) of memory, more than the [\d.]+ [kMGT]?B available", msg), msg
-    monkeypatch.setattr(_guards, "available_memory", lambda: 100e6)  # a 100 MB machine
+    monkeypatch.setattr(memory, "available_memory", lambda: 100e6)  # a 100 MB machine
     assert main(["fit", str(small_btf), "-o", str(out), "--quiet"]) == 2
-    assert "more than the 100 MB available" in _one_line_error(capsys, "fit")
+    assert "more than the 100 MB available" in one_line_error(capsys, "fit")
     assert not out.exists()
 
 
 def test_render_size_memory(texture, tmp_path, capsys):
     out = tmp_path / "o.png"
     assert main(["render", str(texture), "-o", str(out), "--geometry", "sphere", "--size", "200000"]) == 2
-    msg = _one_line_error(capsys, "render")
+    msg = one_line_error(capsys, "render")
     assert "--size 200000 needs ~13 TB" in msg  # 320 B/pixel * 4e10 pixels
     assert main(["render", str(texture), "-o", str(out), "--geometry", "sphere", "--size", "0"]) == 2
-    _one_line_error(capsys, "render")
+    one_line_error(capsys, "render")
     assert not out.exists()
     assert render.render_memory(1000) == 320e6
 
@@ -314,7 +280,7 @@ def test_exposure_is_finite_and_bounded(texture, tmp_path, capsys):
     out = tmp_path / "o.png"
     for bad in ("nan", "inf", "-inf", "10000", "-65"):
         assert main(["render", str(texture), "-o", str(out), f"--exposure={bad}"]) == 2
-        assert "--exposure" in _one_line_error(capsys, "render")
+        assert "--exposure" in one_line_error(capsys, "render")
     assert not out.exists()
     assert main(["render", str(texture), "-o", str(out), "--exposure", "64"]) == 0
     for bad in (float("nan"), 1e4):
@@ -338,7 +304,7 @@ def test_deeply_nested_strokes_file(tmp_path, capsys):
     bad.write_text('{"strokes": ' + "[" * 100_000 + "]" * 100_000 + "}")
     _write_states(tmp_path / "st")
     assert main(["brush", str(tmp_path / "st"), "--strokes", str(bad), "-o", str(tmp_path / "o.exr")]) == 2
-    msg = _one_line_error(capsys, "brush")
+    msg = one_line_error(capsys, "brush")
     assert "deep.json" in msg and ("nested too deeply" in msg or "stroke" in msg)
 
 

@@ -312,7 +312,8 @@ def two_btfs(tmp_path_factory):
 
 
 def test_height_map_records_and_checks_its_source(two_btfs):
-    from pilefit.register import read_height_map, write_height_map
+    from pilefit.register import write_height_map
+    from pilefit.registered import read_height_map
     from pilefit.registered import RegistrationError
     from pilefit.textures import read_texture
 
@@ -337,7 +338,7 @@ def _map(path, h, offsets, attrs=None):
 
 
 def test_absurd_or_unrecorded_height_maps(two_btfs):
-    from pilefit.register import HeightMapWarning, read_height_map
+    from pilefit.registered import HeightMapWarning, read_height_map
     from pilefit.registered import RegistrationError
 
     d, (a, _) = two_btfs

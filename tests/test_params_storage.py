@@ -88,7 +88,9 @@ def test_post_processed_set_keeps_only_what_changed_and_the_textures_are_bit_ide
     for s in states:
         fit_file, post_file = tmp_path / "fit" / f"{s}.npz", tmp_path / "post" / f"{s}.npz"
         save_params(post_file, done[s], precision="texture", base=fit_file)
-        assert members(post_file) == ["__pilefit_base__", "__pilefit_stored_as__", "basis", "sigma"]
+        # the bases and sigmas, and their standard errors, which follow the axes they describe
+        assert members(post_file) == ["__pilefit_base__", "__pilefit_stored_as__", "basis", "sigma",
+                                      "stderr_angle", "stderr_sigma"]
         assert post_file.stat().st_size < 0.35 * fit_file.stat().st_size
         post = load_params(post_file)
         assert sorted(post) == sorted(fits[s])

@@ -30,76 +30,29 @@ a height map and the per-view offsets (the exact inverse of the model above, bil
 that texel ``X`` holds the appearance of surface point ``X`` in every view before the fit.
 
 Pure functions on arrays; the pipeline's ``register`` stage (``scripts/register.py``) reads
-and writes the files. :func:`check_options` checks the estimate's knobs against the config
+and writes the files. :func:`pilefit.workflow_config.check_register_knobs` checks the estimate's knobs against the config
 schema's bounds (the command line and the config share it); :func:`write_height_map` records
-its source BTF in the map's header (:func:`source_record`) and :func:`read_height_map` refuses
-a map of another BTF, or with heights or view offsets beyond :func:`height_bound`.
+its source BTF in the map's header (:func:`pilefit.registered.source_record`) and
+:func:`pilefit.registered.read_height_map` refuses a map of another BTF, or with heights or view
+offsets beyond :func:`pilefit.registered.height_bound`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import warnings
-from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 from scipy.ndimage import gaussian_filter
 
 from .parallax import RegistrationError, bilinear_taps, registration_taps, view_shifts, whole_views
+from .registered import source_record
 
 __all__ = ["view_shifts", "bilinear_taps", "sample_bilinear", "view_images", "estimate_height", "refine_view_shifts",
            "register_values", "register_block", "btf_view_images", "write_height_map", "register_btf_file",
-           "RegistrationError", "MIN_VIEW_GAIN", "MAX_CANDIDATES", "check_options", "source_record",
-           "read_height_map", "check_height_map", "height_bound", "HeightMapWarning", "SOURCE_HEAD_BYTES"]
-
-#: Most candidate heights of the plane sweep, ``(z_max - z_min) / z_step`` (:func:`estimate_height`).
-MAX_CANDIDATES = 10000
-
-#: Bytes at the start of the source BTF hashed into the height map's record (:func:`source_record`):
-#: the header and the first factors, so that two files of one size differ.
-SOURCE_HEAD_BYTES = 1 << 20
+           "RegistrationError", "MIN_VIEW_GAIN"]
 
 
-class HeightMapWarning(UserWarning):
-    """A height map that cannot be checked against its BTF (written before maps recorded their source)."""
-
-
-def check_options(knobs, prefix="register"):
-    """The estimate's knobs, checked as the config's ``register`` section is: the one validation.
-
-    The config schema's types and bounds (:func:`pilefit.workflow_config.check_section`, finite
-    numbers only), then what the schema cannot say: ``z_max > z_min`` and at most
-    :data:`MAX_CANDIDATES` candidate heights.
-
-    Parameters
-    ----------
-    knobs : dict   ``max_tan``, ``z_min``, ``z_max``, ``z_step``, ``window``, ``min_confidence``,
-        ``min_gain``, ``view_search`` (missing ones take the schema's defaults)
-    prefix : str   how the messages name the section (``'register'``; ``''``: the bare knob)
-
-    Returns
-    -------
-    dict   the knobs, defaults filled in.
-
-    Raises
-    ------
-    ValueError (:class:`pilefit.workflow_config.ConfigError`) naming the knob.
-    """
-    from .workflow_config import ConfigError, check_section
-
-    k = check_section(knobs, ("properties", "register"), prefix)
-    k.pop("enabled", None)
-    name = (lambda key: f"{prefix}.{key}") if prefix else (lambda key: key)
-    if not k["z_max"] > k["z_min"]:
-        raise ConfigError(f"{name('z_max')} ({k['z_max']}) must be above {name('z_min')} ({k['z_min']})")
-    n = (k["z_max"] - k["z_min"]) / k["z_step"]
-    if n > MAX_CANDIDATES:
-        raise ConfigError(f"{name('z_step')} {k['z_step']} gives {n:.3g} candidate heights from {k['z_min']} to "
-                          f"{k['z_max']}, more than {MAX_CANDIDATES}: raise z_step or narrow z_min .. z_max")
-    return k
 
 def sample_bilinear(img, x, y, mode="nearest"):
     """Bilinear lookup of ``img`` (H, W, ...) at positions ``x, y`` (...) -> (..., img.shape[2:])."""
@@ -593,9 +546,9 @@ def write_height_map(btf, out_height, progress=None, **estimate_kw):
     texture, atomically: channels ``height``, ``relative``, ``confidence``; header attributes
     ``pilefit.register.*``: offset, tilt, note, views_used, model, view_offsets (the per-view
     displacements, ``dcol drow`` per view in the file's view order) and the record of the
-    source BTF, ``source_name``, ``source_size``, ``source_sha256`` (:func:`source_record`).
+    source BTF, ``source_name``, ``source_size``, ``source_sha256`` (:func:`pilefit.registered.source_record`).
     The fit reads the BTF through it (:func:`pilefit.registered.open_fitted`, the map checked
-    against the BTF by :func:`read_height_map`); nothing is resampled or rewritten.
+    against the BTF by :func:`pilefit.registered.read_height_map`); nothing is resampled or rewritten.
 
     Parameters
     ----------
@@ -671,84 +624,3 @@ def register_btf_file(btf, out_btf, out_height, block=32, progress=None, **estim
     say(f"registered BTF: {W} x {H} texels, K = {'lossless' if lossless else k}, halo {halo} texels")
     return dict({k_: v for k_, v in est.items() if k_ not in ("height", "relative", "confidence")},
                 halo=halo, write=res)
-
-
-def source_record(path):
-    """What a height map records of its source BTF: ``{'name', 'size', 'sha256'}``.
-
-    ``name`` is the file name (informative only: files are linked and renamed), ``size`` its
-    bytes and ``sha256`` the SHA-256 of its first :data:`SOURCE_HEAD_BYTES` bytes (the header
-    and the first factors); symbolic links are followed.
-    """
-    path = Path(path)
-    with open(path, "rb") as f:
-        head = f.read(SOURCE_HEAD_BYTES)
-    return {"name": path.name, "size": os.stat(path).st_size, "sha256": hashlib.sha256(head).hexdigest()}
-
-
-def height_bound(width, height):
-    """Largest ``|height|`` and ``|view offset|`` (texels) a height map of a ``width x height`` BTF may hold.
-
-    The image's longer side: a larger displacement looks up every view outside the image.
-    """
-    return float(max(width, height))
-
-
-def _check_source(path, attrs, btf):
-    """RegistrationError where the map's source record does not match ``btf``'s file; a warning without one."""
-    size, sha = attrs.get("pilefit.register.source_size"), attrs.get("pilefit.register.source_sha256")
-    if size is None or sha is None:
-        warnings.warn(f"{path}: the height map does not record its source BTF (written by an older pilefit); "
-                      f"cannot check that it belongs to {btf.path}", HeightMapWarning, stacklevel=3)
-        return
-    have = source_record(btf.path)
-    if str(have["size"]) != size or have["sha256"] != sha:
-        name = attrs.get("pilefit.register.source_name", "?")
-        raise RegistrationError(f"{path}: the height map was estimated from another BTF ({name}, {size} bytes, "
-                                f"SHA-256 {sha[:12]}...), not {btf.path} ({have['size']} bytes, SHA-256 "
-                                f"{have['sha256'][:12]}...); run pilefit register on this BTF")
-
-
-def check_height_map(path, height, view_offset, attrs, btf):
-    """Refuse a height map that does not belong to ``btf`` or holds absurd values.
-
-    Parameters
-    ----------
-    path : path   the map's file, for the messages
-    height : (H, W) array; view_offset : (V, 2) array; attrs : dict   its header attributes
-    btf : pilefit.btf.BTF   the BTF it is to be read with
-
-    Raises
-    ------
-    RegistrationError
-        Another size or view count than the BTF's; non-finite values; ``|height|`` or a view
-        offset beyond :func:`height_bound`; a source record (:func:`source_record`) of another
-        file. A map without a record is accepted with a :class:`HeightMapWarning`.
-    """
-    h, e = np.asarray(height, dtype=np.float64), np.asarray(view_offset, dtype=np.float64)
-    if h.shape != (btf.height, btf.width) or e.shape != (len(btf.views), 2):
-        raise RegistrationError(f"{path}: a {h.shape[-1]} x {h.shape[0]} height map with {len(e)} view offsets "
-                                f"does not match {btf.path} ({btf.width} x {btf.height} texels, {len(btf.views)} views)")
-    if not (np.all(np.isfinite(h)) and np.all(np.isfinite(e))):
-        raise RegistrationError(f"{path}: the height map holds NaN or Inf")
-    bound = height_bound(btf.width, btf.height)
-    for what, a in (("height", h), ("view offset", e)):
-        big = float(np.abs(a).max(initial=0.0))
-        if big > bound:
-            raise RegistrationError(f"{path}: a {what} of {big:g} texels, beyond the {bound:g} texels of the "
-                                    f"{btf.width} x {btf.height} image (not a height map of this BTF?)")
-    _check_source(path, attrs, btf)
-
-
-def read_height_map(path, btf=None):
-    """A height map checked against the BTF it is read with: ``(height, view_offset, attributes)``.
-
-    Reads the file as :func:`pilefit.registered.read_height_map` does; with ``btf`` (a
-    :class:`pilefit.btf.BTF`) the map is checked by :func:`check_height_map`.
-    """
-    from .registered import read_height_map as read_raw
-
-    h, e, attrs = read_raw(path)
-    if btf is not None:
-        check_height_map(path, h, e, attrs, btf)
-    return h, e, attrs

@@ -235,7 +235,7 @@ def check_texture_memory(path):
     """Refuse, from its header alone, a texture whose decoded pixels cannot fit in memory.
 
     The header's data window and channel count give the decoded size (:data:`DECODE_BYTES`
-    per texel and channel), compared with :func:`pilefit.commands._guards.available_memory`
+    per texel and channel), compared with :func:`pilefit.memory.available_memory`
     before a pixel is decoded: a small file may declare a huge image.
 
     Raises
@@ -244,7 +244,7 @@ def check_texture_memory(path):
         e.g. ``x.exr: declares 6144 x 6144 texels x 13 channels, ~5.9 GB to decode, more than
         the 4.0 GB available``.
     """
-    from .commands._guards import available_memory, format_bytes
+    from .memory import available_memory, format_bytes
 
     size = _declared_size(path)
     if size is None:

@@ -8,7 +8,7 @@ workflow, with Snakemake's ``config`` dict. That one call
    every NaN or infinite number (JSON schema bounds let YAML's ``.nan`` through) and fills in
    the schema's defaults;
 2. checks what the schema cannot say: the registration knobs together
-   (:func:`pilefit.register.check_options`), the synthetic effects
+   (:func:`check_register_knobs`), the synthetic effects
    (:func:`pilefit.btf.synth_render.resolve_effects`);
 3. resolves the fitting options: the preset plus only the keys the user wrote under ``fit:``
    (:func:`pilefit.fit.options.resolve_options`, the library's own checks);
@@ -458,13 +458,49 @@ def load_config(conf, schema_path):
     return pipeline
 
 
-def _check_register(section):
-    """The registration knobs together (:func:`pilefit.register.check_options`); ConfigError naming them."""
-    from .register import check_options
+#: Most candidate heights of the registration's plane sweep, ``(z_max - z_min) / z_step``
+#: (:func:`pilefit.register.estimate_height`).
+MAX_CANDIDATES = 10000
 
+
+def check_register_knobs(knobs, prefix="register"):
+    """The estimate's knobs, checked as the config's ``register`` section is: the one validation.
+
+    The config schema's types and bounds (:func:`check_section`, finite
+    numbers only), then what the schema cannot say: ``z_max > z_min`` and at most
+    :data:`MAX_CANDIDATES` candidate heights.
+
+    Parameters
+    ----------
+    knobs : dict   ``max_tan``, ``z_min``, ``z_max``, ``z_step``, ``window``, ``min_confidence``,
+        ``min_gain``, ``view_search`` (missing ones take the schema's defaults)
+    prefix : str   how the messages name the section (``'register'``; ``''``: the bare knob)
+
+    Returns
+    -------
+    dict   the knobs, defaults filled in.
+
+    Raises
+    ------
+    ValueError (:class:`ConfigError`) naming the knob.
+    """
+    k = check_section(knobs, ("properties", "register"), prefix)
+    k.pop("enabled", None)
+    name = (lambda key: f"{prefix}.{key}") if prefix else (lambda key: key)
+    if not k["z_max"] > k["z_min"]:
+        raise ConfigError(f"{name('z_max')} ({k['z_max']}) must be above {name('z_min')} ({k['z_min']})")
+    n = (k["z_max"] - k["z_min"]) / k["z_step"]
+    if n > MAX_CANDIDATES:
+        raise ConfigError(f"{name('z_step')} {k['z_step']} gives {n:.3g} candidate heights from {k['z_min']} to "
+                          f"{k['z_max']}, more than {MAX_CANDIDATES}: raise z_step or narrow z_min .. z_max")
+    return k
+
+
+def _check_register(section):
+    """The registration knobs together (:func:`check_register_knobs`); ConfigError naming them."""
     knobs = {k: v for k, v in section.items() if k != "enabled"}
     try:
-        check_options(knobs, prefix="register")
+        check_register_knobs(knobs, prefix="register")
     except ValueError as exc:
         raise ConfigError(f"invalid config: {exc}") from None
 
@@ -502,7 +538,7 @@ def _check_tile_memory(pipeline, name):
     The check ``pilefit fit`` runs (:func:`pilefit.commands._guards.check_fit_memory`): the
     largest tile's :func:`pilefit.fit.tile.fit_memory` against the memory available here.
     """
-    from .commands._guards import available_memory, format_bytes
+    from .memory import available_memory, format_bytes
     from .fit.tile import fit_memory
 
     width, height = pipeline.dataset_size(name)

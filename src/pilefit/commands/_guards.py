@@ -8,7 +8,7 @@ nothing and destroys nothing:
 - :func:`check_writable`: the output's folder must exist (or be creatable) and accept a
   new file, tested by creating and removing a probe file there;
 - :func:`check_memory`: an estimate of the memory a request needs, compared with the
-  memory of this machine (:func:`available_memory`);
+  memory of this machine (:func:`pilefit.memory.available_memory`);
 - :func:`check_suffix`: the output's extension names the format the command writes;
 - :func:`check_outputs`: the output-is-not-an-input and writability checks for every file a
   command writes (side files, reports), not only ``-o``;
@@ -26,9 +26,10 @@ import tempfile
 from pathlib import Path
 
 from ..atomic import OutputError, check_replaceable, nearest_existing
+from .. import memory
+from ..memory import format_bytes
 
-__all__ = ["GuardError", "refuse_overwrite", "check_writable", "check_memory", "available_memory",
-           "format_bytes", "check_finite_range", "check_suffix", "check_outputs", "check_input_size",
+__all__ = ["GuardError", "refuse_overwrite", "check_writable", "check_memory", "check_finite_range", "check_suffix", "check_outputs", "check_input_size",
            "MAX_READ_BYTES", "MAX_STROKES_BYTES"]
 
 
@@ -135,53 +136,8 @@ def check_writable(output, folder=False, replaced=False):
     os.unlink(probe)
 
 
-def _cgroup_limit():
-    """The memory limit of this process's cgroup (v2 or v1), bytes, or None."""
-    for f in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(f).read_text().strip()
-        except OSError:
-            continue
-        if text.isdigit() and int(text) < 1 << 60:  # "max" or a huge number: no limit
-            return int(text)
-    return None
-
-
-def available_memory():
-    """Bytes of memory a command may use: ``MemAvailable`` of ``/proc/meminfo``.
-
-    Falls back to the physical memory (``os.sysconf``) where ``/proc/meminfo`` is missing,
-    and is capped by the cgroup limit (containers, SLURM jobs) when there is one.
-    """
-    avail = None
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                avail = int(line.split()[1]) * 1024
-                break
-    except (OSError, ValueError, IndexError):
-        avail = None
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-        except (ValueError, OSError, AttributeError):
-            avail = 1 << 62  # unknown: do not refuse
-    limit = _cgroup_limit()
-    return min(avail, limit) if limit else avail
-
-
-def format_bytes(n):
-    """``1.5e10`` -> ``'15 GB'`` (decimal units, two significant figures below 10)."""
-    n = float(n)
-    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= scale:
-            v = n / scale
-            return f"{v:.1f} {unit}" if v < 10 else f"{v:.0f} {unit}"
-    return f"{n:.0f} B"
-
-
 def check_memory(nbytes, what):
-    """Refuse a request whose estimated memory exceeds :func:`available_memory`.
+    """Refuse a request whose estimated memory exceeds :func:`pilefit.memory.available_memory`.
 
     Parameters
     ----------
@@ -191,7 +147,7 @@ def check_memory(nbytes, what):
     what : str
         What needs it, for the message (``'--size 200000'``).
     """
-    avail = available_memory()
+    avail = memory.available_memory()  # looked up here: tests stand in a smaller machine
     if nbytes > avail:
         raise GuardError(f"{what} needs ~{format_bytes(nbytes)} of memory, more than the "
                          f"{format_bytes(avail)} available")

@@ -29,11 +29,11 @@ def register(sub):
 def parse_knobs(items):
     """``KEY=VALUE`` strings -> the estimate's knobs (:data:`KNOBS` with the overrides).
 
-    Checked as the config's ``register`` section (:func:`pilefit.register.check_options`: the
+    Checked as the config's ``register`` section (:func:`pilefit.workflow_config.check_register_knobs`: the
     schema's bounds, finite numbers, ``z_max > z_min``, at most 10000 candidate heights);
     ValueError naming a bad one.
     """
-    from ..register import check_options
+    from ..workflow_config import check_register_knobs
 
     knobs = dict(KNOBS)
     for item in items:
@@ -45,7 +45,7 @@ def parse_knobs(items):
         except ValueError:
             raise ValueError(f"--set {item!r}: {value!r} is not a number") from None
     try:
-        return check_options(knobs, prefix="")
+        return check_register_knobs(knobs, prefix="")
     except ValueError as exc:
         raise ValueError(f"--set: {exc}") from None
 
