@@ -148,5 +148,24 @@ def main(argv=None):
         return EXIT_BROKEN_PIPE
 
 
+def run():
+    """The ``pilefit`` program: :func:`main`, then exit with its status.
+
+    After Ctrl-C the process ends with ``os._exit``, once the outputs are cleaned up (the
+    temporary files went with the unwinding) and the streams flushed: numba's worker threads may
+    still be inside the interrupted parallel kernel, and a normal interpreter shutdown under
+    them can crash (SIGSEGV) instead of exiting 130.
+    """
+    status = main()
+    if status == EXIT_INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
