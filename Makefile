@@ -60,8 +60,11 @@ $(BLENDER_VENV)/bin/.installed: tests/blender/requirements.txt
 	$(BLENDER_VENV)/bin/pip install -q -r tests/blender/requirements.txt
 	touch $@
 
+# Two workers (pytest-xdist); each test file runs whole on one of them, the workflow files on
+# one together (they share the session's pipeline run): tests/conftest.py.
+TEST_WORKERS ?= 2
 test: venv $(BIN)/.installed-test jsdeps blender-venv sysdeps slurm-conf
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 test-fast: venv
 	$(BIN)/python -m pytest -m "not slow"

@@ -2,8 +2,8 @@
 
     python benchmarks/reproducible.py --btf FILE.btf [--preset balanced] [--tiles 5 8 24]
 
-Fits the BTF with :func:`pilefit.fit.fit_btf` in separate processes, each with its own numba
-cache folder (no compiled code shared):
+Fits the BTF with :func:`pilefit.fit.fit_btf` in separate processes (numba's cache keeps the
+machine code of each CPU target apart):
 
 * on this machine, for every tile size of ``--tiles`` and for 1 and 2 numba threads (and
   ``OPENBLAS_NUM_THREADS`` 1 and 2): every output channel must be the same bit for bit;
@@ -47,8 +47,7 @@ OTHER_CPU = {"NUMBA_CPU_NAME": "generic", "NUMBA_CPU_FEATURES": "", "OPENBLAS_CO
 
 def _fit(btf, preset, tile, threads, env, folder, name):
     out = Path(folder) / f"{name}.npz"
-    run_env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(folder) / ("cache-" + env.get("NUMBA_CPU_NAME", "host"))),
-                   **env)
+    run_env = dict(os.environ, **env)
     subprocess.run([sys.executable, "-c", _WORKER, str(btf), preset, str(tile), str(threads), str(out)],
                    env=run_env, check=True)
     with np.load(out) as z:

@@ -5,6 +5,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+#: Test files that share the session's pipeline run (:func:`full_run`): one xdist worker runs them.
+WORKFLOW_RUN_FILES = ("test_workflow_run.py", "test_workflow_slurm.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``pytest -n N --dist loadgroup`` (``make test``) each file's tests go to one worker
+    together, so module fixtures are built once; the files of :data:`WORKFLOW_RUN_FILES` form
+    one group (their session fixture runs once). Without xdist the marks change nothing."""
+    for item in items:
+        name = item.path.name
+        group = "workflow-run" if name in WORKFLOW_RUN_FILES else name
+        item.add_marker(pytest.mark.xdist_group(group))
 #: Real data lent to the project (never committed): ``../shared/data`` beside the checkout.
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
@@ -53,3 +66,18 @@ def small_btf(tmp_path):
     write_btf(path, np.ascontiguousarray(vals, dtype=np.float32), lights, views,
               metadata={"ppmm": float("nan")})
     return path
+
+
+@pytest.fixture(scope="session")
+def full_run(tmp_path_factory):
+    """The tiny workflow config (``tests/data/tiny.yaml``) run to completion (tiles of 8), plus its
+    report: ``(workdir, config)``. One run per test session, shared by the workflow tests (the
+    run itself, re-runs, another tile size, SLURM against local)."""
+    from test_workflow import SNAKEFILE, snakemake, write_config
+
+    d = tmp_path_factory.mktemp("full")
+    cfg = write_config(d / "config.yaml")
+    snakemake(d, "--cores", "2", "--workflow-profile", str(SNAKEFILE.parent / "workflow/profiles/default"),
+              configfile=cfg)
+    snakemake(d, "--cores", "1", "--report", "results/report.html", configfile=cfg)
+    return d, cfg

@@ -111,6 +111,8 @@ def test_fit_is_the_same_for_every_tile_chunk_and_thread_count(btf12):
     _assert_same(_fit(btf12, 12, chunk_texels=7), ref, "chunk_texels 7")
     _assert_same(_fit(btf12, 12, threads=1), ref, "threads 1")
     _assert_same(_fit(btf12, 5, threads=2), ref, "threads 2, tile 5")
+    kw = dict(mode="luminance", model_selection="bic")  # the other per-texel paths
+    _assert_same(_fit(btf12, 5, **kw), _fit(btf12, 12, **kw), "luminance + bic, tile 5")
 
 
 @pytest.mark.slow

@@ -703,15 +703,17 @@ def test_fps_while_brushing(browser, synthetic_states):
     """Frames per second of brush + upload + full frame at the default view, per object (printed)."""
     server, page = open_viewer(browser, synthetic_states)
     try:
-        page.evaluate("window.pilefit.benchmark(2)")  # warm-up
+        page.evaluate("window.pilefit.benchmark(1)")  # warm-up
         info = page.evaluate("window.pilefit.info()")
         print(f"\nviewer frames/s while brushing, canvas {info['canvas']}, {info['renderer']} "
               f"(headless Chromium, software SwiftShader, this machine):")
+        # two frames per object at 1 sample per pixel: that every object brushes and draws is the
+        # test (4 samples per pixel cost 4 x as much in software and add nothing to it)
         for obj in ("plane", "sphere", "cloth"):
             page.evaluate(f"window.pilefit.setObject('{obj}')")
-            for ss in (1, 2):
+            for ss in (1,):
                 page.evaluate(f"window.pilefit.setSupersampling({ss}, 1)")
-                res = page.evaluate("window.pilefit.benchmark(6)")
+                res = page.evaluate("window.pilefit.benchmark(2)")
                 assert res["fps"] > 0.05
                 print(f"  {obj:6s} {ss * ss:2d} sample(s)/px: {res['fps']:6.2f} frames/s "
                       f"(field {res['field']}, {res['frames']} frames in {res['seconds']:.2f} s)")

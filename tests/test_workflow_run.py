@@ -48,17 +48,6 @@ def assert_same_textures(a, b, rtol=0.0):
                 np.testing.assert_array_equal(a[s][key], b[s][key], err_msg=f"{s} {key}")
 
 
-@pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-    """The tiny config run to completion (tiles of 8), plus its report."""
-    d = tmp_path_factory.mktemp("full")
-    cfg = write_config(d / "config.yaml")
-    snakemake(d, "--cores", "2", "--workflow-profile", str(SNAKEFILE.parent / "workflow/profiles/default"),
-              configfile=cfg)
-    snakemake(d, "--cores", "1", "--report", "results/report.html", configfile=cfg)
-    return d, cfg
-
-
 def test_full_run_outputs(full_run):
     d, _ = full_run
     res = d / "results" / "synthetic"

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from test_workflow import ROOT, snakemake, write_config
+from test_workflow import ROOT, write_config
 from test_workflow_run import assert_same_textures, textures
 
 pytestmark = [pytest.mark.slow, pytest.mark.slurm]
@@ -111,13 +111,13 @@ def slurm_cluster(tmp_path_factory):
                 p.wait()
 
 
-def test_tiny_config_on_slurm_equals_local(slurm_cluster, tmp_path):
+def test_tiny_config_on_slurm_equals_local(slurm_cluster, full_run, tmp_path):
+    """The textures of the tiny config on SLURM are those of the local run (the session's), bit for bit."""
     env = slurm_cluster
-    local, cluster = tmp_path / "local", tmp_path / "slurm"
-    local.mkdir()
+    local, _ = full_run
+    cluster = tmp_path / "slurm"
     cluster.mkdir()
     cfg = write_config(tmp_path / "config.yaml", outputs=["textures"])
-    snakemake(local, "--cores", "2", configfile=cfg)
     cmd_env = {**os.environ, **env}
     proc = subprocess.run(
         [str(Path(__import__("sys").executable).parent / "snakemake"), "--snakefile", str(ROOT / "Snakefile"),
