@@ -10,14 +10,25 @@ ROOT = Path(__file__).resolve().parents[1]
 WORKFLOW_RUN_FILES = ("test_workflow_run.py", "test_workflow_slurm.py")
 
 
+#: The longest groups of ``make test`` (minutes on 2 cores), started first so that no worker is
+#: left with one of them at the end while the other idles.
+LONG_FIRST = ("workflow-run", "test_bench.py", "test_ablation.py", "test_viewer.py", "test_cli_defects.py",
+              "test_workflow.py", "test_config_defects.py", "test_register.py")
+
+
 def pytest_collection_modifyitems(config, items):
     """Under ``pytest -n N --dist loadgroup`` (``make test``) each file's tests go to one worker
     together, so module fixtures are built once; the files of :data:`WORKFLOW_RUN_FILES` form
-    one group (their session fixture runs once). Without xdist the marks change nothing."""
-    for item in items:
+    one group (their session fixture runs once), and the groups of :data:`LONG_FIRST` come
+    first. Without xdist the marks change nothing (the order only puts those files first)."""
+    def group(item):
         name = item.path.name
-        group = "workflow-run" if name in WORKFLOW_RUN_FILES else name
-        item.add_marker(pytest.mark.xdist_group(group))
+        return "workflow-run" if name in WORKFLOW_RUN_FILES else name
+
+    rank = {g: i for i, g in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(group(item), len(rank)))  # stable: file order otherwise
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(group(item)))
 #: Real data lent to the project (never committed): ``../shared/data`` beside the checkout.
 SHARED_DATA = ROOT.parent / "shared" / "data"
 

@@ -5,8 +5,9 @@ source file of the function it compiled. A kernel that inlines or calls function
 file (every fit, render and synthesis kernel calls the SGGX core of :mod:`pilefit.kernels`)
 keeps its old machine code when only that other file changes, and silently computes with the
 old formulas. The folder chosen here is keyed by the contents of every pilefit ``.py`` file
-that uses numba, so an edit of any compiled code (or an upgrade) starts from an empty cache
-(one compilation, then cached again); edits elsewhere keep the cache.
+that imports numba (every file with compiled code), so an edit of any compiled code (or an
+upgrade) starts from an empty cache (one compilation, then cached again); edits elsewhere,
+including files that only mention numba in their text, keep the cache.
 
 A ``NUMBA_CACHE_DIR`` set by the user is respected as it is.
 """
@@ -15,20 +16,24 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 from pathlib import Path
 
 __all__ = ["source_key", "cache_root", "configure"]
 
+#: A line that imports numba (``import numba``, ``from numba import ...``, ``from numba.x ...``).
+_IMPORTS_NUMBA = re.compile(rb"^[ \t]*(import numba\b|from numba[ .])", re.M)
+
 
 def source_key(package_dir):
-    """A 16-hex-digit key of the ``.py`` files under ``package_dir`` that mention numba
+    """A 16-hex-digit key of the ``.py`` files under ``package_dir`` that import numba
     (relative path and contents): it changes whenever compiled code is edited."""
     root = Path(package_dir)
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
         data = p.read_bytes()
-        if b"numba" in data:
+        if _IMPORTS_NUMBA.search(data):
             h.update(p.relative_to(root).as_posix().encode() + b"\0" + hashlib.sha256(data).digest())
     return h.hexdigest()[:16]
 

@@ -148,6 +148,28 @@ def main(argv=None):
         return EXIT_BROKEN_PIPE
 
 
+def _interrupt_handlers():
+    """A SIGINT handler that notes the interrupt before raising KeyboardInterrupt, and an
+    unraisable-exception hook that stays silent once it has: an interrupt inside numba's compiler
+    leaves half-built llvmlite objects whose ``__del__`` fails as they are collected, which would
+    print tracebacks after the one-line ``interrupted``."""
+    import signal
+
+    seen = []
+    default_hook = sys.unraisablehook
+
+    def on_sigint(signum, frame):
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    def hook(unraisable):
+        if not seen:
+            default_hook(unraisable)
+
+    signal.signal(signal.SIGINT, on_sigint)
+    sys.unraisablehook = hook
+
+
 def run():
     """The ``pilefit`` program: :func:`main`, then exit with its status.
 
@@ -156,6 +178,7 @@ def run():
     still be inside the interrupted parallel kernel, and a normal interpreter shutdown under
     them can crash (SIGSEGV) instead of exiting 130.
     """
+    _interrupt_handlers()
     status = main()
     if status == EXIT_INTERRUPTED:
         for stream in (sys.stdout, sys.stderr):
