@@ -380,3 +380,17 @@ def test_fit_command_warns_when_no_texel_is_valid(capsys, tmp_path):
     assert main(["fit", str(tmp_path / "huge.btf"), "-o", str(out), "--preset", "fast", "--raw", "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "huge.btf: 0 of 12 texels valid" in err and "implausible value" in err
+
+
+def test_deferred_interrupt_holds_ctrl_c_until_the_block_ends():
+    """A SIGINT inside the block is held (the block finishes) and raised right after it."""
+    from pilefit.interrupt import deferred_interrupt
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with deferred_interrupt():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here: held, not raised
+            done.append(True)
+    assert done == [True]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..atomic import write_text
+from ..interrupt import deferred_interrupt
 from ..model import luminance, matrix_to_quat, normalize
 from ..states import STATES, brushing_direction, state_index
 from .dfmf_write import btf_file_bytes, check_free_space, write_btf, write_memory
@@ -212,14 +213,16 @@ def write_rendered_btf(path, params, lights=None, views=None, effects=None, seed
     cos_div = bool(write_kw.get("cosine_divided", False))
     nbytes = H * W * len(lights) * len(views) * 3 * 4
     if nbytes <= max_bytes:
-        vals, psnr = render_btf_values(params, lights, views, effects, seed=seed, cosine_divided=cos_div)
+        with deferred_interrupt():  # Ctrl-C waits for the parallel kernels (pilefit.interrupt)
+            vals, psnr = render_btf_values(params, lights, views, effects, seed=seed, cosine_divided=cos_div)
         res = write_btf(path, vals, lights, views, n_components=n_components, seed=svd_seed, **write_kw)
     else:
         psnr = np.zeros((H, W), np.float32)
 
         def block(x0, y0, w, h):
-            v, p = render_btf_values(params, lights, views, effects, seed=seed, cosine_divided=cos_div,
-                                     region=(x0, y0, w, h))
+            with deferred_interrupt():
+                v, p = render_btf_values(params, lights, views, effects, seed=seed, cosine_divided=cos_div,
+                                         region=(x0, y0, w, h))
             psnr[y0:y0 + h, x0:x0 + w] = p
             return v
 
