@@ -10,12 +10,18 @@ Value convention: stored values are ``f cos(theta_i)`` unless ``BTF.cosine_divid
 :func:`to_brdf` / ``brdf=True`` gives ``f``.
 """
 
-from .directions import DOME1_RINGS, dome1_directions, from_spherical, stereographic, to_spherical
-from .colour import COLOUR_MODELS
-from .dfmf_layout import BTFError
-from .dfmf_read import BTF, btf_header, read_btf, to_brdf
-from .dfmf_write import write_btf, write_btf_factors
-from .interp import BTFInterpolator, interpolate_values
+# Every name is imported on first use (PEP 562), so a light submodule (``pilefit.btf.effects``,
+# ``pilefit.btf.directions``) does not pull in numba, SciPy and the compiled readers.
+_WHERE = {
+    "DOME1_RINGS": "directions", "dome1_directions": "directions", "from_spherical": "directions",
+    "stereographic": "directions", "to_spherical": "directions",
+    "COLOUR_MODELS": "colour", "BTFError": "dfmf_layout",
+    "BTF": "dfmf_read", "btf_header": "dfmf_read", "read_btf": "dfmf_read", "to_brdf": "dfmf_read",
+    "write_btf": "dfmf_write", "write_btf_factors": "dfmf_write",
+    "BTFInterpolator": "interp", "interpolate_values": "interp",
+    "DEFAULT_EFFECTS": "effects", "CLEAN_EFFECTS": "effects",
+    "synthesize_dataset": "synth", "render_btf_values": "synth", "synthetic_params": "synth",
+}
 
 __all__ = [
     "DOME1_RINGS", "dome1_directions", "from_spherical", "to_spherical", "stereographic",
@@ -25,9 +31,14 @@ __all__ = [
 ]
 
 
-def __getattr__(name):  # synthesis pulls in the kernels and textures: import it lazily
-    if name in ("synthesize_dataset", "render_btf_values", "synthetic_params", "DEFAULT_EFFECTS",
-                "CLEAN_EFFECTS"):
-        from . import synth
-        return getattr(synth, name)
+def __getattr__(name):
+    if name in _WHERE:
+        import importlib
+        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+        globals()[name] = value  # imported once
+        return value
     raise AttributeError(f"module 'pilefit.btf' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -13,13 +13,76 @@ cosine should not be interpolated with the data.
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
+
 import numpy as np
 from numba import njit, prange
-from scipy.spatial import Delaunay
 
+from .._numba_cache import cache_root
 from .directions import stereographic
 
-__all__ = ["Triangulation", "BTFInterpolator", "interpolate_values"]
+__all__ = ["Triangulation", "BTFInterpolator", "interpolate_values", "delaunay_arrays"]
+
+
+def _triangulation_cache():
+    """Folder of cached triangulations: ``$XDG_CACHE_HOME/pilefit/triangulations``."""
+    return cache_root().parent / "triangulations"
+
+
+def _scipy_delaunay(points):
+    from scipy.spatial import Delaunay  # deferred: SciPy's spatial module costs 0.4 s to import
+
+    try:
+        tri = Delaunay(points)
+    except Exception as exc:  # scipy raises QhullError for degenerate point sets
+        raise ValueError(f"cannot triangulate the directions ({exc})") from exc
+    return tri
+
+
+def delaunay_arrays(points):
+    """SciPy's Delaunay triangulation of 2-D points, as plain arrays, cached on disk.
+
+    Every BTF of one dome has the same directions, so the triangulation is computed once per
+    machine and read back afterwards (a process that only fits does not import
+    ``scipy.spatial``). The cache is keyed by the points' bytes and the SciPy version; an
+    unreadable or damaged entry is recomputed, and a cache that cannot be written is skipped.
+
+    Parameters
+    ----------
+    points : ndarray (n, 2) float64
+
+    Returns
+    -------
+    simplices : ndarray (T, 3) int64    vertex indices of each triangle
+    transform : ndarray (T, 3, 2) float64  ``scipy.spatial.Delaunay.transform``
+    hull : ndarray (E, 2) int64          vertex indices of the boundary edges
+    """
+    from importlib.metadata import version
+
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    key = hashlib.sha256(points.tobytes() + str(points.shape).encode() + version("scipy").encode()).hexdigest()[:24]
+    path = _triangulation_cache() / f"{key}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = z["simplices"], z["transform"], z["hull"]
+        if arrays[0].ndim == 2 and arrays[0].shape[1] == 3 and arrays[1].shape == (len(arrays[0]), 3, 2):
+            return arrays
+    except Exception:  # guard: no entry yet, or a damaged one (OSError, BadZipFile, KeyError, ...)
+        pass
+    tri = _scipy_delaunay(points)
+    arrays = (tri.simplices.astype(np.int64), np.ascontiguousarray(tri.transform, dtype=np.float64),
+              tri.convex_hull.astype(np.int64))
+    try:  # written to a temporary name and renamed: a reader never sees half a file
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, simplices=arrays[0], transform=arrays[1], hull=arrays[2])
+        os.replace(tmp, path)
+    except OSError:  # guard: read-only or full cache; the triangulation is still correct
+        pass
+    return arrays
 
 
 class Triangulation:
@@ -36,12 +99,8 @@ class Triangulation:
             raise ValueError(f"need an (n >= 3, 3) array of finite directions, got shape {dirs.shape}")
         self.dirs = dirs
         self.points = stereographic(dirs)
-        try:
-            self.tri = Delaunay(self.points)
-        except Exception as exc:  # scipy raises QhullError for degenerate point sets
-            raise ValueError(f"cannot triangulate the directions ({exc})") from exc
-        edges = self.tri.convex_hull  # (E, 2) vertex indices of the boundary edges
-        self.hull_edges = edges
+        self.simplices, self.transform, edges = delaunay_arrays(self.points)
+        self.hull_edges = edges  # (E, 2) vertex indices of the boundary edges
         self._a = self.points[edges[:, 0]]
         self._d = self.points[edges[:, 1]] - self._a
         self._dd = np.maximum(np.sum(self._d ** 2, axis=1), 1e-300)  # guard: repeated points
@@ -70,9 +129,9 @@ class Triangulation:
         p = stereographic(w.reshape(-1, 3))
         if self._grid is None:
             self._build_grid()
-        idx, wts = _locate(p, self.points, self.tri.simplices.astype(np.int64), self._bary,
+        idx, wts = _locate(p, self.points, self.simplices, self._bary,
                            self._cell_start, self._cell_tris, self._grid_n, self._grid_lo,
-                           self._grid_h, self.hull_edges.astype(np.int64), self._a, self._d, self._dd)
+                           self._grid_h, self.hull_edges, self._a, self._d, self._dd)
         return idx.reshape(lead + (3,)), wts.reshape(lead + (3,))
 
     def weights_scipy(self, w):
@@ -80,17 +139,18 @@ class Triangulation:
         w = np.asarray(w, dtype=np.float64)
         lead = w.shape[:-1]
         p = stereographic(w.reshape(-1, 3))
-        s = self.tri.find_simplex(p)
+        tri = _scipy_delaunay(self.points)
+        s = tri.find_simplex(p)
         idx = np.empty((len(p), 3), np.int64)
         wts = np.empty((len(p), 3), np.float64)
         inside = s >= 0
         si = s[inside]
-        T = self.tri.transform[si]
+        T = tri.transform[si]
         b = np.einsum("nij,nj->ni", T[:, :2], p[inside] - T[:, 2])
         bary = np.concatenate([b, 1.0 - b.sum(axis=1, keepdims=True)], axis=1)
         bary = np.clip(bary, 0.0, None)  # guard: round-off on an edge
         wts[inside] = bary / bary.sum(axis=1, keepdims=True)
-        idx[inside] = self.tri.simplices[si]
+        idx[inside] = tri.simplices[si]
         out = ~inside
         if np.any(out):
             q = p[out]
@@ -109,7 +169,7 @@ class Triangulation:
         lo = self.points.min(axis=0) - 1e-9
         hi = self.points.max(axis=0) + 1e-9
         h = (hi - lo) / n
-        tri = self.tri.simplices
+        tri = self.simplices
         pts = self.points[tri]  # (T, 3, 2)
         bmin = np.floor((pts.min(axis=1) - lo) / h).astype(int).clip(0, n - 1)
         bmax = np.floor((pts.max(axis=1) - lo) / h).astype(int).clip(0, n - 1)
@@ -123,7 +183,7 @@ class Triangulation:
         self._cell_tris = np.array([t for x in lists for t in x], np.int64)
         self._grid_n, self._grid_lo, self._grid_h = n, lo, h
         self._grid = True
-        self._bary = np.ascontiguousarray(self.tri.transform)  # (T, 3, 2)
+        self._bary = self.transform  # (T, 3, 2)
 
 
 @njit(cache=True, parallel=True)

@@ -37,6 +37,7 @@ from ..model import luminance, matrix_to_quat, normalize
 from ..states import STATES, brushing_direction, state_index
 from .dfmf_write import btf_file_bytes, check_free_space, write_btf, write_memory
 from .directions import dome1_directions
+from .effects import DENSE_VALUES_MAX
 from .synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values, render_memory
 from .synth_render import resolve_effects as _effects
 
@@ -141,10 +142,6 @@ def fits_to_params(fits, crop=None):
         out[k] = a
     return out
 
-
-#: Largest rendered values (float32 bytes) a synthesis keeps in memory (64 x 64 texels at the
-#: 151 x 151 Dome 1 pairs are 1.12e9); larger images are rendered and written block by block.
-DENSE_VALUES_MAX = 1_250_000_000
 
 #: Texels per side of the blocks rendered for the block-by-block writer.
 _BLOCK = 32

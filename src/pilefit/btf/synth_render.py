@@ -47,32 +47,19 @@ from ..model import quat_to_matrix
 from .directions import dome1_directions
 from .noise import _gauss2
 from ..terms import lobe2_sigma, masking_factor
+from .effects import CLEAN_EFFECTS, DEFAULT_EFFECTS, EFFECT_KEYS, OFF_EFFECTS
 from .synth_height import render_with_height, resolve_height_field
 
 __all__ = ["DEFAULT_EFFECTS", "CLEAN_EFFECTS", "resolve_effects", "parallax_offsets", "render_btf_values",
            "render_memory"]
 
-#: Realistic default: every effect on, DFMF compressed to 64 components.
-DEFAULT_EFFECTS = dict(noise=0.01, noise_floor=2e-4, shadowing=0.5, interreflection=0.05,
-                       parallax=0.5, compression=64)
-
-#: Clean data for recovery tests: eq. 5 plus 1 % relative noise, stored losslessly.
-CLEAN_EFFECTS = dict(noise=0.01, noise_floor=0.0, shadowing=0.0, interreflection=0.0,
-                     parallax=0.0, compression=None)
-
-#: Every effect off: a missing key in an ``effects`` dict means this.
-_OFF = dict(noise=0.0, noise_floor=0.0, shadowing=0.0, interreflection=0.0, parallax=0.0, compression=None)
-
-_KEYS = set(DEFAULT_EFFECTS) | {"height_field", "second_lobe"}  # opt-in, absent unless given
-
-
 def resolve_effects(effects):
     """The complete effects dict: ``None`` -> :data:`DEFAULT_EFFECTS`; missing keys are off; checked."""
-    eff = dict(DEFAULT_EFFECTS if effects is None else _OFF)
+    eff = dict(DEFAULT_EFFECTS if effects is None else OFF_EFFECTS)
     if effects is not None:
-        unknown = set(effects) - _KEYS
+        unknown = set(effects) - EFFECT_KEYS
         if unknown:
-            raise ValueError(f"unknown effects {sorted(unknown)}; known: {sorted(_KEYS)}")
+            raise ValueError(f"unknown effects {sorted(unknown)}; known: {sorted(EFFECT_KEYS)}")
         eff.update(effects)
     for k in ("noise", "noise_floor", "shadowing", "interreflection", "parallax"):
         v = float(eff[k])

@@ -59,7 +59,6 @@ def run(args):
     from ..fit.pool import describe_pool, needs_pool
     from ..fit.tile import pool_state
     from ..fit.validity import validity_warning
-    from ..post import POST_DEFAULTS, postprocess_states
     from ..registered import open_fitted
     from ..terms import describe_terms
     from ..textures import write_texture
@@ -108,6 +107,8 @@ def run(args):
     if pooled is not None:
         attrs["pilefit.pool"] = json.dumps(pooled, sort_keys=True)
     if not args.raw:  # the post-processing of the pipeline (section 4.3), for one state
+        from ..post import POST_DEFAULTS, postprocess_states  # deferred: --raw fits skip SciPy's ndimage
+
         state = _state_of(args.btf, args.state)
         name = state or "state"
         done, reports = postprocess_states({name: params},

@@ -21,7 +21,7 @@ def _k(text):
 
 
 def register(sub):
-    from ..btf.synth import DEFAULT_EFFECTS, DENSE_VALUES_MAX
+    from ..btf.effects import DEFAULT_EFFECTS, DENSE_VALUES_MAX
     from ..terms import LOBE2_EXPONENT
     from ..states import STATES
 
@@ -69,7 +69,7 @@ def register(sub):
 
 
 def _in_memory(args):
-    from ..btf.synth import DENSE_VALUES_MAX
+    from ..btf.effects import DENSE_VALUES_MAX
 
     if args.in_memory is None:
         return DENSE_VALUES_MAX
@@ -133,7 +133,7 @@ def _check_schema(args, eff):
 
 
 def run(args):
-    from ..btf.synth import CLEAN_EFFECTS, DEFAULT_EFFECTS
+    from ..btf.effects import CLEAN_EFFECTS, DEFAULT_EFFECTS
     from ..btf.synth_render import resolve_effects
 
     eff = dict(CLEAN_EFFECTS if args.clean else DEFAULT_EFFECTS)

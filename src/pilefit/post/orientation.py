@@ -12,7 +12,6 @@ Arrays are ``(H, W, ...)``; nothing here changes a params dict (that is
 from __future__ import annotations
 
 import numpy as np
-from skimage.measure import label as _sk_label
 
 from pilefit.model import quat_to_matrix
 
@@ -78,6 +77,8 @@ def label_regions(marks):
     labels : int ndarray, shape (H, W); 0 on marked texels, 1..K on the regions.
     count : int, K.
     """
+    from skimage.measure import label as _sk_label  # deferred: skimage and SciPy cost 0.3 s to import
+
     labels, count = _sk_label(~np.asarray(marks, dtype=bool), background=0, connectivity=1,
                               return_num=True)
     return labels, int(count)
