@@ -67,7 +67,8 @@ def test_border_texels_draw_from_the_views_inside_the_image(height_field_btf):
     n_border = 0
     for y in range(src.height):
         for x in range(src.width):
-            inside = reg._views_inside(x, y)
+            inside = reg._views_inside([y * src.width + x])
+            inside = None if inside is None else inside[0]
             rows = reg.pair_indices(x, y, 100, 3)
             if inside is None:  # every lookup inside: the source's draw, unchanged
                 np.testing.assert_array_equal(rows, src.pair_indices(x, y, 100, 3))
@@ -78,8 +79,14 @@ def test_border_texels_draw_from_the_views_inside_the_image(height_field_btf):
             held = reg.holdout_indices(x, y, 100, 20, 3)
             assert inside[held // L].all() and not set(held) & set(rows)
     assert 0 < n_border < src.width * src.height
+    # a block's draw is the texels' own draws, whichever texels share the block
+    fit, held = reg.draw_rows([(x, y) for y in range(src.height) for x in range(src.width)], 100, 3, n_holdout=20)
+    for k in (0, src.width - 1, src.width * src.height // 2):
+        x, y = k % src.width, k // src.width
+        np.testing.assert_array_equal(fit[k], reg.pair_indices(x, y, 100, 3))
+        np.testing.assert_array_equal(held[k], reg.holdout_indices(x, y, 100, 20, 3))
     # periodic reads never leave the image
-    assert RegisteredBTF(src, h, e, mode="wrap")._views_inside(0, 0) is None
+    assert RegisteredBTF(src, h, e, mode="wrap")._views_inside([0]) is None
 
 
 def test_whole_texel_views_are_copied_bit_for_bit(tmp_path):

@@ -165,8 +165,10 @@ class RegisteredBTF:
     # views a texel near the border draws from (_views_inside, which the draws consult)
     pairs = BTF.pairs
     holdout_pairs = BTF.holdout_pairs
+    draw_rows = BTF.draw_rows
     pair_indices = BTF.pair_indices
     holdout_indices = BTF.holdout_indices
+    _block_xy = BTF._block_xy
     _pairs_at = BTF._pairs_at
 
     def __init__(self, source, height, view_offset=None, mode="nearest"):
@@ -209,8 +211,9 @@ class RegisteredBTF:
         vs = np.arange(len(self._t)) if views is None else views
         return registration_taps(self.height_map, self._t, self.view_offset, texels, vs, self._whole, self.mode)
 
-    def _views_inside(self, x, y):
-        """Views whose lookup for texel ``(x, y)`` stays inside the image, (V,) bool; None: all of them.
+    def _views_inside(self, texels):
+        """Views whose lookups for the texels ``texels`` (N,) stay inside the image, (N, V) bool;
+        None: all of them, for every texel.
 
         Clamped (``'nearest'``) reads only: a texel near the border reads a grazing view at a
         displaced position that can leave the image, where the clamp would give it the edge
@@ -219,9 +222,9 @@ class RegisteredBTF:
         if self.mode == "wrap":
             return None
         W, H = self.source.width, self.source.height
-        px, py = registration_positions(self.height_map, self._t, self.view_offset, [int(y) * W + int(x)],
+        px, py = registration_positions(self.height_map, self._t, self.view_offset, np.asarray(texels, np.int64),
                                         np.arange(len(self._t)), self._whole)
-        inside = (px[0] >= 0) & (px[0] <= W - 1) & (py[0] >= 0) & (py[0] <= H - 1)
+        inside = (px >= 0) & (px <= W - 1) & (py >= 0) & (py <= H - 1)
         return None if inside.all() else inside
 
     def _values_at(self, t, rows, what):

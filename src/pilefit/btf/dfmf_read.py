@@ -20,6 +20,7 @@ from .colour import COLOUR_MODELS, decode_colour
 from .dfmf_layout import TAGS, BTFError
 from .dfmf_parse import Cursor, parse_common, parse_factor
 from .dfmf_parse import check_finite as _scan_finite
+from . import draws
 from .directions import from_spherical, to_spherical
 
 __all__ = ["BTF", "read_btf", "btf_header", "to_brdf"]
@@ -450,81 +451,55 @@ class BTF:
             raise BTFError(f"{self.path}: the view means overflow (NaN or Inf)")
         return out
 
-    def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
-        """Row indices ``v L + l`` of the light-view pairs of texel ``(x, y)``, sorted.
+    def draw_rows(self, xy, n_pairs, seed, view_weights=None, n_holdout=0):
+        """Rows ``v L + l`` of the fit pairs and held-out pairs of the texels ``xy`` (N, 2), sorted.
 
-        A random subset of ``n_pairs`` distinct pairs drawn with
-        ``numpy.random.default_rng([seed, x, y])``, so it depends only on the seed and the
-        texel's position. ``n_pairs`` None or ``>= L V``: all pairs in order.
-        ``view_weights`` (V,) non-negative, optional: a pair is drawn with probability
-        proportional to its view's weight (without replacement); None: uniformly.
-        Views that leave the image for this texel (:meth:`_views_inside`, a registered read
-        near the border) get weight 0, unless fewer than ``n_pairs`` pairs would remain.
+        Each texel's ``n_pairs`` distinct fit pairs and ``n_holdout`` held-out pairs (disjoint
+        from them) come from a counter-based stream keyed by the seed and the texel's position
+        (:mod:`pilefit.btf.draws`): they do not depend on the block, the tile or the machine,
+        and the fit pairs are the same whatever ``n_holdout`` is. ``view_weights`` (V,)
+        non-negative, optional: a fit pair is drawn with probability proportional to its view's
+        weight (stratified, without replacement); None: uniformly. The held-out pairs are drawn
+        uniformly from the rest. Views that leave the image for a texel (:meth:`_views_inside`,
+        a registered read near the border) are not drawn from, unless too few pairs would remain.
+
+        Returns ``fit (N, n_pairs)`` and ``held (N, n_holdout)`` int64. ValueError naming the
+        file for ``n_pairs`` outside ``[1, L V)``, ``n_holdout`` outside ``[0, L V - n_pairs]``,
+        a negative seed or bad weights.
         """
         L, V = len(self.lights), len(self.views)
         total = L * V
-        if n_pairs is None or n_pairs >= total:
-            return np.arange(total)
-        if n_pairs < 1:
-            raise ValueError(f"{self.path}: n_pairs must be >= 1, got {n_pairs}")
+        if n_holdout and (n_pairs is None or n_pairs >= total):
+            raise ValueError(f"{self.path}: n_pairs={n_pairs} uses all {total} pairs, none is left to hold out")
+        if n_pairs is None or not 1 <= n_pairs < total:
+            raise ValueError(f"{self.path}: n_pairs must be in [1, {total}), got {n_pairs}")
+        if not 0 <= n_holdout <= total - n_pairs:
+            raise ValueError(f"{self.path}: n_holdout must be in [0, {total - n_pairs}] (the pairs left after "
+                             f"n_pairs={n_pairs} of {total}), got {n_holdout}")
         if seed < 0:
             raise ValueError(f"{self.path}: seed must be >= 0, got {seed}")
-        inside = self._views_inside(x, y)
-        if inside is not None:  # a registered texel near the border: not from views that leave the image
-            w = np.ones(V) if view_weights is None else np.asarray(view_weights, dtype=np.float64)
-            if w.shape == (V,):  # (other shapes: the named error of _strata below)
-                w = np.where(inside, w, 0.0)
-                if np.count_nonzero(w) * L >= n_pairs:  # guard: too few views inside: the clamped draw
-                    view_weights = w
-        rng = np.random.default_rng([int(seed), int(x), int(y)])
-        if view_weights is None:
-            return np.sort(rng.choice(total, size=int(n_pairs), replace=False))
-        key = (np.asarray(view_weights, dtype=np.float64).tobytes(), int(n_pairs))
-        if getattr(self, "_strata_memo", (None,))[0] != key:  # the same for every texel of a fit
-            self._strata_memo = (key, self._strata(view_weights, int(n_pairs)))
-        views, counts = self._strata_memo[1]
-        L = len(self.lights)
-        rows = []
-        for v, n in zip(views, counts):  # uniformly within each stratum
-            pick = rng.choice(len(v) * L, size=int(n), replace=False)
-            rows.append(v[pick // L] * L + pick % L)
-        return np.sort(np.concatenate(rows))
+        xy = np.asarray(xy, dtype=np.int64).reshape(-1, 2)
+        inside = self._views_inside(xy[:, 1] * self.width + xy[:, 0])
+        return draws.draw_rows(xy, seed, int(n_pairs), L, V, view_weights, int(n_holdout), inside, str(self.path))
+
+    def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
+        """Row indices ``v L + l`` of the light-view pairs of texel ``(x, y)``, sorted.
+
+        The fit pairs of :meth:`draw_rows` for one texel; ``n_pairs`` None or ``>= L V``: all
+        pairs in order.
+        """
+        total = len(self.lights) * len(self.views)
+        if n_pairs is None or n_pairs >= total:
+            return np.arange(total)
+        return self.draw_rows([(x, y)], n_pairs, seed, view_weights)[0][0]
 
     def _strata(self, view_weights, n_pairs):
-        """Strata of views with equal weight and the pairs drawn from each: ``(views, counts)``.
-
-        Each stratum gets a share of ``n_pairs`` proportional to its pairs times its weight,
-        capped at its pairs (the excess goes to the others, in proportion again), rounded by
-        largest remainder: pairs drawn with probability proportional to their view's weight,
-        stratified. ValueError naming the file for weights of the wrong shape, negative or
-        non-finite, or leaving fewer than ``n_pairs`` pairs with a positive weight.
-        """
-        L, V = len(self.lights), len(self.views)
+        """Strata of the weighted draw, ``(views, counts)`` (:func:`pilefit.btf.draws.strata`)."""
+        V = len(self.views)
         w = np.asarray(view_weights, dtype=np.float64)
-        if w.shape != (V,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        if w.shape != (V,):
             raise ValueError(f"{self.path}: view_weights must be {V} finite numbers >= 0, got shape {w.shape}")
-        levels, which = np.unique(w, return_inverse=True)
-        size = np.bincount(which, minlength=len(levels)) * L
-        if size[levels > 0].sum() < n_pairs:  # guard: not enough pairs to draw distinct ones
-            raise ValueError(f"{self.path}: view_weights leave {size[levels > 0].sum()} pairs, fewer than "
-                             f"n_pairs={n_pairs}")
-        share = np.zeros(len(levels))
-        full = np.zeros(len(levels), dtype=bool)
-        for _ in range(len(levels)):  # water-filling: at most one stratum fills up per round
-            rest = n_pairs - size[full].sum()
-            mass = np.where(full | (levels <= 0), 0.0, size * levels)
-            share = np.where(full, size, rest * mass / max(mass.sum(), 1e-300))
-            over = ~full & (share > size)
-            if not over.any():
-                break
-            full |= over
-        counts = np.floor(share).astype(np.int64)
-        left = n_pairs - counts.sum()
-        if left > 0:  # largest remainders, among the strata with room
-            frac = np.where(counts < size, share - counts, -1.0)
-            counts[np.argsort(-frac, kind="stable")[:left]] += 1
-        keep = np.flatnonzero(counts > 0)
-        return [np.flatnonzero(which == k) for k in keep], counts[keep]
+        return draws.strata(w, n_pairs, len(self.lights), str(self.path))
 
     def pairs(self, x0, y0, w, h, n_pairs=4096, seed=0, brdf=False, view_weights=None):
         """A seeded random subset of light-view pairs for every texel of a block.
@@ -536,8 +511,8 @@ class BTF:
             Pairs per texel; None or ``>= L V`` gives all pairs in the fixed order
             ``v L + l`` (and ``wi``, ``wo`` are then read-only broadcast views).
         seed : int >= 0
-            Each texel's subset is drawn from ``default_rng([seed, x, y])``
-            (:meth:`pair_indices`): it does not depend on the block.
+            Each texel's subset is keyed by the seed and the texel's position
+            (:meth:`draw_rows`): it does not depend on the block.
         brdf : bool   return ``f`` instead of the stored values.
         view_weights : (V,) array, optional   draw pairs by their view's weight (:meth:`pair_indices`)
 
@@ -554,12 +529,12 @@ class BTF:
         if full:
             rows = np.broadcast_to(np.arange(L * V), (len(t), L * V))
         else:
-            rows = np.stack([self.pair_indices(x0 + i % w, y0 + i // w, n_pairs, seed, view_weights)
-                             for i in range(len(t))])
+            rows = self.draw_rows(self._block_xy(x0, y0, w, h), n_pairs, seed, view_weights)[0]
         return self._pairs_at(t, rows, h, w, full, brdf, f"pairs of block x0={x0} y0={y0}")
 
-    def _views_inside(self, x, y):
-        """The views whose values texel ``(x, y)`` reads from inside the image, (V,) bool, or None: all.
+    def _views_inside(self, texels):
+        """The views whose values the texels ``texels`` (N,) read from inside the image, (N, V)
+        bool, or None: all of them.
 
         Always None for a file read as it is; a registered read (:class:`pilefit.registered.RegisteredBTF`)
         looks views up at displaced texels, which near the border can leave the image.
@@ -569,34 +544,17 @@ class BTF:
     def holdout_indices(self, x, y, n_pairs, n_holdout, seed, view_weights=None):
         """Row indices ``v L + l`` of ``n_holdout`` held-out pairs of texel ``(x, y)``, sorted.
 
-        Drawn without replacement from the pairs that :meth:`pair_indices` ``(x, y, n_pairs,
-        seed)`` does not choose (so the two sets are disjoint and the fit pairs are the same
-        whatever ``n_holdout`` is), with ``numpy.random.default_rng([seed, x, y, 1])``: a stream
-        of its own that depends only on the seed and the texel's position.
-
-        ``view_weights``: those of the fit pairs (:meth:`pair_indices`); the held-out pairs are
-        drawn uniformly from the rest either way (from the views inside the image, where a
-        registered read has views that leave it and enough pairs remain: :meth:`_views_inside`).
-
-        Raises ValueError when ``n_pairs`` covers all pairs (None or ``>= L V``: nothing is
-        left to hold out) or when fewer than ``n_holdout`` pairs remain.
+        The held-out pairs of :meth:`draw_rows` for one texel: disjoint from the fit pairs of
+        :meth:`pair_indices` ``(x, y, n_pairs, seed, view_weights)``. ValueError when ``n_pairs``
+        covers all pairs (None or ``>= L V``: nothing is left to hold out) or when fewer than
+        ``n_holdout`` pairs remain.
         """
-        total = len(self.lights) * len(self.views)
-        if n_pairs is None or n_pairs >= total:
-            raise ValueError(f"{self.path}: n_pairs={n_pairs} uses all {total} pairs, none is left to hold out")
-        if not 0 <= n_holdout <= total - n_pairs:
-            raise ValueError(f"{self.path}: n_holdout must be in [0, {total - n_pairs}] (the pairs left after "
-                             f"n_pairs={n_pairs} of {total}), got {n_holdout}")
-        free = np.ones(total, dtype=bool)
-        free[self.pair_indices(x, y, n_pairs, seed, view_weights)] = False
-        inside = self._views_inside(x, y)
-        if inside is not None:  # a registered texel near the border: not from views that leave the image
-            keep = free & np.repeat(inside, len(self.lights))
-            if keep.sum() >= n_holdout:
-                free = keep
-        rest = np.flatnonzero(free)
-        rng = np.random.default_rng([int(seed), int(x), int(y), 1])
-        return np.sort(rest[rng.choice(len(rest), size=int(n_holdout), replace=False)])
+        return self.draw_rows([(x, y)], n_pairs, seed, view_weights, n_holdout)[1][0]
+
+    def _block_xy(self, x0, y0, w, h):
+        """Columns and rows (N, 2) of the texels of a block, row by row."""
+        yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
+        return np.stack([xx.ravel(), yy.ravel()], axis=1)
 
     def holdout_pairs(self, x0, y0, w, h, n_pairs, n_holdout, seed=0, brdf=False, view_weights=None):
         """The held-out light-view pairs of every texel of a block (:meth:`holdout_indices`).
@@ -607,8 +565,7 @@ class BTF:
         """
         self._check_block(x0, y0, w, h)
         t = self._texels(x0, y0, w, h)
-        rows = np.stack([self.holdout_indices(x0 + i % w, y0 + i // w, n_pairs, n_holdout, seed, view_weights)
-                         for i in range(len(t))])
+        rows = self.draw_rows(self._block_xy(x0, y0, w, h), n_pairs, seed, view_weights, n_holdout)[1]
         return self._pairs_at(t, rows, h, w, False, brdf, f"held-out pairs of block x0={x0} y0={y0}")
 
     def _values_at(self, t, rows, what):
