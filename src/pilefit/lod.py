@@ -1,0 +1,441 @@
+"""Level-of-detail pyramids of fitted SVBRDF textures that filter the SGGX lobe correctly.
+
+A texel of level ``l`` covers the ``2^l x 2^l`` block of level-0 texels ``[i 2^l, (i+1) 2^l) x
+[j 2^l, (j+1) 2^l)`` (its *footprint*), clipped to the texture. :func:`build_pyramid` computes
+every level from sums over that footprint (each level from the previous level's *sums*, not its
+rounded parameters), so a level is the exact box average of level 0, also where an odd size
+leaves a parent with fewer children.
+
+What is averaged, and how (Heitz et al. 2015: a mixture of SGGX lobes is represented by the
+average of their matrices ``S``):
+
+* ``S = R diag(sx^2, sy^2, 1) R^T`` of each valid level-0 texel, scaled to unit determinant
+  (:data:`S_SCALE`; eq. 5 does not see the scale of ``S``, the average does: the scale is the
+  weight of the texel's lobe in the mixture) and weighted by the luminance of its ``ks`` (the
+  lobe's share of the specular light; a diffuse-only texel, ``ks = 0``, adds nothing to the
+  lobe), is averaged over the footprint; the mean is decomposed back into basis and sigmas in
+  the texture's canonical form (:func:`sggx_decompose`: ``n`` the eigenvector nearest ``+z``
+  with ``n.z >= 0``, the scale fixed by ``sigma_z = 1``, ``sx <= sy``, ``t`` oriented along the
+  footprint's mean tangent and the quaternion's sign along the footprint's mean quaternion,
+  as the field's orientation of :mod:`pilefit.post` does).
+* ``ks``, ``kd`` and the light-transport weights ``masking``, ``multiscatter``, ``lobe2`` are
+  averaged linearly over the valid texels of the footprint (the second lobe's ``sigma2``
+  follows the averaged ``sigma``, as in brushing); ``terms`` is the OR of the masks of the
+  valid texels.
+* Validity: a texel is used where ``valid != 0`` (all texels when the set has no ``valid``)
+  and its parameters are finite; a parent with no valid texel in its footprint is invalid
+  (``valid = 0``) and holds the documented fallback ``kd = ks = 0``, identity basis,
+  ``sigma = (1, 1)`` (and 0 for the term channels).
+* The fit's diagnostics (``psnr``, ``rmse``, standard errors, ...) describe a fit, not a
+  filtered texel: the levels above 0 do not carry them.
+
+The naive alternative a real-time engine would use (average the quaternions, sign-aligned to
+the first valid child and normalised, and the sigmas, level by level from the previous one) is
+:func:`build_pyramid` with ``method="naive"``; ``benchmarks/bench_pyramid.py`` measures both
+against the supersampled reference (``docs/textures.md``, section *Level of detail*).
+
+Every function is a pure function on arrays (NumPy only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import luminance
+from .params import check_params
+from .rotations import matrix_to_quat, quat_to_matrix
+
+__all__ = ["S_SCALE", "level_shapes", "sggx_matrices", "sggx_decompose", "build_pyramid", "footprint_mean",
+           "dome1_pairs", "pyramid_psnr"]
+
+#: The scale of ``S`` before averaging: ``"det"`` (unit determinant, the same ellipsoid volume for
+#: every lobe; measured in ``benchmarks/bench_pyramid.py --variants``: unit trace is within 0.6 dB,
+#: the stored scale ``sigma_z = 1`` 1-3 dB worse at levels 1-4 of the real fits).
+S_SCALE = "det"
+
+#: Keys of a pyramid level besides the model (:data:`pilefit.params.MODEL_KEYS`).
+_LINEAR_TERMS = ("masking", "multiscatter", "lobe2")
+
+
+def level_shapes(shape):
+    """The texel shapes of every level of a pyramid over a texture of shape ``(H, W)``.
+
+    Each level halves both sides, rounding up (``ceil(n / 2)``; a side of 1 stays 1, as in
+    OpenGL mipmaps), down to ``(1, 1)``.
+
+    Parameters
+    ----------
+    shape : (int, int)   ``(H, W)``, both >= 1.
+
+    Returns
+    -------
+    list of (int, int), level 0 first: ``(H, W)`` alone for a 1 x 1 texture; a 1 x N texture
+    halves N only.
+    """
+    h, w = (int(v) for v in shape)
+    if h < 1 or w < 1:
+        raise ValueError(f"a pyramid needs a texture of at least 1 x 1 texels, got {h} x {w}")
+    out = [(h, w)]
+    while h > 1 or w > 1:
+        h, w = (h + 1) // 2, (w + 1) // 2
+        out.append((h, w))
+    return out
+
+
+def sggx_matrices(basis, sigma, scale=S_SCALE):
+    """The SGGX matrices ``S = R diag(sx^2, sy^2, 1) R^T`` of texels, rescaled for averaging.
+
+    Parameters
+    ----------
+    basis : array_like (..., 4)   quaternions ``(x, y, z, w)`` (normalised here)
+    sigma : array_like (..., 2)   standard deviations along ``t``, ``b`` (> 0)
+    scale : {"det", "trace", "unit_n"}
+        ``"det"``: ``det S = 1`` (the default, :data:`S_SCALE`); ``"trace"``: ``trace S = 1``;
+        ``"unit_n"``: as stored (``sigma_z = 1``).
+
+    Returns
+    -------
+    S : ndarray (..., 3, 3) float64, symmetric positive definite, dimensionless.
+    """
+    R = quat_to_matrix(np.asarray(basis, dtype=np.float64))
+    s = np.asarray(sigma, dtype=np.float64)
+    lam = np.concatenate([s * s, np.ones(s.shape[:-1] + (1,))], -1)
+    if scale == "trace":
+        lam = lam / np.sum(lam, -1, keepdims=True)
+    elif scale == "det":
+        lam = lam / np.cbrt(np.prod(lam, -1, keepdims=True))
+    elif scale != "unit_n":
+        raise ValueError(f"unknown scale of S {scale!r} (det, trace, unit_n)")
+    return np.einsum("...ik,...k,...jk->...ij", R, lam, R)
+
+
+def sggx_decompose(S, t_ref=None, q_ref=None):
+    """Basis and sigmas of SGGX matrices in the texture's canonical form.
+
+    The eigenvector of ``S`` nearest ``+z`` (largest ``|z|``) is ``n``, turned to ``n.z >= 0``;
+    the scale is fixed by its eigenvalue (``sigma_z = 1``); of the two others ``t`` has the
+    smaller eigenvalue (``sx <= sy``), pointing along ``t_ref`` where given (``t . t_ref >= 0``),
+    and ``b = n x t`` (a proper rotation). The quaternion's sign follows ``q_ref`` where given
+    (``q . q_ref >= 0``), else ``w >= 0``. So ``S`` is reproduced up to scale and the result
+    passes :func:`pilefit.post.is_canonical`.
+
+    Parameters
+    ----------
+    S : array_like (..., 3, 3)   symmetric positive definite
+    t_ref : array_like (..., 3), optional
+    q_ref : array_like (..., 4), optional
+
+    Returns
+    -------
+    basis : ndarray (..., 4) float64 unit quaternions ``(x, y, z, w)`` of ``[t b n]``
+    sigma : ndarray (..., 2) float64, ``sqrt(lambda_t / lambda_n)``, ``sqrt(lambda_b / lambda_n)``
+
+    Guard: eigenvalues are clamped at ``1e-30`` times the largest (a degenerate ``S`` gives a
+    tiny positive sigma, never 0 or NaN).
+    """
+    S = np.asarray(S, dtype=np.float64)
+    S = 0.5 * (S + np.swapaxes(S, -1, -2))
+    lam, V = np.linalg.eigh(S)  # ascending eigenvalues, eigenvectors as columns
+    lam = np.maximum(lam, 1e-30 * np.max(np.abs(lam), -1, keepdims=True) + 1e-300)
+    k = np.argmax(np.abs(V[..., 2, :]), -1)  # the axis nearest +z carries sigma_z = 1
+    others = np.array([[1, 2], [0, 2], [0, 1]])[k]  # ascending: t has the smaller eigenvalue
+    take = lambda idx: np.take_along_axis(V, idx[..., None, :], -1)  # noqa: E731
+    n = take(k[..., None])[..., 0]
+    tb = take(others)
+    t = tb[..., 0]
+    lam_n = np.take_along_axis(lam, k[..., None], -1)[..., 0]
+    lam_tb = np.take_along_axis(lam, others, -1)
+    n = n * np.where(n[..., 2:3] < 0, -1.0, 1.0)
+    if t_ref is not None:
+        t = t * np.where(np.sum(t * np.asarray(t_ref, dtype=np.float64), -1, keepdims=True) < 0, -1.0, 1.0)
+    b = np.cross(n, t)
+    q = matrix_to_quat(np.stack([t, b, n], -1))
+    if q_ref is not None:
+        q = q * np.where(np.sum(q * np.asarray(q_ref, dtype=np.float64), -1, keepdims=True) < 0, -1.0, 1.0)
+    sigma = np.sqrt(lam_tb / lam_n[..., None])
+    return q, sigma
+
+
+def _usable(params, shape):
+    """Boolean (H, W): ``valid != 0`` (all when absent) and finite model parameters."""
+    ok = np.ones(shape, dtype=bool)
+    if "valid" in params:
+        ok &= np.asarray(params["valid"]).reshape(shape) != 0
+    for key in ("kd", "ks", "basis", "sigma"):
+        a = np.asarray(params[key], dtype=np.float64)
+        ok &= np.all(np.isfinite(a), -1)
+    ok &= np.all(np.asarray(params["sigma"], dtype=np.float64) > 0, -1)
+    ok &= np.linalg.norm(np.asarray(params["basis"], dtype=np.float64), axis=-1) > 0
+    return ok
+
+
+def _box_sum(a, shape):
+    """Sum ``a`` (H, W, ...) over 2 x 2 blocks into ``shape`` (ceil(H/2), ceil(W/2)); odd sides padded with 0."""
+    h, w = a.shape[:2]
+    H2, W2 = shape
+    if (h, w) != (2 * H2, 2 * W2):
+        pad = [(0, 2 * H2 - h), (0, 2 * W2 - w)] + [(0, 0)] * (a.ndim - 2)
+        a = np.pad(a, pad)
+    return a.reshape((H2, 2, W2, 2) + a.shape[2:]).sum(axis=(1, 3))
+
+
+def _box_or(a, shape):
+    """Bitwise OR of whole numbers ``a`` (H, W) over 2 x 2 blocks (odd sides padded with 0)."""
+    h, w = a.shape
+    H2, W2 = shape
+    a = np.pad(a, [(0, 2 * H2 - h), (0, 2 * W2 - w)])
+    b = a.reshape(H2, 2, W2, 2)
+    return b[:, 0, :, 0] | b[:, 0, :, 1] | b[:, 1, :, 0] | b[:, 1, :, 1]
+
+
+def _level0(params, shape, ok):
+    """The model keys of level 0 as given, plus ``valid`` (float32 0 / 1)."""
+    out = {k: np.asarray(params[k]) for k in ("kd", "ks", "basis", "sigma")}
+    for k in _LINEAR_TERMS + ("terms",):
+        if k in params:
+            out[k] = np.asarray(params[k])
+    out["valid"] = ok.astype(np.float32)
+    return out
+
+
+def _fallback(level, ok, dtype):
+    """The documented fallback at the invalid texels of a level dict (in place)."""
+    bad = ~ok
+    level["kd"][bad] = 0
+    level["ks"][bad] = 0
+    level["basis"][bad] = (0, 0, 0, 1)
+    level["sigma"][bad] = 1
+    for k in _LINEAR_TERMS + ("terms",):
+        if k in level:
+            level[k][bad] = 0
+    level["valid"] = ok.astype(np.float32)
+    for k in list(level):
+        level[k] = level[k].astype(dtype, copy=False)
+    return level
+
+
+def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"):
+    """The level-of-detail pyramid of a texture: level 0 and its successive 2 x 2 box reductions.
+
+    Parameters
+    ----------
+    params : dict
+        A texture's params (``pilefit.textures.read_texture``): ``kd``, ``ks`` (H, W, 3),
+        ``basis`` (H, W, 4), ``sigma`` (H, W, 2); optional ``valid`` (H, W) and the
+        light-transport channels ``masking``, ``multiscatter``, ``lobe2``, ``terms`` (H, W).
+        Other keys are ignored.
+    levels : int, optional
+        The most levels above 0 to build (default: down to 1 x 1, :func:`level_shapes`).
+    method : {"sggx", "naive"}
+        ``"sggx"`` (default): the SGGX-correct filtering of the module docstring, every level
+        the exact box average of level 0 over its footprint. ``"naive"``: each level from the
+        previous one, quaternions sign-aligned to the first valid child, averaged and
+        normalised, sigmas averaged (the baseline of ``benchmarks/bench_pyramid.py``).
+    scale : {"det", "trace", "unit_n"}
+        The scale of each texel's ``S`` before averaging (:func:`sggx_matrices`; ``"sggx"`` only).
+    weight : {"ks", "uniform"}
+        The weight of each texel's ``S`` in the mean: the luminance of its ``ks`` (default) or
+        1 (``"sggx"`` only).
+
+    Returns
+    -------
+    list of dict, level 0 first, shapes :func:`level_shapes`: each with ``kd``, ``ks``
+    (h, w, 3), ``basis`` (h, w, 4), ``sigma`` (h, w, 2), ``valid`` (h, w) and the term
+    channels the input has, in the input's float type (float32 for float32 textures). Level 0
+    holds the input arrays themselves (``valid`` added: 1 where usable, see the module
+    docstring). A 1 x 1 texture gives ``[level 0]``; a 1 x N texture halves N down to 1 x 1.
+
+    Raises
+    ------
+    ValueError
+        If a model key is missing, of the wrong component count or not on an ``(H, W)`` grid
+        (:func:`pilefit.params.check_params`), or ``method`` is unknown.
+    """
+    if method not in ("sggx", "naive"):
+        raise ValueError(f"unknown pyramid method {method!r} (sggx, naive)")
+    shape = check_params(params, where="pyramid input", valid_only=True, unit_basis=False, grid=True)
+    shapes = level_shapes(shape)
+    if levels is not None:
+        shapes = shapes[:int(levels) + 1]
+    dtype = np.result_type(np.asarray(params["sigma"]).dtype, np.float32)
+    ok = _usable(params, shape)
+    pyramid = [_level0(params, shape, ok)]
+    if len(shapes) == 1:
+        return pyramid
+    if method == "naive":
+        return _naive(pyramid, shapes, dtype)
+    terms = [k for k in _LINEAR_TERMS if k in params]
+    w = ok.astype(np.float64)
+    q = np.where(ok[..., None], np.asarray(params["basis"], dtype=np.float64), (0, 0, 0, 1))
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    s = np.where(ok[..., None], np.asarray(params["sigma"], dtype=np.float64), 1.0)
+    ks = np.where(ok[..., None], np.asarray(params["ks"], dtype=np.float64), 0.0)
+    kd = np.where(ok[..., None], np.asarray(params["kd"], dtype=np.float64), 0.0)
+    # lobe weight: luminance of ks (a lobe without specular light has no say in the mixture);
+    # where a whole footprint has ks = 0 the lobes count equally (aS below)
+    if weight not in ("ks", "uniform"):
+        raise ValueError(f"unknown weight of S {weight!r} (ks, uniform)")
+    a = w * np.maximum(luminance(ks), 0.0) if weight == "ks" else w
+    S = sggx_matrices(q, s, scale)
+    R = quat_to_matrix(q)
+    sums = {
+        "w": w, "a": a,
+        "aS": a[..., None, None] * S, "wS": w[..., None, None] * S,
+        "t": w[..., None] * R[..., :, 0], "q": w[..., None] * q,
+        "ks": w[..., None] * ks, "kd": w[..., None] * kd,
+    }
+    for k in terms:
+        sums[k] = w * np.where(ok, np.asarray(params[k], dtype=np.float64), 0.0)
+    bits = (np.where(ok, np.asarray(params["terms"]), 0).astype(np.int64) if "terms" in params else None)
+    for shp in shapes[1:]:
+        sums = {k: _box_sum(v, shp) for k, v in sums.items()}
+        n = sums["w"]
+        okl = n > 0
+        nz = np.where(okl, n, 1.0)
+        use_a = sums["a"] > 0
+        Sm = np.where(use_a[..., None, None], sums["aS"] / np.where(use_a, sums["a"], 1.0)[..., None, None],
+                      sums["wS"] / nz[..., None, None])
+        Sm = np.where(okl[..., None, None], Sm, np.eye(3))
+        basis, sigma = sggx_decompose(Sm, t_ref=sums["t"], q_ref=sums["q"])
+        level = {"kd": sums["kd"] / nz[..., None], "ks": sums["ks"] / nz[..., None], "basis": basis,
+                 "sigma": sigma}
+        for k in terms:
+            level[k] = sums[k] / nz
+        if bits is not None:
+            bits = _box_or(bits, shp)
+            level["terms"] = bits.astype(np.float64)
+        pyramid.append(_fallback(level, okl, dtype))
+    return pyramid
+
+
+def _naive(pyramid, shapes, dtype):
+    """:func:`build_pyramid` with ``method="naive"``: each level the 2 x 2 mean of the previous one."""
+    prev = {k: np.asarray(v, dtype=np.float64) for k, v in pyramid[0].items()}
+    okp = prev["valid"] > 0
+    prev["basis"] = np.where(okp[..., None], prev["basis"], (0, 0, 0, 1))
+    for shp in shapes[1:]:
+        h, w = prev["valid"].shape
+        H2, W2 = shp
+        pad = lambda a: np.pad(a, [(0, 2 * H2 - h), (0, 2 * W2 - w)] + [(0, 0)] * (a.ndim - 2))  # noqa: E731
+        blocks = lambda a: pad(a).reshape((H2, 2, W2, 2) + a.shape[2:]).swapaxes(1, 2).reshape(  # noqa: E731
+            (H2, W2, 4) + a.shape[2:])
+        wv = blocks(okp.astype(np.float64))  # (H2, W2, 4)
+        n = wv.sum(-1)
+        okl = n > 0
+        nz = np.where(okl, n, 1.0)
+        q = blocks(prev["basis"])
+        first = np.argmax(wv > 0, -1)
+        qref = np.take_along_axis(q, first[..., None, None], -2)
+        q = q * np.where(np.sum(q * qref, -1, keepdims=True) < 0, -1.0, 1.0)
+        qm = np.sum(wv[..., None] * q, -2)
+        norm = np.linalg.norm(qm, axis=-1, keepdims=True)
+        qm = np.where(norm > 0, qm / np.where(norm > 0, norm, 1.0), (0, 0, 0, 1))
+        level = {"basis": qm}
+        for k in prev:
+            if k not in ("basis", "valid"):
+                v = blocks(prev[k])
+                ww = wv if v.ndim == 3 else wv[..., None]
+                level[k] = np.sum(ww * v, 2) / (nz if v.ndim == 3 else nz[..., None])
+        if "terms" in level:
+            level["terms"] = _box_or(np.where(okp, prev["terms"], 0).astype(np.int64), shp).astype(np.float64)
+        level = _fallback(level, okl, dtype)
+        pyramid.append(level)
+        prev = {k: np.asarray(v, dtype=np.float64) for k, v in level.items()}
+        okp = okl
+    return pyramid
+
+
+def footprint_mean(values, valid, level):
+    """Mean of per-texel level-0 values over the valid texels of each level-``level`` footprint.
+
+    The supersampled reference a pyramid level is measured against.
+
+    Parameters
+    ----------
+    values : array_like (H, W, ...)   any per-texel quantity (e.g. BRDF values per pair)
+    valid : array_like (H, W) bool
+    level : int >= 0
+
+    Returns
+    -------
+    mean : ndarray (h, w, ...) float64 (0 where a footprint has no valid texel),
+    count : ndarray (h, w) int, the valid texels of each footprint.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    ok = np.asarray(valid, dtype=bool)
+    wv = ok.astype(np.float64)
+    acc = np.where(ok.reshape(ok.shape + (1,) * (v.ndim - 2)), v, 0.0)
+    for shp in level_shapes(ok.shape)[1:int(level) + 1]:
+        acc = _box_sum(acc, shp)
+        wv = _box_sum(wv, shp)
+    nz = np.where(wv > 0, wv, 1.0)
+    return acc / nz.reshape(nz.shape + (1,) * (v.ndim - 2)), wv.astype(np.int64)
+
+
+def dome1_pairs(n_pairs=None, seed=0):
+    """Light-view pairs of the Dome 1 sampling: all 151 x 151, or ``n_pairs`` of them drawn without
+    replacement (seeded).
+
+    Returns
+    -------
+    wi, wo : ndarray (P, 3) float64 unit directions, local frame.
+    """
+    from .btf.directions import dome1_directions
+
+    d = dome1_directions()
+    li, vi = np.meshgrid(np.arange(len(d)), np.arange(len(d)), indexing="ij")
+    li, vi = li.ravel(), vi.ravel()
+    if n_pairs is not None and int(n_pairs) < len(li):
+        pick = np.sort(np.random.default_rng(seed).choice(len(li), int(n_pairs), replace=False))
+        li, vi = li[pick], vi[pick]
+    return d[li], d[vi]
+
+
+def _predict_grid(level, wi, wo, chunk=4096):
+    """``f cos_i`` (h, w, P, C) float32 of a level's texels for the pairs ``wi, wo`` (P, 3)."""
+    from .params import flatten, predict
+
+    flat, shape = flatten({k: v for k, v in level.items() if k != "terms"}, dtype=np.float64)
+    n = int(np.prod(shape))
+    P = len(wi)
+    out = np.empty((n, P, 3), np.float32)
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        sub = {k: v[a:b] for k, v in flat.items()}
+        out[a:b] = predict(np.broadcast_to(wi, (b - a, P, 3)), np.broadcast_to(wo, (b - a, P, 3)), sub)
+    return out.reshape(shape + (P, 3))
+
+
+def pyramid_psnr(pyramid, wi, wo, reference=None):
+    """Angular PSNR (dB) of every level against the supersampled reference of level 0.
+
+    For each texel of level ``l`` the reference is the mean over the valid level-0 texels of
+    its footprint of the BTF value eq. 5 predicts, ``f cos_i`` (with the light-transport terms
+    where the level has them, :func:`pilefit.params.predict`), per pair and channel; the PSNR
+    is the project's (:func:`pilefit.fit.core.psnr_rmse`: ``20 log10(max / RMSE)`` over the
+    texel's pairs and channels, max = the reference's largest value).
+
+    Parameters
+    ----------
+    pyramid : list of dict   :func:`build_pyramid`
+    wi, wo : ndarray (P, 3)   the pairs (:func:`dome1_pairs`)
+    reference : ndarray (H, W, P, 3), optional   level 0's predictions, when already computed
+
+    Returns
+    -------
+    list of ndarray (h, w) float64, level 0 first (level 0 against itself: the cap, 200 dB);
+    NaN at the invalid texels of the level.
+    """
+    from .fit.core import psnr_rmse
+
+    f0 = _predict_grid(pyramid[0], wi, wo) if reference is None else reference
+    ok0 = np.asarray(pyramid[0]["valid"]) > 0
+    out = []
+    for lvl, level in enumerate(pyramid):
+        ref, _ = footprint_mean(f0, ok0, lvl)
+        mod = f0 if lvl == 0 else _predict_grid(level, wi, wo)
+        shp = ref.shape[:2]
+        p, _ = psnr_rmse(ref.reshape((-1,) + ref.shape[2:]), mod.reshape((-1,) + mod.shape[2:]))
+        p = p.reshape(shp)
+        out.append(np.where(np.asarray(level["valid"]) > 0, p, np.nan))
+    return out
