@@ -46,7 +46,7 @@ from .params import check_params
 from .rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = ["S_SCALE", "level_shapes", "sggx_matrices", "sggx_decompose", "build_pyramid", "footprint_mean",
-           "dome1_pairs", "pyramid_psnr"]
+           "dome1_pairs", "pyramid_psnr", "level_offsets", "trilinear_taps", "screen_lod"]
 
 #: The scale of ``S`` before averaging: ``"det"`` (unit determinant, the same ellipsoid volume for
 #: every lobe; measured in ``benchmarks/bench_pyramid.py --variants``: unit trace is within 0.6 dB,
@@ -439,3 +439,113 @@ def pyramid_psnr(pyramid, wi, wo, reference=None):
         p = p.reshape(shp)
         out.append(np.where(np.asarray(level["valid"]) > 0, p, np.nan))
     return out
+
+
+# --------------------------------------------------------------------------- texture lookup
+
+
+def level_offsets(shapes):
+    """Where each level starts in the levels' texels concatenated row by row, level 0 first, (L + 1,) int."""
+    sizes = [h * w for h, w in shapes]
+    return np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+
+
+def _bilinear(shapes, lvl, x, y, wrap):
+    """The 4 bilinear taps of level ``lvl`` (N,) at level-0 coordinates ``x, y``: (idx (N, 4), w (N, 4))."""
+    sh = np.asarray(shapes, dtype=np.int64)
+    h, w = sh[lvl, 0], sh[lvl, 1]
+    s = np.exp2(lvl.astype(np.float64))
+    xl, yl = x / s - 0.5, y / s - 0.5  # texel i of a level has its centre at i + 0.5
+    c0, r0 = np.floor(xl), np.floor(yl)
+    fx, fy = xl - c0, yl - r0
+    c0, r0 = c0.astype(np.int64), r0.astype(np.int64)
+    cols, rows = np.stack([c0, c0 + 1], -1), np.stack([r0, r0 + 1], -1)
+    if wrap:
+        cols, rows = cols % w[:, None], rows % h[:, None]
+    else:
+        cols, rows = np.clip(cols, 0, (w - 1)[:, None]), np.clip(rows, 0, (h - 1)[:, None])
+    off = level_offsets(shapes)[lvl]
+    idx = off[:, None, None] + rows[:, :, None] * w[:, None, None] + cols[:, None, :]
+    wt = np.stack([1 - fy, fy], -1)[:, :, None] * np.stack([1 - fx, fx], -1)[:, None, :]
+    return idx.reshape(-1, 4), wt.reshape(-1, 4)
+
+
+def trilinear_taps(shapes, x, y, lod, wrap=False):
+    """The 8 texels and weights of a trilinear lookup in a pyramid (bilinear in two levels, linear across).
+
+    Parameters
+    ----------
+    shapes : list of (h, w)   the levels' shapes (:func:`level_shapes`)
+    x, y : array_like (N,)
+        Level-0 texel coordinates, column and row (texel ``(i, j)`` spans ``[j, j+1) x [i, i+1)``;
+        a texel of level ``l`` spans ``2^l`` of them).
+    lod : array_like (N,)
+        Level of detail, ``log2`` of the pixel's footprint in level-0 texels; clamped to
+        ``[0, L]`` (below 0: bilinear in level 0).
+    wrap : bool
+        Repeat the texture (sphere, meshes; exact where the level sides divide the level-0 sides,
+        as for power-of-two textures); otherwise clamp at the edges (the plane).
+
+    Returns
+    -------
+    idx : ndarray (N, 8) int64, texels of the levels concatenated (:func:`level_offsets`)
+    w : ndarray (N, 8) float64, the weights, summing to 1 per row; a pixel at an integer ``lod``
+        and a texel centre has weight exactly 1 on that texel and 0 on the others.
+    """
+    x = np.asarray(x, dtype=np.float64).ravel()
+    y = np.asarray(y, dtype=np.float64).ravel()
+    top = len(shapes) - 1
+    lod = np.clip(np.nan_to_num(np.asarray(lod, dtype=np.float64).ravel(), nan=0.0), 0.0, top)
+    l0 = np.minimum(np.floor(lod).astype(np.int64), top)
+    l1 = np.minimum(l0 + 1, top)
+    f = lod - l0
+    i0, w0 = _bilinear(shapes, l0, x, y, wrap)
+    i1, w1 = _bilinear(shapes, l1, x, y, wrap)
+    return np.concatenate([i0, i1], 1), np.concatenate([w0 * (1 - f)[:, None], w1 * f[:, None]], 1)
+
+
+def screen_lod(x, y, mask, period=None):
+    """Level of detail per pixel from the image-space derivatives of the texel coordinates.
+
+    ``rho = max(|d(x, y)/d column|, |d(x, y)/d row|)`` (the isotropic rule of OpenGL), from
+    forward differences between neighbouring pixels inside ``mask`` (backward at the edge of the
+    mask, none: 0), ``lod = log2(rho)``.
+
+    Parameters
+    ----------
+    x, y : ndarray (h, w)   level-0 texel coordinates of each pixel (anything outside ``mask``)
+    mask : ndarray (h, w) bool   the pixels that show the texture
+    period : (float, float), optional
+        The repeat of ``x`` and ``y`` in texels (a wrapped texture: differences are taken modulo it).
+
+    Returns
+    -------
+    lod : ndarray (h, w) float64 (``-inf`` where no neighbour differs: the taps clamp it to 0).
+    """
+    mask = np.asarray(mask, dtype=bool)
+
+    def diff(a, axis, per):
+        a = np.where(mask, a, 0.0)
+        d = np.zeros_like(a)
+        m = np.zeros_like(mask)
+        sl_a = [slice(None)] * 2
+        sl_b = [slice(None)] * 2
+        sl_a[axis], sl_b[axis] = slice(1, None), slice(None, -1)
+        fwd = np.diff(a, axis=axis)
+        both = mask[tuple(sl_a)] & mask[tuple(sl_b)]
+        if per is not None:
+            fwd = fwd - per * np.round(fwd / per)
+        d[tuple(sl_b)] = np.where(both, fwd, 0.0)  # forward difference at the lower pixel
+        m[tuple(sl_b)] = both
+        back = np.zeros_like(a)
+        back[tuple(sl_a)] = np.where(both, fwd, 0.0)
+        mb = np.zeros_like(mask)
+        mb[tuple(sl_a)] = both
+        return np.where(m, d, np.where(mb, back, 0.0))
+
+    px, py = (None, None) if period is None else period
+    dxc, dyc = diff(x, 1, px), diff(y, 1, py)
+    dxr, dyr = diff(x, 0, px), diff(y, 0, py)
+    rho = np.maximum(np.hypot(dxc, dyc), np.hypot(dxr, dyr))
+    with np.errstate(divide="ignore"):
+        return np.log2(rho)

@@ -32,10 +32,11 @@ def _check_args(args):
 
     check_finite_range(args.exposure, "--exposure", -MAX_EXPOSURE, MAX_EXPOSURE)
     check_finite_range(args.intensity, "--intensity", 0.0, 1e30)
+    if args.size is not None and args.size < 1:
+        raise ValueError(f"--size must be >= 1, got {args.size}")
     if args.geometry != "plane" and not args.btf:
-        if args.size < 1:
-            raise ValueError(f"--size must be >= 1, got {args.size}")
-        check_memory(render_memory(args.size), f"--size {args.size}")
+        size = 512 if args.size is None else args.size
+        check_memory(render_memory(size, args.filter), f"--size {size}")
     refuse_overwrite(args.output, [args.texture, args.btf, args.environment, args.mesh])
     check_writable(args.output)
     check_suffix(args.output, (".png",), "a PNG image")
@@ -63,7 +64,13 @@ def register(sub):
     p.add_argument("--intensity", type=float, default=1.0,
                    help="intensity of the --point-light (default 1)")
     p.add_argument("--environment", help="lat-long environment map (.exr with R, G, B or .npy (H, W, 3))")
-    p.add_argument("--size", type=int, default=512, help="image side for sphere / mesh (default 512)")
+    p.add_argument("--size", type=int, default=None,
+                   help="image side for sphere / mesh (default 512); plane: image width (default: the texture's, "
+                        "one texel per pixel)")
+    p.add_argument("--filter", choices=("nearest", "trilinear"), default="trilinear",
+                   help="texture lookup: trilinear in the SGGX level-of-detail pyramid (default: no aliasing where "
+                        "a pixel covers many texels; the same image as nearest at one texel per pixel) or nearest "
+                        "(the texel under the pixel's centre)")
     p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops, -64 to 64 (default 0)")
     p.add_argument("--tonemap", choices=("clamp", "reinhard"), default="clamp",
                    help="radiance to 8 bits: clamp at 1 (default) or reinhard x / (1 + x), then sRGB")
@@ -107,7 +114,7 @@ def run(args):
               f"-> {args.output}")
         return 0
     if args.geometry == "plane":
-        img = render.render_flat(params, wi, wo)
+        img = render.render_flat(params, wi, wo, size=args.size, filter=args.filter)
     else:
         light = wi
         if args.point_light:
@@ -117,8 +124,9 @@ def run(args):
                 raise ValueError(f"--point-light expects X,Y,Z, got {args.point_light!r}") from None
             light = {"position": pos, "intensity": args.intensity}
         env = _environment(args.environment) if args.environment else None
+        size = 512 if args.size is None else args.size
         if args.geometry == "sphere":
-            img, _ = render.render_sphere(params, light, wo, args.size, env)
+            img, _ = render.render_sphere(params, light, wo, size, env, filter=args.filter)
         else:
             if not args.mesh:
                 raise ValueError("--geometry mesh needs --mesh FILE")
@@ -128,7 +136,7 @@ def run(args):
                 mesh = pv.read(args.mesh)
             except Exception as exc:  # PyVista raises many types for unreadable files
                 raise ValueError(f"{args.mesh}: not a readable mesh ({exc})") from None
-            img, _ = render.render_mesh(params, mesh, light, wo, args.size, env)
+            img, _ = render.render_mesh(params, mesh, light, wo, size, env, filter=args.filter)
     render.write_png(args.output, render.tonemap(img, args.exposure, args.tonemap))
     print(f"{args.output}: {img.shape[1]}x{img.shape[0]}, max radiance {float(img.max()):.4g}")
     return 0

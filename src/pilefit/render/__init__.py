@@ -35,6 +35,13 @@ Geometry
 * any UV-mapped PyVista mesh (:func:`render_mesh`): rasterised with a z-buffer in compiled
   code; the texture frame follows the UV parameterisation (``x`` along increasing ``u``).
 
+Texture filter (``filter=``, all three): ``nearest`` (the library's default) shades the texel
+under each pixel's centre; ``trilinear`` looks up the SGGX level-of-detail pyramid
+(:func:`pilefit.lod.build_pyramid`): bilinear in the two levels nearest the pixel's footprint,
+linear between them, the radiance of the 8 taps blended (the compiled loops run once per tap,
+unchanged). The footprint is ``W / width`` texels on the plane and comes from the image-space
+differences of the texel coordinates on the sphere and meshes (:func:`pilefit.lod.screen_lod`).
+
 World frame of the sphere and meshes: ``z`` up; view and light directions point *from* the
 object toward the camera / light.
 
@@ -53,7 +60,7 @@ from .environment import environment_samples
 from .image import MAX_EXPOSURE, tonemap, write_png
 from .shade import _camera, _shade, _shade_env, _unit  # noqa: F401  (used by tests and pilefit.mitsuba)
 from .shade import _shade_env_terms, _shade_terms  # noqa: F401  (used by tests)
-from .shade import direction, render_flat, render_memory, render_mesh, render_sphere, texture_params
+from .shade import FILTERS, direction, pyramid_params, render_flat, render_memory, render_mesh, render_sphere, texture_params
 
 __all__ = [
     "direction",
@@ -66,6 +73,8 @@ __all__ = [
     "render_comparison",
     "comparison_image",
     "texture_params",
+    "pyramid_params",
+    "FILTERS",
     "render_memory",
     "MAX_EXPOSURE",
 ]

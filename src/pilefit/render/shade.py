@@ -22,7 +22,7 @@ from ..params import COMPONENT_COUNTS, check_params
 from ..terms import lobe2_sigma, terms_of
 from .environment import environment_samples
 
-__all__ = ["direction", "texture_params", "render_flat", "render_sphere", "render_mesh", "render_memory"]
+__all__ = ["FILTERS", "direction", "texture_params", "pyramid_params", "render_flat", "render_sphere", "render_mesh", "render_memory"]
 
 #: Pixels per parallel work item of the shading loops.
 _CHUNK = 1024
@@ -58,6 +58,45 @@ def texture_params(params):
                                                              for a in st)
         out["sigma2"] = np.ascontiguousarray(lobe2_sigma(out["sigma"]))
     return out, shape
+
+
+#: The texture filters of the renderers: one texel per pixel, or trilinear in the SGGX pyramid.
+FILTERS = ("nearest", "trilinear")
+
+
+def _check_filter(filter):
+    if filter not in FILTERS:
+        raise ValueError(f"unknown texture filter {filter!r} ({', '.join(FILTERS)})")
+
+
+def pyramid_params(params):
+    """Kernel arrays of every level of the SGGX pyramid of a texture (:func:`pilefit.lod.build_pyramid`).
+
+    Returns ``(arrays, shapes)``: ``arrays`` as :func:`texture_params`, the levels' texels
+    concatenated row by row, level 0 first (:func:`pilefit.lod.level_offsets`); ``shapes`` the
+    levels' ``(h, w)``.
+    """
+    from ..lod import build_pyramid
+
+    texture_params(params)  # the one check, naming the key, before the pyramid
+    pyr = build_pyramid(params)
+    keys = [k for k in pyr[0] if k not in ("valid", "terms")]
+    cat = {k: np.concatenate([np.reshape(np.asarray(lv[k], dtype=np.float64), (1, -1) + np.shape(lv[k])[2:])
+                              for lv in pyr], axis=1) for k in keys}
+    p, _ = texture_params(cat)
+    return p, [lv["sigma"].shape[:2] for lv in pyr]
+
+
+def _filtered(shade, idx, wts):
+    """``sum_k wts[:, k] shade(idx[:, k])`` over the taps of :func:`pilefit.lod.trilinear_taps`;
+    a tap whose weight is 0 at every pixel is not shaded."""
+    out = None
+    for k in range(idx.shape[1]):
+        if not np.any(wts[:, k]):
+            continue
+        v = wts[:, k:k + 1] * shade(np.ascontiguousarray(idx[:, k]))
+        out = v if out is None else out + v
+    return out
 
 
 # --------------------------------------------------------------------------- compiled shading
@@ -198,7 +237,7 @@ def _unit(v, name):
     return v / np.linalg.norm(v)
 
 
-def render_flat(params, light, view):
+def render_flat(params, light, view, size=None, filter="nearest"):
     """The flat patch as the BTF saw it: orthographic, one texel per pixel (figures 8, 9).
 
     Parameters
@@ -208,20 +247,57 @@ def render_flat(params, light, view):
     light, view : array_like (3,)
         Directions to the (directional, unit-irradiance) light and to the camera, local
         frame (z = normal). Build them from angles with :func:`direction`.
+    size : int, optional
+        Image width in pixels (default ``W``: one texel per pixel); the height keeps the
+        aspect, ``max(1, round(H size / W))``. A pixel then covers ``W / size`` texels.
+    filter : {"nearest", "trilinear"}
+        ``nearest`` (default): the texel under the pixel's centre. ``trilinear``: bilinear in
+        the two levels of the SGGX pyramid (:func:`pilefit.lod.build_pyramid`) nearest the
+        pixel's footprint, ``lod = log2(max(W / width, H / height))``, linear between them
+        (:func:`pilefit.lod.trilinear_taps`, edges clamped); the radiance of the 8 taps is
+        blended. At one texel per pixel both filters give the same image.
 
     Returns
     -------
-    img : ndarray (H, W, 3), float32: ``f(light, view) cos(theta_light)``, 1/sr -- the value
-        a BTF stores for this light and view; 0 if either is below the horizon.
+    img : ndarray (height, width, 3), float32: ``f(light, view) cos(theta_light)``, 1/sr -- the
+        value a BTF stores for this light and view; 0 if either is below the horizon.
     """
+    _check_filter(filter)
     p, (H, W) = texture_params(params)
     wi = _unit(light, "light direction")
     wo = _unit(view, "view direction")
-    N = H * W
-    out = np.empty((N, 3))
-    _shade_any(p, np.arange(N, dtype=np.int64), np.broadcast_to(wi, (N, 3)), np.broadcast_to(wo, (N, 3)),
-               np.ones(N), out)
-    return out.reshape(H, W, 3).astype(np.float32)
+    if size is None and filter == "nearest":
+        N = H * W
+        out = np.empty((N, 3))
+        _shade_any(p, np.arange(N, dtype=np.int64), np.broadcast_to(wi, (N, 3)), np.broadcast_to(wo, (N, 3)),
+                   np.ones(N), out)
+        return out.reshape(H, W, 3).astype(np.float32)
+    w_px = W if size is None else int(size)
+    if w_px < 1:
+        raise ValueError(f"image size must be positive, got {size}")
+    h_px = max(1, int(round(H * w_px / W)))
+    x = (np.arange(w_px) + 0.5) * (W / w_px)
+    y = (np.arange(h_px) + 0.5) * (H / h_px)
+    X, Y = np.meshgrid(x, y)
+    N = w_px * h_px
+    dirs = np.broadcast_to(wi, (N, 3)), np.broadcast_to(wo, (N, 3))
+
+    def shade(p_, texel):
+        out = np.empty((N, 3))
+        _shade_any(p_, texel, dirs[0], dirs[1], np.ones(N), out)
+        return out
+
+    if filter == "nearest":
+        texel = (np.minimum(np.floor(Y.ravel()), H - 1) * W + np.minimum(np.floor(X.ravel()), W - 1)).astype(np.int64)
+        out = shade(p, texel)
+    else:
+        from ..lod import trilinear_taps
+
+        pp, shapes = pyramid_params(params)
+        lod = np.full(N, np.log2(max(W / w_px, H / h_px)))
+        idx, wts = trilinear_taps(shapes, X.ravel(), Y.ravel(), lod, wrap=False)
+        out = _filtered(lambda t: shade(pp, t), idx, wts)
+    return out.reshape(h_px, w_px, 3).astype(np.float32)
 
 
 def _light_terms(light, P, world_to_local):
@@ -283,8 +359,23 @@ def _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size):
     return out
 
 
+def _shade_trilinear(params, xs, ys, mask, period, frame, P, light, v, environment, env_max_size):
+    """:func:`_shade_pixels` with the trilinear lookup in the pyramid: ``xs, ys`` the level-0 texel
+    coordinates of the pixels of ``mask`` (in its order), ``period`` their repeat in ``x`` (and
+    ``y``, or None) for the image-space differences."""
+    from ..lod import screen_lod, trilinear_taps
+
+    pp, shapes = pyramid_params(params)
+    X = np.zeros(mask.shape)
+    Y = np.zeros(mask.shape)
+    X[mask], Y[mask] = xs, ys
+    lod = screen_lod(X, Y, mask, period)[mask]
+    idx, wts = trilinear_taps(shapes, xs, ys, lod, wrap=True)
+    return _filtered(lambda t: _shade_pixels(pp, t, frame, P, light, v, environment, env_max_size), idx, wts)
+
+
 def render_sphere(params, light=None, view=(0.0, 0.0, 1.0), size=256, environment=None,
-                  tiles=(1, 1), env_max_size=64):
+                  tiles=(1, 1), env_max_size=64, filter="nearest"):
     """A textured unit sphere, orthographic camera, one (or more) lights.
 
     Parameters
@@ -298,11 +389,17 @@ def render_sphere(params, light=None, view=(0.0, 0.0, 1.0), size=256, environmen
     environment : (He, We, 3) lat-long radiance map or None (see :func:`environment_samples`).
     tiles : (int, int)
         Texture repeats around (columns) and from pole to pole (rows).
+    filter : {"nearest", "trilinear"}
+        ``nearest`` (default): the texel under the pixel's centre; ``trilinear``: the SGGX
+        pyramid (:func:`pilefit.lod.build_pyramid`) looked up trilinearly (repeating) with the
+        footprint of each pixel from the image-space differences of its texel coordinates
+        (:func:`pilefit.lod.screen_lod`); the radiance of the 8 taps is blended.
 
     Returns
     -------
     img : (size, size, 3) float32 radiance (0 outside the sphere); ``mask`` (size, size) bool.
     """
+    _check_filter(filter)
     if light is None and environment is None:
         raise ValueError("render_sphere needs a light, an environment map or both")
     size = int(size)
@@ -322,10 +419,15 @@ def render_sphere(params, light=None, view=(0.0, 0.0, 1.0), size=256, environmen
     east = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], -1)
     north = np.cross(P, east)  # y of the texture frame: toward row 0 (the north pole)
     frame = np.stack([east, north, P], axis=-1)  # columns x, y, z
-    col = np.floor(phi / (2 * np.pi) * W * tiles[0]).astype(np.int64) % W
-    row = np.floor(theta / np.pi * H * tiles[1]).astype(np.int64) % H
-    texel = row * W + col
-    out = _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size)
+    if filter == "trilinear":
+        xs, ys = phi / (2 * np.pi) * W * tiles[0], theta / np.pi * H * tiles[1]
+        out = _shade_trilinear(params, xs, ys, mask, (W * tiles[0], None), frame, P, light, v, environment,
+                               env_max_size)
+    else:
+        col = np.floor(phi / (2 * np.pi) * W * tiles[0]).astype(np.int64) % W
+        row = np.floor(theta / np.pi * H * tiles[1]).astype(np.int64) % H
+        texel = row * W + col
+        out = _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size)
     img = np.zeros((size, size, 3), np.float32)
     img[mask] = out
     return img, mask
@@ -368,7 +470,7 @@ def _rasterize(px, py, depth, tris, size, tri_id, bary):
 
 
 def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, environment=None,
-                tiles=(1, 1), env_max_size=64):
+                tiles=(1, 1), env_max_size=64, filter="nearest"):
     """A UV-mapped PyVista mesh under the same lights as :func:`render_sphere`.
 
     The mesh is triangulated, scaled to fit the image (orthographic camera looking at its
@@ -376,10 +478,13 @@ def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, enviro
     the texture frame's ``x`` is the surface direction of increasing ``u`` (per triangle,
     projected onto the tangent plane), ``y = z x x``. Texture coordinates ``(u, v)`` map to
     column ``u W`` and row ``(1 - v) H`` (VTK's ``v`` grows upward in the image), repeated
-    ``tiles`` times. Returns ``(img, mask)`` as :func:`render_sphere`.
+    ``tiles`` times. Returns ``(img, mask)`` as :func:`render_sphere`; ``filter`` as there
+    (trilinear: the footprint from the image-space differences of the texel coordinates,
+    modulo the repeat).
     """
     import pyvista as pv
 
+    _check_filter(filter)
     if light is None and environment is None:
         raise ValueError("render_mesh needs a light, an environment map or both")
     if not isinstance(mesh, pv.DataSet):
@@ -431,9 +536,14 @@ def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, enviro
     t = np.where(tl > 1e-12, t / np.maximum(tl, 1e-30), alt / np.linalg.norm(alt, axis=1, keepdims=True))
     b = np.cross(n, t)
     frame = np.stack([t, b, n], axis=-1)
-    col = np.floor(uv[:, 0] * W * tiles[0]).astype(np.int64) % W
-    row = np.floor((1 - uv[:, 1]) * H * tiles[1]).astype(np.int64) % H
-    out = _shade_pixels(p, row * W + col, frame, P, light, v, environment, env_max_size)
+    if filter == "trilinear":
+        out = _shade_trilinear(params, uv[:, 0] * W * tiles[0], (1 - uv[:, 1]) * H * tiles[1], mask,
+                               (W * tiles[0], H * tiles[1]), frame,
+                               P, light, v, environment, env_max_size)
+    else:
+        col = np.floor(uv[:, 0] * W * tiles[0]).astype(np.int64) % W
+        row = np.floor((1 - uv[:, 1]) * H * tiles[1]).astype(np.int64) % H
+        out = _shade_pixels(p, row * W + col, frame, P, light, v, environment, env_max_size)
     img = np.zeros((size, size, 3), np.float32)
     img[mask] = out
     return img, mask
@@ -447,11 +557,18 @@ def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, enviro
 #: with or without an environment map), rounded up.
 _BYTES_PER_PIXEL = 320
 
+#: Extra bytes per pixel of the trilinear filter: 8 tap indices and weights (128), the blended
+#: radiance and the texel coordinates (estimated, not measured), rounded up.
+_TRILINEAR_BYTES_PER_PIXEL = 256
 
-def render_memory(size):
+
+def render_memory(size, filter="nearest"):
     """Estimated peak memory (bytes) of a ``size`` x ``size`` sphere or mesh render, tone mapped.
 
     ``320 size^2``: the per-pixel positions, frames (3 x 3), texel indices, radiance and the
-    tone-mapping temporaries in float64 (measured, see ``_BYTES_PER_PIXEL``).
+    tone-mapping temporaries in float64 (measured, see ``_BYTES_PER_PIXEL``); with
+    ``filter="trilinear"`` 256 bytes per pixel more (the taps; the pyramid itself is a third
+    of the texture's size more).
     """
-    return float(_BYTES_PER_PIXEL) * float(size) ** 2
+    extra = _TRILINEAR_BYTES_PER_PIXEL if filter == "trilinear" else 0
+    return float(_BYTES_PER_PIXEL + extra) * float(size) ** 2
