@@ -266,11 +266,15 @@ def test_render_size_memory(texture, tmp_path, capsys):
     out = tmp_path / "o.png"
     assert main(["render", str(texture), "-o", str(out), "--geometry", "sphere", "--size", "200000"]) == 2
     msg = one_line_error(capsys, "render")
-    assert "--size 200000 needs ~13 TB" in msg  # 320 B/pixel * 4e10 pixels
+    assert "--size 200000 needs ~23 TB" in msg  # (320 + 256 trilinear) B/pixel * 4e10 pixels
+    assert main(["render", str(texture), "-o", str(out), "--geometry", "sphere", "--size", "200000",
+                 "--filter", "nearest"]) == 2
+    assert "--size 200000 needs ~13 TB" in one_line_error(capsys, "render")  # 320 B/pixel * 4e10 pixels
     assert main(["render", str(texture), "-o", str(out), "--geometry", "sphere", "--size", "0"]) == 2
     one_line_error(capsys, "render")
     assert not out.exists()
     assert render.render_memory(1000) == 320e6
+    assert render.render_memory(1000, "trilinear") == 576e6
 
 
 # ------------------------------------------------------------------ 5: exposure
