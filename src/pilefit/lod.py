@@ -49,8 +49,8 @@ __all__ = ["S_SCALE", "level_shapes", "sggx_matrices", "sggx_decompose", "build_
            "dome1_pairs", "pyramid_psnr", "level_offsets", "trilinear_taps", "screen_lod"]
 
 #: The scale of ``S`` before averaging: ``"det"`` (unit determinant, the same ellipsoid volume for
-#: every lobe; measured in ``benchmarks/bench_pyramid.py --variants``: unit trace is within 0.6 dB,
-#: the stored scale ``sigma_z = 1`` 1-3 dB worse at levels 1-4 of the real fits).
+#: every lobe; measured in ``benchmarks/bench_pyramid.py --variants``, levels 1-4: unit trace within
+#: 1.4 dB, mostly below; the stored scale ``sigma_z = 1`` 0.7-3.8 dB below; docs/textures.md).
 S_SCALE = "det"
 
 #: Keys of a pyramid level besides the model (:data:`pilefit.params.MODEL_KEYS`).
