@@ -8,12 +8,12 @@ One command regenerates ``docs/ablation.md`` (also ``make ablation``)::
 ``OUT/ablation.md``; ``--out``: the data cache and the CSV, default ``benchmarks/out/ablation``.)
 
 Rows (:data:`CONFIGS`) are fit configurations, each the ``balanced`` preset plus option
-overrides and, for the registration rows, :mod:`pilefit.register` before the fit:
+overrides and, for the registration rows, :mod:`pilefit.parallax` before the fit:
 
 * ``today`` -- the ``balanced`` preset as it is (plain eq. 5);
 * ``+ registration`` -- the height is estimated from the file's view images
-  (:func:`pilefit.register.estimate_height`, periodic borders as the synthetic fabric is) and the
-  fit reads the source through it (:class:`pilefit.registered.RegisteredBTF`), as the pipeline's
+  (:func:`pilefit.parallax.estimate_height`, periodic borders as the synthetic fabric is) and the
+  fit reads the source through it (:class:`pilefit.parallax.RegisteredBTF`), as the pipeline's
   ``register`` stage and tiles do; where the model selection of the estimate finds no parallax
   (height 0) the source is fitted as is;
 * ``+ masking``, ``+ multiscatter``, ``+ lobe2`` -- the fit option ``terms`` (the default
@@ -65,8 +65,8 @@ from pilefit.btf import CLEAN_EFFECTS, DEFAULT_EFFECTS, read_btf  # noqa: E402
 from pilefit.diagnostics import error_summary, parameter_errors  # noqa: E402
 from pilefit.fit import fit_block  # noqa: E402
 from pilefit.fit.options import DEFAULTS, resolve_options  # noqa: E402
-from pilefit.register import btf_view_images, estimate_height  # noqa: E402
-from pilefit.registered import RegisteredBTF  # noqa: E402
+from pilefit.parallax import btf_view_images, estimate_height  # noqa: E402
+from pilefit.parallax import RegisteredBTF  # noqa: E402
 from pilefit.terms import TERM_BITS  # noqa: E402
 
 __all__ = ["CONFIGS", "DATASETS", "MUST_SHOW", "COLUMNS", "run", "main"]
@@ -172,9 +172,9 @@ def metrics(fit, truth):
 def registration(src_path):
     """Registration as the pipeline does it: ``(the BTF to fit, CPU s, note)``.
 
-    The height is estimated from the file's view images (:func:`pilefit.register.btf_view_images`,
+    The height is estimated from the file's view images (:func:`pilefit.parallax.btf_view_images`,
     computed on the factors) and the fit reads the source through it
-    (:class:`pilefit.registered.RegisteredBTF`, periodic borders as the synthetic fabric is), as
+    (:class:`pilefit.parallax.RegisteredBTF`, periodic borders as the synthetic fabric is), as
     the pipeline's tiles do; the estimate is timed (CPU), the registered reads are the fit's.
     Where the estimate is height 0 everywhere (no parallax found) the source is fitted as is.
     """

@@ -1,4 +1,4 @@
-"""Benchmark: parallax registration (:mod:`pilefit.register`) on synthetic data with a known shift.
+"""Benchmark: parallax registration (:mod:`pilefit.parallax`) on synthetic data with a known shift.
 
 Run: ``.venv/bin/python benchmarks/bench_register.py [--size 24] [--preset fast] [--amplitude 2] [--no-fit]
 [--cases default,clean-rounded,clean-height,height,clean]``
@@ -22,7 +22,7 @@ parameters rendered without parallax (the floor any registration can reach); the
 the rendered values and compress the result (K of the case). The last row of the compressed cases
 takes the pipeline's order instead: the rendered values compressed first (the measured file),
 its height map estimated by the ``register`` stage (:func:`write_height_map`, borders clamped),
-then the file fitted through it (:func:`pilefit.registered.open_fitted`). Per row: median normal and tangent errors (degrees,
+then the file fitted through it (:func:`pilefit.parallax.open_fitted`). Per row: median normal and tangent errors (degrees,
 :func:`pilefit.diagnostics.parameter_errors`) and median fit PSNR
 (dB). Last, the cost of the registration (estimate + resampling) per texel beside the fit's,
 measured in the same run.
@@ -46,8 +46,8 @@ from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_of
 from pilefit.diagnostics import parameter_errors
 from pilefit.fit import fit_block
 from pilefit.fit.options import resolve_options
-from pilefit.register import estimate_height, register_block, view_images, view_shifts, write_height_map
-from pilefit.registered import open_fitted
+from pilefit.parallax import estimate_height, register_block, view_images, view_shifts, write_height_map
+from pilefit.parallax import open_fitted
 
 CASES = {
     "default": ("realistic defaults (rounded 0.5 texel parallax)", DEFAULT_EFFECTS, False),

@@ -4,7 +4,7 @@ Run: ``.venv/bin/python benchmarks/bench_register_rewrite.py [--size 24] [--comp
 
 The pipeline's ``register`` stage resamples the decoded BTF and writes it again as a DFMF file
 with the source's K (64 on the default data): a second truncation. Here the same registered
-values (:func:`pilefit.register.register_values`, periodic borders as the synthetic fabric is)
+values (:func:`pilefit.parallax.register_values`, periodic borders as the synthetic fabric is)
 are written with each K of ``--components`` (0: lossless) and fitted with the ``balanced``
 preset, eq. 5 alone and ``terms: all``. Printed per row: medians of the normal, tangent, sigma,
 ks and kd errors against the synthetic truth (:func:`pilefit.diagnostics.parameter_errors`) and
@@ -28,7 +28,7 @@ from pilefit.btf import read_btf  # noqa: E402
 from pilefit.btf.dfmf_write import write_btf  # noqa: E402
 from pilefit.fit import fit_block  # noqa: E402
 from pilefit.fit.options import resolve_options  # noqa: E402
-from pilefit.register import register_values  # noqa: E402
+from pilefit.parallax import register_values  # noqa: E402
 
 
 def main(argv=None):

@@ -9,7 +9,7 @@ import resource
 
 import numpy as np
 
-from pilefit.registered import open_fitted
+from pilefit.parallax import open_fitted
 from pilefit.fit import fit_block
 from pilefit.fit.pool import read_pool
 from pilefit.workflow_config import job_options

@@ -5,7 +5,7 @@ import sys
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
-from pilefit.registered import open_fitted
+from pilefit.parallax import open_fitted
 from pilefit.fit import estimate_ndf
 from pilefit.fit.ndf import save_ndf_maps
 from pilefit.workflow_config import job_options

@@ -1,11 +1,11 @@
-"""Rule register: one state's parallax height map (pilefit.register.write_height_map)."""
+"""Rule register: one state's parallax height map (pilefit.parallax.write_height_map)."""
 import os
 import sys
 
 sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
-from pilefit.register import write_height_map
+from pilefit.parallax import write_height_map
 
 o = dict(snakemake.params.options)
 res = write_height_map(snakemake.input.btf, snakemake.output.height, progress=print,

@@ -6,7 +6,7 @@ sys.stdout = sys.stderr = open(snakemake.log[0], "w", buffering=1)
 os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
 from pilefit.diagnostics import plot_render_comparison
-from pilefit.registered import open_fitted
+from pilefit.parallax import open_fitted
 from pilefit.render import direction, render_comparison
 from pilefit.textures import load_params
 

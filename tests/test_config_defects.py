@@ -312,9 +312,9 @@ def two_btfs(tmp_path_factory):
 
 
 def test_height_map_records_and_checks_its_source(two_btfs):
-    from pilefit.register import write_height_map
-    from pilefit.registered import read_height_map
-    from pilefit.registered import RegistrationError
+    from pilefit.parallax import write_height_map
+    from pilefit.parallax import read_height_map
+    from pilefit.parallax import RegistrationError
     from pilefit.textures import read_texture
 
     d, (a, b) = two_btfs
@@ -338,8 +338,8 @@ def _map(path, h, offsets, attrs=None):
 
 
 def test_absurd_or_unrecorded_height_maps(two_btfs):
-    from pilefit.registered import HeightMapWarning, read_height_map
-    from pilefit.registered import RegistrationError
+    from pilefit.parallax import HeightMapWarning, read_height_map
+    from pilefit.parallax import RegistrationError
 
     d, (a, _) = two_btfs
     V = len(a.views)

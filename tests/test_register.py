@@ -1,4 +1,4 @@
-"""Parallax: the physical height-field effect of the synthesis and its registration (pilefit.register)."""
+"""Parallax: the physical height-field effect of the synthesis and its registration (pilefit.parallax)."""
 
 import json
 
@@ -10,7 +10,7 @@ from pilefit.btf.synth import synthesize_dataset, synthetic_params
 from pilefit.btf.synth_height import height_map
 from pilefit.btf.synth_render import (CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values,
                                       resolve_effects)
-from pilefit.register import (RegistrationError, bilinear_taps, estimate_height, refine_view_shifts, register_block,
+from pilefit.parallax import (RegistrationError, bilinear_taps, estimate_height, refine_view_shifts, register_block,
                               register_values, sample_bilinear, view_images, view_shifts)
 
 DIRS = dome1_directions()
@@ -41,7 +41,7 @@ def test_bilinear_is_exact_on_a_linear_function_and_wraps():
 @pytest.mark.parametrize("mode", ["nearest", "wrap"])
 def test_view_spread_is_the_variance_of_the_bilinear_lookups(mode):
     # the compiled plane-sweep cost against NumPy: bilinear taps, then numpy.var over the views
-    from pilefit.register import _view_spread
+    from pilefit.parallax.estimate import _view_spread
 
     rng = np.random.default_rng(5)
     V, H, W = 7, 9, 11
@@ -279,7 +279,7 @@ def test_fit_after_registration_is_better(tmp_path, parallax_case):  # 16 x 16 t
 def test_register_btf_file_recovers_whole_texel_shifts_from_the_file(tmp_path):
     """The pipeline stage on the default effects (clamped borders, block by block): exact shifts."""
     from pilefit.btf import read_btf
-    from pilefit.register import register_btf_file
+    from pilefit.parallax import register_btf_file
     from pilefit.textures import read_texture
 
     dirs = DIRS[::2]
@@ -331,7 +331,7 @@ def test_fit_after_whole_texel_registration_reaches_the_no_parallax_floor(tmp_pa
 def test_register_btf_file_blocks_equal_the_whole(tmp_path):
     """The pipeline stage: block-by-block registration with halos = the whole image at once."""
     from pilefit.btf import read_btf
-    from pilefit.register import register_btf_file
+    from pilefit.parallax import register_btf_file
     from pilefit.textures import read_texture
 
     eff = dict(CLEAN_EFFECTS, height_field={"amplitude": 2.0, "seed": 0})

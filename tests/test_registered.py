@@ -1,4 +1,4 @@
-"""Reading a BTF through its height map (pilefit.registered) against resampling the decoded values."""
+"""Reading a BTF through its height map (pilefit.parallax.read) against resampling the decoded values."""
 
 import numpy as np
 import pytest
@@ -7,8 +7,8 @@ from pilefit.btf import dome1_directions, read_btf
 from pilefit.btf.synth import synthesize_dataset
 from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS
 from pilefit.parallax import registration_taps, view_shifts, whole_views
-from pilefit.register import btf_view_images, register_block, view_images, write_height_map
-from pilefit.registered import RegisteredBTF, RegistrationError, open_fitted, read_height_map
+from pilefit.parallax import btf_view_images, register_block, view_images, write_height_map
+from pilefit.parallax import RegisteredBTF, RegistrationError, open_fitted, read_height_map
 
 DIRS = dome1_directions()
 

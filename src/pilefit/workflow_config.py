@@ -459,7 +459,7 @@ def load_config(conf, schema_path):
 
 
 #: Most candidate heights of the registration's plane sweep, ``(z_max - z_min) / z_step``
-#: (:func:`pilefit.register.estimate_height`).
+#: (:func:`pilefit.parallax.estimate_height`).
 MAX_CANDIDATES = 10000
 
 

@@ -6,7 +6,7 @@
 
 
 rule register:
-    """One state's height map (pilefit.register.write_height_map)."""
+    """One state's height map (pilefit.parallax.write_height_map)."""
     input:
         btf=result("btf"),
     output:

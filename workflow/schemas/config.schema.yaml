@@ -181,7 +181,7 @@ properties:
     additionalProperties: false
     default: {}
     description: >
-      parallax registration before the fit (pilefit.register, docs/registration.md): per state, the
+      parallax registration before the fit (pilefit.parallax, docs/registration.md): per state, the
       height map results/<dataset>/register/<state>.exr, through which the tiles read the BTF
     properties:
       enabled: {type: boolean, default: false, description: "estimate the height field and fit the BTF through it"}

@@ -12,6 +12,8 @@ Value convention: stored values are ``f cos(theta_i)`` unless ``BTF.cosine_divid
 
 # Every name is imported on first use (PEP 562), so a light submodule (``pilefit.btf.effects``,
 # ``pilefit.btf.directions``) does not pull in numba, SciPy and the compiled readers.
+from .._lazy import lazy_exports
+
 _WHERE = {
     "DOME1_RINGS": "directions", "dome1_directions": "directions", "from_spherical": "directions",
     "stereographic": "directions", "to_spherical": "directions",
@@ -31,14 +33,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name):
-    if name in _WHERE:
-        import importlib
-        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
-        globals()[name] = value  # imported once
-        return value
-    raise AttributeError(f"module 'pilefit.btf' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)

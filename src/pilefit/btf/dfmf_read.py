@@ -42,7 +42,7 @@ def _gather_pairs(U, S, rows, src):
     """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, src[n, p], k]``; U (C, R, K), S (C, M, K) float32.
 
     ``src`` (N, P) indexes the texels of ``S`` (a texel's own row of ``S`` for a plain read,
-    the source texel of a registered read, :class:`pilefit.registered.RegisteredBTF`).
+    the source texel of a registered read, :class:`pilefit.parallax.RegisteredBTF`).
     Each sum in the fixed order k = 0..K-1 (the module's decode order); four pairs at a time,
     each with its own accumulator, so the additions overlap without being reordered.
     """
@@ -536,7 +536,7 @@ class BTF:
         """The views whose values the texels ``texels`` (N,) read from inside the image, (N, V)
         bool, or None: all of them.
 
-        Always None for a file read as it is; a registered read (:class:`pilefit.registered.RegisteredBTF`)
+        Always None for a file read as it is; a registered read (:class:`pilefit.parallax.RegisteredBTF`)
         looks views up at displaced texels, which near the border can leave the image.
         """
         return None

@@ -59,7 +59,7 @@ def run(args):
     from ..fit.pool import describe_pool, needs_pool
     from ..fit.tile import pool_state
     from ..fit.validity import validity_warning
-    from ..registered import open_fitted
+    from ..parallax import open_fitted
     from ..terms import describe_terms
     from ..textures import write_texture
 

@@ -1,6 +1,6 @@
 """``pilefit register IN.btf -o HEIGHT.exr [--set key=value ...]``: a BTF's parallax height map.
 
-The pipeline's ``register`` stage for one file (:func:`pilefit.register.write_height_map`): the
+The pipeline's ``register`` stage for one file (:func:`pilefit.parallax.write_height_map`): the
 pile's height field from cross-view consistency and each view's own shift, written as a texture
 (channels ``height``, ``relative``, ``confidence``). ``pilefit fit IN.btf --height HEIGHT.exr``
 then fits the BTF read through it.
@@ -52,7 +52,7 @@ def parse_knobs(items):
 
 def run(args):
     from ..btf import read_btf
-    from ..register import write_height_map
+    from ..parallax import write_height_map
 
     from ._guards import check_suffix, check_writable, refuse_overwrite
 

@@ -1,4 +1,4 @@
-"""Parallax geometry shared by the registration (:mod:`pilefit.register`) and the synthetic
+"""Parallax geometry shared by the registration (:mod:`pilefit.parallax`) and the synthetic
 height field (:mod:`pilefit.btf.synth_height`): the image shift of each view per texel of
 height, and bilinear taps at sub-texel positions. Pure NumPy, no imports of the package.
 """
