@@ -65,17 +65,42 @@ def test_axes_and_sigmas_of_an_exact_sggx_ndf():
 
 
 def test_axes_from_a_monte_carlo_btf_ndf():
+    """Eq. 7-12 on the Monte Carlo NDF of eq. 5 data recover normal, tangent and sigma, each
+    far better than the trivial answers (identity basis, one sigma for all texels) score on
+    the same texels: normals tilted 0-40 deg (the identity scores their tilt, median ~20 deg)."""
     rng = np.random.default_rng(2)
-    R = _random_frames(16, rng)
+    R = _random_frames(16, rng, tilt=40)
     sig = np.sort(rng.uniform(0.2, 0.8, (16, 2)), axis=1)
     q = matrix_to_quat(R)
     d = ndf_from_function(lambda a, b: eval_brdf(a[None], b[None], q[:, None], sig[:, None],
                                                  np.full((16, 1, 3), 0.3), np.full((16, 1, 3), 0.02)),
-                          32, 4, 0)
+                          32, 16, 0)
     basis, sigma = axes_from_ndf(d)
     Ri = quat_to_matrix(basis)
-    ang_n = np.degrees(np.arccos(np.abs(np.sum(Ri[..., 2] * R[..., 2], -1)).clip(0, 1)))
-    assert np.median(ang_n) < 15
+
+    def angle(a, b):  # degrees between axes, mod 180 (the SGGX is symmetric under axis -> -axis)
+        return np.degrees(np.arccos(np.abs(np.sum(a * b, -1)).clip(0, 1)))
+
+    identity = np.broadcast_to(np.eye(3), R.shape)
+    # normal (eq. 9); measured 6.3 deg, identity 19.6 deg
+    ang_n, ang_n0 = angle(Ri[..., 2], R[..., 2]), angle(identity[..., 2], R[..., 2])
+    assert np.median(ang_n) < 10
+    assert np.median(ang_n) < 0.5 * np.median(ang_n0)
+    # tangent (eq. 10 takes the in-plane axis of larger sigma, the true b here, as w_x; so the
+    # found w_y is the true t); measured 3.7 deg; identity's x or y axis > 45 deg
+    ang_t = angle(Ri[..., 1], R[..., 0])
+    ang_t0 = np.minimum(angle(identity[..., 0], R[..., 0]), angle(identity[..., 1], R[..., 0]))
+    assert np.median(ang_t) < 10
+    assert np.median(ang_t) < 0.25 * np.median(ang_t0)
+    # sigma (eq. 12), matched to the true axes: found (s_x, s_y) are the true (s_b, s_t)
+    assert np.all(sigma[:, 0] > sigma[:, 1])
+    res = np.log(sigma[:, ::-1]) - np.log(sig)
+    # per-texel variation: the residual spread (0.09, 0.10 measured) against that of the best
+    # constant sigma (the spread of log sig itself, 0.25, 0.28)
+    assert np.all(res.std(0) < 0.5 * np.log(sig).std(0))
+    # scale: within a factor 1.4 (0.08, 0.22 measured); the fallback sigma (1, 1) scores 1.25, 0.59
+    assert np.all(np.median(np.abs(res), 0) < np.log(1.4))
+    assert np.all(np.median(np.abs(np.log(sig)), 0) > 1.5 * np.log(1.4))
 
 
 def test_empty_map_gives_the_documented_fallback():
