@@ -222,29 +222,62 @@ def test_render_comparison_against_written_btf(tmp_path, cosine_divided):
     assert np.abs(mid["error"]).max() > 0  # interpolation is not the model
 
 
+def _srgb_to_linear(u8):
+    """8-bit sRGB -> linear, the inverse of the transfer curve of :func:`render.tonemap`."""
+    c = np.asarray(u8, float) / 255
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
 def test_cli_render(tmp_path, capsys):
     from PIL import Image
+
+    def run(name, *args):
+        assert main(["render", str(tex), "-o", str(tmp_path / name), *args]) == 0
+        return np.asarray(Image.open(tmp_path / name))
 
     p = brush.demo_states((12, 10), seed=5)[0]
     tex = tmp_path / "t.exr"
     write_texture(tex, p)
-    out = tmp_path / "o.png"
-    assert main(["render", str(tex), "-o", str(out), "--light", "30,20", "--view", "10,180"]) == 0
-    img = np.asarray(Image.open(out))
+    img = run("o.png", "--light", "30,20", "--view", "10,180")
     q = read_texture(tex)
     expect = render.tonemap(render.render_flat(q, render.direction(30, 20), render.direction(10, 180)))
     assert np.array_equal(img, expect)
-    assert main(["render", str(tex), "-o", str(tmp_path / "s.png"), "--geometry", "sphere", "--size", "32",
-                 "--exposure", "2", "--tonemap", "reinhard"]) == 0
-    assert np.asarray(Image.open(tmp_path / "s.png")).shape == (32, 32, 3)
+
+    # --exposure and --tonemap, read back from 8 bits: the sphere's linear radiance x at
+    # exposure 2 (clamp) is 4 x that at exposure 0, half that at exposure 3, and Reinhard maps
+    # it to x / (1 + x)
+    sphere = ("--geometry", "sphere", "--size", "32", "--light", "30,20")
+    x = _srgb_to_linear(run("s2.png", *sphere, "--exposure", "2"))
+    assert x.shape == (32, 32, 3)
+    lit = (x > 0.05) & (x < 0.45)  # well above 8-bit steps, below clamping at 2 x
+    assert lit.sum() > 1000
+    bright = x > 0.1
+    assert bright.sum() > 300
+    np.testing.assert_allclose(_srgb_to_linear(run("s0.png", *sphere))[bright], x[bright] / 4, rtol=0.08)
+    np.testing.assert_allclose(_srgb_to_linear(run("s3.png", *sphere, "--exposure", "3"))[lit], 2 * x[lit],
+                               rtol=0.03)
+    rh = run("r2.png", *sphere, "--exposure", "2", "--tonemap", "reinhard")
+    np.testing.assert_allclose(_srgb_to_linear(rh)[lit], x[lit] / (1 + x[lit]), rtol=0.03)
+    lin, _ = render.render_sphere(q, render.direction(30, 20), render.direction(0, 0), 32)
+    assert np.array_equal(rh, render.tonemap(lin, 2, "reinhard"))
+
+    # --environment adds light: a white environment brightens every pixel of the sphere, also
+    # the ones the point light does not reach
     np.save(tmp_path / "env.npy", np.ones((8, 16, 3)))
-    assert main(["render", str(tex), "-o", str(tmp_path / "e.png"), "--geometry", "sphere", "--size", "16",
-                 "--environment", str(tmp_path / "env.npy"), "--point-light", "2,0,3"]) == 0
+    point = ("--geometry", "sphere", "--size", "16", "--point-light", "2,0,3")
+    alone = run("p.png", *point).astype(int)
+    env = run("e.png", *point, "--environment", str(tmp_path / "env.npy")).astype(int)
+    disc = env.max(-1) > 0
+    assert disc.sum() > 100
+    assert np.all(env >= alone)
+    assert np.all(env[disc].sum(-1) > alone[disc].sum(-1))
+    dark = disc & (alone.max(-1) == 0)
+    assert dark.sum() > 10 and np.all(env[dark].max(-1) > 30)
+
     path, _, _ = _small_btf(tmp_path, q)
-    assert main(["render", str(tex), "-o", str(tmp_path / "c.png"), "--btf", str(path),
-                 "--light", "30,20", "--view", "23.5,90"]) == 0
+    img = run("c.png", "--btf", str(path), "--light", "30,20", "--view", "23.5,90")
     assert "light #1 view #1" in capsys.readouterr().out
-    assert np.asarray(Image.open(tmp_path / "c.png")).shape == (12, 38, 3)
+    assert img.shape == (12, 38, 3)
     for args, msg in ((["--light", "30"], "THETA,PHI"), (["--geometry", "mesh"], "--mesh")):
         assert main(["render", str(tex), "-o", str(tmp_path / "x.png"), *args]) == 2
         assert msg in capsys.readouterr().err
