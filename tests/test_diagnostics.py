@@ -355,15 +355,20 @@ def test_offscreen_backend_skips_the_x_server(monkeypatch):
 
 @pytest.mark.slow
 def test_scenes_png_and_offline_html(tmp_path):
-    """PSNR map, glyphs and tangent field: PNG of the window size and a self-contained page."""
+    """PSNR map, glyphs and tangent field: PNG of the window size and a self-contained page; an
+    outlier drawn in the ks background and among the ks-coloured glyphs changes only its own
+    texel / glyph, not the colour scale of the others."""
     big = synthetic_truth(32, 32, noise_deg=8)
     big["psnr"] = 30 + np.random.default_rng(0).standard_normal((32, 32))
     big["psnr"][0, 0] = np.nan
+    clean = {k: v.copy() for k, v in big.items()}
     big["ks"][3, 3] = 1e4  # an outlier: the colour scale must not be set by it
+    # the glyphs every 2 texels (from texel 1) include texel (3, 3), and are many enough (256)
+    # for the 1st-99th percentile range to leave one glyph out
     jobs = {
         "psnr": lambda p, h: D.plot_psnr_map(big, p, html=h, window_size=(640, 600)),
         "psnr_bg": lambda p, h: D.plot_psnr_map(big, p, background="ks", window_size=(640, 600)),
-        "glyphs": lambda p, h: D.plot_ellipsoid_glyphs(big, p, stride=8, html=h, window_size=(640, 600)),
+        "glyphs": lambda p, h: D.plot_ellipsoid_glyphs(big, p, stride=2, html=h, window_size=(640, 600)),
         "glyphs_psnr": lambda p, h: D.plot_ellipsoid_glyphs(big, p, stride=8, color_by="psnr",
                                                             window_size=(640, 600)),
         "tangents": lambda p, h: D.plot_tangent_field(inject(big), p, html=h, window_size=(640, 600)),
@@ -382,6 +387,18 @@ def test_scenes_png_and_offline_html(tmp_path):
             assert text.count('class="content"') == 1 and "<title>" in text
         else:
             assert not page.exists()
+    assert "glyphs clamped" in (tmp_path / "glyphs.html").read_text()
+    # the same figures without the outlier: the outlier's glyph / texel differs (it is drawn), the
+    # rest does not (measured: 0.07% and 0.04% of the pixels differ by more than 0.1; with the
+    # range set by min and max instead, 7.5% and 30%)
+    twins = {"glyphs": lambda p: D.plot_ellipsoid_glyphs(clean, p, stride=2, window_size=(640, 600)),
+             "psnr_bg": lambda p: D.plot_psnr_map(clean, p, background="ks", window_size=(640, 600))}
+    for name, job in twins.items():
+        job(tmp_path / f"{name}_clean.png")
+        diff = np.abs(imread(tmp_path / f"{name}.png")[..., :3] - imread(tmp_path / f"{name}_clean.png")[..., :3])
+        changed = diff.max(-1) > 0.1
+        assert changed.sum() > 50, name
+        assert changed.mean() < 0.005, name
 
 
 @pytest.mark.slow
