@@ -47,14 +47,38 @@ def test_state_summary_holdout_known_numbers():
     assert b["psnr_holdout_median_db"] == "nan" and float(b["holdout_measured_share"]) == 0
 
 
+def _panel_quadrants(img, x0, x1):
+    """Mean luminance of the top, bottom, left and right halves of the map drawn between image
+    columns x0 and x1 (its box: the non-white pixels below the title and the map's label)."""
+    lum = img[..., :3].mean(-1)
+    rows = slice(190, 700)
+    ys, xs = np.nonzero(lum[rows, x0:x1] < 0.95)
+    y0, y1, xa, xb = ys.min() + 190, ys.max() + 190, xs.min() + x0, xs.max() + x0
+    box = lum[y0:y1 + 1, xa:xb + 1]
+    h, w = box.shape
+    return box[:h // 2].mean(), box[-(h // 2):].mean(), box[:, :w // 2].mean(), box[:, -(w // 2):].mean()
+
+
 def test_psnr_map_draws_the_holdout_map_beside(tmp_path):
     pytest.importorskip("pyvista")
-    two = D.plot_psnr_map(_params(None), tmp_path / "two.png", html=tmp_path / "two.html")
+    # distinguishable maps: the fit's PSNR is high in the top half of the texels (rows 0-5), the
+    # held-out PSNR in the left half (columns 0-7)
+    p = _params(None)
+    rng = np.random.default_rng(3)
+    p["psnr"] = np.where(np.arange(12)[:, None] < 6, 33.0, 27.0) + 0.3 * rng.standard_normal((12, 16))
+    p["psnr_holdout"] = np.where(np.arange(16) < 8, 33.0, 27.0) + 0.3 * rng.standard_normal((12, 16))
+    two = D.plot_psnr_map(p, tmp_path / "two.png", html=tmp_path / "two.html")
     img = imread(two)
     assert img.shape[1] == 1440 and img.shape[0] == 760
     # both halves below the title carry the coloured maps (magma: not grey)
     for half in (img[200:600, 150:700, :3], img[200:600, 740:1200, :3]):
         assert np.ptp(half, axis=-1).max() > 0.3
+    # left panel (x < 720): the fit map, bright on top; right panel (720-1220, the colour bar
+    # beyond): the held-out map, bright on the left (magma: a high PSNR is light)
+    top, bottom, left, right = _panel_quadrants(img, 0, 720)
+    assert top - bottom > 0.4 and abs(left - right) < 0.1
+    top, bottom, left, right = _panel_quadrants(img, 720, 1220)
+    assert left - right > 0.4 and abs(top - bottom) < 0.1
     page = (tmp_path / "two.html").read_text()
     assert "held-out: median" in page and "fit minus held-out: mean" in page
     one = D.plot_psnr_map(_params(np.full((12, 16), np.nan)), tmp_path / "one.png", html=tmp_path / "one.html")
