@@ -602,14 +602,46 @@ def test_export_with_terms_writes_the_terms_map(tmp_path, capsys):
         np.testing.assert_array_equal(ch["B"].pixels, pt["lobe2"])
 
 
+def _exported_maps(folder):
+    """The maps of an exported scene folder read back (standard RGB EXR) and decoded."""
+    import OpenEXR
+
+    import pilefit.mitsuba as pm
+
+    maps = {}
+    for m in pm.MAPS:
+        with OpenEXR.File(str(folder / f"{m}.exr"), separate_channels=True) as f:
+            ch = f.channels()
+            assert sorted(ch) == ["B", "G", "R"]
+            maps[m] = np.stack([ch[c].pixels for c in "RGB"], -1)
+    return pm.decode_maps(maps)
+
+
 def test_export_a_folder_of_textures(tmp_path):
+    """One scene folder per texture, named after it, holding that texture's maps (not another's)."""
     d = tmp_path / "svbrdf"
     d.mkdir()
-    write_texture(d / "top_left.exr", synthetic_params(4, 4, seed=1))
-    write_texture(d / "bottom_right.exr", synthetic_params(4, 4, seed=2))
+    src = {"top_left": synthetic_params(4, 6, seed=1), "bottom_right": synthetic_params(4, 6, seed=2)}
+    for name, p in src.items():
+        write_texture(d / f"{name}.exr", p)
     assert main(["export", str(d), "--to", "mitsuba", "-o", str(tmp_path / "out"), "--quiet"]) == 0
-    assert (tmp_path / "out" / "top_left" / "plane.xml").is_file()
-    assert (tmp_path / "out" / "bottom_right" / "basis.exr").is_file()
+    assert sorted(x.name for x in (tmp_path / "out").iterdir() if x.is_dir()) == ["bottom_right", "top_left"]
+    for name, p in src.items():
+        out = tmp_path / "out" / name
+        rec = json.loads((out / "pilefit-scene.json").read_text())
+        assert (rec["width"], rec["height"]) == (6, 4)
+        back = _exported_maps(out)
+        for key in ("kd", "ks"):
+            np.testing.assert_array_equal(back[key], p[key], err_msg=f"{name} {key}")
+        np.testing.assert_allclose(model.sggx_matrix(back["basis"].astype(float), back["sigma"].astype(float)),
+                                   model.sggx_matrix(p["basis"].astype(float), p["sigma"].astype(float)),
+                                   atol=2e-6, err_msg=name)
+        xml = (out / "plane.xml").read_text()
+        assert "kd.exr" in xml and "basis.exr" in xml
+        other = "bottom_right" if name == "top_left" else "top_left"
+        assert other not in xml
+    # the two sources differ, so a swap or a copy of one texture into both folders is seen
+    assert not np.array_equal(src["top_left"]["kd"], src["bottom_right"]["kd"])
 
 
 def _bad_inputs(tmp_path):
