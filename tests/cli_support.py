@@ -1,4 +1,5 @@
-"""What the command-line tests share: the one-line error check and a file's snapshot."""
+"""What the command-line tests share: the one-line error check, a file's snapshot, a folder of
+state textures."""
 
 import os
 from pathlib import Path
@@ -18,3 +19,15 @@ def one_line_error(capsys, cmd):
     assert lines[0].startswith(f"pilefit {cmd}: error: "), cap.err
     assert "Traceback" not in cap.err
     return lines[0]
+
+
+def write_states(folder):
+    """The eight demo states (6 x 6 texels) as textures in ``folder``; returns their paths."""
+    from pilefit import brush
+    from pilefit.states import STATES
+    from pilefit.textures import write_texture
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for s, p in zip(STATES, brush.demo_states((6, 6), seed=1)):
+        write_texture(folder / f"{s}.exr", p)
+    return [folder / f"{s}.exr" for s in STATES]
