@@ -48,25 +48,92 @@ def assert_same_textures(a, b, rtol=0.0):
                 np.testing.assert_array_equal(a[s][key], b[s][key], err_msg=f"{s} {key}")
 
 
+#: The channels of a fitted texture without light-transport terms (docs/textures.md), with their
+#: number of components.
+FIT_CHANNELS = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2, "psnr": 1, "psnr_holdout": 1, "rmse": 1,
+                "iterations": 1, "converged": 1, "valid": 1, "invalid_reason": 1, "model": 1,
+                "stderr_kd": 3, "stderr_ks": 3, "stderr_sigma": 2, "stderr_angle": 3}
+
+#: Floors of the tiny run (fast preset, 256 pairs, 20 iterations; measured on the two states:
+#: PSNR medians 22.8 / 23.0 dB, held-out 23.2 / 22.8 dB, every texel valid).
+PSNR_FLOOR_DB, HOLDOUT_FLOOR_DB, VALID_FLOOR = 20.0, 18.0, 0.95
+
+
+def _read_tsv(path):
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f, delimiter="\t"))
+
+
 def test_full_run_outputs(full_run):
+    import json
+
+    from PIL import Image
+
+    from pilefit.model import quat_to_matrix
+    from pilefit.textures import read_texture
+
     d, _ = full_run
     res = d / "results" / "synthetic"
     tex = textures(d)
+    summary = {row["state"]: row for row in _read_tsv(res / "diagnostics" / "summary.tsv")}
+    assert sorted(summary) == sorted(STATES)
     for s in STATES:
         t = tex[s]
-        assert t["kd"].shape == (16, 16, 3) and t["basis"].shape == (16, 16, 4) and t["sigma"].shape == (16, 16, 2)
-        for key in ("kd", "ks", "basis", "sigma", "psnr"):
+        # the documented channels, 16 x 16 texels (tiny.yaml), float32
+        assert sorted(t) == sorted(FIT_CHANNELS), s
+        for key, n in FIT_CHANNELS.items():
+            assert t[key].shape == ((16, 16, n) if n > 1 else (16, 16)) and t[key].dtype == np.float32, key
+        for key in ("kd", "ks", "basis", "sigma", "psnr", "psnr_holdout", "rmse"):
             assert np.isfinite(t[key]).all(), key
+        opts = json.loads(read_texture(res / "svbrdf" / f"{s}.exr")["_attributes"]["pilefit.options"])
+        valid = t["valid"] == 1
+        assert np.all((t["valid"] == 0) | valid)
+        assert valid.mean() >= VALID_FLOOR, valid.mean()
+        np.testing.assert_array_equal(t["invalid_reason"][valid], 0)
+        assert np.all(t["invalid_reason"][~valid] > 0)
+        assert np.all((t["converged"] == 0) | (t["converged"] == 1))
+        it = t["iterations"][valid]
+        assert np.all((it >= 1) & (it <= opts["max_iterations"]) & (it == np.round(it)))
+        if opts["model_selection"] == "none":  # every valid texel gets the full, anisotropic eq. 5
+            assert np.all(t["model"][valid] == 2)
+        assert (t["kd"] >= 0).all() and (t["ks"] >= 0).all()
+        # (the canonical relabelling (sx, sy) -> (sy/sx, 1/sx) may leave the fit's sigma_bounds)
+        assert (t["sigma"] > 0).all()
         np.testing.assert_allclose(np.linalg.norm(t["basis"], axis=-1), 1.0, atol=1e-5)
         assert (t["sigma"][..., 0] <= t["sigma"][..., 1] + 1e-6).all()  # sorted by post-processing
-        assert np.median(t["psnr"]) > 20.0  # the synthetic data follow the model
+        assert (quat_to_matrix(t["basis"].astype(np.float64))[..., 2, 2] >= -1e-6).all()  # canonical: n.z >= 0
+        assert (t["rmse"][valid] > 0).all()
+        # PSNR, fit and held-out (the synthetic data follow the model), and the summary says the same
+        psnr, held = np.median(t["psnr"][valid]), np.median(t["psnr_holdout"][valid])
+        assert psnr > PSNR_FLOOR_DB and held > HOLDOUT_FLOOR_DB, (s, psnr, held)
+        row = summary[s]
+        assert int(row["texels"]) == 256
+        assert float(row["psnr_median_db"]) == pytest.approx(np.median(t["psnr"]), abs=1e-3)
+        assert float(row["psnr_holdout_median_db"]) == pytest.approx(np.median(t["psnr_holdout"]), abs=1e-3)
+        assert float(row["valid_share"]) == pytest.approx(valid.mean())
+        # the errors against the ground truth: the five quantities, finite, as in the summary
+        errors = {r["quantity"]: r for r in _read_tsv(res / "diagnostics" / s / "errors.tsv")}
+        assert sorted(errors) == ["kd_rel", "ks_rel", "normal_deg", "sigma_rel", "tangent_deg"]
+        for q, r in errors.items():
+            assert all(np.isfinite(float(r[c])) for c in ("median", "p95", "max")), q
+            assert float(r["median"]) <= float(r["p95"]) <= float(r["max"]), q
+        assert float(summary[s]["normal_deg_median"]) == pytest.approx(float(errors["normal_deg"]["median"]), rel=1e-5)
+        assert 0 <= float(errors["normal_deg"]["max"]) <= 90 and 0 <= float(errors["tangent_deg"]["max"]) <= 90
+        # post-processing made the bases agree: fewer neighbour pairs disagree after than before
+        post = json.loads((res / "post" / f"{s}.json").read_text())
+        assert post["after"]["disagree_share"] < post["before"]["disagree_share"]
+        # the images: readable, not blank, the documented window sizes of the scenes
         for f in ("svbrdf/{s}.png", "diagnostics/{s}/psnr.png", "diagnostics/{s}/glyphs.png",
                   "diagnostics/{s}/tangents.png", "diagnostics/{s}/before_after.png", "diagnostics/{s}/histograms.png",
-                  "diagnostics/{s}/errors.png", "diagnostics/{s}/errors.tsv", "diagnostics/{s}/render.png",
-                  "post/{s}.json"):
+                  "diagnostics/{s}/errors.png", "diagnostics/{s}/render.png"):
             p = res / f.format(s=s)
-            assert p.is_file() and p.stat().st_size > 0, p
-        assert (res / "diagnostics" / s / "psnr.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p
+            img = np.asarray(Image.open(p).convert("RGB"))
+            assert min(img.shape[:2]) >= 300 and len(np.unique(img.reshape(-1, 3), axis=0)) > 100, p
+        for name, size in (("psnr", (1440, 760)), ("glyphs", (900, 800)), ("tangents", (860, 800))):
+            assert Image.open(res / "diagnostics" / s / f"{name}.png").size == size, name
     # the per-tile fits are temporary and nothing else is kept per tile (no NDF maps unless
     # asked for); nothing half-written is left behind
     assert not [p for p in (res / "tiles").rglob("*") if p.is_file()]
