@@ -12,8 +12,9 @@ WORKFLOW_RUN_FILES = ("test_workflow_run.py", "test_workflow_slurm.py")
 
 #: The longest groups of ``make test`` (minutes on 2 cores), started first so that no worker is
 #: left with one of them at the end while the other idles.
-LONG_FIRST = ("workflow-run", "test_bench.py", "test_ablation.py", "test_viewer.py", "test_cli_defects.py",
-              "test_workflow.py", "test_config_defects.py", "test_register.py")
+LONG_FIRST = ("workflow-run", "test_bench.py", "test_ablation.py", "test_viewer_shader.py", "test_viewer_brush.py",
+              "test_cli_defects.py", "test_workflow.py", "test_viewer_objects.py", "test_config_defects.py",
+              "test_register.py")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -92,3 +93,76 @@ def full_run(tmp_path_factory):
               configfile=cfg)
     snakemake(d, "--cores", "1", "--report", "results/report.html", configfile=cfg)
     return d, cfg
+
+
+# --------------------------------------------------------------------------- viewer (tests/test_viewer_*.py)
+
+
+@pytest.fixture(scope="session")
+def browser(tmp_path_factory):
+    """Headless Chromium (playwright), one per session (per xdist worker): the viewer tests' pages."""
+    from viewer_support import CHROMIUM, FLAGS, TIMEOUT_MS, chromium_or_skip
+
+    sync_api = chromium_or_skip()
+    with sync_api.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, args=FLAGS,
+            headless=True, viewport={"width": 1300, "height": 820})
+        ctx.set_default_timeout(TIMEOUT_MS)
+        try:
+            yield ctx
+        finally:
+            ctx.close()
+
+
+@pytest.fixture(scope="session")
+def textures(tmp_path_factory):
+    """Eight demo states (48 x 64: not square, to catch transpositions) written as float32 EXR."""
+    from pilefit import brush
+    from pilefit.states import STATES
+    from pilefit.textures import write_texture
+
+    d = tmp_path_factory.mktemp("states")
+    for s, p in zip(STATES, brush.demo_states((48, 64), seed=11)):
+        write_texture(d / f"{s}.exr", p)
+    return d
+
+
+@pytest.fixture(scope="session")
+def terms_textures(tmp_path_factory):
+    """The demo states of :func:`textures` with light-transport channels (masking, multiscatter
+    random in [0, 1] per texel and state), written as float32 EXR."""
+    import numpy as np
+
+    from pilefit import brush
+    from pilefit.states import STATES
+    from pilefit.textures import write_texture
+
+    d = tmp_path_factory.mktemp("terms_states")
+    rng = np.random.default_rng(13)
+    for s, p in zip(STATES, brush.demo_states((48, 64), seed=11)):
+        write_texture(d / f"{s}.exr", dict(p, masking=rng.uniform(0, 1, (48, 64)), multiscatter=rng.uniform(0, 1, (48, 64))))
+    return d
+
+
+@pytest.fixture(scope="session")
+def synthetic_states():
+    """The ground truth of `make run`'s synthetic dataset (64 x 64, seed 0), float64."""
+    import numpy as np
+
+    from pilefit.btf.synth import synthetic_params
+    from pilefit.states import STATES
+
+    return [{k: v.astype(np.float64) for k, v in synthetic_params(64, 64, s, 0).items()} for s in STATES]
+
+
+@pytest.fixture(scope="module")
+def viewer(browser, textures):
+    """The viewer page of one test file: the plane with the field equal to the texture (one
+    repeat), one sample per pixel."""
+    from viewer_support import open_viewer
+
+    server, page = open_viewer(browser, textures, "repeats=1&ss=1&w=256&h=192")
+    yield page
+    page.close()
+    server.shutdown()
