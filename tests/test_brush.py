@@ -171,3 +171,83 @@ def test_cli_brush_errors(tmp_path, capsys):
     assert main(["brush", str(tmp_path), "--strokes", str(bad), "-o", str(tmp_path / "o.exr")]) == 2
     assert "top_left" in capsys.readouterr().err
     assert not (tmp_path / "o.exr").exists()
+
+
+# --------------------------------------------------------------------------- strokes in a viewer field
+
+
+def _changed(V, state):
+    return np.any(np.abs(V - brush.initial_stretch(V.shape[:2], state)) > 1e-9, axis=-1)
+
+
+def test_field_strokes_change_the_same_texels_as_texel_strokes():
+    """Round trip: strokes in the viewer's field coordinates (texture repeated across it) paint the
+    texture like the same strokes in texel coordinates; crossing a repeat wraps around."""
+    states = brush.demo_states((48, 64), seed=4)
+    field = {"size": [960, 720], "repeats": [15, 15]}  # the viewer's default: field texel = material texel
+    pts = [[5, 20], [25, 18], [44, 21]]
+    tex = {"initial_state": "center_left", "radius": 6, "strokes": [{"points": pts}]}
+    for i, j in ((0, 0), (7, 3), (14, 14)):
+        doc = dict(tex, field=field, strokes=[{"points": [[x + 64 * i, y + 48 * j] for x, y in pts]}])
+        _, V = brush.brush_states(states, doc)
+        _, V_ref = brush.brush_states(states, tex)
+        np.testing.assert_array_equal(V, V_ref)
+        assert 300 < _changed(V, 0).sum() < 1500
+    # across a repeat's edge (x 60 -> 70, y 46 -> 50): the copies shifted by one texture, wrapped
+    doc = dict(tex, field=field, strokes=[{"points": [[64 * 3 + 60, 48 * 2 + 46], [64 * 3 + 70, 48 * 2 + 50]]}])
+    _, V = brush.brush_states(states, doc)
+    copies = [{"points": [[60 - 64 * i, 46 - 48 * j], [70 - 64 * i, 50 - 48 * j]]} for j in (0, 1) for i in (0, 1)]
+    _, V_ref = brush.brush_states(states, dict(tex, strokes=copies))
+    np.testing.assert_array_equal(V, V_ref)
+    ch = _changed(V, 0)
+    assert ch[47, 63] and ch[0, 0] and ch[2, 5] and ch[47, 2] and not ch[24, 32]
+    # a field at another scale than the texture (half the texels per repeat): coordinates and radius scale
+    doc = dict(tex, field={"size": [480, 360], "repeats": [15, 15]},
+               strokes=[{"points": [[(x + 0.5) / 2 - 0.5, (y + 0.5) / 2 - 0.5] for x, y in pts], "radius": 3}])
+    _, V = brush.brush_states(states, doc)
+    _, V_ref = brush.brush_states(states, tex)
+    np.testing.assert_allclose(V, V_ref, atol=1e-12)
+
+
+def test_strokes_that_miss_are_refused():
+    states = brush.demo_states((16, 16), seed=4)
+    field = {"size": [960, 960], "repeats": [60, 60]}
+    out = {"points": [[2000, 30], [2100, 40]]}
+    with pytest.raises(brush.StrokeError, match=r"1 of 2 strokes miss the field \(960x960 .*stroke 1\)"):
+        brush.brush_states(states, {"field": field, "strokes": [{"points": [[5, 5], [9, 9]]}, out]})
+    # just outside, but the capsule reaches in: accepted
+    brush.brush_states(states, {"field": field, "radius": 5, "strokes": [{"points": [[-3, 5], [-3, 50]]}]})
+    # old files (texel coordinates): refused only when every stroke misses the texture
+    with pytest.raises(brush.StrokeError, match="every stroke misses the 16x16 texture"):
+        brush.brush_states(states, {"radius": 5, "strokes": [out, {"points": [[30, 30], [40, 40]]}]})
+    _, V = brush.brush_states(states, {"radius": 5, "strokes": [out, {"points": [[3, 3], [9, 9]]}]})
+    assert _changed(V, 0).any()
+    assert brush.brush_states(states, {"strokes": []})[1].shape == (16, 16, 2)  # no strokes: nothing to miss
+    for bad in ({"size": [960, 960]}, {"size": [0, 960], "repeats": [1, 1]}, {"size": [9, 9], "repeats": [1, "2"]}):
+        with pytest.raises(brush.StrokeError, match="field"):
+            brush.validate_strokes({"field": bad})
+
+
+def test_cli_brush_field_strokes(tmp_path, capsys):
+    """`pilefit brush` on a viewer export (field recorded): the texels change; strokes off the field
+    or off the texture (old files) are one-line errors naming the file, exit 2, no output."""
+    _write_states(tmp_path, brush.demo_states((64, 64), seed=5))
+    src = tmp_path / "strokes.json"
+    field = {"size": [960, 960], "repeats": [15, 15]}
+    src.write_text(json.dumps({"initial_state": "center_left", "radius": 30, "field": field,
+                               "strokes": [{"points": [[400, 500], [520, 480]]}, {"points": [[100, 900], [150, 700]]}]}))
+    out = tmp_path / "out.exr"
+    assert main(["brush", str(tmp_path), "--strokes", str(src), "-o", str(out)]) == 0
+    msg = capsys.readouterr().out
+    assert "2 strokes on 64x64 texels (from the viewer's 960x960 field, texture repeated 15x15, wrapped)" in msg
+    changed = int(msg.split("(")[-1].split()[0])
+    assert changed > 1000
+    V = read_texture(out, require=())["stretch"]
+    assert _changed(V, 0).sum() == changed
+    for doc, what in (({"field": field, "strokes": [{"points": [[1200, 50], [1300, 60]]}]}, "strokes miss the field"),
+                      ({"strokes": [{"points": [[400, 500], [520, 480]]}]}, "every stroke misses the 64x64 texture")):
+        src.write_text(json.dumps(doc))
+        assert main(["brush", str(tmp_path), "--strokes", str(src), "-o", str(tmp_path / "o.exr")]) == 2
+        err = capsys.readouterr().err
+        assert what in err and "strokes.json" in err and len(err.strip().splitlines()) == 1
+        assert not (tmp_path / "o.exr").exists()

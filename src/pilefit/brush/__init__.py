@@ -48,11 +48,24 @@ A JSON object::
       "edit": {                            # optional, applied after the blend
         "kd_tint": [1, 1, 1], "ks_tint": [1, 1, 1],
         "smoothness": 1.0, "anisotropy": 1.0
-      }
+      },
+      "field": {"size": [960, 960],        # optional (the viewer writes it): the stroke
+                "repeats": [15, 15]}       # coordinates' extent and the texture repeats across it
     }
 
-``x`` is the column, ``y`` the row (row 0 at the top), in texels. Per-stroke ``radius``
-and ``strength`` are optional and override the defaults.
+Without ``field``, ``x`` is the column, ``y`` the row (row 0 at the top), in texels of the
+texture. Per-stroke ``radius`` and ``strength`` are optional and override the defaults.
+
+With ``field`` the points are coordinates of the viewer's brushing field, ``size`` texels
+across which the texture repeats ``repeats`` times (exports of the viewer: one field texel per
+material texel, so ``size = repeats x texture size``). ``pilefit brush`` maps them onto the
+texture (scaled by ``texture size x repeats / size``, the radius by the geometric mean of the
+two scales) and wraps them around it like the repeats: every segment is painted with its
+copies shifted by whole textures (:func:`~pilefit.brush.strokes.place_strokes`). A texel that
+several repeats of the field cover gets every stroke that crossed any of them. A stroke that
+misses the field is refused (StrokeError naming the stroke); so is a file without ``field``
+whose strokes all miss the texture (such a file changes nothing: typically field coordinates
+from an older viewer).
 """
 
 from .blend import PARAM_KEYS, TERM_KEYS, blend_states, brush_states, demo_states, edit_params, stack_states

@@ -17,7 +17,7 @@ from pilefit.states import STATES, state_angle
 from pilefit.terms import TERM_CHANNELS
 
 from .stretch import StrokeError, _check_stretch, apply_strokes, initial_stretch, stretch_to_states
-from .strokes import validate_strokes
+from .strokes import place_strokes, validate_strokes
 
 __all__ = ["PARAM_KEYS", "TERM_KEYS", "stack_states", "blend_states", "edit_params", "brush_states", "demo_states"]
 
@@ -144,7 +144,9 @@ def brush_states(states, doc):
     """Apply a stroke document to eight states: returns ``(params, V)``.
 
     ``states``: eight params dicts in state order; ``doc``: a stroke document (dict, see the
-    module docstring). ``params`` holds ``kd``, ``ks``, ``basis``, ``sigma`` (H, W, C) float64
+    module docstring; the strokes of a ``field`` are wrapped onto the texture, strokes that miss
+    the field, or all of which miss the texture, are a StrokeError: :func:`.strokes.place_strokes`).
+    ``params`` holds ``kd``, ``ks``, ``basis``, ``sigma`` (H, W, C) float64
     after the blend and the edits (and the light-transport channels of :data:`TERM_KEYS` where a
     state has them, see :func:`blend_states`); ``V`` is the final stretch field (H, W, 2).
     StrokeError where the edited parameters would not store as a valid float32 texture.
@@ -152,6 +154,7 @@ def brush_states(states, doc):
     doc = validate_strokes(doc)
     stack = stack_states(states)
     H, W = stack["kd"].shape[1:3]
+    doc = place_strokes(doc, (H, W))  # a viewer field's strokes onto the texture (wrapped), or refused
     V = initial_stretch((H, W), doc["initial_state"])
     V = apply_strokes(V, doc["strokes"], doc["radius"], doc["strength"])
     params = blend_states(stack, V)

@@ -13,11 +13,14 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 from pilefit.states import STATES, state_index
 
 from .stretch import DEFAULT_RADIUS, StrokeError, _check_radius_strength
 
-__all__ = ["read_strokes", "validate_strokes", "MAX_FILE_BYTES", "COORD_MAX", "EDIT_BOUNDS"]
+__all__ = ["read_strokes", "validate_strokes", "place_strokes", "MAX_FILE_BYTES", "COORD_MAX", "EDIT_BOUNDS",
+           "MAX_SEGMENT_COPIES"]
 
 #: Largest stroke file read (bytes, 64 MiB, the limit ``pilefit brush --strokes`` checks first): a
 #: hand-drawn or scripted document is far smaller.
@@ -29,6 +32,10 @@ COORD_MAX = 1e9
 #: Bounds of the appearance edits (inclusive; the anisotropy's lower bound is exclusive): the
 #: tints multiply kd / ks per channel, the smoothness both sigmas. Beyond them the edited
 #: texture no longer stores as float32 (an infinite kd, a sigma rounded to 0).
+#: Most segment copies :func:`place_strokes` paints when it wraps a field's strokes onto the
+#: texture (a segment crossing n repeats in x and m in y has about n m copies).
+MAX_SEGMENT_COPIES = 4_000_000
+
 EDIT_BOUNDS = {"kd_tint": (0.0, 1e3), "ks_tint": (0.0, 1e3), "smoothness": (1e-3, 1e3), "anisotropy": (0.0, 1.0)}
 
 
@@ -135,7 +142,7 @@ def validate_strokes(doc):
     """
     if not isinstance(doc, dict):
         raise StrokeError("a stroke file holds a JSON object")
-    known = {"initial_state", "radius", "strength", "strokes", "edit"}
+    known = {"initial_state", "radius", "strength", "strokes", "edit", "field"}
     extra = set(doc) - known
     if extra:
         raise StrokeError(f"unknown keys {sorted(extra)}; expected {sorted(known)}")
@@ -145,5 +152,112 @@ def validate_strokes(doc):
     if not isinstance(strokes, list):
         raise StrokeError("'strokes' must be a list")
     strokes = [_stroke(i, s, radius, strength) for i, s in enumerate(strokes)]
-    return {"initial_state": init, "radius": radius, "strength": strength, "strokes": strokes,
-            "edit": _edit(doc.get("edit", {}))}
+    out = {"initial_state": init, "radius": radius, "strength": strength, "strokes": strokes,
+           "edit": _edit(doc.get("edit", {}))}
+    if doc.get("field") is not None:
+        out["field"] = _field(doc["field"])
+    return out
+
+
+def _field(field):
+    """``field``: ``{"size": [width, height], "repeats": [rx, ry]}``, positive numbers."""
+    if not isinstance(field, dict) or set(field) != {"size", "repeats"}:
+        raise StrokeError(f"'field' must be an object with 'size' [width, height] (stroke coordinates) and "
+                          f"'repeats' [rx, ry] (texture repeats across it), got {json.dumps(field)[:60]}")
+    out = {}
+    for key in ("size", "repeats"):
+        v = field[key]
+        if not (isinstance(v, (list, tuple)) and len(v) == 2):
+            raise StrokeError(f"'field.{key}' must be two numbers, got {json.dumps(v)[:40]}")
+        out[key] = [_number(x, f"'field.{key}'[{i}]", 0.0, COORD_MAX) for i, x in enumerate(v)]
+        if min(out[key]) <= 0:
+            raise StrokeError(f"'field.{key}' must be positive, got {json.dumps(v)[:40]}")
+    return out
+
+
+def _segment_rect_distance(p, q, lo, hi):
+    """Distance of the segment ``p q`` to the rectangle ``[lo, hi]`` (2-vectors); 0 where they meet."""
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    d = q - p
+    t0, t1 = 0.0, 1.0  # Liang-Barsky: the part of the segment inside the rectangle
+    for k in range(2):
+        if d[k] == 0.0:
+            if not lo[k] <= p[k] <= hi[k]:
+                t0, t1 = 1.0, 0.0
+        else:
+            a, b = (lo[k] - p[k]) / d[k], (hi[k] - p[k]) / d[k]
+            t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    if t0 <= t1:
+        return 0.0
+
+    def point_rect(x):
+        return float(np.hypot(*np.maximum(0.0, np.maximum(lo - x, x - hi))))
+
+    def point_seg(x):
+        L2 = float(d @ d)
+        t = 0.0 if L2 == 0 else min(1.0, max(0.0, float((x - p) @ d) / L2))
+        return float(np.hypot(*(x - (p + t * d))))
+
+    corners = [np.array([x, y]) for x in (lo[0], hi[0]) for y in (lo[1], hi[1])]
+    return min([point_rect(p), point_rect(q)] + [point_seg(c) for c in corners])
+
+
+def _reaches(points, radius, lo, hi):
+    """Whether a stroke's capsules (radius ``radius``) reach into the rectangle ``[lo, hi]``."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    pts = [np.asarray(p, float) for p in points] or []
+    segs = list(zip(pts[:-1], pts[1:])) if len(pts) > 1 else [(p, p) for p in pts]
+    return any(_segment_rect_distance(p, q, lo, hi) < radius for p, q in segs)
+
+
+def place_strokes(doc, shape):
+    """The strokes of a validated document in texel coordinates of a ``(H, W)`` texture.
+
+    Without ``field`` the points are texel coordinates already (``x`` the column, ``y`` the row);
+    StrokeError when every stroke misses the texture (no capsule reaches a texel centre), since
+    such a file changes nothing. With ``field`` (what the viewer exports: ``size`` in stroke
+    coordinates, the texture repeated ``repeats`` times across it) a point ``(x, y)`` maps to
+    ``((x + 0.5) sx - 0.5, (y + 0.5) sy - 0.5)`` with ``s = texture size x repeats / field size``
+    (the viewer's field texel centres onto the material texels, ``s = 1`` for its exports),
+    radii scale by ``sqrt(sx sy)``, and the strokes wrap around the texture like the repeats: each
+    segment is painted with its copies shifted by whole textures that reach it. StrokeError when a
+    stroke misses the field. Returns a new document without ``field``, whose strokes are the
+    segments to paint in order (two points each).
+    """
+    H, W = (int(n) for n in shape[:2])
+    field = doc.get("field")
+    out = {k: v for k, v in doc.items() if k != "field"}
+    strokes = [s for s in doc["strokes"] if s["points"]]  # an empty stroke paints nothing and misses nothing
+    if field is None:
+        if strokes and not any(_reaches(s["points"], s.get("radius", doc["radius"]), (0, 0), (W - 1, H - 1)) for s in strokes):
+            raise StrokeError(f"every stroke misses the {W}x{H} texture (texel coordinates: x in 0-{W - 1}, "
+                              f"y in 0-{H - 1}); strokes exported by the viewer record their 'field'")
+        return out
+    (FW, FH), (rx, ry) = field["size"], field["repeats"]
+    sx, sy = W * rx / FW, H * ry / FH
+    sr = math.sqrt(sx * sy)
+    missed = [i for i, s in enumerate(strokes)
+              if not _reaches(s["points"], s.get("radius", doc["radius"]), (-0.5, -0.5), (FW - 0.5, FH - 0.5))]
+    if missed:
+        raise StrokeError(f"{len(missed)} of {len(strokes)} strokes miss the field ({FW:g}x{FH:g} stroke "
+                          f"coordinates; first: stroke {missed[0]})")
+    segs, copies = [], 0
+    for s in doc["strokes"]:
+        r = s.get("radius", doc["radius"]) * sr
+        pts = [((p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5) for p in s["points"]]
+        for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
+            if x0 == x1 and y0 == y1:
+                continue  # no motion, no direction: paints nothing
+            # shifts i W, j H whose copy of the segment's box reaches a texel centre 0..W-1, 0..H-1
+            i0, i1 = math.ceil((min(x0, x1) - r - (W - 1)) / W), math.floor((max(x0, x1) + r) / W)
+            j0, j1 = math.ceil((min(y0, y1) - r - (H - 1)) / H), math.floor((max(y0, y1) + r) / H)
+            copies += max(0, i1 - i0 + 1) * max(0, j1 - j0 + 1)
+            if copies > MAX_SEGMENT_COPIES:
+                raise StrokeError(f"the strokes wrap onto the {W}x{H} texture more than {MAX_SEGMENT_COPIES} "
+                                  f"times (field {FW:g}x{FH:g}, repeats {rx:g}x{ry:g}); fewer repeats?")
+            for j in range(j0, j1 + 1):
+                for i in range(i0, i1 + 1):
+                    segs.append({"points": [[x0 - i * W, y0 - j * H], [x1 - i * W, y1 - j * H]],
+                                 "radius": r, "strength": s.get("strength", doc["strength"])})
+    out["strokes"] = segs
+    return out

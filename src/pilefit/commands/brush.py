@@ -23,7 +23,7 @@ def register(sub):
 def run(args):
     import numpy as np
 
-    from ..brush import brush_states, initial_stretch, load_states, read_strokes
+    from ..brush import StrokeError, brush_states, initial_stretch, load_states, read_strokes
     from ..params import TERM_KEYS
     from ..post import canonical_form
     from ..textures import write_texture
@@ -37,7 +37,10 @@ def run(args):
     doc = read_strokes(args.strokes)
     states, paths = load_states(args.states, dataset=args.dataset)
     refuse_overwrite(args.output, paths)  # the state files found in a folder
-    params, V = brush_states(states, doc)
+    try:
+        params, V = brush_states(states, doc)
+    except StrokeError as exc:  # strokes that miss the field or the texture: name the file
+        raise StrokeError(f"{args.strokes}: {exc}") from None
     # the blend of canonical states, relabelled per texel where the slerp left another axis
     # nearest +z (S unchanged), so the output has the canonical form of every pilefit texture
     out = canonical_form({k: params[k] for k in ("kd", "ks", "basis", "sigma")})
@@ -47,6 +50,9 @@ def run(args):
                   bases="canonical")
     V0 = initial_stretch(V.shape[:2], doc["initial_state"])
     moved = int(np.sum(np.any(np.abs(V - V0) > 1e-9, axis=-1)))
-    print(f"{len(doc['strokes'])} strokes on {V.shape[1]}x{V.shape[0]} texels ({moved} changed) "
+    field = doc.get("field")
+    where = (f" (from the viewer's {field['size'][0]:g}x{field['size'][1]:g} field, texture repeated "
+             f"{field['repeats'][0]:g}x{field['repeats'][1]:g}, wrapped)" if field else "")
+    print(f"{len(doc['strokes'])} strokes on {V.shape[1]}x{V.shape[0]} texels{where} ({moved} changed) "
           f"-> {args.output}")
     return 0
