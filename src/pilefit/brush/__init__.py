@@ -69,7 +69,7 @@ from an older viewer).
 """
 
 from .blend import PARAM_KEYS, TERM_KEYS, blend_states, brush_states, demo_states, edit_params, stack_states
-from .load import find_state_textures, load_states
+from .load import find_state_textures, load_some_states, load_states
 from .stretch import (DEFAULT_RADIUS, StrokeError, apply_segment, apply_stroke, apply_strokes, initial_stretch,
                       stretch_to_states)
 from .strokes import read_strokes, validate_strokes  # noqa: F401 (validate_strokes: public, as before)
@@ -88,6 +88,7 @@ __all__ = [
     "edit_params",
     "stack_states",
     "load_states",
+    "load_some_states",
     "find_state_textures",
     "read_strokes",
     "brush_states",

@@ -10,7 +10,7 @@ from pilefit.textures import read_texture
 
 from .blend import PARAM_KEYS
 
-__all__ = ["find_state_textures", "load_states"]
+__all__ = ["find_state_textures", "load_states", "load_some_states"]
 
 
 def _complete(d):
@@ -86,4 +86,59 @@ def load_states(sources, dataset=None):
     if len(shapes) != 1:
         raise ValueError(f"state textures have different sizes: "
                          + ", ".join(f"{p.name} {s['kd'].shape[:2]}" for p, s in zip(paths, states)))
+    return states, paths
+
+
+def _some(d):
+    """``{state: path}`` of the ``<state>.exr`` in folder ``d`` (directly or in ``svbrdf/``), or None."""
+    for cand in (d, d / "svbrdf"):
+        files = {s: cand / f"{s}.exr" for s in STATES if (cand / f"{s}.exr").is_file()}
+        if files:
+            return files
+    return None
+
+
+def load_some_states(sources, dataset=None):
+    """Like :func:`load_states`, but a folder (or the list of files) may hold only some of the states.
+
+    ``sources``: a folder as for :func:`find_state_textures` holding one to eight ``<state>.exr``
+    (a pipeline ``results/`` folder: the one dataset that has any, or ``dataset``), or ``.exr``
+    paths named ``<state>.exr``, or the eight textures in state order. Returns ``(states, paths)``,
+    each a list of eight in :data:`~pilefit.states.STATES` order with None for a state not there.
+    ValueError naming the folder when it holds none of them.
+    """
+    try:
+        states, paths = load_states(sources, dataset)
+        return list(states), list(paths)
+    except ValueError as exc:
+        first = exc
+    srcs = [Path(x) for x in sources]
+    if len(srcs) == 1 and srcs[0].is_dir():
+        d = srcs[0]
+        if dataset is not None:
+            files = _some(d / dataset)
+        else:
+            files = _some(d)
+            if files is None:
+                found = {p.name: f for p in sorted(d.iterdir()) if p.is_dir() and (f := _some(p))}
+                if len(found) > 1:
+                    raise ValueError(f"{d}: several datasets ({', '.join(found)}); pick one with --dataset")
+                files = next(iter(found.values()), None)
+        if files is None:
+            raise first
+    elif srcs and all(p.is_file() and p.suffix == ".exr" and p.stem in STATES for p in srcs):
+        files = {p.stem: p for p in srcs}
+        if len(files) != len(srcs):
+            raise ValueError(f"a state given twice: {', '.join(map(str, srcs))}")
+    else:
+        raise first
+    paths = [files.get(s) for s in STATES]
+    states = [None if p is None else read_texture(p, require=PARAM_KEYS) for p in paths]
+    for p, st in zip(paths, states):
+        if st is not None:
+            check_params(st, where=str(p), require=PARAM_KEYS)
+    shapes = {st["kd"].shape[:2] for st in states if st is not None}
+    if len(shapes) != 1:
+        raise ValueError("state textures have different sizes: "
+                         + ", ".join(f"{p.name} {st['kd'].shape[:2]}" for p, st in zip(paths, states) if st is not None))
     return states, paths

@@ -5,10 +5,12 @@ Routes (GET and HEAD only):
 ``/``, ``/index.html``, ``/viewer.js``, ``/*.glsl``
     the static assets of :mod:`pilefit.viewer`;
 ``/api/manifest.json``
-    ``{"width": W, "height": H, "states": [...], "radius": 15.0, "layout": ..., "objects": {...},
+    ``{"width": W, "height": H, "states": [...], "measured": [...], "radius": 15.0, "layout": ..., "objects": {...},
     "sky": {"dirs": [[x, y, z], ...], "weights": [[r, g, b], ...]}, "terms": bool,
     "maskingMu0": ..., "multiscatterMax": ..., "lobe2Exponent": ...}`` (the constants
     ``MASKING_MU0``, ``MULTISCATTER_MAX``, ``LOBE2_EXPONENT`` of :mod:`pilefit.terms`);
+    ``measured`` names the states the textures hold (a folder may hold fewer than eight: the
+    others are blended from them, :func:`fill_states`, and ``states.bin`` still has eight);
 ``/api/states.bin``
     little-endian float32, shape ``(3, 8, H, W, 4)``: plane 0 = ``kd.rgb, sigma.x``,
     plane 1 = ``ks.rgb, sigma.y``, plane 2 = ``basis.xyzw``, states in
@@ -47,12 +49,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..brush import DEFAULT_RADIUS, load_states, stack_states
+from ..brush import DEFAULT_RADIUS, load_some_states, stack_states
+from ..model import interpolate_params
 from ..states import STATES
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, TERM_NAMES, terms_of
 from . import scene
 
-__all__ = ["HOST", "ASSETS", "pack_states", "pack_terms", "make_server", "start_background", "serve",
+__all__ = ["HOST", "ASSETS", "pack_states", "pack_terms", "fill_states", "make_server", "start_background", "serve",
            "DEFAULT_TIMEOUT", "DEFAULT_IDLE_TIMEOUT", "DEFAULT_MAX_THREADS", "ViewerError"]
 
 #: The only interface the viewer listens on.
@@ -125,6 +128,35 @@ def pack_terms(states):
     if not np.all(np.isfinite(out)):
         raise ValueError(f"{names} channels contain NaN; the viewer cannot show them")
     return np.ascontiguousarray(out)
+
+
+def fill_states(states):
+    """Eight params dicts from a list of eight with None for the states not measured.
+
+    A missing state is blended from the nearest measured states before and after it in the
+    cyclic order of :data:`pilefit.states.STATES` (45 degrees apart), at its angular position
+    between them (:func:`pilefit.model.interpolate_params`; the light-transport channels of
+    :mod:`pilefit.terms` linearly where both have them); with one measured state, every state is
+    that one. Returns ``(filled, measured)``: the eight dicts and the names of the measured states.
+    """
+    n = len(STATES)
+    have = [k for k in range(n) if states[k] is not None]
+    if not have:
+        raise ValueError("no state textures")
+    out = list(states)
+    for k in range(n):
+        if states[k] is not None:
+            continue
+        back = next(d for d in range(1, n + 1) if states[(k - d) % n] is not None)
+        fwd = next(d for d in range(1, n + 1) if states[(k + d) % n] is not None)
+        a, b = states[(k - back) % n], states[(k + fwd) % n]
+        t = back / (back + fwd)
+        p = interpolate_params(a, b, np.full(np.asarray(a["kd"]).shape[:2], t))
+        for key in ("masking", "multiscatter", "lobe2"):
+            if key in a and key in b:
+                p[key] = (1 - t) * np.asarray(a[key], np.float64) + t * np.asarray(b[key], np.float64)
+        out[k] = p
+    return out, [STATES[k] for k in have]
 
 
 class ViewerError(ValueError):
@@ -309,10 +341,13 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
                          f"{idle_timeout!r}, {max_threads!r}")
     if isinstance(source, (str, Path)):
         source = [source]
-    if all(isinstance(s, dict) for s in source):
+    if all(isinstance(s, dict) or s is None for s in source):
         states = list(source)
+        if len(states) != len(STATES):
+            raise ValueError(f"expected {len(STATES)} parameter sets (None for a state not measured), got {len(states)}")
     else:
-        states, _ = load_states(source, dataset)
+        states, _ = load_some_states(source, dataset)
+    states, measured = fill_states(states)
     blob = pack_states(states).tobytes()
     terms = pack_terms(states)
     H, W = states[0]["kd"].shape[:2]
@@ -322,7 +357,7 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
         objects.setdefault(name, {"kind": "mesh", "extent_cm": desc.get("extent_cm")})
         objects[name].update(desc)
     dirs, weights = scene.sky_samples()
-    manifest = json.dumps({"width": int(W), "height": int(H), "states": list(STATES),
+    manifest = json.dumps({"width": int(W), "height": int(H), "states": list(STATES), "measured": measured,
                            "radius": DEFAULT_RADIUS, "objects": objects, "maxField": scene.MAX_FIELD,
                            "sky": {"dirs": dirs.tolist(), "weights": weights.tolist()},
                            "layout": "float32 (3, 8, H, W, 4): [kd, sigma.x], [ks, sigma.y], basis",

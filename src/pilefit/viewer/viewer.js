@@ -37,14 +37,16 @@
   let groupCounter = 0;
   let autoExposure = 0;      // stops, from the last metering
   let needMeter = true;
+  let meteredOn = null;      // [state, blend] the automatic exposure was last metered on
+  let fixedCanvas = false;   // ?w=, ?h= or ?canvas= given: the canvas keeps that size
   const frameTimes = [];
   const ui = {
     object: "plane", tpc: 96, repeats: null,
     light: [60, 0], lightE: 1, sky: 0.2,
-    exposureAuto: true, exposureComp: 0, exposure: 0,
+    exposureAuto: true, exposureComp: 0, exposure: 0, exposureHold: true,  // hold: state changes keep it
     radius: 15, strength: 1,
     kdTint: [1, 1, 1], ksTint: [1, 1, 1], smoothness: 1, anisotropy: 1,
-    initialState: DEFAULT_STATE, blend: 0,
+    initialState: DEFAULT_STATE, blend: 0, target: -1,  // target: -1 = the stroke's direction, else a state
     ss: 2, ssDrag: 1,  // supersampling (ss x ss shading samples per pixel) when idle / while dragging
     cam: { az: 150, el: 20, dist: 3.4, fov: 35, ortho: false, orthoHalf: 1.0, target: [0, 0, 0] },
   };
@@ -62,6 +64,8 @@
   function stateIndex(state) {
     const k = typeof state === "string" ? manifest.states.indexOf(state) : state;
     if (!(Number.isInteger(k) && k >= 0 && k < NSTATES)) throw new Error("initial_state must be a state name or 0-7, got " + JSON.stringify(state));
+    if (!manifest.measured.includes(manifest.states[k]))
+      throw new Error("state " + manifest.states[k] + " was not measured; these were: " + manifest.measured.join(", "));
     return k;
   }
 
@@ -76,12 +80,16 @@
 
   // One capsule from (x0, y0) to (x1, y1), field texel coordinates (col, row). Returns the
   // touched rows [r0, r1] or null. Same arithmetic as pilefit.brush._apply_segment.
-  function applySegment(x0, y0, x1, y1, radius, strength) {
+  // With `target` (a state index) the stroke turns the vectors toward that state's angle instead
+  // of its own direction, along the shorter arc by the fraction w (a vector opposite the target
+  // turns counter-clockwise), so that two opposite states blend gradually.
+  function applySegment(x0, y0, x1, y1, radius, strength, target) {
     const dx = x1 - x0, dy = y1 - y0;
     const L2 = dx * dx + dy * dy;
     if (!(L2 > 1e-18)) return null;
     const L = Math.sqrt(L2);
     const ux = dx / L, uy = -dy / L;
+    const toward = target !== undefined && target >= 0, at = ((180 + 45 * target) * Math.PI) / 180;
     const c0 = Math.max(0, Math.floor(Math.min(x0, x1) - radius));
     const c1 = Math.min(FW - 1, Math.ceil(Math.max(x0, x1) + radius));
     const r0 = Math.max(0, Math.floor(Math.min(y0, y1) - radius));
@@ -97,6 +105,13 @@
         if (!(w > 0)) continue;
         w = w * strength;
         const i = 2 * (r * FW + c);
+        if (toward) {
+          const a = Math.atan2(V[i + 1], V[i]);
+          let da = at - a; da -= 2 * Math.PI * Math.floor(da / (2 * Math.PI));  // [0, 2 pi)
+          if (da > Math.PI + 1e-12) da -= 2 * Math.PI;
+          V[i] = Math.cos(a + w * da); V[i + 1] = Math.sin(a + w * da);
+          continue;
+        }
         const vx = (1 - w) * V[i] + w * ux, vy = (1 - w) * V[i + 1] + w * uy;
         const n = Math.sqrt(vx * vx + vy * vy);
         if (n > 1e-12) { V[i] = vx / n; V[i + 1] = vy / n; } else { V[i] = ux; V[i + 1] = uy; }
@@ -117,7 +132,7 @@
     let lo = Infinity, hi = -Infinity;
     for (let k = 0; k + 1 < s.points.length; ++k) {
       const p = s.points[k], q = s.points[k + 1];
-      const rows = applySegment(p[0], p[1], q[0], q[1], s.radius, s.strength);
+      const rows = applySegment(p[0], p[1], q[0], q[1], s.radius, s.strength, s.target);
       if (rows) { lo = Math.min(lo, rows[0]); hi = Math.max(hi, rows[1]); }
     }
     return lo <= hi ? [lo, hi] : null;
@@ -134,7 +149,7 @@
   // The subset of pilefit.brush.validate_strokes the viewer needs, with the same messages.
   function validateDoc(doc) {
     if (doc === null || typeof doc !== "object" || Array.isArray(doc)) throw new Error("a stroke file holds a JSON object");
-    const known = ["initial_state", "radius", "strength", "strokes", "edit"];
+    const known = ["initial_state", "radius", "strength", "strokes", "edit", "field"];
     const extra = Object.keys(doc).filter((k) => !known.includes(k));
     if (extra.length) throw new Error("unknown keys " + JSON.stringify(extra.sort()) + "; expected " + JSON.stringify(known.slice().sort()));
     const fin = (v) => typeof v === "number" && Number.isFinite(v);
@@ -149,6 +164,14 @@
     checkRS(R, S, "");
     const strokes = doc.strokes === undefined ? [] : doc.strokes;
     if (!Array.isArray(strokes)) throw new Error("'strokes' must be a list");
+    // a recorded field of another size (another object or texels per cm): same place on the chart
+    let sx = 1, sy = 1;
+    if (doc.field !== undefined && doc.field !== null) {
+      const f = doc.field, two = (v) => Array.isArray(v) && v.length === 2 && v.every((x) => fin(x) && x > 0);
+      if (!(typeof f === "object" && two(f.size) && two(f.repeats)))
+        throw new Error("'field' must be an object with 'size' [width, height] and 'repeats' [rx, ry], positive numbers");
+      sx = FW / f.size[0]; sy = FH / f.size[1];
+    }
     const out = [];
     strokes.forEach((s, i) => {
       if (s === null || typeof s !== "object" || !Array.isArray(s.points)) throw new Error("stroke " + i + " must be an object with a 'points' list");
@@ -156,7 +179,11 @@
         throw new Error("stroke " + i + ": every point must be [x, y] with finite numbers");
       const r = s.radius === undefined ? R : s.radius, st = s.strength === undefined ? S : s.strength;
       checkRS(r, st, "stroke " + i + ": ");
-      out.push({ points: s.points.map((p) => [p[0], p[1]]), radius: r, strength: st });
+      let target = -1;
+      if (s.target !== undefined) target = stateIndex(s.target);
+      const pts = sx === 1 && sy === 1 ? s.points.map((p) => [p[0], p[1]])
+                                       : s.points.map((p) => [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]);
+      out.push({ points: pts, radius: r * Math.sqrt(sx * sy), strength: st, target });
     });
     const edit = doc.edit || {};
     if (typeof edit !== "object" || Object.keys(edit).some((k) => !["kd_tint", "ks_tint", "smoothness", "anisotropy"].includes(k)))
@@ -332,7 +359,7 @@
     if (scale && FW && (fw !== FW || fh !== FH)) {  // texels per cm changed: strokes stay in place on the chart
       const sx = fw / FW, sy = fh / FH, sr = Math.sqrt(sx * sy);
       api.strokes = api.strokes.map((s) => ({ points: s.points.map((p) => [(p[0] + 0.5) * sx - 0.5, (p[1] + 0.5) * sy - 0.5]),
-                                               radius: s.radius * sr, strength: s.strength, group: s.group }));
+                                               radius: s.radius * sr, strength: s.strength, target: s.target, group: s.group }));
     } else if (!keepStrokes) { api.strokes = []; redoStack = []; }
     FW = fw; FH = fh;
     if (texStretch) gl.deleteTexture(texStretch);
@@ -432,9 +459,25 @@
     for (let i = 0; i < METER * METER; ++i) { slog += buf[4 * i]; scov += buf[4 * i + 1]; smax = Math.max(smax, buf[4 * i + 2]); }
     if (scov > 0 && smax > 0) autoExposure = Math.max(-20, Math.min(20, Math.log2(KEY) - slog / scov));
     needMeter = false;
+    meteredOn = [ui.initialState, ui.blend];
+    exposureLabel();
   }
 
   function exposure() { return ui.exposureAuto ? autoExposure + ui.exposureComp : ui.exposure; }
+
+  // What the exposure does now, in words (the panel line next to the checkboxes, the HUD, info()).
+  function exposureMode() {
+    if (!ui.exposureAuto) return { mode: "fixed", text: "fixed at " + ui.exposure.toFixed(2) + " stops (manual)" };
+    const name = (st) => manifest.states[st[0]] + (st[1] ? " + " + st[1].toFixed(2) : "");
+    if (!ui.exposureHold) return { mode: "metered", text: "metered on every change: all states come out equally bright" };
+    if (meteredOn && (meteredOn[0] !== ui.initialState || meteredOn[1] !== ui.blend))
+      return { mode: "held", text: "held: metered on " + name(meteredOn) + "; states compare at one exposure" };
+    return { mode: "metered", text: "metered on " + (meteredOn ? name(meteredOn) : "this view") + "; held when the state changes" };
+  }
+  function exposureLabel() {
+    const e = document.getElementById("exposureMode");
+    if (e) e.textContent = "exposure " + exposureMode().text;
+  }
 
   function toneMap() {
     const p = progs.tone;
@@ -456,6 +499,7 @@
     drawScene();
     if (needMeter && ui.exposureAuto) meter();
     toneMap();
+    exposureLabel();
     gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px1);  // wait for the GPU: honest frame times
     const dt = performance.now() - t0;
     frameTimes.push(dt);
@@ -469,7 +513,7 @@
   function hud() {
     if (!hudEl) return;
     hudEl.textContent = (api.fps ? api.fps.toFixed(1) + " fps (" + api.frameMs.toFixed(1) + " ms/frame)" : "") +
-      "  exposure " + exposure().toFixed(2) + (ui.exposureAuto ? " (auto)" : "") +
+      "  exposure " + exposure().toFixed(2) + " (" + exposureMode().mode + ")" +
       "  field " + FW + "x" + FH + "  strokes " + api.strokes.length;
   }
 
@@ -530,7 +574,7 @@
 
   let drag = null;  // {mode: "brush" | "orbit", ...}
   function startStroke(p, group) {
-    const s = { points: [p], radius: ui.radius, strength: ui.strength, group };
+    const s = { points: [p], radius: ui.radius, strength: ui.strength, target: ui.target, group };
     api.strokes.push(s);
     return s;
   }
@@ -563,7 +607,7 @@
       return;
     }
     s.points.push(p);
-    const rows = applySegment(q[0], q[1], p[0], p[1], s.radius, s.strength);
+    const rows = applySegment(q[0], q[1], p[0], p[1], s.radius, s.strength, s.target);
     if (rows) { uploadRows(rows); requestDraw(false); }
   }
   function onUp() {
@@ -614,13 +658,21 @@
       if (!el("autoExposure").checked) { ui.exposure = exposure(); ui.exposureComp = 0; setControl("exposureComp", 0); }
       ui.exposureAuto = el("autoExposure").checked; requestDraw(true);
     });
+    el("holdExposure").addEventListener("change", () => { ui.exposureHold = el("holdExposure").checked; requestDraw(!ui.exposureHold); });
+    el("meterNow").addEventListener("click", () => api.meter());
     el("object").addEventListener("change", () => api.setObject(el("object").value));
     el("ss").value = ui.ss;
     el("ss").addEventListener("change", () => api.setSupersampling(parseInt(el("ss").value, 10), 1));
     el("tpc").addEventListener("change", () => { api.setObject(ui.object, { tpc: parseFloat(el("tpc").value) }); });
     el("tpc").addEventListener("input", () => show("tpc"));
     const st = el("state");
-    manifest.states.forEach((s, i) => { const o = document.createElement("option"); o.value = i; o.textContent = i + " " + s; st.appendChild(o); });
+    const tg = el("target");
+    manifest.states.forEach((s, i) => {
+      if (!manifest.measured.includes(s)) return;  // only the states the folder holds
+      const o = document.createElement("option"); o.value = i; o.textContent = i + " " + s; st.appendChild(o);
+      const t = document.createElement("option"); t.value = i; t.textContent = "state " + i + " " + s; tg.appendChild(t);
+    });
+    tg.addEventListener("change", () => { ui.target = parseInt(tg.value, 10); });
     const applyState = () => { api.reset(parseInt(st.value, 10), parseFloat(el("blend").value)); };
     st.addEventListener("change", applyState);
     el("blend").addEventListener("input", () => { show("blend"); applyState(); });
@@ -634,7 +686,8 @@
       const blob = new Blob([JSON.stringify(doc, null, 1)], { type: "application/json" });
       const a = document.createElement("a");
       a.href = URL.createObjectURL(blob); a.download = "strokes.json"; a.click();
-      say("exported " + doc.strokes.length + " strokes (field " + FW + "x" + FH + " texels)");
+      say("exported " + doc.strokes.length + " strokes (field " + FW + "x" + FH + " texels, texture repeated " +
+          doc.field.repeats.map((r) => +r.toFixed(3)).join("x") + ")");
     });
     el("import").addEventListener("change", async () => {
       const f = el("import").files[0];
@@ -664,7 +717,7 @@
     if (el("state")) { el("state").value = ui.initialState; setControl("blend", ui.blend); }
     api.strokes = []; redoStack = [];
     rebuildField();
-    requestDraw(true);
+    requestDraw(!ui.exposureHold || !meteredOn);  // comparing states: the exposure holds (unless unticked)
   };
   // A stroke document (format of pilefit.brush): the same field as `pilefit brush`.
   api.importStrokes = function (doc) {
@@ -691,8 +744,11 @@
   api.exportStrokes = function () {
     if (ui.blend !== 0) throw new Error("the stroke format has no blended initial state: set blend to 0 to export");
     return { initial_state: manifest.states[ui.initialState], radius: ui.radius, strength: ui.strength,
-             strokes: api.strokes.map((s) => ({ points: s.points, radius: s.radius, strength: s.strength })),
-             edit: { kd_tint: ui.kdTint, ks_tint: ui.ksTint, smoothness: ui.smoothness, anisotropy: ui.anisotropy } };
+             strokes: api.strokes.map((s) => Object.assign({ points: s.points, radius: s.radius, strength: s.strength },
+                                                           s.target >= 0 ? { target: manifest.states[s.target] } : {})),
+             edit: { kd_tint: ui.kdTint, ks_tint: ui.ksTint, smoothness: ui.smoothness, anisotropy: ui.anisotropy },
+             // the stroke coordinates' extent and the texture repeats across it (pilefit brush wraps them)
+             field: { size: [FW, FH], repeats: [FW / W, FH / H] } };
   };
   api.undo = function () {
     if (!api.strokes.length) return false;
@@ -735,6 +791,13 @@
     if (!(r > 0 && st >= 0 && st <= 1)) throw new Error("brush: radius > 0, strength in [0, 1]");
     ui.radius = r; ui.strength = st; setControl("radius", r); setControl("strength", st);
   };
+  // Strokes turn the fibres toward this state (a name or index of a measured state), or null: their direction.
+  api.setTarget = (t) => {
+    ui.target = t === null || t === undefined || t === -1 ? -1 : stateIndex(t);
+    el("target").value = ui.target;
+  };
+  api.meter = () => { needMeter = true; requestDraw(false); };  // meter the exposure on what is shown now
+  api.setHold = (h) => { ui.exposureHold = !!h; el("holdExposure").checked = ui.exposureHold; requestDraw(!h); };
   api.setSky = (s) => { ui.sky = s; setControl("sky", s); requestDraw(true); };
   // {auto: bool, comp: stops} or {auto: false, value: stops}
   api.setExposure = (e) => {
@@ -813,17 +876,33 @@
   };
   api.info = () => ({ width: W, height: H, field: [FW, FH], canvas: [canvas.width, canvas.height], object: ui.object,
                       objects: Object.keys(objects), exposure: exposure(), autoExposure: ui.exposureAuto,
+                      exposureHold: ui.exposureHold, exposureMode: exposureMode(), measured: manifest.measured.slice(),
+                      target: ui.target,
                       light: ui.light, camera: Object.assign({}, ui.cam), sky: ui.sky, initialState: ui.initialState,
                       blend: ui.blend, terms: !!manifest.terms, renderer: gl.getParameter(gl.RENDERER) });
 
   // ------------------------------------------------------------------ start
+
+  // The canvas fills the window beside the panel (which keeps its width and scrolls if too tall).
+  function fitCanvas() {
+    const stage = document.getElementById("stage");
+    const w = Math.max(160, Math.min(4096, Math.floor(stage.clientWidth)));
+    const h = Math.max(120, Math.min(4096, Math.floor(stage.clientHeight)));
+    if (canvas.width === w && canvas.height === h && canvas.style.width === w + "px") return false;
+    canvas.width = w; canvas.height = h;
+    canvas.style.width = w + "px"; canvas.style.height = h + "px";
+    return true;
+  }
+  window.addEventListener("resize", () => { if (!fixedCanvas && gl && fitCanvas()) requestDraw(true); });
 
   async function start() {
     const q = new URLSearchParams(location.search);
     if (q.get("canvas")) { const n = parseInt(q.get("canvas"), 10); canvas.width = n; canvas.height = n; }
     if (q.get("w")) canvas.width = parseInt(q.get("w"), 10);
     if (q.get("h")) canvas.height = parseInt(q.get("h"), 10);
-    canvas.style.width = canvas.width + "px"; canvas.style.height = canvas.height + "px";
+    fixedCanvas = !!(q.get("canvas") || q.get("w") || q.get("h"));
+    if (fixedCanvas) { canvas.style.width = canvas.width + "px"; canvas.style.height = canvas.height + "px"; }
+    else fitCanvas();
     gl = canvas.getContext("webgl2", { antialias: false, preserveDrawingBuffer: true });
     if (!gl) fail("WebGL2 is not available");
     if (!gl.getExtension("EXT_color_buffer_float")) fail("EXT_color_buffer_float is not available");
@@ -833,6 +912,7 @@
       get("common.glsl", "text"), get("render.glsl", "text"), get("params.glsl", "text"),
       get("scene.glsl", "text"), get("post.glsl", "text")]);
     manifest = man; W = man.width; H = man.height;
+    manifest.measured = Array.isArray(man.measured) ? man.measured : man.states.slice();
     manifest.maxField = man.maxField || 2048;
     manifest.sky.flatDirs = new Float32Array(man.sky.dirs.flat());
     manifest.sky.flatWeights = new Float32Array(man.sky.weights.flat());
@@ -886,9 +966,11 @@
     bindControls();
     syncCameraControls();
     setField(false, false);
-    api.reset(DEFAULT_STATE);
+    api.reset(manifest.measured.includes(manifest.states[DEFAULT_STATE]) ? DEFAULT_STATE : manifest.measured[0]);
     frame();
-    say(W + "x" + H + " texels, " + NSTATES + " states on the " + ui.object + "; drag to brush, right-drag or shift-drag to orbit");
+    const nm = manifest.measured.length;
+    say(W + "x" + H + " texels, " + (nm === NSTATES ? NSTATES + " states" : nm + " of " + NSTATES + " states (" +
+        manifest.measured.join(", ") + "; the others blended from them)") + " on the " + ui.object + "; drag to brush, right-drag or shift-drag to orbit");
     api.ready = true;
   }
   start().catch((e) => { if (!api.error) { api.error = String(e); say("error: " + e, true); } });
