@@ -150,6 +150,9 @@ def fill_states(states):
         back = next(d for d in range(1, n + 1) if states[(k - d) % n] is not None)
         fwd = next(d for d in range(1, n + 1) if states[(k + d) % n] is not None)
         a, b = states[(k - back) % n], states[(k + fwd) % n]
+        if a is b:  # one measured state: every state is that one
+            out[k] = dict(a)
+            continue
         t = back / (back + fwd)
         p = interpolate_params(a, b, np.full(np.asarray(a["kd"]).shape[:2], t))
         for key in ("masking", "multiscatter", "lobe2"):
