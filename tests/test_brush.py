@@ -201,6 +201,11 @@ def test_field_strokes_change_the_same_texels_as_texel_strokes():
     np.testing.assert_array_equal(V, V_ref)
     ch = _changed(V, 0)
     assert ch[47, 63] and ch[0, 0] and ch[2, 5] and ch[47, 2] and not ch[24, 32]
+    # the field's outer edges do not wrap (one repeat: the field is the texture, as in the viewer)
+    edge = dict(tex, radius=9, strokes=[{"points": [[2, 3], [30, 44]]}])
+    _, V = brush.brush_states(states, dict(edge, field={"size": [64, 48], "repeats": [1, 1]}))
+    np.testing.assert_array_equal(V, brush.brush_states(states, edge)[1])
+    assert not _changed(V, 0)[:, 50:].any()
     # a field at another scale than the texture (half the texels per repeat): coordinates and radius scale
     doc = dict(tex, field={"size": [480, 360], "repeats": [15, 15]},
                strokes=[{"points": [[(x + 0.5) / 2 - 0.5, (y + 0.5) / 2 - 0.5] for x, y in pts], "radius": 3}])

@@ -220,7 +220,9 @@ def place_strokes(doc, shape):
     ``((x + 0.5) sx - 0.5, (y + 0.5) sy - 0.5)`` with ``s = texture size x repeats / field size``
     (the viewer's field texel centres onto the material texels, ``s = 1`` for its exports),
     radii scale by ``sqrt(sx sy)``, and the strokes wrap around the texture like the repeats: each
-    segment is painted with its copies shifted by whole textures that reach it. StrokeError when a
+    segment is painted with its copies shifted by whole textures that reach it, for the repeats
+    inside the field (a stroke at the field's outer edge does not wrap to the opposite edge, as
+    in the viewer, whose field is not periodic). StrokeError when a
     stroke misses the field. Returns a new document without ``field``, whose strokes are the
     segments to paint in order (two points each).
     """
@@ -236,6 +238,7 @@ def place_strokes(doc, shape):
     (FW, FH), (rx, ry) = field["size"], field["repeats"]
     sx, sy = W * rx / FW, H * ry / FH
     sr = math.sqrt(sx * sy)
+    nx, ny = math.ceil(FW * sx / W - 1e-9), math.ceil(FH * sy / H - 1e-9)  # repeats, the last one maybe partial
     missed = [i for i, s in enumerate(strokes)
               if not _reaches(s["points"], s.get("radius", doc["radius"]), (-0.5, -0.5), (FW - 0.5, FH - 0.5))]
     if missed:
@@ -248,9 +251,12 @@ def place_strokes(doc, shape):
         for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
             if x0 == x1 and y0 == y1:
                 continue  # no motion, no direction: paints nothing
-            # shifts i W, j H whose copy of the segment's box reaches a texel centre 0..W-1, 0..H-1
-            i0, i1 = math.ceil((min(x0, x1) - r - (W - 1)) / W), math.floor((max(x0, x1) + r) / W)
-            j0, j1 = math.ceil((min(y0, y1) - r - (H - 1)) / H), math.floor((max(y0, y1) + r) / H)
+            # shifts i W, j H whose copy of the segment's box reaches a texel centre 0..W-1, 0..H-1,
+            # for the repeats the field holds (0..nx-1: its outer edges do not wrap, as in the viewer)
+            i0 = max(0, math.ceil((min(x0, x1) - r - (W - 1)) / W))
+            i1 = min(nx - 1, math.floor((max(x0, x1) + r) / W))
+            j0 = max(0, math.ceil((min(y0, y1) - r - (H - 1)) / H))
+            j1 = min(ny - 1, math.floor((max(y0, y1) + r) / H))
             copies += max(0, i1 - i0 + 1) * max(0, j1 - j0 + 1)
             if copies > MAX_SEGMENT_COPIES:
                 raise StrokeError(f"the strokes wrap onto the {W}x{H} texture more than {MAX_SEGMENT_COPIES} "
