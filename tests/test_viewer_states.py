@@ -1,10 +1,9 @@
 """The viewer with fewer than eight states, the exported field, the exposure hold, the canvas size
 (issue 26). Browser parts use the fixtures of test_viewer (headless Chromium + playwright; skipped
-when either is missing); the real fits of ../shared are optional (skipped when absent)."""
+when either is missing). Two demo states stand in for the two real fits (no shared data needed)."""
 
 import json
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,12 +14,7 @@ from pilefit.states import STATES
 from pilefit.textures import read_texture, write_texture
 from pilefit.viewer.server import fill_states, make_server, start_background
 
-from test_viewer import TIMEOUT_MS, browser, open_viewer  # noqa: F401 (fixture)
-
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "alcantara-fits"
-if not SHARED.is_dir():
-    SHARED = Path("/work/shared/data/alcantara-fits")
-
+from test_viewer import browser, open_viewer  # noqa: F401 (browser: the fixture)
 
 def _two_states(root, shape=(12, 16)):
     """A results folder holding only top_left and bottom_right (the two real fits' states)."""
