@@ -1,5 +1,5 @@
 """The viewer with fewer than eight states, the exported field, the exposure hold, the canvas size
-(issue 26). Browser parts use the fixtures of test_viewer (headless Chromium + playwright; skipped
+(issue 26). Browser parts use the session's ``browser`` fixture (headless Chromium + playwright; skipped
 when either is missing). Two demo states stand in for the two real fits (no shared data needed)."""
 
 import json
@@ -14,7 +14,7 @@ from pilefit.states import STATES
 from pilefit.textures import read_texture, write_texture
 from pilefit.viewer.server import fill_states, make_server, start_background
 
-from test_viewer import browser, open_viewer  # noqa: F401 (browser: the fixture)
+from viewer_support import open_viewer
 
 def _two_states(root, shape=(12, 16)):
     """A results folder holding only top_left and bottom_right (the two real fits' states)."""
@@ -60,7 +60,7 @@ def test_two_state_results_folder_serves_and_lists_two(tmp_path):
         make_server(tmp_path / "empty", 0)
 
 
-def test_view_and_brush_on_a_field_export_in_the_browser(browser, tmp_path):  # noqa: F811
+def test_view_and_brush_on_a_field_export_in_the_browser(browser, tmp_path):
     """Two states in the browser: the choosers list them; the exposure holds across state changes
     and says so; the canvas follows the window; the export records the field and `pilefit brush`
     (eight states) maps it onto the texture."""

@@ -15,7 +15,7 @@
 //     (blended between states linearly, like kd and ks); the second lobe is evaluated only
 //     where w > 0, so w = 0 gives eq. 5's value bit for bit.
 //     With uTerms == 0 (no state has the channels) the terms are skipped: plain eq. 5.
-// tests/test_viewer.py checks both against the Python code.
+// tests/test_viewer_shader.py checks both against the Python code.
 
 const float PI = 3.14159265358979;
 const float TINY = 1e-30;
