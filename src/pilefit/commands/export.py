@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import importlib
 
+from ..scene_defaults import DIRECTIONS, SPHERE_SIZE, format_angles
+
 #: ``--to`` value -> (module, function). Each function takes (texture_path, output, args).
 TARGETS = {
     "mitsuba": ("pilefit.mitsuba.export", "export_command"),
@@ -26,6 +28,17 @@ def register(sub):
     p.add_argument("--to", required=True, choices=sorted(TARGETS), help="target renderer / format")
     p.add_argument("-o", "--output", required=True,
                    help="output: a folder for mitsuba, a .gltf or .glb file for gltf")
+    scenes = ("plane", "sphere")
+    p.add_argument("--light", default=None, metavar="THETA,PHI",
+                   help="mitsuba: direction to the light, degrees, of plane.xml (texture frame) and sphere.xml "
+                        "(world, z up), as pilefit render --geometry plane|sphere (default: render's, "
+                        + ", ".join(f"{g} {format_angles(DIRECTIONS[g][0])}" for g in scenes) + ")")
+    p.add_argument("--view", default=None, metavar="THETA,PHI",
+                   help="mitsuba: direction to the camera, degrees, as --light (default: render's, "
+                        + ", ".join(f"{g} {format_angles(DIRECTIONS[g][1])}" for g in scenes) + ")")
+    p.add_argument("--size", type=int, default=None,
+                   help=f"mitsuba: image side of sphere.xml in pixels, its resolution parameter (default "
+                        f"{SPHERE_SIZE}, as pilefit render --geometry sphere)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -34,6 +47,14 @@ def run(args):
     from ._guards import check_outputs, check_suffix, check_writable, refuse_overwrite
 
     folder = args.to == "mitsuba"  # a scene folder, replaced as a whole
+    if folder:
+        from ..mitsuba.export import scene_options
+
+        scene_options(args)  # a bad --light / --view / --size before anything is read
+    else:
+        given = [o for o in ("light", "view", "size") if getattr(args, o, None) is not None]
+        if given:
+            raise ValueError(f"--{given[0]} sets the Mitsuba scene's camera and light: only with --to mitsuba")
     refuse_overwrite(args.output, [args.texture], folder=folder)
     check_writable(args.output, folder=folder, replaced=folder)
     if not folder:  # the extension; the side files (maps, buffer, error map, parameter texture) as -o

@@ -14,15 +14,24 @@ from pathlib import Path
 
 import numpy as np
 
+from ..scene_defaults import (DIRECTIONS, SPHERE_SIZE, SPHERE_TILES, default_directions, format_angles,
+                              parse_angles)
 
-def _angles(text):
-    try:
-        t, p = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"expected THETA,PHI in degrees, got {text!r}") from None
-    if not (np.isfinite(t) and np.isfinite(p)):
-        raise ValueError(f"expected finite THETA,PHI in degrees, got {text!r}")
-    return t, p
+
+def _defaults_text(which):
+    """``--help`` text of the per-geometry defaults of ``--light`` (which=0) / ``--view`` (1)."""
+    return "; ".join(f"{g} {format_angles(d[which])}" for g, d in DIRECTIONS.items())
+
+
+def directions(args):
+    """``(light, view)`` as ``(theta, phi)`` degrees: the options, else the geometry's defaults
+    (:mod:`pilefit.scene_defaults`; ``--btf`` compares the flat patch: the plane's)."""
+    light, view = default_directions("plane" if args.btf else args.geometry)
+    if args.light is not None:
+        light = parse_angles(args.light, "--light")
+    if args.view is not None:
+        view = parse_angles(args.view, "--view")
+    return light, view
 
 
 def _check_args(args):
@@ -34,8 +43,9 @@ def _check_args(args):
     check_finite_range(args.intensity, "--intensity", 0.0, 1e30)
     if args.size is not None and args.size < 1:
         raise ValueError(f"--size must be >= 1, got {args.size}")
+    directions(args)  # a bad --light / --view before reading anything
     if args.geometry != "plane" and not args.btf:
-        size = 512 if args.size is None else args.size
+        size = SPHERE_SIZE if args.size is None else args.size
         check_memory(render_memory(size, args.filter), f"--size {size}")
     refuse_overwrite(args.output, [args.texture, args.btf, args.environment, args.mesh])
     check_writable(args.output)
@@ -47,10 +57,11 @@ def register(sub):
                        description=__doc__.split("\n\n")[0])
     p.add_argument("texture", help="SVBRDF texture (.exr written by pilefit)")
     p.add_argument("-o", "--output", required=True, help="output PNG")
-    p.add_argument("--light", default="0,0", metavar="THETA,PHI",
-                   help="direction to the light, degrees (default 0,0)")
-    p.add_argument("--view", default="0,0", metavar="THETA,PHI",
-                   help="direction to the camera, degrees (default 0,0)")
+    p.add_argument("--light", default=None, metavar="THETA,PHI",
+                   help=f"direction to the light, degrees (default {_defaults_text(0)}; the same as "
+                        f"pilefit export --to mitsuba)")
+    p.add_argument("--view", default=None, metavar="THETA,PHI",
+                   help=f"direction to the camera, degrees (default {_defaults_text(1)})")
     p.add_argument("--btf", help="measured BTF: write rendered | measured | error; directions are "
                                  "snapped to the nearest measured ones")
     p.add_argument("--interpolate", action="store_true",
@@ -65,7 +76,7 @@ def register(sub):
                    help="intensity of the --point-light (default 1)")
     p.add_argument("--environment", help="lat-long environment map (.exr with R, G, B or .npy (H, W, 3))")
     p.add_argument("--size", type=int, default=None,
-                   help="image side for sphere / mesh (default 512); plane: image width (default: the texture's, "
+                   help=f"image side for sphere / mesh (default {SPHERE_SIZE}); plane: image width (default: the texture's, "
                         "one texel per pixel)")
     p.add_argument("--filter", choices=("nearest", "trilinear"), default="trilinear",
                    help="texture lookup: trilinear in the SGGX level-of-detail pyramid (default: no aliasing where "
@@ -102,8 +113,9 @@ def run(args):
 
     _check_args(args)
     params = read_texture(args.texture, require=("kd", "ks", "basis", "sigma"))
-    wi = render.direction(*_angles(args.light))
-    wo = render.direction(*_angles(args.view))
+    light_angles, view_angles = directions(args)
+    wi = render.direction(*light_angles)
+    wo = render.direction(*view_angles)
     if args.btf:
         from ..btf import read_btf
 
@@ -124,9 +136,9 @@ def run(args):
                 raise ValueError(f"--point-light expects X,Y,Z, got {args.point_light!r}") from None
             light = {"position": pos, "intensity": args.intensity}
         env = _environment(args.environment) if args.environment else None
-        size = 512 if args.size is None else args.size
-        if args.geometry == "sphere":
-            img, _ = render.render_sphere(params, light, wo, size, env, filter=args.filter)
+        size = SPHERE_SIZE if args.size is None else args.size
+        if args.geometry == "sphere":  # texture repeats as the exported sphere.xml
+            img, _ = render.render_sphere(params, light, wo, size, env, tiles=SPHERE_TILES, filter=args.filter)
         else:
             if not args.mesh:
                 raise ValueError("--geometry mesh needs --mesh FILE")

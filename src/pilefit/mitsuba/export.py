@@ -46,24 +46,28 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+from .. import scene_defaults
 from ..atomic import make_parents, remove_folders
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, has_terms
 from . import MAPS, PLUGIN, TERMS_MAP, check_params, encode_maps
 
 __all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera",
            "DEFAULT_PLANE_LIGHT", "DEFAULT_PLANE_VIEW", "DEFAULT_SPHERE_LIGHT", "DEFAULT_SPHERE_VIEW",
-           "MARKER"]
+           "DEFAULT_SPHERE_SIZE", "MARKER"]
 
 #: File that marks a folder written by this exporter (a later export may replace such a folder).
 MARKER = "pilefit-scene.json"
-#: Default directions, (theta, phi) in degrees: toward the light / the camera, texture frame.
-DEFAULT_PLANE_LIGHT = (30.0, 90.0)
-DEFAULT_PLANE_VIEW = (0.0, 0.0)
-#: Sphere: world frame, z up (as :func:`pilefit.render.render_sphere`).
-DEFAULT_SPHERE_LIGHT = (50.0, -45.0)
-DEFAULT_SPHERE_VIEW = (70.0, -90.0)
+#: Default directions, (theta, phi) in degrees: toward the light / the camera, texture frame;
+#: those of ``pilefit render`` (one place: :mod:`pilefit.scene_defaults`).
+DEFAULT_PLANE_LIGHT = scene_defaults.PLANE_LIGHT
+DEFAULT_PLANE_VIEW = scene_defaults.PLANE_VIEW
+#: Sphere: world frame, z up (as :func:`pilefit.render.render_sphere` and ``pilefit render --geometry sphere``).
+DEFAULT_SPHERE_LIGHT = scene_defaults.SPHERE_LIGHT
+DEFAULT_SPHERE_VIEW = scene_defaults.SPHERE_VIEW
 #: Texture repeats on the sphere (around, pole to pole): square texels at the equator.
-SPHERE_TILES = (2, 1)
+SPHERE_TILES = scene_defaults.SPHERE_TILES
+#: Default image side of ``sphere.xml`` (its ``resolution`` parameter).
+DEFAULT_SPHERE_SIZE = scene_defaults.SPHERE_SIZE
 
 
 def _dir(d):
@@ -187,7 +191,7 @@ def _write_rgb_exr(path, rgb):
 
 def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=DEFAULT_PLANE_VIEW,
                 sphere_light=DEFAULT_SPHERE_LIGHT, sphere_view=DEFAULT_SPHERE_VIEW, source=None,
-                sphere_resolution=512):
+                sphere_resolution=DEFAULT_SPHERE_SIZE):
     """Write the scene files and maps of a params dict into ``directory`` (created).
 
     Parameters
@@ -202,7 +206,7 @@ def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=D
     plane_light, plane_view : (theta, phi) degrees or 3-vectors in the texture frame.
     sphere_light, sphere_view : (theta, phi) degrees or 3-vectors in the world frame (z up).
     source : str, optional   recorded in ``pilefit-scene.json``.
-    sphere_resolution : int   default image side of ``sphere.xml``.
+    sphere_resolution : int   default image side of ``sphere.xml`` (its ``resolution`` parameter).
 
     Returns
     -------
@@ -406,9 +410,33 @@ def export_scene(texture, output, **kw):
     return [(s, out / t if t else out) for s, t in zip(sources, targets)]
 
 
+def scene_options(args):
+    """:func:`write_scene` keywords from ``pilefit export``'s ``--light``, ``--view`` and ``--size``.
+
+    A given ``--light`` / ``--view`` (``THETA,PHI`` degrees, parsed as ``pilefit render`` does)
+    sets both scenes (texture frame for the plane, world frame for the sphere, as ``pilefit
+    render --geometry plane|sphere``); an absent one leaves each scene its default, the same as
+    ``pilefit render``'s (:mod:`pilefit.scene_defaults`). ``ValueError`` naming the option for a
+    bad value, a plane view at or below the horizon, or ``--size`` < 1.
+    """
+    kw = {}
+    light, view, size = (getattr(args, k, None) for k in ("light", "view", "size"))
+    if light is not None:
+        kw["plane_light"] = kw["sphere_light"] = scene_defaults.parse_angles(light, "--light")
+    if view is not None:
+        kw["plane_view"] = kw["sphere_view"] = v = scene_defaults.parse_angles(view, "--view")
+        if not _dir(v)[2] > 1e-6:
+            raise ValueError(f"--view {view}: the plane.xml camera must be above the surface (theta < 90)")
+    if size is not None:
+        if size < 1:
+            raise ValueError(f"--size must be >= 1, got {size}")
+        kw["sphere_resolution"] = int(size)
+    return kw
+
+
 def export_command(texture_path, output, args):
     """Entry point of ``pilefit export --to mitsuba`` (see :mod:`pilefit.commands.export`)."""
-    done = export_scene(texture_path, output)
+    done = export_scene(texture_path, output, **scene_options(args))
     if not getattr(args, "quiet", False):
         for src, folder in done:
             rec = json.loads((folder / MARKER).read_text())
