@@ -5,6 +5,7 @@ import pytest
 
 from pilefit import brush, model, render
 from pilefit.cli import main
+from pilefit.scene_defaults import SPHERE_TILES
 from pilefit.textures import read_texture, write_texture
 
 
@@ -246,7 +247,7 @@ def test_cli_render(tmp_path, capsys):
     # --exposure and --tonemap, read back from 8 bits: the sphere's linear radiance x at
     # exposure 2 (clamp) is 4 x that at exposure 0, half that at exposure 3, and Reinhard maps
     # it to x / (1 + x)
-    sphere = ("--geometry", "sphere", "--size", "32", "--light", "30,20")
+    sphere = ("--geometry", "sphere", "--size", "32", "--light", "30,20", "--view", "0,0")
     x = _srgb_to_linear(run("s2.png", *sphere, "--exposure", "2"))
     assert x.shape == (32, 32, 3)
     lit = (x > 0.05) & (x < 0.45)  # well above 8-bit steps, below clamping at 2 x
@@ -258,7 +259,9 @@ def test_cli_render(tmp_path, capsys):
                                rtol=0.03)
     rh = run("r2.png", *sphere, "--exposure", "2", "--tonemap", "reinhard")
     np.testing.assert_allclose(_srgb_to_linear(rh)[lit], x[lit] / (1 + x[lit]), rtol=0.03)
-    lin, _ = render.render_sphere(q, render.direction(30, 20), render.direction(0, 0), 32)
+    # the sphere's texture repeats: those of the exported sphere.xml (scene_defaults)
+    lin, _ = render.render_sphere(q, render.direction(30, 20), render.direction(0, 0), 32,
+                                  tiles=SPHERE_TILES, filter="trilinear")
     assert np.array_equal(rh, render.tonemap(lin, 2, "reinhard"))
 
     # --environment adds light: a white environment brightens every pixel of the sphere, also

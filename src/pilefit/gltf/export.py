@@ -382,7 +382,36 @@ def _glb_bytes(gltf, blob):
             + struct.pack("<I4s", len(bin_), b"BIN\0") + bin_)
 
 
-def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None):
+#: Texels per block of the fit (:func:`fit_in_blocks`): enough for every core, few seconds each.
+BLOCK_TEXELS = 256
+
+
+def fit_in_blocks(tex, progress=None, block_texels=None, **kw):
+    """:func:`pilefit.gltf.fit.fit_texture` over blocks of whole rows, ``progress(done, total)``
+    (texels) after each: the same result (every step is per texel, the pairs are seeded).
+
+    ``kw`` go to ``fit_texture``; the blocks hold ``max(1, block_texels // W)`` rows
+    (default :data:`BLOCK_TEXELS`).
+    """
+    from . import fit as gfit
+
+    H, W = tex["kd"].shape[:2]
+    rows = max(1, int(BLOCK_TEXELS if block_texels is None else block_texels) // W)
+    if progress:
+        progress(0, H * W)
+    parts = []
+    for r in range(0, H, rows):
+        block = {k: v[r:r + rows] if isinstance(v, np.ndarray) and v.shape[:2] == (H, W) else v
+                 for k, v in tex.items()}
+        parts.append(gfit.fit_texture(block, **kw))
+        if progress:
+            progress(min(r + rows, H) * W, H * W)
+    if len(parts) == 1:
+        return parts[0]
+    return {k: np.concatenate([p[k] for p in parts], 0) for k in parts[0]}
+
+
+def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None, progress=None):
     """Fit the glTF material to a pilefit texture and write the glTF (see the module docstring).
 
     Parameters
@@ -392,13 +421,12 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     n_pairs, max_iter     fit settings (:func:`pilefit.gltf.fit.fit_texture`).
     error_pairs : int, optional   pairs for the error map (default all 22,801 Dome 1 pairs).
     log : callable, optional      progress messages.
+    progress : callable, optional ``progress(done, total)``: texels fitted so far (:func:`fit_in_blocks`).
 
     Returns
     -------
     dict: ``paths`` (written files), ``median_error_db``, ``seconds``, ``result`` (the fit).
     """
-    from .fit import fit_texture
-
     texture_path, output = _check_paths(texture_path, output)
     try:
         import pygltflib  # noqa: F401
@@ -409,8 +437,8 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     t0 = time.time()
     if log:
         log(f"fitting the glTF material to {H * W} texels of {texture_path} ...")
-    res = fit_texture(tex, n_pairs=n_pairs, max_iter=max_iter, error_pairs=error_pairs,
-                      decode=lambda th: decode_images(material_images(th)))
+    res = fit_in_blocks(tex, progress, n_pairs=n_pairs, max_iter=max_iter, error_pairs=error_pairs,
+                        decode=lambda th: decode_images(material_images(th)))
     theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
     err = res["error_db"]
     seconds = time.time() - t0
@@ -462,7 +490,13 @@ def export_command(texture_path, output, args):
     """``pilefit export ... --to gltf``: entry point called by :mod:`pilefit.commands.export`."""
     quiet = bool(getattr(args, "quiet", False))
     log = None if quiet else (lambda msg: print(msg, file=sys.stderr))
-    out = export_gltf(texture_path, output, log=log)
+    from ..progress import Progress
+
+    progress = Progress(f"glTF fit {texture_path}", quiet=quiet)
+    try:
+        out = export_gltf(texture_path, output, log=log, progress=progress)
+    finally:
+        progress.close()
     err = out["result"]["error_db"]
     print(f"wrote {out['paths'][0]} (+ {', '.join(p.name for p in out['paths'][1:])}): median approximation "
           f"error {np.median(err):.2f} dB (5th pct {np.percentile(err, 5):.2f} dB) over {err.size} texels, "
