@@ -23,8 +23,11 @@ What the folder holds
 ``README.md``, ``pilefit-scene.json``
     How to render; provenance (source texture, size, light and view directions).
 
-Both scenes take ``spp`` (samples per pixel, default 64), and ``sphere.xml`` also
-``resolution`` (default 512), as Mitsuba ``<default>`` parameters:
+The light and camera directions default to those of ``pilefit render`` for the same geometry
+(:mod:`pilefit.scene_defaults`); ``pilefit export --light / --view`` set both scenes'
+(:func:`scene_options`). Both scenes take ``spp`` (samples per pixel, default 64), and
+``sphere.xml`` also ``resolution`` (default 512, ``pilefit export --size``), as Mitsuba
+``<default>`` parameters:
 ``mi.load_file("sphere.xml", spp=256)``. They use the ``path`` integrator with
 ``max_depth = 2`` (direct light only, as pilefit's renderer); raise it for interreflections.
 
