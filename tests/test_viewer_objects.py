@@ -16,7 +16,7 @@ SPHERE_RTOL = 2e-3  # float32 ray-sphere intersection and frame on the GPU vs fl
 
 
 @pytest.mark.parametrize("source", ["textures", "terms_textures"])
-def test_sphere_matches_cpu_renderer(browser, source, tmp_path, request):
+def test_sphere_matches_cpu_renderer(browser, source, tmp_path, request, monkeypatch):
     """The sphere (orthographic, texture once around) against `pilefit render --geometry sphere`:
     linear radiance per pixel, with and without the sky, and the 8-bit PNG; without and with the
     light-transport terms."""
@@ -63,9 +63,12 @@ def test_sphere_matches_cpu_renderer(browser, source, tmp_path, request):
         page.evaluate("window.pilefit.setSky(0)")
         page.wait_for_timeout(200)
         png = tmp_path / "cpu_sphere.png"
+        import pilefit.commands.render as render_cmd  # its sphere repeats the texture as sphere.xml (2 x 1):
+
+        monkeypatch.setattr(render_cmd, "SPHERE_TILES", (1, 1))  # once around, as repeats=1 here
         assert main(["render", str(textures / f"{STATES[state]}.exr"), "-o", str(png), "--geometry", "sphere",
                      "--light", f"{light[0]},{light[1]}", "--view", f"{view[0]},{view[1]}",
-                     "--size", str(S), "--exposure", str(exposure)]) == 0
+                     "--size", str(S), "--exposure", str(exposure), "--filter", "nearest"]) == 0
         cpu8 = np.asarray(Image.open(png).convert("RGB"), np.float64)
         page.evaluate("window.pilefit.draw()")
         gpu8 = read_canvas(page)
