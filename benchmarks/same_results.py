@@ -30,6 +30,7 @@ CASES = {
     "fast": ("fast", {}, 1),
     "model selection": ("balanced", {"model_selection": "bic"}, 1),
     "nlopt LD_LBFGS": ("balanced", {"solver": "nlopt:LD_LBFGS", "max_iterations": 20}, 3),
+    "terms": ("balanced", {"terms": "all", "term_scope": "texel"}, 2),
 }
 
 _WORKER = r"""

@@ -1,4 +1,4 @@
-"""The fit with light-transport terms (pilefit.fit.eq5_terms, solve_terms, terms_fit)."""
+"""The fit with light-transport terms (pilefit.fit.eq5_terms, solve, terms_fit)."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import pytest
 from pilefit.fit import eq5_terms as P
 from pilefit.fit.core import fit_pairs
 from pilefit.fit.options import resolve_options
-from pilefit.fit.solve_terms import fit_batch_terms, tie_matrix
+from pilefit.fit.solve import fit_batch_terms, tie_matrix
 from pilefit.fit.terms_fit import MIN_GRAZING_PAIRS, UNIDENTIFIED_BITS, fit_terms
 from pilefit.model import quat_to_matrix
 from pilefit.params import predict

@@ -103,7 +103,8 @@ def test_renderer_point_and_directional_loop_matches_model(texels):
     texel[::17] = -1
     scale = np.random.default_rng(3).uniform(0.1, 5.0, T * P)
     out = np.empty((T * P, 3))
-    render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, out)
+    render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd,
+                  *render._term_arrays({}), out)
     ref = (_oracle(wi, wo, q, sigma, ks, kd) * np.maximum(wi[..., 2:], 0)).reshape(-1, 3) * scale[:, None]
     ref[texel < 0] = 0.0
     _assert_matches(out, ref, RTOL64)
@@ -138,7 +139,8 @@ def test_renderer_environment_loop_matches_model(texels):
     env_dir = unit(rng.normal(size=(M, 3)))  # about half below each tangent plane
     env_w = rng.uniform(0, 2, size=(M, 3))
     out = np.empty((N, 3))
-    render._shade_env(texel, frame, wo, env_dir, env_w, q, sigma, ks, kd, out)
+    render._shade_env(texel, frame, wo, env_dir, env_w, q, sigma, ks, kd,
+                      *render._term_arrays({}), out)
     wl = np.einsum("nki,mk->nmi", frame, env_dir)  # local light directions, (N, M, 3)
     j = np.maximum(texel, 0)
     f = model.eval_brdf(wl, wo[:, None], q[j][:, None], sigma[j][:, None], ks[j][:, None], kd[j][:, None])

@@ -221,15 +221,15 @@ def test_renderer_directional_loop_matches_reference(texels):
     scale = np.random.default_rng(4).uniform(0.1, 5.0, T * Pn)
     out = np.empty((T * Pn, 3))
     s2 = terms.lobe2_sigma(sigma)
-    render._shade_terms(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, s2, ks, kd, s, m, w, out)
+    render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, s2, s, m, w, True, out)
     ref = (_reference(wi, wo, q, sigma, ks, kd, s, m, w) * np.maximum(wi[..., 2:], 0)).reshape(-1, 3) * scale[:, None]
     ref[texel < 0] = 0.0
     _assert_close(out, ref, RTOL_RENDER)
     # with s = m = w = 0 the loop gives the eq. 5 loop's numbers bit for bit
     z, e = np.empty_like(out), np.empty_like(out)
-    render._shade_terms(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, s2, ks, kd, 0 * s, 0 * m,
-                        0 * w, z)
-    render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, e)
+    render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, s2, 0 * s, 0 * m, 0 * w,
+                  True, z)
+    render._shade(texel, wi.reshape(-1, 3), wo.reshape(-1, 3), scale, q, sigma, ks, kd, *render._term_arrays({}), e)
     assert np.array_equal(z, e)
 
 
@@ -248,8 +248,8 @@ def test_renderer_environment_loop_matches_reference(texels):
     env_dir = unit(rng.normal(size=(M, 3)))
     env_w = rng.uniform(0, 2, size=(M, 3))
     out = np.empty((N, 3))
-    render._shade_env_terms(texel, frame, wo, env_dir, env_w, q, sigma, terms.lobe2_sigma(sigma), ks, kd, s, m, w,
-                            out)
+    render._shade_env(texel, frame, wo, env_dir, env_w, q, sigma, ks, kd, terms.lobe2_sigma(sigma), s, m, w, True,
+                      out)
     wl = np.einsum("nki,mk->nmi", frame, env_dir)
     j = np.maximum(texel, 0)
     f = model.eval_brdf(wl, wo[:, None], q[j][:, None], sigma[j][:, None], ks[j][:, None], kd[j][:, None])

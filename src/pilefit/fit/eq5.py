@@ -45,7 +45,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from ..kernels import INV_PI, TINY, _spec_core, _spec_grad_core, so3_exp_nb
+from ..kernels import INV_PI, _spec_core, _spec_grad_core, so3_exp_nb
 
 __all__ = ["TexelData", "texel_data", "nnls2", "gram_sums", "linear_sums", "cost", "albedo",
            "linearize", "retract", "rotate_basis", "STATE_SIZE"]
@@ -327,6 +327,13 @@ def linearize(x, d, JtJ, g):
                     proj = 0.0
                 JtJ[i, j] += k2 * (GG[i, j] - proj)
     return total
+
+
+@njit(cache=True)
+def freeze_bounds(x, JtJ, g):
+    """Nothing to freeze: the geometry of eq. 5 has no parameter held at a bound (``u`` is
+    clipped by :func:`retract`); the hook of :func:`pilefit.fit.lm.lm_solve`."""
+    return None
 
 
 @njit(cache=True)

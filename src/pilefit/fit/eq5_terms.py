@@ -15,7 +15,7 @@ reduced Jacobian of channel ``c`` is ``(I - P_F) H_c`` with ``H_c = ks_c dA + kd
 ``P_F`` the projector on the free columns ``F`` of ``[a b]`` (those whose coefficient is not
 at its bound 0). Everything comes from Gram sums, as in :mod:`.eq5`.
 
-A tie matrix ``T`` (8, k) of :func:`pilefit.fit.solve_terms.fit_texel_terms` leaves terms
+A tie matrix ``T`` (8, k) of :func:`pilefit.fit.solve.fit_texel_terms` leaves terms
 out (their parameter stays at 0): with no term free the problem is eq. 5 (but this module's
 arithmetic, not :mod:`.eq5`'s bit-exact one).
 

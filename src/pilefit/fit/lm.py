@@ -11,10 +11,12 @@ drives them with its own ``linearize`` (J^T J, J^T r, cost = 0.5 ||r||^2), ``cos
         if lm_judge(fs, cost_at(xt)):
             x[:] = xt; lm_accepted(fs, linearize(x, JtJ, g), ftol)
 
-(reverse communication, not function arguments, because numba cannot cache functions that
-take other compiled functions as arguments). The eq. 5 problem is :mod:`.eq5`, its driver
-:mod:`.solve`; the More-Garbow-Hillstrom tests (``tests/test_lm_mgh.py``) drive the same
-four functions. :func:`reduce_tied` maps normal equations to a tied parameterisation.
+:func:`lm_solve` is that loop, once, for every problem of the fit: it takes the problem's
+compiled ``linearize``, ``retract`` and ``freeze`` as arguments and is called from the
+problem's own compiled (and cached) texel function, which numba specialises per problem
+(:mod:`.solve`: eq. 5 of :mod:`.eq5`, and eq. 5 with the light-transport terms of
+:mod:`.eq5_terms`). The More-Garbow-Hillstrom tests (``tests/test_lm_mgh.py``) drive the
+four functions directly. :func:`reduce_tied` maps normal equations to a tied parameterisation.
 
 Status codes: 1 ftol, 2 xtol, 3 gtol, 4 fatol (converged), 0 max iterations, -1 failed.
 """
@@ -27,7 +29,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["lm_start", "lm_propose", "lm_judge", "lm_accepted", "lm_running", "lm_iterations", "lm_status",
-           "reduce_tied", "LM_STATE", "STATUS_NAMES"]
+           "reduce_tied", "lm_solve", "LM_STATE", "STATUS_NAMES"]
 
 STATUS_NAMES = {1: "ftol", 2: "xtol", 3: "gtol", 4: "fatol", 0: "max_iterations", -1: "failed"}
 
@@ -213,3 +215,51 @@ def reduce_tied(T, JtJ5, g5, JtJ, g):
                     for j in range(m):
                         s += T[i, a] * JtJ5[i, j] * T[j, b]
             JtJ[a, b] = s
+
+
+@njit(cache=True)
+def lm_solve(linearize, retract, freeze, d, x, T, max_iter, ftol, xtol, gtol, J):
+    """The LM loop of a problem with ``n`` non-linear parameters tied to ``k`` free ones.
+
+    ``linearize(x, d, J, g) -> cost`` fills the ``n x n`` Gauss-Newton matrix and gradient
+    at ``x``; ``retract(x, dx, d, x_new)`` moves along ``dx`` (n,) on the problem's manifold;
+    ``freeze(x, J, g)`` zeroes the rows of parameters held at a bound (a no-op where there are
+    none). ``d`` is the texel's data (its ``yy`` the squared values), ``x`` the state, updated
+    in place, ``T`` (n, k) the tie matrix (:func:`reduce_tied`), ``J`` (n, n) receives the
+    normal matrix at the solution. Returns ``(iterations, status)``.
+    """
+    n, k = T.shape
+    fatol = 1e-14 * 0.5 * d.yy.sum()  # guard: cancellation floor of the cost from Gram sums
+    xt = np.empty(x.shape[0])
+    g = np.zeros(n)
+    Jt = np.zeros((n, n))
+    gt = np.zeros(n)
+    JtJ = np.zeros((k, k))
+    gk = np.zeros(k)
+    scale = np.zeros(k)
+    dx = np.empty(k)
+    dxn = np.empty(n)
+    fs = np.empty(LM_STATE)
+    J[:, :] = 0.0
+    cost = linearize(x, d, J, g)
+    freeze(x, J, g)
+    reduce_tied(T, J, g, JtJ, gk)
+    lm_start(fs, cost)
+    while lm_propose(fs, x, JtJ, gk, scale, xtol, gtol, fatol, max_iter, dx):
+        for i in range(n):
+            s = 0.0
+            for a in range(k):
+                s += T[i, a] * dx[a]
+            dxn[i] = s
+        retract(x, dxn, d, xt)
+        # the trial point is linearised at once: most steps are accepted, and one pass
+        # with derivatives is cheaper than a value pass followed by a derivative pass
+        ct = linearize(xt, d, Jt, gt)
+        if lm_judge(fs, ct):
+            x[:] = xt
+            J[:, :] = Jt
+            g[:] = gt
+            freeze(x, J, g)
+            reduce_tied(T, J, g, JtJ, gk)
+            lm_accepted(fs, ct, ftol)
+    return lm_iterations(fs), lm_status(fs)

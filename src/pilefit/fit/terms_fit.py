@@ -2,7 +2,7 @@
 
 After the eq. 5 fit (:func:`pilefit.fit.fit_pairs`) of a chunk, each texel is fitted again
 with the requested terms of :mod:`pilefit.terms` free (``options['terms']``), started from
-its eq. 5 solution with ``s = m = w = 0`` (:mod:`.solve_terms`). Then, per texel and per term
+its eq. 5 solution with ``s = m = w = 0`` (:mod:`.solve`). Then, per texel and per term
 (``options['term_selection']``):
 
 ``'bic'`` (default)
@@ -48,7 +48,7 @@ from ..reduce import texel_sums
 from ..terms import MASKING_MU0, TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
 from .core import _CHUNK_TEXELS, fit_peak, gauss_newton_stderr, holdout_psnr, lm_outputs, prepare_pairs, psnr_db
 from .eq5_terms import N_GEOM as _NG, STATE_SIZE as _NX
-from .solve_terms import fit_batch_terms, normal_matrix_batch, tie_matrix
+from .solve import fit_batch_terms, normal_matrix_batch, tie_matrix
 
 __all__ = ["fit_terms", "MIN_GRAZING_PAIRS", "LOBE2_MIN_LOG_SIGMA", "UNIDENTIFIED_BITS", "TERM_SELECTIONS"]
 
@@ -132,7 +132,7 @@ def _wald_kept(full, x, jtj, cost, n_vals, C):
         free = _free(int(b), C)[:-2 * C]  # the non-linear ones
         dof = max(n_vals - len(free) - 2 * C, 1)
         sub = jtj[sel][:, free][:, :, free]
-        # a term frozen at a bound has a zero row (solve_terms): decouple it (unit
+        # a term frozen at a bound has a zero row (solve.fit_texel_terms): decouple it (unit
         # diagonal), so the others' variances are those of the texel's free parameters
         diag = np.einsum("nii->ni", sub)
         frozen = diag <= 0.0

@@ -58,8 +58,7 @@ from __future__ import annotations
 from .compare import comparison_image, render_comparison
 from .environment import environment_samples
 from .image import MAX_EXPOSURE, tonemap, write_png
-from .shade import _camera, _shade, _shade_env, _unit  # noqa: F401  (used by tests and pilefit.mitsuba)
-from .shade import _shade_env_terms, _shade_terms  # noqa: F401  (used by tests)
+from .shade import _camera, _shade, _shade_env, _term_arrays, _unit  # noqa: F401  (used by tests and pilefit.mitsuba)
 from .shade import FILTERS, direction, pyramid_params, render_flat, render_memory, render_mesh, render_sphere, texture_params
 
 __all__ = [

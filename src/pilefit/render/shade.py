@@ -2,9 +2,9 @@
 (:func:`render_sphere`) and UV-mapped meshes (:func:`render_mesh`), with their memory estimate.
 
 The numba loops :func:`_shade` (directional / point lights) and :func:`_shade_env` (environment
-quadrature) evaluate eq. 5 per pixel; :func:`_shade_terms` and :func:`_shade_env_terms` are the
-same loops with the light-transport terms of :mod:`pilefit.terms` (used when the texture has a
-``masking``, ``multiscatter`` or ``lobe2`` channel; without them the eq. 5 loops run, unchanged);
+quadrature) evaluate eq. 5 per pixel, with the light-transport terms of :mod:`pilefit.terms`
+when the texture has a ``masking``, ``multiscatter`` or ``lobe2`` channel (the ``terms`` flag;
+one per-sample body, :func:`_lobe` and :func:`_brdf`);
 :func:`_rasterize` is the z-buffer of :func:`render_mesh`. See :mod:`pilefit.render` for what a
 rendered pixel holds and the frames.
 """
@@ -111,11 +111,35 @@ def _pixel_texel(texel, wo, n, out):
     return texel[n] if wo[n, 2] > 0.0 else -1
 
 
+@njit(cache=True, fastmath=False, inline="always")
+def _lobe(lx, ly, lz, ox, oy, oz, R, sigma, sigma2, ms, mm, ml, j, terms):
+    """The specular value and the terms' factors ``(s, g, fill)`` of texel ``j`` for the local
+    light ``l`` and view ``o``: eq. 5 (``g``, ``fill`` unused) or, with ``terms``, the second
+    lobe's mixture and :func:`pilefit.kernels.terms_factors`."""
+    if not terms:
+        return specular_value(lx, ly, lz, ox, oy, oz, R, sigma[j, 0], sigma[j, 1]), 1.0, 0.0
+    s = specular_mixed(lx, ly, lz, ox, oy, oz, R, sigma[j, 0], sigma[j, 1], sigma2[j, 0], sigma2[j, 1], ml[j])
+    g, fill = terms_factors(lx, ly, lz, ox, oy, oz, ms[j], mm[j])
+    return s, g, fill
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _brdf(ks_c, kd_c, s, g, fill, terms):
+    """eq. 5 from its specular value, or with the terms (:func:`pilefit.kernels.brdf_with_terms`)."""
+    return brdf_with_terms(ks_c, kd_c, s, g, fill) if terms else brdf_from_lobe(ks_c, kd_c, s)
+
+
 @njit(cache=True, fastmath=False, parallel=True)
-def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, out):
+def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, sigma2, ms, mm, ml, terms, out):
     """``out[n] = f(wi[n], wo[n]) cos_i scale[n]`` for the texel ``texel[n]`` (-1: background).
 
-    ``wi``, ``wo`` (N, 3) are in the texel's tangent frame; parameters indexed by texel.
+    ``wi``, ``wo`` (N, 3) are in the texel's tangent frame; parameters indexed by texel. ``f``
+    is eq. 5, or with ``terms`` ``f_terms = g(cos_i) g(cos_o) f_eq5' + m ks (1 + wi . wo) / (2 pi)``
+    with ``f_eq5'`` eq. 5 with the second lobe (:mod:`pilefit.terms`,
+    :func:`pilefit.kernels.terms_factors`, :func:`pilefit.kernels.specular_mixed`); ``ms``,
+    ``mm``, ``ml`` (T,) the masking, multiple-scattering and second-lobe weights by texel,
+    ``sigma2`` (T, 2) the second lobe's standard deviations (read only with ``terms``). A
+    light below the horizon gives the documented 0.
     """
     N = texel.shape[0]
     C = ks.shape[1]
@@ -128,10 +152,11 @@ def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, out):
             if j < 0 or not wiz > 0.0:  # light below the horizon: the documented 0
                 continue
             quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
-            s = specular_value(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
-            g = wiz * scale[n]
+            s, g, fill = _lobe(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma, sigma2, ms, mm, ml,
+                               j, terms)
+            w = wiz * scale[n]
             for c in range(C):
-                out[n, c] = brdf_from_lobe(ks[j, c], kd[j, c], s) * g
+                out[n, c] = _brdf(ks[j, c], kd[j, c], s, g, fill, terms) * w
 
 
 @njit(cache=True, inline="always")
@@ -143,8 +168,8 @@ def _to_tangent(frame, n, dx, dy, dz):
 
 
 @njit(cache=True, fastmath=False, parallel=True)
-def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
-    """Environment lighting: ``out[n] = sum_m f(wi_m, wo) cos_i env_w[m]``.
+def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, sigma2, ms, mm, ml, terms, out):
+    """Environment lighting: ``out[n] = sum_m f(wi_m, wo) cos_i env_w[m]`` (``f`` as in :func:`_shade`).
 
     ``frame`` (N, 3, 3) has the tangent-frame axes (x, y, z) as columns in world space;
     ``env_dir`` (M, 3) world directions, ``env_w`` (M, C) radiance times solid angle.
@@ -162,72 +187,23 @@ def _shade_env(texel, frame, wo, env_dir, env_w, quat, sigma, ks, kd, out):
             lx, ly, lz = _to_tangent(frame, n, env_dir[m, 0], env_dir[m, 1], env_dir[m, 2])
             if not lz > 0.0:
                 continue
-            s = specular_value(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1])
+            s, g, fill = _lobe(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma, sigma2, ms, mm, ml, j, terms)
             for c in range(C):
-                out[n, c] += brdf_from_lobe(ks[j, c], kd[j, c], s) * lz * env_w[m, c]
+                out[n, c] += _brdf(ks[j, c], kd[j, c], s, g, fill, terms) * lz * env_w[m, c]
 
 
-@njit(cache=True, fastmath=False, parallel=True)
-def _shade_terms(texel, wi, wo, scale, quat, sigma, sigma2, ks, kd, ms, mm, ml, out):
-    """:func:`_shade` with the light-transport terms: ``out[n] = f_terms(wi[n], wo[n]) cos_i scale[n]``.
-
-    ``f_terms = g(cos_i) g(cos_o) f_eq5' + m ks (1 + wi . wo) / (2 pi)`` with ``f_eq5'`` eq. 5
-    with the second lobe (:mod:`pilefit.terms`, :func:`pilefit.kernels.terms_factors`,
-    :func:`pilefit.kernels.specular_mixed`); ``ms``, ``mm``, ``ml`` (T,) the masking,
-    multiple-scattering and second-lobe weights by texel, ``sigma2`` (T, 2) the second lobe's
-    standard deviations. The same zeros as :func:`_shade` (background, light or camera below
-    the horizon).
-    """
-    N = texel.shape[0]
-    C = ks.shape[1]
-    nchunk = (N + _CHUNK - 1) // _CHUNK
-    for b in prange(nchunk):
-        R = np.empty((3, 3))
-        for n in range(b * _CHUNK, min(N, (b + 1) * _CHUNK)):
-            j = _pixel_texel(texel, wo, n, out)
-            wiz = wi[n, 2]
-            if j < 0 or not wiz > 0.0:  # light below the horizon: the documented 0
-                continue
-            quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
-            s = specular_mixed(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1],
-                               sigma2[j, 0], sigma2[j, 1], ml[j])
-            g, fill = terms_factors(wi[n, 0], wi[n, 1], wiz, wo[n, 0], wo[n, 1], wo[n, 2], ms[j], mm[j])
-            w = wiz * scale[n]
-            for c in range(C):
-                out[n, c] = brdf_with_terms(ks[j, c], kd[j, c], s, g, fill) * w
-
-
-@njit(cache=True, fastmath=False, parallel=True)
-def _shade_env_terms(texel, frame, wo, env_dir, env_w, quat, sigma, sigma2, ks, kd, ms, mm, ml, out):
-    """:func:`_shade_env` with the light-transport terms (as :func:`_shade_terms`): the same
-    deterministic quadrature ``out[n] = sum_m f_terms(wi_m, wo) cos_i env_w[m]``."""
-    N = texel.shape[0]
-    M = env_dir.shape[0]
-    C = ks.shape[1]
-    for n in prange(N):
-        j = _pixel_texel(texel, wo, n, out)
-        if j < 0:
-            continue
-        R = np.empty((3, 3))
-        quat_to_matrix_into(quat[j, 0], quat[j, 1], quat[j, 2], quat[j, 3], R)
-        for m in range(M):
-            lx, ly, lz = _to_tangent(frame, n, env_dir[m, 0], env_dir[m, 1], env_dir[m, 2])
-            if not lz > 0.0:
-                continue
-            s = specular_mixed(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], R, sigma[j, 0], sigma[j, 1],
-                               sigma2[j, 0], sigma2[j, 1], ml[j])
-            g, fill = terms_factors(lx, ly, lz, wo[n, 0], wo[n, 1], wo[n, 2], ms[j], mm[j])
-            for c in range(C):
-                out[n, c] += brdf_with_terms(ks[j, c], kd[j, c], s, g, fill) * lz * env_w[m, c]
+def _term_arrays(p):
+    """``(sigma2, ms, mm, ml, terms)`` of the shading loops for kernel arrays ``p`` of
+    :func:`texture_params`: the texture's, or empty arrays and False without terms."""
+    if "masking" in p:
+        return p["sigma2"], p["masking"], p["multiscatter"], p["lobe2"], True
+    none = np.zeros(0)
+    return np.zeros((0, 2)), none, none, none, False
 
 
 def _shade_any(p, texel, wi, wo, scale, out):
     """:func:`_shade` for kernel arrays ``p`` of :func:`texture_params`, with the terms if ``p`` has them."""
-    if "masking" in p:
-        _shade_terms(texel, wi, wo, scale, p["basis"], p["sigma"], p["sigma2"], p["ks"], p["kd"], p["masking"],
-                     p["multiscatter"], p["lobe2"], out)
-    else:
-        _shade(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], out)
+    _shade(texel, wi, wo, scale, p["basis"], p["sigma"], p["ks"], p["kd"], *_term_arrays(p), out)
 
 
 def _unit(v, name):
@@ -344,13 +320,8 @@ def _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size):
     wo = np.ascontiguousarray(to_local(np.broadcast_to(v, (N, 3))))
     if environment is not None:
         dirs, wts = environment_samples(environment, env_max_size)
-        if "masking" in p:
-            _shade_env_terms(texel, np.ascontiguousarray(frame), wo, dirs, wts,
-                             p["basis"], p["sigma"], p["sigma2"], p["ks"], p["kd"], p["masking"], p["multiscatter"],
-                             p["lobe2"], out)
-        else:
-            _shade_env(texel, np.ascontiguousarray(frame), wo, dirs, wts,
-                       p["basis"], p["sigma"], p["ks"], p["kd"], out)
+        _shade_env(texel, np.ascontiguousarray(frame), wo, dirs, wts, p["basis"], p["sigma"], p["ks"], p["kd"],
+                   *_term_arrays(p), out)
     if light is not None:
         wi, scale = _light_terms(light, P, to_local)
         tmp = np.empty((N, 3))
