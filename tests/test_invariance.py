@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from pilefit.btf import read_btf, synthesize_dataset
-from pilefit.btf.dfmf_read import _decode_dense, _gather_pairs
+from pilefit.btf.dfmf_decode import _decode_dense, _gather_pairs
 from pilefit.fit import fit_btf, resolve_options
 from pilefit.reduce import pair_sums, texel_sums
 

@@ -18,7 +18,7 @@ _WHERE = {
     "DOME1_RINGS": "directions", "dome1_directions": "directions", "from_spherical": "directions",
     "stereographic": "directions", "to_spherical": "directions",
     "COLOUR_MODELS": "colour", "BTFError": "dfmf_layout",
-    "BTF": "dfmf_read", "btf_header": "dfmf_read", "read_btf": "dfmf_read", "to_brdf": "dfmf_read",
+    "BTF": "dfmf_read", "btf_header": "dfmf_read", "read_btf": "dfmf_read", "to_brdf": "dfmf_decode",
     "write_btf": "dfmf_write", "write_btf_factors": "dfmf_write",
     "BTFInterpolator": "interp", "interpolate_values": "interp",
     "DEFAULT_EFFECTS": "effects", "CLEAN_EFFECTS": "effects",

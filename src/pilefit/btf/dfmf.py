@@ -5,7 +5,9 @@ and the like keep working):
 
 * :mod:`pilefit.btf.dfmf_layout` -- the layout (documented there), :class:`BTFError`;
 * :mod:`pilefit.btf.dfmf_parse` -- bounds-checked parsing of the header and factors;
-* :mod:`pilefit.btf.dfmf_read` -- :func:`read_btf`, :class:`BTF`, :func:`to_brdf`, :func:`btf_header`;
+* :mod:`pilefit.btf.dfmf_read` -- :func:`read_btf`, :class:`BTF`, :func:`btf_header`;
+* :mod:`pilefit.btf.dfmf_decode` -- the decode kernels, :func:`to_brdf`;
+* :mod:`pilefit.btf.dfmf_pairs` -- the seeded pair draws of :class:`BTF`;
 * :mod:`pilefit.btf.colour` -- the colour models (:data:`COLOUR_MODELS`, :data:`DRR_EPS`);
 * :mod:`pilefit.btf.lowrank` -- the block-by-block SVDs;
 * :mod:`pilefit.btf.dfmf_write` -- :func:`write_btf`, :func:`write_btf_factors`.
@@ -15,7 +17,8 @@ from __future__ import annotations
 
 from .colour import COLOUR_MODELS, DRR_EPS
 from .dfmf_layout import BTFError
-from .dfmf_read import BTF, btf_header, read_btf, to_brdf
+from .dfmf_decode import to_brdf
+from .dfmf_read import BTF, btf_header, read_btf
 from .dfmf_write import EXACT_SVD_MAX, write_btf, write_btf_factors
 
 __all__ = [

@@ -2,9 +2,10 @@
 
 * :func:`read_btf` / :class:`BTF`: the header parsed and checked against the file length
   (:mod:`pilefit.btf.dfmf_parse`), the factors memory-mapped, decoded on demand per block
-  (:meth:`BTF.block`), per seeded pair subset (:meth:`BTF.pairs`, a numba gather) or per image
-  (:meth:`BTF.image`), through the colour model (:mod:`pilefit.btf.colour`);
-* :func:`to_brdf`: ``f`` from stored ``f cos_i`` values;
+  (:meth:`BTF.block`), per seeded pair subset (:meth:`BTF.pairs`, a numba gather; the draws:
+  :mod:`pilefit.btf.dfmf_pairs`) or per image (:meth:`BTF.image`), through the colour model
+  (:mod:`pilefit.btf.colour`); the decode kernels and :func:`~pilefit.btf.dfmf_decode.to_brdf`
+  (``f`` from stored ``f cos_i`` values) are :mod:`pilefit.btf.dfmf_decode`;
 * :func:`btf_header`: the header as a dict (``pilefit info``).
 """
 
@@ -14,142 +15,22 @@ import mmap
 from pathlib import Path
 
 import numpy as np
-from numba import njit, prange
 
 from .colour import COLOUR_MODELS, decode_colour
+from .dfmf_decode import _decode_dense, _dot_rows64, _gather_pairs, to_brdf
 from .dfmf_layout import TAGS, BTFError
+from .dfmf_pairs import PairDraws
 from .dfmf_parse import Cursor, parse_common, parse_factor
 from .dfmf_parse import check_finite as _scan_finite
-from . import draws
 from .directions import from_spherical, to_spherical
 
-__all__ = ["BTF", "read_btf", "btf_header", "to_brdf"]
-
-
-# --------------------------------------------------------------------------- kernels
-
-
-# The one decode order. Every value of a DFMF file is a dot product of a texel's coefficients
-# (a row of SxV) with a row of U. All readers (pairs, blocks, images, registered reads) compute it
-# here, as ``acc = 0; acc += u[k] * s[k]`` for k = 0, 1, ..., K-1 in float32, each product and each
-# sum rounded (no fastmath: LLVM may neither reassociate nor fuse into FMA). The value of a texel
-# therefore depends only on its own coefficients and the row, never on how many texels or rows are
-# decoded together, the thread count or the vector width of the CPU (docs/developing.md).
-
-
-@njit(cache=True, fastmath=False, parallel=True)
-def _gather_pairs(U, S, rows, src):
-    """``out[n, p, c] = sum_k U[c, rows[n, p], k] S[c, src[n, p], k]``; U (C, R, K), S (C, M, K) float32.
-
-    ``src`` (N, P) indexes the texels of ``S`` (a texel's own row of ``S`` for a plain read,
-    the source texel of a registered read, :class:`pilefit.parallax.RegisteredBTF`).
-    Each sum in the fixed order k = 0..K-1 (the module's decode order); four pairs at a time,
-    each with its own accumulator, so the additions overlap without being reordered.
-    """
-    C, _, K = U.shape
-    N, P = rows.shape
-    out = np.empty((N, P, C), np.float32)
-    P4 = P - P % 4
-    for n in prange(N):
-        for c in range(C):
-            for p in range(0, P4, 4):
-                u0, u1, u2, u3 = U[c, rows[n, p]], U[c, rows[n, p + 1]], U[c, rows[n, p + 2]], U[c, rows[n, p + 3]]
-                s0, s1, s2, s3 = S[c, src[n, p]], S[c, src[n, p + 1]], S[c, src[n, p + 2]], S[c, src[n, p + 3]]
-                a0 = np.float32(0.0)
-                a1 = np.float32(0.0)
-                a2 = np.float32(0.0)
-                a3 = np.float32(0.0)
-                for k in range(K):
-                    a0 += u0[k] * s0[k]
-                    a1 += u1[k] * s1[k]
-                    a2 += u2[k] * s2[k]
-                    a3 += u3[k] * s3[k]
-                out[n, p, c] = a0
-                out[n, p + 1, c] = a1
-                out[n, p + 2, c] = a2
-                out[n, p + 3, c] = a3
-            for p in range(P4, P):
-                u = U[c, rows[n, p]]
-                s = S[c, src[n, p]]
-                acc = np.float32(0.0)
-                for k in range(K):
-                    acc += u[k] * s[k]
-                out[n, p, c] = acc
-    return out
-
-
-@njit(cache=True, fastmath=False, parallel=True)
-def _decode_dense(UT, S):
-    """``out[m, r, c] = sum_k UT[c, k, r] S[c, m, k]``; UT (C, K, R) (U transposed), S (C, M, K) float32.
-
-    Every row of every texel, in the module's decode order (k = 0..K-1 per value: the loop over
-    rows is the vectorised one, so no sum is reordered); the same values as :func:`_gather_pairs`,
-    bit for bit. Rows in chunks of 1024 keep a texel's partial sums in the cache.
-    """
-    C, K, R = UT.shape
-    M = S.shape[1]
-    out = np.empty((M, R, C), np.float32)
-    for m in prange(M):
-        acc = np.empty(1024, np.float32)
-        for c in range(C):
-            s = S[c, m]
-            for r0 in range(0, R, 1024):
-                r1 = min(R, r0 + 1024)
-                n = r1 - r0
-                for j in range(n):
-                    acc[j] = np.float32(0.0)
-                for k in range(K):
-                    sk = s[k]
-                    u = UT[c, k]
-                    for j in range(n):
-                        acc[j] += u[r0 + j] * sk
-                for j in range(n):
-                    out[m, r0 + j, c] = acc[j]
-    return out
-
-
-@njit(cache=True, fastmath=False, parallel=True)
-def _dot_rows64(A, B):
-    """``out[m, r] = sum_k A[m, k] B[r, k]`` in float64, k = 0..K-1 in order; A (M, K), B (R, K)."""
-    M, K = A.shape
-    R = B.shape[0]
-    out = np.empty((M, R), np.float64)
-    for m in prange(M):
-        for r in range(R):
-            acc = 0.0
-            for k in range(K):
-                acc += np.float64(A[m, k]) * B[r, k]
-            out[m, r] = acc
-    return out
-
-
-def to_brdf(values, wi, cosine_divided):
-    """BRDF values ``f`` from stored BTF values.
-
-    Parameters
-    ----------
-    values : ndarray, shape (..., C)
-    wi : ndarray, shape (..., 3), broadcasting against ``values[..., 0]``; light directions.
-    cosine_divided : bool
-        The file's convention. False: ``values = f cos_i`` and ``f = values / cos_i``;
-        True: the values already are ``f``.
-
-    Returns
-    -------
-    f : ndarray (..., C), float32; exactly 0 where ``cos_i <= 0`` (no irradiance, guard).
-    """
-    values = np.asarray(values)
-    if cosine_divided:
-        return values
-    ci = np.asarray(wi)[..., 2].astype(np.float32)
-    inv = np.where(ci > 0, 1.0 / np.where(ci > 0, ci, 1.0), 0.0).astype(np.float32)
-    return values * inv[..., None]
+__all__ = ["BTF", "read_btf", "btf_header"]
 
 
 # --------------------------------------------------------------------------- the BTF object
 
 
-class BTF:
+class BTF(PairDraws):
     """A memory-mapped DFMF/FMF BTF. Create with :func:`read_btf`.
 
     Attributes
@@ -451,148 +332,9 @@ class BTF:
             raise BTFError(f"{self.path}: the view means overflow (NaN or Inf)")
         return out
 
-    def draw_rows(self, xy, n_pairs, seed, view_weights=None, n_holdout=0):
-        """Rows ``v L + l`` of the fit pairs and held-out pairs of the texels ``xy`` (N, 2), sorted.
-
-        Each texel's ``n_pairs`` distinct fit pairs and ``n_holdout`` held-out pairs (disjoint
-        from them) come from a counter-based stream keyed by the seed and the texel's position
-        (:mod:`pilefit.btf.draws`): they do not depend on the block, the tile or the machine,
-        and the fit pairs are the same whatever ``n_holdout`` is. ``view_weights`` (V,)
-        non-negative, optional: a fit pair is drawn with probability proportional to its view's
-        weight (stratified, without replacement); None: uniformly. The held-out pairs are drawn
-        uniformly from the rest. Views that leave the image for a texel (:meth:`_views_inside`,
-        a registered read near the border) are not drawn from, unless too few pairs would remain.
-
-        Returns ``fit (N, n_pairs)`` and ``held (N, n_holdout)`` int64. ValueError naming the
-        file for ``n_pairs`` outside ``[1, L V)``, ``n_holdout`` outside ``[0, L V - n_pairs]``,
-        a negative seed or bad weights.
-        """
-        L, V = len(self.lights), len(self.views)
-        total = L * V
-        if n_holdout and (n_pairs is None or n_pairs >= total):
-            raise ValueError(f"{self.path}: n_pairs={n_pairs} uses all {total} pairs, none is left to hold out")
-        if n_pairs is None or not 1 <= n_pairs < total:
-            raise ValueError(f"{self.path}: n_pairs must be in [1, {total}), got {n_pairs}")
-        if not 0 <= n_holdout <= total - n_pairs:
-            raise ValueError(f"{self.path}: n_holdout must be in [0, {total - n_pairs}] (the pairs left after "
-                             f"n_pairs={n_pairs} of {total}), got {n_holdout}")
-        if seed < 0:
-            raise ValueError(f"{self.path}: seed must be >= 0, got {seed}")
-        xy = np.asarray(xy, dtype=np.int64).reshape(-1, 2)
-        inside = self._views_inside(xy[:, 1] * self.width + xy[:, 0])
-        return draws.draw_rows(xy, seed, int(n_pairs), L, V, view_weights, int(n_holdout), inside, str(self.path))
-
-    def pair_indices(self, x, y, n_pairs, seed, view_weights=None):
-        """Row indices ``v L + l`` of the light-view pairs of texel ``(x, y)``, sorted.
-
-        The fit pairs of :meth:`draw_rows` for one texel; ``n_pairs`` None or ``>= L V``: all
-        pairs in order.
-        """
-        total = len(self.lights) * len(self.views)
-        if n_pairs is None or n_pairs >= total:
-            return np.arange(total)
-        return self.draw_rows([(x, y)], n_pairs, seed, view_weights)[0][0]
-
-    def _strata(self, view_weights, n_pairs):
-        """Strata of the weighted draw, ``(views, counts)`` (:func:`pilefit.btf.draws.strata`)."""
-        V = len(self.views)
-        w = np.asarray(view_weights, dtype=np.float64)
-        if w.shape != (V,):
-            raise ValueError(f"{self.path}: view_weights must be {V} finite numbers >= 0, got shape {w.shape}")
-        return draws.strata(w, n_pairs, len(self.lights), str(self.path))
-
-    def pairs(self, x0, y0, w, h, n_pairs=4096, seed=0, brdf=False, view_weights=None):
-        """A seeded random subset of light-view pairs for every texel of a block.
-
-        Parameters
-        ----------
-        x0, y0, w, h : int   the block (columns x0..x0+w-1, rows y0..y0+h-1).
-        n_pairs : int or None
-            Pairs per texel; None or ``>= L V`` gives all pairs in the fixed order
-            ``v L + l`` (and ``wi``, ``wo`` are then read-only broadcast views).
-        seed : int >= 0
-            Each texel's subset is keyed by the seed and the texel's position
-            (:meth:`draw_rows`): it does not depend on the block.
-        brdf : bool   return ``f`` instead of the stored values.
-        view_weights : (V,) array, optional   draw pairs by their view's weight (:meth:`pair_indices`)
-
-        Returns
-        -------
-        wi : ndarray (h, w, P, 3)   light directions, float32
-        wo : ndarray (h, w, P, 3)   view directions, float32
-        values : ndarray (h, w, P, C) float32
-        """
-        self._check_block(x0, y0, w, h)
-        L, V = len(self.lights), len(self.views)
-        t = self._texels(x0, y0, w, h)
-        full = n_pairs is None or n_pairs >= L * V
-        if full:
-            rows = np.broadcast_to(np.arange(L * V), (len(t), L * V))
-        else:
-            rows = self.draw_rows(self._block_xy(x0, y0, w, h), n_pairs, seed, view_weights)[0]
-        return self._pairs_at(t, rows, h, w, full, brdf, f"pairs of block x0={x0} y0={y0}")
-
-    def _views_inside(self, texels):
-        """The views whose values the texels ``texels`` (N,) read from inside the image, (N, V)
-        bool, or None: all of them.
-
-        Always None for a file read as it is; a registered read (:class:`pilefit.parallax.RegisteredBTF`)
-        looks views up at displaced texels, which near the border can leave the image.
-        """
-        return None
-
-    def holdout_indices(self, x, y, n_pairs, n_holdout, seed, view_weights=None):
-        """Row indices ``v L + l`` of ``n_holdout`` held-out pairs of texel ``(x, y)``, sorted.
-
-        The held-out pairs of :meth:`draw_rows` for one texel: disjoint from the fit pairs of
-        :meth:`pair_indices` ``(x, y, n_pairs, seed, view_weights)``. ValueError when ``n_pairs``
-        covers all pairs (None or ``>= L V``: nothing is left to hold out) or when fewer than
-        ``n_holdout`` pairs remain.
-        """
-        return self.draw_rows([(x, y)], n_pairs, seed, view_weights, n_holdout)[1][0]
-
-    def _block_xy(self, x0, y0, w, h):
-        """Columns and rows (N, 2) of the texels of a block, row by row."""
-        yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
-        return np.stack([xx.ravel(), yy.ravel()], axis=1)
-
-    def holdout_pairs(self, x0, y0, w, h, n_pairs, n_holdout, seed=0, brdf=False, view_weights=None):
-        """The held-out light-view pairs of every texel of a block (:meth:`holdout_indices`).
-
-        Same layout as :meth:`pairs`: ``wi, wo (h, w, n_holdout, 3)``, ``values (h, w,
-        n_holdout, C)``, float32. They are disjoint from the pairs ``pairs(x0, y0, w, h,
-        n_pairs, seed)`` gives for the same texels and do not depend on the block.
-        """
-        self._check_block(x0, y0, w, h)
-        t = self._texels(x0, y0, w, h)
-        rows = self.draw_rows(self._block_xy(x0, y0, w, h), n_pairs, seed, view_weights, n_holdout)[1]
-        return self._pairs_at(t, rows, h, w, False, brdf, f"held-out pairs of block x0={x0} y0={y0}")
-
     def _values_at(self, t, rows, what):
         """RGB values of texels ``t`` (N,) at the rows ``rows`` (N, P): (N, P, C) float32, checked finite."""
         return self.finish(self._decode_rows(t, rows), what)
-
-    def _pairs_at(self, t, rows, h, w, full, brdf, what):
-        """Decode texels ``t`` at the rows ``rows`` (N, P); directions and values (h, w, P, .)."""
-        L, V = len(self.lights), len(self.views)
-        rows = np.ascontiguousarray(rows, dtype=np.int64)
-        P = rows.shape[1]
-        if P:
-            vals = self._values_at(t, rows, what)
-        else:
-            vals = np.empty((len(t), 0, self.n_channels), np.float32)
-        l32 = self.lights.astype(np.float32)
-        v32 = self.views.astype(np.float32)
-        if full:
-            wi = np.broadcast_to(np.tile(l32, (V, 1)), (h, w, P, 3))
-            wo = np.broadcast_to(np.repeat(v32, L, axis=0), (h, w, P, 3))
-        else:
-            wi = l32[rows % L].reshape(h, w, P, 3)
-            wo = v32[rows // L].reshape(h, w, P, 3)
-        vals = vals.reshape(h, w, P, self.n_channels)
-        if brdf:
-            vals = to_brdf(vals, wi, self.cosine_divided)
-        return wi, wo, vals
 
     def image(self, view_index, light_index, brdf=False):
         """One measured image: every texel for one (view, light) pair, shape (H, W, C) float32."""
