@@ -274,11 +274,11 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
 def test_eval_pdf_sample_match_numpy_model(variant, terms):
     """eval = f cos_o (pilefit.model.eval_brdf; with ``terms = (s, m[, w])`` the second lobe
     mixed in by pilefit.terms.mix_lobes and then pilefit.terms.apply_terms; the same as
-    pilefit.kernels.eval_brdf_terms_batch), pdf = mixture of ``(1 - w) D_1/(4 sigma_1(wi)) +
+    pilefit.terms_kernels.eval_brdf_terms_batch), pdf = mixture of ``(1 - w) D_1/(4 sigma_1(wi)) +
     w D_2/(4 sigma_2(wi))`` and cos/pi (the fill m ks joins the cosine lobe's weight), sample =
     model.sample_specular of lobe 1 for ``sample1`` in ``[p_s w, p_s)`` and of lobe 2 (sigma2)
     below ``p_s w``; in both variants."""
-    from pilefit.kernels import eval_brdf_terms_batch
+    from pilefit.terms_kernels import eval_brdf_terms_batch
 
     pm = use(variant)
     kd, ks, sig = np.array([0.05, 0.1, 0.02]), np.array([0.5, 0.7, 0.2]), np.array([0.3, 0.9])

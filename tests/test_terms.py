@@ -1,7 +1,7 @@
 """The light-transport terms (pilefit.terms) in every NumPy / numba consumer of a params set.
 
 Oracle: the NumPy reference :func:`pilefit.terms.apply_terms` on top of :func:`pilefit.model.eval_brdf`
-(eq. 5). Checked: the compiled twin (:func:`pilefit.kernels.apply_terms_batch`), ``params.predict``,
+(eq. 5). Checked: the compiled twin (:func:`pilefit.terms_kernels.apply_terms_batch`), ``params.predict``,
 ``check_params``, the renderer's shading loops (directional / point, environment quadrature,
 ``render_flat``), texture and parameter-file IO, tiles, post-processing, brushing and the glTF fit's
 target; bit-identity without the channels (and with them at 0); finiteness at the extremes
@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from pilefit import brush, kernels, model, params as P, render, terms
+from pilefit import brush, model, params as P, render, terms, terms_kernels
 from pilefit.cli import main
 from pilefit.post import postprocess_states
 from pilefit.states import STATES
@@ -104,7 +104,7 @@ def test_kernel_twin_matches_reference_including_extremes():
     m[:6] = [0, 0, 1, 1, 2.0, -1.0]
     ref = terms.apply_terms(f, wi, wo, ks[:, None], s[:, None], m[:, None])
     got = f.copy()
-    out = kernels.apply_terms_batch(got, wi, wo, ks, s, m)
+    out = terms_kernels.apply_terms_batch(got, wi, wo, ks, s, m)
     assert out is got  # in place
     assert np.all(np.isfinite(got))
     np.testing.assert_allclose(got, ref, rtol=RTOL, atol=1e-300)
@@ -115,11 +115,11 @@ def test_kernel_twin_matches_reference_including_extremes():
     assert np.all(ref[:, 5] == 0) and np.all(ref[:, 6:8] == 0)  # on / below the horizon: 0
     # s = m = 0: eq. 5 bit for bit
     z = f.copy()
-    kernels.apply_terms_batch(z, wi, wo, ks, np.zeros(N), np.zeros(N))
+    terms_kernels.apply_terms_batch(z, wi, wo, ks, np.zeros(N), np.zeros(N))
     assert np.array_equal(z, f)
     # float32 in place as well (arithmetic in float64)
     f32 = f.astype(np.float32)
-    kernels.apply_terms_batch(f32, wi, wo, ks, s, m)
+    terms_kernels.apply_terms_batch(f32, wi, wo, ks, s, m)
     np.testing.assert_allclose(f32, terms.apply_terms(f.astype(np.float32), wi, wo, ks[:, None], s[:, None],
                                                       m[:, None]), rtol=2e-7)
 
@@ -128,11 +128,11 @@ def test_kernel_twin_bad_input():
     f = np.zeros((2, 3, 3))
     w = np.tile([0, 0, 1.0], (2, 3, 1))
     with pytest.raises(ValueError, match="shape"):
-        kernels.apply_terms_batch(f, w[:, :2], w, np.zeros((2, 3)), np.zeros(2), np.zeros(2))
+        terms_kernels.apply_terms_batch(f, w[:, :2], w, np.zeros((2, 3)), np.zeros(2), np.zeros(2))
     with pytest.raises(ValueError, match="ks"):
-        kernels.apply_terms_batch(f, w, w, np.zeros((2, 1)), np.zeros(2), np.zeros(2))
+        terms_kernels.apply_terms_batch(f, w, w, np.zeros((2, 1)), np.zeros(2), np.zeros(2))
     with pytest.raises(ValueError, match="writable"):
-        kernels.apply_terms_batch(np.broadcast_to(f, f.shape), w, w, np.zeros((2, 3)), np.zeros(2), np.zeros(2))
+        terms_kernels.apply_terms_batch(np.broadcast_to(f, f.shape), w, w, np.zeros((2, 3)), np.zeros(2), np.zeros(2))
 
 
 # --------------------------------------------------------------------------- params.predict, check_params

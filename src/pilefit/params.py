@@ -252,12 +252,12 @@ def predict(wi, wo, params):
     With ``masking``, ``multiscatter`` and / or ``lobe2`` (N,) in ``params``
     (:func:`pilefit.terms.terms_of`) ``f`` is the BRDF with the light-transport terms,
     ``g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) + m ks (1 + wi . wo) / (2 pi)``
-    (:func:`pilefit.kernels.eval_brdf_terms_batch`, twin of :mod:`pilefit.terms`); without
+    (:func:`pilefit.terms_kernels.eval_brdf_terms_batch`, twin of :mod:`pilefit.terms`); without
     those channels the eq. 5 path is untouched (and with all of them 0 the result is the same
     bit for bit).
     """
     # imported here: the kernels pull in numba, which readers of the contract alone never need
-    from .kernels import eval_brdf_terms_batch
+    from .terms_kernels import eval_brdf_terms_batch
     from .rotations import quat_to_matrix
     from .terms import terms_of
 

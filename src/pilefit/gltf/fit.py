@@ -8,7 +8,7 @@ over a fixed subset of the Dome 1 light x view pairs (:func:`fit_pairs`), where 
 texture's eq. 5 BRDF, or, where the texture has any of the light-transport channels ``masking``,
 ``multiscatter``, ``lobe2`` (:data:`pilefit.terms.TERM_CHANNELS`), its BRDF with those terms
 (masking-shadowing, multiple-scattering fill, second specular lobe), both evaluated by
-:func:`pilefit.kernels.eval_brdf_terms_batch` as :func:`pilefit.params.predict` does: the glTF
+:func:`pilefit.terms_kernels.eval_brdf_terms_batch` as :func:`pilefit.params.predict` does: the glTF
 material then approximates the full material, and the error is measured against it. The solver is a
 batched, box-projected Levenberg-Marquardt (one texel per numba ``prange`` item): the Jacobian
 columns of base colour, metallic and sheen colour are analytic (the model is bilinear in them),
@@ -87,7 +87,7 @@ def eq5_values(params, wi, wo):
     light-transport channels ``masking``, ``multiscatter``, ``lobe2`` (N,)
     (:func:`pilefit.terms.terms_of`; an absent one is 0), the BRDF with those terms,
     ``g(cos_i) g(cos_o) ((1 - w) f_eq5(sigma) + w f_eq5(sigma2)) + m ks (1 + wi . wo) / (2 pi)``.
-    This is :func:`pilefit.params.predict` (kernel :func:`pilefit.kernels.eval_brdf_terms_batch`)
+    This is :func:`pilefit.params.predict` (kernel :func:`pilefit.terms_kernels.eval_brdf_terms_batch`)
     with the same pairs for every texel. Without any term channel eq. 5 alone,
     unchanged bit for bit (and with every term 0 too).
 

@@ -21,7 +21,7 @@ the light or the viewer is below a texel's horizon. :func:`tonemap` turns radian
 Where the texture has the light-transport channels ``masking`` / ``multiscatter``
 (:mod:`pilefit.terms`), ``f`` is the BRDF with the terms,
 ``g(cos_i) g(cos_o) f_eq5 + m ks (1 + wi . wo) / (2 pi)`` (compiled twin
-:func:`pilefit.kernels.terms_factors`), in every renderer here; without them the eq. 5 loops run
+:func:`pilefit.terms_kernels.terms_factors`), in every renderer here; without them the eq. 5 loops run
 unchanged. No renderer here samples the BRDF (lights are evaluated directly and environment maps
 by a deterministic quadrature), so the terms change the value only, never a sampling weight.
 
@@ -48,7 +48,8 @@ object toward the camera / light.
 Modules
 -------
 :mod:`.shade` (compiled shading loops, :func:`render_flat`, :func:`render_sphere`,
-:func:`render_mesh`, :func:`render_memory`), :mod:`.environment` (:func:`environment_samples`),
+:func:`render_mesh`, :func:`render_memory`), :mod:`.lookup` (:func:`texture_params`,
+:func:`pyramid_params`, :data:`FILTERS`), :mod:`.environment` (:func:`environment_samples`),
 :mod:`.image` (:func:`tonemap`, :func:`write_png`) and :mod:`.compare` (:func:`render_comparison`,
 :func:`comparison_image`); every name is imported from here.
 """
@@ -59,7 +60,8 @@ from .compare import comparison_image, render_comparison
 from .environment import environment_samples
 from .image import MAX_EXPOSURE, tonemap, write_png
 from .shade import _camera, _shade, _shade_env, _term_arrays, _unit  # noqa: F401  (used by tests and pilefit.mitsuba)
-from .shade import FILTERS, direction, pyramid_params, render_flat, render_memory, render_mesh, render_sphere, texture_params
+from .lookup import FILTERS, pyramid_params, texture_params
+from .shade import direction, render_flat, render_memory, render_mesh, render_sphere
 
 __all__ = [
     "direction",

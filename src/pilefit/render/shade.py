@@ -5,8 +5,9 @@ The numba loops :func:`_shade` (directional / point lights) and :func:`_shade_en
 quadrature) evaluate eq. 5 per pixel, with the light-transport terms of :mod:`pilefit.terms`
 when the texture has a ``masking``, ``multiscatter`` or ``lobe2`` channel (the ``terms`` flag;
 one per-sample body, :func:`_lobe` and :func:`_brdf`);
-:func:`_rasterize` is the z-buffer of :func:`render_mesh`. See :mod:`pilefit.render` for what a
-rendered pixel holds and the frames.
+:func:`_rasterize` is the z-buffer of :func:`render_mesh`. The texture's kernel arrays, its pyramid
+and the filters are :mod:`pilefit.render.lookup`. See :mod:`pilefit.render` for what a rendered
+pixel holds and the frames.
 """
 
 from __future__ import annotations
@@ -16,13 +17,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..kernels import (brdf_from_lobe, brdf_with_terms, quat_to_matrix_into, specular_mixed, specular_value,
-                       terms_factors)
-from ..params import COMPONENT_COUNTS, check_params
-from ..terms import lobe2_sigma, terms_of
+from ..kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
+from ..terms_kernels import brdf_with_terms, specular_mixed, terms_factors
 from .environment import environment_samples
+from .lookup import _check_filter, _filtered, pyramid_params, texture_params
 
-__all__ = ["FILTERS", "direction", "texture_params", "pyramid_params", "render_flat", "render_sphere", "render_mesh", "render_memory"]
+__all__ = ["direction", "render_flat", "render_sphere", "render_mesh", "render_memory"]
 
 #: Pixels per parallel work item of the shading loops.
 _CHUNK = 1024
@@ -37,66 +37,6 @@ def direction(theta_deg, phi_deg):
     if not (math.isfinite(theta_deg) and math.isfinite(phi_deg)):
         raise ValueError(f"direction angles must be finite, got theta={theta_deg}, phi={phi_deg}")
     return from_spherical(math.radians(theta_deg), math.radians(phi_deg))
-
-
-def texture_params(params):
-    """Flatten a params dict (H, W, C) into contiguous float64 arrays (N, C) for the kernels.
-
-    Checked with :func:`pilefit.params.check_params` (keys ``kd``, ``ks``, ``basis``, ``sigma``,
-    finite values, any non-zero quaternion: the kernels normalise); raises :class:`ValueError`
-    naming the offending key. Returns ``(arrays, (H, W))``. When the texture has the
-    light-transport channels (``masking``, ``multiscatter``, ``lobe2``: :func:`pilefit.terms.terms_of`)
-    ``arrays`` also holds them, ``(N,)`` each (an absent one as 0), and ``sigma2`` (N, 2), the
-    second lobe's standard deviations, and the renderers shade with the terms.
-    """
-    shape = check_params(params, where="parameter set", valid_only=False, unit_basis=False)
-    out = {key: np.ascontiguousarray(np.asarray(params[key], dtype=np.float64).reshape(-1, c))
-           for key, c in COMPONENT_COUNTS.items()}
-    st = terms_of(params)
-    if st is not None:
-        out["masking"], out["multiscatter"], out["lobe2"] = (np.ascontiguousarray(np.reshape(a, -1), dtype=np.float64)
-                                                             for a in st)
-        out["sigma2"] = np.ascontiguousarray(lobe2_sigma(out["sigma"]))
-    return out, shape
-
-
-#: The texture filters of the renderers: one texel per pixel, or trilinear in the SGGX pyramid.
-FILTERS = ("nearest", "trilinear")
-
-
-def _check_filter(filter):
-    if filter not in FILTERS:
-        raise ValueError(f"unknown texture filter {filter!r} ({', '.join(FILTERS)})")
-
-
-def pyramid_params(params):
-    """Kernel arrays of every level of the SGGX pyramid of a texture (:func:`pilefit.lod.build_pyramid`).
-
-    Returns ``(arrays, shapes)``: ``arrays`` as :func:`texture_params`, the levels' texels
-    concatenated row by row, level 0 first (:func:`pilefit.lod.level_offsets`); ``shapes`` the
-    levels' ``(h, w)``.
-    """
-    from ..lod import build_pyramid
-
-    texture_params(params)  # the one check, naming the key, before the pyramid
-    pyr = build_pyramid(params)
-    keys = [k for k in pyr[0] if k not in ("valid", "terms")]
-    cat = {k: np.concatenate([np.reshape(np.asarray(lv[k], dtype=np.float64), (1, -1) + np.shape(lv[k])[2:])
-                              for lv in pyr], axis=1) for k in keys}
-    p, _ = texture_params(cat)
-    return p, [lv["sigma"].shape[:2] for lv in pyr]
-
-
-def _filtered(shade, idx, wts):
-    """``sum_k wts[:, k] shade(idx[:, k])`` over the taps of :func:`pilefit.lod.trilinear_taps`;
-    a tap whose weight is 0 at every pixel is not shaded."""
-    out = None
-    for k in range(idx.shape[1]):
-        if not np.any(wts[:, k]):
-            continue
-        v = wts[:, k:k + 1] * shade(np.ascontiguousarray(idx[:, k]))
-        out = v if out is None else out + v
-    return out
 
 
 # --------------------------------------------------------------------------- compiled shading
@@ -115,7 +55,7 @@ def _pixel_texel(texel, wo, n, out):
 def _lobe(lx, ly, lz, ox, oy, oz, R, sigma, sigma2, ms, mm, ml, j, terms):
     """The specular value and the terms' factors ``(s, g, fill)`` of texel ``j`` for the local
     light ``l`` and view ``o``: eq. 5 (``g``, ``fill`` unused) or, with ``terms``, the second
-    lobe's mixture and :func:`pilefit.kernels.terms_factors`."""
+    lobe's mixture and :func:`pilefit.terms_kernels.terms_factors`."""
     if not terms:
         return specular_value(lx, ly, lz, ox, oy, oz, R, sigma[j, 0], sigma[j, 1]), 1.0, 0.0
     s = specular_mixed(lx, ly, lz, ox, oy, oz, R, sigma[j, 0], sigma[j, 1], sigma2[j, 0], sigma2[j, 1], ml[j])
@@ -125,7 +65,7 @@ def _lobe(lx, ly, lz, ox, oy, oz, R, sigma, sigma2, ms, mm, ml, j, terms):
 
 @njit(cache=True, fastmath=False, inline="always")
 def _brdf(ks_c, kd_c, s, g, fill, terms):
-    """eq. 5 from its specular value, or with the terms (:func:`pilefit.kernels.brdf_with_terms`)."""
+    """eq. 5 from its specular value, or with the terms (:func:`pilefit.terms_kernels.brdf_with_terms`)."""
     return brdf_with_terms(ks_c, kd_c, s, g, fill) if terms else brdf_from_lobe(ks_c, kd_c, s)
 
 
@@ -136,7 +76,7 @@ def _shade(texel, wi, wo, scale, quat, sigma, ks, kd, sigma2, ms, mm, ml, terms,
     ``wi``, ``wo`` (N, 3) are in the texel's tangent frame; parameters indexed by texel. ``f``
     is eq. 5, or with ``terms`` ``f_terms = g(cos_i) g(cos_o) f_eq5' + m ks (1 + wi . wo) / (2 pi)``
     with ``f_eq5'`` eq. 5 with the second lobe (:mod:`pilefit.terms`,
-    :func:`pilefit.kernels.terms_factors`, :func:`pilefit.kernels.specular_mixed`); ``ms``,
+    :func:`pilefit.terms_kernels.terms_factors`, :func:`pilefit.terms_kernels.specular_mixed`); ``ms``,
     ``mm``, ``ml`` (T,) the masking, multiple-scattering and second-lobe weights by texel,
     ``sigma2`` (T, 2) the second lobe's standard deviations (read only with ``terms``). A
     light below the horizon gives the documented 0.

@@ -161,7 +161,7 @@ float maskingFactor(float mu, float s) { return 1.0 - clamp(s, 0.0, 1.0) * exp(-
 vec2 lobe2Sigma(vec2 sigma) { return pow(max(sigma, vec2(TINY)), vec2(uLobe2Exponent)); }
 
 // The specular D-term (ks = 1) with the second lobe, (1 - w) D'(sigma) + w D'(sigma2) with w in
-// [0, 1] (pilefit.terms.mix_lobes; pilefit.kernels.specular_mixed); w = 0 returns D'(sigma) alone,
+// [0, 1] (pilefit.terms.mix_lobes; pilefit.terms_kernels.specular_mixed); w = 0 returns D'(sigma) alone,
 // without evaluating the second lobe.
 float specularMixed(vec3 wi, vec3 wo, mat3 R, vec2 sigma, float w) {
     float s1 = specularValue(wi, wo, R, sigma.x, sigma.y);
