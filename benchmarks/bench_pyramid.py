@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python benchmarks/bench_pyramid.py [--pairs P] [--truth EXR] [--variants]``
 
 For every level 1-4 of :func:`pilefit.lod.build_pyramid` and each texture, the median over the
-level's valid texels of the angular PSNR (:func:`pilefit.lod.pyramid_psnr`: the pyramid texel's
+level's valid texels of the angular PSNR (:func:`pilefit.lod_measure.pyramid_psnr`: the pyramid texel's
 eq. 5 BTF values ``f cos_i`` against the mean of its footprint's level-0 values, on ``P`` seeded
 light-view pairs of the Dome 1 sampling, 151 x 151 pairs in all), for the SGGX pyramid and for the
 naive one (quaternions sign-aligned, averaged and normalised, sigmas averaged:
@@ -31,7 +31,8 @@ import numpy as np  # noqa: E402
 
 from pilefit.bench import best_time  # noqa: E402
 from pilefit.btf.synth import fits_to_params, synthetic_params, synthesize_dataset  # noqa: E402
-from pilefit.lod import _predict_grid, build_pyramid, dome1_pairs, pyramid_psnr  # noqa: E402
+from pilefit.lod import build_pyramid  # noqa: E402
+from pilefit.lod_measure import _predict_grid, dome1_pairs, pyramid_psnr  # noqa: E402
 from pilefit.textures import read_texture  # noqa: E402
 
 MODEL = ("kd", "ks", "basis", "sigma", "valid", "masking", "multiscatter", "lobe2", "terms")

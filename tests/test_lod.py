@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pilefit.lod import (build_pyramid, dome1_pairs, footprint_mean, level_shapes, pyramid_psnr, sggx_decompose,
-                         sggx_matrices, trilinear_taps)
+from pilefit.lod import build_pyramid, footprint_mean, level_shapes, sggx_decompose, sggx_matrices, trilinear_taps
+from pilefit.lod_measure import dome1_pairs, pyramid_psnr
 from pilefit.post import is_canonical
 from pilefit.rotations import quat_to_matrix
 

@@ -32,7 +32,8 @@ average of their matrices ``S``):
 The naive alternative a real-time engine would use (average the quaternions, sign-aligned to
 the first valid child and normalised, and the sigmas, level by level from the previous one) is
 :func:`build_pyramid` with ``method="naive"``; ``benchmarks/bench_pyramid.py`` measures both
-against the supersampled reference (``docs/textures.md``, section *Level of detail*).
+against the supersampled reference (``docs/textures.md``, section *Level of detail*) with
+:mod:`pilefit.lod_measure`.
 
 Every function is a pure function on arrays (NumPy only).
 """
@@ -46,7 +47,7 @@ from .params import check_params
 from .rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = ["S_SCALE", "level_shapes", "sggx_matrices", "sggx_decompose", "build_pyramid", "footprint_mean",
-           "dome1_pairs", "pyramid_psnr", "level_offsets", "trilinear_taps", "screen_lod"]
+           "level_offsets", "trilinear_taps", "screen_lod"]
 
 #: The scale of ``S`` before averaging: ``"det"`` (unit determinant, the same ellipsoid volume for
 #: every lobe; measured in ``benchmarks/bench_pyramid.py --variants``, levels 1-4: unit trace within
@@ -370,75 +371,6 @@ def footprint_mean(values, valid, level):
         wv = _box_sum(wv, shp)
     nz = np.where(wv > 0, wv, 1.0)
     return acc / nz.reshape(nz.shape + (1,) * (v.ndim - 2)), wv.astype(np.int64)
-
-
-def dome1_pairs(n_pairs=None, seed=0):
-    """Light-view pairs of the Dome 1 sampling: all 151 x 151, or ``n_pairs`` of them drawn without
-    replacement (seeded).
-
-    Returns
-    -------
-    wi, wo : ndarray (P, 3) float64 unit directions, local frame.
-    """
-    from .btf.directions import dome1_directions
-
-    d = dome1_directions()
-    li, vi = np.meshgrid(np.arange(len(d)), np.arange(len(d)), indexing="ij")
-    li, vi = li.ravel(), vi.ravel()
-    if n_pairs is not None and int(n_pairs) < len(li):
-        pick = np.sort(np.random.default_rng(seed).choice(len(li), int(n_pairs), replace=False))
-        li, vi = li[pick], vi[pick]
-    return d[li], d[vi]
-
-
-def _predict_grid(level, wi, wo, chunk=4096):
-    """``f cos_i`` (h, w, P, C) float32 of a level's texels for the pairs ``wi, wo`` (P, 3)."""
-    from .params import flatten, predict
-
-    flat, shape = flatten({k: v for k, v in level.items() if k != "terms"}, dtype=np.float64)
-    n = int(np.prod(shape))
-    P = len(wi)
-    out = np.empty((n, P, 3), np.float32)
-    for a in range(0, n, chunk):
-        b = min(n, a + chunk)
-        sub = {k: v[a:b] for k, v in flat.items()}
-        out[a:b] = predict(np.broadcast_to(wi, (b - a, P, 3)), np.broadcast_to(wo, (b - a, P, 3)), sub)
-    return out.reshape(shape + (P, 3))
-
-
-def pyramid_psnr(pyramid, wi, wo, reference=None):
-    """Angular PSNR (dB) of every level against the supersampled reference of level 0.
-
-    For each texel of level ``l`` the reference is the mean over the valid level-0 texels of
-    its footprint of the BTF value eq. 5 predicts, ``f cos_i`` (with the light-transport terms
-    where the level has them, :func:`pilefit.params.predict`), per pair and channel; the PSNR
-    is the project's (:func:`pilefit.fit.core.psnr_rmse`: ``20 log10(max / RMSE)`` over the
-    texel's pairs and channels, max = the reference's largest value).
-
-    Parameters
-    ----------
-    pyramid : list of dict   :func:`build_pyramid`
-    wi, wo : ndarray (P, 3)   the pairs (:func:`dome1_pairs`)
-    reference : ndarray (H, W, P, 3), optional   level 0's predictions, when already computed
-
-    Returns
-    -------
-    list of ndarray (h, w) float64, level 0 first (level 0 against itself: the cap, 200 dB);
-    NaN at the invalid texels of the level.
-    """
-    from .fit.core import psnr_rmse
-
-    f0 = _predict_grid(pyramid[0], wi, wo) if reference is None else reference
-    ok0 = np.asarray(pyramid[0]["valid"]) > 0
-    out = []
-    for lvl, level in enumerate(pyramid):
-        ref, _ = footprint_mean(f0, ok0, lvl)
-        mod = f0 if lvl == 0 else _predict_grid(level, wi, wo)
-        shp = ref.shape[:2]
-        p, _ = psnr_rmse(ref.reshape((-1,) + ref.shape[2:]), mod.reshape((-1,) + mod.shape[2:]))
-        p = p.reshape(shp)
-        out.append(np.where(np.asarray(level["valid"]) > 0, p, np.nan))
-    return out
 
 
 # --------------------------------------------------------------------------- texture lookup
