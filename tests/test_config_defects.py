@@ -26,7 +26,8 @@ from pilefit.brush import brush_states, demo_states, read_strokes, validate_stro
 from pilefit.brush.stretch import StrokeError
 from pilefit.cli import main
 from pilefit.fit import resolve_options
-from pilefit.workflow_config import ConfigError, check_section, load_config
+from pilefit.config_schema import ConfigError, check_section
+from pilefit.workflow_config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "workflow" / "schemas" / "config.schema.yaml"

@@ -24,7 +24,8 @@ import yaml
 
 from pilefit.fit import estimate_ndf, fit_block, resolve_options
 from pilefit.fit.options import DEFAULTS, NDF_KNOBS, SPEED_KNOBS
-from pilefit.workflow_config import ConfigError, check_schema, job_options, load_config, plain
+from pilefit.config_schema import ConfigError, check_schema
+from pilefit.workflow_config import job_options, load_config, plain
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "workflow" / "schemas" / "config.schema.yaml"

@@ -8,7 +8,8 @@ from snakemake.exceptions import WorkflowError
 
 from pilefit import tiles as pilefit_tiles
 from pilefit.states import STATES
-from pilefit.workflow_config import ConfigError, load_config, plain
+from pilefit.config_schema import ConfigError
+from pilefit.workflow_config import load_config, plain
 
 try:
     PIPELINE = load_config(config, workflow.source_path("../schemas/config.schema.yaml"))

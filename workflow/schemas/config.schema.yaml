@@ -3,7 +3,7 @@ description: >
   Configuration of the pilefit pipeline (config/config.yaml). Every knob is listed here with its
   type, default and bounds; unknown keys are rejected and every number must be finite (YAML's .nan
   and .inf are refused), so that a typo stops the workflow before any job runs. The command line
-  checks its options against the same bounds (pilefit.workflow_config.check_section).
+  checks its options against the same bounds (pilefit.config_schema.check_section).
 type: object
 additionalProperties: false
 

@@ -119,7 +119,7 @@ def _check_schema(args, eff):
     ``--width``, ``--height`` (at most 65536), ``--seed`` (``0 <= seed < 2**59``) and the
     effects (finite, e.g. ``--parallax`` at most 1000 texels); ValueError naming the option.
     """
-    from ..workflow_config import ConfigError, check_section
+    from ..config_schema import ConfigError, check_section
 
     section = {"width": args.width, "height": args.height, "seed": args.seed, "effects": eff}
     try:
