@@ -62,8 +62,7 @@ Batch API (parallel over texels with ``prange``)
     ``df/dkd_c = 1/pi`` (both 0 below the horizon). For a luminance-only fit pass
     ``C = 1``. Compiled core for numba code: ``eval_brdf_batch_grad_nb``.
 
-The light-transport terms (masking, multiple scattering, the second lobe) on top of these
-kernels are :mod:`pilefit.terms_kernels`.
+The light-transport terms on top of these kernels: :mod:`pilefit.terms_kernels`.
 """
 
 from __future__ import annotations
