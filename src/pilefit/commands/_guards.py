@@ -167,6 +167,7 @@ def check_fit_memory(options, btf, region=None, tile=32):
     ``btf`` is an open :class:`pilefit.btf.BTF` (only its header is used), ``region`` the
     ``(x0, y0, w, h)`` block or None for the whole image.
     """
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..fit.tile import fit_memory
 
     w, h = (btf.width, btf.height) if region is None else region[2:]

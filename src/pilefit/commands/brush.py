@@ -21,6 +21,7 @@ def register(sub):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     import numpy as np
 
     from ..brush import StrokeError, brush_states, initial_stretch, load_states, read_strokes

@@ -44,10 +44,12 @@ def register(sub):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ._guards import check_outputs, check_suffix, check_writable, refuse_overwrite
 
     folder = args.to == "mitsuba"  # a scene folder, replaced as a whole
     if folder:
+        # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
         from ..mitsuba.export import scene_options
 
         scene_options(args)  # a bad --light / --view / --size before anything is read
@@ -58,6 +60,7 @@ def run(args):
     refuse_overwrite(args.output, [args.texture], folder=folder)
     check_writable(args.output, folder=folder, replaced=folder)
     if not folder:  # the extension; the side files (maps, buffer, error map, parameter texture) as -o
+        # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
         from ..gltf.export import output_files
 
         check_suffix(args.output, (".gltf", ".glb"), "a glTF 2.0 file")

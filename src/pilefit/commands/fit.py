@@ -52,6 +52,7 @@ def register(sub):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     import numpy as np
 
     from ..fit import fit_btf, resolve_options

@@ -27,6 +27,7 @@ def _json_safe(value):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf import btf_header
 
     info = btf_header(args.file)

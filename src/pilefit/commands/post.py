@@ -50,6 +50,7 @@ def _states(paths, given):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..atomic import atomic_paths, final_names, temporary_name
     from ._guards import check_outputs, check_writable, refuse_overwrite
     from ..post import postprocess_states

@@ -33,6 +33,7 @@ def parse_knobs(items):
     schema's bounds, finite numbers, ``z_max > z_min``, at most 10000 candidate heights);
     ValueError naming a bad one.
     """
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..workflow_config import check_register_knobs
 
     knobs = dict(KNOBS)
@@ -51,6 +52,7 @@ def parse_knobs(items):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf import read_btf
     from ..parallax import write_height_map
 

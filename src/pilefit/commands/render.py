@@ -36,6 +36,7 @@ def directions(args):
 
 def _check_args(args):
     """Everything that can be refused before reading a texture (see :mod:`._guards`)."""
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..render import MAX_EXPOSURE, render_memory
     from ._guards import check_finite_range, check_memory, check_suffix, check_writable, refuse_overwrite
 
@@ -95,6 +96,7 @@ def _environment(path):
             return np.load(path)
         except (OSError, ValueError) as exc:
             raise ValueError(f"{path}: not a readable .npy environment map ({exc})") from None
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..textures import read_texture
 
     ch = read_texture(path, require=())
@@ -108,6 +110,7 @@ def _environment(path):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from .. import render
     from ..textures import read_texture
 
@@ -117,6 +120,7 @@ def run(args):
     wi = render.direction(*light_angles)
     wo = render.direction(*view_angles)
     if args.btf:
+        # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
         from ..btf import read_btf
 
         with read_btf(args.btf) as btf:
@@ -142,6 +146,7 @@ def run(args):
         else:
             if not args.mesh:
                 raise ValueError("--geometry mesh needs --mesh FILE")
+            # deferred: PyVista (VTK, ~1 s to import) only for --geometry mesh
             import pyvista as pv
 
             try:

@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import json
 
+from ..btf.effects import DEFAULT_EFFECTS, DENSE_VALUES_MAX
+from ..states import STATES
+from ..terms import LOBE2_EXPONENT
+
 
 _DEFAULT = object()  # "--compression not given" (None means lossless)
 
@@ -21,10 +25,6 @@ def _k(text):
 
 
 def register(sub):
-    from ..btf.effects import DEFAULT_EFFECTS, DENSE_VALUES_MAX
-    from ..terms import LOBE2_EXPONENT
-    from ..states import STATES
-
     p = sub.add_parser("synth", help="synthesise brushed-fabric BTFs (DFMF) with ground-truth textures",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("out_dir", help="output folder (created)")
@@ -69,8 +69,6 @@ def register(sub):
 
 
 def _in_memory(args):
-    from ..btf.effects import DENSE_VALUES_MAX
-
     if args.in_memory is None:
         return DENSE_VALUES_MAX
     if not args.in_memory >= 0:  # also NaN
@@ -80,6 +78,7 @@ def _in_memory(args):
 
 def _check_request(args, eff):
     """Refuse sizes that are empty or cannot fit in memory or on disk, before any work."""
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf import dome1_directions
     from ..btf.dfmf_write import btf_file_bytes, check_free_space
     from ..btf.synth import synth_memory
@@ -119,6 +118,7 @@ def _check_schema(args, eff):
     ``--width``, ``--height`` (at most 65536), ``--seed`` (``0 <= seed < 2**59``) and the
     effects (finite, e.g. ``--parallax`` at most 1000 texels); ValueError naming the option.
     """
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..config_schema import ConfigError, check_section
 
     section = {"width": args.width, "height": args.height, "seed": args.seed, "effects": eff}
@@ -133,6 +133,7 @@ def _check_schema(args, eff):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf.effects import CLEAN_EFFECTS, DEFAULT_EFFECTS
     from ..btf.synth_render import resolve_effects
 
@@ -151,6 +152,7 @@ def run(args):
     if args.height_field is not None or args.second_lobe is not None:
         eff = resolve_effects(eff)  # checked before any work
     _check_request(args, eff)
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf.synth import synthesize_dataset
 
     res = synthesize_dataset(out_dir=args.out_dir, width=args.width, height=args.height, states=args.states,

@@ -23,9 +23,11 @@ def register(sub):
 
 
 def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..viewer.server import serve
 
     if args.demo:
+        # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
         from ..brush import demo_states
 
         if not 1 <= args.demo_size <= 2048:
