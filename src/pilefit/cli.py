@@ -153,6 +153,7 @@ def _interrupt_handlers():
     unraisable-exception hook that stays silent once it has: an interrupt inside numba's compiler
     leaves half-built llvmlite objects whose ``__del__`` fails as they are collected, which would
     print tracebacks after the one-line ``interrupted``."""
+    # deferred: the parser (pilefit --help, the completion) never needs signal's enums
     import signal
 
     seen = []

@@ -34,6 +34,7 @@ def _default_filling_validator(schema):
     object, every property with a ``default`` that the object lacks is set (a copy of the
     default), so nested objects that are themselves defaulted get their own defaults too.
     """
+    # deferred: jsonschema (~0.1 s) only for a schema check (tile jobs import workflow_config for job_options)
     from jsonschema import Draft202012Validator, validators
 
     check_properties = Draft202012Validator.VALIDATORS["properties"]
@@ -49,6 +50,7 @@ def _default_filling_validator(schema):
 
 
 def _read_schema(path):
+    # deferred with jsonschema: PyYAML only when the schema is read
     import yaml
 
     try:

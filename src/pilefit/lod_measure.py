@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .btf.directions import dome1_directions
+from .fit.core import psnr_rmse
 from .lod import footprint_mean
+from .params import flatten, predict
 
 __all__ = ["dome1_pairs", "pyramid_psnr"]
 
@@ -24,8 +27,6 @@ def dome1_pairs(n_pairs=None, seed=0):
     -------
     wi, wo : ndarray (P, 3) float64 unit directions, local frame.
     """
-    from .btf.directions import dome1_directions
-
     d = dome1_directions()
     li, vi = np.meshgrid(np.arange(len(d)), np.arange(len(d)), indexing="ij")
     li, vi = li.ravel(), vi.ravel()
@@ -37,8 +38,6 @@ def dome1_pairs(n_pairs=None, seed=0):
 
 def _predict_grid(level, wi, wo, chunk=4096):
     """``f cos_i`` (h, w, P, C) float32 of a level's texels for the pairs ``wi, wo`` (P, 3)."""
-    from .params import flatten, predict
-
     flat, shape = flatten({k: v for k, v in level.items() if k != "terms"}, dtype=np.float64)
     n = int(np.prod(shape))
     P = len(wi)
@@ -70,8 +69,6 @@ def pyramid_psnr(pyramid, wi, wo, reference=None):
     list of ndarray (h, w) float64, level 0 first (level 0 against itself: the cap, 200 dB);
     NaN at the invalid texels of the level.
     """
-    from .fit.core import psnr_rmse
-
     f0 = _predict_grid(pyramid[0], wi, wo) if reference is None else reference
     ok0 = np.asarray(pyramid[0]["valid"]) > 0
     out = []

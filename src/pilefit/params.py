@@ -33,6 +33,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .rotations import quat_to_matrix
+from .terms import TERM_CHANNELS, TERM_MAX, TERMS_MAX, terms_of
+
 __all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "TERM_KEYS", "check_params", "flatten", "unflatten", "predict"]
 
 #: Number of components of each key of the model (scalars: absent).
@@ -140,8 +143,6 @@ def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, un
 
 def _check_terms(params, shape, where, bad):
     """The channels of :data:`TERM_KEYS` present in ``params``: shape ``shape``, finite, in range."""
-    from .terms import TERM_CHANNELS, TERM_MAX, TERMS_MAX
-
     # the terms channel: bits of the kept terms (TERM_BITS) and of the requested but not
     # identifiable ones (UNIDENTIFIED_BITS)
     ranges = [(TERM_CHANNELS[t], 0.0, hi) for t, hi in TERM_MAX.items()] + [("terms", 0, TERMS_MAX)]
@@ -258,8 +259,6 @@ def predict(wi, wo, params):
     """
     # imported here: the kernels pull in numba, which readers of the contract alone never need
     from .terms_kernels import eval_brdf_terms_batch
-    from .rotations import quat_to_matrix
-    from .terms import terms_of
 
     wi = np.ascontiguousarray(wi, dtype=np.float64)
     wo = np.ascontiguousarray(wo, dtype=np.float64)

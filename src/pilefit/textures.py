@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+from . import memory
 from .atomic import atomic_path
 from .post import is_canonical
 from .terms import LOBE2_EXPONENT, MASKING_MU0, has_terms
@@ -244,17 +245,15 @@ def check_texture_memory(path):
         e.g. ``x.exr: declares 6144 x 6144 texels x 13 channels, ~5.9 GB to decode, more than
         the 4.0 GB available``.
     """
-    from .memory import available_memory, format_bytes
-
     size = _declared_size(path)
     if size is None:
         return
     w, h, c = size
     need = max(w, 0) * max(h, 0) * c * DECODE_BYTES
-    avail = available_memory()
+    avail = memory.available_memory()  # looked up here: tests stand in a smaller machine
     if need > avail:
-        raise TextureError(f"{path}: declares {w} x {h} texels x {c} channels, ~{format_bytes(need)} to "
-                           f"decode, more than the {format_bytes(avail)} available")
+        raise TextureError(f"{path}: declares {w} x {h} texels x {c} channels, ~{memory.format_bytes(need)} to "
+                           f"decode, more than the {memory.format_bytes(avail)} available")
 
 
 def read_texture(path, require=REQUIRED):

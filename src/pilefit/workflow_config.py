@@ -42,8 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
+from . import memory
+from .btf import read_btf
+from .btf.directions import dome1_directions
 from .config_schema import ConfigError, check_schema, check_section, load_schema
 from .fit.options import DEFAULTS, NDF_KNOBS, SPEED_KNOBS, resolve_options
+from .fit.pool import needs_pool, POOL_BLOCK
+from .fit.tile import fit_memory
 from .states import STATES, brushing_direction
 from .tiles import overlapping, parse_tile, tile_grid, tile_name
 
@@ -106,8 +111,6 @@ def _btf_sampling(name, entries, states):
     another state, however the path is spelt); all files must have the same size in texels and
     the same light and view directions (to 1e-6). ConfigError otherwise, naming the key or the file.
     """
-    from .btf import read_btf
-
     missing = [s for s in states if s not in entries]
     if missing:
         raise ConfigError(f"invalid config: datasets.{name}.btf has no file for the state(s) {', '.join(missing)}")
@@ -140,8 +143,6 @@ def _btf_sampling(name, entries, states):
 
 def _synthetic_sampling(entry):
     """``(width, height, n_lights, n_views)`` of the synthetic dataset: Dome 1's 151 x 151."""
-    from .btf.directions import dome1_directions
-
     n = len(dome1_directions())
     return entry["width"], entry["height"], n, n
 
@@ -184,15 +185,11 @@ class PipelineConfig:
 
     def needs_pool(self):
         """Whether the tiles need the state's pooled estimates (:func:`pilefit.fit.pool.needs_pool`)."""
-        from .fit.pool import needs_pool
-
         return needs_pool(self.options)
 
     def pool_box(self, texels=False):
         """The block the pooled-estimates job holds at once (one :data:`pilefit.fit.pool.POOL_BLOCK`
         block); ``texels=True``: a box with the subsample's texels, for its run time."""
-        from .fit.pool import POOL_BLOCK
-
         if texels:
             return (0, 0, int(self.options["term_pool_texels"]), 1)
         return (0, 0, POOL_BLOCK, POOL_BLOCK)
@@ -250,8 +247,6 @@ class PipelineConfig:
         ``box`` is the tile ``(x0, y0, w, h)``; rounded up to 100 MB. The estimate covers the NDF
         maps, one chunk of pairs, a decoded block and the interpreter (docs/scaling.md).
         """
-        from .fit.tile import fit_memory
-
         _, _, w, h = box
         n_lights, n_views = self.dataset_directions(dataset)
         est = fit_memory(self.options, w, h, n_lights, n_views, tile=max(w, h))
@@ -271,8 +266,9 @@ class PipelineConfig:
         :func:`pilefit.btf.synth.synth_memory` of the dataset's size and effects (its formula is
         measured in tests/test_btf_stream.py) x 1.25 x attempt.
         """
-        from .btf import dome1_directions
+        # deferred: the synthesis imports scipy.ndimage, which only synthetic datasets need
         from .btf.synth import synth_memory
+        # deferred: the synthesis imports scipy.ndimage, which only synthetic datasets need
         from .btf.synth_render import resolve_effects
 
         syn = plain(self.config["datasets"][dataset]["synthetic"])
@@ -371,6 +367,7 @@ def _check_register(section):
 
 def _check_effects(name, synthetic):
     """The synthetic effects as the synthesis checks them (:func:`pilefit.btf.synth_render.resolve_effects`)."""
+    # deferred: the synthesis imports scipy.ndimage, which only synthetic datasets need
     from .btf.synth_render import resolve_effects
 
     try:
@@ -402,18 +399,16 @@ def _check_tile_memory(pipeline, name):
     The check ``pilefit fit`` runs (:func:`pilefit.commands._guards.check_fit_memory`): the
     largest tile's :func:`pilefit.fit.tile.fit_memory` against the memory available here.
     """
-    from .memory import available_memory, format_bytes
-    from .fit.tile import fit_memory
-
     width, height = pipeline.dataset_size(name)
     ts = pipeline.config["tile_size"]
     w, h = min(ts, width), min(ts, height)
     n_lights, n_views = pipeline.dataset_directions(name)
-    need, avail = fit_memory(pipeline.options, w, h, n_lights, n_views, tile=max(w, h)), available_memory()
+    need, avail = fit_memory(pipeline.options, w, h, n_lights, n_views, tile=max(w, h)), memory.available_memory()
     if need > avail:
         knobs = ", ".join(f"fit.{k}={pipeline.options[k]}" for k in ("ndf_resolution", "ndf_samples", "n_pairs"))
         raise ConfigError(f"invalid config: a tile job of dataset {name} ({knobs}, tile_size {ts}) needs "
-                          f"~{format_bytes(need)} of memory, more than the {format_bytes(avail)} available")
+                          f"~{memory.format_bytes(need)} of memory, more than the "
+                          f"{memory.format_bytes(avail)} available")
 
 
 def job_options(stage_options, threads):

@@ -65,6 +65,7 @@ def pareto_plot(groups, path, xlabel="ms per texel per core", ylabel="error", la
     import matplotlib  # only when plotting; the Agg backend before pyplot loads
 
     matplotlib.use("Agg")
+    # pyplot and the ticker after the backend: deferred with matplotlib above
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 

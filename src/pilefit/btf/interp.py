@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from importlib.metadata import version
 
 import numpy as np
 from numba import njit, prange
@@ -59,8 +60,6 @@ def delaunay_arrays(points):
     transform : ndarray (T, 3, 2) float64  ``scipy.spatial.Delaunay.transform``
     hull : ndarray (E, 2) int64          vertex indices of the boundary edges
     """
-    from importlib.metadata import version
-
     points = np.ascontiguousarray(points, dtype=np.float64)
     key = hashlib.sha256(points.tobytes() + str(points.shape).encode() + version("scipy").encode()).hexdigest()[:24]
     path = _triangulation_cache() / f"{key}.npz"

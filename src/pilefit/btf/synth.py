@@ -35,9 +35,11 @@ from ..atomic import write_text
 from ..interrupt import deferred_interrupt
 from ..model import luminance, matrix_to_quat, normalize
 from ..states import STATES, brushing_direction, state_index
+from ..textures import write_texture
 from .dfmf_write import btf_file_bytes, check_free_space, write_btf, write_memory
 from .directions import dome1_directions
 from .effects import DENSE_VALUES_MAX
+from .synth_height import height_map
 from .synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values, render_memory
 from .synth_render import resolve_effects as _effects
 
@@ -271,8 +273,6 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
         Every file is written under a temporary name and renamed; the free disk space for
         all the BTFs is checked before any work.
     """
-    from ..textures import write_texture
-
     t0 = time.perf_counter()
     width, height = _check_size("width", width), _check_size("height", height)
     seed = _check_seed(seed)
@@ -302,8 +302,6 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
         truth = out / "truth" / f"{s}.exr"
         extra = {}
         if eff.get("height_field"):  # the physical parallax: its true height map (texels)
-            from .synth_height import height_map
-
             hf = eff["height_field"]
             extra["height"] = height_map(width, height, hf["amplitude"], hf["seed"], hf["tilt"],
                                          offset=eff["parallax"]).astype(np.float32)

@@ -72,6 +72,7 @@ def _atomic_write(path, write):
 def _figure(ncols, nrows=1, size=3.6, height=None):
     """A matplotlib Figure on the Agg canvas (no pyplot state) and its (nrows, ncols) axes;
     ``height`` in inches (default ``0.92 size nrows``)."""
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

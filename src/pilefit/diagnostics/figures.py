@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from pilefit.model import eval_brdf, luminance
-from .scales import choose_scale, histogram_bins, outside_note, robust_range
+from pilefit.post import tangent_disagreement, tangent_smoothness
 from ._common import _AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _figure, _frames, _get, _luminance_image, _psnr, _save, _texel_shape
 from .errors import parameter_errors
+from .scales import choose_scale, histogram_bins, outside_note, robust_range
 
 
 def to_srgb(rgb, scale=None):
@@ -44,8 +45,6 @@ def _draw_tangents(ax, params, stride, background, marks=True, title=None):
     The arrows' colour is the azimuth of ``t`` in the texture plane (cyclic ``hsv``, 0 deg = +x,
     90 deg = +y); :func:`_tangent_legends` draws the matching colour bar and the red-tint key.
     """
-    from pilefit.post import tangent_disagreement, tangent_smoothness
-
     shape = _texel_shape(params)
     R = _frames(params)
     t = R[..., :, 0]
@@ -82,6 +81,7 @@ def _draw_tangents(ax, params, stride, background, marks=True, title=None):
 
 def _tangent_legends(fig, axes, quiver):
     """Colour bar of the arrow azimuth and the key of the red tint, below ``axes``."""
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.patches import Patch
 
     cb = fig.colorbar(quiver, ax=axes, orientation="horizontal", shrink=0.6, aspect=40, pad=0.02,
@@ -118,6 +118,7 @@ def plot_before_after(before, after, path, stride=None, background="ks"):
 def _log_axis(ax):
     """Log x axis with ticks at 1, 2, 5 x 10^k written as plain numbers (readable over less
     than a decade too)."""
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     ax.set_xscale("log")
@@ -202,6 +203,7 @@ def plot_error_maps(params, truth, path):
     near-zero true value have huge relative errors). Texels beyond the range are clamped to
     the end colour and counted.
     """
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.colors import LogNorm
 
     err = parameter_errors(params, truth)
@@ -299,6 +301,7 @@ def plot_render_comparison(results, path, error_range=None, measured_label="meas
     measured luminance is white, sRGB). The error panel is the luminance of
     ``|fitted - measured|`` in percent of that same reference, one scale for all rows.
     """
+    # deferred: pilefit.render loads numba (~0.4 s), which the other figures does not need otherwise
     from pilefit.render import tonemap
 
     if not results:

@@ -40,6 +40,7 @@ def offscreen_backend():
 def new_plotter(window_size):
     """An off-screen PyVista plotter on a white background (no display needed)."""
     offscreen_backend()
+    # deferred: PyVista (VTK, ~1 s to import) only when a 3-D scene is drawn
     import pyvista as pv
 
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
@@ -55,6 +56,7 @@ def add_title(plotter, lines):
 def add_triad(plotter, origin, length, labels=("x", "y", "z")):
     """An axis triad as geometry: red x, green y, blue z arrows from ``origin`` (texture frame),
     with their labels; part of the scene, so it is in the PNG and in the interactive page."""
+    # deferred: PyVista (VTK, ~1 s to import) only when a 3-D scene is drawn
     import pyvista as pv
 
     origin = np.asarray(origin, dtype=np.float64)
@@ -73,6 +75,7 @@ def add_triad(plotter, origin, length, labels=("x", "y", "z")):
 
 def _scene_zip(plotter):
     """The render window serialised as trame-vtk's standalone scene (zip with index.json)."""
+    # deferred: trame-vtk (with VTK) only when an interactive scene is written
     from trame_vtk.modules.vtk.serializers import (SynchronizationContext, extract_array_hash,
                                                     initialize_serializers, reference_id,
                                                     serialize)
@@ -110,6 +113,7 @@ def scene_html(plotter, title, legend_lines=()):
     ``title`` and ``legend_lines`` are shown as an overlay (text actors are not exported);
     drag to rotate, wheel to zoom, shift-drag to pan.
     """
+    # deferred: trame-vtk (with VTK) only when an interactive scene is written
     from trame_vtk.tools.vtksz2html import write_html
 
     out = io.StringIO()

@@ -6,14 +6,17 @@ from pathlib import Path
 
 import numpy as np
 
+from pilefit.diagnostics.scene import add_title, add_triad, new_plotter, write_scene
 from pilefit.model import luminance
-from .scales import choose_scale, outside_note, robust_range
+from pilefit.post import tangent_disagreement, tangent_smoothness
 from ._common import _AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _frames, _get, _luminance_image, _psnr, _texel_shape
+from .scales import choose_scale, outside_note, robust_range
 
 
 def _texel_plane(shape, z=0.0):
     """PyVista ImageData whose cells are the texels: texel (i, j) is the unit square centred on
     (j, H - 1 - i, z) (x right, y up = toward row 0). Cell arrays: :func:`_cells` of an (H, W) map."""
+    # deferred: PyVista (VTK, ~1 s to import) only when a 3-D scene is drawn
     import pyvista as pv
 
     H, W = shape
@@ -66,8 +69,6 @@ def plot_psnr_map(params, path, background=None, html=None, window_size=None):
     scene there. ``window_size``: pixels, default (820, 760) for one map and (1440, 760) for
     two. Returns the PNG path.
     """
-    from pilefit.diagnostics.scene import add_title, new_plotter, write_scene
-
     shape = _texel_shape(params)
     psnr = _psnr(params, shape)
     held = None
@@ -142,6 +143,7 @@ def glyph_mesh(params, stride=8, resolution=(16, 10)):
     frame and ``size = 0.45 stride / max(sx, sy, 1)``. Returns ``(mesh, (rows, cols))``; the
     points of glyph ``g`` are ``mesh.points[g * M:(g + 1) * M]`` with ``M`` points per sphere.
     """
+    # deferred: PyVista (VTK, ~1 s to import) only when a 3-D scene is drawn
     import pyvista as pv
 
     shape = _texel_shape(params)
@@ -177,8 +179,6 @@ def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(90
     logarithmic where the values span more than two decades. ``html``: also write the
     interactive scene there.
     """
-    from pilefit.diagnostics.scene import add_title, add_triad, new_plotter, write_scene
-
     shape = _texel_shape(params)
     sig = _get(params, "sigma", shape, 2)
     if color_by == "ks":
@@ -235,10 +235,8 @@ def plot_tangent_field(params, path, stride=None, background="ks", html=None, wi
     across). ``background``: a params key, an array or None. ``html``: also write the
     interactive scene there.
     """
+    # deferred: PyVista (VTK, ~1 s to import) only when a 3-D scene is drawn
     import pyvista as pv
-
-    from pilefit.diagnostics.scene import add_title, new_plotter, write_scene
-    from pilefit.post import tangent_disagreement, tangent_smoothness
 
     shape = _texel_shape(params)
     R = _frames(params)

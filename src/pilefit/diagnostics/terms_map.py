@@ -153,6 +153,7 @@ def _runs(mask):
 
 def _hatch(ax, mask, pattern):
     """Hatch the texels of ``mask`` (image coordinates: texel (i, j) centred on (j, i))."""
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.collections import PatchCollection
     from matplotlib.patches import Rectangle
 
@@ -182,6 +183,7 @@ def _combination_lines(shares, per_line=2):
 
 def _count_panel(ax, ts, H, W):
     """Top left: how many terms each texel kept (0 .. 3; grey no data) and the combinations' shares."""
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.colors import to_rgba
 
     sh = ts["shares"]
@@ -200,6 +202,7 @@ def _count_panel(ax, ts, H, W):
 def _term_panel(fig, ax, ts, t, H, W):
     """One term: its weight where kept (viridis; light grey not kept; grey no data), hatched where
     it was requested but is not identifiable."""
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib import colormaps
     from matplotlib.colors import ListedColormap
 
@@ -271,6 +274,7 @@ def plot_terms_map(params, path, requested=None, selection=None):
     Returns the PNG path. ValueError when the set has no term channel (eq. 5 alone) or a
     channel is bad (:func:`term_summary`).
     """
+    # deferred: matplotlib (~0.3 s to import) only when a figure is drawn
     from matplotlib.patches import Patch
 
     ts = term_summary(params)

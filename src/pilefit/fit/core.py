@@ -49,8 +49,8 @@ import numpy as np
 
 from .. import kernels
 from ..model import luminance, matrix_to_quat, quat_to_matrix
-from ..reduce import pair_sums, texel_sums
 from ..params import predict
+from ..reduce import pair_sums, texel_sums
 from ..terms import TERM_CHANNELS
 from . import solve
 
@@ -81,8 +81,6 @@ def apply_threads(options):
     """Set numba's thread count from ``options['threads']`` (0: leave numba's default)."""
     n = int(options.get("threads", 0) or 0)
     if n > 0:
-        import numba
-
         numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
 
@@ -333,6 +331,7 @@ def fit_pairs(wi, wo, values, init, options, progress=None, tie="anisotropic", h
                             options["xtol"], options["gtol"], lo, hi, x, ks, kd, cost, iters, status)
         converged = status > 0
     elif solver.startswith("nlopt:"):
+        # deferred: the nlopt driver (~7 ms to import) only for the nlopt:* solvers, off the fit's start-up
         from .nlopt_solver import fit_nlopt
 
         if tie != "anisotropic":

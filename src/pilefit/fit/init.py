@@ -22,6 +22,7 @@ import numpy as np
 
 from ..model import matrix_to_quat, normalize
 from . import solve
+from .core import _state_from_init, validate_pairs
 from .ndf import cell_solid_angle, map_directions
 from .pairs import read_pairs, row_chunks
 
@@ -85,8 +86,6 @@ def linear_albedo(wi, wo, values, basis, sigma):
     ``(ks spec + kd/pi) cos_i``; ``basis`` (N, 4), ``sigma`` (N, 2). Returns ``ks, kd``
     (N, C). Texels with non-finite data get 0 (no crash).
     """
-    from .core import _state_from_init, validate_pairs
-
     wi = np.asarray(wi)
     wo = np.asarray(wo)
     values = np.asarray(values)

@@ -21,11 +21,15 @@
 from __future__ import annotations
 
 import math
+import zipfile
 
 import numpy as np
 from numba import njit, prange
 
+from ..atomic import atomic_path
+from ..btf import BTFInterpolator
 from ..model import luminance
+from .core import apply_threads
 
 __all__ = ["parabolic_to_direction", "direction_to_parabolic", "map_directions", "cell_solid_angle",
            "ndf_sample_pairs", "ndf_accumulate", "ndf_from_function", "estimate_ndf", "lookup_ndf",
@@ -157,10 +161,6 @@ def estimate_ndf(btf, x0, y0, w, h, options, interpolator=None):
     -------
     ndf : ndarray (h, w, R, R) float64, the parabolic maps of ``D_BTF``.
     """
-    from ..btf import BTFInterpolator
-
-    from .core import apply_threads
-
     apply_threads(options)
     R = options["ndf_resolution"]
     if interpolator is None:
@@ -248,8 +248,6 @@ def save_ndf_maps(path, ndf, tile):
     ndf : ndarray (h, w, R, R)   from :func:`estimate_ndf` (rounded to float32)
     tile : (x0, y0, w, h)   the block, stored as ``tile`` (int64, 4)
     """
-    from ..atomic import atomic_path
-
     ndf = np.asarray(ndf, dtype=np.float32)
     tile = np.asarray(tile, dtype=np.int64)
     if ndf.ndim != 4 or tile.shape != (4,) or ndf.shape[:2] != (tile[3], tile[2]):
@@ -263,8 +261,6 @@ def load_ndf_maps(path):
 
     Raises ValueError naming the file if it is missing, unreadable or lacks a key.
     """
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as z:
             return z["ndf"], tuple(int(v) for v in z["tile"])

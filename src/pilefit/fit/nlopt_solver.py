@@ -22,6 +22,7 @@ from numba import njit
 
 from ..kernels import so3_exp_nb, so3_right_jacobian_nb
 from . import eq5
+from .options import nlopt_algorithms
 
 __all__ = ["fit_nlopt"]
 
@@ -63,9 +64,8 @@ def fit_nlopt(wi, wo, y, x0, valid, options, progress=None):
 
     Returns ``(x (N, 11), ks (N, C), kd (N, C), cost (N,), evaluations (N,), converged (N,))``.
     """
+    # deferred: nlopt only for the nlopt:* solvers
     import nlopt
-
-    from .options import nlopt_algorithms
 
     name = options["solver"].split(":", 1)[1]
     if name not in nlopt_algorithms():  # options not from resolve_options: not an attribute lookup of anything

@@ -185,6 +185,7 @@ def nlopt_algorithms():
     ``nlopt.NUM_ALGORITHMS``, less :data:`NLOPT_UNUSABLE`; return codes (``SUCCESS``), classes
     (``opt``) and dunder names are not algorithms.
     """
+    # deferred: nlopt only to check an nlopt:* solver name
     import nlopt
 
     return sorted(n for n in dir(nlopt) if _NLOPT_NAME.match(n) and n not in NLOPT_UNUSABLE

@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from ..atomic import write_text
 from ..terms import TERM_BITS
 from .pairs import tile_grid
 
@@ -145,8 +146,6 @@ def describe_pool(pooled):
 
 def write_pool(path, pooled):
     """Write :func:`pilefit.fit.tile.pool_state`'s result as JSON, atomically."""
-    from ..atomic import write_text
-
     return write_text(path, json.dumps(pooled, indent=1, sort_keys=True) + "\n")
 
 

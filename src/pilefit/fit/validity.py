@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .core import INVALID_REASONS
+
 __all__ = ["MIN_VALID_SHARE", "invalid_counts", "validity_warning"]
 
 #: Below this share of valid texels a fit is reported (a measured state has a few invalid
@@ -26,8 +28,6 @@ def invalid_counts(params):
         :data:`pilefit.fit.core.INVALID_REASONS`; without it every invalid texel counts as
         ``'invalid'``).
     """
-    from .core import INVALID_REASONS
-
     valid = np.asarray(params["valid"]).ravel() != 0
     if "invalid_reason" not in params:
         n = int((~valid).sum())

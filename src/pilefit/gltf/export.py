@@ -44,9 +44,15 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_paths, final_names, temporary_name
+from ..btf.directions import from_spherical
+from ..diagnostics import to_srgb
+from ..diagnostics._common import _figure, _save
+from ..model import luminance
 from ..params import check_params
+from ..progress import Progress
 from ..terms import TERM_CHANNELS, TERM_NAMES, TERM_WORDS, has_terms
 from ..textures import TextureError, read_texture, write_texture
+from . import fit as gfit
 from .brdf import PARAM_NAMES
 
 __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
@@ -120,8 +126,6 @@ def load_texture(texture_path):
 
 
 def _srgb8(rgb):
-    from ..diagnostics import to_srgb
-
     return np.round(to_srgb(np.clip(rgb, 0, 1), scale=1.0) * 255).astype(np.uint8)
 
 
@@ -180,6 +184,7 @@ def decode_images(images):
 
 
 def _png_bytes(img):
+    # deferred: Pillow (matplotlib's dependency, ~0.1 s) only when a PNG is written
     from PIL import Image
 
     buf = io.BytesIO()
@@ -193,16 +198,14 @@ def shaded_images(params, theta, light, view):
     ``params``: eq. 5 maps (H, W, C); ``theta`` (H, W, 13); ``light``, ``view``: unit 3-vectors in
     the tangent frame. Returns two (H, W, 3) linear RGB images.
     """
-    from .fit import eq5_values, eval_pairs, material_keys
-
     H, W = theta.shape[:2]
     flat = {k: np.asarray(params[k], dtype=np.float64).reshape(H * W, -1) for k in ("kd", "ks", "basis", "sigma")}
-    flat.update({k: np.asarray(params[k], dtype=np.float64).reshape(H * W) for k in material_keys(params)
+    flat.update({k: np.asarray(params[k], dtype=np.float64).reshape(H * W) for k in gfit.material_keys(params)
                  if k not in flat})
     l = np.asarray(light, dtype=np.float64).reshape(1, 3)
     v = np.asarray(view, dtype=np.float64).reshape(1, 3)
-    eq5 = eq5_values(flat, l, v)[:, 0]
-    approx = eval_pairs(theta.reshape(H * W, -1), np.concatenate([l, v]), np.array([0]), np.array([1]))[:, 0]
+    eq5 = gfit.eq5_values(flat, l, v)[:, 0]
+    approx = gfit.eval_pairs(theta.reshape(H * W, -1), np.concatenate([l, v]), np.array([0]), np.array([1]))[:, 0]
     return eq5.reshape(H, W, 3), approx.reshape(H, W, 3)
 
 
@@ -217,11 +220,6 @@ def plot_error_map(error_db, path, fit_psnr=None, title_prefix="", params=None, 
     light and view (``(theta, phi)`` in degrees, one texel per pixel, the same exposure), and
     their difference.
     """
-    from ..btf.directions import from_spherical
-    from ..diagnostics import to_srgb
-    from ..diagnostics._common import _figure, _save
-    from ..model import luminance
-
     err = np.asarray(error_db, dtype=np.float64)
     # the reference: eq. 5, or eq. 5 with the light-transport terms where the texture has them
     ref = "eq. 5 + terms" if params is not None and has_terms(params) else "eq. 5"
@@ -293,6 +291,7 @@ def build_gltf(theta, summary, images_png, embed, stem):
     ``images_png``: dict name -> PNG bytes (:func:`material_images` order); ``embed``: put the
     images into the buffer (``.glb``) or refer to ``<stem>_<name>.png``. Returns ``(gltf, blob)``.
     """
+    # optional dependency: pygltflib (pip install pilefit[gltf])
     import pygltflib as g
 
     H, W = theta.shape[:2]
@@ -393,8 +392,6 @@ def fit_in_blocks(tex, progress=None, block_texels=None, **kw):
     ``kw`` go to ``fit_texture``; the blocks hold ``max(1, block_texels // W)`` rows
     (default :data:`BLOCK_TEXELS`).
     """
-    from . import fit as gfit
-
     H, W = tex["kd"].shape[:2]
     rows = max(1, int(BLOCK_TEXELS if block_texels is None else block_texels) // W)
     if progress:
@@ -429,7 +426,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     """
     texture_path, output = _check_paths(texture_path, output)
     try:
-        import pygltflib  # noqa: F401
+        import pygltflib  # noqa: F401  (optional dependency: is it installed?)
     except ImportError as exc:
         raise GltfExportError("the glTF export needs pygltflib: pip install 'pilefit[gltf]'") from exc
     tex = load_texture(texture_path)
@@ -490,7 +487,6 @@ def export_command(texture_path, output, args):
     """``pilefit export ... --to gltf``: entry point called by :mod:`pilefit.commands.export`."""
     quiet = bool(getattr(args, "quiet", False))
     log = None if quiet else (lambda msg: print(msg, file=sys.stderr))
-    from ..progress import Progress
 
     progress = Progress(f"glTF fit {texture_path}", quiet=quiet)
     try:

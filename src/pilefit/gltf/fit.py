@@ -35,6 +35,7 @@ from numba import njit, prange
 
 from .. import model
 from ..btf.directions import dome1_directions
+from ..fit.core import psnr_rmse
 from ..params import predict
 from ..terms import TERM_CHANNELS
 from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _sheen_lambda,
@@ -440,8 +441,6 @@ def approximation_error(params, theta, pairs=None, chunk=64):
 
     Returns ``(psnr_db (N,), rmse (N,))``.
     """
-    from ..fit.core import psnr_rmse
-
     dirs, li, vi = all_pairs() if pairs is None else pairs
     wi, wo = dirs[li], dirs[vi]
     N = len(theta)

@@ -63,7 +63,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model import normalize, symmetry_variants
 from ..params import check_params as _check
+from ..terms import has_terms, terms_of
+from .bsdf import register as _register
 
 __all__ = ["MAPS", "TERMS_MAP", "encode_maps", "decode_maps", "check_params", "register", "PLUGIN"]
 
@@ -105,9 +108,6 @@ def encode_maps(params):
     ``lobe2`` channel (:func:`pilefit.terms.has_terms`; absent ones are 0,
     :func:`pilefit.terms.terms_of`).
     """
-    from ..model import normalize, symmetry_variants
-    from ..terms import has_terms, terms_of
-
     check_params(params)
     q = normalize(np.asarray(params["basis"], dtype=np.float64))
     var = symmetry_variants(q)  # (H, W, 4, 4): same S for every variant
@@ -133,8 +133,6 @@ def decode_maps(maps):
     The quaternion is ``(x, y, z, sqrt(max(0, 1 - x^2 - y^2 - z^2)))``, normalised; a ``terms``
     map gives ``masking``, ``multiscatter`` and ``lobe2``.
     """
-    from ..model import normalize
-
     xyz = np.asarray(maps["basis"], dtype=np.float64)
     w = np.sqrt(np.maximum(0.0, 1.0 - np.sum(xyz * xyz, axis=-1, keepdims=True)))
     out = {
@@ -155,6 +153,4 @@ def register():
     Calling it again (same or another variant) is harmless. Raises :class:`ValueError` if no
     variant is set or the variant is not an RGB one. Returns the plugin class.
     """
-    from .bsdf import register as _register
-
     return _register()

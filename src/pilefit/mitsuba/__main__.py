@@ -11,6 +11,10 @@ import argparse
 import sys
 import time
 from pathlib import Path
+import numpy as np
+
+from ..atomic import atomic_path
+from . import register
 
 
 def main(argv=None):
@@ -33,9 +37,7 @@ def main(argv=None):
 
 
 def _run(args):
-    import numpy as np
-
-    from ..atomic import atomic_path
+    # deferred: pilefit.render loads numba; --help and argument errors answer without it
     from ..render import tonemap, write_png
 
     scene_path, out = Path(args.scene), Path(args.output)
@@ -51,12 +53,12 @@ def _run(args):
         params[name] = value
     if args.spp is not None:
         params["spp"] = str(int(args.spp))
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
 
     if args.variant not in mi.variants():
         raise ValueError(f"unknown Mitsuba variant {args.variant!r}; available: {', '.join(mi.variants())}")
     mi.set_variant(args.variant)
-    from . import register
 
     register()
     scene = mi.load_file(str(scene_path), **params)

@@ -56,6 +56,8 @@ import math
 
 import numpy as np
 
+from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX
+
 __all__ = ["register", "make_class"]
 
 #: Guard for denominators (representable in float32), as :data:`pilefit.model.TINY`.
@@ -80,10 +82,10 @@ def _affine_2d(props):
 
 def make_class():
     """Define the plugin class for Mitsuba's current variant (``mi.BSDF`` differs per variant)."""
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import drjit as dr
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
-
-    from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX
 
     F = mi.Float
 
@@ -344,6 +346,7 @@ MIN_LLVM = (19, 0, 0)
 
 def check_llvm():
     """Raise :class:`ValueError` if Dr.Jit's libLLVM is older than :data:`MIN_LLVM`."""
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import drjit as dr
 
     try:
@@ -359,6 +362,7 @@ def check_llvm():
 
 def register():
     """Register ``pilefit_sggx`` for the current Mitsuba variant; returns the class."""
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
 
     variant = mi.variant()

@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..render import direction, render_sphere, tonemap
+from . import register
 from .export import DEFAULT_SPHERE_LIGHT, DEFAULT_SPHERE_VIEW, SPHERE_TILES
 
 __all__ = ["render_scene", "sphere_comparison", "pick_variant"]
@@ -20,9 +22,8 @@ __all__ = ["render_scene", "sphere_comparison", "pick_variant"]
 
 def pick_variant():
     """``llvm_ad_rgb`` where it runs (libLLVM >= 19 here), else ``scalar_rgb``; sets it."""
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
-
-    from . import register
 
     for variant in ("llvm_ad_rgb", "scalar_rgb"):
         if variant not in mi.variants():
@@ -38,6 +39,7 @@ def pick_variant():
 
 def render_scene(scene_path, spp=64, resolution=None, seed=0):
     """Render a ``pilefit_sggx`` scene (plane.xml / sphere.xml): linear RGB (H, W, 3) float32."""
+    # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
 
     pick_variant()
@@ -58,11 +60,10 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     point-samples pixel centres, Mitsuba averages the pixel footprint with ``spp`` samples:
     the residual is that sampling noise and falls with ``spp``).
     """
+    # deferred: matplotlib and SciPy's ndimage only for the comparison figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from scipy.ndimage import binary_erosion
-
-    from ..atomic import atomic_path
 
     mit = render_scene(Path(scene_dir) / "sphere.xml", spp=spp, resolution=size)
     light, view = direction(*DEFAULT_SPHERE_LIGHT), direction(*DEFAULT_SPHERE_VIEW)

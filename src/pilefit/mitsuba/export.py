@@ -52,6 +52,7 @@ import OpenEXR
 from .. import scene_defaults
 from ..atomic import make_parents, remove_folders
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, has_terms
+from ..textures import read_texture
 from . import MAPS, PLUGIN, TERMS_MAP, check_params, encode_maps
 
 __all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera",
@@ -75,6 +76,7 @@ DEFAULT_SPHERE_SIZE = scene_defaults.SPHERE_SIZE
 
 def _dir(d):
     """A unit 3-vector from ``(theta, phi)`` degrees or a 3-vector."""
+    # deferred: pilefit.render loads numba (~0.4 s), which writing a scene does not need otherwise
     from ..render import _unit, direction
 
     d = np.asarray(d, dtype=np.float64)
@@ -107,6 +109,7 @@ def plane_camera(view, width, height):
 def sphere_camera(view, distance=3.0):
     """``to_world`` (4, 4) of an orthographic sensor framing the unit sphere like
     :func:`pilefit.render.render_sphere` (same ``right`` / ``up`` image axes)."""
+    # deferred: pilefit.render loads numba (~0.4 s), which writing a scene does not need otherwise
     from ..render import _camera
 
     v, right, up = _camera(_dir(view), 1)
@@ -316,8 +319,6 @@ def _check_output(out):
 
 
 def _load(path):
-    from ..textures import read_texture
-
     params = read_texture(path, require=("kd", "ks", "basis", "sigma"))
     check_params(params, name=str(path))
     return params

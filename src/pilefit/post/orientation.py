@@ -163,6 +163,7 @@ def orient_spanning_tree(t, valid=None):
     (``valid`` False) are taken last, so invalid texels follow their valid neighbours.
     Returns ``s`` (H, W) in {-1, +1}, up to one global sign.
     """
+    # deferred as skimage above: SciPy's sparse graphs only for orienting a field
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..btf import BTFInterpolator
 from ..model import luminance
 from .image import tonemap
 from .shade import _unit, render_flat
@@ -55,8 +56,6 @@ def render_comparison(params, btf, light, view, interpolate=False):
         raise ValueError(f"light index {li} or view index {vi} out of range "
                          f"({len(btf.lights)} lights, {len(btf.views)} views)")
     if interpolate and (np.ndim(light) or np.ndim(view)):
-        from ..btf import BTFInterpolator
-
         wi = _unit(light, "light direction") if np.ndim(light) else np.asarray(btf.lights[li], np.float64)
         wo = _unit(view, "view direction") if np.ndim(view) else np.asarray(btf.views[vi], np.float64)
         vidx, lidx, w = BTFInterpolator(btf.lights, btf.views).weights(wi[None], wo[None])
@@ -88,6 +87,7 @@ def comparison_image(result, exposure=0.0, error_range=0.25, gap=4):
     luminance of ``|rendered - measured|`` relative to the 99th percentile of the measured
     luminance, from 0 (black) to ``error_range`` (white) through matplotlib's ``inferno``.
     """
+    # deferred: matplotlib (~0.3 s to import) only for the comparison figure
     import matplotlib
 
     ren = tonemap(result["rendered"], exposure)

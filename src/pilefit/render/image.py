@@ -47,6 +47,7 @@ def tonemap(img, exposure=0.0, method="clamp"):
 
 def write_png(path, rgb8):
     """Write an 8-bit (H, W, 3) image to PNG atomically (temporary name, then rename)."""
+    # deferred: Pillow (matplotlib's dependency, ~0.1 s) only when a PNG is written
     from PIL import Image
 
     path = Path(path)

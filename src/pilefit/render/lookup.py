@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..lod import build_pyramid
 from ..params import COMPONENT_COUNTS, check_params
 from ..terms import lobe2_sigma, terms_of
 
@@ -54,8 +55,6 @@ def pyramid_params(params):
     concatenated row by row, level 0 first (:func:`pilefit.lod.level_offsets`); ``shapes`` the
     levels' ``(h, w)``.
     """
-    from ..lod import build_pyramid
-
     texture_params(params)  # the one check, naming the key, before the pyramid
     pyr = build_pyramid(params)
     keys = [k for k in pyr[0] if k not in ("valid", "terms")]

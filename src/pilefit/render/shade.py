@@ -17,7 +17,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..btf.directions import from_spherical
 from ..kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
+from ..lod import screen_lod, trilinear_taps
 from ..terms_kernels import brdf_with_terms, specular_mixed, terms_factors
 from .environment import environment_samples
 from .lookup import _check_filter, _filtered, pyramid_params, texture_params
@@ -30,8 +32,6 @@ _CHUNK = 1024
 
 def direction(theta_deg, phi_deg):
     """Unit vector of polar angle / azimuth given in degrees (file and CLI boundary), shape (3,)."""
-    from ..btf.directions import from_spherical
-
     theta_deg = float(theta_deg)
     phi_deg = float(phi_deg)
     if not (math.isfinite(theta_deg) and math.isfinite(phi_deg)):
@@ -207,8 +207,6 @@ def render_flat(params, light, view, size=None, filter="nearest"):
         texel = (np.minimum(np.floor(Y.ravel()), H - 1) * W + np.minimum(np.floor(X.ravel()), W - 1)).astype(np.int64)
         out = shade(p, texel)
     else:
-        from ..lod import trilinear_taps
-
         pp, shapes = pyramid_params(params)
         lod = np.full(N, np.log2(max(W / w_px, H / h_px)))
         idx, wts = trilinear_taps(shapes, X.ravel(), Y.ravel(), lod, wrap=False)
@@ -274,8 +272,6 @@ def _shade_trilinear(params, xs, ys, mask, period, frame, P, light, v, environme
     """:func:`_shade_pixels` with the trilinear lookup in the pyramid: ``xs, ys`` the level-0 texel
     coordinates of the pixels of ``mask`` (in its order), ``period`` their repeat in ``x`` (and
     ``y``, or None) for the image-space differences."""
-    from ..lod import screen_lod, trilinear_taps
-
     pp, shapes = pyramid_params(params)
     X = np.zeros(mask.shape)
     Y = np.zeros(mask.shape)
@@ -393,6 +389,7 @@ def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, enviro
     (trilinear: the footprint from the image-space differences of the texel coordinates,
     modulo the repeat).
     """
+    # deferred: PyVista (VTK, ~1 s to import) only for meshes
     import pyvista as pv
 
     _check_filter(filter)

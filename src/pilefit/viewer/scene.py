@@ -243,6 +243,7 @@ def sky_map(shape=(2, 8), zenith=(0.35, 0.45, 0.65), horizon=(0.75, 0.75, 0.72),
 
 def sky_samples(env=None):
     """Directions (M, 3) and radiance x solid angle (M, 3) of the sky (render.environment_samples)."""
+    # deferred: pilefit.render loads numba (~0.4 s), which the viewer's scene without a sky does not need otherwise
     from ..render import environment_samples
 
     return environment_samples(sky_map() if env is None else env)
