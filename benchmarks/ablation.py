@@ -39,7 +39,7 @@ together), the clean data, and the default data with the physical parallax (a pi
 ``docs/registration.md``). The must-show targets of the issue are checked on the everything-on
 row (:data:`MUST_SHOW`), and on the clean data every configuration must keep today's accuracy.
 
-Every fit is :func:`pilefit.fit.fit_block` (the pipeline's per-tile stage: NDF, initial guess,
+Every fit is :func:`pilefit.fit.fit_btf` over one tile (the state's pooled estimates, then the pipeline's per-tile stage: NDF, initial guess,
 least squares, held-out PSNR) with one numba / BLAS thread, all rows of a dataset one after the
 other in the same process; time is the process's CPU time (per core). Errors against the
 synthetic truth: :func:`pilefit.diagnostics.parameter_errors`.
@@ -63,7 +63,7 @@ from pilefit import bench  # noqa: E402
 from pilefit.atomic import write_text  # noqa: E402
 from pilefit.btf import CLEAN_EFFECTS, DEFAULT_EFFECTS, read_btf  # noqa: E402
 from pilefit.diagnostics import error_summary, parameter_errors  # noqa: E402
-from pilefit.fit import fit_block  # noqa: E402
+from pilefit.fit import fit_btf  # noqa: E402
 from pilefit.fit.options import DEFAULTS, resolve_options  # noqa: E402
 from pilefit.parallax import btf_view_images, estimate_height  # noqa: E402
 from pilefit.parallax import RegisteredBTF  # noqa: E402
@@ -207,7 +207,7 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
     btf = read_btf(path)
     for cfg in configs:
         if available(cfg):
-            fit_block(btf, 0, 0, 2, 2, resolve_options(preset, dict(base, **cfg["overrides"])))
+            fit_btf(btf, resolve_options(preset, dict(base, **cfg["overrides"])), tile=2, region=(0, 0, 2, 2))
     if any(c["register"] for c in configs):  # the registration's kernels, on 8 x 8 texels
         registration(path)
     for name, eff in datasets.items():
@@ -232,7 +232,7 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
                 opts = resolve_options(preset, dict(base, **cfg["overrides"]))
                 fbtf = reg[0] if cfg["register"] else read_btf(path)
                 c0 = time.process_time()
-                fits[cfg["label"]] = fit_block(fbtf, 0, 0, size, size, opts)
+                fits[cfg["label"]] = fit_btf(fbtf, opts, tile=size, region=(0, 0, size, size))[0]
                 cpu[cfg["label"]] = min(cpu[cfg["label"]], time.process_time() - c0)
         for cfg in configs:
             row = {"dataset": name, "label": cfg["label"], "available": available(cfg), "texels": n}
@@ -312,7 +312,7 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
          + f" ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
          f"{seconds / 60:.1f} min wall on a machine with {os.cpu_count()} cores shared with other jobs).", "",
          f"One brushed state (`{state}`), {size} x {size} texels, the 151 x 151 Dome 1 pairs; every "
-         f"configuration is the `{preset}` preset plus option overrides, fitted by `pilefit.fit.fit_block` "
+         f"configuration is the `{preset}` preset plus option overrides, fitted by `pilefit.fit.fit_btf` "
          "(the pipeline's per-tile stage) with one numba / BLAS thread; all configurations of a dataset "
          "run one after the other in the same process, so their times compare. *ms/texel/core*: CPU "
          "time per texel of the fit, plus, for the registration rows, of the height estimate (*of which "

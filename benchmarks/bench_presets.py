@@ -4,7 +4,8 @@
 
 Runs ``pilefit fit FILE --preset P -o tmp.exr --raw --quiet`` for the ``fast`` and ``balanced``
 presets, alternating, ``--repeat`` times each (warm numba cache: one untimed run of each first),
-and a fit of a 4 x 4 region; prints the shortest wall time of each and the ratio fast /
+a fit of a 4 x 4 region and the floor of any such process (Python, NumPy, numba and one
+cached kernel called once); prints the shortest wall time of each and the ratio fast /
 balanced. Then, in one process, splits a fit's time into the imports, the first call (loading
 the compiled kernels, the interpolation set-up: the fixed part) and a second call of the same
 fit (the work itself).
@@ -34,6 +35,15 @@ print(f"{t1 - t0:.2f} {t2 - t1:.2f} {t3 - t2:.2f}")
 """
 
 
+#: The floor of any process that fits: Python, NumPy, numba and one cached pilefit kernel called
+#: once (numba's first call of a cached kernel builds its CPU target and imports scipy.linalg).
+_FLOOR = r"""
+import numpy as np
+from pilefit.reduce import texel_sums
+texel_sums(np.ones((2, 3)))
+"""
+
+
 def _wall(argv):
     t0 = time.perf_counter()
     subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -52,12 +62,15 @@ def main(argv=None):
                 "fast, 4 x 4 texels": exe + ["--preset", "fast", "--region", "0", "0", "4", "4"] + out}
         for cmd in runs.values():  # warm the numba cache
             _wall(cmd)
+        runs["floor: python, numpy, numba, one cached kernel"] = [sys.executable, "-c", _FLOOR]
+        _wall(runs["floor: python, numpy, numba, one cached kernel"])
         best = {k: min(_wall(cmd) for _ in range(1)) for k, cmd in runs.items()}
         for _ in range(args.repeat - 1):  # alternating, so drifting load hits all alike
             for k, cmd in runs.items():
                 best[k] = min(best[k], _wall(cmd))
     for k, t in best.items():
-        print(f"pilefit fit --preset {k}: {t:.2f} s wall (shortest of {args.repeat})")
+        name = k if k.startswith("floor") else f"pilefit fit --preset {k}"
+        print(f"{name}: {t:.2f} s wall (shortest of {args.repeat})")
     print(f"fast / balanced: {best['fast'] / best['balanced']:.2f}")
     print("one process: imports, first fit (kernels loaded, set-up), second fit (s)")
     for preset in ("fast", "balanced"):

@@ -15,7 +15,7 @@ One state (``center_right``) of the synthetic fabric, in five cases:
 
 Printed per case: the height error of :func:`estimate_height` against the truth (median / 90th
 percentile absolute, texels), the model it chose and, for the rounded cases, how many views'
-shifts it recovered to the whole texel; then the fit (:func:`pilefit.fit.fit_block`) of the
+shifts it recovered to the whole texel; then the fit (:func:`pilefit.fit.fit_btf`, one tile) of the
 data as they are, registered by the estimate, registered by the estimate without the per-view
 refinement (``view_search=0``), registered by the truth, and -- for the rounded cases -- the same
 parameters rendered without parallax (the floor any registration can reach); these rows register
@@ -44,7 +44,7 @@ from pilefit.btf.synth import synthetic_params
 from pilefit.btf.synth_height import height_map
 from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values
 from pilefit.diagnostics import parameter_errors
-from pilefit.fit import fit_block
+from pilefit.fit import fit_btf
 from pilefit.fit.options import resolve_options
 from pilefit.parallax import estimate_height, register_block, view_images, view_shifts, write_height_map
 from pilefit.parallax import open_fitted
@@ -65,7 +65,7 @@ def fit_errors(values, dirs, truth, opts, work, k=None):
     write_btf(path, values, dirs, dirs, n_components=k)
     H, W = values.shape[:2]
     t0 = time.perf_counter()
-    fit = fit_block(read_btf(path), 0, 0, W, H, opts)
+    fit = fit_btf(read_btf(path), opts, tile=max(W, H))[0]
     TIMES["fit"][0] += time.perf_counter() - t0
     TIMES["fit"][1] += W * H
     e = parameter_errors(fit, truth)
@@ -136,7 +136,7 @@ def run_case(key, size, amplitude, preset, work, seed=0, fit=True):
         t0 = time.perf_counter()
         res = write_height_map(src, hpath)
         t_stage = time.perf_counter() - t0
-        fit = fit_block(open_fitted(src, hpath), 0, 0, size, size, opts)
+        fit = fit_btf(open_fitted(src, hpath), opts, tile=size, region=(0, 0, size, size))[0]
         e = parameter_errors(fit, p)
         for f in (src, hpath):
             f.unlink()

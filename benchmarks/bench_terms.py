@@ -33,7 +33,7 @@ from pilefit.btf.directions import dome1_directions
 from pilefit.btf.synth import synthetic_params
 from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, render_btf_values
 from pilefit.diagnostics import parameter_errors
-from pilefit.fit import fit_block
+from pilefit.fit import fit_btf
 from pilefit.fit.options import resolve_options
 from pilefit.terms import TERM_BITS, TERM_CHANNELS
 
@@ -67,7 +67,7 @@ def main(argv=None):
             write_btf(path, np.ascontiguousarray(vals), dirs, dirs, n_components=k)
             btf = read_btf(path)
             if warm is None:  # compile (or load) the kernels outside the timings
-                warm = fit_block(btf, 0, 0, 2, 2, resolve_options(args.preset, {"threads": 1, "terms": "all"}))
+                warm = fit_btf(btf, resolve_options(args.preset, {"threads": 1, "terms": "all"}), tile=2, region=(0, 0, 2, 2))
             rows = [("none", "-")] + ([("masking+multiscatter", "bic")] if args.pair else [])
             rows += [("all", s) for s in args.selection.split(",")]
             for terms, sel in rows:
@@ -76,7 +76,7 @@ def main(argv=None):
                     over["term_selection"] = sel
                 opts = resolve_options(args.preset, over)
                 t0 = time.perf_counter()
-                fit = fit_block(btf, 0, 0, size, size, opts)
+                fit = fit_btf(btf, opts, tile=size, region=(0, 0, size, size))[0]
                 ms = (time.perf_counter() - t0) / size ** 2 * 1e3
                 e = parameter_errors(fit, truth)
                 bits = fit.get("terms", np.zeros((size, size))).astype(int)

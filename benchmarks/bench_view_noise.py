@@ -8,7 +8,7 @@ as the pipeline does (:func:`benchmarks.ablation.registration`), the fit pairs o
 (shadowing 0.5, interreflection 0.05): the rms of the difference per view zenith-angle bin
 (:data:`pilefit.fit.pool.NOISE_EDGES_DEG`), relative to the rms of the signal there, beside the
 estimate that ``pair_weights: view_noise`` takes from a fitted subsample
-(:func:`pilefit.fit.tile.pool_state`). Last, ``ks`` and ``kd`` are solved per texel by least
+(:func:`pilefit.fit.state.pool_state`). Last, ``ks`` and ``kd`` are solved per texel by least
 squares (non-negative, per channel) with the true geometry and terms fixed, uniformly and
 weighted as ``view_noise`` weights the pairs: the kd error no fit of these data can beat. Then
 what the everything-on fit's kd error comes from: the same least squares on its own pairs with its
@@ -33,7 +33,7 @@ from pilefit.fit import fit_block  # noqa: E402
 from pilefit.fit.options import resolve_options  # noqa: E402
 from pilefit.fit.pairs import read_pairs  # noqa: E402
 from pilefit.fit.pool import NOISE_EDGES_DEG, view_weights, zenith_bin  # noqa: E402
-from pilefit.fit.tile import pool_state  # noqa: E402
+from pilefit.fit.state import pool_state  # noqa: E402
 from pilefit.params import predict  # noqa: E402
 
 

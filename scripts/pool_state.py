@@ -7,7 +7,7 @@ os.environ["NUMBA_NUM_THREADS"] = str(snakemake.threads)
 
 from pilefit.parallax import open_fitted
 from pilefit.fit.pool import describe_pool, write_pool
-from pilefit.fit.tile import pool_state
+from pilefit.fit.state import pool_state
 from pilefit.workflow_config import job_options
 
 opts = job_options(snakemake.params.options, snakemake.threads)  # checked when the workflow was parsed

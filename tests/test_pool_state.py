@@ -9,7 +9,7 @@ import pytest
 
 from pilefit.btf import CLEAN_EFFECTS, read_btf, synthesize_dataset
 from pilefit.fit import fit_block, fit_btf, fit_pairs, fit_terms, fit_tile, resolve_options
-from pilefit.fit.tile import pool_state
+from pilefit.fit.state import pool_state
 from pilefit.fit.pool import (POOL_BLOCK, describe_pool, needs_pool, pool_blocks, read_pool,
                               view_noise, view_weights, write_pool)
 from pilefit.params import predict
@@ -59,13 +59,14 @@ def test_pool_recovers_the_sample_weights(btfs):
     assert not any(pooled["unidentified"].values())
 
 
-def test_fit_block_fixes_the_pooled_weights_and_finds_them_itself(btfs):
+def test_fit_block_fixes_the_pooled_weights_the_caller_computes(btfs):
     btf = btfs["terms"]
     opts = resolve_options("fast", QUICK)
     pooled = pool_state(btf, opts)
-    timings = {}
-    own = fit_block(btf, 2, 3, 7, 6, opts, timings=timings)  # computes the weights itself
+    with pytest.raises(ValueError, match="need the state's pooled estimates"):  # never computed per tile
+        fit_block(btf, 2, 3, 7, 6, opts)
     given = fit_block(btf, 2, 3, 7, 6, opts, pooled=pooled)
+    own, timings = fit_btf(btf, opts, tile=7, region=(2, 3, 7, 6))  # the state-level stage: pool, then tiles
     assert timings["pool"] > 0
     for k in given:
         np.testing.assert_array_equal(own[k], given[k], err_msg=k)
@@ -214,8 +215,8 @@ def test_view_noise_pool_and_weighted_fit(btfs):
     # only the view noise is pooled: no terms, pool still run and used
     o2 = resolve_options("fast", dict(QUICK, terms="none", pair_weights="view_noise"))
     assert needs_pool(o2)
-    f2 = fit_block(btf, 0, 0, 4, 4, o2)
-    assert "terms" not in f2 and np.isfinite(f2["kd"]).all()
+    f2, t2 = fit_btf(btf, o2, tile=4, region=(0, 0, 4, 4))
+    assert "terms" not in f2 and np.isfinite(f2["kd"]).all() and t2["pool"] > 0
 
 
 def test_options_check_the_scope_and_the_subsample():

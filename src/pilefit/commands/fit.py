@@ -57,7 +57,7 @@ def run(args):
     from ..fit import fit_btf, resolve_options
     from ..fit.pairs import holdout_size
     from ..fit.pool import describe_pool, needs_pool
-    from ..fit.tile import pool_state
+    from ..fit.state import pool_state
     from ..fit.validity import validity_warning
     from ..parallax import open_fitted
     from ..terms import describe_terms

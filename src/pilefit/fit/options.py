@@ -59,7 +59,7 @@ term_selection : str
 term_scope : str
     ``'sample'`` (one weight per term for the whole state: the median over a seeded
     subsample of ``term_pool_texels`` texels, each fitted with its own weights; every texel
-    is then refitted with them fixed, :func:`pilefit.fit.tile.pool_state`) or ``'texel'``
+    is then refitted with them fixed, :func:`pilefit.fit.state.pool_state`) or ``'texel'``
     (each texel fits its own weights). Measured on the realistic default data
     (``docs/light-transport.md``): ``'sample'`` is both more accurate and cheaper.
 term_pool_texels : int

@@ -1,7 +1,7 @@
 """The state's pooled estimates: light-transport term weights and the noise of the views.
 
 Two things are properties of the whole captured state rather than of one texel, and one
-subsample of its texels estimates both (:func:`pilefit.fit.tile.pool_state`, beside the
+subsample of its texels estimates both (:func:`pilefit.fit.state.pool_state`, beside the
 per-tile fit it runs on the subsample; this module holds the pieces it is made of):
 
 * the light-transport term weights (``term_scope: sample``, :mod:`pilefit.fit.terms_fit`):
@@ -30,7 +30,7 @@ import numpy as np
 from ..terms import TERM_BITS
 from .pairs import tile_grid
 
-__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "pool_blocks", "zenith_bin", "view_noise",
+__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "check_pooled", "pool_blocks", "zenith_bin", "view_noise",
            "view_weights", "write_pool", "read_pool", "describe_pool"]
 
 #: Side of the blocks (texels) of the subsample the state's estimates come from.
@@ -44,8 +44,15 @@ NOISE_EDGES_DEG = (0.0, 15.0, 30.0, 45.0, 55.0, 65.0, 90.0)
 
 def needs_pool(options):
     """Whether a fit with these options needs the state's pooled estimates
-    (:func:`pilefit.fit.tile.pool_state`): light-transport terms with ``term_scope: sample``, or ``pair_weights: view_noise``."""
+    (:func:`pilefit.fit.state.pool_state`): light-transport terms with ``term_scope: sample``, or ``pair_weights: view_noise``."""
     return (options["terms"] != "none" and options["term_scope"] == "sample") or options["pair_weights"] == "view_noise"
+
+
+def check_pooled(options, pooled):
+    """ValueError unless the state's pooled estimates are given where ``options`` need them."""
+    if needs_pool(options) and pooled is None:
+        raise ValueError("term_scope 'sample' (with terms) and pair_weights 'view_noise' need the state's pooled "
+                         "estimates (pooled=, from pilefit.fit.state.pool_state)")
 
 
 def pool_blocks(width, height, n_texels, seed):
@@ -118,7 +125,7 @@ def view_weights(views, noise):
     Parameters
     ----------
     views : ndarray (V, 3)   the BTF's view directions
-    noise : dict   ``edges_deg`` (B + 1,) and ``rms`` (B,), as :func:`pilefit.fit.tile.pool_state` stores them
+    noise : dict   ``edges_deg`` (B + 1,) and ``rms`` (B,), as :func:`pilefit.fit.state.pool_state` stores them
 
     Returns
     -------
@@ -144,7 +151,7 @@ def describe_pool(pooled):
 
 
 def write_pool(path, pooled):
-    """Write :func:`pilefit.fit.tile.pool_state`'s result as JSON, atomically."""
+    """Write :func:`pilefit.fit.state.pool_state`'s result as JSON, atomically."""
     from ..atomic import write_text
 
     return write_text(path, json.dumps(pooled, indent=1, sort_keys=True) + "\n")

@@ -29,7 +29,7 @@ terms (:data:`pilefit.terms.TERM_BITS`: 1 masking, 2 multiscatter, 4 lobe2) plus
 identifiable.
 
 With ``options['term_scope'] = 'sample'`` (the default of the file-level fits) the weights
-are the sample's, not the texel's: :func:`pilefit.fit.tile.pool_state` fits a seeded subsample
+are the sample's, not the texel's: :func:`pilefit.fit.state.pool_state` fits a seeded subsample
 of the state's texels as above and takes, per term, the median weight over them (0 where a
 texel dropped the term, so a term kept by fewer than half of them is off); :func:`fit_terms`
 then fixes those weights (``pooled=``) and refits each texel's geometry and albedos, keeping
@@ -166,7 +166,7 @@ def fit_terms(wi, wo, values, base, options, holdout=None, pooled=None, prepared
     options : dict   resolved options (``terms``, ``term_selection``; LM settings)
     holdout : (wi, wo, values) (N, Q, 3) or None   held-out pairs (``psnr_holdout``; the
         ``'holdout'`` criterion)
-    pooled : dict or None   the sample's term weights (:func:`pilefit.fit.tile.pool_state`:
+    pooled : dict or None   the sample's term weights (:func:`pilefit.fit.state.pool_state`:
         ``masking``, ``multiscatter``, ``lobe2`` floats, 0 for a term the sample does not
         have, and ``unidentified`` {term: bool}). Given, every fitted texel gets those weights
         fixed (only its geometry and albedos are fitted again) and keeps them where

@@ -1,4 +1,7 @@
-"""File-level wrappers: fit a block (tile) of a BTF, or a whole BTF, with the array cores.
+"""The per-tile stage: fit a block (tile) of a BTF with the array cores (:func:`fit_block`).
+
+The state-level work (the pooled estimates of :func:`pilefit.fit.state.pool_state`) and the
+loop over the tiles of a whole BTF (:func:`pilefit.fit.state.fit_btf`) are the caller's.
 
 All randomness comes from ``options['seed']`` and the texel's (x, y) (the pairs of
 :meth:`pilefit.btf.BTF.pairs` and the held-out pairs of :meth:`pilefit.btf.BTF.holdout_pairs`;
@@ -12,17 +15,16 @@ import time
 
 import numpy as np
 
-from ..params import flatten, predict, unflatten
-from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
+from ..params import flatten, unflatten
 from .core import fit_pairs, prepare_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
 from .pairs import holdout_size, read_holdout, read_pairs, row_chunks, tile_grid
-from .pool import NOISE_EDGES_DEG, needs_pool, pool_blocks, view_noise, view_weights
+from .pool import check_pooled, view_weights
 from .select import select_models
 from .terms_fit import fit_terms
 
-__all__ = ["read_pairs", "fit_tile", "fit_block", "fit_btf", "tile_grid", "row_chunks", "fit_memory", "pool_state"]
+__all__ = ["read_pairs", "fit_tile", "fit_block", "tile_grid", "row_chunks", "fit_memory"]
 
 
 def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None, pooled=None):
@@ -39,7 +41,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     pairs : (wi, wo, values) flattened as :func:`read_pairs` returns, optional; by default
         they are read chunk by chunk (``chunk_texels``), which bounds the memory
     timings : dict, optional   seconds are added to its ``pairs`` (reading) and ``fit`` keys
-    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.tile.pool_state`):
+    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.state.pool_state`):
         term weights and view noise; needed when :func:`~pilefit.fit.pool.needs_pool`
         (``terms`` on with ``term_scope: sample``, or ``pair_weights: view_noise``)
 
@@ -51,9 +53,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     -------
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
     """
-    if needs_pool(options) and pooled is None:
-        raise ValueError("term_scope 'sample' (with terms) and pair_weights 'view_noise' need the state's pooled "
-                         "estimates (pooled=, from pilefit.fit.tile.pool_state)")
+    check_pooled(options, pooled)
     vw = None
     if options["pair_weights"] == "view_noise":  # pairs drawn by the inverse noise variance of their view
         if not pooled.get("view_noise"):  # guard: estimates pooled with pair_weights 'uniform'
@@ -94,7 +94,8 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
 
 
 def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=None):
-    """The whole per-tile stage: NDF (eq. 7-8) -> initial axes (eq. 9-12) -> fit (eq. 13-15).
+    """The whole per-tile stage, a straight line: NDF (eq. 7-8) -> initial axes (eq. 9-12) ->
+    pairs -> fit (eq. 13-15) -> terms -> model selection -> outputs.
 
     Nothing is written and nothing is decoded twice: the NDF maps are computed from the
     decoded block and reduced to the initial ``basis`` and ``sigma`` in memory (the linear
@@ -111,10 +112,9 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     options : dict   resolved options
     progress : callable(done_texels, total_texels), optional
     timings : dict, optional   seconds are added to its ``ndf``, ``init``, ``pairs``, ``fit`` keys
-        (and ``pool``, the state's pooled estimates, when computed here)
-    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.tile.pool_state`);
-        when they are needed (:func:`~pilefit.fit.pool.needs_pool`) and not given they are
-        computed here, over the whole BTF
+    pooled : dict, optional   the state's pooled estimates (:func:`pilefit.fit.state.pool_state`),
+        computed by the caller once per state; required when :func:`~pilefit.fit.pool.needs_pool`
+        (the per-tile stage never computes state-level estimates itself)
 
     Returns
     -------
@@ -123,11 +123,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     Peak memory: the block's NDF maps, ``8 w h R^2`` bytes for ``R = ndf_resolution``, plus
     one chunk of pairs and the solver's arrays (:func:`fit_memory`).
     """
-    if needs_pool(options) and pooled is None:
-        t0 = time.perf_counter()
-        pooled = pool_state(btf, options)
-        if timings is not None:
-            timings["pool"] = timings.get("pool", 0.0) + time.perf_counter() - t0
+    check_pooled(options, pooled)  # before any work: the caller owes the state's estimates
     t0 = time.perf_counter()
     nd = estimate_ndf(btf, x0, y0, w, h, options)
     t1 = time.perf_counter()
@@ -139,69 +135,6 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
         timings["init"] = timings.get("init", 0.0) + (t2 - t1)
     init = unflatten({"basis": basis, "sigma": sigma}, (h, w))
     return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings, pooled=pooled)
-
-
-def pool_state(btf, options, progress=None):
-    """The state's pooled estimates: light-transport term weights and the views' noise.
-
-    The texels of :func:`pool_blocks` (``options['term_pool_texels']``, over the whole
-    BTF) are fitted with their own weights (``term_scope: texel``: each keeps a term where
-    ``term_selection`` says it pays) and uniformly drawn pairs. Per requested term, the
-    state's weight is the median over the valid texels of their weights, 0 where a texel
-    dropped it: a term that fewer than half of them keep is off (weight 0). A term that fewer
-    than half of them can identify (too few grazing pairs, ks = 0, sigma near 1) is marked
-    ``unidentified``. With ``pair_weights: view_noise`` the residuals of those fits give
-    the rms noise per view zenith-angle bin (:func:`view_noise`).
-
-    Parameters
-    ----------
-    btf : pilefit.btf.BTF
-    options : dict   resolved options
-    progress : callable(done_texels, total_texels), optional
-
-    Returns
-    -------
-    dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
-    ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
-    texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
-    ``[x0, y0, w, h]``), ``view_noise`` (``{"edges_deg": [...], "rms": [...]}`` or None).
-    """
-    names = parse_terms(options["terms"])
-    blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
-    own = dict(options, term_scope="texel", pair_weights="uniform")
-    noisy = options["pair_weights"] == "view_noise"
-    fits, res, wos, done, total = [], [], [], 0, sum(b[2] * b[3] for b in blocks)
-    for (x, y, w, h) in blocks:
-        f = {k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in fit_block(btf, x, y, w, h, own).items()}
-        fits.append({k: f[k] for k in ("valid", "terms", *TERM_CHANNELS.values()) if k in f})
-        if noisy:  # the residuals of the valid texels at their own fit pairs
-            wi, wo, vals = read_pairs(btf, x, y, w, h, own)
-            ok = f["valid"] > 0
-            res.append(np.asarray(vals, np.float64)[ok] - predict(wi[ok], wo[ok], {k: v[ok] for k, v in f.items()}))
-            wos.append(wo[ok])
-        done += w * h
-        if progress is not None:
-            progress(done, total)
-    fit = {k: np.concatenate([f[k] for f in fits]) for k in fits[0]} if fits else {}
-    valid = np.asarray(fit.get("valid", np.zeros(0))) > 0
-    bits = np.asarray(fit.get("terms", np.zeros(len(valid)))).astype(np.int64)[valid]
-    out = {t: 0.0 for t in TERM_BITS}
-    out.update(unidentified={}, kept_share={}, texels=int(valid.sum()), blocks=[list(b) for b in blocks],
-               view_noise=None)
-    for t in names:
-        # guard: no valid texel in the subsample -> the term cannot be identified
-        unid = not valid.any() or np.mean((bits & UNIDENTIFIED_BITS[t]) > 0) > 0.5
-        kept = (bits & TERM_BITS[t]) > 0
-        out["unidentified"][t] = bool(unid)
-        out["kept_share"][t] = float(kept.mean()) if valid.any() else 0.0
-        if not unid:
-            w = np.where(kept, np.asarray(fit[TERM_CHANNELS[t]], np.float64)[valid], 0.0)
-            out[t] = float(np.median(w))
-    if noisy:
-        wo = np.concatenate(wos) if wos else np.zeros((0, 0, 3))
-        r = np.concatenate(res) if res else np.zeros((0, 0, 3))
-        out["view_noise"] = {"edges_deg": list(NOISE_EDGES_DEG), "rms": view_noise(wo, r)}
-    return out
 
 
 def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32):
@@ -256,36 +189,3 @@ def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32)
             + 4 * (n_channels + 1) * LV * B + 500e6)
 
 
-def fit_btf(btf, options, tile=32, progress=None, region=None, pooled=None):
-    """Fit a whole BTF (or a region ``(x0, y0, w, h)``): :func:`fit_block` per tile.
-
-    Returns ``(params, timings)``: params of ``(H, W, ...)`` arrays, timings a dict of
-    seconds spent in ``ndf`` (including decoding the BTF blocks), ``init`` (eq. 9-12 from
-    the maps), ``pairs`` (reading the pairs, once) and ``fit``. Peak memory grows with
-    ``tile`` up to ``chunk_texels`` texels: the NDF maps of a tile and the pairs of one
-    chunk are held at once (about 150 MB for 32 x 32 texels and 4096 pairs).
-
-    Where they are needed (``term_scope: sample`` with terms, ``pair_weights: view_noise``) the
-    state's pooled estimates (:func:`pilefit.fit.tile.pool_state`, over the whole BTF, also
-    with a ``region``) are computed once, first, unless ``pooled`` gives them;
-    ``timings['pool']`` is their time.
-    """
-    X0, Y0, W, H = (0, 0, btf.width, btf.height) if region is None else region
-    out = None
-    timings = {"ndf": 0.0, "pairs": 0.0, "init": 0.0, "fit": 0.0}
-    if needs_pool(options) and pooled is None:
-        t0 = time.perf_counter()
-        pooled = pool_state(btf, options)
-        timings["pool"] = time.perf_counter() - t0
-    done = 0
-    for (x, y, w, h) in tile_grid(W, H, tile):
-        x, y = x + X0, y + Y0
-        res = fit_block(btf, x, y, w, h, options, timings=timings, pooled=pooled)
-        if out is None:
-            out = {k: np.zeros((H, W) + v.shape[2:], v.dtype) for k, v in res.items()}
-        for k, v in res.items():
-            out[k][y - Y0:y - Y0 + h, x - X0:x - X0 + w] = v
-        done += w * h
-        if progress is not None:
-            progress(done, W * H)
-    return out, timings
