@@ -71,8 +71,8 @@ def main():
     import mitsuba as mi
 
     import pilefit.mitsuba as pm
-    from pilefit.mitsuba.export import (DEFAULT_PLANE_LIGHT, DEFAULT_PLANE_VIEW, DEFAULT_SPHERE_LIGHT,
-                                        DEFAULT_SPHERE_VIEW, SPHERE_TILES, export_scene)
+    from pilefit.mitsuba.export import export_scene
+    from pilefit.scene_defaults import PLANE_LIGHT, PLANE_VIEW, SPHERE_LIGHT, SPHERE_TILES, SPHERE_VIEW
     from pilefit.render import direction, render_flat, render_sphere, tonemap, write_png
     from pilefit.textures import write_texture
 
@@ -88,7 +88,7 @@ def main():
         crop = {k: v[:16, :16] for k, v in p.items()}
         write_texture(tmp / "crop.exr", crop)
         export_scene(tmp / "crop.exr", tmp / "crop")
-        ref_flat = render_flat(p, direction(*DEFAULT_PLANE_LIGHT), direction(*DEFAULT_PLANE_VIEW))
+        ref_flat = render_flat(p, direction(*PLANE_LIGHT), direction(*PLANE_VIEW))
 
         mi.set_variant("scalar_rgb")
         pm.register()
@@ -111,7 +111,7 @@ def main():
         for label, sph, dt in timed_twice(lambda: np.array(mi.render(scene, seed=2))[..., :3]):
             print(f"sphere llvm_ad_rgb {N} x {N}, {args.spp} spp, {label}: {dt:.2f} s "
                   f"({N * N * args.spp / dt / 1e6:.2f} M samples/s)")
-        light, view = direction(*DEFAULT_SPHERE_LIGHT), direction(*DEFAULT_SPHERE_VIEW)
+        light, view = direction(*SPHERE_LIGHT), direction(*SPHERE_VIEW)
         _, (_, _, dt) = timed_twice(lambda: render_sphere(p, light=light, view=view, size=N, tiles=SPHERE_TILES))
         print(f"sphere pilefit render_sphere {N} x {N} (1 sample / pixel, compiled): {dt:.3f} s")
         ref, mask = render_sphere(p, light=light, view=view, size=N * k, tiles=SPHERE_TILES)

@@ -51,10 +51,10 @@ def test_defaults_are_one_set_for_render_and_export():
     from pilefit.mitsuba import compare
     from pilefit.mitsuba import export as mexp
 
-    assert mexp.DEFAULT_PLANE_LIGHT is sd.PLANE_LIGHT and mexp.DEFAULT_PLANE_VIEW is sd.PLANE_VIEW
-    assert mexp.DEFAULT_SPHERE_LIGHT is sd.SPHERE_LIGHT and mexp.DEFAULT_SPHERE_VIEW is sd.SPHERE_VIEW
+    assert mexp.PLANE_LIGHT is sd.PLANE_LIGHT and mexp.PLANE_VIEW is sd.PLANE_VIEW
+    assert mexp.SPHERE_LIGHT is sd.SPHERE_LIGHT and mexp.SPHERE_VIEW is sd.SPHERE_VIEW
     assert mexp.SPHERE_TILES is sd.SPHERE_TILES and compare.SPHERE_TILES is sd.SPHERE_TILES
-    assert mexp.DEFAULT_SPHERE_SIZE is sd.SPHERE_SIZE
+    assert mexp.SPHERE_SIZE is sd.SPHERE_SIZE
     assert mexp.write_scene.__defaults__[:4] == (sd.PLANE_LIGHT, sd.PLANE_VIEW, sd.SPHERE_LIGHT, sd.SPHERE_VIEW)
     assert mexp.write_scene.__kwdefaults__ is None and mexp.write_scene.__defaults__[-1] is sd.SPHERE_SIZE
     render_p, export_p = _parsers()

@@ -246,21 +246,22 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
     use("llvm_ad_rgb")
     from scipy.ndimage import binary_erosion
 
-    from pilefit.mitsuba.export import DEFAULT_SPHERE_LIGHT, DEFAULT_SPHERE_VIEW, SPHERE_TILES, export_scene
+    from pilefit.mitsuba.export import export_scene
+    from pilefit.scene_defaults import SPHERE_LIGHT, SPHERE_TILES, SPHERE_VIEW
 
     p = synthetic_params(32, 32, seed=5)
     write_texture(tmp_path / "t.exr", p)
     export_scene(tmp_path / "t.exr", tmp_path / "s")
     N, k = 96, 4
     img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=256, resolution=N)))[..., :3]
-    ref, mask = render_sphere(p, light=direction(*DEFAULT_SPHERE_LIGHT), view=direction(*DEFAULT_SPHERE_VIEW),
+    ref, mask = render_sphere(p, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),
                               size=N * k, tiles=SPHERE_TILES)
     ref = ref.reshape(N, k, N, k, 3).mean((1, 3))
     inner = binary_erosion(mask.reshape(N, k, N, k).all((1, 3)), iterations=1)
     assert rel_rmse(img[inner], ref[inner]) < 0.05
     # a wrong frame (texture y flipped) is far off: the check has power
     flipped = dict(p, basis=p["basis"] * np.float32([-1, 1, -1, 1]))  # R -> F R F, F = diag(1, -1, 1)
-    bad, _ = render_sphere(flipped, light=direction(*DEFAULT_SPHERE_LIGHT), view=direction(*DEFAULT_SPHERE_VIEW),
+    bad, _ = render_sphere(flipped, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),
                            size=N * k, tiles=SPHERE_TILES)
     assert rel_rmse(img[inner], bad.reshape(N, k, N, k, 3).mean((1, 3))[inner]) > 0.15
 
@@ -706,9 +707,9 @@ def test_render_module_cli(tmp_path, capsys):
                         "--spp", "1"]) == 0
     img = read_texture(out, require=())
     got = np.stack([img["R"], img["G"], img["B"]], -1)
-    from pilefit.mitsuba.export import DEFAULT_PLANE_LIGHT, DEFAULT_PLANE_VIEW
+    from pilefit.scene_defaults import PLANE_LIGHT, PLANE_VIEW
 
-    ref = render_flat(p, direction(*DEFAULT_PLANE_LIGHT), direction(*DEFAULT_PLANE_VIEW))
+    ref = render_flat(p, direction(*PLANE_LIGHT), direction(*PLANE_VIEW))
     assert rel_rmse(got, ref) < 1e-3
     assert render_main([str(tmp_path / "nope.xml"), "-o", str(out)]) == 2
     assert "no such scene file" in capsys.readouterr().err

@@ -66,7 +66,7 @@ def test_view_and_brush_on_a_field_export_in_the_browser(browser, tmp_path):
     (eight states) maps it onto the texture."""
     res = _two_states(tmp_path / "results")
     pf = "window.pilefit"
-    server, page = open_viewer(browser, res)
+    server, page = open_viewer(browser, res, canvas=None)  # the canvas follows the window
     try:
         opts = page.evaluate("[...document.querySelectorAll('#state option')].map((o) => o.textContent)")
         targets = page.evaluate("[...document.querySelectorAll('#target option')].map((o) => o.textContent)")

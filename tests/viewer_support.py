@@ -34,9 +34,14 @@ def chromium_or_skip():
     return pytest.importorskip("playwright.sync_api", reason="PyPI playwright is not installed (extra 'browser')")
 
 
-def open_viewer(browser, source, query="", **server_kwargs):
+def open_viewer(browser, source, query="", canvas=(800, 600), **server_kwargs):
+    """Serve ``source`` and open the viewer; ``canvas`` (w, h) fixes the canvas size (the size the
+    tests' figures were measured at, with less shading work in software WebGL than a canvas that
+    fills the test browser's window); None: the canvas follows the window."""
     from pilefit.viewer.server import start_background
 
+    if canvas and not any(k in query for k in ("w=", "h=", "canvas=")):
+        query = f"w={canvas[0]}&h={canvas[1]}" + (f"&{query}" if query else "")
     server, url = start_background(source, **server_kwargs)
     assert url.startswith("http://127.0.0.1:")
     page = browser.new_page()

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..render import direction, render_sphere, tonemap
-from .export import DEFAULT_SPHERE_LIGHT, DEFAULT_SPHERE_VIEW, SPHERE_TILES
+from ..scene_defaults import SPHERE_LIGHT, SPHERE_TILES, SPHERE_VIEW
 
 __all__ = ["render_scene", "sphere_comparison", "pick_variant"]
 
@@ -65,7 +65,7 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     from ..atomic import atomic_path
 
     mit = render_scene(Path(scene_dir) / "sphere.xml", spp=spp, resolution=size)
-    light, view = direction(*DEFAULT_SPHERE_LIGHT), direction(*DEFAULT_SPHERE_VIEW)
+    light, view = direction(*SPHERE_LIGHT), direction(*SPHERE_VIEW)
     ref, mask = render_sphere(params, light=light, view=view, size=size, tiles=SPHERE_TILES)
     inner = binary_erosion(mask, iterations=2)
     rel = float(np.sqrt(np.mean((mit[inner] - ref[inner]) ** 2)) / np.sqrt(np.mean(ref[inner] ** 2)))
@@ -83,7 +83,7 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     for a in axes:
         a.set_xticks([])
         a.set_yticks([])
-    fig.suptitle(f"{title}light (theta, phi) = {DEFAULT_SPHERE_LIGHT} deg, view = {DEFAULT_SPHERE_VIEW} deg, "
+    fig.suptitle(f"{title}light (theta, phi) = {SPHERE_LIGHT} deg, view = {SPHERE_VIEW} deg, "
                  f"exposure {exposure:+.1f} stops")
     with atomic_path(out_png) as tmp:
         fig.savefig(tmp, dpi=100, format="png")

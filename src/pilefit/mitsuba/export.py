@@ -49,28 +49,17 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from .. import scene_defaults
+from ..scene_defaults import PLANE_LIGHT, PLANE_VIEW, SPHERE_LIGHT, SPHERE_SIZE, SPHERE_TILES, SPHERE_VIEW, parse_angles
 from ..atomic import make_parents, remove_folders
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, has_terms
 from . import MAPS, PLUGIN, TERMS_MAP, check_params, encode_maps
 
-__all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera",
-           "DEFAULT_PLANE_LIGHT", "DEFAULT_PLANE_VIEW", "DEFAULT_SPHERE_LIGHT", "DEFAULT_SPHERE_VIEW",
-           "DEFAULT_SPHERE_SIZE", "MARKER"]
+__all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sphere_camera", "MARKER"]
 
 #: File that marks a folder written by this exporter (a later export may replace such a folder).
 MARKER = "pilefit-scene.json"
-#: Default directions, (theta, phi) in degrees: toward the light / the camera, texture frame;
-#: those of ``pilefit render`` (one place: :mod:`pilefit.scene_defaults`).
-DEFAULT_PLANE_LIGHT = scene_defaults.PLANE_LIGHT
-DEFAULT_PLANE_VIEW = scene_defaults.PLANE_VIEW
-#: Sphere: world frame, z up (as :func:`pilefit.render.render_sphere` and ``pilefit render --geometry sphere``).
-DEFAULT_SPHERE_LIGHT = scene_defaults.SPHERE_LIGHT
-DEFAULT_SPHERE_VIEW = scene_defaults.SPHERE_VIEW
-#: Texture repeats on the sphere (around, pole to pole): square texels at the equator.
-SPHERE_TILES = scene_defaults.SPHERE_TILES
-#: Default image side of ``sphere.xml`` (its ``resolution`` parameter).
-DEFAULT_SPHERE_SIZE = scene_defaults.SPHERE_SIZE
+# The default directions, sphere size and repeats are those of ``pilefit render``
+# (:mod:`pilefit.scene_defaults`, the one place they are written).
 
 
 def _dir(d):
@@ -192,9 +181,9 @@ def _write_rgb_exr(path, rgb):
             raise OSError(f"{Path(path).name}: {exc}") from None
 
 
-def write_scene(params, directory, plane_light=DEFAULT_PLANE_LIGHT, plane_view=DEFAULT_PLANE_VIEW,
-                sphere_light=DEFAULT_SPHERE_LIGHT, sphere_view=DEFAULT_SPHERE_VIEW, source=None,
-                sphere_resolution=DEFAULT_SPHERE_SIZE):
+def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIEW,
+                sphere_light=SPHERE_LIGHT, sphere_view=SPHERE_VIEW, source=None,
+                sphere_resolution=SPHERE_SIZE):
     """Write the scene files and maps of a params dict into ``directory`` (created).
 
     Parameters
@@ -425,9 +414,9 @@ def scene_options(args):
     kw = {}
     light, view, size = (getattr(args, k, None) for k in ("light", "view", "size"))
     if light is not None:
-        kw["plane_light"] = kw["sphere_light"] = scene_defaults.parse_angles(light, "--light")
+        kw["plane_light"] = kw["sphere_light"] = parse_angles(light, "--light")
     if view is not None:
-        kw["plane_view"] = kw["sphere_view"] = v = scene_defaults.parse_angles(view, "--view")
+        kw["plane_view"] = kw["sphere_view"] = v = parse_angles(view, "--view")
         if not _dir(v)[2] > 1e-6:
             raise ValueError(f"--view {view}: the plane.xml camera must be above the surface (theta < 90)")
     if size is not None:
