@@ -9,7 +9,7 @@ from pilefit.btf import draws
 def test_mix_is_splitmix64():
     """The finaliser is SplitMix64's: its first output from state 0 is the published 0xE220A8397B1DCDAF."""
     assert int(draws._mix(draws._GOLDEN)) == 0xE220A8397B1DCDAF
-    assert int(draws._mix(np.uint64(2) * draws._GOLDEN)) == 0x6E789E6AA1B965F4
+    assert int(draws._mix(np.uint64(2 * int(draws._GOLDEN) % 2 ** 64))) == 0x6E789E6AA1B965F4
 
 
 def test_rows_are_distinct_sorted_and_uniform():
