@@ -537,8 +537,6 @@ def test_chi_square_rejects_a_wrong_pdf(tmp_path, monkeypatch):
 
 
 def test_export_command_writes_a_scene_folder(tmp_path, capsys):
-    import pilefit.mitsuba as pm
-
     p = synthetic_params(6, 10)
     write_texture(tmp_path / "t.exr", p)
     out = tmp_path / "scene"
@@ -548,16 +546,7 @@ def test_export_command_writes_a_scene_folder(tmp_path, capsys):
                             "sigma.exr", "sphere.xml"])
     rec = json.loads((out / "pilefit-scene.json").read_text())
     assert (rec["width"], rec["height"]) == (10, 6)
-    # the maps read back (standard RGB EXR) give the same S per texel
-    import OpenEXR
-
-    maps = {}
-    for m in pm.MAPS:
-        with OpenEXR.File(str(out / f"{m}.exr"), separate_channels=True) as f:
-            ch = f.channels()
-            assert sorted(ch) == ["B", "G", "R"]
-            maps[m] = np.stack([ch[c].pixels for c in "RGB"], -1)
-    back = pm.decode_maps(maps)
+    back = _exported_maps(out)  # the maps read back (standard RGB EXR) give the same S per texel
     np.testing.assert_allclose(model.sggx_matrix(back["basis"].astype(float), back["sigma"].astype(float)),
                                model.sggx_matrix(p["basis"].astype(float), p["sigma"].astype(float)), atol=2e-6)
     np.testing.assert_array_equal(back["ks"], p["ks"])

@@ -9,19 +9,26 @@ from pilefit import brush, model, render
 from viewer_support import ATOL_REL, DOC, RTOL, assert_params_close, open_viewer, read_state, render_gpu
 
 
-def test_shader_matches_compiled_renderer(viewer, textures):
-    """WebGL eq. 5 (+ blend + edits) vs pilefit.render.render_flat of the brushed textures."""
-    viewer.evaluate("(d) => window.pilefit.importStrokes(d)", DOC)
-    params, _ = brush.brush_states(brush.load_states([textures])[0], DOC)
+def _gpu_against_cpu(page, params, light_views):
+    """The WebGL render of a 48 x 64 field against render_flat for each (light, view) (degrees),
+    asserted within RTOL + ATOL_REL; returns the largest relative error."""
     worst = 0.0
-    for light, view in [((30, 20), (0, 0)), ((45, 135), (52.5, 315)), ((60, 200), (60, 20)),
-                        ((75, 0), (11, 15)), ((23.5, 300), (67.5, 120))]:
-        gpu = render_gpu(viewer, light, view, (48, 64))
+    for light, view in light_views:
+        gpu = render_gpu(page, light, view, (48, 64))
         cpu = render.render_flat(params, render.direction(*light), render.direction(*view)).astype(np.float64)
         err = np.abs(gpu - cpu)
         bound = RTOL * np.abs(cpu) + ATOL_REL * cpu.max()
         assert np.all(err <= bound), f"light {light} view {view}: max rel err {np.max(err / (np.abs(cpu) + 1e-30))}"
         worst = max(worst, float(np.max(err / np.maximum(np.abs(cpu), 1e-3 * cpu.max()))))
+    return worst
+
+
+def test_shader_matches_compiled_renderer(viewer, textures):
+    """WebGL eq. 5 (+ blend + edits) vs pilefit.render.render_flat of the brushed textures."""
+    viewer.evaluate("(d) => window.pilefit.importStrokes(d)", DOC)
+    params, _ = brush.brush_states(brush.load_states([textures])[0], DOC)
+    worst = _gpu_against_cpu(viewer, params, [((30, 20), (0, 0)), ((45, 135), (52.5, 315)), ((60, 200), (60, 20)),
+                                              ((75, 0), (11, 15)), ((23.5, 300), (67.5, 120))])
     print(f"\nshader vs compiled renderer: max relative error {worst:.2e} (tolerance {RTOL:g})")
 
 
@@ -45,14 +52,8 @@ def test_shader_with_terms_matches_compiled_renderer(browser):
         for key in ("masking", "multiscatter"):
             np.testing.assert_allclose(np.asarray(st[key]).reshape(48, 64), params[key], atol=1e-6, err_msg=key)
         assert_params_close(got, params)
-        worst = 0.0
-        for light, view in [((30, 20), (0, 0)), ((60, 200), (60, 20)), ((80, 0), (84, 150)), ((23.5, 300), (67.5, 120))]:
-            gpu = render_gpu(page, light, view, (48, 64))
-            cpu = render.render_flat(params, render.direction(*light), render.direction(*view)).astype(np.float64)
-            err = np.abs(gpu - cpu)
-            bound = RTOL * np.abs(cpu) + ATOL_REL * cpu.max()
-            assert np.all(err <= bound), f"light {light} view {view}: max rel err {np.max(err / (np.abs(cpu) + 1e-30))}"
-            worst = max(worst, float(np.max(err / np.maximum(np.abs(cpu), 1e-3 * cpu.max()))))
+        worst = _gpu_against_cpu(page, params, [((30, 20), (0, 0)), ((60, 200), (60, 20)), ((80, 0), (84, 150)),
+                                                ((23.5, 300), (67.5, 120))])
         print(f"\nshader with terms vs compiled renderer: max relative error {worst:.2e} (tolerance {RTOL:g})")
     finally:
         page.close()
