@@ -62,7 +62,7 @@ def test_border_texels_draw_from_the_views_inside_the_image(height_field_btf):
     """Clamped reads: a texel whose grazing views leave the image draws its pairs from the others."""
     src, hpath, _ = height_field_btf
     h, e, _ = read_height_map(hpath)
-    reg = RegisteredBTF(src, h, e)
+    reg = RegisteredBTF(src, h, e, hidden="keep")  # the border rule alone (hidden views: test_visibility)
     L = len(src.lights)
     n_border = 0
     for y in range(src.height):
@@ -86,7 +86,7 @@ def test_border_texels_draw_from_the_views_inside_the_image(height_field_btf):
         np.testing.assert_array_equal(fit[k], reg.pair_indices(x, y, 100, 3))
         np.testing.assert_array_equal(held[k], reg.holdout_indices(x, y, 100, 20, 3))
     # periodic reads never leave the image
-    assert RegisteredBTF(src, h, e, mode="wrap")._views_inside([0]) is None
+    assert RegisteredBTF(src, h, e, mode="wrap", hidden="keep")._views_inside([0]) is None
 
 
 def test_whole_texel_views_are_copied_bit_for_bit(tmp_path):
@@ -160,7 +160,7 @@ def test_log_yuv_files_are_blended_after_decoding(height_field_btf, tmp_path):
     tol = 1e-5 * np.abs(whole).max()
     np.testing.assert_allclose(reg.block(0, 0, 13, 10), whole, rtol=0, atol=tol)
     _, _, vals = reg.pairs(0, 0, 13, 10, n_pairs=100, seed=2)
-    rows = b.pair_indices(9, 6, 100, 2)
+    rows = reg.pair_indices(9, 6, 100, 2)  # its own draw (hidden views dropped)
     np.testing.assert_allclose(vals[6, 9], whole[6, 9].reshape(-1, 3)[rows], rtol=0, atol=tol)
     # the registered reader's own reads agree bit for bit: pairs, blocks, rows of a block, images
     blk = reg.block(0, 0, 13, 10)

@@ -13,7 +13,8 @@ One package, three jobs:
   :mod:`~pilefit.parallax.refine` (each view's own shift, :func:`refine_view_shifts`),
   :mod:`~pilefit.parallax.resample` (:func:`write_height_map`, :func:`register_block`);
 * the read -- :mod:`~pilefit.parallax.read`: a BTF read through its height map
-  (:class:`RegisteredBTF`, :func:`open_fitted`), with the map files of
+  (:class:`RegisteredBTF`, :func:`open_fitted`), without the views in which a texel is hidden
+  (:mod:`~pilefit.parallax.visibility`, :func:`visible_views`), with the map files of
   :mod:`~pilefit.parallax.heightmap` (:func:`read_height_map`, checked against their BTF).
 
 Every name below is importable from ``pilefit.parallax``; each is imported on first use.
@@ -31,6 +32,7 @@ _WHERE = {
     "write_height_map": "resample", "register_btf_file": "resample",
     "read_height_map": "heightmap", "check_height_map": "heightmap", "source_record": "heightmap",
     "height_bound": "heightmap", "HeightMapWarning": "heightmap", "SOURCE_HEAD_BYTES": "heightmap",
+    "visible_views": "visibility", "OCCLUSION_EPS": "visibility", "MIN_STRETCH": "visibility",
     "RegisteredBTF": "read", "open_fitted": "read", "TEXELS_PER_READ": "read",
 }
 

@@ -26,6 +26,7 @@ import numpy as np
 from ..btf.dfmf_read import BTF, read_btf
 from .heightmap import read_height_map
 from .taps import RegistrationError, registration_positions, registration_taps, view_shifts, whole_views
+from .visibility import visible_views
 
 __all__ = ["RegisteredBTF", "open_fitted", "TEXELS_PER_READ"]
 
@@ -43,6 +44,10 @@ class RegisteredBTF:
     height : (H, W) height map, texels (the source's size).
     view_offset : (V, 2) texels (dcol, drow) added to ``height t_v``, or None (zeros).
     mode : ``'nearest'`` (measured images: clamped at the border) or ``'wrap'`` (periodic).
+    hidden : ``'drop'`` (default) or ``'keep'``   whether the views in which a texel's surface
+        point is hidden by taller pile or folded away (:func:`pilefit.parallax.visible_views`)
+        are kept out of its pairs: the rectified texel there shows another surface point. A
+        constant height (the whole-texel model) hides nothing.
 
     Every attribute the fit reads (``width``, ``lights``, ``views``, ``cosine_divided``,
     ``path``, ``to_brdf`` ...) is the source's; the pairs, blocks and images are registered.
@@ -58,9 +63,11 @@ class RegisteredBTF:
     _block_xy = BTF._block_xy
     _pairs_at = BTF._pairs_at
 
-    def __init__(self, source, height, view_offset=None, mode="nearest"):
+    def __init__(self, source, height, view_offset=None, mode="nearest", hidden="drop"):
         if mode not in ("nearest", "wrap"):
             raise RegistrationError(f"mode must be one of ('nearest', 'wrap'), got {mode!r}")
+        if hidden not in ("drop", "keep"):
+            raise RegistrationError(f"hidden must be one of ('drop', 'keep'), got {hidden!r}")
         H, W, V = source.height, source.width, len(source.views)
         h = np.asarray(height, dtype=np.float64)
         if h.shape != (H, W) or not np.all(np.isfinite(h)):
@@ -71,6 +78,8 @@ class RegisteredBTF:
             raise RegistrationError(f"{source.path}: view offsets must be a finite ({V}, 2) array (one per view of "
                                     f"the BTF), got shape {e.shape}")
         self.source, self.height_map, self.view_offset, self.mode = source, h, e, mode
+        # guard: a constant height (whole-texel model, plane offset) occludes nothing
+        self.hidden = hidden if np.ptp(h) > 0 else "keep"
         self._t = view_shifts(source.views)
         self._whole = whole_views(h, self._t, e)  # copied, not blended
 
@@ -99,20 +108,25 @@ class RegisteredBTF:
         return registration_taps(self.height_map, self._t, self.view_offset, texels, vs, self._whole, self.mode)
 
     def _views_inside(self, texels):
-        """Views whose lookups for the texels ``texels`` (N,) stay inside the image, (N, V) bool;
-        None: all of them, for every texel.
+        """Views a texel's pairs may come from, (N, V) bool for the texels ``texels`` (N,); None:
+        all of them, for every texel.
 
-        Clamped (``'nearest'``) reads only: a texel near the border reads a grazing view at a
+        Clamped (``'nearest'``) reads: a texel near the border reads a grazing view at a
         displaced position that can leave the image, where the clamp would give it the edge
-        texel's appearance instead of its own.
+        texel's appearance instead of its own. With ``hidden='drop'``: the views in which the
+        texel's surface point is hidden or folded away (:func:`pilefit.parallax.visible_views`).
         """
-        if self.mode == "wrap":
-            return None
-        W, H = self.source.width, self.source.height
-        px, py = registration_positions(self.height_map, self._t, self.view_offset, np.asarray(texels, np.int64),
-                                        np.arange(len(self._t)), self._whole)
-        inside = (px >= 0) & (px <= W - 1) & (py >= 0) & (py <= H - 1)
-        return None if inside.all() else inside
+        texels = np.asarray(texels, np.int64)
+        inside = None
+        if self.mode != "wrap":
+            W, H = self.source.width, self.source.height
+            px, py = registration_positions(self.height_map, self._t, self.view_offset, texels,
+                                            np.arange(len(self._t)), self._whole)
+            inside = (px >= 0) & (px <= W - 1) & (py >= 0) & (py <= H - 1)
+        if self.hidden == "drop":
+            seen = visible_views(self.height_map, self._t, texels, self.mode)
+            inside = seen if inside is None else inside & seen
+        return None if inside is None or inside.all() else inside
 
     def _values_at(self, t, rows, what):
         """Registered RGB values of texels ``t`` (N,) at the rows ``rows`` (N, P): (N, P, C) float32.
@@ -216,11 +230,12 @@ class RegisteredBTF:
         return out
 
 
-def open_fitted(btf, height=None):
+def open_fitted(btf, height=None, hidden="drop"):
     """What a fit reads: the BTF (a path or :class:`pilefit.btf.BTF`), or the BTF through a height map.
 
     ``height``: None, or the ``register`` stage's height map file (:func:`read_height_map`);
     a map whose heights and offsets are all 0 (no parallax found) gives the BTF itself.
+    ``hidden``: :class:`RegisteredBTF`'s (``'drop'``: hidden views are not fitted).
     """
     src = read_btf(btf) if not hasattr(btf, "pairs") else btf
     if height is None:
@@ -228,4 +243,4 @@ def open_fitted(btf, height=None):
     h, e, _ = read_height_map(height, src)  # checked: its size, recorded source, finite and bounded values
     if not np.any(h) and not np.any(e):
         return src
-    return RegisteredBTF(src, h, e)
+    return RegisteredBTF(src, h, e, hidden=hidden)
