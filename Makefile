@@ -45,9 +45,12 @@ slurm-conf: sysdeps
 # glTF tests (Khronos gltf-validator, three.js; tests/js/package-lock.json) and Blender's bpy
 # in its own venv (bpy 5.0.1 requires numpy<2, pilefit numpy>=2). Without npm the JS tests skip.
 BLENDER_VENV ?= .venv-blender
-$(BIN)/.installed-test: $(BIN)/.installed pyproject.toml
+# One pip run for `make test` in a fresh clone (one resolution, one editable build): the
+# packages of `make run` and the test extras together; `make run`'s stamp is set with it.
+$(BIN)/.installed-test: pyproject.toml
+	@test -x $(BIN)/pip || { echo "$(PYTHON) -m venv $(VENV)"; $(PYTHON) -m venv $(VENV) && $(BIN)/pip install -q --upgrade pip; }
 	$(BIN)/pip install -q -e '.[test,slurm,mitsuba,gltf]'
-	touch $@
+	touch $(BIN)/.installed $@
 
 jsdeps: tests/js/node_modules/.installed
 tests/js/node_modules/.installed: tests/js/package-lock.json
@@ -62,9 +65,16 @@ $(BLENDER_VENV)/bin/.installed: tests/blender/requirements.txt
 
 # Two workers (pytest-xdist); each test file runs whole on one of them, the workflow files on
 # one together (they share the session's pipeline run): tests/conftest.py.
+# The installs are independent of each other (pip, the Blender venv, npm, apt): a sub-make
+# runs them side by side (TEST_DEPS_JOBS), then the tests run.
 TEST_WORKERS ?= 2
-test: venv $(BIN)/.installed-test jsdeps blender-venv sysdeps slurm-conf
+TEST_DEPS_JOBS ?= 4
+test:
+	@$(MAKE) --no-print-directory -j$(TEST_DEPS_JOBS) test-deps
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
+
+.PHONY: test-deps
+test-deps: $(BIN)/.installed-test jsdeps blender-venv slurm-conf
 
 test-fast: venv
 	$(BIN)/python -m pytest -m "not slow"

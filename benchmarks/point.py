@@ -26,10 +26,15 @@ __all__ = ["NDFCache", "run_point"]
 
 
 class NDFCache:
-    """NDF maps per (dataset, ndf_resolution, ndf_samples, seed) and their seconds per texel."""
+    """NDF maps per (dataset, ndf_resolution, ndf_samples, seed) and their seconds per texel.
 
-    def __init__(self):
+    ``trace_memory=False``: no second, traced run for the peak memory (reported as NaN); for
+    callers that check accuracy only (``tests/test_bench.py``): the maps are the same.
+    """
+
+    def __init__(self, trace_memory=True):
         self.maps = {}
+        self.trace_memory = trace_memory
 
     def get(self, key, btf, w, h, opts):
         k = (key, opts["ndf_resolution"], opts["ndf_samples"], opts["seed"], w, h)
@@ -37,10 +42,12 @@ class NDFCache:
             t0, c0 = time.perf_counter(), time.process_time()
             nd = estimate_ndf(btf, 0, 0, w, h, opts)
             dt, dc = time.perf_counter() - t0, time.process_time() - c0
-            tracemalloc.start()
-            estimate_ndf(btf, 0, 0, w, h, opts)
-            peak = tracemalloc.get_traced_memory()[1]
-            tracemalloc.stop()
+            peak = float("nan")
+            if self.trace_memory:
+                tracemalloc.start()
+                estimate_ndf(btf, 0, 0, w, h, opts)
+                peak = tracemalloc.get_traced_memory()[1]
+                tracemalloc.stop()
             self.maps[k] = (nd, dc / (w * h), peak, dt / (w * h))
         return self.maps[k]
 
@@ -83,7 +90,9 @@ def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=
     the machine; the wall time is kept as ``wall_ms_per_texel``). The timed run is not traced (tracemalloc
     slows Python code); the peak memory comes from a second, traced run, done once per
     memory-relevant setting (solver kind, n_pairs, dtype, mode; the NDF stage's traced peak is
-    kept by the cache) and remembered in the dict ``memory``. Returns ``(metrics row, params)``.
+    kept by the cache) and remembered in the dict ``memory``; with ``ndf_cache.trace_memory``
+    off there is no traced run and ``peak_mib`` is NaN (the metrics of accuracy are the same).
+    Returns ``(metrics row, params)``.
     """
     rows = h if rows is None else min(rows, h)
     nd, ndf_per_texel, ndf_peak, ndf_wall = ndf_cache.get(key, btf, w, h, opts)
@@ -95,7 +104,9 @@ def run_point(btf, truth, opts, solver, ndf_cache, key, w, h, rows=None, memory=
         fit_wall = min(fit_wall, time.perf_counter() - t0)
         fit_s = min(fit_s, time.process_time() - c0)
     mk = _memory_key(key, opts, solver, w, rows)
-    if memory is None or mk not in memory:
+    if not ndf_cache.trace_memory:
+        peak = None  # point_metrics: peak_mib NaN
+    elif memory is None or mk not in memory:
         tracemalloc.start()
         _fit_block(btf, nd, opts, solver, w, rows)
         peak = max(tracemalloc.get_traced_memory()[1], ndf_peak)

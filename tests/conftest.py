@@ -166,3 +166,25 @@ def viewer(browser, textures):
     yield page
     page.close()
     server.shutdown()
+
+
+# --------------------------------------------------------------------------- numba (tests/numba_support.py)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def numba_kernels(tmp_path_factory):
+    """The kernels the tests use compiled into the run's numba cache before the first test, once
+    per run and sources (the xdist workers share it: one compiles, the other waits), so that
+    no test, command or pipeline job of the run compiles a kernel another one compiles beside
+    it (tests/numba_support.py). Skipped with ``PILEFIT_TEST_WARM=0``."""
+    import os
+
+    if os.environ.get("PILEFIT_TEST_WARM", "1") == "0":
+        return None
+    import pilefit  # noqa: F401  (points NUMBA_CACHE_DIR at the cache of these sources)
+    from numba_support import warm
+
+    cache = os.environ.get("NUMBA_CACHE_DIR")
+    if not cache or not os.path.isdir(cache):
+        return None
+    return warm(tmp_path_factory.mktemp("numba-warm"), cache)

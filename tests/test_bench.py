@@ -246,7 +246,7 @@ def test_presets_meet_claims(tmp_path):
     for kind, effects in (("clean", CLEAN_EFFECTS), ("realistic", None)):
         path, truth = make_synthetic(tmp_path / kind, size, seed, "center_right", effects)
         btf = read_btf(path)
-        cache = NDFCache()
+        cache = NDFCache(trace_memory=False)  # the claims are on accuracy: no traced second runs
         for name, per_kind in bench.PRESET_CLAIMS.items():
             opts = resolve_options(name, {"seed": seed})
             row, _ = run_point(btf, truth, opts, opts["solver"], cache, kind, size, size)
