@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import resource
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src" / "pilefit"
 
 
 def _cli(*args):
@@ -77,10 +77,11 @@ def chains(work):
 def source_stamp():
     """Key of the compiled sources as numba checks them (path, mtime, size of each ``.py`` file
     that imports numba) and of the interpreter; it names the stamp of a finished warm-up."""
+    import pilefit
     from pilefit._numba_cache import _IMPORTS_NUMBA
 
     h = hashlib.sha256(sys.executable.encode())
-    for p in sorted(SRC.rglob("*.py")):
+    for p in sorted(Path(pilefit.__file__).parent.rglob("*.py")):  # the sources imported, wherever they are
         data = p.read_bytes()
         if _IMPORTS_NUMBA.search(data):
             st = p.stat()
@@ -97,14 +98,15 @@ def _run_chain(cmds, log):
 def warm(work, cache_dir):
     """Fill ``cache_dir`` (numba's cache of this run) unless a warm-up for these sources is
     recorded there; under a lock, so that of several workers one runs it and the others wait
-    and then find the stamp. Returns ``(seconds, ran)``."""
+    and then find the stamp. Returns ``(wall seconds, CPU seconds of the commands, ran)``."""
     cache_dir = Path(cache_dir)
     stamp = cache_dir / f".tests-warm-{source_stamp()}"
     t0 = time.perf_counter()
     with open(cache_dir / ".tests-warm.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if stamp.exists():
-            return time.perf_counter() - t0, False
+            return time.perf_counter() - t0, 0.0, False
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         work.mkdir(parents=True, exist_ok=True)
         failed = []
         with open(work / "warm.log", "w") as log:
@@ -121,4 +123,6 @@ def warm(work, cache_dir):
                 print("numba warm-up: failed (see the tests):", *failed, sep="\n  ", file=log)
         if not failed:
             stamp.touch()
-        return time.perf_counter() - t0, True
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime
+        return time.perf_counter() - t0, cpu, True
