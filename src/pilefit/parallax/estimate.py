@@ -43,17 +43,117 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from scipy import sparse
 from scipy.ndimage import gaussian_filter
+from scipy.sparse.linalg import spsolve
 
 from .refine import MIN_VIEW_GAIN, refine_view_shifts
 from .sampling import _tap, view_images
 from .taps import RegistrationError, view_shifts
+from .visibility import visible_views
 
 __all__ = ["estimate_height"]
 
 
+def cost_volume(norm, t, zs, window, wrap, seen=None):
+    """Cross-view cost of every candidate height: (Z, h, w) float64.
+
+    Parameters
+    ----------
+    norm : (V, h, w) standardised view images; ``t`` (V, 2) their shifts (texels per texel).
+    zs : (Z,) candidate heights, texels.
+    window : float >= 0   Gaussian standard deviation (texels) of the aggregation; 0: none.
+    wrap : bool   periodic images (else clamped at the border).
+    seen : optional (h w, V) bool   the views that vote for each texel (:func:`visible_views`;
+        at least two per texel); None: all.
+
+    Returns
+    -------
+    (Z, h, w)   the variance over the (voting) views of ``norm[v]`` at ``X - z t_v``, averaged
+    over the window.
+    """
+    mode = "wrap" if wrap else "nearest"
+    out = np.empty((len(zs),) + norm.shape[1:])
+    for i, z in enumerate(zs):
+        c = (_view_spread(norm, t, float(z), wrap) if seen is None
+             else _view_spread_masked(norm, t, float(z), wrap, np.ascontiguousarray(seen)))
+        out[i] = gaussian_filter(c, window, mode=mode) if window > 0 else c
+    return out
+
+
+def subtexel_minimum(cost, zs):
+    """Per-texel minimum of a cost volume, refined by a parabola through three costs.
+
+    Parameters
+    ----------
+    cost : (Z, h, w) costs at the candidate heights ``zs`` (Z,), evenly spaced.
+
+    Returns
+    -------
+    (z, k) : (h, w) float64 heights (within ``zs[0] .. zs[-1]``) and (h, w) int, the index of
+    the minimum (0 or Z - 1: on a bound of the search, not refined).
+    """
+    k = np.argmin(cost, axis=0)
+    z = zs[k].astype(np.float64)
+    if len(zs) < 3:  # guard: no neighbours to fit a parabola through
+        return z, k
+    step = zs[1] - zs[0]
+    kk = np.clip(k, 1, len(zs) - 2)
+    c0, c1, c2 = (np.take_along_axis(cost, (kk + d)[None], 0)[0] for d in (-1, 0, 1))
+    den = c0 - 2 * c1 + c2
+    d = np.where(den > 1e-300, 0.5 * (c0 - c2) / np.where(den > 1e-300, den, 1.0), 0.0)
+    return np.where(k == kk, zs[kk] + np.clip(d, -0.5, 0.5) * step, z), k
+
+
+def cost_confidence(cost, k):
+    """Relative contrast of each texel's cost curve, ``(median_z - min_z) / median_z``, in [0, 1]: (h, w).
+
+    0 where the minimum lies on a bound of the search (``k`` 0 or Z - 1): the cost keeps falling
+    beyond the range, so the bound is no estimate of the height.
+    """
+    med = np.median(cost, axis=0)
+    conf = np.where(med > 0, (med - cost.min(axis=0)) / np.where(med > 0, med, 1.0), 0.0)
+    conf = np.clip(np.nan_to_num(conf), 0.0, 1.0)
+    return np.where((k == 0) | (k == len(cost) - 1), 0.0, conf)
+
+
+def smooth_heights(z, weight, smoothness, wrap):
+    """Weighted least-squares heights under a smoothness prior: (h, w) float64.
+
+    Minimises ``sum weight (h - z)^2 + smoothness sum_{4-neighbours} (h_i - h_j)^2`` (a sparse
+    symmetric positive definite system, solved directly). The solution at every texel is a
+    weighted mean of ``z``, so it stays within ``z.min() .. z.max()``; texels of weight 0 take
+    their neighbours' heights.
+
+    Parameters
+    ----------
+    z : (h, w) per-texel heights, texels; ``weight`` (h, w) >= 0 their confidences.
+    smoothness : float >= 0   the prior's weight; 0: ``z`` unchanged.
+    wrap : bool   periodic neighbours (else none across the border).
+    """
+    z = np.asarray(z, dtype=np.float64)
+    if not smoothness > 0:
+        return z.copy()
+    H, W = z.shape
+    idx = np.arange(H * W).reshape(H, W)
+    pairs = [(idx[:, :-1], idx[:, 1:]), (idx[:-1], idx[1:])]
+    if wrap:
+        pairs += [(idx[:, -1:], idx[:, :1]), (idx[-1:], idx[:1])]
+    a = np.concatenate([p[0].ravel() for p in pairs])
+    b = np.concatenate([p[1].ravel() for p in pairs])
+    a, b = a[a != b], b[a != b]  # guard: one texel wide, periodic: a texel is its own neighbour
+    n = len(a)
+    D = sparse.csr_matrix((np.r_[np.ones(n), -np.ones(n)], (np.r_[np.arange(n), np.arange(n)], np.r_[a, b])),
+                          shape=(n, H * W))
+    w = np.asarray(weight, dtype=np.float64).ravel()
+    ridge = 1e-9 * max(w.max(), smoothness)  # guard: no weight in a connected region
+    M = sparse.diags(w + ridge) + smoothness * (D.T @ D)
+    rhs = w * z.ravel() + ridge * float(np.median(z))
+    return np.clip(spsolve(M.tocsc(), rhs).reshape(H, W), z.min(), z.max())
+
+
 def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1, window=0.5,
-                    mode="nearest", min_confidence=0.05, min_gain=0.3, view_search=0.6):
+                    mode="nearest", min_confidence=0.05, min_gain=0.3, view_search=0.6, smoothness=0.1):
     """Per-texel height above the rectification plane from cross-view consistency.
 
     Parameters
@@ -74,6 +174,11 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     view_search : float >= 0   radius (texels) of the per-view refinement of the shift
         (:func:`refine_view_shifts`: a translation per view on top of ``height t_v``, whole
         texels where the data were shifted by whole texels); 0: no refinement.
+    smoothness : float >= 0   weight of the smoothness prior (:func:`smooth_heights`): the
+        height map minimises ``sum conf (h - z)^2 + smoothness sum (h_i - h_j)^2`` over the
+        texels and their 4-neighbours, ``z`` the sub-texel minimum of each texel's cost and
+        ``conf`` its confidence (0 where the cost has no minimum inside the search range);
+        0: the per-texel minima, the plane where they are not confident.
 
     Returns
     -------
@@ -82,7 +187,10 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
         ``relative`` (h, w): ``height - plane``;
         ``offset`` float and ``tilt`` (2,) (texels of height per texel along columns, rows): the
         least-squares plane ``offset + tilt . ((col, row) - centre)`` through the confident texels;
-        ``confidence`` (h, w) in [0, 1]; ``flat`` bool (no texture to register) and ``note``
+        ``confidence`` (h, w) in [0, 1] (:func:`cost_confidence`; 0 where the texel took its
+        height from its neighbours or the plane); ``hidden`` float: the share of texel-view
+        pairs the first pass's height hides (:func:`pilefit.parallax.visible_views`), which the
+        second pass leaves out of the vote; ``flat`` bool (no texture to register) and ``note``
         str (why the height is 0, or the plane where nothing could be registered);
         ``views_used`` int; ``gain`` float (see ``min_gain``);
         ``view_offset`` (V, 2): the per-view displacement added to ``height t_v``
@@ -114,44 +222,29 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     scale = np.abs(imgs).reshape(V, -1).max(axis=1)
     use = (np.asarray(views)[:, 2] > 0) & (tan <= max_tan) & (std > 1e-6 * np.maximum(scale, 1e-30)) & (std > 0)
     zero = np.zeros((H, W))
+    if not (smoothness >= 0 and math.isfinite(smoothness)):
+        raise RegistrationError(f"smoothness must be a finite number >= 0, got {smoothness}")
     if not (view_search >= 0 and math.isfinite(view_search)):
         raise RegistrationError(f"view_search must be a finite number >= 0, got {view_search}")
     flat_out = dict(height=zero, relative=zero.copy(), offset=0.0, tilt=np.zeros(2), confidence=zero.copy(),
                     flat=True, views_used=int(use.sum()), gain=0.0, view_offset=np.zeros((V, 2)), model="none",
-                    refinement=None)
+                    refinement=None, hidden=0.0)
     if use.sum() < 2 or not np.any(tan[use] > 1e-9):
         return dict(flat_out, note="fewer than two textured views with tan(theta_o) <= max_tan (or none "
                                    "tilted): nothing to register, height set to 0")
     norm = (imgs[use] - imgs[use].reshape(use.sum(), -1).mean(1)[:, None, None]) / std[use][:, None, None]
-    tu = t[use]
+    tu = np.ascontiguousarray(t[use], dtype=np.float64)
     zs = np.arange(zmin, zmax + 0.5 * z_step, z_step)
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
     norm = np.ascontiguousarray(norm, dtype=np.float64)
-    tu = np.ascontiguousarray(tu, dtype=np.float64)
+    wrap = mode == "wrap"
 
-    def cost_at(z):
-        """Spread of the views looked up at X - z t_v, aggregated over the window, (H, W)."""
-        c = _view_spread(norm, tu, float(z), mode == "wrap")
-        return gaussian_filter(c, window, mode="wrap" if mode == "wrap" else "nearest") if window > 0 else c
-
-    cost = np.stack([cost_at(z) for z in zs])
-    k = np.argmin(cost, axis=0)
-    kk = np.clip(k, 1, len(zs) - 2) if len(zs) >= 3 else k
-    z = zs[k].copy()
-    if len(zs) >= 3:  # parabola through the three costs around the minimum
-        c0 = np.take_along_axis(cost, (kk - 1)[None], 0)[0]
-        c1 = np.take_along_axis(cost, kk[None], 0)[0]
-        c2 = np.take_along_axis(cost, (kk + 1)[None], 0)[0]
-        den = c0 - 2 * c1 + c2
-        d = np.where(den > 1e-300, 0.5 * (c0 - c2) / np.where(den > 1e-300, den, 1.0), 0.0)
-        inner = (k == kk)
-        z = np.where(inner, zs[kk] + np.clip(d, -0.5, 0.5) * z_step, z)
-    med = np.median(cost, axis=0)
-    cmin = cost.min(axis=0)
-    conf = np.where(med > 0, (med - cmin) / np.where(med > 0, med, 1.0), 0.0)
-    conf = np.clip(np.nan_to_num(conf), 0.0, 1.0)
+    # pass 1: every voting view
+    cost = cost_volume(norm, tu, zs, window, wrap)
+    z, k = subtexel_minimum(cost, zs)
+    conf = cost_confidence(cost, k)
     # model selection: the height field must explain the views better than no parallax at all
-    c0 = cost_at(0.0)
+    c0 = cost_volume(norm, tu, np.zeros(1), window, wrap)[0]
     gain = float(np.median(np.where(c0 > 0, (c0 - np.minimum(cost.min(axis=0), c0)) / np.where(c0 > 0, c0, 1.0),
                                     0.0)))
     if not gain >= min_gain:
@@ -162,17 +255,36 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     if good.sum() < 3:
         return dict(flat_out, confidence=conf, views_used=int(use.sum()), gain=gain,
                     note=f"no texel has a cost contrast >= {min_confidence}: flat images, height set to 0")
+    first = smooth_heights(z, np.where(good, conf, 0.0), smoothness, wrap)
+    # pass 2: only the views that see each texel under the first-pass height vote
+    seen = visible_views(first, tu, mode=mode)
+    hidden = float(1.0 - seen.mean())
+    if hidden > 0:
+        seen[seen.sum(axis=1) < 2] = True  # guard: a texel seen by fewer than two views keeps them all
+        cost = cost_volume(norm, tu, zs, window, wrap, seen)
+        z, k = subtexel_minimum(cost, zs)
+        conf = cost_confidence(cost, k)
+        good = conf >= min_confidence
+        if good.sum() < 3:  # guard: the masked pass found nothing confident; keep the first pass
+            good, conf, z = first == first, np.ones((H, W)), first
     cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
     A = np.stack([np.ones(good.sum()), xx[good] - cx, yy[good] - cy], -1)
     wts = conf[good]
     coef, *_ = np.linalg.lstsq(A * wts[:, None], z[good] * wts, rcond=None)
     plane = coef[0] + coef[1] * (xx - cx) + coef[2] * (yy - cy)
-    height = np.where(good, z, plane)
+    if smoothness > 0:
+        height = smooth_heights(z, np.where(good, conf, 0.0), smoothness, wrap)
+        fill = "take their neighbours' heights (smoothness prior)"
+    else:
+        height = np.where(good, z, np.clip(plane, zmin, zmax))
+        fill = "take the plane's height"
     note = "ok" if good.all() else (f"{int((~good).sum())} of {good.size} texels without texture to register "
-                                    "take the plane's height")
+                                    f"(or with the cost's minimum on a search bound) {fill}")
+    if hidden > 0:
+        note += f"; {hidden:.4f} of the texel-view pairs hidden under the first pass, second pass without them"
     out = dict(height=height, relative=height - plane, offset=float(coef[0]), tilt=coef[1:].copy(),
-               confidence=conf, flat=False, views_used=int(use.sum()), gain=gain, note=note,
-               view_offset=np.zeros((V, 2)), model="height", refinement=None)
+               confidence=np.where(good, conf, 0.0), flat=False, views_used=int(use.sum()), gain=gain, note=note,
+               view_offset=np.zeros((V, 2)), model="height", refinement=None, hidden=hidden)
     if view_search > 0:
         ref = refine_view_shifts(imgs, views, height, coef[0], mode=mode, max_tan=max_tan, search=view_search)
         out["view_offset"] = ref.pop("view_offset")
@@ -212,4 +324,33 @@ def _view_spread(imgs, t, z, wrap):
                 e = _tap(imgs[v], c - z * t[v, 0], r - z * t[v, 1], wrap) - mean
                 q += e * e
             out[r, c] = q / V
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _view_spread_masked(imgs, t, z, wrap, seen):
+    """:func:`_view_spread` over the views ``seen[r W + c]`` (h w, V) bool marks, (H, W).
+
+    A texel with no voting view gets 0 (the caller gives each at least two).
+    """
+    V, H, W = imgs.shape
+    out = np.zeros((H, W))
+    for r in prange(H):
+        for c in range(W):
+            n = r * W + c
+            s = 0.0
+            m = 0
+            for v in range(V):
+                if seen[n, v]:
+                    s += _tap(imgs[v], c - z * t[v, 0], r - z * t[v, 1], wrap)
+                    m += 1
+            if m == 0:
+                continue
+            mean = s / m
+            q = 0.0
+            for v in range(V):
+                if seen[n, v]:
+                    e = _tap(imgs[v], c - z * t[v, 0], r - z * t[v, 1], wrap) - mean
+                    q += e * e
+            out[r, c] = q / m
     return out
