@@ -11,6 +11,6 @@ o = dict(snakemake.params.options)
 res = write_height_map(snakemake.input.btf, snakemake.output.height, progress=print,
                        max_tan=o["max_tan"], z_range=(o["z_min"], o["z_max"]), z_step=o["z_step"],
                        window=o["window"], min_confidence=o["min_confidence"], min_gain=o["min_gain"],
-                       view_search=o["view_search"])
+                       view_search=o["view_search"], smoothness=o["smoothness"])
 print(f"{snakemake.wildcards.state}: plane offset {res['offset']:.3f} texels, tilt {list(res['tilt'])}, "
       f"{res['views_used']} views, model {res['model']}; {res['note']}")

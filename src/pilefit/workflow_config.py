@@ -333,7 +333,7 @@ def check_register_knobs(knobs, prefix="register"):
     Parameters
     ----------
     knobs : dict   ``max_tan``, ``z_min``, ``z_max``, ``z_step``, ``window``, ``min_confidence``,
-        ``min_gain``, ``view_search`` (missing ones take the schema's defaults)
+        ``min_gain``, ``view_search``, ``smoothness`` (missing ones take the schema's defaults)
     prefix : str   how the messages name the section (``'register'``; ``''``: the bare knob)
 
     Returns

@@ -192,6 +192,7 @@ properties:
       window: {type: number, minimum: 0, maximum: 64, default: 0.5, description: "Gaussian standard deviation of the cost aggregation, texels"}
       min_confidence: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "texels with a flatter cost curve take the plane's height"}
       min_gain: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "below this median cost gain over no parallax the height is 0 (the BTF is left as it is)"}
+      smoothness: {type: number, minimum: 0, maximum: 100, default: 0.2, description: "weight of the height estimate's smoothness prior (texels without a confident cost minimum, or with it on a search bound, take their neighbours' heights); 0: per-texel minima, the plane where not confident"}
       view_search: {type: number, minimum: 0, maximum: 4, default: 0.6, description: "radius of the per-view refinement of the shift, texels (whole texels where the data were shifted by whole texels); 0: off"}
   outputs:
     type: array

@@ -153,7 +153,7 @@ def smooth_heights(z, weight, smoothness, wrap):
 
 
 def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1, window=0.5,
-                    mode="nearest", min_confidence=0.05, min_gain=0.3, view_search=0.6, smoothness=0.1):
+                    mode="nearest", min_confidence=0.05, min_gain=0.3, view_search=0.6, smoothness=0.2):
     """Per-texel height above the rectification plane from cross-view consistency.
 
     Parameters
@@ -257,16 +257,15 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
                     note=f"no texel has a cost contrast >= {min_confidence}: flat images, height set to 0")
     first = smooth_heights(z, np.where(good, conf, 0.0), smoothness, wrap)
     # pass 2: only the views that see each texel under the first-pass height vote
+    # (per texel, not aggregated over a window where the smoothness prior regularises instead)
     seen = visible_views(first, tu, mode=mode)
     hidden = float(1.0 - seen.mean())
-    if hidden > 0:
-        seen[seen.sum(axis=1) < 2] = True  # guard: a texel seen by fewer than two views keeps them all
-        cost = cost_volume(norm, tu, zs, window, wrap, seen)
-        z, k = subtexel_minimum(cost, zs)
-        conf = cost_confidence(cost, k)
-        good = conf >= min_confidence
-        if good.sum() < 3:  # guard: the masked pass found nothing confident; keep the first pass
-            good, conf, z = first == first, np.ones((H, W)), first
+    seen[seen.sum(axis=1) < 2] = True  # guard: a texel seen by fewer than two views keeps them all
+    cost2 = cost_volume(norm, tu, zs, 0.0 if smoothness > 0 else window, wrap, seen)
+    z2, k2 = subtexel_minimum(cost2, zs)
+    conf2 = cost_confidence(cost2, k2)
+    if (conf2 >= min_confidence).sum() >= 3:  # guard: else the masked pass found nothing confident
+        z, conf, good = z2, conf2, conf2 >= min_confidence
     cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
     A = np.stack([np.ones(good.sum()), xx[good] - cx, yy[good] - cy], -1)
     wts = conf[good]
@@ -280,8 +279,7 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
         fill = "take the plane's height"
     note = "ok" if good.all() else (f"{int((~good).sum())} of {good.size} texels without texture to register "
                                     f"(or with the cost's minimum on a search bound) {fill}")
-    if hidden > 0:
-        note += f"; {hidden:.4f} of the texel-view pairs hidden under the first pass, second pass without them"
+    note += f"; {hidden:.4f} of the texel-view pairs hidden under the first pass's height, not voting"
     out = dict(height=height, relative=height - plane, offset=float(coef[0]), tilt=coef[1:].copy(),
                confidence=np.where(good, conf, 0.0), flat=False, views_used=int(use.sum()), gain=gain, note=note,
                view_offset=np.zeros((V, 2)), model="height", refinement=None, hidden=hidden)
