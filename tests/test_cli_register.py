@@ -8,6 +8,7 @@ from pilefit.btf.synth import synthesize_dataset
 from pilefit.btf.synth_render import DEFAULT_EFFECTS
 from pilefit.cli import main
 from pilefit.commands.registration import KNOBS, parse_knobs
+from pilefit.diagnostics import parameter_errors
 from pilefit.textures import read_texture
 
 
@@ -27,12 +28,22 @@ def test_register_then_fit_through_the_height_map(shifted_btf, capsys):
     assert "model whole-texel" in out and str(h) in out
     tex = read_texture(h, require=("height",))
     assert tex["height"].shape == (12, 12) and tex["_attributes"]["pilefit.register.model"] == "whole-texel"
-    t = d / "t.exr"
-    assert main(["fit", str(btf), "-o", str(t), "--height", str(h), "--preset", "fast", "--region", "4", "4", "4", "4",
-                 "--quiet"]) == 0
-    fit = read_texture(t)
-    assert fit["_attributes"]["pilefit.height"] == str(h)
-    assert np.all(np.isfinite(fit["sigma"]))
+    # the fit through the map beats the fit of the file as it is (so --height is read and used)
+    truth = read_texture(d / "data" / "truth" / "center_right.exr")
+    err = {}
+    for name, extra in (("registered", ["--height", str(h)]), ("as is", [])):
+        t = d / f"t_{name[:2]}.exr"
+        assert main(["fit", str(btf), "-o", str(t), "--preset", "fast", "--region", "4", "4", "4", "4", "--quiet"]
+                    + extra) == 0
+        fit = read_texture(t)
+        assert np.all(np.isfinite(fit["sigma"])) and np.all(np.isfinite(fit["basis"]))
+        if extra:
+            assert fit["_attributes"]["pilefit.height"] == str(h)
+        crop = {k: truth[k][4:8, 4:8] for k in ("basis", "sigma", "ks", "kd")}
+        e = parameter_errors({k: fit[k][4:8, 4:8] if fit[k].shape[0] == 12 else fit[k] for k in crop}, crop)
+        err[name] = (np.median(e["normal_deg"]), np.median(e["tangent_deg"]))
+    (n1, t1), (n0, t0) = err["registered"], err["as is"]
+    assert n1 < 0.5 * n0 and t1 < 0.6 * t0, err
     assert main(["register", str(btf), "-o", str(btf)]) == 2  # the output is never an input
     assert "center_right.btf" in capsys.readouterr().err
 

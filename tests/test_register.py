@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter
 
 from pilefit.btf import dome1_directions
 from pilefit.btf.synth import synthesize_dataset, synthetic_params
@@ -110,12 +111,23 @@ def parallax_case():
 
 
 def test_estimated_height_matches_the_truth(parallax_case):
+    """The map beats what carries no height detail: the best constant and a 1.5-texel blur of the truth."""
     _, vals, truth = parallax_case
     est = estimate_height(view_images(vals), DIRS, mode="wrap")
     err = np.abs(est["height"] - truth)
-    assert np.median(err) < 0.25, np.median(err)  # texels; heights span 1.0-2.5
+    const = np.median(np.abs(truth - np.median(truth)))  # 0.274: the best constant map
+    blur = np.median(np.abs(gaussian_filter(truth, 1.5, mode="wrap") - truth))  # 0.219
+    # measured 0.143 / 0.331 (texels; heights span 1.0-2.5, standard deviation 0.34)
+    assert np.median(err) < min(0.16, 0.6 * const, 0.75 * blur), (np.median(err), const, blur)
+    assert np.percentile(err, 90) < 0.4, np.percentile(err, 90)
+    # inside the search range for the right reason: no texel sits on a bound (-1, 5)
+    assert truth.min() - 0.3 < est["height"].min() and est["height"].max() < truth.max() + 0.5
+    # the confidence ranks the texels: the confident half is the more accurate one
+    c = est["confidence"]
+    assert np.all((c >= 0) & (c <= 1)) and np.median(err[c >= np.median(c)]) < np.median(err[c < np.median(c)])
+    assert 0 <= est["hidden"] < 0.05 and "not voting" in est["note"]
     assert abs(est["offset"] - truth.mean()) < 0.1
-    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"] and est["note"].startswith("ok")
+    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"]
     # continuous shifts h t_v: the height field is kept and the per-view refinement finds nothing to add
     r = est["refinement"]
     assert est["model"] == "height" and not r["whole"] and r["whole_share"] < 0.1 and r["refined"] == 151
