@@ -50,10 +50,30 @@ def test_register_run_writes_the_height_and_fits_the_btf_through_it(tmp_path):
     res = tmp_path / "results" / "synthetic"
     h = read_texture(res / "register" / "top_right.exr", require=("height",))["height"]
     truth = read_texture(res / "btf" / "truth" / "top_right.exr")["height"]
-    assert float(np.abs(h - truth).mean()) < 0.4  # texels (16 x 16, border texels clamped)
+    # well below the truth's own spread (the best constant map: median 0.27, mean 0.28 texels; the
+    # estimate measured 0.175 / 0.20), and no texel on a search bound (-1, 5): heights 0.5-2
+    err = np.abs(h - truth)
+    const = np.abs(truth - np.median(truth))
+    assert np.median(err) < 0.75 * np.median(const) and err.mean() < 0.8 * const.mean(), (err.mean(), const.mean())
+    assert truth.min() - 0.5 < h.min() and h.max() < truth.max() + 0.5, (h.min(), h.max())
     assert not (res / "register" / "top_right.btf").exists()  # no registered copy of the BTF
     tile_logs = list((res / "logs" / "fit" / "top_right").glob("*.log"))
     assert tile_logs and all("fitting RegisteredBTF(" in f.read_text() for f in tile_logs)
     assert (res / "svbrdf" / "top_right.exr").is_file()
     log = (res / "logs" / "register" / "top_right.log").read_text()
     assert "plane offset" in log
+    # what the map buys: the fit of the inner texels through it beats the fit of the BTF as it is
+    from pilefit.cli import main
+    from pilefit.diagnostics import parameter_errors
+
+    full = read_texture(res / "btf" / "truth" / "top_right.exr")
+    crop = {k: full[k][4:12, 4:12] for k in ("basis", "sigma", "ks", "kd")}
+    med = {}
+    for name, extra in (("registered", ["--height", str(res / "register" / "top_right.exr")]), ("as is", [])):
+        out = tmp_path / f"fit_{len(extra)}.exr"
+        assert main(["fit", str(res / "btf" / "top_right.btf"), "-o", str(out), "--preset", "fast", "--region",
+                     "4", "4", "8", "8", "--quiet"] + extra) == 0
+        fit = read_texture(out)
+        e = parameter_errors({k: fit[k][4:12, 4:12] if fit[k].shape[0] == 16 else fit[k] for k in crop}, crop)
+        med[name] = (np.median(e["normal_deg"]), np.median(e["tangent_deg"]))
+    assert med["registered"][0] < 0.7 * med["as is"][0] and med["registered"][1] < 0.8 * med["as is"][1], med
