@@ -15,9 +15,14 @@ normals and lobes.
 ``z`` (a plane sweep), every view's light-averaged image is looked up at ``X - z t_v``
 (bilinear) and the spread of the normalised images across the views is the cost of ``z`` at
 ``X``; the cost is averaged over a small Gaussian window, minimised per texel and refined to a
-sub-step by a parabola. A least-squares plane ``offset + tilt . (X - centre)`` through the
-confident texels is the global offset / tilt of the rectification plane; texels whose cost
-curve is flat (no texture to register) take the plane's value. Model selection: unless the
+sub-step by a parabola (:func:`cost_volume`, :func:`subtexel_minimum`). A second pass leaves out
+of each texel's vote the views in which its surface point is hidden under the first pass's
+height (:func:`pilefit.parallax.visible_views`), per texel without the window; both passes'
+minima are regularised by a smoothness prior solved globally (:func:`smooth_heights`), weighted
+by each texel's confidence (:func:`cost_confidence`: the cost curve's contrast, 0 where the
+minimum lies on a search bound), so that texels without a confident minimum take their
+neighbours' heights rather than a bound. A least-squares plane ``offset + tilt . (X - centre)``
+through the confident texels is the global offset / tilt of the rectification plane. Model selection: unless the
 heights lower the cost of ``z = 0`` (no parallax) by a clear share, the height is 0 and the
 data are left as they are, so registration costs nothing where there is nothing to explain.
 :func:`refine_view_shifts` then refines each view's shift by a translation of its own, chosen
@@ -52,7 +57,7 @@ from .sampling import _tap, view_images
 from .taps import RegistrationError, view_shifts
 from .visibility import visible_views
 
-__all__ = ["estimate_height"]
+__all__ = ["estimate_height", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
 
 
 def cost_volume(norm, t, zs, window, wrap, seen=None):
