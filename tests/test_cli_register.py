@@ -57,5 +57,7 @@ def test_bad_knobs_and_maps_are_messages(shifted_btf, tmp_path, capsys):
     assert "not a number" in capsys.readouterr().err
     assert main(["register", str(btf), "-o", str(tmp_path / "h.exr"), "--set", "z_step=0"]) == 2
     assert "z_step" in capsys.readouterr().err
+    assert main(["register", str(btf), "-o", str(tmp_path / "h.exr"), "--set", "smoothness=-1"]) == 2
+    assert "smoothness" in capsys.readouterr().err
     assert main(["fit", str(btf), "-o", str(tmp_path / "t.exr"), "--height", str(tmp_path / "none.exr")]) == 2
     assert "none.exr" in capsys.readouterr().err

@@ -361,3 +361,32 @@ def test_register_btf_file_blocks_equal_the_whole(tmp_path):
     reg = read_btf(tmp_path / "r.btf")
     assert reg.components == src.components  # lossless in, lossless out
     np.testing.assert_allclose(reg.block(0, 0, 14, 11), whole, rtol=0, atol=1e-5 * np.abs(whole).max())
+
+
+def test_second_pass_pieces_mask_views_and_regularise():
+    """The masked cost is the variance over the seen views; the prior fills unconfident texels within range."""
+    from pilefit.parallax.estimate import cost_confidence, cost_volume, smooth_heights, subtexel_minimum
+
+    rng = np.random.default_rng(0)
+    imgs = rng.standard_normal((5, 6, 7))
+    t = rng.uniform(-1, 1, (5, 2))
+    zs = np.array([0.0, 0.4])
+    seen = np.ones((42, 5), bool)
+    np.testing.assert_allclose(cost_volume(imgs, t, zs, 0.0, True, seen), cost_volume(imgs, t, zs, 0.0, True))
+    seen[:, 0] = False  # view 0 hidden everywhere: the same as leaving it out
+    np.testing.assert_allclose(cost_volume(imgs, t, zs, 0.0, True, seen), cost_volume(imgs[1:], t[1:], zs, 0.0, True))
+    # a parabola's minimum is found between the steps; a minimum on a bound has confidence 0
+    zs = np.linspace(0, 2, 11)
+    cost = (zs[:, None, None] - np.array([[0.73, 0.0]])[None]) ** 2 + 0.1
+    z, k = subtexel_minimum(cost, zs)
+    np.testing.assert_allclose(z[0, 0], 0.73, atol=1e-9)
+    conf = cost_confidence(cost, k)
+    assert conf[0, 0] > 0.5 and conf[0, 1] == 0
+    z = np.array([[1.0, 2.0, 5.0], [1.5, 1.0, 2.0]])
+    w = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 1.0]])
+    h = smooth_heights(z, w, 0.2, False)
+    # within the data's range; the weightless texel (a bound value 5) is the mean of its neighbours
+    assert np.all((h >= 1.0) & (h <= 2.0)) and abs(h[0, 2] - 0.5 * (h[0, 1] + h[1, 2])) < 1e-6
+    np.testing.assert_array_equal(smooth_heights(z, w, 0.0, False), z)
+    with pytest.raises(RegistrationError, match="smoothness"):
+        estimate_height(np.ones((151, 4, 4)), DIRS, smoothness=-1)
