@@ -168,7 +168,9 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     max_tan : float > 0   only views with ``tan(theta_o) <= max_tan`` vote (default 2: the
         Dome 1 rings up to 60 deg; grazing views change their appearance most).
     z_range : (zmin, zmax)   candidate heights, texels; ``z_step`` their spacing.
-    window : float >= 0   Gaussian standard deviation (texels) of the cost aggregation.
+    window : float >= 0   Gaussian standard deviation (texels) of the cost aggregation of the first
+        pass (the model selection and the height under which the views' visibility is decided)
+        and, with ``smoothness`` 0, of the second; otherwise the prior regularises the second.
     mode : ``'nearest'`` (measured data) or ``'wrap'`` (periodic images).
     min_confidence : float   texels whose relative cost contrast
         ``(median_z cost - min_z cost) / median_z cost`` is below this take the plane's height.
