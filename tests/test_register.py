@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter
 
 from pilefit.btf import dome1_directions
 from pilefit.btf.synth import synthesize_dataset, synthetic_params
@@ -110,12 +111,23 @@ def parallax_case():
 
 
 def test_estimated_height_matches_the_truth(parallax_case):
+    """The map beats what carries no height detail: the best constant and a 1.5-texel blur of the truth."""
     _, vals, truth = parallax_case
     est = estimate_height(view_images(vals), DIRS, mode="wrap")
     err = np.abs(est["height"] - truth)
-    assert np.median(err) < 0.25, np.median(err)  # texels; heights span 1.0-2.5
+    const = np.median(np.abs(truth - np.median(truth)))  # 0.274: the best constant map
+    blur = np.median(np.abs(gaussian_filter(truth, 1.5, mode="wrap") - truth))  # 0.219
+    # measured 0.143 / 0.331 (texels; heights span 1.0-2.5, standard deviation 0.34)
+    assert np.median(err) < min(0.16, 0.6 * const, 0.75 * blur), (np.median(err), const, blur)
+    assert np.percentile(err, 90) < 0.4, np.percentile(err, 90)
+    # inside the search range for the right reason: no texel sits on a bound (-1, 5)
+    assert truth.min() - 0.3 < est["height"].min() and est["height"].max() < truth.max() + 0.5
+    # the confidence ranks the texels: the confident half is the more accurate one
+    c = est["confidence"]
+    assert np.all((c >= 0) & (c <= 1)) and np.median(err[c >= np.median(c)]) < np.median(err[c < np.median(c)])
+    assert 0 <= est["hidden"] < 0.05 and "not voting" in est["note"]
     assert abs(est["offset"] - truth.mean()) < 0.1
-    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"] and est["note"].startswith("ok")
+    assert np.abs(est["tilt"]).max() < 0.02 and not est["flat"]
     # continuous shifts h t_v: the height field is kept and the per-view refinement finds nothing to add
     r = est["refinement"]
     assert est["model"] == "height" and not r["whole"] and r["whole_share"] < 0.1 and r["refined"] == 151
@@ -349,3 +361,32 @@ def test_register_btf_file_blocks_equal_the_whole(tmp_path):
     reg = read_btf(tmp_path / "r.btf")
     assert reg.components == src.components  # lossless in, lossless out
     np.testing.assert_allclose(reg.block(0, 0, 14, 11), whole, rtol=0, atol=1e-5 * np.abs(whole).max())
+
+
+def test_second_pass_pieces_mask_views_and_regularise():
+    """The masked cost is the variance over the seen views; the prior fills unconfident texels within range."""
+    from pilefit.parallax.estimate import cost_confidence, cost_volume, smooth_heights, subtexel_minimum
+
+    rng = np.random.default_rng(0)
+    imgs = rng.standard_normal((5, 6, 7))
+    t = rng.uniform(-1, 1, (5, 2))
+    zs = np.array([0.0, 0.4])
+    seen = np.ones((42, 5), bool)
+    np.testing.assert_allclose(cost_volume(imgs, t, zs, 0.0, True, seen), cost_volume(imgs, t, zs, 0.0, True))
+    seen[:, 0] = False  # view 0 hidden everywhere: the same as leaving it out
+    np.testing.assert_allclose(cost_volume(imgs, t, zs, 0.0, True, seen), cost_volume(imgs[1:], t[1:], zs, 0.0, True))
+    # a parabola's minimum is found between the steps; a minimum on a bound has confidence 0
+    zs = np.linspace(0, 2, 11)
+    cost = (zs[:, None, None] - np.array([[0.73, 0.0]])[None]) ** 2 + 0.1
+    z, k = subtexel_minimum(cost, zs)
+    np.testing.assert_allclose(z[0, 0], 0.73, atol=1e-9)
+    conf = cost_confidence(cost, k)
+    assert conf[0, 0] > 0.5 and conf[0, 1] == 0
+    z = np.array([[1.0, 2.0, 5.0], [1.5, 1.0, 2.0]])
+    w = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 1.0]])
+    h = smooth_heights(z, w, 0.2, False)
+    # within the data's range; the weightless texel (a bound value 5) is the mean of its neighbours
+    assert np.all((h >= 1.0) & (h <= 2.0)) and abs(h[0, 2] - 0.5 * (h[0, 1] + h[1, 2])) < 1e-6
+    np.testing.assert_array_equal(smooth_heights(z, w, 0.0, False), z)
+    with pytest.raises(RegistrationError, match="smoothness"):
+        estimate_height(np.ones((151, 4, 4)), DIRS, smoothness=-1)
