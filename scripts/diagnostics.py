@@ -17,7 +17,12 @@ if rule == "state_summary":
         err = diagnostics.read_errors_tsv(errors[state]) if state in errors else None
         rows[state] = diagnostics.state_summary(load_params(path), err)
     links = {s: [(label, f"{s}/{name}.html") for label, name in snakemake.params.scenes] for s in rows}
-    write_text(out.html, diagnostics.summary_html(rows, snakemake.wildcards.dataset, links))
+    heights = dict(zip(snakemake.params.states, snakemake.input.heights))
+    pools = dict(zip(snakemake.params.states, snakemake.input.pools))
+    detected = {s: diagnostics.detection_lines(pools.get(s), heights.get(s)) for s in rows}
+    for s, lines in detected.items():
+        print(f"{s}: " + " | ".join(lines))
+    write_text(out.html, diagnostics.summary_html(rows, snakemake.wildcards.dataset, links, detected))
     write_text(out.tsv, diagnostics.summary_tsv(rows))
 elif rule == "before_after":
     diagnostics.plot_before_after(load_params(snakemake.input.before), load_params(snakemake.input.after), out.png)

@@ -9,6 +9,7 @@ import pytest
 
 from pilefit.btf import CLEAN_EFFECTS, read_btf, synthesize_dataset
 from pilefit.fit import fit_block, fit_btf, fit_pairs, fit_terms, fit_tile, resolve_options
+from pilefit.fit.options import DETECT_DEFAULTS
 from pilefit.fit.state import pool_state
 from pilefit.fit.pool import (POOL_BLOCK, describe_pool, needs_pool, pool_blocks, read_pool,
                               view_noise, view_weights, write_pool)
@@ -247,6 +248,7 @@ def test_fit_command_pools_once_and_records_the_weights(btfs, tmp_path, capsys):
     assert "pooled estimates" in cap.out  # the closing line times them with the other steps
     tex = read_texture(out)
     recorded = json.loads(tex["_attributes"]["pilefit.pool"])
-    assert recorded == json.loads(json.dumps(pool_state(btf, resolve_options("fast", QUICK))))
+    # the command's own defaults: pair_weights auto (DETECT_DEFAULTS) under the --set terms
+    assert recorded == json.loads(json.dumps(pool_state(btf, resolve_options("fast", {**DETECT_DEFAULTS, **QUICK}))))
     kept = (tex["terms"].astype(int) & TERM_BITS["masking"]) > 0
     assert kept.any() and np.allclose(tex["masking"][kept], recorded["masking"], rtol=1e-6)

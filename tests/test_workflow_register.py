@@ -1,4 +1,4 @@
-"""The opt-in register stage in the DAG (dry runs) and one real run on a tiny synthetic dataset."""
+"""The register stage (on by default) in the DAG (dry runs) and one real run on a tiny synthetic dataset."""
 
 import numpy as np
 import pytest
@@ -7,9 +7,9 @@ import yaml
 from test_workflow import TINY, dry_run, snakemake, write_config
 
 
-def test_register_is_off_by_default_and_feeds_the_fit_when_on(tmp_path):
-    assert "register" not in dry_run(tmp_path, "textures")
-    cfg = write_config(tmp_path / "c.yaml", register={"enabled": True})
+def test_register_is_on_by_default_and_feeds_the_fit(tmp_path):
+    assert "register" not in dry_run(tmp_path, "textures")  # tests/data/tiny.yaml switches it off
+    cfg = write_config(tmp_path / "c.yaml", register=None)  # the schema's default: on
     counts = dry_run(tmp_path, "textures", configfile=cfg)
     n_states = len(yaml.safe_load(TINY.read_text())["states"])
     assert counts["register"] == n_states

@@ -46,7 +46,7 @@ from . import memory
 from .btf import read_btf
 from .btf.directions import dome1_directions
 from .config_schema import ConfigError, check_schema, check_section, load_schema
-from .fit.options import DEFAULTS, NDF_KNOBS, SPEED_KNOBS, resolve_options
+from .fit.options import DEFAULTS, DETECT_DEFAULTS, NDF_KNOBS, SPEED_KNOBS, resolve_options
 from .fit.pool import needs_pool, POOL_BLOCK
 from .fit.tile import fit_memory
 from .states import STATES, brushing_direction
@@ -297,7 +297,8 @@ def load_config(conf, schema_path):
         Every schema problem at once (NaN and infinities among them); else the first bad
         registration knob, effect, fitting option, work size or imported file.
     """
-    # only the keys written under `fit:` override the preset, not the schema's defaults
+    # only the keys written under `fit:` override the preset (over the detection defaults,
+    # DETECT_DEFAULTS), not the schema's defaults
     written = sorted(conf["fit"]) if isinstance(conf.get("fit"), dict) else []
     check_schema(conf, load_schema(schema_path), name=str(schema_path))
     _check_register(conf["register"])
@@ -305,7 +306,7 @@ def load_config(conf, schema_path):
         if "synthetic" in ds:
             _check_effects(name, ds["synthetic"])
     try:
-        options = resolve_options(conf["preset"], {k: conf["fit"][k] for k in written})
+        options = resolve_options(conf["preset"], {**DETECT_DEFAULTS, **{k: conf["fit"][k] for k in written}})
     except ValueError as exc:
         raise ConfigError(f"invalid config: fit: {exc}") from None
     states = tuple(s for s in STATES if s in conf["states"])

@@ -231,9 +231,11 @@ DIAG_PER_STATE = ["psnr", "glyphs", "tangents", "before_after", "histograms"]
 
 
 def fit_has_terms():
-    """The fit tries light-transport terms (`fit: {terms: ...}` other than none): the textures
-    carry the channels masking, multiscatter, lobe2, terms, and the diagnostics draw the terms map."""
-    return PIPELINE.options["terms"] != "none"
+    """The fit tries light-transport terms (`fit: {terms: ...}` other than none and auto): the textures
+    carry the channels masking, multiscatter, lobe2, terms, and the diagnostics draw the terms map.
+    With `auto` (the default) the state's pool decides after the workflow is parsed; the summary
+    page says what it switched on."""
+    return PIPELINE.options["terms"] not in ("none", "auto")
 
 
 def diagnostics_targets():

@@ -180,12 +180,24 @@ rule terms_map:
 
 
 rule state_summary:
-    """The page across states: PSNR, valid, converged, model counts, errors against the truth."""
+    """The page across states: PSNR, valid, converged, model counts, errors against the truth, and
+    what the detection switched on per state and why (registration, terms, view-noise pairs)."""
     input:
         params=lambda wc: [result("post", dataset=wc.dataset, state=s) for s in dataset_states(wc.dataset)],
         errors=lambda wc: (
             [result("errors", dataset=wc.dataset, state=s) for s in dataset_states(wc.dataset)]
             if dataset_kind(wc.dataset) == "synthetic"
+            else []
+        ),
+        # what the detection switched on and why (the register stage's height maps, the pools' decisions)
+        heights=lambda wc: (
+            [result("register_height", dataset=wc.dataset, state=s) for s in dataset_states(wc.dataset)]
+            if config["register"]["enabled"]
+            else []
+        ),
+        pools=lambda wc: (
+            [result("pool", dataset=wc.dataset, state=s) for s in dataset_states(wc.dataset)]
+            if PIPELINE.needs_pool()
             else []
         ),
     output:

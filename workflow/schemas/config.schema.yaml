@@ -51,8 +51,11 @@ definitions:
           effects:
             description: >
               effects the model does not contain (pilefit.btf.synth): null = the realistic defaults
-              (DEFAULT_EFFECTS: noise, shadowing, interreflection, parallax, DFMF compression); a mapping
-              = clean data (CLEAN_EFFECTS) with these effects switched on
+              (DEFAULT_EFFECTS: noise, shadowing, interreflection, whole-texel parallax, DFMF compression); a
+              mapping = clean data (CLEAN_EFFECTS) with these effects switched on. The built-in dataset of
+              config/config.yaml writes DEFAULT_EFFECTS out and adds height_field (physical parallax:
+              the pile's height field, compressed before any registration, as a capture is); its
+              whole-texel shift alone is effects null
             default: null
             oneOf:
               - type: "null"
@@ -100,7 +103,14 @@ properties:
     additionalProperties: {$ref: "#/definitions/dataset"}
     minProperties: 1
     default:
-      synthetic: {synthetic: {width: 64, height: 64, seed: 0, effects: null}}
+      # the built-in dataset of config/config.yaml: the realistic effects with a physical pile height field
+      synthetic:
+        synthetic:
+          width: 64
+          height: 64
+          seed: 0
+          effects: {noise: 0.01, noise_floor: 0.0002, shadowing: 0.5, interreflection: 0.05, parallax: 0.5,
+                    compression: 64, height_field: {amplitude: 2.0}}
   states:
     type: array
     description: brushing states to fit (default all eight, in the authors' order)
@@ -125,7 +135,8 @@ properties:
     default: {}
     description: >
       fitting knobs (pilefit.fit.options.DEFAULTS); only the keys written in the config file override
-      the preset, the defaults below are the library's
+      the preset, the defaults below are the library's, except terms and pair_weights, which the
+      pipeline (like pilefit fit) sets to auto unless written (pilefit.fit.options.DETECT_DEFAULTS)
     properties:
       n_pairs: {type: integer, minimum: 0, maximum: 10000000, default: 4096, description: "light-view pairs per texel for the least squares (0: all)"}
       holdout: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "held-out pairs per texel as a fraction of n_pairs, extra pairs never fitted, predicted for the psnr_holdout channel (0: none; n_pairs 0 leaves none)"}
@@ -140,12 +151,12 @@ properties:
       dtype: {type: string, enum: [float64, float32], default: float64, description: storage of the pairs}
       model_selection: {type: string, enum: [none, bic, psnr_target], default: none, description: per-texel model choice}
       psnr_target: {type: number, default: 30.0, description: "dB, for model_selection: psnr_target"}
-      terms: {type: string, pattern: "^(none|all|(masking|multiscatter|lobe2)([+,](masking|multiscatter|lobe2))*)$", default: none, description: "light-transport terms beyond eq. 5 tried per texel (docs/light-transport.md): none, masking, multiscatter, lobe2 (a second, broader specular lobe), all, or names joined by +"}
+      terms: {type: string, pattern: "^(none|all|auto|(masking|multiscatter|lobe2)([+,](masking|multiscatter|lobe2))*)$", default: auto, description: "light-transport terms beyond eq. 5 tried per texel (docs/light-transport.md): none, masking, multiscatter, lobe2 (a second, broader specular lobe), all, names joined by +, or auto (the pipeline's default, pilefit.fit.options.DETECT_DEFAULTS): the state's pooled subsample is fitted with every term and the tiles fit only those it shows to matter, eq. 5 alone otherwise"}
       term_selection: {type: string, enum: [bic, holdout, always], default: bic, description: "which texels keep a term: bic (it lowers the BIC), holdout (it predicts the held-out pairs better; needs holdout > 0), always (wherever identifiable)"}
       terms_ftol: {type: number, minimum: 0, default: 1.0e-6, description: "ftol of the terms fit (started from the converged eq. 5 solution; 1e-6: a third fewer iterations than 1e-10, no median error moved by more than 0.001 deg or 0.1 %)"}
       term_scope: {type: string, enum: [sample, texel], default: sample, description: "sample: one weight per term for the state (the median over a seeded subsample of term_pool_texels texels), fixed in every texel's fit; texel: each texel fits its own weights"}
       term_pool_texels: {type: integer, minimum: 1, maximum: 16777216, default: 64, description: "texels (seeded random 8 x 8 blocks) whose own fits give the state's pooled estimates: the term weights (term_scope: sample) and the view noise (pair_weights: view_noise)"}
-      pair_weights: {type: string, enum: [uniform, view_noise], default: uniform, description: "uniform: the fit pairs drawn uniformly (the paper's); view_noise: drawn by the inverse noise variance of their view's zenith angle, measured on the subsample of term_pool_texels (for registered, compressed data, whose grazing views are noisier)"}
+      pair_weights: {type: string, enum: [uniform, view_noise, auto], default: auto, description: "uniform: the fit pairs drawn uniformly (the paper's); view_noise: drawn by the inverse noise variance of their view's zenith angle, measured on the subsample of term_pool_texels (for registered, compressed data, whose grazing views are noisier); auto (the pipeline's default): view_noise where the subsample's noisiest view bin is at least twice as noisy as its quietest, uniform otherwise"}
       fresnel_ior: {type: "null", default: null, description: "must be null (F = 1, as the authors rendered)"}
       seed: {type: integer, minimum: 0, maximum: 9223372036854775807, default: 0, description: seed of every random choice, combined with the texel position}
       sigma_bounds:
@@ -181,10 +192,10 @@ properties:
     additionalProperties: false
     default: {}
     description: >
-      parallax registration before the fit (pilefit.parallax, docs/registration.md): per state, the
-      height map results/<dataset>/register/<state>.exr, through which the tiles read the BTF
+      parallax registration before the fit (pilefit.parallax, docs/registration.md), on by default: per
+      state, the height map results/<dataset>/register/<state>.exr, through which the tiles read the BTF
     properties:
-      enabled: {type: boolean, default: false, description: "estimate the height field and fit the BTF through it"}
+      enabled: {type: boolean, default: true, description: "estimate the height field and fit the BTF through it (on by default: on data without parallax the estimate declines, height 0, and the BTF is fitted as it is; false: no register stage)"}
       max_tan: {type: number, exclusiveMinimum: 0, maximum: 1000, default: 2.0, description: "only views with tan(theta_o) up to this vote for the height"}
       z_min: {type: number, minimum: -1000, maximum: 1000, default: -1.0, description: "lowest candidate height, texels"}
       z_max: {type: number, minimum: -1000, maximum: 1000, default: 5.0, description: "highest candidate height, texels (above z_min; at most 10000 candidates, (z_max - z_min) / z_step)"}

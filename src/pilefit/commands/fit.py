@@ -1,7 +1,12 @@
-"""``pilefit fit IN.btf -o OUT.exr [--preset NAME] [--set key=value ...] [--height H.exr]``: fit a BTF to a texture.
+"""``pilefit fit IN.btf -o OUT.exr [--preset NAME] [--set key=value ...] [--height H.exr | --no-register]``: fit a BTF to a texture.
 
 NDF (eq. 7-8), initial guess (eq. 9-12) and least squares (eq. 13-15) tile by tile, with
 the library code the pipeline's rules use (:func:`pilefit.fit.fit_btf`), then the
+post-processing of the pipeline unless ``--raw``. Like the pipeline, it detects what the data
+need: without ``--height`` the parallax is estimated in memory
+(:func:`pilefit.parallax.detect_parallax`, which declines on data without parallax), and
+``terms`` and ``pair_weights`` are ``auto`` unless set (:data:`pilefit.fit.options.DETECT_DEFAULTS`:
+the state's pooled subsample decides); the closing line says what was switched on and why. Then the
 post-processing of the pipeline (:func:`pilefit.post.postprocess_states`, paper section 4.3)
 unless ``--raw``; the texture is written atomically in the layout of ``docs/textures.md``
 plus the extra channels (rmse, iterations, converged, valid, model, stderr_*).
@@ -45,6 +50,9 @@ def register(sub):
     p.add_argument("--height", default=None, metavar="HEIGHT.exr",
                    help="read the BTF through this parallax height map (from pilefit register or the pipeline's "
                         "register stage; recorded in the EXR header)")
+    p.add_argument("--no-register", action="store_true",
+                   help="do not estimate the parallax (by default, without --height, it is estimated in memory and "
+                        "the BTF read through it where the estimate finds parallax)")
     p.add_argument("--raw", action="store_true",
                    help="keep the solver's bases (no post-processing; recorded in the EXR header)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -56,17 +64,21 @@ def run(args):
     import numpy as np
 
     from ..fit import fit_btf, resolve_options
+    from ..fit.options import DETECT_DEFAULTS, parse_override
     from ..fit.pairs import holdout_size
-    from ..fit.pool import describe_pool, needs_pool
+    from ..fit.pool import describe_auto, describe_pool, needs_pool, resolve_auto
     from ..fit.state import pool_state
     from ..fit.validity import validity_warning
-    from ..parallax import open_fitted
+    from ..parallax import describe_registration, detect_parallax, open_fitted
     from ..terms import describe_terms
     from ..textures import write_texture
 
     from ._guards import check_fit_memory, check_suffix, check_writable, refuse_overwrite
 
-    opts = resolve_options(args.preset, args.overrides)
+    if args.height and args.no_register:
+        raise ValueError("--height and --no-register exclude each other")
+    # the detection defaults under the user's --set (DETECT_DEFAULTS: terms, pair_weights auto)
+    opts = resolve_options(args.preset, {**DETECT_DEFAULTS, **dict(parse_override(o) for o in args.overrides)})
     refuse_overwrite(args.output, [args.btf] + ([args.height] if args.height else []))
     check_writable(args.output)
     check_suffix(args.output, (".exr",), "an OpenEXR texture")
@@ -80,6 +92,20 @@ def run(args):
             raise ValueError(f"{args.btf}: region {region} outside the {btf.width} x {btf.height} image")
     check_fit_memory(opts, btf, region, args.tile)
     t0 = time.perf_counter()
+    switched = []  # one line per detection: what was switched on and why
+    on = []  # what was switched on, short
+    if args.height:
+        switched.append(f"registration: read through {args.height}")
+        on.append("registration")
+    elif not args.no_register:  # the parallax estimate, in memory; the source itself where it declines
+        if not args.quiet:
+            print(f"parallax estimate {args.btf} ...", file=sys.stderr, flush=True)
+        btf_read = btf
+        btf, est = detect_parallax(btf)
+        switched.append(describe_registration(est["model"], est["note"], float(np.median(est["height"]))))
+        on += ["registration"] if btf is not btf_read else []
+        if not args.quiet:
+            print(switched[-1], file=sys.stderr)
 
     def progress(done, total):
         if not args.quiet:
@@ -99,12 +125,22 @@ def run(args):
         if not args.quiet:
             print(file=sys.stderr)
             print(describe_pool(pooled), file=sys.stderr)
+        switched += describe_auto(pooled)
+        fitted = resolve_auto(opts, pooled)
+        on += [f"terms {fitted['terms']}"] if opts["terms"] == "auto" and fitted["terms"] != "none" else []
+        on += ["view-noise pairs"] if opts["pair_weights"] == "auto" and fitted["pair_weights"] == "view_noise" else []
     params, timings = fit_btf(btf, opts, tile=args.tile, progress=progress, region=region, pooled=pooled)
     if not args.quiet:
         print(file=sys.stderr)
-    attrs = {"pilefit.options": json.dumps(opts, sort_keys=True, default=str), "pilefit.source": str(args.btf)}
+    # the options the tiles fitted (auto settings decided), the requested ones beside them
+    attrs = {"pilefit.options": json.dumps(resolve_auto(opts, pooled), sort_keys=True, default=str),
+             "pilefit.source": str(args.btf)}
+    if resolve_auto(opts, pooled) is not opts:
+        attrs["pilefit.options_requested"] = json.dumps(opts, sort_keys=True, default=str)
     if args.height:
         attrs["pilefit.height"] = str(args.height)
+    if switched:
+        attrs["pilefit.detected"] = " | ".join(switched)
     if pooled is not None:
         attrs["pilefit.pool"] = json.dumps(pooled, sort_keys=True)
     if not args.raw:  # the post-processing of the pipeline (section 4.3), for one state
@@ -134,7 +170,9 @@ def run(args):
     print(f"wrote {args.output}: {v.sum()}/{v.size} valid texels, median PSNR {med:.2f} dB, {held_text}, "
           + (f"pooled estimates {pool_s:.1f} s, " if pool_s is not None else "")
           + f"ndf {timings['ndf']:.1f} s, pairs {timings['pairs']:.1f} s, init {timings['init']:.1f} s, "
-          f"fit {timings['fit']:.1f} s")
+          f"fit {timings['fit']:.1f} s; switched on: {', '.join(on) or 'nothing'}")
+    for line in switched:  # what the detection switched on and why, one line each
+        print(f"  {line}")
     warning = validity_warning(params, str(args.btf))
     if warning:  # printed even with --quiet: the fit is not usable as it is
         print(warning, file=sys.stderr)

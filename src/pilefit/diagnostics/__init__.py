@@ -26,7 +26,7 @@ from .errors import parameter_errors, error_summary
 from .figures import to_srgb, preview_render, plot_before_after, plot_histograms, plot_error_maps, texture_preview, plot_render_comparison
 from .scenes import plot_psnr_map, glyph_mesh, plot_ellipsoid_glyphs, plot_tangent_field
 from .scales import choose_scale, histogram_bins, robust_range
-from .summary import read_errors_tsv, state_summary, summary_html, summary_tsv
+from .summary import detection_lines, read_errors_tsv, state_summary, summary_html, summary_tsv
 from .terms_map import plot_terms_map, term_summary
 
 __all__ = [
@@ -49,6 +49,7 @@ __all__ = [
     "state_summary",
     "read_errors_tsv",
     "summary_html",
+    "detection_lines",
     "summary_tsv",
     "plot_terms_map",
     "term_summary",

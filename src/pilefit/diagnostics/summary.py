@@ -155,7 +155,36 @@ def _model_codes(rows):
     return sorted(found | set(MODEL_NAMES)) if found else []
 
 
-def summary_html(rows, dataset, links=None):
+def detection_lines(pool=None, height=None):
+    """What the detection switched on for one state and why, one line each.
+
+    Parameters
+    ----------
+    pool : path, optional   the state's pooled estimates (``pool/<state>.json``,
+        :func:`pilefit.fit.pool.read_pool`); its ``auto`` decision gives the terms and pairs lines
+    height : path, optional   the state's height map (``register/<state>.exr``,
+        :func:`pilefit.parallax.read_height_map`); its model and note give the registration line
+
+    Returns
+    -------
+    list of str (empty where neither is given or nothing was decided). ValueError naming the
+    file where one is not what the stage writes.
+    """
+    # deferred: the readers pull in the parallax package and OpenEXR only for pages that need them
+    from ..fit.pool import describe_auto, read_pool
+    from ..parallax import describe_registration, read_height_map
+
+    out = []
+    if height is not None:
+        h, _, attrs = read_height_map(height)
+        out.append(describe_registration(attrs.get("pilefit.register.model", "height"),
+                                         attrs.get("pilefit.register.note", ""), float(np.median(h))))
+    if pool is not None:
+        out += describe_auto(read_pool(pool))
+    return out
+
+
+def summary_html(rows, dataset, links=None, detected=None):
     """One HTML page: a table with a row per state and a last row over all states.
 
     Parameters
@@ -163,6 +192,8 @@ def summary_html(rows, dataset, links=None):
     rows : dict {state: :func:`state_summary` result}, in display order
     dataset : str, the dataset's name (page title)
     links : dict {state: [(label, href), ...]}, optional -- per-state links (interactive scenes)
+    detected : dict {state: [line, ...]}, optional -- what the detection switched on per state
+        and why (:func:`detection_lines`), listed under the table
 
     Returns
     -------
@@ -257,6 +288,11 @@ def summary_html(rows, dataset, links=None):
                      "lobe: no specular albedo); median s, m and w over the texels that kept the term "
                      "(&ndash;: none did). All states: shares over all texels, medians of the state "
                      "medians. The maps are in each state's terms.png.")
+    if detected and any(detected.values()):
+        notes.append("Switched on by the detection (registration, light-transport terms, view-noise pairs; "
+                     "each declines where the data do not need it):<br>" + "<br>".join(
+                         f"<b>{html.escape(s)}</b>: " + html.escape(line)
+                         for s, lines in detected.items() for line in lines))
     if links:
         notes.append("The 3D links open self-contained interactive scenes (they work offline) when this "
                      "page is opened from its folder, results/&lt;dataset&gt;/diagnostics/; inside the "

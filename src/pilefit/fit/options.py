@@ -44,8 +44,12 @@ terms : str
     Light-transport terms beyond eq. 5 to try per texel (:mod:`pilefit.terms`): ``'none'``
     (eq. 5 alone, the paper's model), ``'masking'`` (grazing masking-shadowing),
     ``'multiscatter'`` (a multiple-scattering fill), ``'lobe2'`` (a second, broader specular
-    lobe), ``'all'``, or names joined by ``+``.
-    Each texel keeps a term only where ``term_selection`` says it pays
+    lobe), ``'all'``, names joined by ``+``, or ``'auto'``: the state's pooled subsample
+    (:func:`pilefit.fit.state.pool_state`) is fitted with every term and the tiles fit only the
+    terms it shows to matter (kept by at least half of the subsample and explaining at least
+    :data:`pilefit.fit.pool.AUTO_MIN_GAIN_DB` of its residual), eq. 5 alone otherwise
+    (:func:`pilefit.fit.pool.resolve_auto`); the default of ``pilefit fit`` and the pipeline,
+    :data:`DETECT_DEFAULTS`. Each texel keeps a term only where ``term_selection`` says it pays
     (:func:`pilefit.fit.terms_fit.fit_terms`); LM solver only.
 terms_ftol : float
     ``ftol`` of the terms fit (:func:`pilefit.fit.terms_fit.fit_terms`), which starts from
@@ -70,7 +74,9 @@ pair_weights : str
     ``'uniform'`` (the fit pairs drawn uniformly, the paper's) or ``'view_noise'`` (drawn with
     probability proportional to ``1 / rms^2`` of their view's zenith-angle bin, the rms noise
     measured on the subsample's residuals: inverse-variance weighting, for registered,
-    compressed data whose grazing views are noisier; :mod:`pilefit.fit.pool`).
+    compressed data whose grazing views are noisier; :mod:`pilefit.fit.pool`), or ``'auto'``:
+    ``'view_noise'`` where the subsample's noisiest view bin is at least
+    :data:`pilefit.fit.pool.AUTO_NOISE_RATIO` times its quietest, ``'uniform'`` otherwise.
 fresnel_ior : float or None
     Must be ``None`` (F = 1, as the authors rendered); a dielectric Fresnel factor is
     not supported by the compiled kernels and is rejected with a ValueError.
@@ -157,7 +163,13 @@ SPEED_KNOBS = ("chunk_texels", "threads")
 #: it reads). The per-tile fit reads every knob.
 NDF_KNOBS = ("ndf_resolution", "ndf_samples", "seed")
 
-__all__ += ["SPEED_KNOBS", "NDF_KNOBS"]
+#: What ``pilefit fit`` and the pipeline put over the preset unless the user sets the key: detect
+#: the light-transport terms and the view noise from the state's pooled subsample and switch
+#: them on only where the data need them (:func:`pilefit.fit.pool.resolve_auto`). The library's
+#: own :data:`DEFAULTS` stay the paper's eq. 5 with uniform pairs.
+DETECT_DEFAULTS = {"terms": "auto", "pair_weights": "auto"}
+
+__all__ += ["SPEED_KNOBS", "NDF_KNOBS", "DETECT_DEFAULTS"]
 
 _CHOICES = {
     "mode": ("rgb", "luminance"),
@@ -165,7 +177,7 @@ _CHOICES = {
     "model_selection": ("none", "bic", "psnr_target"),
     "term_selection": ("bic", "holdout", "always"),
     "term_scope": ("sample", "texel"),
-    "pair_weights": ("uniform", "view_noise"),
+    "pair_weights": ("uniform", "view_noise", "auto"),
 }
 
 
@@ -277,10 +289,13 @@ def resolve_options(preset=None, overrides=None):
         opts[key] = _as_type(key, value, DEFAULTS[key]) if key != "solver" else value
     opts["solver"] = _check_solver(opts["solver"])
     try:
-        opts["terms"] = "+".join(parse_terms(opts["terms"])) or "none"  # canonical spelling
+        if str(opts["terms"]).strip().lower() == "auto":  # decided per state from the pooled subsample
+            opts["terms"] = "auto"
+        else:
+            opts["terms"] = "+".join(parse_terms(opts["terms"])) or "none"  # canonical spelling
     except ValueError as exc:
         raise ValueError(f"option 'terms': {exc}") from None
-    if opts["terms"] != "none" and opts["solver"] != "lm":
+    if opts["terms"] not in ("none", "auto") and opts["solver"] != "lm":
         raise ValueError(f"option 'terms': the light-transport terms are fitted by the 'lm' solver only, "
                          f"not {opts['solver']!r}")
     for key, choices in _CHOICES.items():

@@ -14,6 +14,15 @@ per-tile fit it runs on the subsample; this module holds the pieces it is made o
   probability proportional to the inverse noise variance of their view
   (:func:`view_weights`): inverse-variance weighting by sampling, with the kernels unchanged.
 
+With ``terms: auto`` and / or ``pair_weights: auto`` (:data:`pilefit.fit.options.DETECT_DEFAULTS`,
+the defaults of ``pilefit fit`` and the pipeline) the same subsample also decides what the
+tiles fit (:func:`resolve_auto`): it is fitted with every term, and a term is switched on
+only where at least half of the subsample keeps it (its pooled weight is above 0) and it
+explains at least :data:`AUTO_MIN_GAIN_DB` of the subsample's residual; ``view_noise`` pairs
+only where the noisiest view bin is :data:`AUTO_NOISE_RATIO` times the quietest. On data
+without those effects only the subsample's fit runs and the tiles fit eq. 5 with uniform
+pairs, the same bit for bit as ``terms: none``, ``pair_weights: uniform``.
+
 The subsample is :func:`pool_blocks` (seeded random 8 x 8 blocks, ``term_pool_texels``
 texels), fitted by :func:`pilefit.fit.fit_block` with each texel's own weights and uniform
 pairs. :func:`write_pool` / :func:`read_pool` store the result as JSON (the pipeline's
@@ -28,10 +37,11 @@ import math
 import numpy as np
 
 from ..atomic import write_text
-from ..terms import TERM_BITS
+from ..terms import TERM_BITS, parse_terms
 from .pairs import tile_grid
 
-__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "needs_pool", "check_pooled", "pool_blocks", "zenith_bin", "view_noise",
+__all__ = ["POOL_BLOCK", "NOISE_EDGES_DEG", "AUTO_MIN_GAIN_DB", "AUTO_NOISE_RATIO", "needs_pool", "resolve_auto",
+           "decide_auto", "describe_auto", "check_pooled", "pool_blocks", "zenith_bin", "view_noise",
            "view_weights", "write_pool", "read_pool", "describe_pool"]
 
 #: Side of the blocks (texels) of the subsample the state's estimates come from.
@@ -43,17 +53,113 @@ POOL_BLOCK = 8
 NOISE_EDGES_DEG = (0.0, 15.0, 30.0, 45.0, 55.0, 65.0, 90.0)
 
 
+#: Least share of the pooled subsample's residual a term must explain for ``terms: auto`` to
+#: switch it on, dB: ``10 log10(RSS without the term / RSS with it)`` over the subsample's fit
+#: pairs, every other parameter as fitted. Measured on one 24 x 24 synthetic state
+#: (``benchmarks/bench_detect.py``): clean data 0.01 / 0.00 / 0.13 dB (masking / multiscatter /
+#: lobe2; none kept by half of the subsample), the registered default data 2.30 / 2.89 / 0.55 dB
+#: (lobe2 kept by fewer than half).
+AUTO_MIN_GAIN_DB = 0.1
+
+#: Least ratio of the noisiest to the quietest view zenith-angle bin (:func:`view_noise` of the
+#: subsample's residuals) for ``pair_weights: auto`` to draw the pairs by the views' noise;
+#: measured (as above): 1.54 on clean data, 3.55 on the registered default data.
+AUTO_NOISE_RATIO = 2.0
+
+
 def needs_pool(options):
     """Whether a fit with these options needs the state's pooled estimates
-    (:func:`pilefit.fit.state.pool_state`): light-transport terms with ``term_scope: sample``, or ``pair_weights: view_noise``."""
-    return (options["terms"] != "none" and options["term_scope"] == "sample") or options["pair_weights"] == "view_noise"
+    (:func:`pilefit.fit.state.pool_state`): light-transport terms with ``term_scope: sample``,
+    ``pair_weights: view_noise``, or either set to ``auto`` (decided from the subsample)."""
+    return ((options["terms"] != "none" and options["term_scope"] == "sample") or options["terms"] == "auto"
+            or options["pair_weights"] in ("view_noise", "auto"))
 
 
 def check_pooled(options, pooled):
     """ValueError unless the state's pooled estimates are given where ``options`` need them."""
     if needs_pool(options) and pooled is None:
-        raise ValueError("term_scope 'sample' (with terms) and pair_weights 'view_noise' need the state's pooled "
-                         "estimates (pooled=, from pilefit.fit.state.pool_state)")
+        raise ValueError("term_scope 'sample' (with terms), pair_weights 'view_noise' and the 'auto' settings need "
+                         "the state's pooled estimates (pooled=, from pilefit.fit.state.pool_state)")
+
+
+def decide_auto(options, gain_db, noise_rms, weights, unidentified):
+    """What ``terms: auto`` and ``pair_weights: auto`` switch on, from the pooled subsample.
+
+    Parameters
+    ----------
+    options : dict   resolved options (``terms``, ``pair_weights``, ``solver``)
+    gain_db : dict {term: float}   residual each term explains on the subsample, dB (0 where not fitted)
+    noise_rms : list of B floats or None   rms residual per view zenith-angle bin (:func:`view_noise`)
+    weights : dict {term: float}   pooled weights (0: fewer than half of the subsample keep the term)
+    unidentified : dict {term: bool}
+
+    Returns
+    -------
+    dict: ``terms`` (the canonical ``terms`` value the tiles fit, ``'none'`` when declined),
+    ``pair_weights`` (``'uniform'`` | ``'view_noise'``), ``gain_db`` {term: dB}, ``noise_ratio``
+    (noisiest over quietest bin; 1 without bins) and ``why_terms``, ``why_pairs`` (one line each).
+    Only the settings that were ``auto`` are decided; the others are returned as given.
+    """
+    out = {"terms": options["terms"], "pair_weights": options["pair_weights"],
+           "gain_db": {t: float(g) for t, g in gain_db.items()}, "noise_ratio": 1.0}
+    if options["terms"] == "auto":
+        if options["solver"] != "lm":
+            on, why = [], f"terms off: the light-transport terms need the 'lm' solver, not {options['solver']!r}"
+        else:
+            on = [t for t in TERM_BITS if weights.get(t, 0.0) > 0 and not unidentified.get(t, False)
+                  and gain_db.get(t, 0.0) >= AUTO_MIN_GAIN_DB]
+            seen = ", ".join(f"{t} {gain_db.get(t, 0.0):.2f} dB" for t in TERM_BITS)
+            why = (f"terms {'+'.join(on)} switched on: kept by at least half of the subsample and explaining "
+                   f">= {AUTO_MIN_GAIN_DB:g} dB of its residual ({seen})" if on else
+                   f"terms off: none is kept by half of the subsample and explains >= {AUTO_MIN_GAIN_DB:g} dB "
+                   f"of its residual ({seen})")
+        out["terms"] = "+".join(on) or "none"
+        out["why_terms"] = why
+    if options["pair_weights"] == "auto":
+        rms = [float(r) for r in (noise_rms or [])]
+        ratio = max(rms) / min(rms) if rms and min(rms) > 0 else 1.0
+        out["noise_ratio"] = float(ratio)
+        noisy = ratio >= AUTO_NOISE_RATIO
+        out["pair_weights"] = "view_noise" if noisy else "uniform"
+        out["why_pairs"] = (f"view-noise pairs switched on: the noisiest view zenith bin is {ratio:.2f} times the "
+                            f"quietest (>= {AUTO_NOISE_RATIO:g})" if noisy else
+                            f"uniform pairs: the view zenith bins' noise differs by {ratio:.2f} times "
+                            f"(< {AUTO_NOISE_RATIO:g})")
+    return out
+
+
+def resolve_auto(options, pooled):
+    """``options`` with ``terms: auto`` and ``pair_weights: auto`` replaced by the state's decision.
+
+    Parameters
+    ----------
+    options : dict   resolved options
+    pooled : dict or None   :func:`pilefit.fit.state.pool_state`'s result, holding ``auto``
+        (:func:`decide_auto`) when either setting was ``auto``
+
+    Returns
+    -------
+    dict: ``options`` itself where nothing is ``auto``, else a copy with the decided values.
+    ValueError where a setting is ``auto`` and ``pooled`` has no decision.
+    """
+    if options["terms"] != "auto" and options["pair_weights"] != "auto":
+        return options
+    check_pooled(options, pooled)
+    decided = pooled.get("auto") if isinstance(pooled, dict) else None
+    if not isinstance(decided, dict):
+        raise ValueError("terms / pair_weights 'auto': the pooled estimates hold no decision "
+                         "(pooled with other options?)")
+    out = dict(options)
+    for key in ("terms", "pair_weights"):
+        if out[key] == "auto":
+            out[key] = decided[key]
+    return out
+
+
+def describe_auto(pooled):
+    """The lines saying what ``auto`` switched on and why (:func:`decide_auto`), or [] without a decision."""
+    decided = (pooled or {}).get("auto") or {}
+    return [decided[k] for k in ("why_terms", "why_pairs") if decided.get(k)]
 
 
 def pool_blocks(width, height, n_texels, seed):
@@ -182,4 +288,13 @@ def read_pool(path):
                 and all(a < b for a, b in zip(edges, edges[1:]))):
             raise ValueError(f"{path}: 'view_noise' must hold increasing 'edges_deg' and one positive "
                              f"'rms' per bin, got {noise!r}")
+    decided = pooled.get("auto")
+    if decided is not None:
+        ok = isinstance(decided, dict) and decided.get("pair_weights") in ("uniform", "view_noise")
+        try:
+            ok = ok and "auto" != decided.get("terms") and (parse_terms(decided.get("terms")) is not None)
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ValueError(f"{path}: 'auto' must hold the decided 'terms' and 'pair_weights', got {decided!r}")
     return pooled

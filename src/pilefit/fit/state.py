@@ -14,9 +14,9 @@ import time
 import numpy as np
 
 from ..params import predict
-from ..terms import TERM_BITS, TERM_CHANNELS, UNIDENTIFIED_BITS, parse_terms
+from ..terms import TERM_BITS, TERM_CHANNELS, TERM_NAMES, UNIDENTIFIED_BITS, parse_terms
 from .pairs import read_pairs, tile_grid
-from .pool import NOISE_EDGES_DEG, needs_pool, pool_blocks, view_noise
+from .pool import NOISE_EDGES_DEG, decide_auto, needs_pool, pool_blocks, view_noise
 from .tile import fit_block
 
 __all__ = ["pool_state", "fit_btf"]
@@ -32,7 +32,11 @@ def pool_state(btf, options, progress=None):
     dropped it: a term that fewer than half of them keep is off (weight 0). A term that fewer
     than half of them can identify (too few grazing pairs, ks = 0, sigma near 1) is marked
     ``unidentified``. With ``pair_weights: view_noise`` the residuals of those fits give
-    the rms noise per view zenith-angle bin (:func:`view_noise`).
+    the rms noise per view zenith-angle bin (:func:`view_noise`). With ``terms: auto`` the
+    subsample is fitted with every term, and per term the residual it explains is measured (the
+    subsample's RSS with the term's weight set to 0 over that of its fit); with either setting
+    ``auto`` the decision (:func:`pilefit.fit.pool.decide_auto`) is stored as ``auto``, which
+    the tiles apply (:func:`pilefit.fit.pool.resolve_auto`).
 
     Parameters
     ----------
@@ -45,21 +49,34 @@ def pool_state(btf, options, progress=None):
     dict: ``masking``, ``multiscatter``, ``lobe2`` (floats, 0 when off or not requested),
     ``unidentified`` {term: bool}, ``kept_share`` {term: share of the valid subsample
     texels keeping it}, ``texels`` (valid texels of the subsample), ``blocks`` (list of
-    ``[x0, y0, w, h]``), ``view_noise`` (``{"edges_deg": [...], "rms": [...]}`` or None).
+    ``[x0, y0, w, h]``), ``view_noise`` (``{"edges_deg": [...], "rms": [...]}`` or None) and,
+    with ``terms`` or ``pair_weights`` ``auto``, ``auto`` (:func:`pilefit.fit.pool.decide_auto`).
     """
-    names = parse_terms(options["terms"])
+    auto_terms = options["terms"] == "auto" and options["solver"] == "lm"
+    names = TERM_NAMES if auto_terms else parse_terms("none" if options["terms"] == "auto" else options["terms"])
     blocks = pool_blocks(btf.width, btf.height, options["term_pool_texels"], options["seed"])
-    own = dict(options, term_scope="texel", pair_weights="uniform")
-    noisy = options["pair_weights"] == "view_noise"
+    own = dict(options, terms="+".join(names) or "none", term_scope="texel", pair_weights="uniform")
+    noisy = options["pair_weights"] in ("view_noise", "auto")
+    decide = options["terms"] == "auto" or options["pair_weights"] == "auto"
+    rss = {"full": 0.0, **{t: 0.0 for t in names}}  # residual sums of squares with and without each term
     fits, res, wos, done, total = [], [], [], 0, sum(b[2] * b[3] for b in blocks)
     for (x, y, w, h) in blocks:
         f = {k: np.asarray(v).reshape(w * h, *np.shape(v)[2:]) for k, v in fit_block(btf, x, y, w, h, own).items()}
         fits.append({k: f[k] for k in ("valid", "terms", *TERM_CHANNELS.values()) if k in f})
-        if noisy:  # the residuals of the valid texels at their own fit pairs
+        if noisy or auto_terms:  # the residuals of the valid texels at their own fit pairs
             wi, wo, vals = read_pairs(btf, x, y, w, h, own)
             ok = f["valid"] > 0
-            res.append(np.asarray(vals, np.float64)[ok] - predict(wi[ok], wo[ok], {k: v[ok] for k, v in f.items()}))
-            wos.append(wo[ok])
+            fv = {k: v[ok] for k, v in f.items()}
+            meas = np.asarray(vals, np.float64)[ok]
+            r = meas - predict(wi[ok], wo[ok], fv)
+            if noisy:
+                res.append(r)
+                wos.append(wo[ok])
+            if auto_terms:
+                rss["full"] += float(np.nansum(np.square(r)))
+                for t in names:  # the same fit with term t switched off: what the term explains
+                    rss[t] += float(np.nansum(np.square(meas - predict(wi[ok], wo[ok], dict(fv, **{
+                        TERM_CHANNELS[t]: np.zeros_like(fv[TERM_CHANNELS[t]])})))))
         done += w * h
         if progress is not None:
             progress(done, total)
@@ -82,6 +99,12 @@ def pool_state(btf, options, progress=None):
         wo = np.concatenate(wos) if wos else np.zeros((0, 0, 3))
         r = np.concatenate(res) if res else np.zeros((0, 0, 3))
         out["view_noise"] = {"edges_deg": list(NOISE_EDGES_DEG), "rms": view_noise(wo, r)}
+    if decide:
+        # guard: an exact fit (RSS 0) explains nothing more with a term
+        gain = {t: (10.0 * np.log10(rss[t] / rss["full"]) if rss["full"] > 0 and rss[t] > 0 else 0.0) for t in names}
+        out["auto"] = decide_auto(options, gain, (out["view_noise"] or {}).get("rms"),
+                                  {t: out[t] for t in TERM_BITS}, out["unidentified"])
+    return out
     return out
 
 

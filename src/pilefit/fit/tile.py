@@ -20,7 +20,7 @@ from .core import fit_pairs, prepare_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
 from .pairs import holdout_size, read_holdout, read_pairs, row_chunks, tile_grid
-from .pool import check_pooled, view_weights
+from .pool import check_pooled, resolve_auto, view_weights
 from .select import select_models
 from .terms_fit import fit_terms
 
@@ -54,6 +54,7 @@ def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None,
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
     """
     check_pooled(options, pooled)
+    options = resolve_auto(options, pooled)  # terms / pair_weights 'auto': the state's decision
     vw = None
     if options["pair_weights"] == "view_noise":  # pairs drawn by the inverse noise variance of their view
         if not pooled.get("view_noise"):  # guard: estimates pooled with pair_weights 'uniform'
@@ -124,6 +125,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     one chunk of pairs and the solver's arrays (:func:`fit_memory`).
     """
     check_pooled(options, pooled)  # before any work: the caller owes the state's estimates
+    options = resolve_auto(options, pooled)
     t0 = time.perf_counter()
     nd = estimate_ndf(btf, x0, y0, w, h, options)
     t1 = time.perf_counter()

@@ -29,6 +29,7 @@ _WHERE = {
     "refine_view_shifts": "refine", "MIN_VIEW_GAIN": "refine",
     "register_values": "resample", "register_block": "resample", "btf_view_images": "resample",
     "write_height_map": "resample", "register_btf_file": "resample",
+    "detect_parallax": "resample", "describe_registration": "resample",
     "read_height_map": "heightmap", "check_height_map": "heightmap", "source_record": "heightmap",
     "height_bound": "heightmap", "HeightMapWarning": "heightmap", "SOURCE_HEAD_BYTES": "heightmap",
     "RegisteredBTF": "read", "open_fitted": "read", "TEXELS_PER_READ": "read",

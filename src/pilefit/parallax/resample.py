@@ -18,7 +18,7 @@ from ..btf.dfmf_write import write_btf
 from ..textures import write_texture
 from .estimate import estimate_height
 from .heightmap import source_record
-from .read import open_fitted
+from .read import RegisteredBTF, open_fitted
 from .sampling import _check_height, view_images
 from .taps import RegistrationError, registration_taps, view_shifts, whole_views
 
@@ -141,6 +141,43 @@ def write_height_map(btf, out_height, progress=None, **estimate_kw):
     write_texture(out_height, {k: est[k].astype(np.float32) for k in ("height", "relative", "confidence")},
                   attributes=attrs, require=())
     return est
+
+
+def describe_registration(model, note, median_height=None):
+    """One line saying what the registration switched on and why.
+
+    Parameters
+    ----------
+    model : str   ``'none'`` | ``'height'`` | ``'whole-texel'`` (:func:`estimate_height`)
+    note : str    the estimate's note (why)
+    median_height : float, optional   median height, texels
+    """
+    if model == "none":
+        return f"registration declined (the BTF is fitted as it is): {note}"
+    h = f", median height {median_height:.2f} texels" if median_height is not None else ""
+    return f"registration switched on (model {model}{h}): {note}"
+
+
+def detect_parallax(btf, **estimate_kw):
+    """Estimate the parallax of a BTF in memory and give back what a fit should read.
+
+    The ``register`` stage without the file (:func:`write_height_map`'s estimate, borders
+    clamped): where the estimate declines (model ``'none'``: no parallax, height 0) the BTF
+    itself, else the BTF through the estimated height map (:class:`pilefit.parallax.RegisteredBTF`).
+
+    Parameters
+    ----------
+    btf : pilefit.btf.BTF
+    estimate_kw : options of :func:`estimate_height` (``mode`` is ``'nearest'``)
+
+    Returns
+    -------
+    (fitted, est): ``fitted`` the BTF or its registered view, ``est`` :func:`estimate_height`'s result.
+    """
+    est = estimate_height(btf_view_images(btf), btf.views, mode="nearest", **estimate_kw)
+    if est["model"] == "none" or not (np.any(est["height"]) or np.any(est["view_offset"])):
+        return btf, est
+    return RegisteredBTF(btf, est["height"], est["view_offset"]), est
 
 
 def register_btf_file(btf, out_btf, out_height, block=32, progress=None, **estimate_kw):
