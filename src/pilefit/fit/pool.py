@@ -63,8 +63,9 @@ AUTO_MIN_GAIN_DB = 0.1
 
 #: Least ratio of the noisiest to the quietest view zenith-angle bin (:func:`view_noise` of the
 #: subsample's residuals) for ``pair_weights: auto`` to draw the pairs by the views' noise;
-#: measured (as above): 1.54 on clean data, 3.55 on the registered default data.
-AUTO_NOISE_RATIO = 2.0
+#: measured (as above): 1.37-1.54 on clean data (32 x 32, 24 x 24), 1.91 on the registered
+#: built-in capture-like data (32 x 32), 3.55 on the registered whole-texel default data.
+AUTO_NOISE_RATIO = 1.7
 
 
 def needs_pool(options):
