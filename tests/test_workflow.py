@@ -69,11 +69,12 @@ def dry_run(workdir, *targets, configfile=TINY, extra=()):
 
 
 def test_schema_fit_defaults_are_the_library_defaults():
-    from pilefit.fit.options import DEFAULTS
+    """The library's defaults, under the detection defaults the pipeline and pilefit fit put over them."""
+    from pilefit.fit.options import DEFAULTS, DETECT_DEFAULTS
 
     fit = yaml.safe_load(SCHEMA.read_text())["properties"]["fit"]["properties"]
     schema_defaults = {k: v["default"] for k, v in fit.items()}
-    lib = {k: list(v) if isinstance(v, tuple) else v for k, v in DEFAULTS.items()}
+    lib = {k: list(v) if isinstance(v, tuple) else v for k, v in {**DEFAULTS, **DETECT_DEFAULTS}.items()}
     assert schema_defaults == lib
 
 
