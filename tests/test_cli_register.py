@@ -31,13 +31,13 @@ def test_register_then_fit_through_the_height_map(shifted_btf, capsys):
     # the fit through the map beats the fit of the file as it is (so --height is read and used)
     truth = read_texture(d / "data" / "truth" / "center_right.exr")
     err = {}
-    for name, extra in (("registered", ["--height", str(h)]), ("as is", [])):
+    for name, extra in (("registered", ["--height", str(h)]), ("as is", ["--no-register"])):
         t = d / f"t_{name[:2]}.exr"
         assert main(["fit", str(btf), "-o", str(t), "--preset", "fast", "--region", "4", "4", "4", "4", "--quiet"]
                     + extra) == 0
         fit = read_texture(t)
         assert np.all(np.isfinite(fit["sigma"])) and np.all(np.isfinite(fit["basis"]))
-        if extra:
+        if name == "registered":
             assert fit["_attributes"]["pilefit.height"] == str(h)
         crop = {k: truth[k][4:8, 4:8] for k in ("basis", "sigma", "ks", "kd")}
         e = parameter_errors({k: fit[k][4:8, 4:8] if fit[k].shape[0] == 12 else fit[k] for k in crop}, crop)

@@ -69,7 +69,7 @@ def test_register_run_writes_the_height_and_fits_the_btf_through_it(tmp_path):
     full = read_texture(res / "btf" / "truth" / "top_right.exr")
     crop = {k: full[k][4:12, 4:12] for k in ("basis", "sigma", "ks", "kd")}
     med = {}
-    for name, extra in (("registered", ["--height", str(res / "register" / "top_right.exr")]), ("as is", [])):
+    for name, extra in (("registered", ["--height", str(res / "register" / "top_right.exr")]), ("as is", ["--no-register"])):
         out = tmp_path / f"fit_{len(extra)}.exr"
         assert main(["fit", str(res / "btf" / "top_right.btf"), "-o", str(out), "--preset", "fast", "--region",
                      "4", "4", "8", "8", "--quiet"] + extra) == 0
