@@ -69,7 +69,9 @@ def run(args):
     from ..fit.pool import describe_auto, describe_pool, needs_pool, resolve_auto
     from ..fit.state import pool_state
     from ..fit.validity import validity_warning
+    from ..fit.register_check import registration_steps
     from ..parallax import describe_registration, detect_parallax, open_fitted
+    from .registration import KNOBS as REGISTER_KNOBS
     from ..terms import describe_terms
     from ..textures import write_texture
 
@@ -101,7 +103,8 @@ def run(args):
         if not args.quiet:
             print(f"parallax estimate {args.btf} ...", file=sys.stderr, flush=True)
         btf_read = btf
-        btf, est = detect_parallax(btf)
+        kw, select = registration_steps(REGISTER_KNOBS)
+        btf, est = detect_parallax(btf, select=select, **kw)
         switched.append(describe_registration(est["model"], est["note"], float(np.median(est["height"]))))
         on += ["registration"] if btf is not btf_read else []
         if not args.quiet:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 #: The estimate's knobs (the config's ``register`` section), their types and defaults.
 KNOBS = {"max_tan": 2.0, "z_min": -1.0, "z_max": 5.0, "z_step": 0.1, "window": 0.5, "min_confidence": 0.05,
-         "min_gain": 0.3, "view_search": 0.6, "smoothness": 0.2}
+         "min_gain": 0.3, "view_search": 0.6, "smoothness": 0.2, "min_fit_gain_db": 0.5, "fit_check_texels": 64}
 
 
 def register(sub):
@@ -54,6 +54,7 @@ def parse_knobs(items):
 def run(args):
     # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf import read_btf
+    from ..fit.register_check import registration_steps
     from ..parallax import write_height_map
 
     from ._guards import check_suffix, check_writable, refuse_overwrite
@@ -63,10 +64,8 @@ def run(args):
     check_writable(args.output)
     check_suffix(args.output, (".exr",), "an OpenEXR texture")
     btf = read_btf(args.btf)
-    est = write_height_map(btf, args.output, max_tan=k["max_tan"], z_range=(k["z_min"], k["z_max"]),
-                           z_step=k["z_step"], window=k["window"], min_confidence=k["min_confidence"],
-                           min_gain=k["min_gain"], view_search=k["view_search"],
-                           smoothness=k["smoothness"])
+    kw, select = registration_steps(k)
+    est = write_height_map(btf, args.output, select=select, **kw)
     print(f"wrote {args.output}: model {est['model']}, plane offset {est['offset']:.3f} texels, tilt "
           f"{est['tilt'][0]:+.4f} {est['tilt'][1]:+.4f}, {est['views_used']} views; {est['note']}")
     return 0

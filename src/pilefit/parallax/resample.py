@@ -103,7 +103,7 @@ def btf_view_images(btf):
     return np.where(np.isfinite(img), img, 0.0)
 
 
-def write_height_map(btf, out_height, progress=None, **estimate_kw):
+def write_height_map(btf, out_height, progress=None, select=None, **estimate_kw):
     """The pipeline's ``register`` stage: a BTF file in, its height map out (a texture).
 
     Estimates the height (:func:`estimate_height`, ``mode='nearest'``: measured images are not
@@ -120,6 +120,8 @@ def write_height_map(btf, out_height, progress=None, **estimate_kw):
     btf : pilefit.btf.BTF or path
     out_height : path
     progress : callable(str), optional   one line per step.
+    select : callable, optional   as :func:`detect_parallax`'s (a declined estimate is written
+        as height 0, model ``'none'``, with its note).
     estimate_kw : options of :func:`estimate_height` (``mode`` is ``'nearest'``).
 
     Returns
@@ -128,7 +130,7 @@ def write_height_map(btf, out_height, progress=None, **estimate_kw):
     """
 
     src = read_btf(btf) if not hasattr(btf, "block") else btf
-    est = estimate_height(btf_view_images(src), src.views, mode="nearest", **estimate_kw)
+    _, est = detect_parallax(src, select=select, **estimate_kw)
     (progress or (lambda s: None))(
         f"height: median {np.median(est['height']):.3f} texels, plane offset {est['offset']:.3f}, "
         f"tilt {est['tilt'][0]:+.4f} {est['tilt'][1]:+.4f}; {est['note']}")
@@ -158,7 +160,7 @@ def describe_registration(model, note, median_height=None):
     return f"registration switched on (model {model}{h}): {note}"
 
 
-def detect_parallax(btf, **estimate_kw):
+def detect_parallax(btf, select=None, **estimate_kw):
     """Estimate the parallax of a BTF in memory and give back what a fit should read.
 
     The ``register`` stage without the file (:func:`write_height_map`'s estimate, borders
@@ -168,6 +170,9 @@ def detect_parallax(btf, **estimate_kw):
     Parameters
     ----------
     btf : pilefit.btf.BTF
+    select : callable(btf, registered, est) -> est, optional   the second opinion on an
+        estimate that found parallax (:func:`pilefit.fit.register_check.check_registration`:
+        does a fit through it gain?); its model ``'none'`` declines.
     estimate_kw : options of :func:`estimate_height` (``mode`` is ``'nearest'``)
 
     Returns
@@ -177,7 +182,12 @@ def detect_parallax(btf, **estimate_kw):
     est = estimate_height(btf_view_images(btf), btf.views, mode="nearest", **estimate_kw)
     if est["model"] == "none" or not (np.any(est["height"]) or np.any(est["view_offset"])):
         return btf, est
-    return RegisteredBTF(btf, est["height"], est["view_offset"]), est
+    reg = RegisteredBTF(btf, est["height"], est["view_offset"])
+    if select is not None:
+        est = select(btf, reg, est)
+        if est["model"] == "none":
+            return btf, est
+    return reg, est
 
 
 def register_btf_file(btf, out_btf, out_height, block=32, progress=None, **estimate_kw):
