@@ -205,6 +205,7 @@ properties:
       min_gain: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "below this median cost gain over no parallax the height is 0 (the BTF is left as it is)"}
       smoothness: {type: number, minimum: 0, maximum: 100, default: 0.2, description: "weight of the height estimate's smoothness prior (texels without a confident cost minimum, or with it on a search bound, take their neighbours' heights); 0: per-texel minima, the plane where not confident"}
       view_search: {type: number, minimum: 0, maximum: 4, default: 0.6, description: "radius of the per-view refinement of the shift, texels (whole texels where the data were shifted by whole texels); 0: off"}
+      contrast_window: {type: number, minimum: 0, maximum: 64, default: 2.0, description: "the views vote with the local contrast of their log images (this Gaussian standard deviation, texels), which removes the view-dependent shading of the fibres; 0: with the images themselves"}
       min_fit_gain_db: {type: number, minimum: -100, maximum: 100, default: 0.5, description: "the height map is kept only where a subsample fitted through it gains at least this median held-out PSNR over the BTF as it is, dB (else height 0: the cross-view estimate is fooled by fine-grained texture)"}
       fit_check_texels: {type: integer, minimum: 0, maximum: 4096, default: 64, description: "texels of that subsample (the fast preset, eq. 5 alone); 0: no check, the cross-view estimate decides alone"}
   outputs:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 #: The estimate's knobs (the config's ``register`` section), their types and defaults.
 KNOBS = {"max_tan": 2.0, "z_min": -1.0, "z_max": 5.0, "z_step": 0.1, "window": 0.5, "min_confidence": 0.05,
-         "min_gain": 0.3, "view_search": 0.6, "smoothness": 0.2, "min_fit_gain_db": 0.5, "fit_check_texels": 64}
+         "min_gain": 0.3, "view_search": 0.6, "smoothness": 0.2, "contrast_window": 2.0, "min_fit_gain_db": 0.5, "fit_check_texels": 64}
 
 
 def register(sub):

@@ -109,7 +109,7 @@ def registration_steps(knobs):
     k.pop("enabled", None)
     kw = dict(max_tan=k["max_tan"], z_range=(k["z_min"], k["z_max"]), z_step=k["z_step"], window=k["window"],
               min_confidence=k["min_confidence"], min_gain=k["min_gain"], view_search=k["view_search"],
-              smoothness=k["smoothness"])
+              smoothness=k["smoothness"], contrast_window=k["contrast_window"])
 
     def select(plain, registered, est):
         return check_registration(plain, registered, est, min_fit_gain_db=gain, n_texels=n)

@@ -57,7 +57,7 @@ from .sampling import _tap, view_images
 from .taps import RegistrationError, view_shifts
 from .visibility import visible_views
 
-__all__ = ["estimate_height", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
+__all__ = ["estimate_height", "local_contrast", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
 
 
 def cost_volume(norm, t, zs, window, wrap, seen=None):
@@ -157,8 +157,38 @@ def smooth_heights(z, weight, smoothness, wrap):
     return np.clip(spsolve(M.tocsc(), rhs).reshape(H, W), z.min(), z.max())
 
 
+def local_contrast(images, sigma, wrap):
+    """Local contrast of per-view images: the log image less its local mean, over its local spread.
+
+    Parameters
+    ----------
+    images : (V, h, w) float, finite, >= 0 (light-averaged radiance per view).
+    sigma : float > 0   Gaussian standard deviation of the local mean and spread, texels.
+    wrap : bool   periodic images (else clamped at the border).
+
+    Returns
+    -------
+    (V, h, w) float64 ``(L - G L) / sqrt(G (L - G L)^2 + 1e-6)``, ``L = log max(image, 1e-6 max)``.
+
+    The view-dependent shading of a fibre (a texel brighter in the views its lobe faces) scales
+    the radiance of neighbouring texels differently per view; in the log it is an offset, and a
+    smooth one the local mean removes, so what the views share (the texture's layout) dominates
+    the cross-view cost. Measured on a 32 x 32 crop of a real Alcantara fit under a 0.5-2 texel
+    height field (K = 64, the default effects): median height error 0.39 -> 0.29 texel; on the
+    built-in synthetic fabric 0.166 -> 0.168 (docs/registration.md).
+    """
+    imgs = np.asarray(images, dtype=np.float64)
+    floor = 1e-6 * np.maximum(np.abs(imgs).reshape(len(imgs), -1).max(axis=1), 1e-300)
+    log = np.log(np.maximum(imgs, floor[:, None, None]))  # guard: zeros and negatives (noise) clamped
+    mode = "wrap" if wrap else "nearest"
+    mean = gaussian_filter(log, (0, sigma, sigma), mode=mode)
+    dev = log - mean
+    return dev / np.sqrt(gaussian_filter(dev * dev, (0, sigma, sigma), mode=mode) + 1e-6)
+
+
 def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1, window=0.5,
-                    mode="nearest", min_confidence=0.05, min_gain=0.3, view_search=0.6, smoothness=0.2):
+                    mode="nearest", min_confidence=0.05, min_gain=0.3, view_search=0.6, smoothness=0.2,
+                    contrast_window=2.0):
     """Per-texel height above the rectification plane from cross-view consistency.
 
     Parameters
@@ -186,6 +216,10 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
         texels and their 4-neighbours, ``z`` the sub-texel minimum of each texel's cost and
         ``conf`` its confidence (0 where the cost has no minimum inside the search range);
         0: the per-texel minima, the plane where they are not confident.
+    contrast_window : float >= 0   the views vote with their local contrast
+        (:func:`local_contrast`, this Gaussian standard deviation in texels); 0: with the
+        light-averaged images themselves. Which views vote (those with texture) is decided on the
+        images either way.
 
     Returns
     -------
@@ -239,7 +273,16 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     if use.sum() < 2 or not np.any(tan[use] > 1e-9):
         return dict(flat_out, note="fewer than two textured views with tan(theta_o) <= max_tan (or none "
                                    "tilted): nothing to register, height set to 0")
-    norm = (imgs[use] - imgs[use].reshape(use.sum(), -1).mean(1)[:, None, None]) / std[use][:, None, None]
+    if not (contrast_window >= 0 and math.isfinite(contrast_window)):
+        raise RegistrationError(f"contrast_window must be a finite number >= 0, got {contrast_window}")
+    feat, fstd = imgs[use], std[use]
+    if contrast_window > 0:
+        feat = local_contrast(feat, contrast_window, mode == "wrap")
+        fstd = feat.reshape(len(feat), -1).std(axis=1)
+        if not np.all(fstd > 0):  # guard: a view without local contrast votes with its image
+            raw = ~(fstd > 0)
+            feat[raw], fstd[raw] = imgs[use][raw], std[use][raw]
+    norm = (feat - feat.reshape(len(feat), -1).mean(1)[:, None, None]) / fstd[:, None, None]
     tu = np.ascontiguousarray(t[use], dtype=np.float64)
     zs = np.arange(zmin, zmax + 0.5 * z_step, z_step)
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
