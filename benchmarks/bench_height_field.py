@@ -34,13 +34,14 @@ from pathlib import Path
 import numpy as np
 
 from pilefit.btf import read_btf
-from pilefit.btf.synth import synthesize_dataset
+from pilefit.btf.synth import fits_to_params, synthesize_dataset, write_rendered_btf
+from pilefit.btf.synth_height import height_map, resolve_height_field
 from pilefit.btf.synth_render import DEFAULT_EFFECTS
 from pilefit.diagnostics import parameter_errors
 from pilefit.fit import fit_btf
 from pilefit.fit.options import resolve_options
 from pilefit.parallax import RegisteredBTF, read_height_map, write_height_map
-from pilefit.textures import read_texture
+from pilefit.textures import read_texture, write_texture
 
 TARGETS = {"normal": 2.0, "tangent": 3.0, "sigma": 0.06, "ks": 0.12, "held-out": 30.0, "held-out >= 20 dB": 0.99,
            "height": 0.15, "cost": 2.0}
@@ -75,11 +76,25 @@ def main(argv=None):
     ap.add_argument("--state", default="center_right")
     ap.add_argument("--preset", default="balanced")
     ap.add_argument("--work", type=Path, default=None, help="keep the synthetic data here (reused when present)")
+    ap.add_argument("--real", type=Path, default=None, metavar="FITS.npz",
+                    help="the truth: a --size crop (from the top left) of this real fit file, e.g. "
+                         "the Alcantara top_left.npz, instead of the built-in fabric")
+    ap.add_argument("--contrast-window", type=float, default=2.0, help="the estimate's contrast_window")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         work = a.work or Path(tmp)
-        data = work / f"hf{a.size}-a{a.amplitude:g}-s{a.seed}"
+        data = work / f"hf{a.size}-a{a.amplitude:g}-s{a.seed}{'-' + a.real.stem if a.real else ''}"
         btf_path, truth_path = data / f"{a.state}.btf", data / "truth" / f"{a.state}.exr"
+        if a.real and not btf_path.exists():  # a real fit's crop under the same height field and effects
+            t0 = time.perf_counter()
+            truth_path.parent.mkdir(parents=True, exist_ok=True)
+            eff = dict(DEFAULT_EFFECTS, height_field={"amplitude": a.amplitude, "seed": a.seed})
+            params = fits_to_params(a.real, crop=(0, 0, a.size, a.size))
+            res = write_rendered_btf(btf_path, params, effects=eff, seed=a.seed, n_components=eff["compression"])
+            hf = resolve_height_field(eff["height_field"])
+            true = height_map(a.size, a.size, hf["amplitude"], hf["seed"], hf["tilt"], offset=eff["parallax"])
+            write_texture(truth_path, dict(params, psnr=res["psnr"], height=true.astype(np.float32)))
+            print(f"rendered the {a.size} x {a.size} crop of {a.real} in {time.perf_counter() - t0:.1f} s", flush=True)
         if not btf_path.exists():
             t0 = time.perf_counter()
             synthesize_dataset(data, width=a.size, height=a.size, states=[a.state], seed=a.seed,
@@ -89,7 +104,7 @@ def main(argv=None):
         true_h = np.asarray(truth["height"], dtype=np.float64)
         src = read_btf(btf_path)
         t0 = time.perf_counter()
-        est = write_height_map(src, work / "height.exr")
+        est = write_height_map(src, work / "height.exr", contrast_window=a.contrast_window)
         t_reg = time.perf_counter() - t0
         h, e, _ = read_height_map(work / "height.exr", src)
         err = np.abs(h - true_h)
