@@ -107,3 +107,28 @@ def test_exposure_is_finite_and_bounded(texture, tmp_path, capsys):
         img = render.tonemap(np.array([[[1e300, 0.5, 0.0]]]), 64, "reinhard")
         assert img.tolist() == [[[255, 255, 0]]]
         assert render.tonemap(np.full((1, 1, 3), 1e-3), -64).tolist() == [[[0, 0, 0]]]
+
+
+def test_parallax_estimate_memory_bounds_what_it_holds(capsys, tmp_path, small_btf, monkeypatch):
+    import tracemalloc
+
+    from scipy.ndimage import gaussian_filter
+
+    from pilefit.btf import dome1_directions
+    from pilefit.parallax import estimate_height, estimate_memory
+
+    views = dome1_directions()
+    imgs = np.exp(gaussian_filter(np.random.default_rng(0).standard_normal((151, 24, 24)), (0, 1, 1)))
+    estimate_height(imgs, views, view_search=0)  # compiled before the trace
+    tracemalloc.start()
+    estimate_height(imgs, views)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    need = estimate_memory(24, 24, 151)
+    assert need == 24 * 24 * 8 * (5 * 151 + 3 * 61)
+    assert 0.6 * need < peak <= need, (peak, need)  # measured 6.19 kB per texel against 7.5
+    # pilefit register and pilefit fit's in-memory estimate refuse a machine too small for it
+    monkeypatch.setattr(memory, "available_memory", lambda: 1000)
+    assert main(["register", str(small_btf), "-o", str(tmp_path / "h.exr")]) == 2
+    assert "the parallax estimate (4 x 3 texels, 4 views) needs ~" in one_line_error(capsys, "register")
+    assert not (tmp_path / "h.exr").exists()

@@ -161,6 +161,18 @@ def check_finite_range(value, name, lo, hi):
     return v
 
 
+def check_register_memory(btf, knobs):
+    """:func:`check_memory` for the parallax estimate of a whole BTF (:func:`pilefit.parallax.estimate_memory`).
+
+    ``knobs`` the checked ``register`` knobs (their ``z_min``, ``z_max``, ``z_step``).
+    """
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
+    from ..parallax import estimate_memory
+
+    need = estimate_memory(btf.width, btf.height, len(btf.views), (knobs["z_min"], knobs["z_max"]), knobs["z_step"])
+    check_memory(need, f"the parallax estimate ({btf.width} x {btf.height} texels, {len(btf.views)} views)")
+
+
 def check_fit_memory(options, btf, region=None, tile=32):
     """:func:`check_memory` for :func:`pilefit.fit.fit_btf` (estimate: :func:`pilefit.fit.tile.fit_memory`).
 

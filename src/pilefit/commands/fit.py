@@ -75,7 +75,7 @@ def run(args):
     from ..terms import describe_terms
     from ..textures import write_texture
 
-    from ._guards import check_fit_memory, check_suffix, check_writable, refuse_overwrite
+    from ._guards import check_fit_memory, check_register_memory, check_suffix, check_writable, refuse_overwrite
 
     if args.height and args.no_register:
         raise ValueError("--height and --no-register exclude each other")
@@ -93,6 +93,8 @@ def run(args):
         if w < 1 or h < 1 or x0 < 0 or y0 < 0 or x0 + w > btf.width or y0 + h > btf.height:
             raise ValueError(f"{args.btf}: region {region} outside the {btf.width} x {btf.height} image")
     check_fit_memory(opts, btf, region, args.tile)
+    if not (args.height or args.no_register):  # the in-memory parallax estimate, of the whole BTF
+        check_register_memory(btf, REGISTER_KNOBS)
     t0 = time.perf_counter()
     switched = []  # one line per detection: what was switched on and why
     on = []  # what was switched on, short

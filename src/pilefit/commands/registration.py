@@ -57,13 +57,14 @@ def run(args):
     from ..fit.register_check import registration_steps
     from ..parallax import write_height_map
 
-    from ._guards import check_suffix, check_writable, refuse_overwrite
+    from ._guards import check_register_memory, check_suffix, check_writable, refuse_overwrite
 
     k = parse_knobs(args.overrides)
     refuse_overwrite(args.output, [args.btf])
     check_writable(args.output)
     check_suffix(args.output, (".exr",), "an OpenEXR texture")
     btf = read_btf(args.btf)
+    check_register_memory(btf, k)
     kw, select = registration_steps(k)
     est = write_height_map(btf, args.output, select=select, **kw)
     print(f"wrote {args.output}: model {est['model']}, plane offset {est['offset']:.3f} texels, tilt "

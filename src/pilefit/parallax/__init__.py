@@ -26,7 +26,7 @@ _WHERE = {
     "RegistrationError": "taps", "view_shifts": "taps", "bilinear_taps": "taps", "whole_views": "taps",
     "registration_taps": "taps", "registration_positions": "taps", "WHOLE_TOL": "taps",
     "sample_bilinear": "sampling", "view_images": "sampling",
-    "estimate_height": "estimate",
+    "estimate_height": "estimate", "estimate_memory": "estimate",
     "refine_view_shifts": "refine", "MIN_VIEW_GAIN": "refine",
     "register_values": "resample", "register_block": "resample", "btf_view_images": "resample",
     "write_height_map": "resample", "register_btf_file": "resample",

@@ -57,7 +57,7 @@ from .sampling import _tap, view_images
 from .taps import RegistrationError, view_shifts
 from .visibility import visible_views
 
-__all__ = ["estimate_height", "local_contrast", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
+__all__ = ["estimate_height", "estimate_memory", "local_contrast", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
 
 
 def cost_volume(norm, t, zs, window, wrap, seen=None):
@@ -155,6 +155,19 @@ def smooth_heights(z, weight, smoothness, wrap):
     M = sparse.diags(w + ridge) + smoothness * (D.T @ D)
     rhs = w * z.ravel() + ridge * float(np.median(z))
     return np.clip(spsolve(M.tocsc(), rhs).reshape(H, W), z.min(), z.max())
+
+
+def estimate_memory(width, height, n_views, z_range=(-1.0, 5.0), z_step=0.1):
+    """Peak bytes :func:`estimate_height` holds for an image of ``width x height`` texels.
+
+    The per-view images (float64, their local contrast and its temporaries: 5 copies of
+    ``V h w``) and three cost volumes of ``Z h w`` (the two passes and ``z = 0``), ``Z`` the
+    candidate heights; the per-view refinement samples at most 4096 texels. Measured with
+    ``tracemalloc`` at 32 x 32 and 64 x 64 texels, 151 views, 61 candidates: 6.19 kB per texel
+    against this estimate's 7.5 kB (``tests/test_register.py``).
+    """
+    n_z = int(math.floor((float(z_range[1]) - float(z_range[0])) / float(z_step) + 0.5)) + 1
+    return int(width) * int(height) * 8 * (5 * int(n_views) + 3 * n_z)
 
 
 def local_contrast(images, sigma, wrap):
