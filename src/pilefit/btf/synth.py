@@ -55,6 +55,8 @@ __all__ = [
     "synth_memory",
     "DENSE_VALUES_MAX",
     "SEED_MAX",
+    "FABRICS",
+    "check_fabric",
 ]
 
 #: Largest seed of a synthetic dataset: the noise kernels hash ``seed * 16 + state`` as a signed
@@ -71,7 +73,18 @@ def _field(rng, shape, corr=0.9):
     return (g - g.mean()) / max(g.std(), 1e-12)
 
 
-def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg=11.5):
+#: The fabric models of :func:`synthetic_params`.
+FABRICS = ("blobs", "suede")
+
+
+def check_fabric(fabric):
+    """``fabric`` if it is one of :data:`FABRICS`, else ``ValueError`` naming the allowed values."""
+    if not isinstance(fabric, str) or fabric not in FABRICS:
+        raise ValueError(f"unknown fabric {fabric!r}; expected one of {', '.join(FABRICS)}")
+    return fabric
+
+
+def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg=11.5, fabric="blobs"):
     """Ground-truth parameter maps of one brushing state.
 
     Parameters
@@ -79,15 +92,25 @@ def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg
     width, height : int >= 1   texels.
     state : str             one of :data:`pilefit.states.STATES`.
     seed : int              the fabric's seed (the same in every state).
-    tilt_deg : float        median tilt of the normals against the brushing direction.
+    tilt_deg : float        ``blobs``: median tilt of the normals against the brushing
+        direction; ``suede``: scales the normals' whole slope distribution so that their median
+        tilt is about ``tilt_deg`` (leaning against the brushing direction on average).
+    fabric : ``"blobs"`` or ``"suede"``  (:data:`FABRICS`)
+        ``blobs`` (default, the model of the module docstring): isotropic blobs of ~1 texel,
+        the same in every state. ``suede`` (:func:`_suede_params`): finer-grained fields
+        streaked along the state's brushing direction, with the per-texel distributions of the
+        real fits (skewed luminances, heavy-tailed normals and tangents); see ``docs/textures.md``.
 
     Returns
     -------
     params : dict  ``kd``, ``ks`` (H, W, 3), ``basis`` (H, W, 4) quaternion (x, y, z, w) of
         ``[t b n]`` with ``sx <= sy``, ``sigma`` (H, W, 2); float32.
     """
+    check_fabric(fabric)
     width, height = _check_size("width", width), _check_size("height", height)
     si = state_index(state)
+    if fabric == "suede":
+        return _suede_params(width, height, state, int(seed), float(tilt_deg))
     shape = (height, width)
     fab = np.random.default_rng([int(seed), 0])
     st = np.random.default_rng([int(seed), 1 + si])
@@ -115,6 +138,113 @@ def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg
     yax = np.array([0.0, 1.0, 0.0])
     t = normalize(yax - np.sum(n * yax, -1, keepdims=True) * n)
     ang = np.radians(10.0) * _field(st, shape)
+    b0 = np.cross(n, t)
+    t = np.cos(ang)[..., None] * t + np.sin(ang)[..., None] * b0
+    b = np.cross(n, t)
+    R = np.stack([t, b, n], axis=-1)  # columns t, b, n
+    return {
+        "kd": (lum_kd[..., None] * chroma).astype(np.float32),
+        "ks": (lum_ks[..., None] * chroma).astype(np.float32),
+        "basis": matrix_to_quat(R).astype(np.float32),
+        "sigma": np.stack([sx, sy], -1).astype(np.float32),
+    }
+
+
+#: ``suede``: correlation lengths (texels) of its fields along and across the brushing direction
+#: (an exponential covariance ``exp(-r)``, :func:`_streaks`), chosen so that log ks luminance
+#: has a lag-1 correlation of ~0.64 along and ~0.29 across the streaks at 150 x 150 (docs/textures.md).
+_SUEDE_ALONG, _SUEDE_ACROSS = 1.5, 0.65
+#: ``suede``: the normals' and tangents' fields are this much longer (the real fits' normals
+#: have lag-1 correlations of 0.41-0.57, their ks luminance 0.34-0.42).
+_SUEDE_ORIENT_SCALE = 1.3
+#: ``suede``: correlations of the Gaussian fields behind log kd, log ks, log sx, log sy and the
+#: normals' spread, ``2 sin(pi rho / 6)`` of the Spearman rank correlations rho of those maps
+#: (the spread: of the tilt) in the real fits, averaged over the two patches.
+_SUEDE_CORR = np.array([
+    [1.00, -0.78, -0.65, -0.61, -0.36],
+    [-0.78, 1.00, 0.56, 0.78, 0.65],
+    [-0.65, 0.56, 1.00, 0.57, 0.32],
+    [-0.61, 0.78, 0.57, 1.00, 0.47],
+    [-0.36, 0.65, 0.32, 0.47, 1.00],
+])
+#: ``suede``: weight of the fabric's own fields (the same white noise in every state) against
+#: the state's fields in each of the maps above.
+_SUEDE_FABRIC_WEIGHT = 0.9
+
+
+def _streaks(white, direction, along, across):
+    """A periodic, unit-variance random field streaked along ``direction``.
+
+    ``white`` (H, W) noise filtered in the Fourier domain by the square root of the spectrum
+    of the covariance ``exp(-sqrt((du / along)**2 + (dv / across)**2))``, ``du`` along the unit
+    2-vector ``direction`` (texture ``x``, ``y``; ``y`` points up, against the rows) and ``dv``
+    across it: periodic, so the patch tiles. Returns (H, W) float64 with mean 0 and std 1
+    (all zeros where the filtered noise is constant, e.g. a 1 x 1 patch).
+    """
+    H, W = white.shape
+    fy = -np.fft.fftfreq(H)[:, None]  # cycles per texel along y: rows grow downward
+    fx = np.fft.fftfreq(W)[None, :]
+    ku = fx * direction[0] + fy * direction[1]
+    kv = fy * direction[0] - fx * direction[1]
+    amp = (1.0 + (2.0 * np.pi) ** 2 * ((along * ku) ** 2 + (across * kv) ** 2)) ** -0.75
+    g = np.fft.ifft2(np.fft.fft2(white) * amp).real
+    g = g - g.mean()
+    s = g.std()
+    return g / s if s > 1e-9 else np.zeros_like(g)
+
+
+def _suede_params(width, height, state, seed, tilt_deg):
+    """``fabric="suede"`` of :func:`synthetic_params` (sizes and state already checked).
+
+    Every map derives from fields of :func:`_streaks` elongated along the state's brushing
+    direction; the fabric's white noise is the same in every state (only its streaks turn),
+    mixed with a state's own. Marginals from the real fits (``docs/textures.md``): log ks
+    luminance median log 0.25, 0.45 per unit above and a long dark tail below; log kd median
+    log 0.010, 2.3 per unit below and saturating at ~+2.4 above; sx median 0.40 (log std 0.22),
+    sy median 0.61 (log 0.23 above, 0.33 below) with ``sy >= 1.02 sx``; one chromaticity per
+    texel (log spread 0.0045); normal slopes ``0.08`` against the brushing direction plus a
+    heavy-tailed spread (Gaussian times log-normal); tangent along the texture's y axis turned
+    about the normal by a heavy-tailed angle (~17 deg at the quartiles).
+    """
+    shape = (height, width)
+    si = state_index(state)
+    u = brushing_direction(state)
+    fab = np.random.default_rng([seed, 100])
+    st = np.random.default_rng([seed, 101 + si])
+
+    def streaks(rng, k=1.0):
+        return _streaks(rng.standard_normal(shape), u, k * _SUEDE_ALONG, k * _SUEDE_ACROSS)
+
+    L = np.linalg.cholesky(_SUEDE_CORR)
+    zf = np.tensordot(L, np.stack([streaks(fab) for _ in range(5)]), 1)
+    zs = np.tensordot(L, np.stack([streaks(st) for _ in range(5)]), 1)
+    w = _SUEDE_FABRIC_WEIGHT
+    a_kd, a_ks, a_sx, a_sy, a_spread = w * zf + math.sqrt(1.0 - w * w) * zs
+    chroma_field = streaks(fab)
+    lks = np.where(a_ks > 0, 0.45 * a_ks, 0.2 * a_ks - 0.7 * a_ks ** 2)
+    lum_ks = np.clip(0.25 * np.exp(lks), 1e-4, 20.0)
+    lkd = np.where(a_kd > 0, 2.4 * np.tanh(0.75 * a_kd), 2.3 * a_kd)
+    lum_kd = np.clip(0.010 * np.exp(lkd), 5e-6, 0.25)
+    sx = np.clip(0.40 * np.exp(0.22 * a_sx), 0.05, 0.9)
+    sy = np.clip(0.61 * np.exp(np.where(a_sy > 0, 0.23, 0.33) * a_sy), 0.08, 3.0)
+    sy = np.maximum(sy, 1.02 * sx)  # stored convention sx <= sy
+    chroma = _CHROMA * np.exp(0.0045 * chroma_field[..., None] * np.array([1.0, 0.0, -1.0]))
+    chroma = chroma / luminance(chroma)[..., None]
+    # normal: slopes against the brushing direction, heavy-tailed (Gaussian x log-normal)
+    k = _SUEDE_ORIENT_SCALE
+    d = -u
+    e = np.array([-d[1], d[0]])
+    spread = 0.195 * np.exp(1.0 * a_spread)
+    s_along = 0.08 + 0.7 * spread * streaks(st, k)
+    s_across = spread * streaks(st, k)
+    scale = math.tan(math.radians(tilt_deg)) / math.tan(math.radians(11.5))
+    nx = scale * (s_along * d[0] + s_across * e[0])
+    ny = scale * (s_along * d[1] + s_across * e[1])
+    n = normalize(np.stack([nx, ny, np.ones(shape)], -1))
+    # tangent: the texture's y axis made orthogonal to n, turned about n (heavy-tailed)
+    yax = np.array([0.0, 1.0, 0.0])
+    t = normalize(yax - np.sum(n * yax, -1, keepdims=True) * n)
+    ang = np.clip(np.radians(20.0) * streaks(st, k) * np.exp(0.5 * streaks(st, k)), -1.4, 1.4)
     b0 = np.cross(n, t)
     t = np.cos(ang)[..., None] * t + np.sin(ang)[..., None] * b0
     b = np.cross(n, t)
