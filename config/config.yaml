@@ -9,6 +9,7 @@ datasets:
       width: 64
       height: 64
       seed: 0
+      fabric: suede  # streaked along each state's brushing direction, like the real fits (docs/textures.md)
       effects: {noise: 0.01, noise_floor: 0.0002, shadowing: 0.5, interreflection: 0.05, parallax: 0.5,
                 compression: 64, height_field: {amplitude: 2.0}}
   # measured data: one DFMF .btf file per state, optionally with its brushing direction (x, y)

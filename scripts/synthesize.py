@@ -17,9 +17,10 @@ state = snakemake.wildcards.state
 work = Path(snakemake.output.btf).parent / f".tmp-synth-{state}"
 shutil.rmtree(work, ignore_errors=True)
 summary = synthesize_dataset(work, width=syn["width"], height=syn["height"], states=[state], seed=syn["seed"],
-                             effects=syn["effects"])
+                             effects=syn["effects"], fabric=syn.get("fabric", "blobs"))
 Path(snakemake.output.truth).parent.mkdir(parents=True, exist_ok=True)
 os.replace(summary["states"][state]["truth"], snakemake.output.truth)
 os.replace(summary["states"][state]["btf"], snakemake.output.btf)
 shutil.rmtree(work)
-print(f"{state}: {syn['width']}x{syn['height']} texels in {summary['seconds']:.1f} s, effects {summary['effects']}")
+print(f"{state}: {syn['width']}x{syn['height']} texels in {summary['seconds']:.1f} s, fabric {summary['fabric']}, "
+      f"effects {summary['effects']}")

@@ -48,6 +48,14 @@ definitions:
             maximum: 576460752303423487
             default: 0
             description: "seed of the synthetic ground truth, 0 <= seed < 2**59 (the noise kernels hash seed * 16 + state as a 64-bit integer)"
+          fabric:
+            enum: [blobs, suede]
+            default: blobs
+            description: >
+              the ground truth's fabric model (pilefit.btf.synth.synthetic_params, docs/textures.md): blobs =
+              isotropic blobs of about one texel, the same in every state (the earlier data); suede = finer
+              grained and streaked along each state's brushing direction, with the statistics of the real
+              Alcantara fits. The built-in dataset of config/config.yaml uses suede
           effects:
             description: >
               effects the model does not contain (pilefit.btf.synth): null = the realistic defaults
@@ -103,12 +111,14 @@ properties:
     additionalProperties: {$ref: "#/definitions/dataset"}
     minProperties: 1
     default:
-      # the built-in dataset of config/config.yaml: the realistic effects with a physical pile height field
+      # the built-in dataset of config/config.yaml: the suede fabric, the realistic effects with a
+      # physical pile height field
       synthetic:
         synthetic:
           width: 64
           height: 64
           seed: 0
+          fabric: suede
           effects: {noise: 0.01, noise_floor: 0.0002, shadowing: 0.5, interreflection: 0.05, parallax: 0.5,
                     compression: 64, height_field: {amplitude: 2.0}}
   states:

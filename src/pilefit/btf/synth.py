@@ -376,7 +376,7 @@ def _check_seed(seed):
 
 def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effects=None,
                        directions=None, colour_model=0, scalar="float", cosine_divided=False,
-                       max_bytes=DENSE_VALUES_MAX, keep_blocks=True):
+                       max_bytes=DENSE_VALUES_MAX, keep_blocks=True, fabric="blobs"):
     """Write a synthetic brushed-fabric dataset: ``<state>.btf`` and ``truth/<state>.exr``.
 
     Parameters
@@ -393,10 +393,13 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
         block (:func:`write_rendered_btf`); peak memory: :func:`synth_memory`.
     keep_blocks : bool         block by block, render each block once and keep it in a
         temporary file for the writer's later passes (:func:`write_rendered_btf`).
+    fabric : str               the ground truth's fabric model, ``"blobs"`` (default) or
+        ``"suede"`` (:func:`synthetic_params`, :data:`FABRICS`); recorded with the effects.
 
     Returns
     -------
-    dict  ``{"states": {state: {"btf": path, "truth": path}}, "effects": ..., "seconds": ...}``;
+    dict  ``{"states": {state: {"btf": path, "truth": path}}, "effects": ..., "fabric": ...,
+        "seconds": ...}``;
         also written as ``out_dir/dataset.json``. The truth textures hold ``kd``, ``ks``,
         ``basis``, ``sigma`` and ``psnr`` (of the data before compression against eq. 5),
         and ``height`` (texels) where the ``height_field`` effect is on.
@@ -406,6 +409,7 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
     t0 = time.perf_counter()
     width, height = _check_size("width", width), _check_size("height", height)
     seed = _check_seed(seed)
+    fabric = check_fabric(fabric)
     eff = _effects(effects)
     out = Path(out_dir)
     dirs = dome1_directions() if directions is None else np.asarray(directions, dtype=np.float64)
@@ -420,7 +424,7 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
                                     + 80 * width * height))
     rec = {}
     for s in states:
-        params = synthetic_params(width, height, s, seed)
+        params = synthetic_params(width, height, s, seed, fabric=fabric)
         btf_path = out / f"{s}.btf"
         res = write_rendered_btf(btf_path, params, dirs, dirs, eff, seed=seed * 16 + state_index(s),
                                  n_components=eff["compression"], max_bytes=max_bytes, svd_seed=seed,
@@ -428,7 +432,8 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
                                  colour_model=colour_model, scalar=scalar, cosine_divided=cosine_divided,
                                  metadata={"measurement_setup": "pilefit synthetic brushed fabric",
                                            "image_sensor": "synthetic", "light_source": "synthetic",
-                                           "xml": json.dumps({"state": s, "seed": seed, "effects": eff})})
+                                           "xml": json.dumps({"state": s, "seed": seed, "effects": eff,
+                                                                    "fabric": fabric})})
         truth = out / "truth" / f"{s}.exr"
         extra = {}
         if eff.get("height_field"):  # the physical parallax: its true height map (texels)
@@ -436,9 +441,10 @@ def synthesize_dataset(out_dir, width=64, height=64, states=STATES, seed=0, effe
             extra["height"] = height_map(width, height, hf["amplitude"], hf["seed"], hf["tilt"],
                                          offset=eff["parallax"]).astype(np.float32)
         write_texture(truth, dict(params, psnr=res["psnr"], **extra),
-                      attributes={"state": s, "seed": str(seed), "effects": json.dumps(eff)})
+                      attributes={"state": s, "seed": str(seed), "effects": json.dumps(eff),
+                                  "fabric": fabric})
         rec[s] = {"btf": str(btf_path), "truth": str(truth)}
     summary = {"states": rec, "width": width, "height": height, "seed": seed, "effects": eff,
-               "seconds": time.perf_counter() - t0}
+               "fabric": fabric, "seconds": time.perf_counter() - t0}
     write_text(out / "dataset.json", json.dumps(summary, indent=2))
     return summary

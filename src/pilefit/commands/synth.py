@@ -34,6 +34,10 @@ def register(sub):
                    help="brushing states (default: all eight)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the random parameters, noise and height field (default 0)")
+    p.add_argument("--fabric", choices=("blobs", "suede"), default="blobs",
+                   help="the ground truth's fabric: 'blobs', isotropic blobs of about one texel, the same in "
+                        "every state (default), or 'suede', finer-grained and streaked along each state's "
+                        "brushing direction, with the statistics of the real Alcantara fits (docs/textures.md)")
     p.add_argument("--clean", action="store_true",
                    help="eq. 5 plus 1%% relative noise only, stored losslessly (overrides the defaults "
                         "below; explicit effect options still apply)")
@@ -121,7 +125,8 @@ def _check_schema(args, eff):
     # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..config_schema import ConfigError, check_section
 
-    section = {"width": args.width, "height": args.height, "seed": args.seed, "effects": eff}
+    section = {"width": args.width, "height": args.height, "seed": args.seed, "effects": eff,
+               "fabric": args.fabric}
     try:
         check_section(section, ("definitions", "dataset", "properties", "synthetic"), "")
     except ConfigError as exc:
@@ -157,6 +162,6 @@ def run(args):
 
     res = synthesize_dataset(out_dir=args.out_dir, width=args.width, height=args.height, states=args.states,
                       seed=args.seed, effects=eff, colour_model=args.colour_model, scalar=args.scalar,
-                      max_bytes=_in_memory(args))
+                      max_bytes=_in_memory(args), fabric=args.fabric)
     print(json.dumps(res, indent=2))
     return 0

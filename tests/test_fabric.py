@@ -1,0 +1,212 @@
+"""The built-in fabrics of pilefit.btf.synth.synthetic_params and their statistics (pilefit.btf.fabric_stats).
+
+The real ranges below are literal: the issue's measurements over the eight real 150 x 150 Alcantara
+patches (ks contrast 0.39-1.34, lag-1 correlation of log ks luminance 0.27-0.64) and the fits'
+README (median normal tilt 10-14 deg); the blobs hashes were computed on main before the suede
+fabric was added.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pilefit.btf.fabric_stats import (autocorrelation, axis_difference, fabric_statistics, ks_contrast,
+                                      lag1_correlation, median_kd_ks_ratio, median_sigma, median_tilt,
+                                      streak_direction)
+from pilefit.btf.synth import FABRICS, fits_to_params, synthesize_dataset, synthetic_params
+from pilefit.config_schema import ConfigError, check_section
+from pilefit.states import STATES, state_angle
+
+FITS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "alcantara-fits"
+
+#: The eight real patches' ranges (literal, see the module docstring).
+KS_CV = (0.39, 1.34)
+LAG1 = (0.27, 0.64)
+TILT_DEG = (10.0, 14.0)
+#: How far outside a range a statistic may lie, as a fraction of the range's width.
+SLACK = 0.25
+
+
+def _within(v, lo, hi, slack=SLACK):
+    w = hi - lo
+    return lo - slack * w <= v <= hi + slack * w
+
+
+def _digest(p):
+    h = hashlib.sha256()
+    for k in ("kd", "ks", "basis", "sigma"):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(p[k]).tobytes())
+    return h.hexdigest()
+
+
+@pytest.fixture(scope="module")
+def suede150():
+    return {s: synthetic_params(150, 150, s, 0, fabric="suede") for s in STATES}
+
+
+# --- blobs: the old model, byte for byte -------------------------------------------------------
+
+@pytest.mark.parametrize("args, digest", [
+    ((64, 64, "center_right", 0, 11.5), "14e641d39a785d2551dfdb522579da95454e90b0de71a0b9eebb74388be15923"),
+    ((17, 23, "top_left", 3, 11.5), "cd0f8c9311d75669a93bc4e9323bb72db1aa6324097caca5a5e157ef9cc7f85b"),
+    ((150, 150, "bottom_right", 7, 8.0), "ee1a29c8c1bc2da8aafe657d18bbd0df26f054c2e18bbaeb606b401407387a04"),
+])
+def test_blobs_is_the_old_model_byte_for_byte(args, digest):
+    assert _digest(synthetic_params(*args)) == digest
+    assert _digest(synthetic_params(*args, fabric="blobs")) == digest
+
+
+# --- bad values -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bad", ["wool", "Suede", "", None, 1])
+def test_unknown_fabric_is_refused_naming_the_allowed_values(bad, tmp_path):
+    with pytest.raises(ValueError, match="expected one of blobs, suede"):
+        synthetic_params(8, 8, fabric=bad)
+    with pytest.raises(ValueError, match="expected one of blobs, suede"):
+        synthesize_dataset(tmp_path / "out", 4, 4, states=["top_left"], fabric=bad)
+    assert not (tmp_path / "out").exists()
+    assert FABRICS == ("blobs", "suede")
+
+
+def test_config_schema_rejects_an_unknown_fabric_and_defaults_to_blobs():
+    keys = ("definitions", "dataset", "properties", "synthetic")
+    with pytest.raises(ConfigError, match="fabric"):
+        check_section({"width": 8, "height": 8, "seed": 0, "fabric": "wool"}, keys, "synthetic")
+    assert check_section({"width": 8, "height": 8, "seed": 0}, keys, "synthetic")["fabric"] == "blobs"
+    assert check_section({"fabric": "suede"}, keys, "synthetic")["fabric"] == "suede"
+
+
+# --- suede: conventions -----------------------------------------------------------------------
+
+def test_suede_is_pure_seeded_float32_and_keeps_the_conventions():
+    a = synthetic_params(40, 30, "top_right", 5, fabric="suede")
+    b = synthetic_params(40, 30, "top_right", 5, fabric="suede")
+    c = synthetic_params(40, 30, "top_right", 6, fabric="suede")
+    for k in ("kd", "ks", "basis", "sigma"):
+        assert a[k].dtype == np.float32 and a[k].shape[:2] == (30, 40)
+        assert np.array_equal(a[k], b[k])
+    assert not np.array_equal(a["ks"], c["ks"])
+    assert np.all(a["sigma"][..., 0] <= a["sigma"][..., 1]) and np.all(a["sigma"] > 0)
+    assert np.allclose(np.linalg.norm(a["basis"], axis=-1), 1, atol=1e-5)
+    assert np.all(np.isfinite(a["kd"])) and np.all(a["kd"] > 0) and np.all(a["ks"] > 0)
+    one = synthetic_params(1, 1, "top_left", 0, fabric="suede")  # degenerate sizes still work
+    assert np.all(np.isfinite(one["basis"]))
+
+
+# --- suede: the real statistics ---------------------------------------------------------------
+
+def test_suede_statistics_lie_within_the_real_ranges(suede150):
+    for s, p in suede150.items():
+        st = fabric_statistics(p)
+        assert _within(st["ks_cv"], *KS_CV), (s, st)
+        assert _within(st["lag1_columns"], *LAG1) and _within(st["lag1_rows"], *LAG1), (s, st)
+        assert _within(st["tilt_deg"], *TILT_DEG), (s, st)
+        # the two real patches: sx 0.393-0.404, sy 0.579-0.648, kd/ks 0.026-0.045
+        assert 0.38 <= st["sigma_x"] <= 0.42 and 0.56 <= st["sigma_y"] <= 0.67, (s, st)
+        assert 0.02 <= st["kd_ks"] <= 0.05, (s, st)
+        # finer-grained than blobs (lag-1 0.72-0.75), and anisotropic where the streaks lie along an axis
+        assert max(st["lag1_columns"], st["lag1_rows"]) < 0.7
+    for s in ("center_left", "center_right"):
+        assert lag1_correlation(suede150[s], 1) - lag1_correlation(suede150[s], 0) > 0.2
+    for s in ("top_center", "bottom_center"):
+        assert lag1_correlation(suede150[s], 0) - lag1_correlation(suede150[s], 1) > 0.2
+
+
+@pytest.mark.parametrize("size, tol", [(150, 6.0), (64, 15.0)])
+def test_suede_streaks_follow_each_states_brushing_direction(size, tol, suede150):
+    for s in STATES:
+        p = suede150[s] if size == 150 else synthetic_params(size, size, s, 0, fabric="suede")
+        ang, elong = streak_direction(p)
+        assert axis_difference(ang, np.degrees(state_angle(s))) <= tol, (s, ang)
+        assert elong > 1.4, (s, elong)
+
+
+def test_blobs_are_isotropic_and_coarser():
+    p = synthetic_params(150, 150, "center_right", 0)
+    assert lag1_correlation(p, 0) > 0.7 and lag1_correlation(p, 1) > 0.7
+    assert streak_direction(p)[1] < 1.2
+
+
+def test_suede_matches_the_real_patches_when_present(suede150):
+    if not FITS.is_dir():
+        pytest.skip(f"the real Alcantara fits are not present ({FITS})")
+    for s in ("top_left", "bottom_right"):
+        real = fits_to_params(FITS / f"{s}.npz")
+        r, m = fabric_statistics(real), fabric_statistics(suede150[s])
+        for k in ("lag1_columns", "lag1_rows"):
+            assert abs(r[k] - m[k]) < 0.1, (s, k, r[k], m[k])
+        assert abs(r["sigma_x"] - m["sigma_x"]) < 0.03 and abs(r["sigma_y"] - m["sigma_y"]) < 0.06, (s, r, m)
+        assert abs(r["tilt_deg"] - m["tilt_deg"]) < 2.0, (s, r, m)
+        assert 0.5 < m["kd_ks"] / r["kd_ks"] < 2.0, (s, r, m)
+        assert axis_difference(r["streak_deg"], m["streak_deg"]) < 30.0, (s, r, m)
+
+
+# --- the statistics in closed form ------------------------------------------------------------
+
+def _line_field(step, n=96, length=9, seed=0):
+    """White noise averaged along a digital line of texel steps ``step = (dx, dy)`` (y up)."""
+    white = np.random.default_rng(seed).standard_normal((n, n))
+    f = np.zeros_like(white)
+    for k in range(-(length // 2), length // 2 + 1):
+        f += np.roll(white, (-k * step[1], k * step[0]), axis=(0, 1))  # row shift = -y
+    return f
+
+
+@pytest.mark.parametrize("step, angle", [((1, 0), 0.0), ((1, 1), 45.0), ((0, 1), 90.0), ((-1, 1), 135.0)])
+def test_streak_direction_of_a_field_with_a_known_elongation(step, angle):
+    f = _line_field(step)
+    ang, elong = streak_direction(None, field=f)
+    assert axis_difference(ang, angle) < 1.0 and elong > 3.0
+    ks = np.repeat(np.exp(f)[..., None], 3, -1)
+    assert axis_difference(streak_direction({"ks": ks})[0], angle) < 1.0
+
+
+def test_lag1_and_contrast_in_closed_form():
+    # log ks = +-1 alternating along rows, constant along columns: lag 1 is -1 along rows, +1 along columns
+    col = np.where(np.arange(10) % 2 == 0, 1.0, -1.0)
+    ks = np.repeat(np.exp(np.tile(col, (6, 1)))[..., None], 3, -1)
+    p = {"ks": ks}
+    assert lag1_correlation(p, 1) == pytest.approx(-1.0)
+    assert lag1_correlation(p, 0) == pytest.approx(1.0)
+    e, ie = np.e, 1 / np.e
+    assert ks_contrast(p) == pytest.approx(((e - ie) / 2) / ((e + ie) / 2), rel=1e-6)
+    with pytest.raises(ValueError, match="axis"):
+        lag1_correlation(p, 2)
+    C = autocorrelation(np.tile(col, (6, 1)), 1)
+    assert C[1, 1] == pytest.approx(1.0) and C[1, 2] == pytest.approx(-1.0) and C[0, 1] == pytest.approx(1.0)
+
+
+def test_medians_in_closed_form():
+    n = 5
+    kd = np.full((n, n, 3), 0.02)
+    ks = np.full((n, n, 3), 0.5)
+    sigma = np.stack([np.full((n, n), 0.3), np.full((n, n), 0.7)], -1)
+    t = np.radians(12.0)  # rotation about x by 12 deg: the normal tilts 12 deg
+    q = np.tile([np.sin(t / 2), 0.0, 0.0, np.cos(t / 2)], (n, n, 1))
+    p = {"kd": kd, "ks": ks, "sigma": sigma, "basis": q}
+    assert median_kd_ks_ratio(p) == pytest.approx(0.04)
+    assert median_sigma(p) == pytest.approx((0.3, 0.7))
+    assert median_tilt(p) == pytest.approx(12.0, abs=1e-6)
+
+
+# --- the dataset records its fabric -----------------------------------------------------------
+
+def test_synthesize_dataset_records_the_fabric(tmp_path):
+    from pilefit.btf import btf_header
+    from pilefit.textures import read_texture
+
+    dirs = np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 0.866]])
+    res = synthesize_dataset(tmp_path, 6, 5, states=["top_left"], directions=dirs, effects={"compression": None},
+                             fabric="suede")
+    assert res["fabric"] == "suede"
+    assert json.loads((tmp_path / "dataset.json").read_text())["fabric"] == "suede"
+    truth = read_texture(tmp_path / "truth" / "top_left.exr")
+    assert truth["_attributes"]["fabric"] == "suede"
+    assert np.array_equal(truth["ks"], synthetic_params(6, 5, "top_left", 0, fabric="suede")["ks"])
+    assert json.loads(btf_header(tmp_path / "top_left.btf")["xml"])["fabric"] == "suede"
