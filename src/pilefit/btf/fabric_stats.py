@@ -33,6 +33,7 @@ __all__ = [
     "median_sigma",
     "median_kd_ks_ratio",
     "median_tilt",
+    "median_luminance",
     "axis_difference",
     "fabric_statistics",
 ]
@@ -165,6 +166,11 @@ def median_kd_ks_ratio(params):
     return float(np.median(kd / ks))
 
 
+def median_luminance(params, key):
+    """Median over the texels of the luminance of ``params[key]`` (``"kd"`` or ``"ks"``, (H, W, 3))."""
+    return float(np.median(luminance(np.asarray(params[key], np.float64))))
+
+
 def median_tilt(params):
     """Median angle between the microflake normal (third column of ``basis``) and +z, degrees."""
     n = quat_to_matrix(np.asarray(params["basis"], np.float64))[..., :, 2]
@@ -176,11 +182,12 @@ def fabric_statistics(params):
     """All of the statistics above, as a dict of floats.
 
     Keys: ``ks_cv``, ``lag1_columns``, ``lag1_rows``, ``sigma_x``, ``sigma_y``, ``kd_ks``,
-    ``tilt_deg``, ``streak_deg``, ``elongation``.
+    ``kd_median``, ``ks_median`` (luminances), ``tilt_deg``, ``streak_deg``, ``elongation``.
     """
     sx, sy = median_sigma(params)
     ang, el = streak_direction(params)
     return {"ks_cv": ks_contrast(params), "lag1_columns": lag1_correlation(params, 0),
             "lag1_rows": lag1_correlation(params, 1), "sigma_x": sx, "sigma_y": sy,
-            "kd_ks": median_kd_ks_ratio(params), "tilt_deg": median_tilt(params),
+            "kd_ks": median_kd_ks_ratio(params), "kd_median": median_luminance(params, "kd"),
+            "ks_median": median_luminance(params, "ks"), "tilt_deg": median_tilt(params),
             "streak_deg": ang, "elongation": el}
