@@ -7,7 +7,7 @@ Prints, side by side, every statistic of :func:`pilefit.btf.fabric_stats.fabric_
 median sigma x / y, median kd / ks luminance ratio, median kd and ks luminances, median normal
 tilt, streak direction and elongation) for
 
-* the real patches present in the fits folder beside the repository (``../shared/data``; the
+* the real patches present in the Alcantara fits folder beside the repository (the
   rows are skipped with a message where it is absent);
 * the built-in ``blobs`` and ``suede`` fabrics (:func:`pilefit.btf.synth.synthetic_params`) in
   all eight brushing states, at each size.
