@@ -10,7 +10,10 @@ corr(log ks, log sx) 0.47), one chromaticity per texel shared by kd and ks
 (median RGB / luminance (1.49, 0.90, 0.59)), normals tilted 11-12 deg (median, per-texel
 spread about 0.25 rad) *against* the state's brushing direction (``pilefit.states``),
 tangents mostly along the texture's y axis. The fabric (its dye and fibre fields) is the
-same in every state; the lean and a small per-state perturbation differ.
+same in every state; the lean and a small per-state perturbation differ. That is the
+``blobs`` fabric (the default); ``fabric="suede"`` (:func:`_suede_params`) is finer grained
+and streaked along each state's brushing direction, with the real fits' skewed, heavy-tailed
+per-texel distributions (``docs/textures.md``; measured by :mod:`pilefit.btf.fabric_stats`).
 
 :func:`render_btf_values` (:mod:`pilefit.btf.synth_render`) renders eq. 5 with the effects
 the model lacks (noise, shadowing, interreflection, parallax; :data:`DEFAULT_EFFECTS`);
