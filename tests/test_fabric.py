@@ -210,3 +210,19 @@ def test_synthesize_dataset_records_the_fabric(tmp_path):
     assert truth["_attributes"]["fabric"] == "suede"
     assert np.array_equal(truth["ks"], synthetic_params(6, 5, "top_left", 0, fabric="suede")["ks"])
     assert json.loads(btf_header(tmp_path / "top_left.btf")["xml"])["fabric"] == "suede"
+
+
+def test_cli_synth_fabric(tmp_path, capsys):
+    from pilefit.cli import main
+
+    assert main(["synth", str(tmp_path / "a"), "--width", "3", "--height", "2", "--states", "top_left",
+                 "--clean", "--fabric", "suede"]) == 0
+    assert json.loads((tmp_path / "a" / "dataset.json").read_text())["fabric"] == "suede"
+    assert main(["synth", str(tmp_path / "b"), "--width", "3", "--height", "2", "--states", "top_left",
+                 "--clean"]) == 0
+    assert json.loads((tmp_path / "b" / "dataset.json").read_text())["fabric"] == "blobs"
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["synth", str(tmp_path / "c"), "--fabric", "wool"])
+    assert "invalid choice: 'wool' (choose from 'blobs', 'suede')" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
