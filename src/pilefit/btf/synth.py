@@ -87,6 +87,24 @@ def check_fabric(fabric):
     return fabric
 
 
+def _params(lum_kd, lum_ks, chroma, n, ang, sx, sy):
+    """The params dict of the maps (float32): kd, ks = luminance x chromaticity (one per texel);
+    the basis ``[t b n]`` with ``t`` the texture's y axis made orthogonal to ``n`` (H, W, 3),
+    turned about ``n`` by ``ang`` (H, W) radians; sigma ``(sx, sy)``."""
+    yax = np.array([0.0, 1.0, 0.0])
+    t = normalize(yax - np.sum(n * yax, -1, keepdims=True) * n)
+    b0 = np.cross(n, t)
+    t = np.cos(ang)[..., None] * t + np.sin(ang)[..., None] * b0
+    b = np.cross(n, t)
+    R = np.stack([t, b, n], axis=-1)  # columns t, b, n
+    return {
+        "kd": (lum_kd[..., None] * chroma).astype(np.float32),
+        "ks": (lum_ks[..., None] * chroma).astype(np.float32),
+        "basis": matrix_to_quat(R).astype(np.float32),
+        "sigma": np.stack([sx, sy], -1).astype(np.float32),
+    }
+
+
 def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg=11.5, fabric="blobs"):
     """Ground-truth parameter maps of one brushing state.
 
@@ -137,20 +155,8 @@ def synthetic_params(width=64, height=64, state="center_right", seed=0, tilt_deg
     nx = math.tan(tilt) * d[0] + 0.18 * p[4]
     ny = math.tan(tilt) * d[1] + 0.18 * p[5]
     n = normalize(np.stack([nx, ny, np.ones(shape)], -1))
-    # tangent: the texture's y axis made orthogonal to n, turned about n by ~10 deg
-    yax = np.array([0.0, 1.0, 0.0])
-    t = normalize(yax - np.sum(n * yax, -1, keepdims=True) * n)
-    ang = np.radians(10.0) * _field(st, shape)
-    b0 = np.cross(n, t)
-    t = np.cos(ang)[..., None] * t + np.sin(ang)[..., None] * b0
-    b = np.cross(n, t)
-    R = np.stack([t, b, n], axis=-1)  # columns t, b, n
-    return {
-        "kd": (lum_kd[..., None] * chroma).astype(np.float32),
-        "ks": (lum_ks[..., None] * chroma).astype(np.float32),
-        "basis": matrix_to_quat(R).astype(np.float32),
-        "sigma": np.stack([sx, sy], -1).astype(np.float32),
-    }
+    # tangent: the texture's y axis turned about n by ~10 deg
+    return _params(lum_kd, lum_ks, chroma, n, np.radians(10.0) * _field(st, shape), sx, sy)
 
 
 #: ``suede``: correlation lengths (texels) of its fields along and across the brushing direction
@@ -244,20 +250,9 @@ def _suede_params(width, height, state, seed, tilt_deg):
     nx = scale * (s_along * d[0] + s_across * e[0])
     ny = scale * (s_along * d[1] + s_across * e[1])
     n = normalize(np.stack([nx, ny, np.ones(shape)], -1))
-    # tangent: the texture's y axis made orthogonal to n, turned about n (heavy-tailed)
-    yax = np.array([0.0, 1.0, 0.0])
-    t = normalize(yax - np.sum(n * yax, -1, keepdims=True) * n)
+    # tangent: the texture's y axis turned about n (heavy-tailed)
     ang = np.clip(np.radians(20.0) * streaks(st, k) * np.exp(0.5 * streaks(st, k)), -1.4, 1.4)
-    b0 = np.cross(n, t)
-    t = np.cos(ang)[..., None] * t + np.sin(ang)[..., None] * b0
-    b = np.cross(n, t)
-    R = np.stack([t, b, n], axis=-1)  # columns t, b, n
-    return {
-        "kd": (lum_kd[..., None] * chroma).astype(np.float32),
-        "ks": (lum_ks[..., None] * chroma).astype(np.float32),
-        "basis": matrix_to_quat(R).astype(np.float32),
-        "sigma": np.stack([sx, sy], -1).astype(np.float32),
-    }
+    return _params(lum_kd, lum_ks, chroma, n, ang, sx, sy)
 
 def fits_to_params(fits, crop=None):
     """A params dict from a fit file of ``shared/data/alcantara-fits`` (or its loaded dict).
