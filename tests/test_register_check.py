@@ -86,3 +86,24 @@ def test_the_checks_knobs_are_validated_as_the_config():
         check_register_knobs({"fit_check_texels": -1})
     with pytest.raises(ValueError, match="min_fit_gain_db"):
         check_register_knobs({"min_fit_gain_db": float("nan")})
+
+
+def test_local_contrast_ignores_a_views_gain_and_its_smooth_shading():
+    from scipy.ndimage import gaussian_filter
+
+    from pilefit.parallax import RegistrationError
+    from pilefit.parallax.estimate import local_contrast
+
+    rng = np.random.default_rng(3)
+    tex = np.exp(gaussian_filter(rng.standard_normal((40, 40)), 1.0, mode="wrap"))
+    yy, xx = np.mgrid[0:40, 0:40]
+    shading = np.exp(0.5 * np.sin(2 * np.pi * xx / 40.0))  # smooth, periodic, view-dependent
+    views = np.stack([tex, 7.0 * tex, tex * shading])
+    c = local_contrast(views, 2.0, wrap=True)
+    np.testing.assert_allclose(c[1], c[0], atol=1e-9)  # a gain is an offset in the log: removed exactly
+    assert np.corrcoef(c[2].ravel(), c[0].ravel())[0, 1] > 0.97  # the smooth shading nearly so
+    assert np.corrcoef(views[2].ravel(), views[0].ravel())[0, 1] < 0.95  # which the images are not
+    # zeros and negative values (noise) are clamped, not NaN
+    assert np.isfinite(local_contrast(np.stack([tex - 1.5]), 2.0, wrap=False)).all()
+    with pytest.raises(RegistrationError, match="contrast_window"):
+        estimate_height(views, DIRS[:3], contrast_window=-1.0)
