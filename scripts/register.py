@@ -12,5 +12,5 @@ from pilefit.parallax import write_height_map
 estimate_kw, select = registration_steps(snakemake.params.options)
 res = write_height_map(snakemake.input.btf, snakemake.output.height, progress=print, select=select,
                        **estimate_kw)
-print(f"{snakemake.wildcards.state}: plane offset {res['offset']:.3f} texels, tilt {list(res['tilt'])}, "
-      f"{res['views_used']} views, model {res['model']}; {res['note']}")
+print(f"{snakemake.wildcards.state}: model {res['model']}, plane offset {res['offset']:.3f} texels, tilt "
+      f"{res['tilt'][0]:+.4f} {res['tilt'][1]:+.4f}, {res['views_used']} views voting")
