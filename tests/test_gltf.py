@@ -211,6 +211,16 @@ def test_fit_texture_to_eq5(small_texture):
     th = res["theta"]
     assert np.all(th >= gfit.LOWER - 1e-12) and np.all(th[..., [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]]
                                                         <= gfit.UPPER[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]])
+    # the error per view zenith ring: the Dome 1 rings (literal, degrees), and the whole texel's
+    # mean square error is the pair-weighted mean of the rings' (one peak for all of them)
+    ring_deg, ring_of = gfit.view_rings(gfit.all_pairs()[0][gfit.all_pairs()[2]])
+    np.testing.assert_allclose(ring_deg, [0, 11, 23.5, 30, 37.5, 45, 52.5, 60, 67.5, 75], atol=0.3)
+    assert res["ring_error_db"].shape == (10, 12, 10)
+    np.testing.assert_allclose(res["ring_deg"], ring_deg)
+    n_r = np.bincount(ring_of).astype(np.float64)
+    mse_r = 10.0 ** (-res["ring_error_db"] / 10.0)  # (rmse / peak)^2 per ring
+    mse = 10.0 ** (-err / 10.0)
+    np.testing.assert_allclose((mse_r * n_r).sum(-1) / n_r.sum(), mse, rtol=1e-9)
 
 
 # --------------------------------------------------------------------------- the second lobe in the reference

@@ -405,7 +405,7 @@ def fit_in_blocks(tex, progress=None, block_texels=None, **kw):
             progress(min(r + rows, H) * W, H * W)
     if len(parts) == 1:
         return parts[0]
-    return {k: np.concatenate([p[k] for p in parts], 0) for k in parts[0]}
+    return {k: parts[0][k] if k == "ring_deg" else np.concatenate([p[k] for p in parts], 0) for k in parts[0]}
 
 
 def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None, progress=None):
@@ -445,6 +445,13 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
         "median_error_db": round(float(np.median(err)), 3),
         "p5_error_db": round(float(np.percentile(err, 5)), 3),
         "fit_pairs": int(n_pairs),
+        # which views are wrong: the median error over the texels per view zenith ring
+        "error_by_view_ring": [{"theta_deg": round(float(t), 2), "median_error_db": round(float(m), 3),
+                                "p5_error_db": round(float(p), 3)}
+                               for t, m, p in zip(res["ring_deg"],
+                                                  np.median(res["ring_error_db"].reshape(-1, len(res["ring_deg"])), 0),
+                                                  np.percentile(res["ring_error_db"].reshape(-1, len(res["ring_deg"])),
+                                                                5, axis=0))],
     }
     imgs = material_images(res["theta_fit"])
     pngs = {k: _png_bytes(v) for k, v in imgs.items()}
@@ -470,7 +477,16 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
         reason = getattr(exc, "strerror", None) or final_names(exc, map(temporary_name, paths), paths)
         raise GltfExportError(f"{output}: cannot write the export ({reason}); none of its "
                               f"{len(paths)} files was kept") from None
-    return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res}
+    return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res,
+            "summary": summary}
+
+
+def ring_table(summary):
+    """The per-ring lines of an export's summary (``error_by_view_ring``), for the terminal."""
+    rows = summary.get("error_by_view_ring") or []
+    return ["  view theta " + " ".join(f"{r['theta_deg']:6.1f}" for r in rows) + " deg",
+            "  median     " + " ".join(f"{r['median_error_db']:6.1f}" for r in rows) + " dB",
+            "  5th pct    " + " ".join(f"{r['p5_error_db']:6.1f}" for r in rows) + " dB"]
 
 
 def _error_definition(tex):
@@ -496,5 +512,6 @@ def export_command(texture_path, output, args):
     err = out["result"]["error_db"]
     print(f"wrote {out['paths'][0]} (+ {', '.join(p.name for p in out['paths'][1:])}): median approximation "
           f"error {np.median(err):.2f} dB (5th pct {np.percentile(err, 5):.2f} dB) over {err.size} texels, "
-          f"fit {out['seconds']:.1f} s")
+          f"fit {out['seconds']:.1f} s; per view zenith ring (extras.pilefit.error_by_view_ring):")
+    print("\n".join(ring_table(out["summary"])))
     return 0

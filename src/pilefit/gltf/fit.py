@@ -429,7 +429,7 @@ def fit_gltf(y, dirs, li, vi, theta0, max_iter=40, tol=1e-6):
     return theta, cost, iters, conv
 
 
-def approximation_error(params, theta, pairs=None, chunk=64):
+def approximation_error(params, theta, pairs=None, chunk=64, rings=False):
     """Per-texel approximation error of the glTF material against eq. 5 (with terms where given), dB.
 
     ``20 log10(max / RMSE)`` over the pairs and RGB channels, max = the texel's largest eq. 5
@@ -439,20 +439,43 @@ def approximation_error(params, theta, pairs=None, chunk=64):
     any of ``masking``, ``multiscatter``, ``lobe2`` (N,) in ``params`` the reference (and its max)
     is the BRDF with those terms (:func:`eq5_values`).
 
-    Returns ``(psnr_db (N,), rmse (N,))``.
+    Returns ``(psnr_db (N,), rmse (N,))``; with ``rings``, also ``ring_deg (R,)`` and
+    ``ring_db (N, R)``: the same error per view zenith ring (:func:`view_rings`), each ring's
+    RMSE over its own pairs against the texel's max over all of them, so that the rings compare
+    as the whole does (a renderer's grazing views against its head-on ones).
     """
     dirs, li, vi = all_pairs() if pairs is None else pairs
     wi, wo = dirs[li], dirs[vi]
     N = len(theta)
     psnr = np.empty(N)
     rmse = np.empty(N)
+    ring_deg, ring_of = view_rings(wo)
+    ring_db = np.empty((N, len(ring_deg)))
     for s in range(0, N, chunk):
         sl = slice(s, min(s + chunk, N))
         sub = {k: np.asarray(params[k])[sl] for k in material_keys(params)}
         target = eq5_values(sub, wi, wo)
         approx = eval_pairs(theta[sl], dirs, li, vi)
         psnr[sl], rmse[sl] = psnr_rmse(target, approx)
-    return psnr, rmse
+        if rings:
+            peak = np.max(target, axis=(1, 2))
+            for r in range(len(ring_deg)):
+                sel = ring_of == r
+                ring_db[sl, r] = psnr_rmse(target[:, sel], approx[:, sel], peak)[0]
+    return (psnr, rmse, ring_deg, ring_db) if rings else (psnr, rmse)
+
+
+def view_rings(wo, step_deg=1.0):
+    """The view zenith rings of a set of pairs: ``(ring_deg (R,), ring_of (P,) int)``.
+
+    ``wo`` (P, 3) view directions; a ring holds the views whose zenith angle rounds to the same
+    multiple of ``step_deg`` (the Dome 1 rings: 0, 11.25, 24, 37, 45, 52.5, 60, 67.5, 75 deg);
+    ``ring_deg`` their mean zenith angles, ascending.
+    """
+    theta = np.degrees(np.arccos(np.clip(np.asarray(wo, dtype=np.float64)[:, 2], -1.0, 1.0)))
+    keys, ring_of = np.unique(np.round(theta / step_deg).astype(np.int64), return_inverse=True)
+    ring_deg = np.array([theta[ring_of == r].mean() for r in range(len(keys))])
+    return ring_deg, ring_of.ravel()
 
 
 def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, decode=None):
@@ -473,7 +496,9 @@ def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, deco
     Returns
     -------
     dict with ``theta`` (H, W, 13: decoded if ``decode``), ``theta_fit`` (H, W, 13: the fit's),
-    ``error_db`` (H, W) and ``rmse`` (H, W) of ``theta``, ``iterations`` (H, W), ``converged`` (H, W) bool.
+    ``error_db`` (H, W) and ``rmse`` (H, W) of ``theta``, ``iterations`` (H, W), ``converged`` (H, W) bool,
+    ``ring_deg`` (R,) and ``ring_error_db`` (H, W, R): the error per view zenith ring
+    (:func:`approximation_error`).
     """
     H, W = np.asarray(params["kd"]).shape[:2]
     flat = {k: np.asarray(params[k], dtype=np.float64).reshape(H * W, -1) for k in ("kd", "ks", "basis", "sigma")}
@@ -485,6 +510,7 @@ def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, deco
     theta_fit = theta.reshape(H, W, N_PARAMS)
     used = theta_fit if decode is None else np.asarray(decode(theta_fit), dtype=np.float64)
     pairs = None if error_pairs is None else fit_pairs(error_pairs, seed + 1)
-    err, rmse = approximation_error(flat, used.reshape(H * W, N_PARAMS), pairs)
+    err, rmse, ring_deg, ring_db = approximation_error(flat, used.reshape(H * W, N_PARAMS), pairs, rings=True)
     return {"theta": used, "theta_fit": theta_fit, "error_db": err.reshape(H, W),
-            "rmse": rmse.reshape(H, W), "iterations": iters.reshape(H, W), "converged": conv.reshape(H, W)}
+            "rmse": rmse.reshape(H, W), "iterations": iters.reshape(H, W), "converged": conv.reshape(H, W),
+            "ring_deg": ring_deg, "ring_error_db": ring_db.reshape(H, W, -1)}
