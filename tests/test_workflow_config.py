@@ -113,6 +113,17 @@ def test_tile_grid_and_its_errors():
     eff, d = resolve_effects(None), dome1_directions()  # the tiny config: the default effects
     need = synth_memory(16, 16, 151, 151, eff["compression"], views=d, parallax=eff["parallax"])[0]
     assert 1.25 * need <= one * 1e6 <= 1.25 * need + 1e6 and 2 * one - 2 <= two <= 2 * one
+    # a register job: the parallax estimate of the state plus the subsample fit, at least 4000 MB;
+    # a 1024 x 1024 dataset's estimate (151 views, 61 candidate heights: 7.5 kB per texel) is more
+    from pilefit.parallax import estimate_memory
+
+    assert pc.register_mem_mb("synthetic") == 4000
+    big_pc = load_config({**_tiny(), "tile_size": 256,
+                         "datasets": {"synthetic": {"synthetic": {"width": 1024, "height": 1024}}}},
+                         SCHEMA)
+    need = estimate_memory(1024, 1024, 151) * 1.25 / 1e6
+    assert need + big_pc.tile_mem_mb("synthetic", (0, 0, 8, 8)) <= big_pc.register_mem_mb("synthetic") <= need + 5000
+    assert big_pc.register_mem_mb("synthetic", attempt=2) >= 2 * need
 
 
 # ------------------------------------------------------------------- the knobs each stage reads

@@ -260,6 +260,20 @@ class PipelineConfig:
         pairs = min(self.options["n_pairs"] or n_lights * n_views, n_lights * n_views)
         return max(10, int(math.ceil(3 * attempt * w * h * 4e-3 * pairs / 1000 / 60)))
 
+    def register_mem_mb(self, dataset, attempt=1):
+        """MB a register job asks for: :func:`pilefit.parallax.estimate_memory` of the dataset's
+        size with the config's candidate heights, plus a 64-texel subsample fit's
+        (:meth:`tile_mem_mb` of an 8 x 8 block, which holds the interpreter), x attempt; at least
+        the 4000 MB the rule asked for before."""
+        # deferred: the parallax package loads its compiled kernels, which only the register stage needs
+        from .parallax import estimate_memory
+
+        w, h = self.dataset_size(dataset)
+        _, n_views = self.dataset_directions(dataset)
+        r = self.config["register"]
+        est = estimate_memory(w, h, n_views, (r["z_min"], r["z_max"]), r["z_step"]) * MEM_MARGIN / 1e6
+        return max(4000, int(math.ceil((est + self.tile_mem_mb(dataset, (0, 0, 8, 8))) * attempt / 100.0)) * 100)
+
     def synth_mem_mb(self, dataset, attempt=1):
         """MB a synthesis job (one state of the synthetic dataset) asks for.
 

@@ -194,6 +194,11 @@ def tile_runtime_min(wildcards, attempt=1):
     return PIPELINE.tile_runtime_min(wildcards.dataset, tile_box(wildcards), attempt)
 
 
+def register_mem_mb(wildcards, attempt=1):
+    """The register job: the parallax estimate of the whole state plus the fit check's subsample."""
+    return PIPELINE.register_mem_mb(wildcards.dataset, attempt)
+
+
 def pool_mem_mb(wildcards, attempt=1):
     """The pooled-estimates job fits one 8 x 8 block at a time: a tile job's memory for it."""
     return PIPELINE.tile_mem_mb(wildcards.dataset, PIPELINE.pool_box(), attempt)

@@ -20,7 +20,7 @@ rule register:
         benchmark_of("register/{state}")
     threads: threads_for("other")
     resources:
-        mem_mb=4000,
+        mem_mb=register_mem_mb,
         runtime=30,
     conda:
         "../envs/pilefit.yaml"
