@@ -213,7 +213,9 @@ def test_fit_texture_to_eq5(small_texture):
                                                         <= gfit.UPPER[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]])
     # the error per view zenith ring: the Dome 1 rings (literal, degrees), and the whole texel's
     # mean square error is the pair-weighted mean of the rings' (one peak for all of them)
-    ring_deg, ring_of = gfit.view_rings(gfit.all_pairs()[0][gfit.all_pairs()[2]])
+    from pilefit.gltf.summary import view_rings
+
+    ring_deg, ring_of = view_rings(gfit.all_pairs()[0][gfit.all_pairs()[2]])
     np.testing.assert_allclose(ring_deg, [0, 11, 23.5, 30, 37.5, 45, 52.5, 60, 67.5, 75], atol=0.3)
     assert res["ring_error_db"].shape == (10, 12, 10)
     np.testing.assert_allclose(res["ring_deg"], ring_deg)
@@ -299,7 +301,8 @@ def test_fit_and_error_with_the_second_lobe():
 
 def test_export_reads_the_second_lobe_and_names_it(tmp_path):
     """The export loads ``lobe2`` with the eq. 5 maps and its error definition names the terms present."""
-    from pilefit.gltf.export import _error_definition, load_texture
+    from pilefit.gltf.export import load_texture
+    from pilefit.gltf.summary import error_definition as _error_definition
 
     p = synthetic_params(5, 4, seed=1)
     p["lobe2"] = np.full((4, 5), 0.4, np.float32)

@@ -50,10 +50,11 @@ from ..diagnostics._common import _figure, _save
 from ..model import luminance
 from ..params import check_params
 from ..progress import Progress
-from ..terms import TERM_CHANNELS, TERM_NAMES, TERM_WORDS, has_terms
+from ..terms import TERM_CHANNELS, has_terms
 from ..textures import TextureError, read_texture, write_texture
 from . import fit as gfit
 from .brdf import PARAM_NAMES
+from .summary import export_summary, ring_table
 
 __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
            "EXTENSIONS", "shaded_images", "decode_images", "MAP_NAMES", "output_files"]
@@ -61,7 +62,6 @@ __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images"
 EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen")
 _NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
 
-#: How the error definition names each light-transport term (:data:`pilefit.terms.TERM_NAMES`).
 class GltfExportError(ValueError):
     """Input or output the glTF export cannot use (names the file and the problem)."""
 
@@ -422,7 +422,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
 
     Returns
     -------
-    dict: ``paths`` (written files), ``median_error_db``, ``seconds``, ``result`` (the fit).
+    dict: ``paths`` (written files), ``median_error_db``, ``seconds``, ``result`` (the fit), ``summary`` (extras).
     """
     texture_path, output = _check_paths(texture_path, output)
     try:
@@ -439,20 +439,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
     err = res["error_db"]
     seconds = time.time() - t0
-    summary = {
-        "source": texture_path.name,
-        "error_definition": _error_definition(tex),
-        "median_error_db": round(float(np.median(err)), 3),
-        "p5_error_db": round(float(np.percentile(err, 5)), 3),
-        "fit_pairs": int(n_pairs),
-        # which views are wrong: the median error over the texels per view zenith ring
-        "error_by_view_ring": [{"theta_deg": round(float(t), 2), "median_error_db": round(float(m), 3),
-                                "p5_error_db": round(float(p), 3)}
-                               for t, m, p in zip(res["ring_deg"],
-                                                  np.median(res["ring_error_db"].reshape(-1, len(res["ring_deg"])), 0),
-                                                  np.percentile(res["ring_error_db"].reshape(-1, len(res["ring_deg"])),
-                                                                5, axis=0))],
-    }
+    summary = export_summary(texture_path.name, tex, res, n_pairs)
     imgs = material_images(res["theta_fit"])
     pngs = {k: _png_bytes(v) for k, v in imgs.items()}
     embed = output.suffix.lower() == ".glb"
@@ -477,26 +464,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
         reason = getattr(exc, "strerror", None) or final_names(exc, map(temporary_name, paths), paths)
         raise GltfExportError(f"{output}: cannot write the export ({reason}); none of its "
                               f"{len(paths)} files was kept") from None
-    return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res,
-            "summary": summary}
-
-
-def ring_table(summary):
-    """The per-ring lines of an export's summary (``error_by_view_ring``), for the terminal."""
-    rows = summary.get("error_by_view_ring") or []
-    return ["  view theta " + " ".join(f"{r['theta_deg']:6.1f}" for r in rows) + " deg",
-            "  median     " + " ".join(f"{r['median_error_db']:6.1f}" for r in rows) + " dB",
-            "  5th pct    " + " ".join(f"{r['p5_error_db']:6.1f}" for r in rows) + " dB"]
-
-
-def _error_definition(tex):
-    """The ``extras.pilefit.error_definition`` text: the reference names the texture's terms, if any."""
-    head = "20 log10(max / RMSE) of (f_gltf n.l) against "
-    if not has_terms(tex):
-        return head + "(f_eq5 cos_i) over the Dome 1 pairs, dB"
-    words = [TERM_WORDS[t][1] for t in TERM_NAMES if TERM_CHANNELS[t] in tex]
-    return (head + "(f cos_i) over the Dome 1 pairs, dB, f = eq. 5 with the texture's light-transport terms ("
-            + ", ".join(words) + "; glTF has no such terms: fitted into the standard material)")
+    return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res, "summary": summary}
 
 
 def export_command(texture_path, output, args):
@@ -512,6 +480,6 @@ def export_command(texture_path, output, args):
     err = out["result"]["error_db"]
     print(f"wrote {out['paths'][0]} (+ {', '.join(p.name for p in out['paths'][1:])}): median approximation "
           f"error {np.median(err):.2f} dB (5th pct {np.percentile(err, 5):.2f} dB) over {err.size} texels, "
-          f"fit {out['seconds']:.1f} s; per view zenith ring (extras.pilefit.error_by_view_ring):")
-    print("\n".join(ring_table(out["summary"])))
+          f"fit {out['seconds']:.1f} s; per view zenith ring (extras.pilefit.error_by_view_ring):\n"
+          + "\n".join(ring_table(out["summary"])))
     return 0

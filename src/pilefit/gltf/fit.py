@@ -36,6 +36,7 @@ from numba import njit, prange
 from .. import model
 from ..btf.directions import dome1_directions
 from ..fit.core import psnr_rmse
+from .summary import ring_psnr, view_rings
 from ..params import predict
 from ..terms import TERM_CHANNELS
 from .brdf import (F0_DIELECTRIC, N_PARAMS, ROUGHNESS_MIN, SHEEN_ROUGHNESS_MIN, _as_theta, _sheen_lambda,
@@ -439,10 +440,8 @@ def approximation_error(params, theta, pairs=None, chunk=64, rings=False):
     any of ``masking``, ``multiscatter``, ``lobe2`` (N,) in ``params`` the reference (and its max)
     is the BRDF with those terms (:func:`eq5_values`).
 
-    Returns ``(psnr_db (N,), rmse (N,))``; with ``rings``, also ``ring_deg (R,)`` and
-    ``ring_db (N, R)``: the same error per view zenith ring (:func:`view_rings`), each ring's
-    RMSE over its own pairs against the texel's max over all of them, so that the rings compare
-    as the whole does (a renderer's grazing views against its head-on ones).
+    Returns ``(psnr_db (N,), rmse (N,))``; with ``rings``, also ``ring_deg (R,)``, ``ring_db (N, R)``:
+    per view zenith ring (:func:`pilefit.gltf.summary.view_rings`), its pairs' RMSE against the texel's max.
     """
     dirs, li, vi = all_pairs() if pairs is None else pairs
     wi, wo = dirs[li], dirs[vi]
@@ -458,24 +457,8 @@ def approximation_error(params, theta, pairs=None, chunk=64, rings=False):
         approx = eval_pairs(theta[sl], dirs, li, vi)
         psnr[sl], rmse[sl] = psnr_rmse(target, approx)
         if rings:
-            peak = np.max(target, axis=(1, 2))
-            for r in range(len(ring_deg)):
-                sel = ring_of == r
-                ring_db[sl, r] = psnr_rmse(target[:, sel], approx[:, sel], peak)[0]
+            ring_db[sl] = ring_psnr(target, approx, ring_of, len(ring_deg))
     return (psnr, rmse, ring_deg, ring_db) if rings else (psnr, rmse)
-
-
-def view_rings(wo, step_deg=1.0):
-    """The view zenith rings of a set of pairs: ``(ring_deg (R,), ring_of (P,) int)``.
-
-    ``wo`` (P, 3) view directions; a ring holds the views whose zenith angle rounds to the same
-    multiple of ``step_deg`` (the Dome 1 rings: 0, 11.25, 24, 37, 45, 52.5, 60, 67.5, 75 deg);
-    ``ring_deg`` their mean zenith angles, ascending.
-    """
-    theta = np.degrees(np.arccos(np.clip(np.asarray(wo, dtype=np.float64)[:, 2], -1.0, 1.0)))
-    keys, ring_of = np.unique(np.round(theta / step_deg).astype(np.int64), return_inverse=True)
-    ring_deg = np.array([theta[ring_of == r].mean() for r in range(len(keys))])
-    return ring_deg, ring_of.ravel()
 
 
 def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, decode=None):
