@@ -35,7 +35,8 @@ import numpy as np
 
 from pilefit.btf import read_btf
 from pilefit.btf.synth import fits_to_params, synthesize_dataset, write_rendered_btf
-from pilefit.btf.synth_height import height_map, resolve_height_field
+from pilefit.btf.effects import resolve_height_field
+from pilefit.btf.synth_height import height_map
 from pilefit.btf.synth_render import DEFAULT_EFFECTS
 from pilefit.diagnostics import parameter_errors
 from pilefit.fit import fit_btf

@@ -44,7 +44,7 @@ def test_fit_options_are_bounded():
 
 def test_fit_memory_estimate_grows_as_documented():
     from pilefit.fit import resolve_options
-    from pilefit.fit.tile import fit_memory
+    from pilefit.fit.pairs import fit_memory
 
     o = resolve_options(None)
     base = fit_memory(o, 64, 64, 151, 151)

@@ -149,13 +149,15 @@ def test_synth_interrupted_in_a_kernel_exits_130(monkeypatch, capsys, tmp_path):
     assert capsys.readouterr().err == "pilefit synth: interrupted\n"
 
 
-@pytest.mark.slow  # five real syntheses interrupted: about 30 s
+@pytest.mark.slow  # five real syntheses interrupted: about 25 s
 def test_ctrl_c_during_synth_rendering_exits_130(tmp_path):
+    # 32 x 32 texels: start-up ~1.7 s, then ~3.5 s in the rendering kernels (one call each, so
+    # the interrupt is seen when the call returns); the signal lands at 2.5-3.7 s, inside them
     for attempt in range(5):
         out = tmp_path / f"out{attempt}"
-        proc = subprocess.Popen([sys.executable, "-m", "pilefit.cli", "synth", str(out), "--width", "64",
-                                 "--height", "64", "--states", "top_left"], stderr=subprocess.PIPE, text=True)
-        time.sleep(4.0 + 0.5 * attempt)  # start-up, then inside the rendering
+        proc = subprocess.Popen([sys.executable, "-m", "pilefit.cli", "synth", str(out), "--width", "32",
+                                 "--height", "32", "--states", "top_left"], stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5 + 0.3 * attempt)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode in (0, 130), err

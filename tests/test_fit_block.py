@@ -80,7 +80,7 @@ def test_memory_estimate_covers_the_peak(btf, overrides):
     import subprocess
     import sys
 
-    from pilefit.fit.tile import fit_memory
+    from pilefit.fit.pairs import fit_memory
 
     code = (
         "import json, sys\n"

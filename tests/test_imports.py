@@ -6,6 +6,8 @@ or ``benchmarks/common.py``)."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -149,3 +151,21 @@ def test_no_benchmark_imports_a_test_module():
             bad.append(f"{path.name}: {len(path_lines)} sys.path lines (lines {path_lines})")
         bad += [f"{path.name}:{i}: sys.path into tests/" for i in path_lines if "tests" in lines[i - 1].split("#")[0]]
     assert bad == [], "; ".join(bad)
+
+
+def test_parsing_the_workflow_loads_no_compiled_code(tmp_path):
+    """Snakemake parses the workflow in every invocation (dry runs, ``--report``, and every
+    cluster job): checking the config (:func:`pilefit.workflow_config.load_config` on the tiny
+    config, a synthetic dataset), building its tile grid and sizing a tile job must not import
+    numba or SciPy (the synthesis job, which needs them, sizes itself when it runs)."""
+    code = (
+        "import sys, yaml; from pathlib import Path\n"
+        "from pilefit.workflow_config import load_config\n"
+        "pc = load_config(yaml.safe_load(Path(sys.argv[1]).read_text()), sys.argv[2])\n"
+        "pc.tile_grid('synthetic'); pc.tile_mem_mb('synthetic', (0, 0, 8, 8))\n"
+        "print(' '.join(m for m in ('numba', 'scipy', 'pilefit.kernels', 'pilefit.fit.core') if m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code, str(ROOT / "tests" / "data" / "tiny.yaml"),
+                        str(ROOT / "workflow" / "schemas" / "config.schema.yaml")],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "", f"imported at parse time: {r.stdout.strip()}"

@@ -9,8 +9,8 @@ from scipy.ndimage import gaussian_filter
 from pilefit.btf import dome1_directions
 from pilefit.btf.synth import synthesize_dataset, synthetic_params
 from pilefit.btf.synth_height import height_map
-from pilefit.btf.synth_render import (CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values,
-                                      resolve_effects)
+from pilefit.btf.effects import resolve_effects
+from pilefit.btf.synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values
 from pilefit.parallax import (RegistrationError, bilinear_taps, estimate_height, refine_view_shifts, register_block,
                               register_values, sample_bilinear, view_images, view_shifts)
 

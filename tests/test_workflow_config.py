@@ -107,7 +107,7 @@ def test_tile_grid_and_its_errors():
     # a synthesis job: the library's estimate of one state, more on a retry
     from pilefit.btf import dome1_directions
     from pilefit.btf.synth import synth_memory
-    from pilefit.btf.synth_render import resolve_effects
+    from pilefit.btf.effects import resolve_effects
 
     one, two = pc.synth_mem_mb("synthetic"), pc.synth_mem_mb("synthetic", attempt=2)
     eff, d = resolve_effects(None), dome1_directions()  # the tiny config: the default effects

@@ -66,6 +66,13 @@ def _read_tsv(path):
         return list(csv.DictReader(f, delimiter="\t"))
 
 
+def distinct_colours(img):
+    """Number of distinct RGB colours of an 8-bit image (H, W, 3): packed into one integer per
+    pixel, so the count is one 1-D sort (``np.unique(axis=0)`` on a 1440 x 760 figure takes ~3 s)."""
+    rgb = img.reshape(-1, 3).astype(np.uint32)
+    return len(np.unique(rgb[:, 0] << 16 | rgb[:, 1] << 8 | rgb[:, 2]))
+
+
 def test_full_run_outputs(full_run):
     import json
 
@@ -131,7 +138,7 @@ def test_full_run_outputs(full_run):
             p = res / f.format(s=s)
             assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p
             img = np.asarray(Image.open(p).convert("RGB"))
-            assert min(img.shape[:2]) >= 300 and len(np.unique(img.reshape(-1, 3), axis=0)) > 100, p
+            assert min(img.shape[:2]) >= 300 and distinct_colours(img) > 100, p
         for name, size in (("psnr", (1440, 760)), ("glyphs", (900, 800)), ("tangents", (860, 800))):
             assert Image.open(res / "diagnostics" / s / f"{name}.png").size == size, name
     # the per-tile fits are temporary and nothing else is kept per tile (no NDF maps unless

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from pathlib import Path
 
 __all__ = ["ConfigError", "SCHEMA_PATH", "load_schema", "schema_part", "non_finite", "check_section", "check_schema"]
@@ -49,15 +50,23 @@ def _default_filling_validator(schema):
     return validators.extend(Draft202012Validator, {"properties": properties})(schema)
 
 
+#: Parsed schemas by (path, modification time, size): a process parses each file once.
+_PARSED = {}
+
+
 def _read_schema(path):
     # deferred with jsonschema: PyYAML only when the schema is read
     import yaml
 
     try:
-        with open(path) as f:
-            return yaml.safe_load(f)
+        st = os.stat(path)
+        key = (path, st.st_mtime_ns, st.st_size)
+        if key not in _PARSED:
+            with open(path) as f:  # LibYAML's parser where PyYAML has it: ~10x faster than Python's
+                _PARSED[key] = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except OSError as exc:
         raise ConfigError(f"cannot read the config schema {path}: {exc.strerror or exc}") from None
+    return copy.deepcopy(_PARSED[key])  # the caller's own copy: nothing it changes reaches the cache
 
 
 def load_schema(path=SCHEMA_PATH):

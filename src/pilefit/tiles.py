@@ -25,8 +25,7 @@ def tile_grid(width, height, size):
 
     Returns a list of ``(x0, y0, w, h)``. ``ValueError`` for a non-positive size.
     """
-    # deferred: pilefit.fit loads numba, which merging tiles (scripts/merge.py, region.py) does not need
-    from .fit.tile import tile_grid as blocks  # the fitter's own grid: one definition
+    from .fit.pairs import tile_grid as blocks  # the fitter's own grid: one definition (no numba)
 
     width, height, size = int(width), int(height), int(size)
     if width < 1 or height < 1:

@@ -9,12 +9,12 @@ workflow, with Snakemake's ``config`` dict. That one call
    the schema's defaults;
 2. checks what the schema cannot say: the registration knobs together
    (:func:`check_register_knobs`), the synthetic effects
-   (:func:`pilefit.btf.synth_render.resolve_effects`);
+   (:func:`pilefit.btf.effects.resolve_effects`);
 3. resolves the fitting options: the preset plus only the keys the user wrote under ``fit:``
    (:func:`pilefit.fit.options.resolve_options`, the library's own checks);
 4. bounds the size of the work: at most :data:`MAX_TILE_JOBS` tile jobs (checked from the
    sizes, before any tile grid is built), and a tile job's memory estimate
-   (:func:`pilefit.fit.tile.fit_memory`) within the memory available, as ``pilefit fit`` checks;
+   (:func:`pilefit.fit.pairs.fit_memory`) within the memory available, as ``pilefit fit`` checks;
 5. checks the imported datasets: one readable ``.btf`` file per state, a different file for
    every state (paths resolved through symbolic links, hard links compared by inode), all of
    one size and one light/view sampling.
@@ -43,12 +43,12 @@ from pathlib import Path
 import numpy as np
 
 from . import memory
-from .btf import read_btf
 from .btf.directions import dome1_directions
+from .btf.effects import resolve_effects
 from .config_schema import ConfigError, check_schema, check_section, load_schema
 from .fit.options import DEFAULTS, DETECT_DEFAULTS, NDF_KNOBS, SPEED_KNOBS, resolve_options
+from .fit.pairs import fit_memory
 from .fit.pool import needs_pool, POOL_BLOCK
-from .fit.tile import fit_memory
 from .states import STATES, brushing_direction
 from .tiles import overlapping, parse_tile, tile_grid, tile_name
 
@@ -60,7 +60,7 @@ __all__ = ["PipelineConfig", "load_config", "job_options", "plain",
 #: NDF maps diagnostic, :func:`pilefit.fit.ndf.estimate_ndf`) reads :data:`NDF_KNOBS`.
 STAGES = ("fit", "ndf")
 
-#: Factor on :func:`pilefit.fit.tile.fit_memory` for a tile job's ``mem_mb`` (docs/scaling.md).
+#: Factor on :func:`pilefit.fit.pairs.fit_memory` for a tile job's ``mem_mb`` (docs/scaling.md).
 MEM_MARGIN = 1.25
 
 #: Most tile jobs (states x tiles, over every dataset) a config may ask for: Snakemake's DAG
@@ -119,6 +119,9 @@ def _btf_sampling(name, entries, states):
         if not Path(path).is_file():
             raise ConfigError(f"invalid config: datasets.{name}.btf.{state}.path: no such file {path}")
     _same_files(name, entries, states)
+    # deferred: the DFMF reader loads numba, which only imported datasets need at parse time
+    from .btf import read_btf
+
     ref = None
     for state in states:
         path = entries[state]["path"]
@@ -242,7 +245,7 @@ class PipelineConfig:
     # ------------------------------------------------------------------ resources of a tile job
 
     def tile_mem_mb(self, dataset, box, attempt=1):
-        """MB a tile job asks for: :func:`pilefit.fit.tile.fit_memory` x :data:`MEM_MARGIN` x attempt.
+        """MB a tile job asks for: :func:`pilefit.fit.pairs.fit_memory` x :data:`MEM_MARGIN` x attempt.
 
         ``box`` is the tile ``(x0, y0, w, h)``; rounded up to 100 MB. The estimate covers the NDF
         maps, one chunk of pairs, a decoded block and the interpreter (docs/scaling.md).
@@ -282,9 +285,6 @@ class PipelineConfig:
         """
         # deferred: the synthesis imports scipy.ndimage, which only synthetic datasets need
         from .btf.synth import synth_memory
-        # deferred: the synthesis imports scipy.ndimage, which only synthetic datasets need
-        from .btf.synth_render import resolve_effects
-
         syn = plain(self.config["datasets"][dataset]["synthetic"])
         eff = resolve_effects(syn.get("effects"))
         d = dome1_directions()
@@ -381,10 +381,7 @@ def _check_register(section):
 
 
 def _check_effects(name, synthetic):
-    """The synthetic effects as the synthesis checks them (:func:`pilefit.btf.synth_render.resolve_effects`)."""
-    # deferred: the synthesis imports scipy.ndimage, which only synthetic datasets need
-    from .btf.synth_render import resolve_effects
-
+    """The synthetic effects as the synthesis checks them (:func:`pilefit.btf.effects.resolve_effects`)."""
     try:
         resolve_effects(plain(synthetic.get("effects")))
     except (TypeError, ValueError) as exc:
@@ -412,7 +409,7 @@ def _check_tile_memory(pipeline, name):
     """ConfigError when a tile job of ``name`` would need more memory than is available.
 
     The check ``pilefit fit`` runs (:func:`pilefit.commands._guards.check_fit_memory`): the
-    largest tile's :func:`pilefit.fit.tile.fit_memory` against the memory available here.
+    largest tile's :func:`pilefit.fit.pairs.fit_memory` against the memory available here.
     """
     width, height = pipeline.dataset_size(name)
     ts = pipeline.config["tile_size"]

@@ -44,7 +44,7 @@ from .directions import dome1_directions
 from .effects import DENSE_VALUES_MAX
 from .synth_height import height_map
 from .synth_render import CLEAN_EFFECTS, DEFAULT_EFFECTS, parallax_offsets, render_btf_values, render_memory
-from .synth_render import resolve_effects as _effects
+from .effects import resolve_effects as _effects
 
 __all__ = [
     "DEFAULT_EFFECTS",

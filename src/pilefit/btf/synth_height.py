@@ -22,35 +22,7 @@ from scipy.ndimage import gaussian_filter
 from ..parallax import bilinear_taps, view_shifts
 from .noise import _gauss2
 
-__all__ = ["height_map", "resolve_height_field", "ray_hits", "render_with_height"]
-
-_HF_KEYS = {"amplitude", "seed", "tilt"}
-
-
-def resolve_height_field(spec):
-    """Checked ``height_field`` effect: None (off) or ``{amplitude, seed, tilt}``.
-
-    ``amplitude`` > 0 texels (default 2: heights 0.5-2), ``seed`` int >= 0 (default 0),
-    ``tilt`` (2,) texels of height per texel along columns and rows (default (0, 0)).
-    """
-    if spec is None or spec is False:
-        return None
-    if not isinstance(spec, dict):
-        raise ValueError(f"effect height_field must be null or a mapping {{amplitude, seed, tilt}}, got {spec!r}")
-    unknown = set(spec) - _HF_KEYS
-    if unknown:
-        raise ValueError(f"effect height_field: unknown keys {sorted(unknown)}; known: {sorted(_HF_KEYS)}")
-    amp = float(spec.get("amplitude", 2.0))
-    if not (math.isfinite(amp) and 0 < amp <= 100):
-        raise ValueError(f"effect height_field: amplitude must be in (0, 100] texels, got {spec.get('amplitude')!r}")
-    seed = spec.get("seed", 0)
-    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise ValueError(f"effect height_field: seed must be a whole number >= 0, got {seed!r}")
-    tilt = [float(a) for a in spec.get("tilt", (0.0, 0.0))]
-    if len(tilt) != 2 or not all(math.isfinite(a) and abs(a) <= 1 for a in tilt):
-        raise ValueError(f"effect height_field: tilt must be two numbers in [-1, 1], got {spec.get('tilt')!r}")
-    return {"amplitude": amp, "seed": int(seed), "tilt": tilt}
-
+__all__ = ["height_map", "ray_hits", "render_with_height"]
 
 def height_map(width, height, amplitude=2.0, seed=0, tilt=(0.0, 0.0), offset=0.0):
     """The pile's height above the rectification plane, (height, width) float64, texels.

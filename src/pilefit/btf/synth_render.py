@@ -37,8 +37,6 @@ With ``noise`` only (:data:`CLEAN_EFFECTS`), a value is exactly
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
@@ -47,41 +45,10 @@ from ..model import quat_to_matrix
 from .directions import dome1_directions
 from .noise import _gauss2
 from ..terms import lobe2_sigma, masking_factor
-from .effects import CLEAN_EFFECTS, DEFAULT_EFFECTS, EFFECT_KEYS, OFF_EFFECTS
-from .synth_height import render_with_height, resolve_height_field
+from .effects import CLEAN_EFFECTS, DEFAULT_EFFECTS, resolve_effects
+from .synth_height import render_with_height
 
-__all__ = ["DEFAULT_EFFECTS", "CLEAN_EFFECTS", "resolve_effects", "parallax_offsets", "render_btf_values",
-           "render_memory"]
-
-def resolve_effects(effects):
-    """The complete effects dict: ``None`` -> :data:`DEFAULT_EFFECTS`; missing keys are off; checked."""
-    eff = dict(DEFAULT_EFFECTS if effects is None else OFF_EFFECTS)
-    if effects is not None:
-        unknown = set(effects) - EFFECT_KEYS
-        if unknown:
-            raise ValueError(f"unknown effects {sorted(unknown)}; known: {sorted(EFFECT_KEYS)}")
-        eff.update(effects)
-    for k in ("noise", "noise_floor", "shadowing", "interreflection", "parallax"):
-        v = float(eff[k])
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"effect {k} must be a finite number >= 0, got {eff[k]!r}")
-        eff[k] = v
-    if eff["shadowing"] > 1:
-        raise ValueError(f"effect shadowing must be in [0, 1], got {eff['shadowing']}")
-    c = eff["compression"]
-    if c is not None and (int(c) != c or c < 1):
-        raise ValueError(f"effect compression must be None or a component count >= 1, got {c!r}")
-    if "second_lobe" in eff:  # kept out of the dict when off, so the defaults stay as they were
-        v = float(eff.pop("second_lobe"))
-        if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-            raise ValueError(f"effect second_lobe must be in [0, 1], got {v!r}")
-        if v > 0:
-            eff["second_lobe"] = v
-    if "height_field" in eff:  # kept out of the dict when off, so the defaults stay as they were
-        hf = resolve_height_field(eff.pop("height_field"))
-        if hf is not None:
-            eff["height_field"] = hf
-    return eff
+__all__ = ["DEFAULT_EFFECTS", "CLEAN_EFFECTS", "parallax_offsets", "render_btf_values", "render_memory"]
 
 
 def parallax_offsets(views, parallax):

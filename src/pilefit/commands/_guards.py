@@ -143,7 +143,7 @@ def check_memory(nbytes, what):
     ----------
     nbytes : float
         Estimated peak memory, bytes (the estimate's formula is documented where it is
-        computed, e.g. :func:`pilefit.fit.tile.fit_memory`, :func:`pilefit.render.render_memory`).
+        computed, e.g. :func:`pilefit.fit.pairs.fit_memory`, :func:`pilefit.render.render_memory`).
     what : str
         What needs it, for the message (``'--size 200000'``).
     """
@@ -174,13 +174,13 @@ def check_register_memory(btf, knobs):
 
 
 def check_fit_memory(options, btf, region=None, tile=32):
-    """:func:`check_memory` for :func:`pilefit.fit.fit_btf` (estimate: :func:`pilefit.fit.tile.fit_memory`).
+    """:func:`check_memory` for :func:`pilefit.fit.fit_btf` (estimate: :func:`pilefit.fit.pairs.fit_memory`).
 
     ``btf`` is an open :class:`pilefit.btf.BTF` (only its header is used), ``region`` the
     ``(x0, y0, w, h)`` block or None for the whole image.
     """
     # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
-    from ..fit.tile import fit_memory
+    from ..fit.pairs import fit_memory
 
     w, h = (btf.width, btf.height) if region is None else region[2:]
     need = fit_memory(options, w, h, len(btf.lights), len(btf.views), btf.n_channels, tile)

@@ -140,7 +140,7 @@ def _check_schema(args, eff):
 def run(args):
     # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
     from ..btf.effects import CLEAN_EFFECTS, DEFAULT_EFFECTS
-    from ..btf.synth_render import resolve_effects
+    from ..btf.effects import resolve_effects
 
     eff = dict(CLEAN_EFFECTS if args.clean else DEFAULT_EFFECTS)
     for key in ("noise", "noise_floor", "shadowing", "interreflection", "parallax"):

@@ -10,14 +10,19 @@ Array-level cores: :func:`fit_pairs`, :func:`axes_from_ndf`, :func:`ndf_from_fun
 Options: :mod:`pilefit.fit.options`.
 """
 
-from .core import fit_pairs, psnr_rmse, validate_pairs
-from .init import axes_from_ndf, initial_guess, linear_albedo
-from .ndf import estimate_ndf, ndf_from_function, ndf_sample_pairs
-from .options import DEFAULTS, PRESETS, resolve_options
-from .select import select_models
-from .terms_fit import fit_terms
-from .state import fit_btf, pool_state
-from .tile import fit_block, fit_tile, read_pairs, tile_grid
+# Every name is imported on first use (PEP 562), so that a light submodule (``pilefit.fit.options``,
+# ``pilefit.fit.pairs``, ``pilefit.fit.pool``: what the workflow checks at parse time) does not
+# pull in numba and the compiled kernels.
+from .._lazy import lazy_exports
+
+_WHERE = {
+    "fit_pairs": "core", "psnr_rmse": "core", "validate_pairs": "core",
+    "axes_from_ndf": "init", "initial_guess": "init", "linear_albedo": "init",
+    "estimate_ndf": "ndf", "ndf_from_function": "ndf", "ndf_sample_pairs": "ndf",
+    "DEFAULTS": "options", "PRESETS": "options", "resolve_options": "options",
+    "select_models": "select", "fit_terms": "terms_fit", "fit_btf": "state", "pool_state": "state",
+    "fit_block": "tile", "fit_tile": "tile", "read_pairs": "pairs", "tile_grid": "pairs",
+}
 
 __all__ = [
     "DEFAULTS", "PRESETS", "resolve_options",
@@ -26,3 +31,6 @@ __all__ = [
     "fit_pairs", "fit_tile", "fit_block", "fit_btf", "pool_state", "read_pairs", "tile_grid",
     "select_models", "fit_terms", "psnr_rmse", "validate_pairs",
 ]
+
+
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)

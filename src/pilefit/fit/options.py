@@ -132,7 +132,7 @@ DEFAULTS = {
 #: Upper bounds of the integer knobs: far beyond any useful value (the paper: 64 x 64 NDF
 #: maps, 4096 pairs of the 22,801 of Dome 1), low enough that a typo cannot ask for
 #: petabytes. Memory within these bounds is checked against the machine by the command
-#: line before a fit (:func:`pilefit.fit.tile.fit_memory`).
+#: line before a fit (:func:`pilefit.fit.pairs.fit_memory`).
 MAXIMA = {
     "n_pairs": 10_000_000,
     "ndf_resolution": 4096,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["read_pairs", "row_chunks", "tile_grid", "holdout_size", "read_holdout"]
+__all__ = ["read_pairs", "row_chunks", "tile_grid", "holdout_size", "read_holdout", "fit_memory"]
 
 
 def read_pairs(btf, x0, y0, w, h, options, view_weights=None):
@@ -75,3 +75,55 @@ def tile_grid(width, height, tile):
     """Blocks ``(x0, y0, w, h)`` covering a ``width x height`` image in ``tile``-sized steps."""
     return [(x, y, min(tile, width - x), min(tile, height - y))
             for y in range(0, height, tile) for x in range(0, width, tile)]
+
+
+def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32):
+    """Estimated peak memory of :func:`pilefit.fit.fit_btf`, bytes, from the sizes of its arrays.
+
+    With ``N = min(tile, width) * min(tile, height)`` texels per tile, ``R`` the NDF map
+    side, ``K = (pi / 4) R^2 round(sqrt(ndf_samples))^2`` the NDF sample pairs and
+    ``P = min(n_pairs or L V, L V)`` the pairs per texel::
+
+        bytes = 80 N R^2        NDF maps of the tile and their copies in the initial guess
+              + 250 R^2         map directions, solid angles, counts
+              + 320 K           sample pairs with their 9-term interpolation weights
+              + 200 Nc P        one chunk's pairs (indices, directions, values) and solver arrays
+              + 150 Nc Q        its Q held-out pairs (:func:`pilefit.fit.pairs.holdout_size`):
+                                float32 as read, float64 copies and the prediction (from the
+                                array sizes, not measured; 0 when nothing is held out)
+              + 4 (C + 1) L V B a decoded block of B = min(N, max(tile, chunk_texels / 4)) texels
+              + 500e6           the interpreter, NumPy, numba and the compiled kernels (a job that
+                                compiles them, cold numba cache: 465-495 MB peak measured on a
+                                7 x 5 tile, against 340-360 MB with the kernels cached)
+
+    where ``Nc`` are the texels of one chunk of whole rows (:func:`row_chunks`: at most
+    ``max(w, chunk_texels)``, since the pairs are read chunk by chunk). The coefficients are
+    the measured peak resident memory per element (2026-12-15, 8 x 8 and 32 x 32 synthetic
+    BTFs of 151 x 151 directions, six settings): the estimate less the fixed part is 0.9 to
+    1.4 times the measured growth of the peak (e.g. ``ndf_resolution`` 512 on 8 x 8 texels:
+    1.31 GB measured, 1.50 GB estimated; the ``balanced`` preset on 32 x 32 texels: 0.92 GB
+    measured, 1.27 GB estimated). The pipeline's tile jobs (:func:`fit_block`, ``balanced``,
+    measured from their ``ru_maxrss``): 16 x 16 texels 0.54 GB (estimate 0.89 GB), 32 x 32
+    1.20 GB (1.77 GB), 64 x 64 1.21 GB (2.78 GB: the NDF maps and the pairs are not held at
+    the same time, the sum over-estimates large tiles).
+
+    Parameters
+    ----------
+    options : dict   resolved options (:func:`pilefit.fit.resolve_options`)
+    width, height : int   texels fitted (the region)
+    n_lights, n_views : int   directions of the BTF
+    n_channels : int   colour channels C of the BTF
+    tile : int   tile side (texels)
+    """
+    N = float(min(tile, width) * min(tile, height))
+    R2 = float(options["ndf_resolution"]) ** 2
+    k = max(1, int(round(float(options["ndf_samples"]) ** 0.5)))
+    K = 0.7854 * R2 * k * k
+    LV = float(n_lights) * float(n_views)
+    P = min(float(options["n_pairs"]) or LV, LV)
+    B = min(N, max(float(tile), options["chunk_texels"] / 4))
+    w = min(tile, width)
+    Nc = float(w * max(1, min(min(tile, height), options["chunk_texels"] // max(w, 1))))
+    Q = float(holdout_size(options, int(n_lights) * int(n_views))[0])
+    return (80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 150 * Nc * Q
+            + 4 * (n_channels + 1) * LV * B + 500e6)

@@ -19,12 +19,12 @@ from ..params import flatten, unflatten
 from .core import fit_pairs, prepare_pairs
 from .init import axes_from_ndf
 from .ndf import estimate_ndf
-from .pairs import holdout_size, read_holdout, read_pairs, row_chunks, tile_grid
+from .pairs import read_holdout, read_pairs, row_chunks, tile_grid
 from .pool import check_pooled, resolve_auto, view_weights
 from .select import select_models
 from .terms_fit import fit_terms
 
-__all__ = ["read_pairs", "fit_tile", "fit_block", "tile_grid", "row_chunks", "fit_memory"]
+__all__ = ["read_pairs", "fit_tile", "fit_block", "tile_grid", "row_chunks"]
 
 
 def fit_tile(btf, x0, y0, w, h, init_params, options, progress=None, pairs=None, timings=None, pooled=None):
@@ -122,7 +122,7 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
     params dict of (h, w, ...) arrays with the keys of ``docs/developing.md``.
 
     Peak memory: the block's NDF maps, ``8 w h R^2`` bytes for ``R = ndf_resolution``, plus
-    one chunk of pairs and the solver's arrays (:func:`fit_memory`).
+    one chunk of pairs and the solver's arrays (:func:`pilefit.fit.pairs.fit_memory`).
     """
     check_pooled(options, pooled)  # before any work: the caller owes the state's estimates
     options = resolve_auto(options, pooled)
@@ -137,57 +137,3 @@ def fit_block(btf, x0, y0, w, h, options, progress=None, timings=None, pooled=No
         timings["init"] = timings.get("init", 0.0) + (t2 - t1)
     init = unflatten({"basis": basis, "sigma": sigma}, (h, w))
     return fit_tile(btf, x0, y0, w, h, init, options, progress=progress, timings=timings, pooled=pooled)
-
-
-def fit_memory(options, width, height, n_lights, n_views, n_channels=3, tile=32):
-    """Estimated peak memory of :func:`fit_btf`, bytes, from the sizes of its arrays.
-
-    With ``N = min(tile, width) * min(tile, height)`` texels per tile, ``R`` the NDF map
-    side, ``K = (pi / 4) R^2 round(sqrt(ndf_samples))^2`` the NDF sample pairs and
-    ``P = min(n_pairs or L V, L V)`` the pairs per texel::
-
-        bytes = 80 N R^2        NDF maps of the tile and their copies in the initial guess
-              + 250 R^2         map directions, solid angles, counts
-              + 320 K           sample pairs with their 9-term interpolation weights
-              + 200 Nc P        one chunk's pairs (indices, directions, values) and solver arrays
-              + 150 Nc Q        its Q held-out pairs (:func:`pilefit.fit.pairs.holdout_size`):
-                                float32 as read, float64 copies and the prediction (from the
-                                array sizes, not measured; 0 when nothing is held out)
-              + 4 (C + 1) L V B a decoded block of B = min(N, max(tile, chunk_texels / 4)) texels
-              + 500e6           the interpreter, NumPy, numba and the compiled kernels (a job that
-                                compiles them, cold numba cache: 465-495 MB peak measured on a
-                                7 x 5 tile, against 340-360 MB with the kernels cached)
-
-    where ``Nc`` are the texels of one chunk of whole rows (:func:`row_chunks`: at most
-    ``max(w, chunk_texels)``, since the pairs are read chunk by chunk). The coefficients are
-    the measured peak resident memory per element (2026-12-15, 8 x 8 and 32 x 32 synthetic
-    BTFs of 151 x 151 directions, six settings): the estimate less the fixed part is 0.9 to
-    1.4 times the measured growth of the peak (e.g. ``ndf_resolution`` 512 on 8 x 8 texels:
-    1.31 GB measured, 1.50 GB estimated; the ``balanced`` preset on 32 x 32 texels: 0.92 GB
-    measured, 1.27 GB estimated). The pipeline's tile jobs (:func:`fit_block`, ``balanced``,
-    measured from their ``ru_maxrss``): 16 x 16 texels 0.54 GB (estimate 0.89 GB), 32 x 32
-    1.20 GB (1.77 GB), 64 x 64 1.21 GB (2.78 GB: the NDF maps and the pairs are not held at
-    the same time, the sum over-estimates large tiles).
-
-    Parameters
-    ----------
-    options : dict   resolved options (:func:`pilefit.fit.resolve_options`)
-    width, height : int   texels fitted (the region)
-    n_lights, n_views : int   directions of the BTF
-    n_channels : int   colour channels C of the BTF
-    tile : int   tile side (texels)
-    """
-    N = float(min(tile, width) * min(tile, height))
-    R2 = float(options["ndf_resolution"]) ** 2
-    k = max(1, int(round(float(options["ndf_samples"]) ** 0.5)))
-    K = 0.7854 * R2 * k * k
-    LV = float(n_lights) * float(n_views)
-    P = min(float(options["n_pairs"]) or LV, LV)
-    B = min(N, max(float(tile), options["chunk_texels"] / 4))
-    w = min(tile, width)
-    Nc = float(w * max(1, min(min(tile, height), options["chunk_texels"] // max(w, 1))))
-    Q = float(holdout_size(options, int(n_lights) * int(n_views))[0])
-    return (80 * N * R2 + 250 * R2 + 320 * K + 200 * Nc * P + 150 * Nc * Q
-            + 4 * (n_channels + 1) * LV * B + 500e6)
-
-
