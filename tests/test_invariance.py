@@ -140,9 +140,12 @@ print(json.dumps({"pairs": v.tobytes().hex(), "block": blk.tobytes().hex()}))
 def test_decode_is_the_same_under_another_cpu_target_and_thread_count(btf12, tmp_path, env):
     """The decode has no FMA and no reassociation: numba's generic target (SSE2 only) gives
     the host's values bit for bit, and so do other BLAS and numba thread counts."""
-    run = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    host = subprocess.run([sys.executable, "-c", _CHILD, str(btf12.path)], env=run, capture_output=True,
-                          text=True, check=True)
-    other = subprocess.run([sys.executable, "-c", _CHILD, str(btf12.path)], env=dict(run, **env),
+    # the host's kernels come from the run's cache (compiled for this CPU); another CPU target
+    # compiles its own into a folder of its own, so nothing compiled for it is loaded elsewhere
+    other_env = dict(os.environ, **env)
+    if "NUMBA_CPU_NAME" in env:
+        other_env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+    host = subprocess.run([sys.executable, "-c", _CHILD, str(btf12.path)], capture_output=True, text=True, check=True)
+    other = subprocess.run([sys.executable, "-c", _CHILD, str(btf12.path)], env=other_env,
                            capture_output=True, text=True, check=True)
     assert json.loads(other.stdout) == json.loads(host.stdout)

@@ -95,6 +95,8 @@ def test_float32_in_float32_out(batch):
 
 
 def test_bad_input_raises(batch):
+    # the wrong shapes as C-contiguous arrays: the types of the good call, so no other
+    # specialisation is compiled for them (a strided view is another numba type)
     wi, wo, q, R, sigma, ks, kd = batch
     bad = wi.copy()
     bad[3, 4, 1] = np.nan
@@ -113,9 +115,9 @@ def test_bad_input_raises(batch):
     with pytest.raises(ValueError, match="R must"):
         K.eval_brdf_batch(wi, wo, R[:-1], sigma, ks, kd)
     with pytest.raises(ValueError, match="ks and kd"):
-        K.eval_brdf_batch(wi, wo, R, sigma, ks, kd[:, :2])
+        K.eval_brdf_batch(wi, wo, R, sigma, ks, np.ascontiguousarray(kd[:, :2]))
     with pytest.raises(ValueError, match="wi and wo"):
-        K.eval_brdf_batch(wi, wo[:, :-1], R, sigma, ks, kd)
+        K.eval_brdf_batch(wi, np.ascontiguousarray(wo[:, :-1]), R, sigma, ks, kd)
 
 
 def test_extremes_finite():

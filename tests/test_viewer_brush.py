@@ -181,7 +181,9 @@ def test_frames_are_drawn_and_change_while_brushing(browser, synthetic_states):
     stroke changes the frame, and the viewer's benchmark loop (brush + upload + frame, whose frame
     rate ``benchmarks/bench_viewer.py`` measures) runs and leaves the field as it was."""
     pf = "window.pilefit"
-    server, page = open_viewer(browser, synthetic_states)
+    # a 400 x 300 canvas: whether frames are drawn and change does not depend on its size, and
+    # software WebGL shades a quarter of the 800 x 600 pixels
+    server, page = open_viewer(browser, synthetic_states, canvas=(400, 300))
     try:
         FW, FH = page.evaluate(f"{pf}.info()")["field"]
         R = page.evaluate(f"{pf}.exportStrokes().radius")
