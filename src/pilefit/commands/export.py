@@ -39,6 +39,10 @@ def register(sub):
     p.add_argument("--size", type=int, default=None,
                    help=f"mitsuba: image side of sphere.xml in pixels, its resolution parameter (default "
                         f"{SPHERE_SIZE}, as pilefit render --geometry sphere)")
+    p.add_argument("--anisotropy-convention", default=None, metavar="khr|blender",
+                   help="gltf: how the anisotropy is written: khr (default, the KHR_materials_anisotropy text; "
+                        "three.js agrees) or blender (the same lobe for Blender's glTF importer, whose "
+                        "Principled BSDF maps roughness and strength differently; wrong elsewhere)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -53,8 +57,15 @@ def run(args):
         from ..mitsuba.export import scene_options
 
         scene_options(args)  # a bad --light / --view / --size before anything is read
+        if args.anisotropy_convention is not None:
+            raise ValueError("--anisotropy-convention sets how the glTF anisotropy is written: only with --to gltf")
     else:
         given = [o for o in ("light", "view", "size") if getattr(args, o, None) is not None]
+        if args.anisotropy_convention is not None:
+            # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
+            from ..gltf.conventions import check_convention
+
+            check_convention(args.anisotropy_convention)
         if given:
             raise ValueError(f"--{given[0]} sets the Mitsuba scene's camera and light: only with --to mitsuba")
     refuse_overwrite(args.output, [args.texture], folder=folder)

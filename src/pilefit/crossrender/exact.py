@@ -17,15 +17,17 @@ from .scene import LIGHT_INTENSITY, LIGHT_POSITION, pixel_geometry
 __all__ = ["render_mitsuba", "render_gltf_params", "read_gltf_params"]
 
 
-def render_mitsuba(texture_path, scene_dir, spp=1):
+def render_mitsuba(texture_path, scene_dir, spp=256):
     """Export ``texture_path`` with ``pilefit export --to mitsuba`` into ``scene_dir``, put the
     scene's point light into its ``plane.xml`` and render it with the ``pilefit_sggx`` plugin
     (Mitsuba 3, ``llvm_ad_rgb`` where it runs, else ``scalar_rgb``); float32 (H, W, 3).
 
     Conversion: ``plane.xml`` measures the plane in texels (``W`` texels wide, centred, row 0
     at +y), so the light's position is :data:`LIGHT_POSITION` times ``W`` and its intensity
-    :data:`LIGHT_INTENSITY` times ``W^2`` (the same irradiance). Its camera puts each pixel's ray
-    through one texel centre, so one sample per pixel is exact.
+    :data:`LIGHT_INTENSITY` times ``W^2`` (the same irradiance). Its camera maps each pixel onto
+    one texel; the film integrates the pixel (box filter), over which the point light's direction
+    changes, so the sampler is ``stratified`` (``spp`` rounded to a square, jittered): compare with
+    ``render_eq5(..., supersample=k)``.
     """
     from ..mitsuba.compare import render_scene
     from ..mitsuba.export import export_scene
@@ -40,6 +42,9 @@ def render_mitsuba(texture_path, scene_dir, spp=1):
     xml, n = re.subn(r'<emitter type="directional">.*?</emitter>', point, xml, flags=re.S)
     if n != 1:
         raise ValueError(f"{xml_path}: no directional emitter to replace")
+    xml, n = re.subn(r'<sampler type="independent">', '<sampler type="stratified">', xml)
+    if n != 1:
+        raise ValueError(f"{xml_path}: no independent sampler to replace")
     xml_path.write_text(xml)
     return render_scene(xml_path, spp=spp)
 

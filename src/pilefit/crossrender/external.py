@@ -21,7 +21,7 @@ import numpy as np
 from .scene import LIGHT_INTENSITY, LIGHT_POSITION
 
 __all__ = ["ToolMissing", "CHROMIUM", "CHROMIUM_FLAGS", "render_threejs", "render_blender", "blender_python",
-           "render_sample_viewer"]
+           "render_sample_viewer", "scene_glb"]
 
 #: The browser: $PILEFIT_CHROMIUM, else chromium on PATH, else Debian's /usr/bin/chromium.
 CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -140,9 +140,103 @@ def render_blender(models, root, work_dir, samples=16):
     return [np.load(j["out"]).astype(np.float64) for j in jobs], json.loads(line[len("RESULT "):])
 
 
-def render_sample_viewer(models, js_dir):
-    """The Khronos glTF Sample Viewer (npm ``@khronosgroup/gltf-viewer``) renders of ``models``."""
-    raise ToolMissing("not implemented")
+def scene_glb(glb_path, out_path, w, h):
+    """A copy of an exported ``.glb`` that carries the scene: an orthographic camera (node at
+    ``(0, 0, 3)``, glTF cameras look along ``-z`` with ``+y`` up; ``xmag`` 1/2, ``ymag`` h / 2w) and
+    a ``KHR_lights_punctual`` point light at :data:`LIGHT_POSITION` of intensity
+    :data:`LIGHT_INTENSITY` (the extension's candela, which renderers take as radiant intensity)."""
+    import struct
+
+    data = Path(glb_path).read_bytes()
+    (jlen,) = struct.unpack_from("<I", data, 12)
+    doc = json.loads(data[20:20 + jlen])
+    rest = data[20 + jlen:]
+    n = len(doc["nodes"])
+    doc["cameras"] = [{"type": "orthographic", "orthographic": {"xmag": 0.5, "ymag": 0.5 * h / w,
+                                                                "znear": 0.1, "zfar": 10.0}}]
+    doc["nodes"] += [{"name": "camera", "camera": 0, "translation": [0.0, 0.0, 3.0]},
+                     {"name": "light", "translation": list(LIGHT_POSITION),
+                      "extensions": {"KHR_lights_punctual": {"light": 0}}}]
+    doc["scenes"][0]["nodes"] += [n, n + 1]
+    doc.setdefault("extensions", {})["KHR_lights_punctual"] = {
+        "lights": [{"type": "point", "color": [1.0, 1.0, 1.0], "intensity": LIGHT_INTENSITY}]}
+    doc["extensionsUsed"] = sorted(set(doc.get("extensionsUsed", [])) | {"KHR_lights_punctual"})
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * (-len(js) % 4)
+    out = struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(js) + len(rest)) + struct.pack("<I4s", len(js), b"JSON")
+    Path(out_path).write_bytes(out + js + rest)
+    return Path(out_path)
+
+
+def _sample_viewer_environment(folder):
+    """What the Sample Viewer's renderer needs even without IBL: a black 32 x 16 Radiance panorama
+    (``black.hdr``: adds no light) and the sheen albedo LUT ``lut_sheen_E.png`` (the package does not
+    ship it): ``E(n.v, sheen roughness)`` of :func:`pilefit.gltf.brdf.sheen_albedo_table`, columns
+    ``n.v`` 0..1, rows the roughness 0..1 (clamped below the table's 0.07), 8-bit grey."""
+    from PIL import Image
+
+    from ..gltf.brdf import SHEEN_ROUGHNESS_MIN, sheen_albedo
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    head = b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 16 +X 32\n"
+    (folder / "black.hdr").write_bytes(head + bytes(32 * 16 * 4))
+    n = 32
+    lut = np.array([[sheen_albedo(mu, max(a, SHEEN_ROUGHNESS_MIN)) for mu in np.linspace(0, 1, n)]
+                    for a in np.linspace(0, 1, n)])
+    Image.fromarray(np.round(np.clip(lut, 0, 1) * 255).astype(np.uint8)).save(folder / "lut_sheen_E.png")
+    return folder
+
+
+#: Why the Sample Viewer is not run by default (measured: docs/gltf.md).
+SAMPLE_VIEWER_SKIP = ("the Khronos Sample Viewer's renderer needs an environment even with IBL off, and "
+                      "building one (256 px cubemaps, 1024 GGX / 2048 Lambertian samples, a 1024 px LUT) did not "
+                      "finish in 300 s in Chromium's software WebGL2 (SwiftShader); run it with a GPU: "
+                      "benchmarks/cross_renderer.py --sample-viewer")
+
+#: The Sample Viewer's output: ``(exposure x)^(1/2.2)`` in 8 bits, clamped at 1.
+SAMPLE_VIEWER_GAMMA = 2.2
+
+
+def render_sample_viewer(models, js_dir, work_dir, exposure=0.5):
+    """The Khronos glTF Sample Viewer's renderer (npm ``@khronosgroup/gltf-viewer``) on ``models``.
+
+    Each model is copied with the scene's camera and light (:func:`scene_glb`) and rendered with
+    no IBL, tone map ``NONE`` and ``exposure``; the 8-bit output ``(exposure L)^(1/2.2)`` is
+    decoded back to linear radiance. Returns (list of (h, w, 3) images, info dict).
+    """
+    js_dir = Path(js_dir)
+    dist = js_dir / "node_modules" / "@khronosgroup" / "gltf-viewer" / "dist"
+    if not (dist / "gltf-viewer.module.js").is_file():
+        raise ToolMissing("npm package @khronosgroup/gltf-viewer is not installed (make jsdeps)")
+    routes = {"index.html": ("file", js_dir / "cross_sample_viewer.html"), "sv/": ("file", dist)}
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    for i, (path, w, h) in enumerate(models):
+        routes[f"model/{i}.glb"] = ("bytes", scene_glb(path, work_dir / f"sv{i}.glb", w, h).read_bytes())
+    routes["env/"] = ("file", _sample_viewer_environment(work_dir / "env"))
+    sync_playwright, handle = _browser_page(js_dir, routes)
+    images, info = [], {"version": json.loads((dist.parent / "package.json").read_text())["version"]}
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
+        try:
+            page = browser.new_page()
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.route("http://pilefit.test/**", handle)
+            page.goto("http://pilefit.test/index.html", timeout=_TIMEOUT_MS)
+            page.wait_for_function("window.ready === true || false", timeout=_TIMEOUT_MS)
+            for i, (_, w, h) in enumerate(models):
+                res = page.evaluate("([u, w, h, e]) => window.renderModel(u, w, h, e)",
+                                    [f"/model/{i}.glb", int(w), int(h), float(exposure)])
+                img = (_flip(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
+                images.append(img)
+            if errors:
+                raise RuntimeError(f"Sample Viewer page errors: {errors}")
+        finally:
+            browser.close()
+    return images, info
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -102,15 +102,21 @@ def pixel_geometry(shape_px, shape_tex):
     return np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], -1), texel
 
 
-def render_eq5(params, shape_px=None):
+def render_eq5(params, shape_px=None, supersample=1):
     """pilefit's renderer (its compiled eq. 5 shading kernel, nearest texel) in the scene, (h, w, 3) float64.
 
-    ``shape_px`` (h, w) defaults to one pixel per texel.
+    ``shape_px`` (h, w) defaults to one pixel per texel. ``supersample`` k: each pixel is the mean
+    of k x k points on a regular grid inside it (a box filter, as Mitsuba's film integrates the
+    pixel); 1: the pixel centre, as a rasteriser samples.
     """
     from ..render.shade import _shade_any
 
     p, (H, W) = texture_params(params)
     shape_px = (H, W) if shape_px is None else tuple(shape_px)
+    k = int(supersample)
+    if k > 1:
+        fine = render_eq5(params, (shape_px[0] * k, shape_px[1] * k))
+        return fine.reshape(shape_px[0], k, shape_px[1], k, 3).mean(axis=(1, 3))
     P, texel = pixel_geometry(shape_px, (H, W))
     d = np.asarray(LIGHT_POSITION)[None, :] - P
     r2 = np.sum(d * d, -1)

@@ -54,6 +54,7 @@ from ..terms import TERM_CHANNELS, has_terms
 from ..textures import TextureError, read_texture, write_texture
 from . import fit as gfit
 from .brdf import PARAM_NAMES
+from .conventions import check_convention, to_convention
 from .summary import export_summary, ring_table
 
 __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
@@ -408,7 +409,8 @@ def fit_in_blocks(tex, progress=None, block_texels=None, **kw):
     return {k: parts[0][k] if k == "ring_deg" else np.concatenate([p[k] for p in parts], 0) for k in parts[0]}
 
 
-def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None, progress=None):
+def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None, log=None, progress=None,
+                anisotropy_convention="khr"):
     """Fit the glTF material to a pilefit texture and write the glTF (see the module docstring).
 
     Parameters
@@ -419,6 +421,8 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     error_pairs : int, optional   pairs for the error map (default all 22,801 Dome 1 pairs).
     log : callable, optional      progress messages.
     progress : callable, optional ``progress(done, total)``: texels fitted so far (:func:`fit_in_blocks`).
+    anisotropy_convention : str   ``khr`` or ``blender`` (:mod:`pilefit.gltf.conventions`); the
+                          error and ``OUT.params.exr`` are those of the KHR material either way.
 
     Returns
     -------
@@ -429,6 +433,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
         import pygltflib  # noqa: F401  (optional dependency: is it installed?)
     except ImportError as exc:
         raise GltfExportError("the glTF export needs pygltflib: pip install 'pilefit[gltf]'") from exc
+    check_convention(anisotropy_convention)
     tex = load_texture(texture_path)
     H, W = tex["kd"].shape[:2]
     t0 = time.time()
@@ -439,8 +444,8 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
     err = res["error_db"]
     seconds = time.time() - t0
-    summary = export_summary(texture_path.name, tex, res, n_pairs)
-    imgs = material_images(res["theta_fit"])
+    summary = dict(export_summary(texture_path.name, tex, res, n_pairs), anisotropy_convention=anisotropy_convention)
+    imgs = material_images(to_convention(res["theta_fit"], anisotropy_convention))
     pngs = {k: _png_bytes(v) for k, v in imgs.items()}
     embed = output.suffix.lower() == ".glb"
     gltf, blob = build_gltf(theta, summary, pngs, embed, output.stem)
@@ -474,7 +479,8 @@ def export_command(texture_path, output, args):
 
     progress = Progress(f"glTF fit {texture_path}", quiet=quiet)
     try:
-        out = export_gltf(texture_path, output, log=log, progress=progress)
+        out = export_gltf(texture_path, output, log=log, progress=progress,
+                          anisotropy_convention=getattr(args, "anisotropy_convention", None) or "khr")
     finally:
         progress.close()
     err = out["result"]["error_db"]

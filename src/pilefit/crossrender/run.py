@@ -1,0 +1,136 @@
+"""Run the cross-renderer comparison: export once per texture, render with every renderer, measure.
+
+Used by ``benchmarks/cross_renderer.py`` and ``tests/test_cross_renderer.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..textures import write_texture
+from . import exact, external, scene
+from .material import write_glb
+from .metrics import angle_difference, highlight_orientation, log_correlation, relative_rmse
+
+__all__ = ["prepare", "render_all", "measure", "GLTF_RENDERERS"]
+
+#: Renderers of the exported glTF, compared with pilefit's evaluation of its parameters.
+GLTF_RENDERERS = ("three.js", "Blender", "Sample Viewer")
+_REQ = ("kd", "ks", "basis", "sigma")
+
+
+def prepare(work, size, fit_path=None, crop=40, export_texels=4, rotation_deg=30.0, error_pairs=2000):
+    """Write the textures and their exports into ``work``; returns the list of cases.
+
+    Cases: one per synthetic angle (:data:`scene.ANGLES_DEG`, a uniform texture, its glTF
+    exported from ``export_texels``^2 texels, rendered at ``size``^2 pixels), one with the 30-degree
+    direction moved into ``anisotropyRotation`` (texture direction 0), and with ``fit_path`` a
+    ``crop``^2 crop of a real fit (one pixel per texel). Each case: ``name``, ``params`` (eq. 5
+    at the image's texel grid), ``exr``, ``glb`` (and ``glb_blender``: the Blender convention),
+    ``theta`` (the exported glTF parameters), ``shape`` (h, w), ``angle`` (known or None).
+    """
+    from ..gltf.export import export_gltf
+
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    cases = []
+    for a in scene.ANGLES_DEG:
+        small = work / f"synthetic{int(a)}.exr"
+        write_texture(small, scene.uniform_texture(export_texels, a), require=_REQ)
+        cases.append({"name": f"synthetic {a:g} deg", "params": scene.uniform_texture(size, a), "exr": small,
+                      "shape": (size, size), "angle": a})
+    if fit_path is not None:
+        p = scene.real_crop(fit_path, crop)
+        real = work / "real.exr"
+        write_texture(real, p, require=_REQ)
+        cases.append({"name": f"real crop {crop} x {crop}", "params": p, "exr": real, "shape": (crop, crop),
+                      "angle": None})
+    for c in cases:
+        stem = Path(c["exr"]).with_suffix("")
+        export_gltf(c["exr"], f"{stem}.glb", error_pairs=error_pairs)
+        export_gltf(c["exr"], f"{stem}_blender.glb", error_pairs=200, anisotropy_convention="blender")
+        c["glb"], c["glb_blender"] = Path(f"{stem}.glb"), Path(f"{stem}_blender.glb")
+        c["theta"] = exact.read_gltf_params(f"{stem}.params.exr")
+    # the direction as anisotropyRotation: texture direction 0, rotation 30 degrees (three.js #26967)
+    base = next(c for c in cases if c["angle"] == rotation_deg)
+    th = base["theta"].copy()
+    th[..., 6] -= np.radians(rotation_deg)
+    rot = dict(base, name=f"synthetic {rotation_deg:g} deg as anisotropyRotation",
+               glb=write_glb(th, work / "rotation.glb", rotation=np.radians(rotation_deg)), glb_blender=None)
+    cases.insert(len(scene.ANGLES_DEG), rot)
+    return cases
+
+
+def render_all(cases, work, js_dir, root, samples=8, sample_viewer=False):
+    """Render every case with every renderer; ``case["images"]`` name -> (h, w, 3), ``case["skipped"]``."""
+    work = Path(work)
+    timings, skipped, info = {}, {}, {}
+    t = time.time()
+    for c in cases:
+        c["images"] = {"pilefit eq. 5": scene.render_eq5(c["params"], c["shape"], supersample=8)}
+        c["images"]["glTF (pilefit)"] = exact.render_gltf_params(c["theta"], c["shape"])
+    timings["pilefit"] = time.time() - t
+    t = time.time()
+    try:
+        for i, c in enumerate(cases):
+            if "anisotropyRotation" in c["name"]:
+                continue
+            tex = work / f"mitsuba_tex{i}.exr"
+            write_texture(tex, c["params"], require=_REQ)
+            c["images"]["Mitsuba"] = exact.render_mitsuba(tex, work / f"mitsuba{i}")
+    except ImportError as exc:
+        skipped["Mitsuba"] = f"mitsuba is not installed ({exc}): pip install '.[mitsuba]'"
+    timings["Mitsuba"] = time.time() - t
+    models = [(c["glb"], c["shape"][1], c["shape"][0]) for c in cases]
+    runs = [("three.js", lambda: external.render_threejs(models, js_dir)),
+            ("Blender", lambda: external.render_blender(models + [(c["glb_blender"], c["shape"][1], c["shape"][0])
+                                                                  for c in cases if c["glb_blender"]],
+                                                        root, work / "blender", samples=samples))]
+    if sample_viewer:
+        runs.append(("Sample Viewer", lambda: external.render_sample_viewer(models, js_dir, work / "sv")))
+    else:
+        skipped["Sample Viewer"] = external.SAMPLE_VIEWER_SKIP
+    for name, fn in runs:
+        t = time.time()
+        try:
+            images, info[name] = fn()
+        except external.ToolMissing as exc:
+            skipped[name] = str(exc)
+            continue
+        timings[name] = time.time() - t
+        for c, img in zip(cases, images):
+            c["images"][name] = img
+        if name == "Blender":
+            for c, img in zip([c for c in cases if c["glb_blender"]], images[len(cases):]):
+                c["images"]["Blender (blender convention)"] = img
+    return {"timings": timings, "skipped": skipped, "info": info}
+
+
+def measure(cases):
+    """Metrics per case and renderer: a list of dict rows (see ``docs/gltf.md``)."""
+    rows = []
+    for c in cases:
+        imgs = c["images"]
+        ref_g, ref_e = imgs["glTF (pilefit)"], imgs["pilefit eq. 5"]
+        for name, img in imgs.items():
+            ref = ref_e if name in ("pilefit eq. 5", "Mitsuba") else ref_g
+            ang, elong = highlight_orientation(img)
+            row = {"case": c["name"], "renderer": name,
+                   "reference": "pilefit eq. 5" if ref is ref_e else "glTF (pilefit)",
+                   "log_corr": log_correlation(img, ref), "mean_ratio": float(img.mean() / ref.mean()),
+                   "angle_deg": ang, "elongation": elong}
+            if c["angle"] is not None:
+                row["angle_vs_reference_deg"] = angle_difference(ang, highlight_orientation(ref)[0])
+                row["angle_vs_known_deg"] = angle_difference(ang, c["angle"])
+            if name == "Mitsuba":
+                row["rel_rmse"] = relative_rmse(img, ref)
+            rows.append(row)
+    return rows
+
+
+def save_rows(rows, path):
+    Path(path).write_text(json.dumps(rows, indent=1) + "\n")
