@@ -11,12 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..gltf.conventions import to_convention
 from ..textures import write_texture
 from . import exact, external, scene
 from .material import write_glb
 from .metrics import angle_difference, highlight_orientation, log_correlation, relative_rmse
 
-__all__ = ["prepare", "render_all", "measure", "GLTF_RENDERERS"]
+__all__ = ["prepare", "render_all", "measure", "save_rows", "GLTF_RENDERERS"]
 
 #: Renderers of the exported glTF, compared with pilefit's evaluation of its parameters.
 GLTF_RENDERERS = ("three.js", "Blender", "Sample Viewer")
@@ -52,9 +53,9 @@ def prepare(work, size, fit_path=None, crop=40, export_texels=4, rotation_deg=30
     for c in cases:
         stem = Path(c["exr"]).with_suffix("")
         export_gltf(c["exr"], f"{stem}.glb", error_pairs=error_pairs)
-        export_gltf(c["exr"], f"{stem}_blender.glb", error_pairs=200, anisotropy_convention="blender")
-        c["glb"], c["glb_blender"] = Path(f"{stem}.glb"), Path(f"{stem}_blender.glb")
+        c["glb"] = Path(f"{stem}.glb")
         c["theta"] = exact.read_gltf_params(f"{stem}.params.exr")
+        c["glb_blender"] = write_glb(to_convention(c["theta"], "blender"), f"{stem}_blender.glb")
     # the direction as anisotropyRotation: texture direction 0, rotation 30 degrees (three.js #26967)
     base = next(c for c in cases if c["angle"] == rotation_deg)
     th = base["theta"].copy()
@@ -133,4 +134,5 @@ def measure(cases):
 
 
 def save_rows(rows, path):
+    """Write the rows of :func:`measure` as JSON."""
     Path(path).write_text(json.dumps(rows, indent=1) + "\n")
