@@ -1,12 +1,11 @@
 """One scene, every renderer: the synthetic anisotropic textures and a real-fit crop rendered by
 pilefit, Mitsuba 3, pilefit's evaluation of the exported glTF, three.js, Blender Cycles (and the
-Khronos Sample Viewer with ``--sample-viewer``); metrics table and figures (``docs/gltf.md``).
+the Khronos Sample Viewer); metrics table and figures (``docs/gltf.md``).
 
     .venv/bin/python benchmarks/cross_renderer.py --out docs/gltf
 """
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -16,10 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def table(rows):
+    """The rows of :func:`pilefit.crossrender.run.measure` as a Markdown table."""
     out = ["| case | renderer | against | log corr | mean ratio | angle | vs reference | vs known | elongation | rel. RMSE |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        f = lambda k, fmt: (fmt % r[k]) if k in r else ""  # noqa: E731
+        def f(k, fmt):
+            return (fmt % r[k]) if k in r else ""
         out.append(f"| {r['case']} | {r['renderer']} | {r['reference']} | {r['log_corr']:.4f} | {r['mean_ratio']:.3f} | "
                    f"{r['angle_deg']:.1f} | {f('angle_vs_reference_deg', '%.1f')} | {f('angle_vs_known_deg', '%.1f')} | "
                    f"{r['elongation']:.2f} | {f('rel_rmse', '%.1e')} |")
@@ -28,36 +29,28 @@ def table(rows):
 
 def main(argv=None):
     from pilefit.crossrender import run
-    from pilefit.crossrender.figure import comparison_figure
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=64, help="image side of the synthetic cases, pixels")
     ap.add_argument("--crop", type=int, default=48, help="side of the real-fit crop, texels (= pixels)")
-    ap.add_argument("--fit", default="/work/shared/data/alcantara-fits/top_left.npz", help="real fit (.npz)")
+    ap.add_argument("--fit", default=str(ROOT.parent / "shared" / "data" / "alcantara-fits" / "top_left.npz"),
+                    help="real fit (.npz) or pilefit texture (.exr); skipped when absent")
     ap.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
-    ap.add_argument("--sample-viewer", action="store_true", help="also run the Khronos Sample Viewer")
-    ap.add_argument("--out", default=None, help="folder for the figures and metrics.json")
+    ap.add_argument("--no-sample-viewer", dest="sample_viewer", action="store_false",
+                    help="leave out the Khronos Sample Viewer (about a minute in software WebGL2)")
+    ap.add_argument("--out", default=None, help="folder for the figures and cross_renderer.json")
     a = ap.parse_args(argv)
     t0 = time.time()
     with tempfile.TemporaryDirectory() as work:
         fit = a.fit if Path(a.fit).is_file() else None
-        cases = run.prepare(work, a.size, fit, crop=a.crop)
-        t1 = time.time()
-        res = run.render_all(cases, work, ROOT / "tests" / "js", ROOT, samples=a.samples, sample_viewer=a.sample_viewer)
-        rows = run.measure(cases)
+        cases, rows, res = run.compare(work, a.size, fit, crop=a.crop, samples=a.samples,
+                                       sample_viewer=a.sample_viewer, log=print)
         print(table(rows))
-        print(json.dumps({"export_s": round(t1 - t0, 1), "timings_s": {k: round(v, 1) for k, v in res["timings"].items()},
-                          "skipped": res["skipped"], "info": res["info"]}, indent=1))
+        print("timings (s):", {k: round(v, 1) for k, v in res["timings"].items()}, f"total {time.time() - t0:.1f}")
         if a.out:
-            out = Path(a.out)
-            out.mkdir(parents=True, exist_ok=True)
-            run.save_rows(rows, out / "cross_renderer.json")
-            syn = [c for c in cases if c["angle"] is not None]
-            comparison_figure(syn, out / "cross_synthetic.png",
-                              "synthetic uniform anisotropic texture, highlight at 0 / 30 / 90 deg (point light, orthographic)")
-            real = [c for c in cases if c["angle"] is None]
-            if real:
-                comparison_figure(real, out / "cross_real.png", "real Alcantara fit (top_left), crop")
+            title = f"real fit ({Path(fit).stem}), {a.crop} x {a.crop} crop" if fit else ""
+            for p in run.save(a.out, cases, rows, res, real_title=title):
+                print("wrote", p)
     return 0
 
 

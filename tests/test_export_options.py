@@ -114,6 +114,30 @@ def test_scene_options_are_refused_for_gltf(tmp_path, texture, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("to,value,words", [("gltf", "three", "unknown convention 'three'"),
+                                           ("mitsuba", "blender", "only with --to gltf")])
+def test_bad_anisotropy_convention_is_one_line(tmp_path, texture, capsys, to, value, words):
+    out = tmp_path / ("x.glb" if to == "gltf" else "s")
+    assert main(["export", str(texture), "--to", to, "-o", str(out), "--anisotropy-convention", value]) == 2
+    assert words in one_line_error(capsys, "export")
+    assert not out.exists()
+
+
+def test_blender_convention_export_is_named_in_the_file(tmp_path, texture, quick_gltf_fit):
+    pygltflib = pytest.importorskip("pygltflib", reason="pygltflib is not installed (extra 'gltf')")
+    conv = {}
+    for name in ("khr", "blender"):
+        out = tmp_path / f"{name}.glb"
+        assert main(["export", str(texture), "--to", "gltf", "-o", str(out), "--quiet",
+                     "--anisotropy-convention", name]) == 0
+        conv[name] = pygltflib.GLTF2().load(str(out))
+    for name, g in conv.items():
+        assert g.materials[0].extras["pilefit"]["anisotropy_convention"] == name
+    # the roughness and anisotropy images are written for Blender
+    blobs = {k: g.binary_blob() for k, g in conv.items()}
+    assert blobs["khr"] != blobs["blender"]
+
+
 def test_render_names_the_option_in_its_error(tmp_path, texture, capsys):
     assert main(["render", str(texture), "-o", str(tmp_path / "x.png"), "--view", "1"]) == 2
     line = one_line_error(capsys, "render")

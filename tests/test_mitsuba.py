@@ -241,8 +241,11 @@ def test_plane_render_with_terms_equals_numpy_model(tmp_path, variant, lobe2):
 
 @pytest.mark.slow
 def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
-    """sphere.xml vs render_sphere (same camera, light, UV frame); pilefit supersampled 4 x 4
-    because Mitsuba averages each pixel's footprint. The residual is Monte Carlo noise."""
+    """sphere.xml vs render_sphere (same camera, light, UV frame): <= 1 % rel. RMSE at 4096 spp.
+
+    Mitsuba averages each pixel's footprint, so pilefit is supersampled 16 x 16; measured
+    (96 px, 32 x 32 texels): 4 x 4 and 256 spp 3.3e-2, 8 x 8 and 4096 spp 1.1e-2, 16 x 16 and
+    4096 spp 5.8e-3, 24 x 24 and 16384 spp 3.3e-3: the residual is the footprint, then noise."""
     use("llvm_ad_rgb")
     from scipy.ndimage import binary_erosion
 
@@ -252,13 +255,13 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
     p = synthetic_params(32, 32, seed=5)
     write_texture(tmp_path / "t.exr", p)
     export_scene(tmp_path / "t.exr", tmp_path / "s")
-    N, k = 96, 4
-    img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=256, resolution=N)))[..., :3]
+    N, k = 96, 16
+    img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=4096, resolution=N)))[..., :3]
     ref, mask = render_sphere(p, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),
                               size=N * k, tiles=SPHERE_TILES)
     ref = ref.reshape(N, k, N, k, 3).mean((1, 3))
     inner = binary_erosion(mask.reshape(N, k, N, k).all((1, 3)), iterations=1)
-    assert rel_rmse(img[inner], ref[inner]) < 0.05
+    assert rel_rmse(img[inner], ref[inner]) <= 1e-2, rel_rmse(img[inner], ref[inner])
     # a wrong frame (texture y flipped) is far off: the check has power
     flipped = dict(p, basis=p["basis"] * np.float32([-1, 1, -1, 1]))  # R -> F R F, F = diag(1, -1, 1)
     bad, _ = render_sphere(flipped, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),

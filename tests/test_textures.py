@@ -35,6 +35,20 @@ def test_round_trip_exact_float32(tmp_path):
     assert not list(tmp_path.glob("*.tmp-*"))  # no temporary left behind
 
 
+def test_groups_outside_the_layout_keep_colour_and_vector_order(tmp_path):
+    # an alphabetical sort would read base.R .G .B back as B, G, R (the glTF export's params.exr)
+    h, w = 3, 4
+    chans = {f"base.{c}": np.full((h, w), v, np.float32) for c, v in zip("RGB", (0.1, 0.2, 0.3))}
+    chans.update({f"normal.{c}": np.full((h, w), v, np.float32) for c, v in zip("pq", (0.5, -0.5))})
+    chans.update({f"dir.{c}": np.full((h, w), v, np.float32) for c, v in zip("xyz", (1.0, 2.0, 3.0))})
+    path = tmp_path / "params.exr"
+    write_texture(path, chans, require=())
+    back = read_texture(path, require=())
+    np.testing.assert_array_equal(back["base"][0, 0], np.float32([0.1, 0.2, 0.3]))
+    np.testing.assert_array_equal(back["normal"][0, 0], np.float32([0.5, -0.5]))
+    np.testing.assert_array_equal(back["dir"][0, 0], np.float32([1.0, 2.0, 3.0]))
+
+
 def test_half_channels_and_attributes(tmp_path):
     p = make_params(seed=1)
     path = tmp_path / "h.exr"

@@ -31,7 +31,9 @@ def test_exports_are_off_by_default(tmp_path):
 
 def test_exports_output_kind_and_formats(tmp_path):
     out = _dry_run(tmp_path, outputs=["exports"])
-    assert "export_mitsuba" in out and "export_gltf" in out
+    assert "export_mitsuba" in out and "export_gltf" in out and "compare_renderers" in out
     assert "diagnostics" not in out.split("Job stats")[-1]  # only what the exports need
+    stats = out.split("Job stats")[-1]
+    assert [ln.split() for ln in stats.splitlines() if "compare_renderers" in ln][0][-1] == "1"  # once a dataset
     out = _dry_run(tmp_path, outputs=["exports"], export={"formats": ["gltf"]})
-    assert "export_gltf" in out and "export_mitsuba" not in out
+    assert "export_gltf" in out and "export_mitsuba" not in out and "compare_renderers" not in out

@@ -99,6 +99,18 @@ COMPONENTS = {
     "stderr_angle": ("t", "b", "n"),
 }
 
+#: Conventional order of the components of a group outside :data:`COMPONENTS` (an alphabetical
+#: sort would read ``base.R .G .B`` as B, G, R).
+_CONVENTIONAL = {c: i for i, c in enumerate(("R", "G", "B", "A", "x", "y", "z", "w", "p", "q"))}
+
+
+def _component_rank(c):
+    """Sort key of a channel's component: numbers in order, then :data:`_CONVENTIONAL`, then by name."""
+    if c.isdigit():
+        return (0, int(c), "")
+    return (1, _CONVENTIONAL.get(c, len(_CONVENTIONAL)), c)
+
+
 #: Keys every texture of the output contract has.
 REQUIRED = ("kd", "ks", "basis", "sigma", "psnr")
 
@@ -301,8 +313,8 @@ def read_texture(path, require=REQUIRED):
         if order is not None and set(order) != set(comps):  # e.g. basis.x .y .z without .w
             raise TextureError(f"{path}: channels {', '.join(f'{key}.{c}' for c in sorted(comps))} "
                                f"do not match the layout ({', '.join(f'{key}.{c}' for c in order)})")
-        if order is None:
-            order = sorted(comps, key=lambda c: (not c.isdigit(), int(c) if c.isdigit() else 0, c))
+        if order is None:  # a group outside the layout: numbered, then colour / vector order, then by name
+            order = sorted(comps, key=_component_rank)
         out[key] = np.stack([comps[c] for c in order], axis=-1)
     missing = [k for k in require if k not in out]
     if missing:

@@ -60,6 +60,9 @@ PATHS = {
     "gltf": "{dataset}/exports/gltf/{state}.glb",
     "gltf_error": "{dataset}/exports/gltf/{state}.error.png",
     "gltf_params": "{dataset}/exports/gltf/{state}.params.exr",
+    "renderers_synthetic": "{dataset}/exports/renderers/cross_synthetic.png",
+    "renderers_real": "{dataset}/exports/renderers/cross_real.png",
+    "renderers_json": "{dataset}/exports/renderers/cross_renderer.json",
 }
 
 _WILDCARD = re.compile(r"{(\w+)}")
@@ -264,8 +267,12 @@ def renders_targets():
 
 def exports_targets():
     formats = config["export"]["formats"]
-    return _per_state(*(["mitsuba", "mitsuba_render"] if "mitsuba" in formats else [])
-                      + (["gltf", "gltf_error"] if "gltf" in formats else []))
+    out = _per_state(*(["mitsuba", "mitsuba_render"] if "mitsuba" in formats else [])
+                     + (["gltf", "gltf_error"] if "gltf" in formats else []))
+    if "renderers" in formats:  # once per dataset (rule compare_renderers)
+        out += [result(n, dataset=d) for d in config["datasets"]
+                for n in ("renderers_synthetic", "renderers_real", "renderers_json")]
+    return out
 
 
 OUTPUT_TARGETS = {

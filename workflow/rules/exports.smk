@@ -59,3 +59,40 @@ rule export_gltf:
         "../envs/pilefit.yaml"
     script:
         "../../scripts/export_gltf.py"
+
+
+rule compare_renderers:
+    """One scene, every installed renderer: synthetic anisotropic textures and a crop of the first state."""
+    input:
+        lambda wc: result("texture", dataset=wc.dataset, state=dataset_states(wc.dataset)[0]),
+    output:
+        synthetic=report(
+            result("renderers_synthetic"),
+            caption="../report/exports_renderers.rst",
+            category="Exports",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "state": "synthetic", "figure": "renderers"},
+        ),
+        real=report(
+            result("renderers_real"),
+            caption="../report/exports_renderers.rst",
+            category="Exports",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "state": "first state, crop", "figure": "renderers"},
+        ),
+        json=result("renderers_json"),
+    params:
+        state=lambda wc: dataset_states(wc.dataset)[0],
+        js_dir=f"{workflow.basedir}/tests/js",  # the npm tools of three.js (make jsdeps)
+    log:
+        log_of("compare_renderers/{dataset}"),
+    benchmark:
+        benchmark_of("compare_renderers/{dataset}")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=20,
+    conda:
+        "../envs/pilefit.yaml"
+    script:
+        "../../scripts/compare_renderers.py"

@@ -234,10 +234,10 @@ properties:
     properties:
       formats:
         type: array
-        items: {type: string, enum: [mitsuba, gltf]}
+        items: {type: string, enum: [mitsuba, gltf, renderers]}
         uniqueItems: true
-        default: [mitsuba, gltf]
-        description: "mitsuba: a Mitsuba 3 scene with the exact eq. 5 plugin (and a sphere render); gltf: a .glb with the standard material fitted per texel (and its error map)"
+        default: [mitsuba, gltf, renderers]
+        description: "mitsuba: a Mitsuba 3 scene with the exact eq. 5 plugin (and a sphere render); gltf: a .glb with the standard material fitted per texel (and its error map); renderers: one scene in every installed renderer (pilefit, Mitsuba, the glTF in pilefit, three.js, Blender) side by side with the differences, on synthetic anisotropic textures and a crop of the dataset's first state"
       mitsuba_size:
         type: integer
         minimum: 16

@@ -21,7 +21,7 @@ import numpy as np
 from .scene import LIGHT_INTENSITY, LIGHT_POSITION
 
 __all__ = ["ToolMissing", "CHROMIUM", "CHROMIUM_FLAGS", "render_threejs", "render_blender", "blender_python",
-           "render_sample_viewer", "scene_glb"]
+           "render_sample_viewer", "scene_glb", "SAMPLE_VIEWER_SKIP"]
 
 #: The browser: $PILEFIT_CHROMIUM, else chromium on PATH, else Debian's /usr/bin/chromium.
 CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -188,11 +188,14 @@ def _sample_viewer_environment(folder):
     return folder
 
 
-#: Why the Sample Viewer is not run by default (measured: docs/gltf.md).
-SAMPLE_VIEWER_SKIP = ("the Khronos Sample Viewer's renderer needs an environment even with IBL off, and "
-                      "building one (256 px cubemaps, 1024 GGX / 2048 Lambertian samples, a 1024 px LUT) did not "
-                      "finish in 300 s in Chromium's software WebGL2 (SwiftShader); run it with a GPU: "
-                      "benchmarks/cross_renderer.py --sample-viewer")
+#: Why the Sample Viewer did not run when it was not asked for.
+SAMPLE_VIEWER_SKIP = ("not requested: it builds its environment (cubemaps, GGX and Lambertian prefiltering, "
+                      "LUTs) before the first frame, about a minute in Chromium's software WebGL2; "
+                      "benchmarks/cross_renderer.py runs it unless --no-sample-viewer")
+
+#: Console errors of the Sample Viewer that do not concern the render: its Draco mesh decoder is
+#: looked up even when no mesh is Draco-compressed.
+_SAMPLE_VIEWER_BENIGN = ("Failed to initalize DracoDecoder",)
 
 #: The Sample Viewer's output: ``(exposure x)^(1/2.2)`` in 8 bits, clamped at 1.
 SAMPLE_VIEWER_GAMMA = 2.2
@@ -232,6 +235,7 @@ def render_sample_viewer(models, js_dir, work_dir, exposure=0.5):
                                     [f"/model/{i}.glb", int(w), int(h), float(exposure)])
                 img = (_flip(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
                 images.append(img)
+            errors = [e for e in errors if not e.startswith(_SAMPLE_VIEWER_BENIGN)]
             if errors:
                 raise RuntimeError(f"Sample Viewer page errors: {errors}")
         finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..diagnostics import to_srgb
 from ..model import luminance
 
@@ -54,6 +55,7 @@ def comparison_figure(cases, path, title=""):
             ax.set_yticks([])
     fig.suptitle(title, fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path

@@ -11,13 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_text
 from ..gltf.conventions import to_convention
 from ..textures import write_texture
 from . import exact, external, scene
 from .material import write_glb
 from .metrics import angle_difference, highlight_orientation, log_correlation, relative_rmse
 
-__all__ = ["prepare", "render_all", "measure", "save_rows", "GLTF_RENDERERS"]
+__all__ = ["compare", "prepare", "render_all", "measure", "save", "GLTF_RENDERERS"]
 
 #: Renderers of the exported glTF, compared with pilefit's evaluation of its parameters.
 GLTF_RENDERERS = ("three.js", "Blender", "Sample Viewer")
@@ -66,7 +67,7 @@ def prepare(work, size, fit_path=None, crop=40, export_texels=4, rotation_deg=30
     return cases
 
 
-def render_all(cases, work, js_dir, root, samples=8, sample_viewer=False):
+def render_all(cases, work, js_dir, root, samples=8, sample_viewer=True):
     """Render every case with every renderer; ``case["images"]`` name -> (h, w, 3), ``case["skipped"]``."""
     work = Path(work)
     timings, skipped, info = {}, {}, {}
@@ -133,6 +134,58 @@ def measure(cases):
     return rows
 
 
-def save_rows(rows, path):
-    """Write the rows of :func:`measure` as JSON."""
-    Path(path).write_text(json.dumps(rows, indent=1) + "\n")
+def compare(work, size=64, fit_path=None, crop=48, samples=16, sample_viewer=True, js_dir=None, log=None):
+    """Export, render and measure: :func:`prepare`, :func:`render_all`, :func:`measure` in a row.
+
+    Parameters
+    ----------
+    work : path            scratch folder (the textures, exports and renderer files).
+    size : int             image side of the synthetic cases, pixels.
+    fit_path : path        the real texture (``.npz`` fit or pilefit ``.exr``; None: synthetic only).
+    crop : int             side of its crop, texels (= pixels).
+    samples : int          Cycles samples per pixel.
+    sample_viewer : bool   also run the Khronos Sample Viewer (about a minute in software WebGL).
+    js_dir : path          the npm tools and pages (default: the repository's ``tests/js``).
+    log : callable         progress messages.
+
+    Returns
+    -------
+    (cases, rows, run) : the cases with their images, the metric rows, and ``run`` (dict:
+    ``timings`` s per renderer, ``skipped`` renderer -> reason, ``info`` renderer -> material).
+    """
+    log = log or (lambda msg: None)
+    root = Path(__file__).resolve().parents[3]
+    js_dir = Path(js_dir) if js_dir is not None else root / "tests" / "js"
+    t0 = time.time()
+    cases = prepare(work, size, fit_path, crop=crop)
+    log(f"exported {len(cases)} cases in {time.time() - t0:.1f} s; rendering")
+    res = render_all(cases, work, js_dir, root, samples=samples, sample_viewer=sample_viewer)
+    for name, why in res["skipped"].items():
+        log(f"{name} skipped: {why}")
+    res["timings"]["export"] = time.time() - t0 - sum(res["timings"].values())
+    return cases, measure(cases), res
+
+
+def save(out, cases, rows, res, real_title="real fit, crop"):
+    """Write ``cross_renderer.json`` (rows, timings, skipped) and the figures into folder ``out``.
+
+    ``cross_synthetic.png``: the synthetic cases; ``cross_real.png``: the real crop (when there is
+    one). Returns the list of paths written.
+    """
+    from .figure import comparison_figure
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"rows": rows, "timings_s": {k: round(v, 1) for k, v in res["timings"].items()},
+           "skipped": res["skipped"], "info": res["info"]}
+    paths = [out / "cross_renderer.json"]
+    write_text(paths[0], json.dumps(doc, indent=1) + "\n")
+    skipped = f" (not run: {', '.join(res['skipped'])})" if res["skipped"] else ""
+    syn = [c for c in cases if c["angle"] is not None]
+    paths.append(comparison_figure(syn, out / "cross_synthetic.png",
+                                   "synthetic uniform anisotropic texture, highlight at 0 / 30 / 90 deg "
+                                   f"(point light, orthographic){skipped}"))
+    real = [c for c in cases if c["angle"] is None]
+    if real:
+        paths.append(comparison_figure(real, out / "cross_real.png", real_title + skipped))
+    return paths

@@ -68,13 +68,28 @@ def uniform_texture(size, angle_deg, sigma=SIGMA, kd=KD, ks=KS):
 
 
 def real_crop(fit_path, size, x0=60, y0=40):
-    """A ``size x size`` crop of a real fit (``.npz`` of the Alcantara fits), float32 maps."""
-    from ..btf.synth import fits_to_params
+    """A ``size x size`` crop of a fit, float32 maps ``kd``, ``ks``, ``basis``, ``sigma``.
 
-    p = fits_to_params(fit_path, crop=(x0, y0, size, size))
-    if p["kd"].shape[:2] != (size, size):
-        raise ValueError(f"{fit_path}: the crop ({x0}, {y0}, {size}, {size}) leaves the texture")
-    return p
+    ``fit_path``: a ``.npz`` of the real Alcantara fits, or a pilefit texture (``.exr``). A crop
+    that leaves the texture is moved inside it (x0, y0 clipped); a texture smaller than ``size``
+    raises ValueError naming the file.
+    """
+    from pathlib import Path
+
+    if Path(fit_path).suffix.lower() == ".exr":
+        from ..textures import read_texture
+
+        full = read_texture(fit_path, require=("kd", "ks", "basis", "sigma"))
+        full = {k: full[k] for k in ("kd", "ks", "basis", "sigma")}
+    else:
+        from ..btf.synth import fits_to_params
+
+        full = fits_to_params(fit_path)
+    H, W = full["kd"].shape[:2]
+    if H < size or W < size:
+        raise ValueError(f"{fit_path}: {W} x {H} texels, smaller than the {size} x {size} crop")
+    x0, y0 = min(x0, W - size), min(y0, H - size)
+    return {k: np.ascontiguousarray(v[y0:y0 + size, x0:x0 + size], dtype=np.float32) for k, v in full.items()}
 
 
 def pixel_geometry(shape_px, shape_tex):
