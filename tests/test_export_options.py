@@ -228,3 +228,35 @@ def test_gltf_export_prints_progress_unless_quiet(tmp_path, texture, quick_gltf_
     assert main(["export", str(texture), "--to", "gltf", "-o", str(tmp_path / "y.glb"), "--quiet"]) == 0
     cap = capsys.readouterr()
     assert cap.err == "" and "texels/s" not in cap.out
+
+
+def test_gltf_export_of_invalid_texels_says_how_many_and_what_is_written(tmp_path, quick_gltf_fit, capsys):
+    """Texels with valid = 0 (whatever their maps hold, NaN included) are written as the fit's
+    fallback, error NaN, left out of the summary, counted in the log and the file's extras; none
+    left: one line. (A NaN at a valid texel is an error: tests/test_gltf.py.)"""
+    pygltflib = pytest.importorskip("pygltflib", reason="pygltflib is not installed (extra 'gltf')")
+    from pilefit import brush
+    from pilefit.textures import read_texture, write_texture
+
+    p = brush.demo_states((6, 5), seed=2)[0]
+    p["valid"] = np.ones(p["kd"].shape[:2], np.float32)
+    p["valid"][1, 2] = p["valid"][3, 4] = 0
+    p["kd"][3, 4] = np.nan
+    src, out = tmp_path / "t.exr", tmp_path / "t.glb"
+    write_texture(src, p)
+    assert main(["export", str(src), "--to", "gltf", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "2 invalid texels written as the fit's fallback" in err, err
+    extras = pygltflib.GLTF2().load(str(out)).materials[0].extras["pilefit"]
+    assert extras["invalid_texels"] == 2 and "fallback" in extras["invalid_texels_written_as"]
+    e = read_texture(tmp_path / "t.params.exr", require=())
+    bad = np.zeros(p["kd"].shape[:2], bool)
+    bad[1, 2] = bad[3, 4] = True
+    assert np.isnan(e["error_db"][bad]).all() and np.isfinite(e["error_db"][~bad]).all()
+    assert np.isfinite(extras["median_error_db"])
+    assert np.all(e["base"][bad] < 0.02)  # black: the fallback kd = ks = 0
+    p["valid"][:] = 0
+    write_texture(src, p)
+    assert main(["export", str(src), "--to", "gltf", "-o", str(tmp_path / "n.glb")]) == 2
+    assert "no valid texel" in one_line_error(capsys, "export")
+    assert not (tmp_path / "n.glb").exists()

@@ -55,6 +55,7 @@ from ..textures import TextureError, read_texture, write_texture
 from . import fit as gfit
 from .brdf import PARAM_NAMES
 from .conventions import check_convention, to_convention
+from .invalid import invalid_summary, invalid_texels, with_fallback  # texels written as the fit's fallback
 from .summary import export_summary, ring_table
 
 __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
@@ -111,10 +112,12 @@ def load_texture(texture_path):
     except TextureError as exc:
         raise GltfExportError(str(exc)) from exc
     try:
+        tex, bad = with_fallback(tex, invalid_texels(tex), where=path)
         check_params(tex, where=str(path), require=tuple(_NEEDED), valid_only=False, unit_basis=False)
     except ValueError as exc:
         raise GltfExportError(str(exc)) from None
     out = {key: np.asarray(tex[key], dtype=np.float64) for key in _NEEDED}
+    out["invalid"] = bad
     for key in TERM_CHANNELS.values():  # the light-transport terms: the fit's target includes them
         if key in tex:
             out[key] = np.asarray(tex[key], dtype=np.float64)
@@ -442,9 +445,13 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     res = fit_in_blocks(tex, progress, n_pairs=n_pairs, max_iter=max_iter, error_pairs=error_pairs,
                         decode=lambda th: decode_images(material_images(th)))
     theta = res["theta"]  # as the 8-bit textures store it: what a renderer gets
-    err = res["error_db"]
+    err = res["error_db"] = np.where(tex["invalid"], np.nan, res["error_db"])
+    res["ring_error_db"][tex["invalid"]] = np.nan
     seconds = time.time() - t0
-    summary = dict(export_summary(texture_path.name, tex, res, n_pairs), anisotropy_convention=anisotropy_convention)
+    summary = dict(export_summary(texture_path.name, tex, res, n_pairs), anisotropy_convention=anisotropy_convention,
+                   **invalid_summary(tex["invalid"]))
+    if log and tex["invalid"].any():
+        log(f"{texture_path}: {summary['invalid_texels']} invalid texels written as {summary['invalid_texels_written_as']}")
     imgs = material_images(to_convention(res["theta_fit"], anisotropy_convention))
     pngs = {k: _png_bytes(v) for k, v in imgs.items()}
     embed = output.suffix.lower() == ".glb"
@@ -469,7 +476,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
         reason = getattr(exc, "strerror", None) or final_names(exc, map(temporary_name, paths), paths)
         raise GltfExportError(f"{output}: cannot write the export ({reason}); none of its "
                               f"{len(paths)} files was kept") from None
-    return {"paths": paths, "median_error_db": float(np.median(err)), "seconds": seconds, "result": res, "summary": summary}
+    return {"paths": paths, "median_error_db": float(np.nanmedian(err)), "seconds": seconds, "result": res, "summary": summary}
 
 
 def export_command(texture_path, output, args):
@@ -485,7 +492,8 @@ def export_command(texture_path, output, args):
         progress.close()
     err = out["result"]["error_db"]
     print(f"wrote {out['paths'][0]} (+ {', '.join(p.name for p in out['paths'][1:])}): median approximation "
-          f"error {np.median(err):.2f} dB (5th pct {np.percentile(err, 5):.2f} dB) over {err.size} texels, "
+          f"error {np.nanmedian(err):.2f} dB (5th pct {np.nanpercentile(err, 5):.2f} dB) over "
+          f"{np.count_nonzero(np.isfinite(err))} texels, "
           f"fit {out['seconds']:.1f} s; per view zenith ring (extras.pilefit.error_by_view_ring):\n"
           + "\n".join(ring_table(out["summary"])))
     return 0

@@ -23,7 +23,7 @@ def export_summary(source, tex, res, n_pairs):
     (:func:`pilefit.gltf.fit.fit_texture`: ``error_db``, ``ring_deg``, ``ring_error_db``), its pairs."""
     err = res["error_db"]
     return {"source": source, "error_definition": error_definition(tex),
-            "median_error_db": round(float(np.median(err)), 3), "p5_error_db": round(float(np.percentile(err, 5)), 3),
+            "median_error_db": round(float(np.nanmedian(err)), 3), "p5_error_db": round(float(np.nanpercentile(err, 5)), 3),
             "fit_pairs": int(n_pairs), "error_by_view_ring": ring_summary(res["ring_deg"], res["ring_error_db"])}
 
 
@@ -62,10 +62,10 @@ def ring_psnr(target, approx, ring_of, n_rings):
 
 def ring_summary(ring_deg, ring_db):
     """``[{theta_deg, median_error_db, p5_error_db}]`` per ring: ``ring_deg`` (R,), ``ring_db`` (..., R) dB,
-    the median and 5th percentile over the texels."""
+    the median and 5th percentile over the texels (NaN: an invalid texel, left out)."""
     flat = np.asarray(ring_db, dtype=np.float64).reshape(-1, len(ring_deg))
     return [{"theta_deg": round(float(t), 2), "median_error_db": round(float(m), 3), "p5_error_db": round(float(p), 3)}
-            for t, m, p in zip(ring_deg, np.median(flat, 0), np.percentile(flat, 5, axis=0))]
+            for t, m, p in zip(ring_deg, np.nanmedian(flat, 0), np.nanpercentile(flat, 5, axis=0))]
 
 
 def ring_table(summary):
