@@ -25,20 +25,22 @@ if rule == "state_summary":
     write_text(out.html, diagnostics.summary_html(rows, snakemake.wildcards.dataset, links, detected))
     write_text(out.tsv, diagnostics.summary_tsv(rows))
 elif rule == "before_after":
-    diagnostics.plot_before_after(load_params(snakemake.input.before), load_params(snakemake.input.after), out.png)
+    diagnostics.plot_before_after(load_params(snakemake.input.before), load_params(snakemake.input.after), out.png,
+                                  state=snakemake.wildcards.state)
 else:
     params = load_params(snakemake.input[0])
+    state = snakemake.wildcards.state
     if rule == "psnr_map":
-        diagnostics.plot_psnr_map(params, out.png, html=out.html)
+        diagnostics.plot_psnr_map(params, out.png, html=out.html, state=state)
     elif rule == "ellipsoid_glyphs":
-        diagnostics.plot_ellipsoid_glyphs(params, out.png, stride=snakemake.params.stride, html=out.html)
+        diagnostics.plot_ellipsoid_glyphs(params, out.png, stride=snakemake.params.stride, html=out.html, state=state)
     elif rule == "histograms":
-        diagnostics.plot_histograms(params, out.png)
+        diagnostics.plot_histograms(params, out.png, state=state)
     elif rule == "tangent_field":
-        diagnostics.plot_tangent_field(params, out.png, stride=snakemake.params.stride, html=out.html)
+        diagnostics.plot_tangent_field(params, out.png, stride=snakemake.params.stride, html=out.html, state=state)
     elif rule == "terms_map":
         diagnostics.plot_terms_map(params, out.png, requested=snakemake.params.terms,
-                                   selection=snakemake.params.selection)
+                                   selection=snakemake.params.selection, state=state)
     else:
         raise ValueError(f"scripts/diagnostics.py does not handle rule {rule!r}")
 print(f"wrote {', '.join(map(str, out))}")

@@ -8,4 +8,4 @@ from pilefit.textures import read_texture
 
 params = read_texture(snakemake.input[0])
 params.pop("_attributes", None)
-diagnostics.texture_preview(params, snakemake.output[0])
+diagnostics.texture_preview(params, snakemake.output[0], state=snakemake.wildcards.state)

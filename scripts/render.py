@@ -20,4 +20,4 @@ for light, view in snakemake.params.pairs:  # (theta, phi) in degrees, snapped t
           f"RMSE {result['rmse']:.4g}")
     results.append(result)
 label = "measured (BTF, registered)" if "height" in snakemake.input.keys() else "measured (BTF)"
-plot_render_comparison(results, snakemake.output[0], measured_label=label)
+plot_render_comparison(results, snakemake.output[0], measured_label=label, state=snakemake.wildcards.state)

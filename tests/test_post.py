@@ -317,3 +317,21 @@ def test_real_fits_align(alcantara_fits):
     (pair,) = rep
     assert rep[pair]["quat_negative_share"] == 0
     np.testing.assert_array_equal(al["top_left"]["sigma"], ps["top_left"]["sigma"])
+
+
+def test_report_says_where_the_alignment_across_states_turned_a_field():
+    """Two states with one tangent field and opposite preferred directions: step 4 turns the second
+    toward its own, the alignment turns it back to agree with the first, and its report says so."""
+    from pilefit.post import postprocess_states
+
+    gt = synthetic_truth(8, 9, seed=3)
+    a, b = STATES[:2]
+    _, rep = postprocess_states({a: gt}, {a: (1.0, 0.0)})
+    d = np.asarray(rep[a]["dominant"][:2])
+    done, rep = postprocess_states({a: gt, b: gt}, {a: tuple(d), b: tuple(-d)}, order=(a, b))
+    assert rep[a]["turned_by_alignment"] is False and rep[a]["preferred_kept"] is True
+    assert rep[b]["turned_by_alignment"] is True and rep[b]["preferred_kept"] is False
+    np.testing.assert_allclose(rep[b]["dominant_final"], -np.asarray(rep[b]["dominant"]))
+    np.testing.assert_allclose(rep[b]["dominant_final"], rep[a]["dominant_final"], atol=1e-12)
+    # and that is what the written field shows: the tangents of b agree with those of a
+    assert np.sum(tangents(done[a]["basis"]) * tangents(done[b]["basis"])) > 0

@@ -98,8 +98,16 @@ def report_png(kind, category, caption):
         caption=f"../report/{caption}.rst",
         category=category,
         subcategory="{dataset}",
-        labels={"dataset": "{dataset}", "state": "{state}", "figure": kind},
+        labels=state_labels(kind),
     )
+
+
+def state_labels(figure):
+    """The report labels of a state's figure (a function of the job's wildcards): the state's place
+    in the brushing order first, so that the report, which sorts its entries by label, lists the
+    states as the summary table does."""
+    return lambda wc: {"dataset": wc.dataset, "state": f"{STATES_RUN.index(wc.state) + 1}. {wc.state}",
+                       "figure": figure}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -35,7 +35,7 @@ rule preview:
             caption="../report/preview.rst",
             category="Textures",
             subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "state": "{state}", "figure": "texture"},
+            labels=state_labels("texture"),
         ),
     log:
         log_of("preview/{state}"),

@@ -14,7 +14,7 @@ rule export_mitsuba:
             caption="../report/exports_mitsuba.rst",
             category="Exports",
             subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "state": "{state}", "figure": "Mitsuba 3"},
+            labels=state_labels("Mitsuba 3"),
         ),
     params:
         size=lambda wc: config["export"]["mitsuba_size"],
@@ -44,7 +44,7 @@ rule export_gltf:
             caption="../report/exports_gltf.rst",
             category="Exports",
             subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "state": "{state}", "figure": "glTF 2.0"},
+            labels=state_labels("glTF 2.0"),
         ),
         params=result("gltf_params"),
     log:

@@ -192,7 +192,7 @@ properties:
       preferred_direction:
         type: boolean
         default: true
-        description: turn the dominant tangent of every state toward its brushing direction
+        description: "turn the dominant tangent of every state toward its brushing direction; align_states comes after it and turns a state's whole field by 180 degrees where it disagrees with the previous state in the brushing order, so the alignment wins (post/<state>.json: turned_by_alignment, dominant_final, preferred_kept)"
       align_states:
         type: boolean
         default: true

@@ -16,6 +16,11 @@ _RED_TINT_TEXT = "red tint: texel with a neighbour whose tangent points the oppo
 _AZIMUTH_TEXT = "arrow colour: azimuth of t (deg, counter-clockwise from +x; 90 = +y = up)"
 
 
+def _named(state, title):
+    """A figure's ``title`` with the state's name in front (``state`` None: the title as it is)."""
+    return f"{state}: {title}" if state else title
+
+
 def _texel_shape(params, where="params"):
     """(H, W) of a params dict, from ``basis``; ValueError naming the problem."""
     if "basis" not in params:

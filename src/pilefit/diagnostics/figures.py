@@ -6,7 +6,8 @@ import numpy as np
 
 from pilefit.model import eval_brdf, luminance
 from pilefit.post import tangent_disagreement, tangent_smoothness
-from ._common import _AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _figure, _frames, _get, _luminance_image, _psnr, _save, _texel_shape
+from ._common import (_AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _figure, _frames, _get, _luminance_image,
+                      _named, _psnr, _save, _texel_shape)
 from .errors import parameter_errors
 from .scales import choose_scale, histogram_bins, outside_note, robust_range
 
@@ -103,14 +104,14 @@ def _map(ax, fig, img, title, cmap="viridis", vmin=None, vmax=None, label=None, 
     return im
 
 
-def plot_before_after(before, after, path, stride=None, background="ks"):
+def plot_before_after(before, after, path, stride=None, background="ks", state=None):
     """Tangent fields before and after post-processing, side by side, with their smoothness,
     the colour key of the arrows and the key of the red tint."""
     fig, axes = _figure(2, size=5.5, height=6.2)
     _, q = _draw_tangents(axes[0, 0], before, stride, background, title="before")
     _draw_tangents(axes[0, 1], after, stride, background, title="after")
-    fig.suptitle("fiber tangents before and after post-processing (section 4.3: sort sx <= sy, "
-                 "flip regions against the dominant direction)", fontsize=10)
+    fig.suptitle(_named(state, "fiber tangents before and after post-processing (section 4.3: sort sx <= sy, "
+                              "flip regions against the dominant direction)"), fontsize=10)
     _tangent_legends(fig, axes[0, :], q)
     return _save(fig, path)
 
@@ -155,7 +156,7 @@ def _hist(ax, x, title, unit="", log=None, pct=(1.0, 99.0)):
     ax.set_title(f"{title}: median {np.median(x):.3g}", fontsize=9)
 
 
-def plot_histograms(params, path):
+def plot_histograms(params, path, state=None):
     """Histograms of sx and sy, ks and kd luminance, PSNR, the normal's tilt from +z (degrees)
     and the anisotropy ``max / min`` of (sx, sy).
 
@@ -168,7 +169,8 @@ def plot_histograms(params, path):
     shape = _texel_shape(params)
     R = _frames(params)
     fig, axes = _figure(3, 2, size=3.6)
-    fig.suptitle(f"parameter histograms ({shape[0]} x {shape[1]} texels; vertical line: median)", fontsize=10)
+    fig.suptitle(_named(state, f"parameter histograms ({shape[0]} x {shape[1]} texels; vertical line: median)"),
+                 fontsize=10)
     sig = _get(params, "sigma", shape, 2)
     ax = axes[0, 0]
     edges, n_lo, n_hi, log = histogram_bins(sig, log=True)
@@ -193,7 +195,7 @@ def plot_histograms(params, path):
     return _save(fig, path)
 
 
-def plot_error_maps(params, truth, path):
+def plot_error_maps(params, truth, path, state=None):
     """Maps of :func:`parameter_errors`: tangent and normal angle errors (degrees, modulo the
     symmetries) and relative errors of sigma, ks and kd (percent), with their medians.
 
@@ -208,8 +210,8 @@ def plot_error_maps(params, truth, path):
 
     err = parameter_errors(params, truth)
     fig, axes = _figure(5, size=3.4, height=3.9)
-    fig.suptitle("errors of the fit against the ground truth (modulo t ~ -t, n ~ -n, t/b exchange, scale of S)",
-                 fontsize=10)
+    fig.suptitle(_named(state, "errors of the fit against the ground truth (modulo t ~ -t, n ~ -n, t/b exchange, "
+                              "scale of S)"), fontsize=10)
     panels = [("tangent_deg", "tangent error", "deg", 1.0, 1.0), ("normal_deg", "normal error", "deg", 1.0, 1.0),
               ("sigma_rel", "sigma relative error", "%", 100.0, 1.0), ("ks_rel", "ks relative error", "%", 100.0, 1.0),
               ("kd_rel", "kd relative error", "%", 100.0, 1.0)]
@@ -230,7 +232,7 @@ def plot_error_maps(params, truth, path):
     return _save(fig, path)
 
 
-def texture_preview(params, path):
+def texture_preview(params, path, state=None):
     """A contact sheet of one state's SVBRDF for the report.
 
     Top row: the texture lit from +x and from +y (40 degrees elevation, seen from above,
@@ -245,7 +247,8 @@ def texture_preview(params, path):
     ks = _get(params, "ks", shape, 3)
     sig = _get(params, "sigma", shape, 2)
     fig, axes = _figure(4, 2, size=3.2)
-    fig.suptitle(f"SVBRDF texture ({shape[0]} x {shape[1]} texels; x right, y up = toward row 0)", fontsize=10)
+    fig.suptitle(_named(state, f"SVBRDF texture ({shape[0]} x {shape[1]} texels; x right, y up = toward row 0)"),
+                 fontsize=10)
     rx = preview_render(params, 0.0)
     ry = preview_render(params, 90.0)
     scale = max(float(np.percentile(luminance(np.concatenate([rx, ry])), 99)), 1e-12)
@@ -281,7 +284,7 @@ def _angles(w):
     return float(np.degrees(np.arccos(np.clip(w[2], -1, 1)))), float(np.degrees(np.arctan2(w[1], w[0])) % 360)
 
 
-def plot_render_comparison(results, path, error_range=None, measured_label="measured (BTF)"):
+def plot_render_comparison(results, path, error_range=None, measured_label="measured (BTF)", state=None):
     """Measured | fitted | error for light-view pairs, one row each, labelled.
 
     Parameters
@@ -296,6 +299,7 @@ def plot_render_comparison(results, path, error_range=None, measured_label="meas
         panels (at least 1 %).
     measured_label : str   the title of the measured panels (e.g. that the BTF was read
         through its height map).
+    state : str, optional   the state's name, in front of the title (as every per-state figure).
 
     The measured and fitted panels of a row share one exposure (the 99th percentile of the
     measured luminance is white, sRGB). The error panel is the luminance of
@@ -317,8 +321,8 @@ def plot_render_comparison(results, path, error_range=None, measured_label="meas
     n = len(results)
     H, W = np.asarray(results[0]["measured"]).shape[:2]
     fig, axes = _figure(3, n, size=3.3, height=3.0 * n + 0.6)
-    fig.suptitle("flat patch: measured BTF and the fitted SVBRDF rendered for the same light and view\n"
-                 "(theta from the surface normal, phi counter-clockwise from +x; snapped to measured directions)",
+    fig.suptitle(_named(state, "flat patch: measured BTF and the fitted SVBRDF rendered for the same light and view\n"
+                        "(theta from the surface normal, phi counter-clockwise from +x; snapped to measured directions)"),
                  fontsize=10)
     im = None
     for row, (r, ref, rel) in enumerate(zip(results, refs, rels)):

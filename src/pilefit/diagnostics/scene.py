@@ -49,8 +49,10 @@ def new_plotter(window_size):
 
 
 def add_title(plotter, lines):
-    """Title lines at the top left of the PNG (black, small)."""
-    plotter.add_text("\n".join(lines), font_size=11, color="black", position="upper_left")
+    """Title lines at the top left of the PNG (black; the first, which names the state, larger)."""
+    plotter.add_text(lines[0], font_size=13, color="black", position="upper_left")
+    if len(lines) > 1:  # below the first line: VTK places each text by its box, so pad with blank lines
+        plotter.add_text("\n\n" + "\n".join(lines[1:]), font_size=10, color="black", position="upper_left")
 
 
 def add_triad(plotter, origin, length, labels=("x", "y", "z")):
@@ -133,6 +135,8 @@ def write_scene(plotter, png_path, html_path=None, title="", legend_lines=()):
     """Screenshot to ``png_path`` and, if given, the interactive page to ``html_path``
     (both written atomically). Returns ``(png_path, html_path)``."""
     png_path = Path(png_path)
+    for bar in plotter.scalar_bars.values():  # the colour bar's title clear of its top tick label
+        bar.SetVerticalTitleSeparation(12)
     with atomic_path(png_path) as tmp:
         plotter.screenshot(str(tmp))
     if html_path is not None:

@@ -9,7 +9,8 @@ import numpy as np
 from pilefit.diagnostics.scene import add_title, add_triad, new_plotter, write_scene
 from pilefit.model import luminance
 from pilefit.post import tangent_disagreement, tangent_smoothness
-from ._common import _AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _frames, _get, _luminance_image, _psnr, _texel_shape
+from ._common import (_AZIMUTH_TEXT, _RED_TINT, _RED_TINT_TEXT, _arrow_stride, _frames, _get, _luminance_image, _named,
+                      _psnr, _texel_shape)
 from .scales import choose_scale, outside_note, robust_range
 
 
@@ -55,7 +56,7 @@ HOLDOUT_NOT_MEASURED = ("held-out PSNR: not measured (no pair was held out: hold
                         "fits every pair)")
 
 
-def plot_psnr_map(params, path, background=None, html=None, window_size=None):
+def plot_psnr_map(params, path, background=None, html=None, window_size=None, state=None):
     """Map of the per-texel angular PSNR (dB), a PyVista scene seen from above, and beside it
     the held-out PSNR (``psnr_holdout``: the fit's prediction of pairs it never saw).
 
@@ -87,10 +88,11 @@ def plot_psnr_map(params, path, background=None, html=None, window_size=None):
     gap = max(2, W // 8)
     nodata = int(np.sum(~np.isfinite(psnr)))
     if held is None:
-        title = "angular PSNR per texel (dB)"
+        title = _named(state, "angular PSNR per texel (dB)")
         lines = [title, _psnr_line("", psnr), HOLDOUT_NOT_MEASURED]
     else:
-        title = "angular PSNR per texel (dB): left on the fit's pairs, right on held-out pairs (never fitted)"
+        title = _named(state, "angular PSNR per texel (dB): left on the fit's pairs, right on held-out pairs "
+                              "(never fitted)")
         gap_db = (psnr - held)[np.isfinite(psnr - held)]
         lines = [title, _psnr_line("fit: ", psnr), _psnr_line("held-out: ", held),
                  f"fit minus held-out: mean {np.mean(gap_db):.2f} dB, median {np.median(gap_db):.2f} dB, "
@@ -166,7 +168,7 @@ def glyph_mesh(params, stride=8, resolution=(16, 10)):
     return pv.PolyData(pts.reshape(-1, 3), faces.reshape(-1)), (ii, jj)
 
 
-def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(900, 800), html=None):
+def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(900, 800), html=None, state=None):
     """SGGX ellipsoids on a grid of texels, rendered with PyVista off-screen.
 
     Each glyph is a unit sphere scaled by ``(sx, sy, 1)`` along ``(t, b, n)`` and rotated by the
@@ -201,7 +203,7 @@ def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(90
     lo, hi, n_lo, n_hi = robust_range(values, 1, 99)
     mesh.point_data[label] = np.clip(np.repeat(values, mesh.n_points // ii.size), lo, hi)
     H, W = shape
-    title = "SGGX ellipsoid glyphs"
+    title = _named(state, "SGGX ellipsoid glyphs")
     lines = [f"axes t, b, n with lengths sx, sy, 1, one every {stride} texels",
              "shape and orientation exact, size normalised per glyph",
              f"colour: {label}, 1st-99th percentile of the glyphs"
@@ -212,9 +214,9 @@ def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(90
         plotter.add_mesh(mesh, scalars=label, cmap="viridis", smooth_shading=True, clim=(lo, hi),
                          scalar_bar_args=_scalar_bar(label, "%.3g"))
         add_triad(plotter, (-0.5 - 1.2 * stride, -0.5 - 1.2 * stride, 0.0), 1.2 * stride)
-        # seen from beyond the bottom edge of the texture, 55 degrees above the surface, the
-        # whole grid in view
-        el = np.radians(55)
+        # seen from beyond the bottom edge of the texture, 40 degrees above the surface, so the
+        # ellipsoids' heights along n show (from higher up they read as flat ellipses)
+        el = np.radians(40)
         plotter.view_vector((0.0, -np.cos(el), np.sin(el)), viewup=(0.0, 0.0, 1.0))
         plotter.reset_camera()
         plotter.camera.zoom(1.1)
@@ -225,7 +227,7 @@ def plot_ellipsoid_glyphs(params, path, stride=8, color_by="ks", window_size=(90
     return Path(path)
 
 
-def plot_tangent_field(params, path, stride=None, background="ks", html=None, window_size=(860, 800)):
+def plot_tangent_field(params, path, stride=None, background="ks", html=None, window_size=(860, 800), state=None):
     """Fiber tangents projected on the texture plane: arrows over a grey image (PyVista, top view).
 
     Arrows are coloured by their oriented azimuth (cyclic colour map, the colour bar is the
@@ -253,7 +255,7 @@ def plot_tangent_field(params, path, stride=None, background="ks", html=None, wi
     vec = np.stack([t[:, 0], t[:, 1], np.zeros(len(t))], -1)
     length = np.linalg.norm(vec, axis=-1)
     az = np.degrees(np.arctan2(t[:, 1], t[:, 0])) % 360
-    title = "fiber tangent field"
+    title = _named(state, "fiber tangent field")
     lines = [title + f": t projected on the texture plane, an arrow every {stride} texels (length: in-plane length of t)",
              f"{100 * sm['disagree_share']:.1f}% of neighbour pairs disagree, mean angle {sm['mean_angle_deg']:.0f} deg",
              _AZIMUTH_TEXT,

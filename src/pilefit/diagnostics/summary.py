@@ -256,7 +256,10 @@ def summary_html(rows, dataset, links=None, detected=None):
     for key in ("valid", "converged"):
         cells.append(f"<td>{_pct(sum(r[key] * r['texels'] for r in rows.values()) / texels)}</td>")
     cells += [f"<td>{sum(r['models'].get(c, 0) for r in rows.values())}</td>" for c in codes]
-    cells += ["<td></td>"] * len(err_keys)
+    for key, _, _, scale in err_keys:  # the median of the state medians (the largest 95th percentile)
+        errs = [r["errors"][key] for r in rows.values() if key in r["errors"]]
+        cells.append(f"<td>{_fmt(float(np.median([e['median'] for e in errs])) * scale)} "
+                     f"({_fmt(max(e['p95'] for e in errs) * scale)})</td>" if errs else "<td>&ndash;</td>")
     if with_terms:
         cells += _term_cells(_terms_over_states(rows))
     cells += ["<td></td>"] if links else []
@@ -274,7 +277,8 @@ def summary_html(rows, dataset, links=None, detected=None):
         + _not_measured_note(rows),
         "valid: texels with usable data; converged: the solver met its tolerance within the iteration limit.",
         "all states: median of the state medians, minimum of the 5th percentiles, shares and counts over "
-        "all texels (the held-out PSNR: over the states where it is measured).",
+        "all texels (the held-out PSNR: over the states where it is measured); errors: the median of the "
+        "state medians and the largest 95th percentile.",
     ]
     if err_keys:
         notes.append("Errors against the synthetic ground truth, modulo the model's symmetries (t ~ -t, "
@@ -297,15 +301,17 @@ def summary_html(rows, dataset, links=None, detected=None):
         notes.append("The 3D links open self-contained interactive scenes (they work offline) when this "
                      "page is opened from its folder, results/&lt;dataset&gt;/diagnostics/; inside the "
                      "report use the links in the captions of the PSNR maps, glyphs and tangent fields.")
-    style = ("body{font:14px sans-serif;margin:16px;color:#111}table{border-collapse:collapse}"
-             "th,td{border:1px solid #bbb;padding:4px 8px;text-align:right}thead th{background:#eee;text-align:center}"
+    # compact, and scrolled sideways inside its frame rather than cut where the report's frame is narrower
+    style = ("body{font:14px sans-serif;margin:16px;color:#111}table{border-collapse:collapse;font-size:12px}"
+             "div.wide{overflow-x:auto;max-width:100%}"
+             "th,td{border:1px solid #bbb;padding:3px 5px;text-align:right}thead th{background:#eee;text-align:center}"
              "tbody th{text-align:left;background:#f7f7f7}tr.total td,tr.total th{border-top:2px solid #444;font-weight:bold}"
              "p{max-width:60em;color:#333}")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>pilefit: states of {html.escape(dataset)}</title><style>{style}</style></head><body>\n"
             f"<h2>Fit across the brushing states of dataset {html.escape(dataset)}</h2>\n"
-            "<table><thead><tr>" + "".join(head1) + "</tr><tr>" + "".join(head2) + "</tr></thead><tbody>\n"
-            + "\n".join(body) + "\n</tbody></table>\n"
+            '<div class="wide"><table><thead><tr>' + "".join(head1) + "</tr><tr>" + "".join(head2)
+            + "</tr></thead><tbody>\n" + "\n".join(body) + "\n</tbody></table></div>\n"
             + "".join(f"<p>{n}</p>\n" for n in notes) + "</body></html>\n")
 
 

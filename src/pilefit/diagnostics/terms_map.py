@@ -18,7 +18,7 @@ import numpy as np
 
 from pilefit.terms import TERM_BITS, TERM_CHANNELS, TERM_MAX, TERM_NAMES, TERM_WORDS, TERMS_MAX, UNIDENTIFIED_BITS
 from .scales import robust_range
-from ._common import _figure, _save
+from ._common import _figure, _named, _save
 
 __all__ = ["TERM_COMBINATIONS", "COUNT_COLOURS", "TERM_LABELS", "UNIDENTIFIED_BITS", "term_summary",
            "plot_terms_map"]
@@ -249,7 +249,7 @@ def _term_panel(fig, ax, ts, t, H, W):
     ax.set_xlabel("\n".join(lines), fontsize=7.5)
 
 
-def plot_terms_map(params, path, requested=None, selection=None):
+def plot_terms_map(params, path, requested=None, selection=None, state=None):
     """Map of the light-transport terms each texel kept, and of their weights: a 2 x 2 figure.
 
     Top left: how many terms each texel kept (0 to 3, a light-to-dark ramp; grey: no data), with
@@ -294,7 +294,7 @@ def plot_terms_map(params, path, requested=None, selection=None):
     if requested is not None or selection is not None:
         head += (f" (requested: {requested if requested is not None else '?'}, "
                  f"selection: {selection if selection is not None else '?'})")
-    fig.suptitle(f"{head}\n{H} x {W} texels, x right, y up (row 0 at the top)", fontsize=10)
+    fig.suptitle(f"{_named(state, head)}\n{H} x {W} texels, x right, y up (row 0 at the top)", fontsize=10)
     flat = axes.ravel()
     _count_panel(flat[0], ts, H, W)
     for ax, t in zip(flat[1:], TERM_NAMES):

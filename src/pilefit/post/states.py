@@ -102,7 +102,9 @@ def postprocess_state(params, preferred_direction=None, method="tree"):
     params : dict, the post-processed parameters (same dtypes).
     report : dict with ``before`` / ``after`` (:func:`tangent_smoothness`), ``method``,
         ``relabelled``, ``normals_flipped``, ``swapped``, ``flipped`` (shares of texels), ``regions`` (count),
-        ``dominant`` (3-vector, after orientation), ``preferred`` (2-vector or None).
+        ``dominant`` (3-vector, after orientation), ``preferred`` (2-vector or None);
+        :func:`postprocess_states` adds ``turned_by_alignment``, ``dominant_final`` and
+        ``preferred_kept`` (the field as written, after the alignment across states).
     """
     _check_method(method)
     q, s = _arrays(params)
@@ -209,12 +211,13 @@ def align_states(params_by_state, order=STATES):
     dict state -> params (new dicts, same dtypes), in ``order``.
     """
     names, qs = _ordered(params_by_state, order)
-    return _align(params_by_state, names, qs)
+    return _align(params_by_state, names, qs)[0]
 
 
 def _align(params_by_state, names, qs):
-    """:func:`align_states` on the checked bases ``qs`` (state -> (H, W, 4) float64) of ``names``."""
-    out = {}
+    """:func:`align_states` on the checked bases ``qs`` (state -> (H, W, 4) float64) of ``names``;
+    returns ``(params by state, the states whose field was turned by 180 degrees)``."""
+    out, turned = {}, set()
     prev_q = prev_t = None
     for k in names:
         p = params_by_state[k]
@@ -226,10 +229,11 @@ def _align(params_by_state, names, qs):
             if np.sum(t * prev_t) < 0:
                 q = quat_multiply(q, TURN_N)
                 t = -t
+                turned.add(k)
             q = align_signs(q, prev_q)
         out[k] = _out(p, q)
         prev_q, prev_t = q, t
-    return out
+    return out, turned
 
 
 def state_alignment(params_by_state, order=STATES):
@@ -317,5 +321,21 @@ def postprocess_states(params_by_state, directions=None, options=None, order=STA
         # the outputs of the symmetries need no new check; their bases as align_states reads them
         bases = {s: np.array(done[s]["basis"], dtype=np.float64) for s in aligned}
         names, qs = _ordered({s: done[s] for s in aligned}, aligned, bases)
-        done.update(_align(done, names, qs))
+        out, turned = _align(done, names, qs)
+        done.update(out)
+        for s in aligned:  # the report says where the field ended up, not only where step 4 left it
+            _after_alignment(reports[s], s in turned)
     return done, reports
+
+
+def _after_alignment(report, turned):
+    """Add to a state's report whether :func:`align_states` turned its field (``turned_by_alignment``),
+    the dominant direction of the field as written (``dominant_final``: ``-dominant`` where the
+    field was turned) and, with a preferred direction, whether it still points along
+    it (``preferred_kept``: the alignment across states wins where the two disagree)."""
+    d = np.asarray(report["dominant"], dtype=np.float64)
+    d = -d if turned else d  # the turn about each texel's n takes t to -t
+    report["turned_by_alignment"] = bool(turned)
+    report["dominant_final"] = [float(x) for x in d]
+    if report.get("preferred") is not None:
+        report["preferred_kept"] = bool(float(d[:2] @ np.asarray(report["preferred"], dtype=np.float64)) >= 0)
