@@ -43,10 +43,13 @@ def _dirs(rng, n, min_cos=0.0):
 
 
 def _theta(**kw):
+    """A parameter vector; the specular extension at its neutral values (f0 0.04, factor 1: the core)."""
     th = np.zeros(brdf.N_PARAMS)
     th[4], th[10] = 0.5, 0.5
+    th[13:16], th[16] = 0.04, 1.0
     names = {"base": slice(0, 3), "metallic": 3, "roughness": 4, "strength": 5, "angle": 6,
-             "sheen": slice(7, 10), "sheen_roughness": 10, "p": 11, "q": 12}
+             "sheen": slice(7, 10), "sheen_roughness": 10, "p": 11, "q": 12,
+             "specular_color": slice(13, 16), "specular": 16}
     for k, v in kw.items():
         th[names[k]] = v
     return th
@@ -104,6 +107,30 @@ def test_isotropic_core_against_appendix_b_formulas():
     np.testing.assert_allclose(f, ref, rtol=1e-10)
 
 
+def test_specular_extension_against_its_text():
+    """KHR_materials_specular: fresnel_mix weight s (f0 + (1 - f0) (1 - |v.h|)^5) per channel, written
+    out independently; and a metal of colour c equals the dielectric with base 0, specular c, factor 1
+    (why the fit holds metallic at 0)."""
+    rng = np.random.default_rng(11)
+    wi, wo = _dirs(rng, 3000, 0.2), _dirs(rng, 3000, 0.2)
+    n = min(len(wi), len(wo))
+    wi, wo = wi[:n], wo[:n]
+    base, f0, s, r = np.array([0.5, 0.2, 0.1]), np.array([0.3, 0.6, 0.9]), 0.7, 0.55
+    f = brdf.eval_gltf(wi, wo, _theta(base=base, roughness=r, strength=0.0, sheen=0.0, specular_color=f0,
+                                      specular=s))
+    a2 = r ** 4
+    h = model.normalize(wi + wo)
+    nl, nv, nh = wi[:, 2], wo[:, 2], h[:, 2]
+    w5 = ((1 - np.abs(np.sum(wo * h, -1))) ** 5)[:, None]
+    D = a2 / (np.pi * (nh ** 2 * (a2 - 1) + 1) ** 2)
+    V = np.minimum(0.5 / (nl * np.sqrt(nv ** 2 * (1 - a2) + a2) + nv * np.sqrt(nl ** 2 * (1 - a2) + a2)), 1.0)
+    F = s * (f0 + (1 - f0) * w5)
+    np.testing.assert_allclose(f, (1 - F) * base / np.pi + F * (V * D)[:, None], rtol=1e-10)
+    metal = brdf.eval_gltf(wi, wo, _theta(base=f0, metallic=1.0, roughness=r, sheen=0.0))
+    dielectric = brdf.eval_gltf(wi, wo, _theta(base=0.0, roughness=r, sheen=0.0, specular_color=f0, specular=1.0))
+    np.testing.assert_allclose(metal, dielectric, rtol=1e-12)
+
+
 def test_reciprocity_and_horizon():
     rng = np.random.default_rng(5)
     wi, wo = _dirs(rng, 2000), _dirs(rng, 2000)
@@ -155,10 +182,10 @@ def test_fast_pair_path_equals_generic_path():
 
 
 def test_bad_parameters_raise():
-    with pytest.raises(ValueError, match="13 entries"):
+    with pytest.raises(ValueError, match="17 entries"):
         brdf.eval_gltf([0, 0, 1], [0, 0, 1], np.zeros(5))
     with pytest.raises(ValueError, match="NaN"):
-        brdf.eval_gltf([0, 0, 1], [0, 0, 1], np.full(13, np.nan))
+        brdf.eval_gltf([0, 0, 1], [0, 0, 1], np.full(brdf.N_PARAMS, np.nan))
 
 
 # --------------------------------------------------------------------------- the fit
@@ -170,17 +197,20 @@ def test_fit_recovers_gltf_parameters_from_gltf_data():
     N = 12
     truth = np.zeros((N, brdf.N_PARAMS))
     truth[:, 0:3] = rng.uniform(0.05, 0.8, (N, 3))
-    truth[:, 3] = rng.uniform(0.0, 0.6, N)
+    truth[:, 3] = 0.0  # the fit holds metallic at 0 (a metal is a dielectric with the specular extension)
     truth[:, 4] = rng.uniform(0.3, 0.8, N)
     truth[:, 5] = rng.uniform(0.3, 0.8, N)
     truth[:, 6] = rng.uniform(-1.4, 1.4, N)
     truth[:, 7:10] = rng.uniform(0.1, 0.7, (N, 3))
     truth[:, 10] = rng.uniform(0.3, 0.8, N)
     truth[:, 11:13] = rng.uniform(-0.3, 0.3, (N, 2))
+    truth[:, 13:16] = rng.uniform(0.02, 0.6, (N, 3))  # KHR_materials_specular: F0 colour and factor
+    truth[:, 16] = rng.uniform(0.3, 1.0, N)
     dirs, li, vi = gfit.fit_pairs(1024, seed=1)
     y = gfit.eval_pairs(truth, dirs, li, vi)
     start = truth + rng.normal(0, 0.02, truth.shape)  # the model has local minima: start nearby
     start[:, 6] = truth[:, 6] + rng.normal(0, 0.1, N)
+    start[:, 3] = 0.0
     theta, cost, iters, conv = gfit.fit_gltf(y, dirs, li, vi, start, max_iter=100, tol=1e-12)
     rms = np.sqrt(cost / y[0].size)
     assert np.all(rms < 1e-6 * y.max(axis=(1, 2)))
@@ -344,7 +374,7 @@ def test_export_writes_files(exported):
     assert params["base"].shape == (10, 12, 3)
     doc = json.loads(Path(gltf["paths"][0]).read_text())
     mat = doc["materials"][0]
-    assert set(doc["extensionsUsed"]) == {"KHR_materials_anisotropy", "KHR_materials_sheen"}
+    assert set(doc["extensionsUsed"]) == {"KHR_materials_anisotropy", "KHR_materials_sheen", "KHR_materials_specular"}
     assert "anisotropyTexture" in mat["extensions"]["KHR_materials_anisotropy"]
     assert "sheenColorTexture" in mat["extensions"]["KHR_materials_sheen"]
     assert "TANGENT" in doc["meshes"][0]["primitives"][0]["attributes"]
@@ -365,7 +395,8 @@ def test_textures_round_trip_within_8_bit():
     th[..., :6] = rng.uniform(0.05, 1, (6, 7, 6))
     th[..., 6] = rng.uniform(-1.5, 1.5, (6, 7))
     th[..., 7:11] = rng.uniform(0.07, 1, (6, 7, 4))
-    th[..., 11:] = rng.uniform(-0.5, 0.5, (6, 7, 2))
+    th[..., 11:13] = rng.uniform(-0.5, 0.5, (6, 7, 2))
+    th[..., 13:] = rng.uniform(0.02, 1, (6, 7, 4))
     back = decode_images(material_images(th))
     np.testing.assert_allclose(back[..., [3, 4, 5, 10]], th[..., [3, 4, 5, 10]], atol=0.5 / 255 + 1e-12)
     for k in (slice(0, 3), slice(7, 10)):  # sRGB 8-bit: relative steps of at most ~1/12 at 0.05

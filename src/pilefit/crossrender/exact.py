@@ -50,7 +50,7 @@ def render_mitsuba(texture_path, scene_dir, spp=256):
 
 
 def read_gltf_params(params_exr):
-    """The glTF parameters of an export's ``OUT.params.exr`` (as its 8-bit textures store them), (H, W, 13)."""
+    """The glTF parameters of an export's ``OUT.params.exr`` (as its 8-bit textures store them), (H, W, 17)."""
     from ..gltf.brdf import PARAM_NAMES
 
     tex = read_texture(params_exr, require=())
@@ -63,7 +63,7 @@ def read_gltf_params(params_exr):
 
 def render_gltf_params(theta, shape_px=None):
     """pilefit's evaluation of the glTF material (:func:`pilefit.gltf.brdf.eval_gltf_batch`) in the
-    scene: ``f(l, v) (n.l) I / r^2`` with the shading normal, nearest texel; ``theta`` (H, W, 13)."""
+    scene: ``f(l, v) (n.l) I / r^2`` with the shading normal, nearest texel; ``theta`` (H, W, 17)."""
     from ..gltf.brdf import eval_gltf_batch
 
     H, W = theta.shape[:2]

@@ -8,11 +8,14 @@ viewer, both pointing away from the surface; ``h = normalize(l + v)``. ``n`` is 
 shading normal of the normal map. All the cosines below are taken with ``n``; where
 ``n.l <= 0`` or ``n.v <= 0`` the BRDF is a documented 0.
 
-* Core (Appendix B): ``alpha = roughness^2``; ``f0 = 0.04`` (ior 1.5);
-  Schlick ``F(f0) = f0 + (1 - f0) (1 - |v.h|)^5``;
-  ``dielectric = mix(diffuse, specular, F(0.04))`` (the spec's ``fresnel_mix``) with
-  ``diffuse = baseColor / pi`` and ``specular = V D``;
-  ``metal = F(baseColor) V D`` (``conductor_fresnel``);
+* Core (Appendix B) with KHR_materials_specular: ``alpha = roughness^2``; the dielectric's
+  Fresnel is the extension's ``fresnel_mix``: ``F_c = s (f0_c + (1 - f0_c) (1 - |v.h|)^5)``
+  per colour channel, with ``f0_c = min(((ior - 1) / (ior + 1))^2 specularColor_c, 1)``
+  (parameter ``specular_color``, the clamped product, in [0, 1]) and ``s = specularFactor``
+  (parameter ``specular``): F0 = ``s f0_c``, F90 = ``s``. Without the extension ``f0_c = 0.04``
+  (ior 1.5) and ``s = 1``, the core's Schlick ``F(0.04)``.
+  ``dielectric_c = (1 - F_c) baseColor_c / pi + F_c V D`` (``diffuse = baseColor / pi``,
+  ``specular = V D``); ``metal = F(baseColor) V D`` (``conductor_fresnel``, Schlick to 1);
   ``base = mix(dielectric, metal, metallic)``.
 * Anisotropy (KHR_materials_anisotropy, the extension's reference implementation): direction
   ``d = (cos phi, sin phi)`` in the T, B plane (phi = anisotropyRotation plus the texture's
@@ -35,10 +38,11 @@ shading normal of the normal map. All the cosines below are taken with ``n``; wh
 Rendered value of a texel: ``f(l, v) * (n.l)``: the shading normal's cosine, as real-time
 glTF renderers compute it. That is what is compared with eq. 5 times ``cos_i``.
 
-Parameter vector of a texel (``(13,)``, :data:`PARAM_NAMES`)::
+Parameter vector of a texel (``(17,)``, :data:`PARAM_NAMES`)::
 
     base.R base.G base.B metallic roughness anisotropy_strength anisotropy_angle
     sheen.R sheen.G sheen.B sheen_roughness normal.p normal.q
+    specular_color.R specular_color.G specular_color.B specular
 
 ``anisotropy_angle`` (radians, counter-clockwise from T) is the direction of increased
 roughness; the shading normal is ``normalize(p, q, 1)`` (slopes).
@@ -52,13 +56,16 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = [
-    "PARAM_NAMES", "N_PARAMS", "F0_DIELECTRIC", "SHEEN_ROUGHNESS_MIN", "ROUGHNESS_MIN",
+    "PARAM_NAMES", "N_PARAMS", "SPECULAR_COLOR", "SPECULAR", "F0_DIELECTRIC", "dielectric_fresnel", "SHEEN_ROUGHNESS_MIN", "ROUGHNESS_MIN",
     "sheen_albedo_table", "eval_gltf", "eval_gltf_batch", "ggx_specular", "charlie_sheen",
     "sheen_albedo",
 ]
 
 PARAM_NAMES = ("base.R", "base.G", "base.B", "metallic", "roughness", "anisotropy_strength",
-               "anisotropy_angle", "sheen.R", "sheen.G", "sheen.B", "sheen_roughness", "normal.p", "normal.q")
+               "anisotropy_angle", "sheen.R", "sheen.G", "sheen.B", "sheen_roughness", "normal.p", "normal.q",
+               "specular_color.R", "specular_color.G", "specular_color.B", "specular")
+#: Index of ``specular_color.R`` (then G, B) and of ``specular`` in :data:`PARAM_NAMES`.
+SPECULAR_COLOR, SPECULAR = 13, 16
 N_PARAMS = len(PARAM_NAMES)
 
 #: Normal-incidence reflectance of the glTF dielectric (ior 1.5).
@@ -207,9 +214,10 @@ def _normal(p, q):
 
 @njit(cache=True, fastmath=False)
 def components(lx, ly, lz, vx, vy, vz, theta, table, out):
-    """Per-pair pieces of the model at parameters ``theta`` (13,), written to ``out[0:6]``:
+    """Per-pair pieces of the model at parameters ``theta`` (17,), written to ``out[0:6]``:
 
-    ``[n.l, F (dielectric Schlick), w5 = (1 - |v.h|)^5, D V (GGX), D_s V_s (sheen), Emax]``
+    ``[n.l, F (the core's dielectric Schlick F(0.04); :func:`combine` uses the specular
+    extension's instead), w5 = (1 - |v.h|)^5, D V (GGX), D_s V_s (sheen), Emax]``
     (all 0 where ``n.l <= 0`` or ``n.v <= 0``).
     """
     nx, ny, nz = _normal(theta[11], theta[12])
@@ -240,13 +248,20 @@ def components(lx, ly, lz, vx, vy, vz, theta, table, out):
 
 
 @njit(cache=True, fastmath=False)
+def dielectric_fresnel(f0, s, w5):
+    """KHR_materials_specular's ``fresnel_mix`` weight: ``s (f0 + (1 - f0) w5)``, ``w5 = (1 - |v.h|)^5``."""
+    return s * (f0 + (1.0 - f0) * w5)
+
+
+@njit(cache=True, fastmath=False)
 def combine(theta, comp, c):
     """Rendered value ``f * n.l`` of channel ``c`` from the components of :func:`components`."""
-    nl, F, w5, DV, S, Emax = comp[0], comp[1], comp[2], comp[3], comp[4], comp[5]
+    nl, w5, DV, S, Emax = comp[0], comp[2], comp[3], comp[4], comp[5]
     base = theta[c]
     m = theta[3]
     smax = max(theta[7], max(theta[8], theta[9]))
     scale = 1.0 - smax * Emax
+    F = dielectric_fresnel(theta[SPECULAR_COLOR + c], theta[SPECULAR], w5)
     dielectric = (1.0 - F) * base / math.pi + F * DV
     metal = (base + (1.0 - base) * w5) * DV
     return (scale * ((1.0 - m) * dielectric + m * metal) + theta[7 + c] * S) * nl
@@ -282,7 +297,7 @@ def eval_gltf_batch(wi, wo, theta, cosine=True):
     Parameters
     ----------
     wi, wo : ndarray (N, P, 3)    unit directions to light and viewer, tangent frame.
-    theta : ndarray (N, 13)       parameters (:data:`PARAM_NAMES`).
+    theta : ndarray (N, 17)       parameters (:data:`PARAM_NAMES`).
     cosine : bool                 multiply by the shading cosine ``n.l`` (default).
 
     Returns
@@ -293,7 +308,7 @@ def eval_gltf_batch(wi, wo, theta, cosine=True):
     wo = np.ascontiguousarray(wo, dtype=np.float64)
     theta = _as_theta(theta)
     if wi.ndim != 3 or wi.shape != wo.shape or wi.shape[2] != 3 or theta.shape != (wi.shape[0], N_PARAMS):
-        raise ValueError(f"eval_gltf_batch: wi, wo (N, P, 3) and theta (N, 13) expected, got "
+        raise ValueError(f"eval_gltf_batch: wi, wo (N, P, 3) and theta (N, 17) expected, got "
                          f"{wi.shape}, {wo.shape}, {theta.shape}")
     if not (np.all(np.isfinite(wi)) and np.all(np.isfinite(wo))):
         raise ValueError("eval_gltf_batch: a direction contains NaN or Inf")
@@ -301,7 +316,7 @@ def eval_gltf_batch(wi, wo, theta, cosine=True):
 
 
 def eval_gltf(wi, wo, theta, cosine=False):
-    """The glTF BRDF for broadcastable ``wi, wo`` (..., 3) and one parameter vector ``theta`` (13,).
+    """The glTF BRDF for broadcastable ``wi, wo`` (..., 3) and one parameter vector ``theta`` (17,).
 
     Returns (..., 3), 1/sr (times ``n.l`` if ``cosine``).
     """

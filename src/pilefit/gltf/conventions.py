@@ -35,7 +35,7 @@ def check_convention(name):
 
 
 def to_convention(theta, name="khr"):
-    """glTF parameters ``theta`` (..., 13) as the file must store them for convention ``name``.
+    """glTF parameters ``theta`` (..., 17) as the file must store them for convention ``name``.
 
     ``khr``: unchanged. ``blender``: roughness (index 4) and anisotropy strength (index 5)
     replaced as in the module docstring; the other parameters unchanged.

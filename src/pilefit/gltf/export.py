@@ -10,7 +10,10 @@ What is written
   glTF convention with these tangents), ``KHR_materials_anisotropy`` (``anisotropyTexture``: RG the
   direction of increased roughness, B the strength; strength factor 1, rotation 0) and
   ``KHR_materials_sheen`` (one RGBA texture: RGB ``sheenColorTexture`` sRGB, A
-  ``sheenRoughnessTexture``; factors 1). Written with pygltflib (``pip install .[gltf]``).
+  ``sheenRoughnessTexture``; factors 1) and ``KHR_materials_specular`` (one RGBA texture: RGB
+  ``specularColorTexture`` sRGB, A ``specularTexture``; ``specularColorFactor`` 25, so the
+  dielectric's F0 is the texture's colour times the A factor, and F90 the A factor;
+  :mod:`pilefit.gltf.images`). Written with pygltflib (``pip install .[gltf]``).
   The material's ``extras.pilefit`` holds the error summary.
 * ``OUT.error.png``: the per-texel approximation error map (dB, colour bar), beside the fit PSNR
   of eq. 5 when the texture has one.
@@ -35,7 +38,6 @@ anything is written.
 
 from __future__ import annotations
 
-import io
 import struct
 import sys
 import time
@@ -55,21 +57,18 @@ from ..textures import TextureError, read_texture, write_texture
 from . import fit as gfit
 from .brdf import PARAM_NAMES
 from .conventions import check_convention, to_convention
+from .images import MAP_NAMES, SPECULAR_COLOR_FACTOR, decode_images, material_images, png_bytes
 from .invalid import invalid_summary, invalid_texels, with_fallback  # texels written as the fit's fallback
 from .summary import export_summary, ring_table
 
 __all__ = ["GltfExportError", "export_command", "export_gltf", "material_images", "plot_error_map",
            "EXTENSIONS", "shaded_images", "decode_images", "MAP_NAMES", "output_files"]
 
-EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen")
+EXTENSIONS = ("KHR_materials_anisotropy", "KHR_materials_sheen", "KHR_materials_specular")
 _NEEDED = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
 
 class GltfExportError(ValueError):
     """Input or output the glTF export cannot use (names the file and the problem)."""
-
-
-#: The material's images (:func:`material_images`), written as ``OUT_<name>.png`` beside a ``.gltf``.
-MAP_NAMES = ("baseColor", "metallicRoughness", "normal", "anisotropy", "sheen")
 
 
 def output_files(output):
@@ -126,80 +125,10 @@ def load_texture(texture_path):
     return out
 
 
-# --------------------------------------------------------------------------- images
-
-
-def _srgb8(rgb):
-    return np.round(to_srgb(np.clip(rgb, 0, 1), scale=1.0) * 255).astype(np.uint8)
-
-
-def _lin8(x):
-    return np.round(np.clip(x, 0, 1) * 255).astype(np.uint8)
-
-
-def material_images(theta):
-    """The material's 8-bit images from fitted parameters ``theta`` (H, W, 13).
-
-    Returns a dict name -> (H, W, 3|4) uint8: ``baseColor`` (sRGB), ``metallicRoughness``
-    (R 0, G roughness, B metallic; linear), ``normal`` (``n * 0.5 + 0.5``), ``anisotropy``
-    (RG direction ``(cos, sin) * 0.5 + 0.5``, B strength), ``sheen`` (RGB colour sRGB, A roughness).
-    """
-    th = np.asarray(theta, dtype=np.float64)
-    H, W = th.shape[:2]
-    mr = np.zeros((H, W, 3))
-    mr[..., 1] = th[..., 4]
-    mr[..., 2] = th[..., 3]
-    n = np.stack([th[..., 11], th[..., 12], np.ones((H, W))], -1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    ang = th[..., 6]
-    aniso = np.stack([np.cos(ang) * 0.5 + 0.5, np.sin(ang) * 0.5 + 0.5, th[..., 5]], -1)
-    sheen = np.concatenate([_srgb8(th[..., 7:10]), _lin8(th[..., 10:11])], -1)
-    images = (_srgb8(th[..., 0:3]), _lin8(mr), _lin8(n * 0.5 + 0.5), _lin8(aniso), sheen)
-    return dict(zip(MAP_NAMES, images))
-
-
-def _from_srgb8(c):
-    x = np.asarray(c, dtype=np.float64) / 255.0
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
-
-
-def decode_images(images):
-    """The parameters (H, W, 13) a glTF renderer reads back from :func:`material_images` (8-bit).
-
-    Inverse of :func:`material_images` up to the 8-bit quantisation: sRGB decoding of the colours,
-    ``x * 2 - 1`` for the normal and the anisotropy direction (the normal renormalised).
-    """
-    mr = images["metallicRoughness"] / 255.0
-    n = images["normal"] / 255.0 * 2 - 1
-    nz = np.maximum(n[..., 2], 1e-3)
-    a = images["anisotropy"] / 255.0
-    sh = images["sheen"]
-    th = np.empty(images["baseColor"].shape[:2] + (len(PARAM_NAMES),))
-    th[..., 0:3] = _from_srgb8(images["baseColor"])
-    th[..., 3] = mr[..., 2]
-    th[..., 4] = mr[..., 1]
-    th[..., 5] = a[..., 2]
-    th[..., 6] = np.arctan2(a[..., 1] * 2 - 1, a[..., 0] * 2 - 1)
-    th[..., 7:10] = _from_srgb8(sh[..., :3])
-    th[..., 10] = sh[..., 3] / 255.0
-    th[..., 11] = n[..., 0] / nz
-    th[..., 12] = n[..., 1] / nz
-    return th
-
-
-def _png_bytes(img):
-    # deferred: Pillow (matplotlib's dependency, ~0.1 s) only when a PNG is written
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format="PNG")
-    return buf.getvalue()
-
-
 def shaded_images(params, theta, light, view):
     """``f cos`` of eq. 5 and of the fitted glTF material for one light and view, one texel per pixel.
 
-    ``params``: eq. 5 maps (H, W, C); ``theta`` (H, W, 13); ``light``, ``view``: unit 3-vectors in
+    ``params``: eq. 5 maps (H, W, C); ``theta`` (H, W, 17); ``light``, ``view``: unit 3-vectors in
     the tangent frame. Returns two (H, W, 3) linear RGB images.
     """
     H, W = theta.shape[:2]
@@ -328,7 +257,7 @@ def build_gltf(theta, summary, images_png, embed, stem):
     a_uv = add_accessor(uv, g.VEC2, g.FLOAT, g.ARRAY_BUFFER)
     a_idx = add_accessor(idx, g.SCALAR, g.UNSIGNED_SHORT, g.ELEMENT_ARRAY_BUFFER)
 
-    names = ["baseColor", "metallicRoughness", "normal", "anisotropy", "sheen"]
+    names = list(MAP_NAMES)
     images = []
     for name in names:
         if embed:
@@ -352,6 +281,9 @@ def build_gltf(theta, summary, images_png, embed, stem):
             "KHR_materials_sheen": {"sheenColorFactor": [1.0, 1.0, 1.0], "sheenRoughnessFactor": 1.0,
                                     "sheenColorTexture": {"index": tex["sheen"]},
                                     "sheenRoughnessTexture": {"index": tex["sheen"]}},
+            "KHR_materials_specular": {"specularFactor": 1.0, "specularTexture": {"index": tex["specular"]},
+                                       "specularColorFactor": [SPECULAR_COLOR_FACTOR] * 3,
+                                       "specularColorTexture": {"index": tex["specular"]}},
         },
         extras={"pilefit": summary},
     )
@@ -453,7 +385,7 @@ def export_gltf(texture_path, output, n_pairs=384, max_iter=40, error_pairs=None
     if log and tex["invalid"].any():
         log(f"{texture_path}: {summary['invalid_texels']} invalid texels written as {summary['invalid_texels_written_as']}")
     imgs = material_images(to_convention(res["theta_fit"], anisotropy_convention))
-    pngs = {k: _png_bytes(v) for k, v in imgs.items()}
+    pngs = {k: png_bytes(v) for k, v in imgs.items()}
     embed = output.suffix.lower() == ".glb"
     gltf, blob = build_gltf(theta, summary, pngs, embed, output.stem)
     if embed:
