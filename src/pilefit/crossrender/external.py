@@ -201,7 +201,7 @@ _SAMPLE_VIEWER_BENIGN = ("Failed to initalize DracoDecoder",)
 SAMPLE_VIEWER_GAMMA = 2.2
 
 
-def render_sample_viewer(models, js_dir, work_dir, exposure=0.5):
+def render_sample_viewer(models, js_dir, work_dir, exposure=0.2):
     """The Khronos glTF Sample Viewer's renderer (npm ``@khronosgroup/gltf-viewer``) on ``models``.
 
     Each model is copied with the scene's camera and light (:func:`scene_glb`) and rendered with

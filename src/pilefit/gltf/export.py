@@ -268,6 +268,9 @@ def build_gltf(theta, summary, images_png, embed, stem):
         blob.append(0)
     tex = {name: i for i, name in enumerate(names)}
     textures = [g.Texture(sampler=0, source=i, name=name) for i, name in enumerate(names)]
+    # the specular colour (sRGB) as a texture of its own on the same image: a renderer that makes one
+    # GPU texture per glTF texture must not decode it as the factor's linear alpha (Sample Viewer 1.1)
+    textures.append(g.Texture(sampler=0, source=tex["specular"], name="specularColor"))
     material = g.Material(
         name="pilefit",
         pbrMetallicRoughness=g.PbrMetallicRoughness(
@@ -283,7 +286,7 @@ def build_gltf(theta, summary, images_png, embed, stem):
                                     "sheenRoughnessTexture": {"index": tex["sheen"]}},
             "KHR_materials_specular": {"specularFactor": 1.0, "specularTexture": {"index": tex["specular"]},
                                        "specularColorFactor": [SPECULAR_COLOR_FACTOR] * 3,
-                                       "specularColorTexture": {"index": tex["specular"]}},
+                                       "specularColorTexture": {"index": len(textures) - 1}},
         },
         extras={"pilefit": summary},
     )
