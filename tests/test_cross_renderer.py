@@ -89,6 +89,16 @@ def _need(res, name):
         pytest.skip(f"{name} did not run")
 
 
+def _follows_the_extension(cases, rows, renderer):
+    """The bars of every glTF renderer: correlation, and the highlight's direction on the synthetic cases."""
+    for c in cases:
+        r = rows[(c["name"], renderer)]
+        assert r["log_corr"] >= MIN_LOG_CORR, r
+        if c["angle"] is not None:
+            assert abs(r["angle_vs_reference_deg"]) < MAX_ANGLE_DEG, r
+            assert abs(r["angle_vs_known_deg"]) < MAX_ANGLE_DEG, r
+
+
 def _synthetic(cases):
     return [c for c in cases if c["angle"] is not None]
 
@@ -122,12 +132,7 @@ def test_threejs_follows_the_extension(compared):
     cases, res, rows = compared
     _need(res, "three.js")
     assert res["info"]["three.js"]["hasTangents"]  # the file's tangents, not generated ones
-    for c in cases:
-        r = rows[(c["name"], "three.js")]
-        assert r["log_corr"] >= MIN_LOG_CORR, r
-        if c["angle"] is not None:
-            assert abs(r["angle_vs_reference_deg"]) < MAX_ANGLE_DEG, r
-            assert abs(r["angle_vs_known_deg"]) < MAX_ANGLE_DEG, r
+    _follows_the_extension(cases, rows, "three.js")
 
 
 @pytest.mark.slow
@@ -136,12 +141,7 @@ def test_sample_viewer_follows_the_extension(compared):
     decoded): brightness correlation and the highlight's direction, also via ``anisotropyRotation``."""
     cases, res, rows = compared
     _need(res, "Sample Viewer")
-    for c in cases:
-        r = rows[(c["name"], "Sample Viewer")]
-        assert r["log_corr"] >= MIN_LOG_CORR, r
-        if c["angle"] is not None:
-            assert abs(r["angle_vs_reference_deg"]) < MAX_ANGLE_DEG, r
-            assert abs(r["angle_vs_known_deg"]) < MAX_ANGLE_DEG, r
+    _follows_the_extension(cases, rows, "Sample Viewer")
 
 
 @pytest.mark.slow

@@ -84,27 +84,10 @@ def render_threejs(models, js_dir):
     routes = {"index.html": ("file", js_dir / "cross_threejs.html"), "three/": ("file", three)}
     for i, (path, _, _) in enumerate(models):
         routes[f"model/{i}.glb"] = ("bytes", Path(path).read_bytes())
-    sync_playwright, handle = _browser_page(js_dir, routes)
-    images, info = [], None
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
-        try:
-            page = browser.new_page()
-            errors = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.route("http://pilefit.test/**", handle)  # nothing leaves the machine
-            page.goto("http://pilefit.test/index.html", timeout=_TIMEOUT_MS)
-            page.wait_for_function("window.ready === true || false", timeout=_TIMEOUT_MS)
-            for i, (_, w, h) in enumerate(models):
-                res = page.evaluate("([u, w, h, l]) => window.renderModel(u, w, h, l)",
-                                    [f"/model/{i}.glb", int(w), int(h), _light()])
-                images.append(_flip(res.pop("rgb"), w, h))
-                info = info or res
-            if errors:
-                raise RuntimeError(f"three.js page errors: {errors}")
-        finally:
-            browser.close()
-    return images, info
+    results = _render_pages(js_dir, routes, "three.js", [[f"/model/{i}.glb", int(w), int(h), _light()]
+                                                         for i, (_, w, h) in enumerate(models)])
+    images = [_flip(res.pop("rgb"), w, h) for res, (_, w, h) in zip(results, models)]
+    return images, results[0] if results else None
 
 
 def blender_python(root):
@@ -218,29 +201,40 @@ def render_sample_viewer(models, js_dir, work_dir, exposure=0.2):
     for i, (path, w, h) in enumerate(models):
         routes[f"model/{i}.glb"] = ("bytes", scene_glb(path, work_dir / f"sv{i}.glb", w, h).read_bytes())
     routes["env/"] = ("file", _sample_viewer_environment(work_dir / "env"))
+    info = {"version": json.loads((dist.parent / "package.json").read_text())["version"]}
+    results = _render_pages(js_dir, routes, "Sample Viewer", [[f"/model/{i}.glb", int(w), int(h), float(exposure)]
+                                                               for i, (_, w, h) in enumerate(models)],
+                            console=True, benign=_SAMPLE_VIEWER_BENIGN)
+    images = [(_flip(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
+              for res, (_, w, h) in zip(results, models)]
+    return images, info
+
+
+def _render_pages(js_dir, routes, name, calls, console=False, benign=()):
+    """Open ``index.html`` of ``routes`` in headless Chromium and return ``window.renderModel(*args)``
+    for each ``args`` of ``calls``; page errors (and, with ``console``, console errors not starting
+    with one of ``benign``) raise RuntimeError naming the renderer ``name``."""
     sync_playwright, handle = _browser_page(js_dir, routes)
-    images, info = [], {"version": json.loads((dist.parent / "package.json").read_text())["version"]}
+    results = []
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
         try:
             page = browser.new_page()
             errors = []
             page.on("pageerror", lambda e: errors.append(str(e)))
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.route("http://pilefit.test/**", handle)
+            if console:
+                page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.route("http://pilefit.test/**", handle)  # nothing leaves the machine
             page.goto("http://pilefit.test/index.html", timeout=_TIMEOUT_MS)
             page.wait_for_function("window.ready === true || false", timeout=_TIMEOUT_MS)
-            for i, (_, w, h) in enumerate(models):
-                res = page.evaluate("([u, w, h, e]) => window.renderModel(u, w, h, e)",
-                                    [f"/model/{i}.glb", int(w), int(h), float(exposure)])
-                img = (_flip(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
-                images.append(img)
-            errors = [e for e in errors if not e.startswith(_SAMPLE_VIEWER_BENIGN)]
+            for args in calls:
+                results.append(page.evaluate("(a) => window.renderModel(...a)", args))
+            errors = [e for e in errors if not e.startswith(tuple(benign))]
             if errors:
-                raise RuntimeError(f"Sample Viewer page errors: {errors}")
+                raise RuntimeError(f"{name} page errors: {errors}")
         finally:
             browser.close()
-    return images, info
+    return results
 
 
 if __name__ == "__main__":  # pragma: no cover
