@@ -211,9 +211,13 @@ def summary_html(rows, dataset, links=None, detected=None):
     if codes:
         head1.append(f'<th colspan="{len(codes)}">texels per model</th>')
         head2 += [f"<th>{html.escape(MODEL_NAMES.get(c, str(c)))}</th>" for c in codes]
+    # tables one above the other, each narrow enough for the report's frame: the fit's quality and
+    # models, the errors against the truth, the terms (the links last); each row starts with its state
+    split1, split2 = len(head1), len(head2)
     if err_keys:
         head1.append(f'<th colspan="{len(err_keys)}">error against the truth: median (95th pct)</th>')
         head2 += [f"<th>{name}<br>({unit})</th>" for _, name, unit, _ in err_keys]
+    split3, split4 = len(head1), len(head2)
     with_terms = any("terms" in r for r in rows.values())
     if with_terms:
         head1.append(f'<th colspan="{len(TERM_COLUMNS)}">light-transport terms</th>')
@@ -227,20 +231,22 @@ def summary_html(rows, dataset, links=None, detected=None):
             return "<td>&ndash;</td>"
         return f"<td>{_fmt(e['median'] * scale)} ({_fmt(e['p95'] * scale)})</td>"
 
-    body = []
+    body, splits, splits2 = [], [], []
     for state, r in rows.items():
         cells = [f"<th>{html.escape(state)}</th>", f"<td>{_fmt(r['psnr_median'])}</td>",
                  f"<td>{_fmt(r['psnr_p5'])}</td>", f"<td>{_pct(r['psnr_good'])}</td>"]
         cells += _holdout_cells(r)
         cells += [f"<td>{_pct(r['valid'])}</td>", f"<td>{_pct(r['converged'])}</td>"]
         cells += [f"<td>{r['models'].get(c, 0)}</td>" for c in codes]
+        splits.append(len(cells))
         cells += [err_cell(r, k, sc) for k, _, _, sc in err_keys]
+        splits2.append(len(cells))
         if with_terms:
             cells += _term_cells(r.get("terms"))
         if links:
             cells.append("<td>" + " ".join(f'<a href="{html.escape(h)}">{html.escape(l)}</a>'
                                            for l, h in links.get(state, [])) + "</td>")
-        body.append("<tr>" + "".join(cells) + "</tr>")
+        body.append(cells)
     texels = sum(r["texels"] for r in rows.values())
     cells = ["<th>all states</th>",
              f"<td>{_fmt(float(np.median([r['psnr_median'] for r in rows.values()])))}</td>",
@@ -256,14 +262,23 @@ def summary_html(rows, dataset, links=None, detected=None):
     for key in ("valid", "converged"):
         cells.append(f"<td>{_pct(sum(r[key] * r['texels'] for r in rows.values()) / texels)}</td>")
     cells += [f"<td>{sum(r['models'].get(c, 0) for r in rows.values())}</td>" for c in codes]
+    splits.append(len(cells))
     for key, _, _, scale in err_keys:  # the median of the state medians (the largest 95th percentile)
         errs = [r["errors"][key] for r in rows.values() if key in r["errors"]]
         cells.append(f"<td>{_fmt(float(np.median([e['median'] for e in errs])) * scale)} "
                      f"({_fmt(max(e['p95'] for e in errs) * scale)})</td>" if errs else "<td>&ndash;</td>")
+    splits2.append(len(cells))
     if with_terms:
         cells += _term_cells(_terms_over_states(rows))
     cells += ["<td></td>"] if links else []
-    body.append('<tr class="total">' + "".join(cells) + "</tr>")
+    body.append(cells)
+    tables = [(head1[:split1], head2[:split2], [c[:k] for c, k in zip(body, splits)])]
+    if with_terms and err_keys:  # the errors alone, then the terms and the links
+        tables.append((head1[:1] + head1[split1:split3], head2[split2:split4],
+                       [c[:1] + c[k:k2] for c, k, k2 in zip(body, splits, splits2)]))
+        splits, split1, split2 = splits2, split3, split4
+    if len(head1) > split1:
+        tables.append((head1[:1] + head1[split1:], head2[split2:], [c[:1] + c[k:] for c, k in zip(body, splits)]))
     n_states = len(rows)
     per_state = next(iter(rows.values()))["texels"]
     notes = [
@@ -301,18 +316,24 @@ def summary_html(rows, dataset, links=None, detected=None):
         notes.append("The 3D links open self-contained interactive scenes (they work offline) when this "
                      "page is opened from its folder, results/&lt;dataset&gt;/diagnostics/; inside the "
                      "report use the links in the captions of the PSNR maps, glyphs and tangent fields.")
-    # compact, and scrolled sideways inside its frame rather than cut where the report's frame is narrower
+    # compact; a table wider than its frame scrolls sideways inside it rather than being cut
     style = ("body{font:14px sans-serif;margin:16px;color:#111}table{border-collapse:collapse;font-size:12px}"
-             "div.wide{overflow-x:auto;max-width:100%}"
+             "div.wide{overflow-x:auto;max-width:100%;margin-bottom:12px}"
              "th,td{border:1px solid #bbb;padding:3px 5px;text-align:right}thead th{background:#eee;text-align:center}"
              "tbody th{text-align:left;background:#f7f7f7}tr.total td,tr.total th{border-top:2px solid #444;font-weight:bold}"
              "p{max-width:60em;color:#333}")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>pilefit: states of {html.escape(dataset)}</title><style>{style}</style></head><body>\n"
             f"<h2>Fit across the brushing states of dataset {html.escape(dataset)}</h2>\n"
-            '<div class="wide"><table><thead><tr>' + "".join(head1) + "</tr><tr>" + "".join(head2)
-            + "</tr></thead><tbody>\n" + "\n".join(body) + "\n</tbody></table></div>\n"
+            + "".join(_table_html(*t) for t in tables)
             + "".join(f"<p>{n}</p>\n" for n in notes) + "</body></html>\n")
+
+
+def _table_html(head1, head2, rows):
+    """One table of the page: two header rows, the state rows, the last row over all states."""
+    body = [("<tr>" if i < len(rows) - 1 else '<tr class="total">') + "".join(c) + "</tr>" for i, c in enumerate(rows)]
+    return ('<div class="wide"><table><thead><tr>' + "".join(head1) + "</tr><tr>" + "".join(head2)
+            + "</tr></thead><tbody>\n" + "\n".join(body) + "\n</tbody></table></div>\n")
 
 
 def _term_cells(t):
