@@ -75,10 +75,14 @@ def test_highlight_orientation_of_a_known_ellipse():
 
 
 @pytest.fixture(scope="module")
-def compared(tmp_path_factory):
+def compared(tmp_path_factory, request):
     work = tmp_path_factory.mktemp("cross")
     fit = REAL_FIT if REAL_FIT.is_file() else None
-    cases, rows, res = run.compare(work, 48, fit, crop=32, samples=16)
+    try:  # the session's Chromium (tests/conftest.py): playwright's sync API starts once per thread
+        context = request.getfixturevalue("browser")
+    except pytest.skip.Exception:
+        context = None  # no Chromium: the browser renderers then say why they are skipped
+    cases, rows, res = run.compare(work, 48, fit, crop=32, samples=16, context=context)
     return cases, res, {(r["case"], r["renderer"]): r for r in rows}
 
 

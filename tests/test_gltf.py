@@ -30,9 +30,6 @@ from pilefit.textures import read_texture, write_texture  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 JS = ROOT / "tests" / "js"
 NODE = shutil.which("node")
-CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
 def _dirs(rng, n, min_cos=0.0):
@@ -495,10 +492,9 @@ def test_blender_imports_and_renders(exported, tmp_path):
 
 
 @pytest.mark.slow
-def test_threejs_loads_and_renders(exported, tmp_path):
-    sync_api = pytest.importorskip("playwright.sync_api", reason="PyPI playwright is not installed")
-    if not Path(CHROMIUM).is_file():
-        pytest.skip(f"chromium not found at {CHROMIUM} (make sysdeps)")
+def test_threejs_loads_and_renders(exported, tmp_path, browser):
+    """three.js in the session's Chromium (tests/conftest.py ``browser``: playwright's sync API
+    starts once per thread, so a test may not start its own beside it)."""
     if not (JS / "node_modules" / "three" / "build" / "three.module.js").is_file():
         pytest.skip("npm package three is not installed (make jsdeps)")
     model_path = Path(exported[0]["paths"][0])
@@ -513,18 +509,16 @@ def test_threejs_loads_and_renders(exported, tmp_path):
             return route.fulfill(path=str(JS / "node_modules" / url), content_type="text/javascript")
         return route.fulfill(status=404, body="not found")
 
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
-        try:
-            page = browser.new_page()
-            errors = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.route("http://pilefit.test/**", handle)  # nothing leaves the machine
-            page.goto("http://pilefit.test/index.html?size=64", timeout=60_000)
-            page.wait_for_function("window.result !== undefined", timeout=60_000)
-            res = page.evaluate("window.result")
-        finally:
-            browser.close()
+    page = browser.new_page()
+    try:
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.route("http://pilefit.test/**", handle)  # nothing leaves the machine
+        page.goto("http://pilefit.test/index.html?size=64", timeout=60_000)
+        page.wait_for_function("window.result !== undefined", timeout=60_000)
+        res = page.evaluate("window.result")
+    finally:
+        page.close()
     assert res["ok"], res.get("error")
     assert not errors, errors
     assert res["isPhysical"] and res["type"] == "MeshPhysicalMaterial"

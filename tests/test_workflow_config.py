@@ -44,7 +44,7 @@ def test_defaults_are_those_snakemake_fills_in(path):
     check_schema(ours, yaml.safe_load(SCHEMA.read_text()))
     validate(theirs, str(SCHEMA))
     assert ours == theirs
-    assert ours["diagnostics"]["ndf_maps"] is False and ours["export"]["formats"] == ["mitsuba", "gltf"]
+    assert ours["diagnostics"]["ndf_maps"] is False and ours["export"]["formats"] == ["mitsuba", "gltf", "renderers"]
 
 
 def test_every_schema_problem_at_once():

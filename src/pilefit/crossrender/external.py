@@ -68,7 +68,7 @@ def _flip(rgb, w, h):
     return np.asarray(rgb, np.float64).reshape(h, w, 3)
 
 
-def render_threejs(models, js_dir):
+def render_threejs(models, js_dir, context=None):
     """three.js ``MeshPhysicalMaterial`` (GLTFLoader) renders of ``models``: list of (glb path, w, h).
 
     Returns (list of (h, w, 3) images, info dict of the first model's material and the revision).
@@ -85,7 +85,7 @@ def render_threejs(models, js_dir):
     for i, (path, _, _) in enumerate(models):
         routes[f"model/{i}.glb"] = ("bytes", Path(path).read_bytes())
     results = _render_pages(js_dir, routes, "three.js", [[f"/model/{i}.glb", int(w), int(h), _light()]
-                                                         for i, (_, w, h) in enumerate(models)])
+                                                         for i, (_, w, h) in enumerate(models)], context=context)
     images = [_flip(res.pop("rgb"), w, h) for res, (_, w, h) in zip(results, models)]
     return images, results[0] if results else None
 
@@ -184,7 +184,7 @@ _SAMPLE_VIEWER_BENIGN = ("Failed to initalize DracoDecoder",)
 SAMPLE_VIEWER_GAMMA = 2.2
 
 
-def render_sample_viewer(models, js_dir, work_dir, exposure=0.2):
+def render_sample_viewer(models, js_dir, work_dir, exposure=0.2, context=None):
     """The Khronos glTF Sample Viewer's renderer (npm ``@khronosgroup/gltf-viewer``) on ``models``.
 
     Each model is copied with the scene's camera and light (:func:`scene_glb`) and rendered with
@@ -204,37 +204,46 @@ def render_sample_viewer(models, js_dir, work_dir, exposure=0.2):
     info = {"version": json.loads((dist.parent / "package.json").read_text())["version"]}
     results = _render_pages(js_dir, routes, "Sample Viewer", [[f"/model/{i}.glb", int(w), int(h), float(exposure)]
                                                                for i, (_, w, h) in enumerate(models)],
-                            console=True, benign=_SAMPLE_VIEWER_BENIGN)
+                            console=True, benign=_SAMPLE_VIEWER_BENIGN, context=context)
     images = [(_flip(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
               for res, (_, w, h) in zip(results, models)]
     return images, info
 
 
-def _render_pages(js_dir, routes, name, calls, console=False, benign=()):
+def _render_pages(js_dir, routes, name, calls, console=False, benign=(), context=None):
     """Open ``index.html`` of ``routes`` in headless Chromium and return ``window.renderModel(*args)``
     for each ``args`` of ``calls``; page errors (and, with ``console``, console errors not starting
-    with one of ``benign``) raise RuntimeError naming the renderer ``name``."""
+    with one of ``benign``) raise RuntimeError naming the renderer ``name``. ``context``: an open
+    playwright browser (context) to use, e.g. a test session's (playwright's sync API cannot be
+    started twice in one thread); default: a Chromium of its own."""
     sync_playwright, handle = _browser_page(js_dir, routes)
-    results = []
+    if context is not None:
+        return _render_in(context.new_page(), handle, name, calls, console, benign)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
         try:
-            page = browser.new_page()
-            errors = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            if console:
-                page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.route("http://pilefit.test/**", handle)  # nothing leaves the machine
-            page.goto("http://pilefit.test/index.html", timeout=_TIMEOUT_MS)
-            page.wait_for_function("window.ready === true || false", timeout=_TIMEOUT_MS)
-            for args in calls:
-                results.append(page.evaluate("(a) => window.renderModel(...a)", args))
-            errors = [e for e in errors if not e.startswith(tuple(benign))]
-            if errors:
-                raise RuntimeError(f"{name} page errors: {errors}")
+            return _render_in(browser.new_page(), handle, name, calls, console, benign)
         finally:
             browser.close()
-    return results
+
+
+def _render_in(page, handle, name, calls, console, benign):
+    """:func:`_render_pages` on an open ``page`` (closed at the end)."""
+    try:
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        if console:
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.route("http://pilefit.test/**", handle)  # nothing leaves the machine
+        page.goto("http://pilefit.test/index.html", timeout=_TIMEOUT_MS)
+        page.wait_for_function("window.ready === true || false", timeout=_TIMEOUT_MS)
+        results = [page.evaluate("(a) => window.renderModel(...a)", args) for args in calls]
+        errors = [e for e in errors if not e.startswith(tuple(benign))]
+        if errors:
+            raise RuntimeError(f"{name} page errors: {errors}")
+        return results
+    finally:
+        page.close()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -67,8 +67,10 @@ def prepare(work, size, fit_path=None, crop=40, export_texels=4, rotation_deg=30
     return cases
 
 
-def render_all(cases, work, js_dir, root, samples=8, sample_viewer=True):
-    """Render every case with every renderer; ``case["images"]`` name -> (h, w, 3), ``case["skipped"]``."""
+def render_all(cases, work, js_dir, root, samples=8, sample_viewer=True, context=None):
+    """Render every case with every renderer; ``case["images"]`` name -> (h, w, 3), ``case["skipped"]``.
+
+    ``context``: an open playwright browser (context) for the browser renderers (default: their own)."""
     work = Path(work)
     timings, skipped, info = {}, {}, {}
     t = time.time()
@@ -88,12 +90,13 @@ def render_all(cases, work, js_dir, root, samples=8, sample_viewer=True):
         skipped["Mitsuba"] = f"mitsuba is not installed ({exc}): pip install '.[mitsuba]'"
     timings["Mitsuba"] = time.time() - t
     models = [(c["glb"], c["shape"][1], c["shape"][0]) for c in cases]
-    runs = [("three.js", lambda: external.render_threejs(models, js_dir)),
+    runs = [("three.js", lambda: external.render_threejs(models, js_dir, context=context)),
             ("Blender", lambda: external.render_blender(models + [(c["glb_blender"], c["shape"][1], c["shape"][0])
                                                                   for c in cases if c["glb_blender"]],
                                                         root, work / "blender", samples=samples))]
     if sample_viewer:
-        runs.append(("Sample Viewer", lambda: external.render_sample_viewer(models, js_dir, work / "sv")))
+        runs.append(("Sample Viewer", lambda: external.render_sample_viewer(models, js_dir, work / "sv",
+                                                                            context=context)))
     else:
         skipped["Sample Viewer"] = external.SAMPLE_VIEWER_SKIP
     for name, fn in runs:
@@ -134,7 +137,8 @@ def measure(cases):
     return rows
 
 
-def compare(work, size=64, fit_path=None, crop=48, samples=16, sample_viewer=True, js_dir=None, log=None):
+def compare(work, size=64, fit_path=None, crop=48, samples=16, sample_viewer=True, js_dir=None, log=None,
+            context=None):
     """Export, render and measure: :func:`prepare`, :func:`render_all`, :func:`measure` in a row.
 
     Parameters
@@ -147,6 +151,7 @@ def compare(work, size=64, fit_path=None, crop=48, samples=16, sample_viewer=Tru
     sample_viewer : bool   also run the Khronos Sample Viewer (about a minute in software WebGL).
     js_dir : path          the npm tools and pages (default: the repository's ``tests/js``).
     log : callable         progress messages.
+    context : playwright browser (context), optional   for the browser renderers (:func:`render_all`).
 
     Returns
     -------
@@ -159,7 +164,7 @@ def compare(work, size=64, fit_path=None, crop=48, samples=16, sample_viewer=Tru
     t0 = time.time()
     cases = prepare(work, size, fit_path, crop=crop)
     log(f"exported {len(cases)} cases in {time.time() - t0:.1f} s; rendering")
-    res = render_all(cases, work, js_dir, root, samples=samples, sample_viewer=sample_viewer)
+    res = render_all(cases, work, js_dir, root, samples=samples, sample_viewer=sample_viewer, context=context)
     for name, why in res["skipped"].items():
         log(f"{name} skipped: {why}")
     res["timings"]["export"] = time.time() - t0 - sum(res["timings"].values())
