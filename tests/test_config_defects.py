@@ -149,20 +149,27 @@ def test_synth_interrupted_in_a_kernel_exits_130(monkeypatch, capsys, tmp_path):
     assert capsys.readouterr().err == "pilefit synth: interrupted\n"
 
 
-@pytest.mark.slow  # five real syntheses interrupted: about 25 s
+@pytest.mark.slow  # one timed synthesis, then five interrupted: about 15-25 s
 def test_ctrl_c_during_synth_rendering_exits_130(tmp_path):
-    # 32 x 32 texels: start-up ~1.7 s, then ~3.5 s in the rendering kernels (one call each, so
-    # the interrupt is seen when the call returns); the signal lands at 2.5-3.7 s, inside them
-    for attempt in range(5):
-        out = tmp_path / f"out{attempt}"
-        proc = subprocess.Popen([sys.executable, "-m", "pilefit.cli", "synth", str(out), "--width", "32",
-                                 "--height", "32", "--states", "top_left"], stderr=subprocess.PIPE, text=True)
-        time.sleep(2.5 + 0.3 * attempt)
+    # the signal times are fractions of an uninterrupted run on this machine (start-up, then the
+    # rendering kernels, one call each: the interrupt is seen when the call returns)
+    argv = [sys.executable, "-m", "pilefit.cli", "synth", "--width", "32", "--height", "32", "--states", "top_left"]
+    t0 = time.monotonic()
+    subprocess.run(argv[:4] + [str(tmp_path / "timed")] + argv[4:], capture_output=True, check=True, timeout=300)
+    took = time.monotonic() - t0
+    hits = 0
+    for attempt, frac in enumerate((0.55, 0.65, 0.75, 0.85, 0.95)):
+        proc = subprocess.Popen(argv[:4] + [str(tmp_path / f"out{attempt}")] + argv[4:], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(frac * took)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-        assert proc.returncode in (0, 130), err
+        out, err = proc.communicate(timeout=120)
         if proc.returncode == 130:
+            hits += 1
             assert "Traceback" not in err and err.strip().endswith("pilefit synth: interrupted"), err
+        else:  # finished before the signal (a signal during the interpreter's exit kills it: -2)
+            assert proc.returncode in (0, -signal.SIGINT) and '"seconds"' in out, (proc.returncode, err)
+    assert hits >= 1, f"no interrupt landed inside the synthesis (uninterrupted run {took:.1f} s)"
 
 
 # ----------------------------------------------------------------------- the config at parse time
