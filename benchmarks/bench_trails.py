@@ -15,6 +15,9 @@ within radius / 2 of the stroke (the band; 8-bit sRGB, mean of the channels):
 * the band's mean change (a trail may brighten one part and darken another);
 * the largest change of a pixel farther than radius + 1 texel + its footprint from the stroke
   (0: nothing outside the stroke changes).
+
+First, per fabric, the mean brightness of the default view in each state with the exposure held
+(metered on the first state): whether the states look different.
 """
 
 from __future__ import annotations
@@ -74,6 +77,30 @@ def measure(browser, source, start, target, objects):
     return rows
 
 
+def state_means(browser, source, states):
+    """Mean 8-bit brightness of the fabric's pixels at the default view per state, the exposure held
+    (metered on the first state)."""
+    from viewer_support import open_viewer, read_scene, shot
+
+    pf = "window.pilefit"
+    server, page = open_viewer(browser, source)
+    try:
+        page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart: which pixels show the fabric
+        hit = read_scene(page)[1][..., 2] > 0.5
+        page.evaluate(f"{pf}.setSupersampling(2, 1)")
+        out, exposure = [], None
+        for s in states:
+            page.evaluate(f"(s) => {pf}.reset(s)", s)
+            page.wait_for_timeout(300)
+            e = page.evaluate(f"{pf}.info().exposure")
+            exposure = e if exposure is None else exposure
+            out.append((s, float(shot(page)[hit].mean()), e == exposure))
+        return out
+    finally:
+        page.close()
+        server.shutdown()
+
+
 def main(argv=None):
     from playwright.sync_api import sync_playwright
 
@@ -108,14 +135,21 @@ def main(argv=None):
             cases.append(("real fits (top_left -> bottom_right)", real, "top_left", "bottom_right"))
         else:
             print(f"(no real fits in {fits}: only the built-in fabric)")
-        print("| fabric | object | band std | mean abs change | ratio | band mean change | max change outside |")
-        print("|---|---|---|---|---|---|---|")
         with sync_playwright() as pw:
             ctx = pw.chromium.launch_persistent_context(str(Path(work) / "profile"), executable_path=CHROMIUM,
                                                        args=FLAGS, headless=True,
                                                        viewport={"width": 1300, "height": 820})
             ctx.set_default_timeout(TIMEOUT_MS)
             try:
+                for name, source, start, target in cases:
+                    names = sorted(p.stem for p in source.glob("*.exr"))
+                    names = [s for s in STATES if s in names]
+                    means = state_means(ctx, source, names)
+                    print(f"{name}: mean brightness per state at held exposure (8-bit): "
+                          + ", ".join(f"{s} {m:.1f}" + ("" if held else " (exposure changed!)") for s, m, held in means))
+                print()
+                print("| fabric | object | band std | mean abs change | ratio | band mean change | max change outside |")
+                print("|---|---|---|---|---|---|---|")
                 for name, source, start, target in cases:
                     for r in measure(ctx, source, start, target, objects):
                         print(f"| {name} | {r['object']} | {r['band_std']:.1f} | {r['mean_abs_change']:.1f} | "
