@@ -244,19 +244,25 @@ def core_to_specular(theta):
     return th
 
 
-def best_of_starts(y, dirs, li, vi, theta0, max_iter=40):
-    """:func:`fit_gltf` from two starts, the better per texel (lower cost): ``theta0``, and the fit of
-    the core model (no specular extension, metallic free) carried over by :func:`core_to_specular`
-    and fitted on. The second start keeps every texel at least about as good as the core model
-    alone; the first alone falls into a minimum without specular at some texels (measured on a
-    real 32 x 32 crop: 80 of 1024 texels 0.5 dB or more below the core model). Returns as
-    :func:`fit_gltf`, ``iterations`` summed over the three fits."""
+def best_of_starts(y, dirs, li, vi, theta0, max_iter=40, score=None):
+    """:func:`fit_gltf` from two starts, the better per texel: ``theta0``, and the fit of the core
+    model (no specular extension, metallic free) carried over by :func:`core_to_specular` and
+    fitted on. The second start keeps every texel at least about as good as the core model alone;
+    the first alone falls into a minimum without specular at some texels (measured on a real
+    32 x 32 crop: 80 of 1024 texels 0.5 dB or more below the core model).
+
+    Better = lower cost plus ``score(theta)`` (N,) where given: :func:`fit_texture` adds the
+    squared error on independent pairs, which the fit never saw, so that a candidate with a spike
+    between the fit's pairs (a near-mirror lobe at the roughness bound) loses (a real 48 x 48
+    crop: the worst texel -12.7 dB chosen by the fit's cost alone, 19.0 dB with the score).
+    Returns as :func:`fit_gltf`, ``iterations`` summed over the three fits."""
     a = fit_gltf(y, dirs, li, vi, theta0, max_iter=max_iter)
     core = theta0.copy()
     core[:, SPECULAR_COLOR:SPECULAR_COLOR + 3], core[:, SPECULAR] = F0_DIELECTRIC, 1.0
     c = fit_gltf(y, dirs, li, vi, core, max_iter=max_iter, lower=CORE_LOWER, upper=CORE_UPPER)
     b = fit_gltf(y, dirs, li, vi, core_to_specular(c[0]), max_iter=max_iter)
-    take = b[1] < a[1]
+    ca, cb = (a[1], b[1]) if score is None else (a[1] + score(a[0]), b[1] + score(b[0]))
+    take = cb < ca
     theta = np.where(take[:, None], b[0], a[0])
     return theta, np.where(take, b[1], a[1]), a[2] + b[2] + c[2], np.where(take, b[3], a[3])
 
@@ -289,7 +295,14 @@ def fit_texture(params, n_pairs=384, max_iter=40, seed=0, error_pairs=None, deco
                  if k not in flat})
     dirs, li, vi = fit_pairs(n_pairs, seed)
     y = eq5_values(flat, dirs[li], dirs[vi])
-    theta, cost, iters, conv = best_of_starts(y, dirs, li, vi, initial_guess(flat), max_iter)
+    vdirs, vli, vvi = fit_pairs(n_pairs, seed + 2)  # the starts' referee: pairs the fit never sees
+    yv = eq5_values(flat, vdirs[vli], vdirs[vvi])
+
+    def score(th):  # the squared error on those pairs, of the parameters as a renderer reads them
+        used = th if decode is None else np.asarray(decode(th.reshape(H, W, N_PARAMS)), np.float64)
+        return np.sum((eval_pairs(used.reshape(H * W, N_PARAMS), vdirs, vli, vvi) - yv) ** 2, axis=(1, 2))
+
+    theta, cost, iters, conv = best_of_starts(y, dirs, li, vi, initial_guess(flat), max_iter, score=score)
     theta_fit = theta.reshape(H, W, N_PARAMS)
     used = theta_fit if decode is None else np.asarray(decode(theta_fit), dtype=np.float64)
     pairs = None if error_pairs is None else fit_pairs(error_pairs, seed + 1)
