@@ -2,7 +2,8 @@
 
 Run: ``.venv/bin/python benchmarks/bench_trails.py [--fits DIR]``
 
-In headless Chromium (the viewer tests' helpers, ``tests/viewer_support.py``), for the built-in
+In headless Chromium (Debian's ``chromium`` or ``$PILEFIT_CHROMIUM``, driven by PyPI
+``playwright``; the viewer served on 127.0.0.1 only), for the built-in
 fabric (the eight suede states of ``make run``, 64 x 64, seed 0; the stroke moves the fibres along
 its direction) and for the two real Alcantara fits (top_left as the start state, bottom_right as
 the stroke's target), on the plane, the sphere and the cloth: one full-strength stroke of the
@@ -23,6 +24,9 @@ First, per fabric, the mean brightness of the default view in each state with th
 from __future__ import annotations
 
 import argparse
+import io
+import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -30,12 +34,45 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the viewer tests' helpers
+CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+TIMEOUT_MS = 300_000
+
+
+def open_viewer(browser, source, canvas=(800, 600)):
+    """Serve ``source`` with the viewer and open it in ``browser`` at a fixed canvas: (server, page)."""
+    from pilefit.viewer.server import start_background
+
+    server, url = start_background(source)
+    page = browser.new_page()
+    page.goto(f"{url}?w={canvas[0]}&h={canvas[1]}", timeout=TIMEOUT_MS)
+    page.wait_for_function("window.pilefit && (window.pilefit.ready || window.pilefit.error)", timeout=TIMEOUT_MS)
+    err = page.evaluate("window.pilefit.error")
+    if err:
+        page.close()
+        server.shutdown()
+        raise RuntimeError(f"the viewer failed to start: {err}")
+    return server, page
+
+
+def shot(page):
+    """The canvas as the browser composites it, 8-bit RGB as float (the frame-rate text hidden)."""
+    from PIL import Image
+
+    page.evaluate("document.getElementById('hud').style.visibility = 'hidden'")
+    png = page.locator("#view").screenshot()
+    page.evaluate("document.getElementById('hud').style.visibility = 'visible'")
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.float64)
+
+
+def read_chart(page):
+    """Per pixel: the field coordinates (u, v in [0, 1]) it shows and whether it shows the fabric."""
+    sc = page.evaluate("window.pilefit.readScene()")
+    return np.asarray(sc["chart"], np.float64).reshape(sc["height"], sc["width"], 4)
 
 
 def measure(browser, source, start, target, objects):
-    from viewer_support import open_viewer, read_scene, shot
-
     pf = "window.pilefit"
     rows = []
     server, page = open_viewer(browser, source)
@@ -45,7 +82,7 @@ def measure(browser, source, start, target, objects):
             page.evaluate(f"(o) => {pf}.setObject(o)", obj)
             FW, FH = page.evaluate(f"{pf}.info()")["field"]
             page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart of every pixel centre
-            _, chart = read_scene(page)
+            chart = read_chart(page)
             page.evaluate(f"{pf}.setSupersampling(2, 1)")  # the default samples
             page.wait_for_timeout(300)
             s0 = shot(page).mean(-1)
@@ -80,13 +117,11 @@ def measure(browser, source, start, target, objects):
 def state_means(browser, source, states):
     """Mean 8-bit brightness of the fabric's pixels at the default view per state, the exposure held
     (metered on the first state)."""
-    from viewer_support import open_viewer, read_scene, shot
-
     pf = "window.pilefit"
     server, page = open_viewer(browser, source)
     try:
         page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart: which pixels show the fabric
-        hit = read_scene(page)[1][..., 2] > 0.5
+        hit = read_chart(page)[..., 2] > 0.5
         page.evaluate(f"{pf}.setSupersampling(2, 1)")
         out, exposure = [], None
         for s in states:
@@ -107,7 +142,6 @@ def main(argv=None):
     from pilefit.btf.synth import fits_to_params, synthetic_params
     from pilefit.states import STATES
     from pilefit.textures import write_texture
-    from viewer_support import CHROMIUM, FLAGS, TIMEOUT_MS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fits", default=str(ROOT.parent / "shared" / "data" / "alcantara-fits"),
