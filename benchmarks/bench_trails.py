@@ -24,9 +24,6 @@ First, per fabric, the mean brightness of the default view in each state with th
 from __future__ import annotations
 
 import argparse
-import io
-import os
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -34,45 +31,17 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-TIMEOUT_MS = 300_000
-
-
-def open_viewer(browser, source, canvas=(800, 600)):
-    """Serve ``source`` with the viewer and open it in ``browser`` at a fixed canvas: (server, page)."""
-    from pilefit.viewer.server import start_background
-
-    server, url = start_background(source)
-    page = browser.new_page()
-    page.goto(f"{url}?w={canvas[0]}&h={canvas[1]}", timeout=TIMEOUT_MS)
-    page.wait_for_function("window.pilefit && (window.pilefit.ready || window.pilefit.error)", timeout=TIMEOUT_MS)
-    err = page.evaluate("window.pilefit.error")
-    if err:
-        page.close()
-        server.shutdown()
-        raise RuntimeError(f"the viewer failed to start: {err}")
-    return server, page
-
-
-def shot(page):
-    """The canvas as the browser composites it, 8-bit RGB as float (the frame-rate text hidden)."""
-    from PIL import Image
-
-    page.evaluate("document.getElementById('hud').style.visibility = 'hidden'")
-    png = page.locator("#view").screenshot()
-    page.evaluate("document.getElementById('hud').style.visibility = 'visible'")
-    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.float64)
-
 
 def read_chart(page):
     """Per pixel: the field coordinates (u, v in [0, 1]) it shows and whether it shows the fabric."""
-    sc = page.evaluate("window.pilefit.readScene()")
-    return np.asarray(sc["chart"], np.float64).reshape(sc["height"], sc["width"], 4)
+    from pilefit.viewer.headless import read_scene
+
+    return read_scene(page)[1]
 
 
 def measure(browser, source, start, target, objects):
+    from pilefit.viewer.headless import open_page as open_viewer, shot
+
     pf = "window.pilefit"
     rows = []
     server, page = open_viewer(browser, source)
@@ -117,6 +86,8 @@ def measure(browser, source, start, target, objects):
 def state_means(browser, source, states):
     """Mean 8-bit brightness of the fabric's pixels at the default view per state, the exposure held
     (metered on the first state)."""
+    from pilefit.viewer.headless import open_page as open_viewer, shot
+
     pf = "window.pilefit"
     server, page = open_viewer(browser, source)
     try:
@@ -142,6 +113,7 @@ def main(argv=None):
     from pilefit.btf.synth import fits_to_params, synthetic_params
     from pilefit.states import STATES
     from pilefit.textures import write_texture
+    from pilefit.viewer.headless import CHROMIUM, FLAGS, TIMEOUT_MS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fits", default=str(ROOT.parent / "shared" / "data" / "alcantara-fits"),

@@ -9,19 +9,12 @@ test file) are in ``conftest.py``. Only 127.0.0.1 is used; every wait has a time
 go to ``results/test-artifacts/``.
 """
 
-import io
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-#: The browser: $PILEFIT_CHROMIUM, else chromium on PATH, else Debian's /usr/bin/chromium.
-CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-TIMEOUT_MS = 120_000
+from pilefit.viewer.headless import CHROMIUM, FLAGS, TIMEOUT_MS, open_page, read_scene, shot  # noqa: F401
 ARTIFACTS = Path(__file__).resolve().parents[1] / "results" / "test-artifacts"
 
 #: Shader vs compiled renderer: |gpu - cpu| <= RTOL |cpu| + ATOL_REL max(cpu) (float32 GPU arithmetic).
@@ -37,33 +30,13 @@ def chromium_or_skip():
 def open_viewer(browser, source, query="", canvas=(800, 600), **server_kwargs):
     """Serve ``source`` and open the viewer; ``canvas`` (w, h) fixes the canvas size (the size the
     tests' figures were measured at, with less shading work in software WebGL than a canvas that
-    fills the test browser's window); None: the canvas follows the window."""
-    from pilefit.viewer.server import start_background
+    fills the test browser's window); None: the canvas follows the window. A viewer that does not
+    start fails the test (:func:`pilefit.viewer.headless.open_page`)."""
+    try:
+        return open_page(browser, source, query, canvas, **server_kwargs)
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
 
-    if canvas and not any(k in query for k in ("w=", "h=", "canvas=")):
-        query = f"w={canvas[0]}&h={canvas[1]}" + (f"&{query}" if query else "")
-    server, url = start_background(source, **server_kwargs)
-    assert url.startswith("http://127.0.0.1:")
-    page = browser.new_page()
-    errors = []
-    page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(f"{url}?{query}", timeout=TIMEOUT_MS)
-    page.wait_for_function("window.pilefit && (window.pilefit.ready || window.pilefit.error)", timeout=TIMEOUT_MS)
-    err = page.evaluate("window.pilefit.error")
-    if err or errors:
-        page.close()
-        server.shutdown()
-        pytest.fail(f"viewer failed to start: {err} {errors}")
-    return server, page
-
-def shot(page):
-    """Screenshot of the canvas as the browser composites it (the on-screen frame-rate text hidden)."""
-    from PIL import Image
-
-    page.evaluate("document.getElementById('hud').style.visibility = 'hidden'")
-    png = page.locator("#view").screenshot()
-    page.evaluate("document.getElementById('hud').style.visibility = 'visible'")
-    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.float64)
 
 def read_canvas(page):
     """The canvas's drawing buffer, 8-bit RGB, exactly as the shaders wrote it."""
@@ -77,13 +50,6 @@ def read_state(page):
     out["sigma"] = np.concatenate([np.asarray(st["sigma_x"]).reshape(H, W, 1),
                                    np.asarray(st["sigma_y"]).reshape(H, W, 1)], -1)
     return out
-
-
-def read_scene(page):
-    sc = page.evaluate("window.pilefit.readScene()")
-    h, w = sc["height"], sc["width"]
-    return (np.asarray(sc["radiance"], np.float64).reshape(h, w, 3),
-            np.asarray(sc["chart"], np.float64).reshape(h, w, 4))
 
 
 def render_gpu(page, light, view, shape):

@@ -11,22 +11,20 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from ..viewer import headless as _headless
 from .scene import LIGHT_INTENSITY, LIGHT_POSITION
 
 __all__ = ["ToolMissing", "CHROMIUM", "CHROMIUM_FLAGS", "render_threejs", "render_blender", "blender_python",
            "render_sample_viewer", "scene_glb", "SAMPLE_VIEWER_SKIP"]
 
-#: The browser: $PILEFIT_CHROMIUM, else chromium on PATH, else Debian's /usr/bin/chromium.
-CHROMIUM = os.environ.get("PILEFIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+#: The browser and its flags (:mod:`pilefit.viewer.headless`, the viewer's tests use the same).
+CHROMIUM, CHROMIUM_FLAGS = _headless.CHROMIUM, _headless.FLAGS
 _TIMEOUT_MS = 120_000
 
 
