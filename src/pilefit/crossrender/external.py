@@ -37,7 +37,8 @@ def _light():
 
 
 def _browser_page(js_dir, routes):
-    """Start Chromium (playwright), route ``http://pilefit.test/...`` to local files; yields the page."""
+    """playwright's ``sync_playwright`` and a route handler serving ``http://pilefit.test/...`` from
+    ``routes`` (ToolMissing when playwright or Chromium is missing)."""
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
@@ -62,7 +63,8 @@ def _browser_page(js_dir, routes):
     return sync_playwright, handle
 
 
-def _flip(rgb, w, h):
+def _as_image(rgb, w, h):
+    """A page's flat RGB list (rows top to bottom: the pages flip WebGL's rows) as (h, w, 3)."""
     return np.asarray(rgb, np.float64).reshape(h, w, 3)
 
 
@@ -84,7 +86,7 @@ def render_threejs(models, js_dir, context=None):
         routes[f"model/{i}.glb"] = ("bytes", Path(path).read_bytes())
     results = _render_pages(js_dir, routes, "three.js", [[f"/model/{i}.glb", int(w), int(h), _light()]
                                                          for i, (_, w, h) in enumerate(models)], context=context)
-    images = [_flip(res.pop("rgb"), w, h) for res, (_, w, h) in zip(results, models)]
+    images = [_as_image(res.pop("rgb"), w, h) for res, (_, w, h) in zip(results, models)]
     return images, results[0] if results else None
 
 
@@ -203,7 +205,7 @@ def render_sample_viewer(models, js_dir, work_dir, exposure=0.2, context=None):
     results = _render_pages(js_dir, routes, "Sample Viewer", [[f"/model/{i}.glb", int(w), int(h), float(exposure)]
                                                                for i, (_, w, h) in enumerate(models)],
                             console=True, benign=_SAMPLE_VIEWER_BENIGN, context=context)
-    images = [(_flip(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
+    images = [(_as_image(res["rgb"], w, h) / 255.0) ** SAMPLE_VIEWER_GAMMA / exposure
               for res, (_, w, h) in zip(results, models)]
     return images, info
 
