@@ -25,7 +25,7 @@ def test_sphere_matches_cpu_renderer(browser, source, tmp_path, request, monkeyp
     textures = request.getfixturevalue(source)
     S, state = 160, 5
     light, view, exposure = (50, 30), (60, 200), 3.0
-    server, page = open_viewer(browser, textures, f"object=sphere&repeats=1&ss=1&canvas={S}")
+    server, page = open_viewer(browser, textures, f"object=sphere&repeats=1&ss=1&canvas={S}&filter=nearest")  # the CPU: --filter nearest
     try:
         page.evaluate(f"window.pilefit.reset({state})")
         page.evaluate(f"window.pilefit.setCamera({{ortho: true, orthoHalf: 1, dist: 5, az: {view[1]}, el: {90 - view[0]}}})")

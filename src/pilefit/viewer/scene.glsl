@@ -53,7 +53,17 @@ in vec3 vTan;
 in vec2 vST;
 #endif
 
-void shadeSurface(vec3 P, vec3 N, vec3 Tu, vec2 st) {
+// Footprint of this fragment in level-0 field texels: the longer screen derivative of the chart
+// point (a periodic axis taken the short way round, so the sphere's seam is not a huge footprint).
+float footprint(vec2 st) {
+    vec2 dx = dFdx(st), dy = dFdy(st);
+    if (uWrap.x == 1) { dx.x -= floor(dx.x + 0.5); dy.x -= floor(dy.x + 0.5); }
+    if (uWrap.y == 1) { dx.y -= floor(dx.y + 0.5); dy.y -= floor(dy.y + 0.5); }
+    vec2 f = vec2(uFieldSize);
+    return max(length(dx * f), length(dy * f));
+}
+
+void shadeSurface(vec3 P, vec3 N, vec3 Tu, vec2 st, float rho) {
     vec3 wo = uOrtho == 1 ? uCamBack : normalize(uCamPos - P);
     vec3 X = Tu - N * dot(Tu, N);
     float xl = length(X);
@@ -61,8 +71,14 @@ void shadeSurface(vec3 P, vec3 N, vec3 Tu, vec2 st) {
     X = xl > 1e-12 ? X / xl : normalize(cross(N, abs(N.x) < 0.9 ? vec3(1.0, 0.0, 0.0) : vec3(0.0, 1.0, 0.0)));
     vec3 Y = cross(N, X);
     ivec2 fx = chartTexel(st);
-    Params p = editParams(blendedParams(fx));
-    mat3 R = quatToMatrix(p.q);
+    Params p;
+    mat3 R;
+    if (uFilter == 1) {
+        p = filteredParams(st, rho, R);  // the SGGX pyramid (lod.glsl)
+    } else {
+        p = editParams(blendedParams(fx));  // the nearest field texel
+        R = quatToMatrix(p.q);
+    }
     vec3 woL = vec3(dot(wo, X), dot(wo, Y), dot(wo, N));
     vec3 L = vec3(0.0);
     if (uLightE > 0.0) {
@@ -88,21 +104,24 @@ void main() {
     vec3 d = normalize(b.xyz / b.w - o);
     float bo = dot(o, d);
     float disc = bo * bo - (dot(o, o) - 1.0);
-    if (disc < 0.0) discard;
-    float tHit = -bo - sqrt(disc);
-    if (tHit < 0.0) discard;
+    // the hit (the tangent point where the ray misses) before any discard: the footprint's screen
+    // derivatives need every fragment of the 2 x 2 quad
+    float tHit = -bo - sqrt(max(disc, 0.0));
     vec3 P = normalize(o + tHit * d);  // exact unit sphere (normalize: float rounding)
-    vec4 clip = uViewProj * vec4(P, 1.0);
-    gl_FragDepth = clamp(0.5 * clip.z / clip.w + 0.5, 0.0, 1.0);
     float theta = acos(clamp(P.z, -1.0, 1.0));
     float phi = atan(P.y, P.x);
     if (phi < 0.0) phi += 2.0 * PI;
+    vec2 st = vec2(phi / (2.0 * PI), theta / PI);
+    float rho = footprint(st);
+    if (disc < 0.0 || tHit < 0.0) discard;
+    vec4 clip = uViewProj * vec4(P, 1.0);
+    gl_FragDepth = clamp(0.5 * clip.z / clip.w + 0.5, 0.0, 1.0);
     vec3 east = vec3(-sin(phi), cos(phi), 0.0);  // pilefit.render.render_sphere
-    shadeSurface(P, P, east, vec2(phi / (2.0 * PI), theta / PI));
+    shadeSurface(P, P, east, st, rho);
 #else
     vec3 N = normalize(vNrm);
     if (!gl_FrontFacing) N = -N;  // the back of a sheet
-    shadeSurface(vPos, N, vTan, vST);
+    shadeSurface(vPos, N, vTan, vST, footprint(vST));
 #endif
 }
 #endif

@@ -79,6 +79,7 @@ ASSETS = {
     "params.glsl": "text/plain; charset=utf-8",
     "scene.glsl": "text/plain; charset=utf-8",
     "post.glsl": "text/plain; charset=utf-8",
+    "lod.glsl": "text/plain; charset=utf-8",
 }
 
 _HERE = Path(__file__).resolve().parent

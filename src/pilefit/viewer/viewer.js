@@ -32,6 +32,9 @@
   let texA, texB, texC, texD, texStretch = null, triVao;
   let progs = {}, fboScene = null, texScene = null, texChart = null, fboReduce = null;
   let fboLinear = null, fboParams = null, flatSize = [0, 0];
+  // SGGX pyramid of the brushed field (lod.glsl): the atlas of every level, a scratch target for
+  // the level being built, the first atlas row of each level, and what it was built from
+  let lodAtlas = null, lodScratch = null, lodRows = [], lodBuiltFor = null, fieldVersion = 0;
   const objects = {};
   let redoStack = [];        // undone stroke groups
   let groupCounter = 0;
@@ -47,6 +50,7 @@
     radius: 15, strength: 1,
     kdTint: [1, 1, 1], ksTint: [1, 1, 1], smoothness: 1, anisotropy: 1,
     initialState: DEFAULT_STATE, blend: 0, target: -1,  // target: -1 = the stroke's direction, else a state
+    filter: "trilinear",  // texture filter of the scene: "trilinear" (the SGGX pyramid) or "nearest"
     ss: 2, ssDrag: 1,  // supersampling (ss x ss shading samples per pixel) when idle / while dragging
     cam: { az: 150, el: 20, dist: 3.4, fov: 35, ortho: false, orthoHalf: 1.0, target: [0, 0, 0] },
   };
@@ -126,6 +130,7 @@
     const data = new Float32Array(V.subarray(2 * r0 * FW, 2 * (r1 + 1) * FW));
     gl.bindTexture(gl.TEXTURE_2D, texStretch);
     gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, r0, FW, r1 - r0 + 1, gl.RG, gl.FLOAT, data);
+    fieldVersion += 1;  // the pyramid is rebuilt before the next filtered frame
   }
 
   function paintStroke(s) {
@@ -392,6 +397,7 @@
     gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texC); gl.uniform1i(p.u("uStateC"), 2);
     gl.activeTexture(gl.TEXTURE3); gl.bindTexture(gl.TEXTURE_2D, texStretch); gl.uniform1i(p.u("uStretch"), 3);
     gl.activeTexture(gl.TEXTURE4); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texD); gl.uniform1i(p.u("uStateD"), 4);
+    for (let i = 0; i < 4; ++i) gl.uniform1i(p.u("uLod" + i), 5 + i);  // units 5-8 (bindLod), never a state's
     gl.uniform1i(p.u("uTerms"), manifest.terms ? 1 : 0);
     gl.uniform1f(p.u("uMaskingMu0"), manifest.maskingMu0);
     gl.uniform1f(p.u("uMultiscatterMax"), manifest.multiscatterMax);
@@ -406,13 +412,96 @@
     gl.viewport(0, 0, vw, vh);
   }
 
+  // ------------------------------------------------------------------ SGGX pyramid (lod.glsl)
+
+  // Level shapes [w, h] of the field, ceil-halved down to 1 x 1 (pilefit.lod.level_shapes).
+  function lodShapes() {
+    const out = [[FW, FH]];
+    while (out[out.length - 1][0] > 1 || out[out.length - 1][1] > 1) {
+      const [w, h] = out[out.length - 1];
+      out.push([Math.ceil(w / 2), Math.ceil(h / 2)]);
+    }
+    return out;
+  }
+
+  // Everything the pyramid is built from: the field, the states shown and the edits.
+  function lodKey() {
+    return [fieldVersion, FW, FH, ui.kdTint, ui.ksTint, ui.smoothness, ui.anisotropy].join("|");
+  }
+
+  function setLodUniforms(p) {
+    gl.uniform1i(p.u("uLevels"), lodRows.length);
+    gl.uniform1iv(p.u("uLevelRow"), new Int32Array(16).map((_, i) => (i < lodRows.length ? lodRows[i] : 0)));
+  }
+
+  // The atlas on units 5-8 (null: unbound, while the atlas itself is drawn into).
+  function bindLod(atlas) {
+    for (let i = 0; i < 4; ++i) {
+      gl.activeTexture(gl.TEXTURE5 + i);
+      gl.bindTexture(gl.TEXTURE_2D, atlas ? atlas.texs[i] : null);
+    }
+  }
+
+  // Builds the pyramid of the field as it is now: level 0 from the blended, edited field (MOMENTS),
+  // then each level from the one below (DOWN, into the scratch target, copied into the atlas).
+  function buildPyramid() {
+    const shapes = lodShapes();
+    if (shapes.length > 16) fail("field too large for the pyramid");
+    lodRows = [];
+    let rows = 0;
+    for (const [, h] of shapes) { lodRows.push(rows); rows += h; }
+    if (!lodAtlas || lodAtlas.w !== FW || lodAtlas.h !== rows) {
+      if (lodAtlas) { gl.deleteFramebuffer(lodAtlas); lodAtlas.texs.forEach((t) => gl.deleteTexture(t)); }
+      if (lodScratch) { gl.deleteFramebuffer(lodScratch); lodScratch.texs.forEach((t) => gl.deleteTexture(t)); }
+      lodAtlas = makeFbo(FW, rows, 4, false);
+      lodScratch = makeFbo(Math.max(1, shapes[Math.min(1, shapes.length - 1)][0]),
+                           Math.max(1, shapes[Math.min(1, shapes.length - 1)][1]), 4, false);
+    }
+    bindLod(null);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, lodAtlas);
+    setMaterial(progs.lodMoments, FW, FH);
+    setLodUniforms(progs.lodMoments);
+    gl.bindVertexArray(triVao);
+    gl.drawArrays(gl.TRIANGLES, 0, 3);  // level 0: rows [0, FH) of the atlas
+    const p = progs.lodDown;
+    for (let l = 1; l < shapes.length; ++l) {
+      const [w, h] = shapes[l];
+      gl.bindFramebuffer(gl.FRAMEBUFFER, lodScratch);
+      setMaterial(p, w, h);
+      setLodUniforms(p);
+      bindLod(lodAtlas);
+      gl.uniform1i(p.u("uLevel"), l);
+      gl.drawArrays(gl.TRIANGLES, 0, 3);
+      // copy the level into its atlas rows, one target at a time
+      gl.bindFramebuffer(gl.READ_FRAMEBUFFER, lodScratch);
+      gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, lodAtlas);
+      for (let i = 0; i < 4; ++i) {
+        gl.readBuffer(gl.COLOR_ATTACHMENT0 + i);
+        gl.drawBuffers([0, 1, 2, 3].map((k) => (k === i ? gl.COLOR_ATTACHMENT0 + i : gl.NONE)));
+        gl.blitFramebuffer(0, 0, w, h, 0, lodRows[l], w, lodRows[l] + h, gl.COLOR_BUFFER_BIT, gl.NEAREST);
+      }
+      gl.drawBuffers([0, 1, 2, 3].map((k) => gl.COLOR_ATTACHMENT0 + k));
+      gl.bindFramebuffer(gl.READ_FRAMEBUFFER, null);
+      gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
+    }
+    gl.bindVertexArray(null);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    lodBuiltFor = lodKey();
+  }
+
   // The scene in linear radiance (+ chart) into fboScene.
   function drawScene() {
     ensureCanvasTargets();
     const obj = objects[ui.object];
     const p = obj.kind === "sphere" ? progs.sphere : progs.mesh;
+    const filtered = ui.filter === "trilinear";
+    if (filtered && lodBuiltFor !== lodKey()) buildPyramid();
     gl.bindFramebuffer(gl.FRAMEBUFFER, fboScene);
     setMaterial(p, fboScene.w, fboScene.h);
+    gl.uniform1i(p.u("uFilter"), filtered ? 1 : 0);
+    const wrap = obj.wrap || [false, false];
+    gl.uniform2i(p.u("uWrap"), wrap[0] ? 1 : 0, wrap[1] ? 1 : 0);
+    if (filtered) { setLodUniforms(p); bindLod(lodAtlas); }
     gl.clearBufferfv(gl.COLOR, 0, [0, 0, 0, 0]);
     gl.clearBufferfv(gl.COLOR, 1, [0, 0, 0, 0]);
     gl.clearBufferfv(gl.DEPTH, 0, [1]);
@@ -662,6 +751,8 @@
     el("meterNow").addEventListener("click", () => api.meter());
     el("object").addEventListener("change", () => api.setObject(el("object").value));
     el("ss").value = ui.ss;
+    el("filter").value = ui.filter;
+    el("filter").addEventListener("change", () => api.setFilter(el("filter").value));
     el("ss").addEventListener("change", () => api.setSupersampling(parseInt(el("ss").value, 10), 1));
     el("tpc").addEventListener("change", () => { api.setObject(ui.object, { tpc: parseFloat(el("tpc").value) }); });
     el("tpc").addEventListener("input", () => show("tpc"));
@@ -786,6 +877,31 @@
     if (el("ss")) el("ss").value = ss;
     requestDraw(true);
   };
+  // Texture filter of the scene: "trilinear" (the SGGX pyramid, the default) or "nearest" (the field texel).
+  api.setFilter = (f) => {
+    if (!(f === "trilinear" || f === "nearest")) throw new Error("filter: trilinear or nearest, got " + JSON.stringify(f));
+    ui.filter = f;
+    if (el("filter")) el("filter").value = f;
+    requestDraw(false);
+  };
+  // Level l of the pyramid as it is now (built first if stale): per texel the footprint sums of
+  // lod.glsl's four targets, rows from row 0: {width, height, data: [w * h * 16]} (target-major per texel).
+  api.readPyramid = function (l) {
+    if (lodBuiltFor !== lodKey()) buildPyramid();
+    const shapes = lodShapes();
+    if (!(Number.isInteger(l) && l >= 0 && l < shapes.length)) throw new Error("level 0-" + (shapes.length - 1));
+    const [w, h] = shapes[l];
+    gl.bindFramebuffer(gl.FRAMEBUFFER, lodAtlas);
+    const out = new Array(w * h * 16);
+    const buf = new Float32Array(w * h * 4);
+    for (let i = 0; i < 4; ++i) {
+      gl.readBuffer(gl.COLOR_ATTACHMENT0 + i);
+      gl.readPixels(0, lodRows[l], w, h, gl.RGBA, gl.FLOAT, buf);
+      for (let t = 0; t < w * h; ++t) for (let c = 0; c < 4; ++c) out[t * 16 + 4 * i + c] = buf[4 * t + c];
+    }
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    return { width: w, height: h, data: out };
+  };
   api.setBrush = (radius, strength) => {
     const r = +radius, st = strength === undefined ? ui.strength : +strength;
     if (!(r > 0 && st >= 0 && st <= 1)) throw new Error("brush: radius > 0, strength in [0, 1]");
@@ -876,7 +992,7 @@
   };
   api.info = () => ({ width: W, height: H, field: [FW, FH], canvas: [canvas.width, canvas.height], object: ui.object,
                       objects: Object.keys(objects), exposure: exposure(), autoExposure: ui.exposureAuto,
-                      exposureHold: ui.exposureHold, exposureMode: exposureMode(), measured: manifest.measured.slice(),
+                      exposureHold: ui.exposureHold, exposureMode: exposureMode(), filter: ui.filter, measured: manifest.measured.slice(),
                       target: ui.target,
                       light: ui.light, camera: Object.assign({}, ui.cam), sky: ui.sky, initialState: ui.initialState,
                       blend: ui.blend, terms: !!manifest.terms, renderer: gl.getParameter(gl.RENDERER) });
@@ -907,10 +1023,10 @@
     if (!gl) fail("WebGL2 is not available");
     if (!gl.getExtension("EXT_color_buffer_float")) fail("EXT_color_buffer_float is not available");
     const get = async (u, kind) => { const r = await fetch(u); if (!r.ok) fail(u + ": HTTP " + r.status); return r[kind](); };
-    const [man, bin, common, renderMain, paramsMain, sceneSrc, postSrc] = await Promise.all([
+    const [man, bin, common, renderMain, paramsMain, sceneSrc, postSrc, lodSrc] = await Promise.all([
       get("api/manifest.json", "json"), get("api/states.bin", "arrayBuffer"),
       get("common.glsl", "text"), get("render.glsl", "text"), get("params.glsl", "text"),
-      get("scene.glsl", "text"), get("post.glsl", "text")]);
+      get("scene.glsl", "text"), get("post.glsl", "text"), get("lod.glsl", "text")]);
     manifest = man; W = man.width; H = man.height;
     manifest.measured = Array.isArray(man.measured) ? man.measured : man.states.slice();
     manifest.maxField = man.maxField || 2048;
@@ -936,8 +1052,11 @@
       texD = floatTexArray(new Float32Array(3), true, 1, 1, 1);
     }
     const attribs = ["aPos", "aNrm", "aTan", "aST"];
-    progs.mesh = link("#version 300 es\n#define VERTEX\n" + sceneSrc, FS_HEAD + common + "\n" + sceneSrc, attribs);
-    progs.sphere = link("#version 300 es\n#define VERTEX\n#define SPHERE\n" + sceneSrc, FS_HEAD + "#define SPHERE\n" + common + "\n" + sceneSrc);
+    progs.mesh = link("#version 300 es\n#define VERTEX\n" + sceneSrc, FS_HEAD + common + "\n" + lodSrc + "\n" + sceneSrc, attribs);
+    progs.sphere = link("#version 300 es\n#define VERTEX\n#define SPHERE\n" + sceneSrc,
+                        FS_HEAD + "#define SPHERE\n" + common + "\n" + lodSrc + "\n" + sceneSrc);
+    progs.lodMoments = link(VS_TRI, FS_HEAD + "#define MOMENTS\n" + common + "\n" + lodSrc);
+    progs.lodDown = link(VS_TRI, FS_HEAD + "#define DOWN\n" + common + "\n" + lodSrc);
     progs.tone = link(VS_TRI, FS_HEAD + postSrc);
     progs.reduce = link(VS_TRI, FS_HEAD + "#define REDUCE\n" + postSrc);
     progs.flat = link(VS_TRI, FS_HEAD + common + "\n" + renderMain);
@@ -955,6 +1074,7 @@
       const o = document.createElement("option"); o.value = name; o.textContent = objects[name].name ? name + " (" + objects[name].name + ")" : name;
       sel.appendChild(o);
     }
+    if (q.get("filter")) ui.filter = q.get("filter") === "nearest" ? "nearest" : "trilinear";
     if (q.get("ss")) ui.ss = Math.max(1, Math.min(4, parseInt(q.get("ss"), 10) || 1));
     if (q.get("object")) ui.object = q.get("object");
     if (q.get("tpc")) ui.tpc = parseFloat(q.get("tpc"));
