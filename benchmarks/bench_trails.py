@@ -7,7 +7,8 @@ In headless Chromium (Debian's ``chromium`` or ``$PILEFIT_CHROMIUM``, driven by 
 fabric (the eight suede states of ``make run``, 64 x 64, seed 0; the stroke moves the fibres along
 its direction) and for the two real Alcantara fits (top_left as the start state, bottom_right as
 the stroke's target), on the plane, the sphere and the cloth: one full-strength stroke of the
-default radius down the middle of the field. Printed per case, over the pixels whose texel lies
+default radius across the view, along the chart's s axis (the texture's columns, the sphere's
+equator) through the field point seen at the centre of the canvas. Printed per case, over the pixels whose texel lies
 within radius / 2 of the stroke (the band; 8-bit sRGB, mean of the channels):
 
 * the band's pixel standard deviation before the stroke (the texture the eye sees);
@@ -15,7 +16,8 @@ within radius / 2 of the stroke (the band; 8-bit sRGB, mean of the channels):
   the ratio is at least 1);
 * the band's mean change (a trail may brighten one part and darken another);
 * the largest change of a pixel farther than radius + 1 texel + its footprint from the stroke
-  (0: nothing outside the stroke changes).
+  (0: nothing outside the stroke changes; with the trilinear filter a pixel's footprint reaches
+  this far).
 
 First, per fabric, the mean brightness of the default view in each state with the exposure held
 (metered on the first state): whether the states look different.
@@ -32,81 +34,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-def read_chart(page):
-    """Per pixel: the field coordinates (u, v in [0, 1]) it shows and whether it shows the fabric."""
-    from pilefit.viewer.headless import read_scene
-
-    return read_scene(page)[1]
-
-
-def measure(browser, source, start, target, objects):
-    from pilefit.viewer.headless import open_page as open_viewer, shot
-
-    pf = "window.pilefit"
-    rows = []
-    server, page = open_viewer(browser, source)
-    try:
-        for obj in objects:
-            page.evaluate(f"(s) => {pf}.reset(s === null ? undefined : s)", start)
-            page.evaluate(f"(o) => {pf}.setObject(o)", obj)
-            FW, FH = page.evaluate(f"{pf}.info()")["field"]
-            page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart of every pixel centre
-            chart = read_chart(page)
-            page.evaluate(f"{pf}.setSupersampling(2, 1)")  # the default samples
-            page.wait_for_timeout(300)
-            s0 = shot(page).mean(-1)
-            R, x = page.evaluate(f"{pf}.exportStrokes().radius"), FW / 2
-            stroke = {"points": [[x, -30], [x, FH + 30]]}
-            if target:
-                stroke["target"] = target
-            doc = {"initial_state": start or page.evaluate(f"{pf}.exportStrokes().initial_state"), "radius": R,
-                   "strokes": [stroke]}
-            page.evaluate(f"(d) => {pf}.importStrokes(d)", doc)
-            page.wait_for_timeout(300)
-            s1 = shot(page).mean(-1)
-            hit = chart[..., 2] > 0.5
-            col = chart[..., 0] * FW - 0.5
-            dcol = np.abs((col - x + FW / 2) % FW - FW / 2)  # the field wraps (sphere, cloth)
-            foot = np.hypot(*np.gradient(col)) + np.hypot(*np.gradient(chart[..., 1] * FH))
-            band = hit & (dcol < R / 2)
-            far = hit & (dcol > R + 1 + np.minimum(foot, FW / 4))
-            d = s1 - s0
-            std = float(s0[band].std())
-            mad = float(np.abs(d[band]).mean())
-            rows.append({"object": obj, "band_pixels": int(band.sum()), "band_std": std, "mean_abs_change": mad,
-                         "ratio": mad / std if std > 0 else float("nan"), "band_mean_change": float(d[band].mean()),
-                         "band_mean_before": float(s0[band].mean()),
-                         "max_change_outside": float(np.abs(d[far]).max()) if far.any() else float("nan")})
-    finally:
-        page.close()
-        server.shutdown()
-    return rows
-
-
-def state_means(browser, source, states):
-    """Mean 8-bit brightness of the fabric's pixels at the default view per state, the exposure held
-    (metered on the first state)."""
-    from pilefit.viewer.headless import open_page as open_viewer, shot
-
-    pf = "window.pilefit"
-    server, page = open_viewer(browser, source)
-    try:
-        page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart: which pixels show the fabric
-        hit = read_chart(page)[..., 2] > 0.5
-        page.evaluate(f"{pf}.setSupersampling(2, 1)")
-        out, exposure = [], None
-        for s in states:
-            page.evaluate(f"(s) => {pf}.reset(s)", s)
-            page.wait_for_timeout(300)
-            e = page.evaluate(f"{pf}.info().exposure")
-            exposure = e if exposure is None else exposure
-            out.append((s, float(shot(page)[hit].mean()), e == exposure))
-        return out
-    finally:
-        page.close()
-        server.shutdown()
-
-
 def main(argv=None):
     from playwright.sync_api import sync_playwright
 
@@ -114,11 +41,13 @@ def main(argv=None):
     from pilefit.states import STATES
     from pilefit.textures import write_texture
     from pilefit.viewer.headless import CHROMIUM, FLAGS, TIMEOUT_MS
+    from pilefit.viewer.trails import measure, state_means
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fits", default=str(ROOT.parent / "shared" / "data" / "alcantara-fits"),
                     help="folder of the real fits (top_left.npz, bottom_right.npz); skipped when absent")
     ap.add_argument("--objects", default="plane,sphere,cloth")
+    ap.add_argument("--figure", help="write the before / after screenshots of every case as one PNG")
     a = ap.parse_args(argv)
     objects = a.objects.split(",")
     cases = []
@@ -156,14 +85,57 @@ def main(argv=None):
                 print()
                 print("| fabric | object | band std | mean abs change | ratio | band mean change | max change outside |")
                 print("|---|---|---|---|---|---|---|")
+                shots = []
                 for name, source, start, target in cases:
-                    for r in measure(ctx, source, start, target, objects):
+                    rows = measure(ctx, source, start, target, objects)
+                    shots.append((name, rows))
+                    for r in rows:
                         print(f"| {name} | {r['object']} | {r['band_std']:.1f} | {r['mean_abs_change']:.1f} | "
                               f"{r['ratio']:.2f} | {r['band_mean_change']:+.1f} (from {r['band_mean_before']:.1f}) | "
                               f"{r['max_change_outside']:.0f} |", flush=True)
             finally:
                 ctx.close()
+    if a.figure:
+        _figure(shots, a.figure)
+        print(f"wrote {a.figure}")
     return 0
+
+
+def _figure(shots, path):
+    """Per fabric two rows (before and after the stroke), one column per object, each pair cropped
+    to the object."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = max(len(rows) for _, rows in shots)
+    fig, axes = plt.subplots(2 * len(shots), n, figsize=(4.2 * n, 3.0 * 2 * len(shots) + 0.6), squeeze=False)
+    for i, (name, rows) in enumerate(shots):
+        for j in range(n):
+            pair = [axes[2 * i, j], axes[2 * i + 1, j]]
+            for ax in pair:
+                ax.set_xticks([])
+                ax.set_yticks([])
+            if j >= len(rows):
+                continue
+            r = rows[j]
+            fg = np.maximum(r["before"].mean(-1), r["after"].mean(-1)) > 70  # the object, not the background
+            ys, xs = np.nonzero(fg)
+            y0, y1 = max(ys.min() - 8, 0), ys.max() + 9
+            x0, x1 = max(xs.min() - 8, 0), xs.max() + 9
+            for ax, key in zip(pair, ("before", "after")):
+                ax.imshow(np.clip(r[key][y0:y1, x0:x1], 0, 255).astype(np.uint8))
+            pair[0].set_title(f"{r['object']}", fontsize=11)
+            pair[1].set_xlabel(f"after: mean |change| {r['mean_abs_change']:.1f} = {r['ratio']:.2f} x band std "
+                               f"{r['band_std']:.1f}", fontsize=9)
+            if j == 0:
+                pair[0].set_ylabel(f"{name}\nbefore", fontsize=9)
+                pair[1].set_ylabel("after the stroke", fontsize=9)
+    fig.suptitle("One default stroke across the default view (pilefit view, headless Chromium)", fontsize=13)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -17,13 +17,14 @@
   const NSTATES = 8;
   const KEY = 0.18;          // automatic exposure: the log-average luminance maps to this
   const METER = 16;          // metering grid (output pixels of the REDUCE pass per axis)
-  // Default scene, chosen so that brushing shows: the fabric brushed toward center_left (-x),
-  // seen at 70 degrees from the normal, lit from 60 degrees at 150 degrees of azimuth from the
-  // camera. On the synthetic Alcantara of `make run` a stroke toward -y (bottom_center) brightens
-  // its trail by ~65 % in linear radiance, one toward +y (top_center) darkens it by ~40 %.
+  // Default scene, chosen on the two real Alcantara fits (benchmarks/bench_trails.py, docs/viewer.md
+  // "Why this default view"): camera at 70 degrees from the normal (elevation 20, azimuth 110),
+  // the light 30 degrees from the zenith at azimuth 200, a brighter sky (0.8). There a
+  // default stroke from top_left toward bottom_right changes its band by more than the band's
+  // pixel standard deviation on the plane, the sphere and the cloth.
   const DEFAULT_STATE = 0;
-  // At 96 texels per cm the per-texel noise of the fits averages out within a pixel (2 x 2 samples)
-  // and the trails show; the default brush is then 30 texels (about 3 mm) wide on each side.
+  // At 96 texels per cm a pixel covers several texels (the trilinear filter averages them, lod.glsl);
+  // the default brush is 30 texels (about 3 mm) wide on each side.
   const BRUSH_RADIUS = 30;
   const canvas = document.getElementById("view");
   const statusEl = document.getElementById("status");
@@ -45,14 +46,14 @@
   const frameTimes = [];
   const ui = {
     object: "plane", tpc: 96, repeats: null,
-    light: [60, 0], lightE: 1, sky: 0.2,
+    light: [30, 200], lightE: 1, sky: 0.8,
     exposureAuto: true, exposureComp: 0, exposure: 0, exposureHold: true,  // hold: state changes keep it
     radius: 15, strength: 1,
     kdTint: [1, 1, 1], ksTint: [1, 1, 1], smoothness: 1, anisotropy: 1,
     initialState: DEFAULT_STATE, blend: 0, target: -1,  // target: -1 = the stroke's direction, else a state
     filter: "trilinear",  // texture filter of the scene: "trilinear" (the SGGX pyramid) or "nearest"
     ss: 2, ssDrag: 1,  // supersampling (ss x ss shading samples per pixel) when idle / while dragging
-    cam: { az: 150, el: 20, dist: 3.4, fov: 35, ortho: false, orthoHalf: 1.0, target: [0, 0, 0] },
+    cam: { az: 110, el: 20, dist: 3.4, fov: 35, ortho: false, orthoHalf: 1.0, target: [0, 0, 0] },
   };
 
   function fail(msg) {
