@@ -256,12 +256,24 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
     write_texture(tmp_path / "t.exr", p)
     export_scene(tmp_path / "t.exr", tmp_path / "s")
     N, k = 96, 16
-    img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=4096, resolution=N)))[..., :3]
+    img = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=4096, resolution=N,
+                                          filter="nearest")))[..., :3]
     ref, mask = render_sphere(p, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),
                               size=N * k, tiles=SPHERE_TILES)
     ref = ref.reshape(N, k, N, k, 3).mean((1, 3))
     inner = binary_erosion(mask.reshape(N, k, N, k).all((1, 3)), iterations=1)
     assert rel_rmse(img[inner], ref[inner]) <= 1e-2, rel_rmse(img[inner], ref[inner])
+    # the file's default filter: the plugin's stochastic bilinear against pilefit's trilinear
+    # (the bilinear blend of the shaded texels at these magnified texels); measured here
+    # 1.0e-2 (the draw of the texel adds noise) against 0.31 for bilinear against nearest
+    bil = np.array(mi.render(mi.load_file(str(tmp_path / "s" / "sphere.xml"), spp=4096, resolution=N)))[..., :3]
+    tri, _ = render_sphere(p, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),
+                           size=N * k, tiles=SPHERE_TILES, filter="trilinear")
+    tri = tri.reshape(N, k, N, k, 3).mean((1, 3))
+    e_bil, e_cross = rel_rmse(bil[inner], tri[inner]), rel_rmse(bil[inner], ref[inner])
+    print(f"\nsphere.xml vs pilefit: nearest/nearest {rel_rmse(img[inner], ref[inner]):.2e}, "
+          f"bilinear/trilinear {e_bil:.2e}, bilinear/nearest {e_cross:.2e}")
+    assert e_bil <= 1.5e-2 and e_cross > 3 * e_bil, (e_bil, e_cross)
     # a wrong frame (texture y flipped) is far off: the check has power
     flipped = dict(p, basis=p["basis"] * np.float32([-1, 1, -1, 1]))  # R -> F R F, F = diag(1, -1, 1)
     bad, _ = render_sphere(flipped, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW),

@@ -44,7 +44,9 @@ turns about t, b and n leave ``S`` unchanged (:func:`pilefit.model.symmetry_vari
 eight quaternions giving the texel's ``S``, the one with the largest ``w`` is stored, and its
 ``w >= 1/2``, so dropping it loses no precision. Because neighbouring texels may store different
 (equivalent) variants, the basis map must be looked up with ``nearest``; the other maps may be
-switched to ``bilinear`` in the XML (the plugin re-normalises whatever it reads).
+switched to ``bilinear`` in the XML (the plugin re-normalises whatever it reads). To filter the
+material itself, the plugin's ``filter=bilinear`` (sphere.xml's default) draws one of the four
+nearest texels with its bilinear weight (:mod:`pilefit.mitsuba.bsdf`).
 
 Frames
 ------

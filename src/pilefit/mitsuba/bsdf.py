@@ -10,6 +10,12 @@ Scene parameters (XML / ``mi.load_dict``)
     G = ``multiscatter`` m, B = ``lobe2`` w; ``bitmap`` with ``raw=true``,
     ``filter_type=nearest``). Without it the plugin evaluates eq. 5 alone (s = m = w = 0), by
     the same code as before; a map written before the second lobe existed has B = 0 (w = 0).
+``filter``
+    ``nearest`` (the default: the texel under the hit point) or ``bilinear``: one of the four
+    texels around the hit point, drawn with its bilinear weight by a hash of ``(u, v)``
+    (stochastic texture filtering: the samples of a pixel average the bilinear blend of the
+    shaded texels, so texels larger than a pixel show no blocks). Texels smaller than a pixel need
+    neither: the samples per pixel average the footprint.
 ``to_uv``
     Optional affine transform applied to the surface's ``(u, v)`` before the lookups and used
     for the texture frame (e.g. ``scale(1, -1)`` then ``translate(0, 1)`` flips rows, a scale
@@ -137,6 +143,11 @@ def make_class():
             self.m_sigma = props.get_texture("sigma")
             self.m_basis = props.get_texture("basis")
             self.m_terms = props.get_texture("terms") if "terms" in props else None
+            self.m_filter = str(props["filter"]) if "filter" in props else "nearest"
+            if self.m_filter not in ("nearest", "bilinear"):
+                raise ValueError(f"pilefit_sggx: filter must be 'nearest' or 'bilinear', got {self.m_filter!r}")
+            res = self.m_kd.resolution()
+            self.m_res = (int(res[0]), int(res[1]))  # (W, H) texels of the maps (all the same size)
             A, t = _affine_2d(props)
             self.m_uv = (A, t)
             self.m_uv_identity = bool(np.allclose(A, np.eye(2)) and np.allclose(t, 0))
@@ -152,7 +163,7 @@ def make_class():
 
         def _lookup(self, si, active):
             """Texel parameters and the texel frame at ``si``."""
-            if self.m_uv_identity:
+            if self.m_uv_identity and self.m_filter == "nearest":
                 si2 = si
             else:
                 (A, t) = self.m_uv
@@ -160,6 +171,8 @@ def make_class():
                 u, v = si.uv.x, si.uv.y
                 si2.uv = mi.Point2f(float(A[0, 0]) * u + float(A[0, 1]) * v + float(t[0]),
                                     float(A[1, 0]) * u + float(A[1, 1]) * v + float(t[1]))
+                if self.m_filter == "bilinear":
+                    si2.uv = self._stochastic_bilinear(si2.uv)
             kd = self.m_kd.eval(si2, active)
             ks = self.m_ks.eval(si2, active)
             sg = self.m_sigma.eval(si2, active)
@@ -199,6 +212,26 @@ def make_class():
             tot = ms + md
             out["p_spec"] = dr.select(tot > 0.0, ms / dr.maximum(tot, TINY), 0.5)
             return out
+
+        def _stochastic_bilinear(self, uv):
+            """The centre of one of the 4 texels around ``uv``, drawn with its bilinear weight.
+
+            Stochastic texture filtering (filtering after shading): the expectation over the draw
+            of the shaded value is the bilinear blend of the 4 texels' shaded values, as
+            ``pilefit render --filter trilinear`` blends them at level 0; a path tracer's samples
+            per pixel average it. The draw is a hash of ``uv`` (Mitsuba's TEA), so ``eval``,
+            ``pdf`` and ``sample`` at one interaction agree on the texel.
+            """
+            W, H = self.m_res
+            x, y = uv.x * W - 0.5, uv.y * H - 0.5
+            x0, y0 = dr.floor(x), dr.floor(y)
+            bu = dr.reinterpret_array(mi.UInt32, mi.Float(uv.x))
+            bv = dr.reinterpret_array(mi.UInt32, mi.Float(uv.y))
+            xi1 = mi.sample_tea_float32(bu, bv, 8)
+            xi2 = mi.sample_tea_float32(bv, bu, 8)
+            xs = x0 + dr.select(xi1 < x - x0, 1.0, 0.0)
+            ys = y0 + dr.select(xi2 < y - y0, 1.0, 0.0)
+            return mi.Point2f((xs + 0.5) / W, (ys + 0.5) / H)  # outside [0, 1): the maps' wrap mode
 
         @staticmethod
         def _to_texel(p, w):
@@ -333,7 +366,7 @@ def make_class():
 
         def to_string(self):
             return (f"PilefitSGGX[kd={self.m_kd}, ks={self.m_ks}, sigma={self.m_sigma}, "
-                    f"basis={self.m_basis}, terms={self.m_terms}, to_uv={self.m_uv[0].tolist()} + {self.m_uv[1].tolist()}]")
+                    f"basis={self.m_basis}, terms={self.m_terms}, filter={self.m_filter}, to_uv={self.m_uv[0].tolist()} + {self.m_uv[1].tolist()}]")
 
     return PilefitSGGX
 

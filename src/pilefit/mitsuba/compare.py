@@ -37,8 +37,11 @@ def pick_variant():
     raise ValueError("no usable Mitsuba RGB variant (llvm_ad_rgb or scalar_rgb)")
 
 
-def render_scene(scene_path, spp=64, resolution=None, seed=0):
-    """Render a ``pilefit_sggx`` scene (plane.xml / sphere.xml): linear RGB (H, W, 3) float32."""
+def render_scene(scene_path, spp=64, resolution=None, seed=0, filter=None):
+    """Render a ``pilefit_sggx`` scene (plane.xml / sphere.xml): linear RGB (H, W, 3) float32.
+
+    ``resolution`` and ``filter`` (``nearest`` | ``bilinear``) set sphere.xml's parameters of
+    those names (None: the file's defaults)."""
     # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
 
@@ -46,6 +49,8 @@ def render_scene(scene_path, spp=64, resolution=None, seed=0):
     kw = {"spp": int(spp)}
     if resolution is not None:
         kw["resolution"] = int(resolution)
+    if filter is not None:
+        kw["filter"] = str(filter)
     scene = mi.load_file(str(scene_path), **kw)
     img = np.array(mi.render(scene, seed=seed), dtype=np.float32)[..., :3]
     if not np.all(np.isfinite(img)):
@@ -56,9 +61,11 @@ def render_scene(scene_path, spp=64, resolution=None, seed=0):
 def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5, title=""):
     """Mitsuba's sphere | pilefit's sphere | relative difference, as a labelled PNG.
 
-    Returns the relative RMSE of Mitsuba against pilefit on the inner sphere pixels (pilefit
-    point-samples pixel centres, Mitsuba averages the pixel footprint with ``spp`` samples:
-    the residual is that sampling noise and falls with ``spp``).
+    Returns the relative RMSE of Mitsuba against pilefit on the inner sphere pixels. sphere.xml
+    filters its texels bilinearly (the plugin's stochastic filter), pilefit renders with
+    ``--filter trilinear`` (the bilinear blend of the shaded texels where they are larger than a
+    pixel); pilefit shades pixel centres, Mitsuba averages the pixel footprint with ``spp``
+    samples: the residual is that footprint and the sampling noise, which falls with ``spp``.
     """
     # deferred: matplotlib and SciPy's ndimage only for the comparison figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -67,7 +74,7 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
 
     mit = render_scene(Path(scene_dir) / "sphere.xml", spp=spp, resolution=size)
     light, view = direction(*SPHERE_LIGHT), direction(*SPHERE_VIEW)
-    ref, mask = render_sphere(params, light=light, view=view, size=size, tiles=SPHERE_TILES)
+    ref, mask = render_sphere(params, light=light, view=view, size=size, tiles=SPHERE_TILES, filter="trilinear")
     inner = binary_erosion(mask, iterations=2)
     rel = float(np.sqrt(np.mean((mit[inner] - ref[inner]) ** 2)) / np.sqrt(np.mean(ref[inner] ** 2)))
     diff = np.where(mask, np.abs(mit - ref).mean(-1) / max(float(ref[inner].mean()), 1e-12), np.nan)
@@ -75,9 +82,9 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 3)
     axes[0].imshow(tonemap(mit, exposure))
-    axes[0].set_title(f"Mitsuba 3, pilefit_sggx ({spp} spp)")
+    axes[0].set_title(f"Mitsuba 3, pilefit_sggx, bilinear ({spp} spp)")
     axes[1].imshow(tonemap(ref, exposure))
-    axes[1].set_title("pilefit render (eq. 5)")
+    axes[1].set_title("pilefit render (eq. 5, trilinear)")
     im = axes[2].imshow(diff, cmap="magma", vmin=0, vmax=max(0.05, float(np.nanpercentile(diff, 99))))
     axes[2].set_title(f"|difference| / mean, rel. RMSE {100 * rel:.1f} %")
     fig.colorbar(im, ax=axes[2], shrink=0.8, label="relative to the mean radiance")

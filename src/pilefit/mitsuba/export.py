@@ -140,12 +140,14 @@ def _vec(tag, name, v):
     return _el(tag, name=name, x=v[0], y=v[1], z=v[2])
 
 
-def _bsdf(to_uv, maps=MAPS):
+def _bsdf(to_uv, maps=MAPS, filter="nearest"):
     """The eq. 5 BSDF with its nearest-neighbour raw maps (``maps``: the four of :data:`MAPS`,
-    and ``terms`` where the texture has the light-transport terms); ``to_uv``: transform elements."""
+    and ``terms`` where the texture has the light-transport terms); ``to_uv``: transform elements;
+    ``filter``: the plugin's texel filter (``nearest``, ``bilinear`` or a ``$name`` parameter)."""
     tex = [_el("texture", _value("string", "filename", f"{m}.exr"), _value("boolean", "raw", "true"),
                _value("string", "filter_type", "nearest"), type_="bitmap", name=m) for m in maps]
-    return _el("bsdf", *tex, _el("transform", *to_uv, name="to_uv"), type_=PLUGIN, id="fabric")
+    return _el("bsdf", *tex, _value("string", "filter", filter), _el("transform", *to_uv, name="to_uv"),
+               type_=PLUGIN, id="fabric")
 
 
 def _scene_xml(comment, sensor_matrix, far, width, height, light_dir, bsdf, shape, defaults=()):
@@ -226,8 +228,9 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
     tiles = (_el("scale", x=str(SPHERE_TILES[0]), y=str(SPHERE_TILES[1])),)
     sphere = _scene_xml(
         f"pilefit texture {W} x {H} texels on a unit sphere, repeated {SPHERE_TILES[0]} x {SPHERE_TILES[1]}.",
-        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf(tiles, names),
-        _el("shape", fabric, type_="sphere"), defaults=[("resolution", str(int(sphere_resolution)))])
+        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf(tiles, names, "$filter"),
+        _el("shape", fabric, type_="sphere"),
+        defaults=[("resolution", str(int(sphere_resolution))), ("filter", "bilinear")])
     (d / "plane.xml").write_text(plane)
     (d / "sphere.xml").write_text(sphere)
     record = {
@@ -277,7 +280,9 @@ image = mi.render(mi.load_file("sphere.xml", spp=128))
   x along the columns, y toward row 0, z out). Equals `pilefit render` of the same texture,
   light and view.
 - `sphere.xml`: unit sphere, texture repeated {rec['sphere']['tiles'][0]} x {rec['sphere']['tiles'][1]}, orthographic camera;
-  light {ang(rec['sphere']['light'])}, view {ang(rec['sphere']['view'])} (world, z up).
+  light {ang(rec['sphere']['light'])}, view {ang(rec['sphere']['view'])} (world, z up). Its texels are filtered bilinearly
+  (the plugin's `filter` parameter: one of the four nearest texels drawn with its bilinear
+  weight, averaged by the samples per pixel); `-D filter=nearest` shades the nearest texel.
 
 Both use a directional light of unit irradiance and the `path` integrator with `max_depth` 2
 (direct light only); pass `-D max_depth=8` for interreflections.
