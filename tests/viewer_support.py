@@ -46,7 +46,7 @@ def read_canvas(page):
 def read_state(page):
     st = page.evaluate("window.pilefit.readState()")
     H, W = st["height"], st["width"]
-    out = {k: np.asarray(st[k], np.float64).reshape(H, W, -1) for k in ("stretch", "kd", "ks", "basis")}
+    out = {k: np.asarray(st[k], np.float64).reshape(H, W, -1) for k in ("stretch", "kd", "ks", "basis", "valid")}
     out["sigma"] = np.concatenate([np.asarray(st["sigma_x"]).reshape(H, W, 1),
                                    np.asarray(st["sigma_y"]).reshape(H, W, 1)], -1)
     return out

@@ -25,6 +25,7 @@ uniform highp sampler2DArray uStateA;   // layer k: kd.rgb, sigma.x of state k
 uniform highp sampler2DArray uStateB;   // ks.rgb, sigma.y
 uniform highp sampler2DArray uStateC;   // basis quaternion (x, y, z, w)
 uniform highp sampler2DArray uStateD;   // rgb: masking s, multiscatter m, lobe2 w (read only when uTerms == 1)
+uniform highp sampler2DArray uStateV;   // r: 1 where the state's texel is valid, 0 where the fit marked it invalid
 uniform int uTerms;                     // 1: apply the light-transport terms
 uniform float uMaskingMu0;              // pilefit.terms.MASKING_MU0
 uniform float uMultiscatterMax;         // pilefit.terms.MULTISCATTER_MAX
@@ -95,7 +96,8 @@ vec4 slerpQuat(vec4 q0, vec4 q1, float t) {
     return normalize(w0 * q0 + w1 * q1);
 }
 
-struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; vec3 tm; };  // tm: masking s, multiscatter m, lobe2 w
+// tm: masking s, multiscatter m, lobe2 w; v: validity (1 valid, 0 invalid; blended between states)
+struct Params { vec3 kd; vec3 ks; vec4 q; vec2 sigma; vec3 tm; float v; };
 
 Params stateParams(ivec2 tx, int k) {
     vec4 a = texelFetch(uStateA, ivec3(tx, k), 0);
@@ -104,6 +106,7 @@ Params stateParams(ivec2 tx, int k) {
     p.kd = a.rgb; p.ks = b.rgb; p.sigma = vec2(a.a, b.a);
     p.q = texelFetch(uStateC, ivec3(tx, k), 0);
     p.tm = uTerms == 1 ? texelFetch(uStateD, ivec3(tx, k), 0).rgb : vec3(0.0);
+    p.v = texelFetch(uStateV, ivec3(tx, k), 0).r;
     return p;
 }
 
@@ -126,6 +129,7 @@ Params blendedParams(ivec2 fx) {
     p.kd = mix(pa.kd, pb.kd, t);
     p.ks = mix(pa.ks, pb.ks, t);
     p.tm = mix(pa.tm, pb.tm, t);
+    p.v = mix(pa.v, pb.v, t);
     return p;
 }
 

@@ -5,12 +5,14 @@
 // [uLevelRow[l], uLevelRow[l] + h_l) and the columns [0, w_l), with w_l = ceil(w_{l-1} / 2) as in
 // pilefit.lod.level_shapes; texel (c, r) of level l, field row r counted from row 0, sits at
 // pixel (c, uLevelRow[l] + r). A level texel holds SUMS over its footprint of level-0 texels (the
-// 2^l x 2^l block it covers, clipped to the field):
-//   atlas 0: a S.xx, a S.yy, a S.zz, a      a = luminance(ks) + LOBE_FLOOR (the lobe's weight)
-//   atlas 1: a S.xy, a S.xz, a S.yz, lobe2 w
-//   atlas 2: ks.rgb, masking s
-//   atlas 3: kd.rgb, multiscatter m
+// 2^l x 2^l block it covers, clipped to the field), each term times the texel's validity v (1
+// valid, 0 where the fit marked it invalid: left out, as pilefit.lod does):
+//   atlas 0: v a S.xx, v a S.yy, v a S.zz, v     a = luminance(ks) + LOBE_FLOOR (the lobe's weight)
+//   atlas 1: v a S.xy, v a S.xz, v a S.yz, v lobe2 w
+//   atlas 2: v ks.rgb, v masking s
+//   atlas 3: v kd.rgb, v multiscatter m
 // with S = R diag(sx^2, sy^2, 1) R^T / (sx sy)^(2/3) (unit determinant, pilefit.lod.S_SCALE "det").
+// The sum of v a is luminance(sum v ks) + LOBE_FLOOR sum v (for ks >= 0): it is not stored.
 //
 // MOMENTS (fragment shader over level 0): the sums of one texel of the blended, edited field.
 // DOWN: level uLevel from level uLevel - 1 of the atlas (up to 2 x 2 children), into a scratch
@@ -18,6 +20,8 @@
 // Otherwise (LOOKUP, the scene pass): filteredParams(), the trilinear lookup.
 
 const float LOBE_FLOOR = 1e-6;  // guard: a footprint of diffuse-only texels (ks = 0) still has a lobe
+
+float luminance3(vec3 c) { return dot(c, vec3(0.2126, 0.7152, 0.0722)); }  // pilefit.model.luminance
 const int MAX_LEVELS = 16;
 
 uniform highp sampler2D uLod0;
@@ -53,11 +57,12 @@ void main() {
     float k = pow(max(s2.x * s2.y, TINY), -1.0 / 3.0);  // 1 / cbrt(det): unit determinant
     vec3 lam = vec3(s2, 1.0) * k;
     mat3 S = R * mat3(lam.x, 0.0, 0.0, 0.0, lam.y, 0.0, 0.0, 0.0, lam.z) * transpose(R);
-    float a = max(dot(p.ks, vec3(0.2126, 0.7152, 0.0722)), 0.0) + LOBE_FLOOR;  // pilefit.model.luminance
-    out0 = vec4(a * S[0][0], a * S[1][1], a * S[2][2], a);
-    out1 = vec4(a * S[0][1], a * S[0][2], a * S[1][2], p.tm.z);
-    out2 = vec4(p.ks, p.tm.x);
-    out3 = vec4(p.kd, p.tm.y);
+    float v = clamp(p.v, 0.0, 1.0);
+    float a = v * (max(luminance3(p.ks), 0.0) + LOBE_FLOOR);
+    out0 = vec4(a * S[0][0], a * S[1][1], a * S[2][2], v);
+    out1 = vec4(a * S[0][1], a * S[0][2], a * S[1][2], v * p.tm.z);
+    out2 = v * vec4(p.ks, p.tm.x);
+    out3 = v * vec4(p.kd, p.tm.y);
 }
 #endif
 
@@ -165,14 +170,22 @@ Params filteredParams(vec2 st, float rho, out mat3 R) {
     vec4 m0 = vec4(0.0), m1 = vec4(0.0), m2 = vec4(0.0), m3 = vec4(0.0);
     addLevel(m0, m1, m2, m3, x, l0, 1.0 - f);
     if (f > 0.0 && l0 + 1 < uLevels) addLevel(m0, m1, m2, m3, x, l0 + 1, f);
-    mat3 S = mat3(m0.x, m1.x, m1.y, m1.x, m0.y, m1.z, m1.y, m1.z, m0.z) / max(m0.w, TINY);
     Params p;
+    p.q = vec4(0.0, 0.0, 0.0, 1.0);  // not used: the caller shades with R
+    float v = m0.w;  // the valid texels' share of the footprint
+    if (!(v > 0.0)) {  // guard: no valid texel under the footprint -> the fit's fallback (black)
+        p.kd = vec3(0.0); p.ks = vec3(0.0); p.sigma = vec2(1.0); p.tm = vec3(0.0); p.v = 0.0;
+        R = mat3(1.0);
+        return p;
+    }
+    float a = luminance3(m2.rgb) + LOBE_FLOOR * v;
+    mat3 S = mat3(m0.x, m1.x, m1.y, m1.x, m0.y, m1.z, m1.y, m1.z, m0.z) / max(a, TINY);
     vec2 sigma;
     decomposeS(S, R, sigma);
     p.sigma = sigma;
-    p.ks = m2.rgb; p.kd = m3.rgb;
-    p.tm = vec3(m2.a, m3.a, m1.w);
-    p.q = vec4(0.0, 0.0, 0.0, 1.0);  // not used: the caller shades with R
+    p.ks = m2.rgb / v; p.kd = m3.rgb / v;
+    p.tm = vec3(m2.a, m3.a, m1.w) / v;
+    p.v = 1.0;
     return p;
 }
 #endif

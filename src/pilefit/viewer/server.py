@@ -7,7 +7,7 @@ Routes (GET and HEAD only):
 ``/api/manifest.json``
     ``{"width": W, "height": H, "states": [...], "measured": [...], "radius": 15.0, "layout": ..., "objects": {...},
     "sky": {"dirs": [[x, y, z], ...], "weights": [[r, g, b], ...]}, "terms": bool,
-    "maskingMu0": ..., "multiscatterMax": ..., "lobe2Exponent": ...}`` (the constants
+    "maskingMu0": ..., "multiscatterMax": ..., "lobe2Exponent": ..., "invalid": {state: count}}`` (the constants
     ``MASKING_MU0``, ``MULTISCATTER_MAX``, ``LOBE2_EXPONENT`` of :mod:`pilefit.terms`);
     ``measured`` names the states the textures hold (a folder may hold fewer than eight: the
     others are blended from them, :func:`fill_states`, and ``states.bin`` still has eight);
@@ -19,6 +19,11 @@ Routes (GET and HEAD only):
     only when a state has a light-transport channel (manifest ``"terms": true``):
     little-endian float32, shape ``(8, H, W, 3)``: ``masking`` (s), ``multiscatter`` (m),
     ``lobe2`` (w) of :mod:`pilefit.terms`, 0 where a state lacks a channel (:func:`pack_terms`);
+``/api/valid.bin``
+    uint8, shape ``(8, H, W)``: 1 where a state's texel is valid, 0 where the fit marked it
+    invalid (``valid = 0``; a blended state's texel is valid where both of its sources are;
+    :func:`pack_valid`); the manifest's ``"invalid"`` counts them per measured state. The viewer's
+    texture filter leaves the invalid texels out of its averages;
 ``/api/mesh/<object>.bin``
     the meshes of :mod:`.scene` (:func:`.scene.pack_mesh`).
 
@@ -131,6 +136,19 @@ def pack_terms(states):
     return np.ascontiguousarray(out)
 
 
+def valid_mask(params):
+    """(H, W) bool: the texels of a params dict that a filter may average (``valid != 0``; all
+    texels where the dict has no ``valid``)."""
+    shape = np.asarray(params["kd"]).shape[:2]
+    return np.asarray(params["valid"]).reshape(shape) != 0 if "valid" in params else np.ones(shape, bool)
+
+
+def pack_valid(states):
+    """The validity of eight params dicts for ``/api/valid.bin``: uint8 (8, H, W), 1 valid, 0 not
+    (:func:`valid_mask`). The viewer's texture filter leaves out the texels marked 0."""
+    return np.ascontiguousarray(np.stack([valid_mask(p) for p in states]).astype(np.uint8))
+
+
 def fill_states(states):
     """Eight params dicts from a list of eight with None for the states not measured.
 
@@ -159,6 +177,8 @@ def fill_states(states):
         for key in ("masking", "multiscatter", "lobe2"):
             if key in a and key in b:
                 p[key] = (1 - t) * np.asarray(a[key], np.float64) + t * np.asarray(b[key], np.float64)
+        if "valid" in a or "valid" in b:  # a blended texel is valid where both of its sources are
+            p["valid"] = (valid_mask(a) & valid_mask(b)).astype(np.float32)
         out[k] = p
     return out, [STATES[k] for k in have]
 
@@ -354,6 +374,7 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
     states, measured = fill_states(states)
     blob = pack_states(states).tobytes()
     terms = pack_terms(states)
+    valid = pack_valid(states)
     H, W = states[0]["kd"].shape[:2]
     meshes = _meshes(mesh)
     objects = {name: dict(info) for name, info in scene.OBJECTS.items()}
@@ -366,10 +387,13 @@ def make_server(source, port=0, *, dataset=None, mesh=None, timeout=DEFAULT_TIME
                            "sky": {"dirs": dirs.tolist(), "weights": weights.tolist()},
                            "layout": "float32 (3, 8, H, W, 4): [kd, sigma.x], [ks, sigma.y], basis",
                            "terms": terms is not None, "maskingMu0": MASKING_MU0,
+                           "invalid": {STATES[k]: int((valid[k] == 0).sum()) for k in range(len(STATES))
+                                       if STATES[k] in measured},
                            "multiscatterMax": MULTISCATTER_MAX, "lobe2Exponent": LOBE2_EXPONENT}).encode()
     files = {name: ((lambda n=name: (_HERE / n).read_bytes()), ctype) for name, ctype in ASSETS.items()}
     files["api/manifest.json"] = (manifest, "application/json")
     files["api/states.bin"] = (blob, "application/octet-stream")
+    files["api/valid.bin"] = (valid.tobytes(), "application/octet-stream")
     if terms is not None:
         files["api/terms.bin"] = (terms.tobytes(), "application/octet-stream")
     for name, (mblob, _) in meshes.items():

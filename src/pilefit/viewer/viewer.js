@@ -30,7 +30,7 @@
   const statusEl = document.getElementById("status");
   const hudEl = document.getElementById("hud");
   let gl, W, H, FW = 0, FH = 0, V, manifest;
-  let texA, texB, texC, texD, texStretch = null, triVao;
+  let texA, texB, texC, texD, texV, texStretch = null, triVao;
   let progs = {}, fboScene = null, texScene = null, texChart = null, fboReduce = null;
   let fboLinear = null, fboParams = null, flatSize = [0, 0];
   // SGGX pyramid of the brushed field (lod.glsl): the atlas of every level, a scratch target for
@@ -398,6 +398,7 @@
     gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texC); gl.uniform1i(p.u("uStateC"), 2);
     gl.activeTexture(gl.TEXTURE3); gl.bindTexture(gl.TEXTURE_2D, texStretch); gl.uniform1i(p.u("uStretch"), 3);
     gl.activeTexture(gl.TEXTURE4); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texD); gl.uniform1i(p.u("uStateD"), 4);
+    gl.activeTexture(gl.TEXTURE9); gl.bindTexture(gl.TEXTURE_2D_ARRAY, texV); gl.uniform1i(p.u("uStateV"), 9);
     for (let i = 0; i < 4; ++i) gl.uniform1i(p.u("uLod" + i), 5 + i);  // units 5-8 (bindLod), never a state's
     gl.uniform1i(p.u("uTerms"), manifest.terms ? 1 : 0);
     gl.uniform1f(p.u("uMaskingMu0"), manifest.maskingMu0);
@@ -938,7 +939,7 @@
                  ks: readTarget(1, [0, 1, 2], FW, FH), sigma_y: readTarget(1, [3], FW, FH),
                  basis: readTarget(2, [0, 1, 2, 3], FW, FH),
                  masking: readTarget(3, [0], FW, FH), multiscatter: readTarget(3, [1], FW, FH),
-                 lobe2: readTarget(3, [2], FW, FH) };
+                 lobe2: readTarget(3, [2], FW, FH), valid: readTarget(3, [3], FW, FH) };
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     return st;
   };
@@ -1024,10 +1025,10 @@
     if (!gl) fail("WebGL2 is not available");
     if (!gl.getExtension("EXT_color_buffer_float")) fail("EXT_color_buffer_float is not available");
     const get = async (u, kind) => { const r = await fetch(u); if (!r.ok) fail(u + ": HTTP " + r.status); return r[kind](); };
-    const [man, bin, common, renderMain, paramsMain, sceneSrc, postSrc, lodSrc] = await Promise.all([
+    const [man, bin, common, renderMain, paramsMain, sceneSrc, postSrc, lodSrc, validBin] = await Promise.all([
       get("api/manifest.json", "json"), get("api/states.bin", "arrayBuffer"),
       get("common.glsl", "text"), get("render.glsl", "text"), get("params.glsl", "text"),
-      get("scene.glsl", "text"), get("post.glsl", "text"), get("lod.glsl", "text")]);
+      get("scene.glsl", "text"), get("post.glsl", "text"), get("lod.glsl", "text"), get("api/valid.bin", "arrayBuffer")]);
     manifest = man; W = man.width; H = man.height;
     manifest.measured = Array.isArray(man.measured) ? man.measured : man.states.slice();
     manifest.maxField = man.maxField || 2048;
@@ -1040,6 +1041,16 @@
     texA = floatTexArray(all.subarray(0, plane));
     texB = floatTexArray(all.subarray(plane, 2 * plane));
     texC = floatTexArray(all.subarray(2 * plane, 3 * plane));
+    // validity (1 valid, 0 invalid) per state texel: the texture filter leaves invalid texels out
+    const valid = new Uint8Array(validBin);
+    if (valid.length !== NSTATES * H * W) fail("valid.bin has the wrong size");
+    texV = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D_ARRAY, texV);
+    gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+    gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, gl.R8, W, H, NSTATES, 0, gl.RED, gl.UNSIGNED_BYTE, valid.map((x) => (x ? 255 : 0)));
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
     // light-transport terms (masking s, multiscatter m, lobe2 w), only where the textures have
     // them; else a 1-texel placeholder the shaders never read (uTerms = 0: plain eq. 5)
     manifest.terms = !!man.terms;
@@ -1090,8 +1101,11 @@
     api.reset(manifest.measured.includes(manifest.states[DEFAULT_STATE]) ? DEFAULT_STATE : manifest.measured[0]);
     frame();
     const nm = manifest.measured.length;
+    const bad = Object.entries(man.invalid || {}).filter(([, n]) => n > 0);
     say(W + "x" + H + " texels, " + (nm === NSTATES ? NSTATES + " states" : nm + " of " + NSTATES + " states (" +
-        manifest.measured.join(", ") + "; the others blended from them)") + " on the " + ui.object + "; drag to brush, right-drag or shift-drag to orbit");
+        manifest.measured.join(", ") + "; the others blended from them)") + " on the " + ui.object +
+        (bad.length ? "; invalid texels " + bad.map(([k, n]) => k + " " + n).join(", ") + " (left out of the filter)" : "") +
+        "; drag to brush, right-drag or shift-drag to orbit");
     api.ready = true;
   }
   start().catch((e) => { if (!api.error) { api.error = String(e); say("error: " + e, true); } });
