@@ -71,7 +71,7 @@ def main(argv=None):
     for k, t in best.items():
         name = k if k.startswith("floor") else f"pilefit fit --preset {k}"
         print(f"{name}: {t:.2f} s wall (shortest of {args.repeat})")
-    print(f"fast / balanced: {best['fast'] / best['balanced']:.2f}")
+    print(f"fast / balanced: {best['fast'] / best['balanced']:.3f}")
     print("one process: imports, first fit (kernels loaded, set-up), second fit (s)")
     for preset in ("fast", "balanced"):
         r = subprocess.run([sys.executable, "-c", _SPLIT, args.btf, preset], check=True, capture_output=True, text=True)

@@ -174,21 +174,22 @@ def _interrupt_handlers():
 def run():
     """The ``pilefit`` program: :func:`main`, then exit with its status.
 
-    After Ctrl-C the process ends with ``os._exit``, once the outputs are cleaned up (the
-    temporary files went with the unwinding) and the streams flushed: numba's worker threads may
-    still be inside the interrupted parallel kernel, and a normal interpreter shutdown under
-    them can crash (SIGSEGV) instead of exiting 130.
+    The process ends with ``os._exit`` once :func:`main` has returned and the streams are
+    flushed: every output is complete by then (written to a temporary name and renamed, or
+    cleaned up on an error), and pilefit registers no exit handlers. This skips the interpreter's
+    teardown of numba's and LLVM's objects, about 0.1 s of every command (0.95 -> 0.83 s for
+    ``pilefit fit --preset fast`` of a 24 x 24 BTF, measured), and after Ctrl-C it is needed:
+    numba's worker threads may still be inside the interrupted parallel kernel, and a normal
+    interpreter shutdown under them can crash (SIGSEGV) instead of exiting 130.
     """
     _interrupt_handlers()
     status = main()
-    if status == EXIT_INTERRUPTED:
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
-        os._exit(status)
-    sys.exit(status)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # guard: a closed pipe (pilefit info | head) or stream
+            pass
+    os._exit(int(status or 0))
 
 
 if __name__ == "__main__":

@@ -49,7 +49,6 @@ import math
 import numpy as np
 from numba import njit, prange
 from scipy import sparse
-from scipy.ndimage import gaussian_filter
 from scipy.sparse.linalg import spsolve
 
 from .refine import MIN_VIEW_GAIN, refine_view_shifts
@@ -57,7 +56,42 @@ from .sampling import _tap, view_images
 from .taps import RegistrationError, view_shifts
 from .visibility import visible_views
 
-__all__ = ["estimate_height", "estimate_memory", "local_contrast", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
+__all__ = ["estimate_height", "estimate_memory", "local_contrast", "gaussian_smooth", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
+
+
+def gaussian_smooth(a, sigma, wrap):
+    """Gaussian filter of the last two axes of ``a`` (..., h, w): float64, the same shape.
+
+    The filter of ``scipy.ndimage.gaussian_filter`` (its kernel: ``exp(-x^2 / (2 sigma^2))`` for
+    ``|x| <= int(4 sigma + 0.5)``, normalised; separable, rows then columns), written here because
+    the parallax detection of every ``pilefit fit`` would otherwise import SciPy's ndimage for
+    it (about 45 ms of a ~1 s fast fit). ``wrap``: periodic (else the border texel repeats, scipy's
+    ``mode='nearest'``). ``sigma <= 0``: ``a`` unchanged. One image at a time: the memory beyond
+    the result is a few images.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    out = a.copy()
+    if not sigma > 0:
+        return out
+    r = int(4.0 * float(sigma) + 0.5)
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / float(sigma)) ** 2)
+    k /= k.sum()
+    h, w = a.shape[-2:]
+    rows = np.arange(-r, h + r) % h if wrap else np.clip(np.arange(-r, h + r), 0, h - 1)
+    cols = np.arange(-r, w + r) % w if wrap else np.clip(np.arange(-r, w + r), 0, w - 1)
+    flat = out.reshape(-1, h, w)
+    for img in flat:  # in place, image by image
+        p = img[rows]
+        acc = np.zeros((h, w))
+        for j, kj in enumerate(k):  # taps in order: the same sum for every texel
+            acc += kj * p[j:j + h]
+        p = acc[:, cols]
+        acc = np.zeros((h, w))
+        for j, kj in enumerate(k):
+            acc += kj * p[:, j:j + w]
+        img[...] = acc
+    return out
 
 
 def cost_volume(norm, t, zs, window, wrap, seen=None):
@@ -77,12 +111,11 @@ def cost_volume(norm, t, zs, window, wrap, seen=None):
     (Z, h, w)   the variance over the (voting) views of ``norm[v]`` at ``X - z t_v``, averaged
     over the window.
     """
-    mode = "wrap" if wrap else "nearest"
     out = np.empty((len(zs),) + norm.shape[1:])
     for i, z in enumerate(zs):
         c = (_view_spread(norm, t, float(z), wrap) if seen is None
              else _view_spread_masked(norm, t, float(z), wrap, np.ascontiguousarray(seen)))
-        out[i] = gaussian_filter(c, window, mode=mode) if window > 0 else c
+        out[i] = gaussian_smooth(c, window, wrap) if window > 0 else c
     return out
 
 
@@ -193,10 +226,9 @@ def local_contrast(images, sigma, wrap):
     imgs = np.asarray(images, dtype=np.float64)
     floor = 1e-6 * np.maximum(np.abs(imgs).reshape(len(imgs), -1).max(axis=1), 1e-300)
     log = np.log(np.maximum(imgs, floor[:, None, None]))  # guard: zeros and negatives (noise) clamped
-    mode = "wrap" if wrap else "nearest"
-    mean = gaussian_filter(log, (0, sigma, sigma), mode=mode)
+    mean = gaussian_smooth(log, sigma, wrap)
     dev = log - mean
-    return dev / np.sqrt(gaussian_filter(dev * dev, (0, sigma, sigma), mode=mode) + 1e-6)
+    return dev / np.sqrt(gaussian_smooth(dev * dev, sigma, wrap) + 1e-6)
 
 
 def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1, window=0.5,

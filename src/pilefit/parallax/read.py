@@ -146,6 +146,14 @@ class RegisteredBTF:
         L, V = len(src.lights), len(src.views)
         v = rows // L
         n = np.arange(len(t))[:, None]
+        if src.colour_model == 0 and self._whole.all():
+            # every view copied (weights 1, 0, 0, 0): each pair's value is its tap texel's own, the
+            # same dot product as through blended_coefficients (1 x SxV is SxV exactly), without
+            # gathering the (texel, view) coefficient vectors first
+            idx, _ = self.taps(t)
+            used, local = np.unique(idx[..., 0], return_inverse=True)
+            raw = src.decode_at(used, local.reshape(idx.shape[:2])[n, v], rows)
+            return src.finish(raw, f"{what} (registered)")
         if src.colour_model == 0:  # linear: blend the coefficients per (texel, view), then one dot per pair
             raw = src.decode_at(None, n * V + v, rows, coefficients=self.blended_coefficients(t))
             return src.finish(raw, f"{what} (registered)")
