@@ -82,7 +82,7 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 3)
     axes[0].imshow(tonemap(mit, exposure))
-    axes[0].set_title(f"Mitsuba 3, pilefit_sggx, bilinear ({spp} spp)")
+    axes[0].set_title(f"Mitsuba 3, bilinear ({spp} spp)")
     axes[1].imshow(tonemap(ref, exposure))
     axes[1].set_title("pilefit render (eq. 5, trilinear)")
     im = axes[2].imshow(diff, cmap="magma", vmin=0, vmax=max(0.05, float(np.nanpercentile(diff, 99))))
