@@ -31,7 +31,10 @@ def test_interrupt_and_memory_error_are_messages(monkeypatch, texture, tmp_path,
 
 
 _SLEEPER = """
-import sys, time
+import signal, sys, time
+# Ctrl-C as a terminal delivers it: a parent started in the background (nohup, `cmd &` in a
+# script) hands its children SIGINT ignored, and Python then installs no handler
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import pilefit.fit
 from pilefit.atomic import atomic_path
 from pilefit.cli import main

@@ -396,11 +396,24 @@ def test_deferred_interrupt_holds_ctrl_c_until_the_block_ends():
     """A SIGINT inside the block is held (the block finishes) and raised right after it."""
     from pilefit.interrupt import deferred_interrupt
 
-    done = []
-    with pytest.raises(KeyboardInterrupt):
+    # Python's handler, as in a terminal: a test run started in the background inherits SIGINT
+    # ignored, and deferred_interrupt then (rightly) raises nothing
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with deferred_interrupt():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the handler runs here: held, not raised
+                done.append(True)
+        assert done == [True]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        # ignored: held and dropped, the block still runs to its end
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         with deferred_interrupt():
             os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)  # the handler runs here: held, not raised
+            time.sleep(0.05)
             done.append(True)
-    assert done == [True]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert done == [True, True] and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
