@@ -36,7 +36,8 @@ import numpy as np
 from .rotations import quat_to_matrix
 from .terms import TERM_CHANNELS, TERM_MAX, TERMS_MAX, terms_of
 
-__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "TERM_KEYS", "check_params", "flatten", "unflatten", "predict"]
+__all__ = ["COMPONENT_COUNTS", "MODEL_KEYS", "TERM_KEYS", "check_params", "valid_texels", "flatten", "unflatten",
+           "predict"]
 
 #: Number of components of each key of the model (scalars: absent).
 COMPONENT_COUNTS = {"kd": 3, "ks": 3, "basis": 4, "sigma": 2}
@@ -49,6 +50,15 @@ TERM_KEYS = ("masking", "multiscatter", "lobe2", "terms")
 
 #: Tolerance on the quaternion norm (float32 storage, half precision excluded).
 _NORM_TOL = 1e-3
+
+
+def valid_texels(params):
+    """(H, W) bool: the texels a texture marks valid (``valid != 0``; every texel where it has no
+    ``valid`` channel). ``H, W`` from ``kd``."""
+    H, W = np.asarray(params["kd"]).shape[:2]
+    if "valid" not in params:
+        return np.ones((H, W), dtype=bool)
+    return np.asarray(params["valid"]).reshape(H, W) != 0
 
 
 def check_params(params, where="params", require=MODEL_KEYS, valid_only=True, unit_basis=True, grid=False):

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..params import valid_texels
+
 __all__ = ["FALLBACK", "invalid_texels", "with_fallback", "invalid_summary"]
 
 #: The values written for an invalid texel: the fit's fallback (``docs/textures.md``, ``valid``).
@@ -19,11 +21,9 @@ FALLBACK = {"kd": (0.0, 0.0, 0.0), "ks": (0.0, 0.0, 0.0), "basis": (0.0, 0.0, 0.
 
 
 def invalid_texels(tex):
-    """(H, W) bool: ``valid == 0`` (none where the texture has no ``valid`` channel)."""
-    H, W = np.asarray(tex["kd"]).shape[:2]
-    if "valid" not in tex:
-        return np.zeros((H, W), dtype=bool)
-    return np.asarray(tex["valid"]).reshape(H, W) == 0
+    """(H, W) bool: ``valid == 0`` (none where the texture has no ``valid`` channel;
+    :func:`pilefit.params.valid_texels`)."""
+    return ~valid_texels(tex)
 
 
 def with_fallback(tex, bad, where="texture"):

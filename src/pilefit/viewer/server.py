@@ -56,6 +56,7 @@ import numpy as np
 
 from ..brush import DEFAULT_RADIUS, load_some_states, stack_states
 from ..model import interpolate_params
+from ..params import valid_texels
 from ..states import STATES
 from ..terms import LOBE2_EXPONENT, MASKING_MU0, MULTISCATTER_MAX, TERM_NAMES, terms_of
 from . import scene
@@ -136,17 +137,10 @@ def pack_terms(states):
     return np.ascontiguousarray(out)
 
 
-def valid_mask(params):
-    """(H, W) bool: the texels of a params dict that a filter may average (``valid != 0``; all
-    texels where the dict has no ``valid``)."""
-    shape = np.asarray(params["kd"]).shape[:2]
-    return np.asarray(params["valid"]).reshape(shape) != 0 if "valid" in params else np.ones(shape, bool)
-
-
 def pack_valid(states):
     """The validity of eight params dicts for ``/api/valid.bin``: uint8 (8, H, W), 1 valid, 0 not
-    (:func:`valid_mask`). The viewer's texture filter leaves out the texels marked 0."""
-    return np.ascontiguousarray(np.stack([valid_mask(p) for p in states]).astype(np.uint8))
+    (:func:`pilefit.params.valid_texels`). The viewer's texture filter leaves out the texels marked 0."""
+    return np.ascontiguousarray(np.stack([valid_texels(p) for p in states]).astype(np.uint8))
 
 
 def fill_states(states):
@@ -178,7 +172,7 @@ def fill_states(states):
             if key in a and key in b:
                 p[key] = (1 - t) * np.asarray(a[key], np.float64) + t * np.asarray(b[key], np.float64)
         if "valid" in a or "valid" in b:  # a blended texel is valid where both of its sources are
-            p["valid"] = (valid_mask(a) & valid_mask(b)).astype(np.float32)
+            p["valid"] = (valid_texels(a) & valid_texels(b)).astype(np.float32)
         out[k] = p
     return out, [STATES[k] for k in have]
 
