@@ -28,18 +28,9 @@ uniform highp sampler2D uLod0;
 uniform highp sampler2D uLod1;
 uniform highp sampler2D uLod2;
 uniform highp sampler2D uLod3;
-uniform int uLevels;                 // levels of the pyramid (level 0 = the field)
-uniform int uLevelRow[MAX_LEVELS];   // first atlas row of each level
-
-// Texel shape of level l: ceil-halved l times (pilefit.lod.level_shapes).
-ivec2 levelSize(int l) {
-    ivec2 s = uFieldSize;
-    for (int i = 0; i < MAX_LEVELS; ++i) {
-        if (i >= l) break;
-        s = (s + 1) / 2;
-    }
-    return s;
-}
+uniform int uLevels;                   // levels of the pyramid (level 0 = the field)
+uniform int uLevelRow[MAX_LEVELS];     // first atlas row of each level
+uniform ivec2 uLevelSize[MAX_LEVELS];  // (w, h) of each level, ceil-halved (pilefit.lod.level_shapes)
 
 #if defined(MOMENTS) || defined(DOWN)
 layout(location = 0) out vec4 out0;
@@ -70,7 +61,7 @@ void main() {
 uniform int uLevel;  // the level written (>= 1)
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-    ivec2 child = levelSize(uLevel - 1);
+    ivec2 child = uLevelSize[uLevel - 1];
     int row = uLevelRow[uLevel - 1];
     vec4 s0 = vec4(0.0), s1 = vec4(0.0), s2 = vec4(0.0), s3 = vec4(0.0);
     for (int dy = 0; dy < 2; ++dy) {
@@ -135,7 +126,7 @@ void decomposeS(mat3 S, out mat3 R, out vec2 sigma) {
 // Adds the footprint means of level-l texel t (wrapped or clamped into the level), times w.
 void addTap(inout vec4 m0, inout vec4 m1, inout vec4 m2, inout vec4 m3, ivec2 t, int l, float w) {
     if (!(w > 0.0)) return;
-    ivec2 size = levelSize(l);
+    ivec2 size = uLevelSize[l];
     t.x = uWrap.x == 1 ? (t.x % size.x + size.x) % size.x : clamp(t.x, 0, size.x - 1);
     t.y = uWrap.y == 1 ? (t.y % size.y + size.y) % size.y : clamp(t.y, 0, size.y - 1);
     ivec2 lo = t * (1 << l);

@@ -290,15 +290,20 @@
   const VS_TRI = "#version 300 es\nvoid main() { vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));" +
     " gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0); }\n";
 
-  // Float texture array (w x h x layers): RGBA by default, RGB for the light-transport terms.
-  function floatTexArray(data, rgb, w, h, layers) {
+  // Texture array (w x h x layers, default the states' W x H x 8), nearest lookups, rows packed.
+  function texArray(data, internal, format, type, w, h, layers) {
     const t = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D_ARRAY, t);
     gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, rgb ? gl.RGB32F : gl.RGBA32F, w || W, h || H, layers || NSTATES, 0,
-                  rgb ? gl.RGB : gl.RGBA, gl.FLOAT, data);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);  // byte rows of any width (the validity)
+    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, internal, w || W, h || H, layers || NSTATES, 0, format, type, data);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
     return t;
+  }
+  // Float texture array: RGBA by default, RGB for the light-transport terms.
+  function floatTexArray(data, rgb, w, h, layers) {
+    return texArray(data, rgb ? gl.RGB32F : gl.RGBA32F, rgb ? gl.RGB : gl.RGBA, gl.FLOAT, w, h, layers);
   }
   function tex2d(internal, w, h) {
     const t = gl.createTexture();
@@ -432,8 +437,10 @@
   }
 
   function setLodUniforms(p) {
-    gl.uniform1i(p.u("uLevels"), lodRows.length);
+    const shapes = lodShapes();
+    gl.uniform1i(p.u("uLevels"), shapes.length);
     gl.uniform1iv(p.u("uLevelRow"), new Int32Array(16).map((_, i) => (i < lodRows.length ? lodRows[i] : 0)));
+    gl.uniform2iv(p.u("uLevelSize"), new Int32Array(32).map((_, i) => (i < 2 * shapes.length ? shapes[i >> 1][i & 1] : 1)));
   }
 
   // The atlas on units 5-8 (null: unbound, while the atlas itself is drawn into).
@@ -456,8 +463,8 @@
       if (lodAtlas) { gl.deleteFramebuffer(lodAtlas); lodAtlas.texs.forEach((t) => gl.deleteTexture(t)); }
       if (lodScratch) { gl.deleteFramebuffer(lodScratch); lodScratch.texs.forEach((t) => gl.deleteTexture(t)); }
       lodAtlas = makeFbo(FW, rows, 4, false);
-      lodScratch = makeFbo(Math.max(1, shapes[Math.min(1, shapes.length - 1)][0]),
-                           Math.max(1, shapes[Math.min(1, shapes.length - 1)][1]), 4, false);
+      const [sw, sh] = shapes[Math.min(1, shapes.length - 1)];  // level 1, the largest one built from another
+      lodScratch = makeFbo(sw, sh, 4, false);
     }
     bindLod(null);
     gl.bindFramebuffer(gl.FRAMEBUFFER, lodAtlas);
@@ -491,13 +498,16 @@
     lodBuiltFor = lodKey();
   }
 
+  // The pyramid of the field as it is now: rebuilt only when what it is built from changed.
+  function ensurePyramid() { if (lodBuiltFor !== lodKey()) buildPyramid(); }
+
   // The scene in linear radiance (+ chart) into fboScene.
   function drawScene() {
     ensureCanvasTargets();
     const obj = objects[ui.object];
     const p = obj.kind === "sphere" ? progs.sphere : progs.mesh;
     const filtered = ui.filter === "trilinear";
-    if (filtered && lodBuiltFor !== lodKey()) buildPyramid();
+    if (filtered) ensurePyramid();
     gl.bindFramebuffer(gl.FRAMEBUFFER, fboScene);
     setMaterial(p, fboScene.w, fboScene.h);
     gl.uniform1i(p.u("uFilter"), filtered ? 1 : 0);
@@ -889,7 +899,7 @@
   // Level l of the pyramid as it is now (built first if stale): per texel the footprint sums of
   // lod.glsl's four targets, rows from row 0: {width, height, data: [w * h * 16]} (target-major per texel).
   api.readPyramid = function (l) {
-    if (lodBuiltFor !== lodKey()) buildPyramid();
+    ensurePyramid();
     const shapes = lodShapes();
     if (!(Number.isInteger(l) && l >= 0 && l < shapes.length)) throw new Error("level 0-" + (shapes.length - 1));
     const [w, h] = shapes[l];
@@ -1044,13 +1054,7 @@
     // validity (1 valid, 0 invalid) per state texel: the texture filter leaves invalid texels out
     const valid = new Uint8Array(validBin);
     if (valid.length !== NSTATES * H * W) fail("valid.bin has the wrong size");
-    texV = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D_ARRAY, texV);
-    gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
-    gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
-    gl.texImage3D(gl.TEXTURE_2D_ARRAY, 0, gl.R8, W, H, NSTATES, 0, gl.RED, gl.UNSIGNED_BYTE, valid.map((x) => (x ? 255 : 0)));
-    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
+    texV = texArray(valid.map((x) => (x ? 255 : 0)), gl.R8, gl.RED, gl.UNSIGNED_BYTE);
     // light-transport terms (masking s, multiscatter m, lobe2 w), only where the textures have
     // them; else a 1-texel placeholder the shaders never read (uTerms = 0: plain eq. 5)
     manifest.terms = !!man.terms;
