@@ -5,7 +5,9 @@ Run: ``.venv/bin/python benchmarks/bench_pyramid.py [--pairs P] [--truth EXR] [-
 For every level 1-4 of :func:`pilefit.lod.build_pyramid` and each texture, the median over the
 level's valid texels of the angular PSNR (:func:`pilefit.lod_measure.pyramid_psnr`: the pyramid texel's
 eq. 5 BTF values ``f cos_i`` against the mean of its footprint's level-0 values, on ``P`` seeded
-light-view pairs of the Dome 1 sampling, 151 x 151 pairs in all), for the SGGX pyramid and for the
+light-view pairs of the Dome 1 sampling, 151 x 151 pairs in all), for the SGGX pyramid (the moments,
+``method="sggx"``), the fitted one (``method="fit"``: each texel refitted to its footprint on 256
+cosine-weighted pairs that are not the Dome 1 pairs) and for the
 naive one (quaternions sign-aligned, averaged and normalised, sigmas averaged:
 ``method="naive"``), and their difference. Then the time to build the whole pyramid (best of 3,
 one core) of a 64 x 64 and a 512 x 512 texture.
@@ -65,7 +67,7 @@ def main():
     ap.add_argument("--variants", action="store_true", help="also the other scales and weights of S")
     a = ap.parse_args()
     wi, wo = dome1_pairs(a.pairs, seed=0)
-    variants = {"sggx": {}, "naive": {"method": "naive"}}
+    variants = {"sggx": {}, "fit": {"method": "fit"}, "naive": {"method": "naive"}}
     if a.variants:
         variants.update({"trace/ks": {"scale": "trace"}, "unit_n/ks": {"scale": "unit_n"},
                          "det/uniform": {"weight": "uniform"}, "unit_n/uniform": {"scale": "unit_n", "weight": "uniform"}})
@@ -77,14 +79,14 @@ def main():
             ps = pyramid_psnr(build_pyramid(p, levels=4, **kw), wi, wo, reference=f0)
             med[label] = [float(np.nanmedian(x)) for x in ps[1:]]
         print(f"\n{name}")
-        print("level  " + "  ".join(f"{k:>14s}" for k in med) + "  sggx - naive")
+        print("level  " + "  ".join(f"{k:>14s}" for k in med) + "  sggx - naive  fit - naive")
         for lvl in range(len(med["sggx"])):
             print(f"{lvl + 1:5d}  " + "  ".join(f"{v[lvl]:14.2f}" for v in med.values())
-                  + f"  {med['sggx'][lvl] - med['naive'][lvl]:12.2f}")
+                  + f"  {med['sggx'][lvl] - med['naive'][lvl]:12.2f}  {med['fit'][lvl] - med['naive'][lvl]:11.2f}")
     print("\nbuilding the whole pyramid (best of 3, one core)")
     for n in (64, 512):
         p = synthetic_params(n, n, "center_right", seed=0)
-        for label, kw in (("sggx", {}), ("naive", {"method": "naive"})):
+        for label, kw in (("sggx", {}), ("fit", {"method": "fit"}), ("naive", {"method": "naive"})):
             t = best_time(lambda: build_pyramid(p, **kw), repeat=3)
             print(f"  {n}x{n} {label:6s} {t:8.4f} s")
 

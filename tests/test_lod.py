@@ -173,3 +173,96 @@ def test_render_cli_filter(tmp_path, synthetic_truth):
         assert main(["render", str(tex), "-o", str(tmp_path / f"{f}.png"), "--size", "8", "--filter", f]) == 0
         assert (tmp_path / f"{f}.png").exists()
     assert main(["render", str(tex), "-o", str(tmp_path / "s.png"), "--geometry", "sphere", "--size", "16"]) == 0
+
+
+# --------------------------------------------------------------------------- the fitted pyramid
+
+
+def test_fitted_pyramid_of_a_uniform_texture_is_the_texture():
+    # the moments are exact there: the refit finds nothing better and keeps them
+    p = _uniform(6, 6)
+    for lv in build_pyramid(p, method="fit")[1:]:
+        np.testing.assert_allclose(lv["ks"], 0.3, rtol=1e-5)
+        np.testing.assert_allclose(lv["kd"], 0.02, rtol=1e-5)
+        np.testing.assert_allclose(lv["sigma"], np.broadcast_to([0.3, 0.7], lv["sigma"].shape), atol=1e-5)
+        np.testing.assert_allclose(np.abs(np.sum(lv["basis"] * p["basis"][0, 0], -1)), 1, atol=1e-6)
+
+
+def test_fitted_pyramid_beats_the_moments_and_stays_canonical(synthetic_truth):
+    wi, wo = dome1_pairs(300, seed=0)
+    sggx = build_pyramid(synthetic_truth, levels=3)
+    fit = build_pyramid(synthetic_truth, levels=3, method="fit")
+    ps = [np.nanmedian(x) for x in pyramid_psnr(sggx, wi, wo)[1:]]
+    pf = [np.nanmedian(x) for x in pyramid_psnr(fit, wi, wo)[1:]]
+    # measured 16 x 16: +2.4 to +3.9 dB per level (the refit pairs are not these Dome 1 pairs)
+    assert min(np.subtract(pf, ps)) > 1.5, (pf, ps)
+    for lv in fit[1:]:
+        assert is_canonical(lv).all()
+        assert lv["basis"].dtype == np.float32 and np.all(np.isfinite(lv["sigma"])) and np.all(lv["ks"] >= 0)
+    # level 0 is the texture itself, the caller's arrays are not written
+    assert fit[0]["ks"] is synthetic_truth["ks"] or np.array_equal(fit[0]["ks"], synthetic_truth["ks"])
+    np.testing.assert_array_equal(build_pyramid(synthetic_truth, levels=3)[2]["sigma"], sggx[2]["sigma"])
+
+
+def test_fitted_pyramid_is_the_same_whatever_the_band(synthetic_truth, monkeypatch):
+    import pilefit.lod_fit as lod_fit
+
+    ref = build_pyramid(synthetic_truth, method="fit")
+    monkeypatch.setattr(lod_fit, "BAND_LEVELS", 1)  # bands of 2 rows instead of 16: the same numbers
+    other = build_pyramid(synthetic_truth, method="fit")
+    for a, b in zip(ref, other):
+        for k in ("kd", "ks", "basis", "sigma", "valid"):
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_fitted_pyramid_excludes_invalid_texels(synthetic_truth):
+    p = {k: np.array(v, copy=True) for k, v in synthetic_truth.items() if k in ("kd", "ks", "basis", "sigma")}
+    p["valid"] = np.ones(p["sigma"].shape[:2], np.float32)
+    p["valid"][3:6, 2:9] = 0
+    q = {k: v.copy() for k, v in p.items()}
+    q["ks"][3:6, 2:9] = 50.0  # what an invalid texel holds does not matter
+    q["sigma"][3:6, 2:9] = 7.0
+    a, b = build_pyramid(p, method="fit"), build_pyramid(q, method="fit")
+    for la, lb in zip(a[1:], b[1:]):
+        for k in ("kd", "ks", "basis", "sigma", "valid"):
+            np.testing.assert_array_equal(la[k], lb[k])
+    # a footprint with no valid texel keeps the fallback
+    p["valid"][:] = 0
+    p["valid"][0, 0] = 1
+    lv = build_pyramid(p, method="fit")[1]
+    assert lv["valid"][0, 0] == 1 and lv["valid"][4, 4] == 0 and np.all(lv["ks"][4, 4] == 0)
+
+
+def test_fitted_pyramid_knobs_are_checked(synthetic_truth):
+    from pilefit.lod_fit import refit_pairs
+
+    with pytest.raises(ValueError, match="from_level"):
+        build_pyramid(synthetic_truth, method="fit", fit_from=0)
+    with pytest.raises(ValueError, match="at least 8"):
+        build_pyramid(synthetic_truth, method="fit", fit_pairs=3)
+    # fit_from above the top level: the moments as they are
+    top = build_pyramid(synthetic_truth, method="fit", fit_from=9)
+    np.testing.assert_array_equal(top[1]["sigma"], build_pyramid(synthetic_truth)[1]["sigma"])
+    wi, wo = refit_pairs(64, seed=3)
+    assert wi.shape == wo.shape == (64, 3) and np.all(wi[:, 2] > 0) and np.all(wo[:, 2] > 0)
+    np.testing.assert_allclose(np.linalg.norm(wi, axis=1), 1)
+    assert not np.array_equal(wi, wo)
+
+
+@pytest.mark.slow  # ~15 s: two 64 x 64 real crops, 1000 Dome 1 pairs
+def test_fitted_pyramid_claims_on_the_real_fits(alcantara_fits):
+    # the must-show of benchmarks/bench_pyramid.py: >= 35 dB median at levels 1-4 on the real fits,
+    # >= 6 dB above the naive pyramid (measured 35.6-47.3 dB, 11.7-15.4 dB above naive)
+    from pilefit.btf.synth import fits_to_params
+    from pilefit.lod_measure import _predict_grid
+
+    wi, wo = dome1_pairs(1000, seed=0)
+    for name, crop in (("top_left", (0, 0, 64, 64)), ("bottom_right", (40, 40, 64, 64))):
+        p = fits_to_params(alcantara_fits[name], crop=crop)
+        f0 = _predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
+        med = {m: [float(np.nanmedian(x)) for x in pyramid_psnr(build_pyramid(p, levels=4, method=m), wi, wo,
+                                                                 reference=f0)[1:]]
+               for m in ("fit", "sggx", "naive")}
+        assert min(med["fit"]) >= 35, (name, med)
+        assert min(np.subtract(med["fit"], med["naive"])) >= 6, (name, med)
+        assert min(np.subtract(med["fit"], med["sggx"])) >= 1.5, (name, med)

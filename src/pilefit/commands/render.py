@@ -83,6 +83,9 @@ def register(sub):
                    help="texture lookup: trilinear in the SGGX level-of-detail pyramid (default: no aliasing where "
                         "a pixel covers many texels; the same image as nearest at one texel per pixel) or nearest "
                         "(the texel under the pixel's centre)")
+    p.add_argument("--pyramid", choices=("fit", "sggx"), default="fit",
+                   help="with --filter trilinear: fit (default: each level's lobe refitted to the footprint it "
+                        "covers, the closest one lobe) or sggx (the averaged SGGX matrices, faster to build)")
     p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops, -64 to 64 (default 0)")
     p.add_argument("--tonemap", choices=("clamp", "reinhard"), default="clamp",
                    help="radiance to 8 bits: clamp at 1 (default) or reinhard x / (1 + x), then sRGB")
@@ -130,7 +133,7 @@ def run(args):
               f"-> {args.output}")
         return 0
     if args.geometry == "plane":
-        img = render.render_flat(params, wi, wo, size=args.size, filter=args.filter)
+        img = render.render_flat(params, wi, wo, size=args.size, filter=args.filter, pyramid=args.pyramid)
     else:
         light = wi
         if args.point_light:
@@ -142,7 +145,8 @@ def run(args):
         env = _environment(args.environment) if args.environment else None
         size = SPHERE_SIZE if args.size is None else args.size
         if args.geometry == "sphere":  # texture repeats as the exported sphere.xml
-            img, _ = render.render_sphere(params, light, wo, size, env, tiles=SPHERE_TILES, filter=args.filter)
+            img, _ = render.render_sphere(params, light, wo, size, env, tiles=SPHERE_TILES, filter=args.filter,
+                                          pyramid=args.pyramid)
         else:
             if not args.mesh:
                 raise ValueError("--geometry mesh needs --mesh FILE")
@@ -153,7 +157,7 @@ def run(args):
                 mesh = pv.read(args.mesh)
             except Exception as exc:  # PyVista raises many types for unreadable files
                 raise ValueError(f"{args.mesh}: not a readable mesh ({exc})") from None
-            img, _ = render.render_mesh(params, mesh, light, wo, size, env, filter=args.filter)
+            img, _ = render.render_mesh(params, mesh, light, wo, size, env, filter=args.filter, pyramid=args.pyramid)
     render.write_png(args.output, render.tonemap(img, args.exposure, args.tonemap))
     print(f"{args.output}: {img.shape[1]}x{img.shape[0]}, max radiance {float(img.max()):.4g}")
     return 0

@@ -15,7 +15,7 @@ from ..lod import build_pyramid
 from ..params import COMPONENT_COUNTS, check_params
 from ..terms import lobe2_sigma, terms_of
 
-__all__ = ["FILTERS", "texture_params", "pyramid_params"]
+__all__ = ["FILTERS", "PYRAMIDS", "PYRAMID_METHOD", "texture_params", "pyramid_params"]
 
 
 def texture_params(params):
@@ -48,15 +48,25 @@ def _check_filter(filter):
         raise ValueError(f"unknown texture filter {filter!r} ({', '.join(FILTERS)})")
 
 
-def pyramid_params(params):
-    """Kernel arrays of every level of the SGGX pyramid of a texture (:func:`pilefit.lod.build_pyramid`).
+#: The pyramid the trilinear filter looks up (:func:`pilefit.lod.build_pyramid`'s ``method``):
+#: ``"fit"``, each level's lobe refitted to its footprint (the most accurate; ``"sggx"``, the
+#: moments alone, builds 30x faster: docs/textures.md, "Level of detail").
+PYRAMID_METHOD = "fit"
+PYRAMIDS = ("fit", "sggx")
+
+
+def pyramid_params(params, method=PYRAMID_METHOD):
+    """Kernel arrays of every level of the SGGX pyramid of a texture (:func:`pilefit.lod.build_pyramid`
+    with ``method``, ``"fit"`` or ``"sggx"``).
 
     Returns ``(arrays, shapes)``: ``arrays`` as :func:`texture_params`, the levels' texels
     concatenated row by row, level 0 first (:func:`pilefit.lod.level_offsets`); ``shapes`` the
     levels' ``(h, w)``.
     """
+    if method not in PYRAMIDS:
+        raise ValueError(f"unknown pyramid {method!r} ({', '.join(PYRAMIDS)})")
     texture_params(params)  # the one check, naming the key, before the pyramid
-    pyr = build_pyramid(params)
+    pyr = build_pyramid(params, method=method)
     keys = [k for k in pyr[0] if k not in ("valid", "terms")]
     cat = {k: np.concatenate([np.reshape(np.asarray(lv[k], dtype=np.float64), (1, -1) + np.shape(lv[k])[2:])
                               for lv in pyr], axis=1) for k in keys}

@@ -22,7 +22,7 @@ from ..kernels import brdf_from_lobe, quat_to_matrix_into, specular_value
 from ..lod import screen_lod, trilinear_taps
 from ..terms_kernels import brdf_with_terms, specular_mixed, terms_factors
 from .environment import environment_samples
-from .lookup import _check_filter, _filtered, pyramid_params, texture_params
+from .lookup import PYRAMID_METHOD, _check_filter, _filtered, pyramid_params, texture_params
 
 __all__ = ["direction", "render_flat", "render_sphere", "render_mesh", "render_memory"]
 
@@ -153,7 +153,7 @@ def _unit(v, name):
     return v / np.linalg.norm(v)
 
 
-def render_flat(params, light, view, size=None, filter="nearest"):
+def render_flat(params, light, view, size=None, filter="nearest", pyramid=PYRAMID_METHOD):
     """The flat patch as the BTF saw it: orthographic, one texel per pixel (figures 8, 9).
 
     Parameters
@@ -172,6 +172,9 @@ def render_flat(params, light, view, size=None, filter="nearest"):
         pixel's footprint, ``lod = log2(max(W / width, H / height))``, linear between them
         (:func:`pilefit.lod.trilinear_taps`, edges clamped); the radiance of the 8 taps is
         blended. At one texel per pixel both filters give the same image.
+    pyramid : {"fit", "sggx"}
+        ``trilinear`` only: the pyramid's ``method`` (:data:`pilefit.render.lookup.PYRAMID_METHOD`,
+        ``"fit"``: each level's lobe refitted to its footprint; ``"sggx"``: the moments).
 
     Returns
     -------
@@ -207,7 +210,7 @@ def render_flat(params, light, view, size=None, filter="nearest"):
         texel = (np.minimum(np.floor(Y.ravel()), H - 1) * W + np.minimum(np.floor(X.ravel()), W - 1)).astype(np.int64)
         out = shade(p, texel)
     else:
-        pp, shapes = pyramid_params(params)
+        pp, shapes = pyramid_params(params, pyramid)
         lod = np.full(N, np.log2(max(W / w_px, H / h_px)))
         idx, wts = trilinear_taps(shapes, X.ravel(), Y.ravel(), lod, wrap=False)
         out = _filtered(lambda t: shade(pp, t), idx, wts)
@@ -268,11 +271,11 @@ def _shade_pixels(p, texel, frame, P, light, v, environment, env_max_size):
     return out
 
 
-def _shade_trilinear(params, xs, ys, mask, period, frame, P, light, v, environment, env_max_size):
+def _shade_trilinear(params, xs, ys, mask, period, frame, P, light, v, environment, env_max_size, pyramid):
     """:func:`_shade_pixels` with the trilinear lookup in the pyramid: ``xs, ys`` the level-0 texel
     coordinates of the pixels of ``mask`` (in its order), ``period`` their repeat in ``x`` (and
     ``y``, or None) for the image-space differences."""
-    pp, shapes = pyramid_params(params)
+    pp, shapes = pyramid_params(params, pyramid)
     X = np.zeros(mask.shape)
     Y = np.zeros(mask.shape)
     X[mask], Y[mask] = xs, ys
@@ -282,7 +285,8 @@ def _shade_trilinear(params, xs, ys, mask, period, frame, P, light, v, environme
 
 
 def render_sphere(params, light=None, view=(0.0, 0.0, 1.0), size=256, environment=None,
-                  tiles=(1, 1), env_max_size=64, filter="nearest"):
+                  tiles=(1, 1), env_max_size=64, filter="nearest",
+                  pyramid=PYRAMID_METHOD):
     """A textured unit sphere, orthographic camera, one (or more) lights.
 
     Parameters
@@ -301,6 +305,7 @@ def render_sphere(params, light=None, view=(0.0, 0.0, 1.0), size=256, environmen
         pyramid (:func:`pilefit.lod.build_pyramid`) looked up trilinearly (repeating) with the
         footprint of each pixel from the image-space differences of its texel coordinates
         (:func:`pilefit.lod.screen_lod`); the radiance of the 8 taps is blended.
+    pyramid : {"fit", "sggx"}   the pyramid's ``method``, as :func:`render_flat`.
 
     Returns
     -------
@@ -329,7 +334,7 @@ def render_sphere(params, light=None, view=(0.0, 0.0, 1.0), size=256, environmen
     if filter == "trilinear":
         xs, ys = phi / (2 * np.pi) * W * tiles[0], theta / np.pi * H * tiles[1]
         out = _shade_trilinear(params, xs, ys, mask, (W * tiles[0], None), frame, P, light, v, environment,
-                               env_max_size)
+                               env_max_size, pyramid)
     else:
         col = np.floor(phi / (2 * np.pi) * W * tiles[0]).astype(np.int64) % W
         row = np.floor(theta / np.pi * H * tiles[1]).astype(np.int64) % H
@@ -377,7 +382,8 @@ def _rasterize(px, py, depth, tris, size, tri_id, bary):
 
 
 def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, environment=None,
-                tiles=(1, 1), env_max_size=64, filter="nearest"):
+                tiles=(1, 1), env_max_size=64, filter="nearest",
+                pyramid=PYRAMID_METHOD):
     """A UV-mapped PyVista mesh under the same lights as :func:`render_sphere`.
 
     The mesh is triangulated, scaled to fit the image (orthographic camera looking at its
@@ -447,7 +453,7 @@ def render_mesh(params, mesh, light=None, view=(0.0, 0.0, 1.0), size=256, enviro
     if filter == "trilinear":
         out = _shade_trilinear(params, uv[:, 0] * W * tiles[0], (1 - uv[:, 1]) * H * tiles[1], mask,
                                (W * tiles[0], H * tiles[1]), frame,
-                               P, light, v, environment, env_max_size)
+                               P, light, v, environment, env_max_size, pyramid)
     else:
         col = np.floor(uv[:, 0] * W * tiles[0]).astype(np.int64) % W
         row = np.floor((1 - uv[:, 1]) * H * tiles[1]).astype(np.int64) % H
