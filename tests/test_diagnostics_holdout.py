@@ -47,16 +47,26 @@ def test_state_summary_holdout_known_numbers():
     assert b["psnr_holdout_median_db"] == "nan" and float(b["holdout_measured_share"]) == 0
 
 
-def _panel_quadrants(img, x0, x1):
-    """Mean luminance of the top, bottom, left and right halves of the map drawn between image
-    columns x0 and x1 (its box: the non-white pixels below the title and the map's label)."""
+def _runs(idx):
+    """Runs of consecutive integers in ``idx`` (sorted), longest first."""
+    return sorted(np.split(idx, np.nonzero(np.diff(idx) > 1)[0] + 1), key=len, reverse=True)
+
+
+def _map_quadrants(img):
+    """Per map drawn (left to right), the mean luminance of its top, bottom, left and right halves.
+
+    A map's box: the longest run of rows that are mostly inked (the title lines and the maps'
+    labels are sparse text), and in those rows the runs of inked columns wider than 100 pixels
+    (the colour bar is narrower)."""
     lum = img[..., :3].mean(-1)
-    rows = slice(190, 700)
-    ys, xs = np.nonzero(lum[rows, x0:x1] < 0.95)
-    y0, y1, xa, xb = ys.min() + 190, ys.max() + 190, xs.min() + x0, xs.max() + x0
-    box = lum[y0:y1 + 1, xa:xb + 1]
-    h, w = box.shape
-    return box[:h // 2].mean(), box[-(h // 2):].mean(), box[:, :w // 2].mean(), box[:, -(w // 2):].mean()
+    ink = lum < 0.95
+    ys = _runs(np.nonzero(ink.mean(1) > 0.5)[0])[0]
+    out = []
+    for xs in sorted((r for r in _runs(np.nonzero(ink[ys].mean(0) > 0.9)[0]) if len(r) > 100), key=lambda r: r[0]):
+        box = lum[ys[0]:ys[-1] + 1, xs[0]:xs[-1] + 1]
+        h, w = box.shape
+        out.append((box[:h // 2].mean(), box[-(h // 2):].mean(), box[:, :w // 2].mean(), box[:, -(w // 2):].mean()))
+    return out
 
 
 def test_psnr_map_draws_the_holdout_map_beside(tmp_path):
@@ -73,11 +83,12 @@ def test_psnr_map_draws_the_holdout_map_beside(tmp_path):
     # both halves below the title carry the coloured maps (magma: not grey)
     for half in (img[200:600, 150:700, :3], img[200:600, 740:1200, :3]):
         assert np.ptp(half, axis=-1).max() > 0.3
-    # left panel (x < 720): the fit map, bright on top; right panel (720-1220, the colour bar
-    # beyond): the held-out map, bright on the left (magma: a high PSNR is light)
-    top, bottom, left, right = _panel_quadrants(img, 0, 720)
+    # exactly two maps: on the left the fit's, bright on top; on the right the held-out one, bright
+    # on the left (magma: a high PSNR is light)
+    fit_map, held_map = _map_quadrants(img)
+    top, bottom, left, right = fit_map
     assert top - bottom > 0.4 and abs(left - right) < 0.1
-    top, bottom, left, right = _panel_quadrants(img, 720, 1220)
+    top, bottom, left, right = held_map
     assert left - right > 0.4 and abs(top - bottom) < 0.1
     page = (tmp_path / "two.html").read_text()
     assert "held-out: median" in page and "fit minus held-out: mean" in page

@@ -44,6 +44,31 @@ def _top_view(plotter, zoom=1.0):
     plotter.camera.zoom(zoom)
 
 
+def _framed_view(plotter, box, window, frame):
+    """Look straight down (parallel projection) so that ``box = (x0, x1, y0, y1)`` (scene units)
+    fills the window's ``frame = (left, right, bottom, top)`` (fractions) as far as its aspect
+    allows, centred there. Returns the fractions ``(left, right, bottom, top)`` the box covers."""
+    x0, x1, y0, y1 = box
+    fl, fr, fb, ft = frame
+    wpx, hpx = window
+    s = max((x1 - x0) / ((fr - fl) * wpx), (y1 - y0) / ((ft - fb) * hpx))  # scene units per pixel
+    cx = 0.5 * (x0 + x1) - (0.5 * (fl + fr) - 0.5) * wpx * s
+    cy = 0.5 * (y0 + y1) - (0.5 * (fb + ft) - 0.5) * hpx * s
+    plotter.view_xy()
+    plotter.enable_parallel_projection()
+    plotter.reset_camera()
+    cam = plotter.camera
+    dist = max(cam.distance, 1.0)
+    cam.focal_point = (cx, cy, 0.0)
+    cam.position = (cx, cy, dist)
+    cam.up = (0.0, 1.0, 0.0)
+    cam.parallel_scale = 0.5 * hpx * s
+    plotter.reset_camera_clipping_range()
+    half_w, half_h = 0.5 * (x1 - x0) / (s * wpx), 0.5 * (y1 - y0) / (s * hpx)
+    mx, my = 0.5 * (fl + fr), 0.5 * (fb + ft)
+    return mx - half_w, mx + half_w, my - half_h, my + half_h
+
+
 def _psnr_line(name, p):
     """'name: median .. dB, 5th percentile .. dB, ..% of texels above 20 dB' over the finite texels."""
     fin = p[np.isfinite(p)]
@@ -107,6 +132,12 @@ def plot_psnr_map(params, path, background=None, html=None, window_size=None, st
     if held is not None and int(np.sum(~np.isfinite(held))) > nodata:
         lines.append(f"{int(np.sum(~np.isfinite(held)))} texels without a held-out PSNR (grey)")
     plotter = new_plotter(window_size)
+    # the maps below the title block (about 17 px per line) and left of the colour bar
+    top = 1.0 - (17 * (len(lines) + (bg is not None)) + 52) / window_size[1]
+    frame = _framed_view(plotter, (-0.5, len(maps) * W + (len(maps) - 1) * gap - 0.5, -0.5, H - 0.5), window_size,
+                         (0.03, 0.82, 0.04, top))
+    bar = dict(_scalar_bar("PSNR (dB)", "%.1f"), position_x=min(frame[1] + 0.02, 0.88), position_y=frame[2],
+               height=frame[3] - frame[2])
     try:
         for k, m in enumerate(maps):
             x0 = k * (W + gap)
@@ -120,7 +151,7 @@ def plot_psnr_map(params, path, background=None, html=None, window_size=None, st
                 plotter.add_mesh(under, scalars="grey", rgb=True, show_scalar_bar=False, lighting=False)
             plotter.add_mesh(plane, scalars="PSNR (dB)", cmap="magma", clim=(lo, hi), nan_color="#9a9a9a",
                              opacity=0.65 if bg is not None else 1.0, lighting=False, show_scalar_bar=k == 0,
-                             scalar_bar_args=_scalar_bar("PSNR (dB)", "%.1f"))
+                             scalar_bar_args=bar)
         if held is not None:
             # a point label starts at its point: at the left edge of each map, just above it
             plotter.add_point_labels(np.array([[-0.5, H + 0.5, 0.0], [W + gap - 0.5, H + 0.5, 0.0]]),
@@ -130,7 +161,6 @@ def plot_psnr_map(params, path, background=None, html=None, window_size=None, st
         if bg is not None:
             lines.append(f"beneath: {background if isinstance(background, str) else 'image'} luminance in grey")
         add_title(plotter, lines)
-        _top_view(plotter, 0.92 if held is None else 1.35)
         write_scene(plotter, path, html, title, lines[1:])
     finally:
         plotter.close()
