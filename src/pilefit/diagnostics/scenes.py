@@ -307,12 +307,16 @@ def plot_tangent_field(params, path, stride=None, background="ks", html=None, wi
         arrow = pv.Arrow(start=(-0.5, 0.0, 0.0), direction=(1.0, 0.0, 0.0), scale=1.0, tip_length=0.35,
                          tip_radius=0.12, shaft_radius=0.04)
         glyphs = pts.glyph(orient="vec", scale="len", factor=0.9 * stride, geom=arrow)
+        # the texture below the title (3 lines) and above the legend, left of the colour bar
+        frame = _framed_view(plotter, (-0.5, W - 0.5, -0.5, H - 0.5), window_size,
+                             (0.03, 0.76, 0.09, 1.0 - 130 / window_size[1]))
+        bar = dict(_scalar_bar("tangent azimuth (deg)\n0 = +x, 90 = +y", "%.0f"),
+                   position_x=min(frame[1] + 0.08, 0.88), position_y=frame[2], height=frame[3] - frame[2])
         plotter.add_mesh(glyphs, scalars="tangent azimuth (deg)", cmap="hsv", clim=(0, 360), lighting=False,
-                         scalar_bar_args=_scalar_bar("tangent azimuth (deg)\n0 = +x, 90 = +y", "%.0f"))
+                         scalar_bar_args=bar)
         plotter.add_legend([["red tint: " + _RED_TINT_TEXT.split(": ", 1)[1], "#e06060"]], bcolor="white",
                            border=True, loc="lower left", size=(0.75, 0.04), face="rectangle")
         add_title(plotter, lines[:2] + lines[4:])
-        _top_view(plotter, 0.9)
         write_scene(plotter, path, html, title, lines[1:])
     finally:
         plotter.close()
