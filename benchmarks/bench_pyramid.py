@@ -6,7 +6,7 @@ For every level 1-4 of :func:`pilefit.lod.build_pyramid` and each texture, the m
 level's valid texels of the angular PSNR (:func:`pilefit.lod_measure.pyramid_psnr`: the pyramid texel's
 eq. 5 BTF values ``f cos_i`` against the mean of its footprint's level-0 values, on ``P`` seeded
 light-view pairs of the Dome 1 sampling, 151 x 151 pairs in all), for the SGGX pyramid (the moments,
-``method="sggx"``), the fitted one (``method="fit"``: each texel refitted to its footprint on 256
+``method="sggx"``), the fitted one (:func:`pilefit.lod_fit.fitted_pyramid`: each texel refitted to its footprint on 256
 cosine-weighted pairs that are not the Dome 1 pairs) and for the
 naive one (quaternions sign-aligned, averaged and normalised, sigmas averaged:
 ``method="naive"``), and their difference. Then the time to build the whole pyramid (best of 3,
@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 from pilefit.bench import best_time  # noqa: E402
 from pilefit.btf.synth import fits_to_params, synthetic_params, synthesize_dataset  # noqa: E402
 from pilefit.lod import build_pyramid  # noqa: E402
+from pilefit.lod_fit import fitted_pyramid  # noqa: E402
 from pilefit.lod_measure import _predict_grid, dome1_pairs, pyramid_psnr  # noqa: E402
 from pilefit.textures import read_texture  # noqa: E402
 
@@ -60,6 +61,13 @@ def textures(truth):
     return out
 
 
+def _build(p, levels, kw):
+    """The pyramid of a variant: ``{"method": "fit"}`` is :func:`pilefit.lod_fit.fitted_pyramid`."""
+    if kw.get("method") == "fit":
+        return fitted_pyramid(p, levels=levels)
+    return build_pyramid(p, levels=levels, **kw)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=1000, help="light-view pairs drawn from Dome 1 (default 1000)")
@@ -76,7 +84,7 @@ def main():
         f0 = _predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
         med = {}
         for label, kw in variants.items():
-            ps = pyramid_psnr(build_pyramid(p, levels=4, **kw), wi, wo, reference=f0)
+            ps = pyramid_psnr(_build(p, 4, kw), wi, wo, reference=f0)
             med[label] = [float(np.nanmedian(x)) for x in ps[1:]]
         print(f"\n{name}")
         print("level  " + "  ".join(f"{k:>14s}" for k in med) + "  sggx - naive  fit - naive")
@@ -87,7 +95,7 @@ def main():
     for n in (64, 512):
         p = synthetic_params(n, n, "center_right", seed=0)
         for label, kw in (("sggx", {}), ("fit", {"method": "fit"}), ("naive", {"method": "naive"})):
-            t = best_time(lambda: build_pyramid(p, **kw), repeat=3)
+            t = best_time(lambda: _build(p, None, kw), repeat=3)
             print(f"  {n}x{n} {label:6s} {t:8.4f} s")
 
 

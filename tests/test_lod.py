@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pilefit.lod import build_pyramid, footprint_mean, level_shapes, sggx_decompose, sggx_matrices, trilinear_taps
+from pilefit.lod_fit import fitted_pyramid, pyramid
 from pilefit.lod_measure import dome1_pairs, pyramid_psnr
 from pilefit.post import is_canonical
 from pilefit.rotations import quat_to_matrix
@@ -181,7 +182,7 @@ def test_render_cli_filter(tmp_path, synthetic_truth):
 def test_fitted_pyramid_of_a_uniform_texture_is_the_texture():
     # the moments are exact there: the refit finds nothing better and keeps them
     p = _uniform(6, 6)
-    for lv in build_pyramid(p, method="fit")[1:]:
+    for lv in fitted_pyramid(p)[1:]:
         np.testing.assert_allclose(lv["ks"], 0.3, rtol=1e-5)
         np.testing.assert_allclose(lv["kd"], 0.02, rtol=1e-5)
         np.testing.assert_allclose(lv["sigma"], np.broadcast_to([0.3, 0.7], lv["sigma"].shape), atol=1e-5)
@@ -191,7 +192,7 @@ def test_fitted_pyramid_of_a_uniform_texture_is_the_texture():
 def test_fitted_pyramid_beats_the_moments_and_stays_canonical(synthetic_truth):
     wi, wo = dome1_pairs(300, seed=0)
     sggx = build_pyramid(synthetic_truth, levels=3)
-    fit = build_pyramid(synthetic_truth, levels=3, method="fit")
+    fit = fitted_pyramid(synthetic_truth, levels=3)
     ps = [np.nanmedian(x) for x in pyramid_psnr(sggx, wi, wo)[1:]]
     pf = [np.nanmedian(x) for x in pyramid_psnr(fit, wi, wo)[1:]]
     # measured 16 x 16: +2.4 to +3.9 dB per level (the refit pairs are not these Dome 1 pairs)
@@ -207,9 +208,9 @@ def test_fitted_pyramid_beats_the_moments_and_stays_canonical(synthetic_truth):
 def test_fitted_pyramid_is_the_same_whatever_the_band(synthetic_truth, monkeypatch):
     import pilefit.lod_fit as lod_fit
 
-    ref = build_pyramid(synthetic_truth, method="fit")
+    ref = fitted_pyramid(synthetic_truth)
     monkeypatch.setattr(lod_fit, "BAND_LEVELS", 1)  # bands of 2 rows instead of 16: the same numbers
-    other = build_pyramid(synthetic_truth, method="fit")
+    other = fitted_pyramid(synthetic_truth)
     for a, b in zip(ref, other):
         for k in ("kd", "ks", "basis", "sigma", "valid"):
             np.testing.assert_array_equal(a[k], b[k])
@@ -222,14 +223,14 @@ def test_fitted_pyramid_excludes_invalid_texels(synthetic_truth):
     q = {k: v.copy() for k, v in p.items()}
     q["ks"][3:6, 2:9] = 50.0  # what an invalid texel holds does not matter
     q["sigma"][3:6, 2:9] = 7.0
-    a, b = build_pyramid(p, method="fit"), build_pyramid(q, method="fit")
+    a, b = fitted_pyramid(p), fitted_pyramid(q)
     for la, lb in zip(a[1:], b[1:]):
         for k in ("kd", "ks", "basis", "sigma", "valid"):
             np.testing.assert_array_equal(la[k], lb[k])
     # a footprint with no valid texel keeps the fallback
     p["valid"][:] = 0
     p["valid"][0, 0] = 1
-    lv = build_pyramid(p, method="fit")[1]
+    lv = fitted_pyramid(p)[1]
     assert lv["valid"][0, 0] == 1 and lv["valid"][4, 4] == 0 and np.all(lv["ks"][4, 4] == 0)
 
 
@@ -237,11 +238,11 @@ def test_fitted_pyramid_knobs_are_checked(synthetic_truth):
     from pilefit.lod_fit import refit_pairs
 
     with pytest.raises(ValueError, match="from_level"):
-        build_pyramid(synthetic_truth, method="fit", fit_from=0)
+        fitted_pyramid(synthetic_truth, fit_from=0)
     with pytest.raises(ValueError, match="at least 8"):
-        build_pyramid(synthetic_truth, method="fit", fit_pairs=3)
+        fitted_pyramid(synthetic_truth, fit_pairs=3)
     # fit_from above the top level: the moments as they are
-    top = build_pyramid(synthetic_truth, method="fit", fit_from=9)
+    top = fitted_pyramid(synthetic_truth, fit_from=9)
     np.testing.assert_array_equal(top[1]["sigma"], build_pyramid(synthetic_truth)[1]["sigma"])
     wi, wo = refit_pairs(64, seed=3)
     assert wi.shape == wo.shape == (64, 3) and np.all(wi[:, 2] > 0) and np.all(wo[:, 2] > 0)
@@ -260,7 +261,7 @@ def test_fitted_pyramid_claims_on_the_real_fits(alcantara_fits):
     for name, crop in (("top_left", (0, 0, 64, 64)), ("bottom_right", (40, 40, 64, 64))):
         p = fits_to_params(alcantara_fits[name], crop=crop)
         f0 = _predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
-        med = {m: [float(np.nanmedian(x)) for x in pyramid_psnr(build_pyramid(p, levels=4, method=m), wi, wo,
+        med = {m: [float(np.nanmedian(x)) for x in pyramid_psnr(pyramid(p, m, levels=4), wi, wo,
                                                                  reference=f0)[1:]]
                for m in ("fit", "sggx", "naive")}
         assert min(med["fit"]) >= 35, (name, med)

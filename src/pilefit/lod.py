@@ -35,8 +35,8 @@ the first valid child and normalised, and the sigmas, level by level from the pr
 against the supersampled reference (``docs/textures.md``, section *Level of detail*) with
 :mod:`pilefit.lod_measure`.
 
-Every function is a pure function on arrays (NumPy only; ``method="fit"`` calls the fit's solver,
-:mod:`pilefit.lod_fit`).
+Every function is a pure function on arrays (NumPy only; the refit of each level to its footprint,
+which calls the fit's solver, is :mod:`pilefit.lod_fit`).
 """
 
 from __future__ import annotations
@@ -216,7 +216,7 @@ def _fallback(level, ok, dtype):
     return level
 
 
-def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks", fit_from=1, fit_pairs=256, seed=0):
+def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"):
     """The level-of-detail pyramid of a texture: level 0 and its successive 2 x 2 box reductions.
 
     Parameters
@@ -228,13 +228,10 @@ def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"
         Other keys are ignored.
     levels : int, optional
         The most levels above 0 to build (default: down to 1 x 1, :func:`level_shapes`).
-    method : {"sggx", "fit", "naive"}
+    method : {"sggx", "naive"}
         ``"sggx"`` (default): the SGGX-correct filtering of the module docstring, every level
-        the exact box average of level 0 over its footprint. ``"fit"``: the same, then each
-        texel of the levels ``>= fit_from`` refitted to the mean of its footprint's level-0
-        BTF values on ``fit_pairs`` seeded light-view pairs (:mod:`pilefit.lod_fit`: the
-        closest single lobe; 2.5-4.5 dB above ``"sggx"`` on the real fits at levels 2-4, at
-        the cost of the fit). ``"naive"``: each level from the
+        the exact box average of level 0 over its footprint (:func:`pilefit.lod_fit.fitted_pyramid`
+        then refits each texel's lobe to its footprint). ``"naive"``: each level from the
         previous one, quaternions sign-aligned to the first valid child, averaged and
         normalised, sigmas averaged (the baseline of ``benchmarks/bench_pyramid.py``).
     scale : {"det", "trace", "unit_n"}
@@ -242,10 +239,6 @@ def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"
     weight : {"ks", "uniform"}
         The weight of each texel's ``S`` in the mean: the luminance of its ``ks`` (default) or
         1 (``"sggx"`` only).
-    fit_from, fit_pairs, seed : int
-        ``"fit"`` only: the lowest refitted level (>= 1), the light-view pairs per texel (>= 8)
-        and their seed (:func:`pilefit.lod_fit.refit_levels`).
-
     Returns
     -------
     list of dict, level 0 first, shapes :func:`level_shapes`: each with ``kd``, ``ks``
@@ -260,8 +253,8 @@ def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"
         If a model key is missing, of the wrong component count or not on an ``(H, W)`` grid
         (:func:`pilefit.params.check_params`), or ``method`` is unknown.
     """
-    if method not in ("sggx", "fit", "naive"):
-        raise ValueError(f"unknown pyramid method {method!r} (sggx, fit, naive)")
+    if method not in ("sggx", "naive"):
+        raise ValueError(f"unknown pyramid method {method!r} (sggx, naive)")
     shape = check_params(params, where="pyramid input", valid_only=True, unit_basis=False, grid=True)
     shapes = level_shapes(shape)
     if levels is not None:
@@ -314,10 +307,6 @@ def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"
             bits = _box_or(bits, shp)
             level["terms"] = bits.astype(np.float64)
         pyramid.append(_fallback(level, okl, dtype))
-    if method == "fit":
-        from .lod_fit import refit_levels  # deferred: the fit's solver (numba) only for this method
-
-        refit_levels(pyramid, from_level=fit_from, n_pairs=fit_pairs, seed=seed)
     return pyramid
 
 

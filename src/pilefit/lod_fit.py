@@ -5,7 +5,7 @@ mixture, Heitz et al. 2015). The mean ``S`` is the natural SGGX of a mixture of 
 *volumes*, but eq. 5 divides each lobe's ``D`` by its own projected area, so the BRDF of a
 mixture of surface lobes is not the BRDF of their mean ``S``: on the real Alcantara fits the
 moments' lobe points up to a few degrees off the mixture's peak at footprints of 8 x 8 texels
-and more (``benchmarks/bench_pyramid.py``). ``method="fit"`` keeps the moments as the start and
+and more (``benchmarks/bench_pyramid.py``). :func:`fitted_pyramid` keeps the moments as the start and
 fits each texel of levels ``>= from_level`` with the fit's own solver
 (:func:`pilefit.fit.core.fit_pairs`, eq. 5, Levenberg-Marquardt, ``ks`` and ``kd`` by
 variable projection) to the **mean of its footprint's level-0 BTF values** ``f cos_i`` on
@@ -33,12 +33,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lod import _box_sum, level_shapes, sggx_decompose, sggx_matrices
+from .lod import _box_sum, build_pyramid, level_shapes, sggx_decompose, sggx_matrices
 from .lod_measure import _predict_grid
 
-__all__ = ["REFIT_PAIRS", "refit_pairs", "refit_levels"]
+__all__ = ["REFIT_PAIRS", "refit_pairs", "refit_levels", "fitted_pyramid", "PYRAMID_METHODS", "pyramid"]
 
-#: Light-view pairs per texel of the refit (the knob ``fit_pairs`` of ``build_pyramid``).
+#: Light-view pairs per texel of the refit (the knob ``fit_pairs`` of :func:`fitted_pyramid`).
 REFIT_PAIRS = 256
 
 #: Levels computed in one band of level-0 rows (a band is ``2^BAND_LEVELS`` rows).
@@ -161,3 +161,37 @@ def refit_levels(pyramid, from_level=1, n_pairs=REFIT_PAIRS, seed=0):
         if lvl >= from_level:
             _refit(pyramid[lvl], slice(0, shapes[lvl][0]), s, c, wi, wo, options)
     return pyramid
+
+
+def fitted_pyramid(params, levels=None, fit_from=1, fit_pairs=REFIT_PAIRS, seed=0):
+    """:func:`pilefit.lod.build_pyramid` (the SGGX moments), then each texel of the levels
+    ``>= fit_from`` refitted to its footprint (:func:`refit_levels`).
+
+    Parameters
+    ----------
+    params : dict   a texture's params, as :func:`pilefit.lod.build_pyramid`.
+    levels : int, optional   the most levels above 0 (default: down to 1 x 1).
+    fit_from : int >= 1   the lowest refitted level.
+    fit_pairs : int >= 8   light-view pairs per texel (:func:`refit_pairs`).
+    seed : int   of the pairs.
+
+    Returns
+    -------
+    list of dict, as :func:`pilefit.lod.build_pyramid` (the same keys, shapes and dtypes; every
+    level canonical).
+    """
+    return refit_levels(build_pyramid(params, levels=levels), from_level=fit_from, n_pairs=fit_pairs, seed=seed)
+
+
+#: The pyramids :func:`pyramid` builds: ``"fit"`` (:func:`fitted_pyramid`), ``"sggx"`` (the
+#: moments, :func:`pilefit.lod.build_pyramid`) and ``"naive"`` (a real-time engine's).
+PYRAMID_METHODS = ("fit", "sggx", "naive")
+
+
+def pyramid(params, method="fit", levels=None):
+    """The pyramid of ``method`` (:data:`PYRAMID_METHODS`) of a texture."""
+    if method not in PYRAMID_METHODS:
+        raise ValueError(f"unknown pyramid method {method!r} ({', '.join(PYRAMID_METHODS)})")
+    if method == "fit":
+        return fitted_pyramid(params, levels=levels)
+    return build_pyramid(params, levels=levels, method=method)

@@ -2,7 +2,7 @@
 
 * :func:`texture_params` -- a params dict flattened and checked for the shading loops of
   :mod:`pilefit.render.shade` (the light-transport channels with it when the texture has them);
-* :func:`pyramid_params` -- the same for every level of the pyramid (:func:`pilefit.lod.build_pyramid`);
+* :func:`pyramid_params` -- the same for every level of the pyramid (:func:`pilefit.lod_fit.pyramid`);
 * :data:`FILTERS` -- ``nearest`` and ``trilinear``; :func:`_filtered` blends the radiance of the
   trilinear taps (:func:`pilefit.lod.trilinear_taps`).
 """
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..lod import build_pyramid
 from ..params import COMPONENT_COUNTS, check_params
 from ..terms import lobe2_sigma, terms_of
 
@@ -48,7 +47,7 @@ def _check_filter(filter):
         raise ValueError(f"unknown texture filter {filter!r} ({', '.join(FILTERS)})")
 
 
-#: The pyramid the trilinear filter looks up (:func:`pilefit.lod.build_pyramid`'s ``method``):
+#: The pyramid the trilinear filter looks up (:func:`pilefit.lod_fit.pyramid`'s ``method``):
 #: ``"fit"``, each level's lobe refitted to its footprint (the most accurate; ``"sggx"``, the
 #: moments alone, builds 30x faster: docs/textures.md, "Level of detail").
 PYRAMID_METHOD = "fit"
@@ -56,7 +55,7 @@ PYRAMIDS = ("fit", "sggx")
 
 
 def pyramid_params(params, method=PYRAMID_METHOD):
-    """Kernel arrays of every level of the SGGX pyramid of a texture (:func:`pilefit.lod.build_pyramid`
+    """Kernel arrays of every level of the SGGX pyramid of a texture (:func:`pilefit.lod_fit.pyramid`
     with ``method``, ``"fit"`` or ``"sggx"``).
 
     Returns ``(arrays, shapes)``: ``arrays`` as :func:`texture_params`, the levels' texels
@@ -66,7 +65,9 @@ def pyramid_params(params, method=PYRAMID_METHOD):
     if method not in PYRAMIDS:
         raise ValueError(f"unknown pyramid {method!r} ({', '.join(PYRAMIDS)})")
     texture_params(params)  # the one check, naming the key, before the pyramid
-    pyr = build_pyramid(params, method=method)
+    from ..lod_fit import pyramid  # deferred: the refit's imports (the fit's solver) only for a pyramid
+
+    pyr = pyramid(params, method)
     keys = [k for k in pyr[0] if k not in ("valid", "terms")]
     cat = {k: np.concatenate([np.reshape(np.asarray(lv[k], dtype=np.float64), (1, -1) + np.shape(lv[k])[2:])
                               for lv in pyr], axis=1) for k in keys}
