@@ -239,6 +239,7 @@ def build_pyramid(params, levels=None, method="sggx", scale=S_SCALE, weight="ks"
     weight : {"ks", "uniform"}
         The weight of each texel's ``S`` in the mean: the luminance of its ``ks`` (default) or
         1 (``"sggx"`` only).
+
     Returns
     -------
     list of dict, level 0 first, shapes :func:`level_shapes`: each with ``kd``, ``ks``

@@ -73,7 +73,7 @@ def refit_pairs(n_pairs=REFIT_PAIRS, seed=0):
 
 
 def _fit_options():
-    """The fit's options for the refit: ``balanced``, RGB, one band at a time."""
+    """The fit's options for the refit: ``balanced``, RGB (each channel's ks and kd fitted)."""
     from .fit.options import resolve_options
 
     return resolve_options("balanced", {"mode": "rgb"})
@@ -100,12 +100,10 @@ def _refit(level, rows, sums, count, wi, wo, options):
     _, rmse_old = psnr_rmse(ref, grid(start), peak=1.0)
     _, rmse_new = psnr_rmse(ref, grid(new), peak=1.0)
     better = np.isfinite(rmse_new) & (rmse_new < rmse_old) & np.all(np.isfinite(sigma), -1)
-    idx = np.flatnonzero(ok.ravel())[better]
+    take = ok.copy()
+    take[ok] = better  # the texels of the rows whose refit is kept
     for k in _EQ5:
-        a = np.asarray(level[k])
-        flat = a[rows].reshape((-1,) + a.shape[2:])
-        flat[idx] = new[k][better]
-        a[rows] = flat.reshape(a[rows].shape)
+        level[k][rows][take] = new[k][better]  # level[k][rows] is a view (a slice of rows)
 
 
 def refit_levels(pyramid, from_level=1, n_pairs=REFIT_PAIRS, seed=0):

@@ -36,14 +36,6 @@ def _scalar_bar(title, fmt="%.3g", n_labels=5):
             "label_font_size": 12}
 
 
-def _top_view(plotter, zoom=1.0):
-    """Look straight down on the texture plane (x right, y up), parallel projection."""
-    plotter.view_xy()
-    plotter.enable_parallel_projection()
-    plotter.reset_camera()
-    plotter.camera.zoom(zoom)
-
-
 def _framed_view(plotter, box, window, frame):
     """Look straight down (parallel projection) so that ``box = (x0, x1, y0, y1)`` (scene units)
     fills the window's ``frame = (left, right, bottom, top)`` (fractions) as far as its aspect
