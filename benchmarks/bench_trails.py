@@ -15,9 +15,9 @@ within radius / 2 of the stroke (the band; 8-bit sRGB, mean of the channels):
 * the mean absolute pixel change, and its ratio to that standard deviation (the trail reads when
   the ratio is at least 1);
 * the band's mean change (a trail may brighten one part and darken another);
-* the largest change of a pixel farther than radius + 1 texel + its footprint from the stroke
-  (0: nothing outside the stroke changes; with the trilinear filter a pixel's footprint reaches
-  this far).
+* the largest change of a pixel farther than radius + 1 texel + 3 of its footprints from the
+  stroke (0: nothing outside the stroke changes; the trilinear filter's coarser level and its
+  bilinear taps reach this far; the footprint wraps at the field's seam).
 
 First, per fabric, the mean brightness of the default view in each state with the exposure held
 (metered on the first state): whether the states look different.
@@ -47,6 +47,7 @@ def main(argv=None):
     ap.add_argument("--fits", default=str(ROOT.parent / "shared" / "data" / "alcantara-fits"),
                     help="folder of the real fits (top_left.npz, bottom_right.npz); skipped when absent")
     ap.add_argument("--objects", default="plane,sphere,cloth")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the built-in fabric (make run: 0)")
     ap.add_argument("--figure", help="write the before / after screenshots of every case as one PNG")
     a = ap.parse_args(argv)
     objects = a.objects.split(",")
@@ -55,10 +56,10 @@ def main(argv=None):
         built = Path(work) / "suede"
         built.mkdir()
         for s in STATES:
-            p = synthetic_params(64, 64, s, 0, fabric="suede")
+            p = synthetic_params(64, 64, s, a.seed, fabric="suede")
             p["psnr"] = np.full((64, 64), 30.0, np.float32)
             write_texture(built / f"{s}.exr", p)
-        cases.append(("built-in suede (stroke direction)", built, None, None))
+        cases.append((f"built-in suede, seed {a.seed} (stroke direction)", built, None, None))
         fits = Path(a.fits)
         if (fits / "top_left.npz").is_file() and (fits / "bottom_right.npz").is_file():
             real = Path(work) / "real"

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from pilefit.btf.fabric_stats import (autocorrelation, axis_difference, fabric_statistics, ks_contrast,
-                                      lag1_correlation, median_kd_ks_ratio, median_sigma, median_tilt,
+                                      lag1_correlation, log_ks, median_kd_ks_ratio, median_sigma, median_tilt,
                                       streak_direction)
 from pilefit.btf.synth import FABRICS, fits_to_params, synthesize_dataset, synthetic_params
 from pilefit.config_schema import ConfigError, check_section
+from pilefit.rotations import quat_to_matrix
 from pilefit.states import STATES, state_angle
 
 FITS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "alcantara-fits"
@@ -139,12 +140,44 @@ def test_suede_matches_the_real_patches_when_present(suede150):
     for s in ("top_left", "bottom_right"):
         real = fits_to_params(FITS / f"{s}.npz")
         r, m = fabric_statistics(real), fabric_statistics(suede150[s])
+        # what follows from the brushing direction matches the real state of the same name
         for k in ("lag1_columns", "lag1_rows"):
             assert abs(r[k] - m[k]) < 0.1, (s, k, r[k], m[k])
-        assert abs(r["sigma_x"] - m["sigma_x"]) < 0.03 and abs(r["sigma_y"] - m["sigma_y"]) < 0.06, (s, r, m)
         assert abs(r["tilt_deg"] - m["tilt_deg"]) < 2.0, (s, r, m)
-        assert 0.5 < m["kd_ks"] / r["kd_ks"] < 2.0, (s, r, m)
         assert axis_difference(r["streak_deg"], m["streak_deg"]) < 30.0, (s, r, m)
+        assert abs(_mean_lean(real) - _mean_lean(suede150[s])) < 0.015, s
+    # the levels differ from state to state (a seeded draw, not a function of the name): every
+    # state lies within the span of the two real ones, widened by the slack
+    reals = [fabric_statistics(fits_to_params(FITS / f"{s}.npz")) for s in ("top_left", "bottom_right")]
+    for k in ("sigma_x", "sigma_y", "kd_ks"):
+        lo, hi = min(r[k] for r in reals), max(r[k] for r in reals)
+        for s, p in suede150.items():
+            assert _within(fabric_statistics(p)[k], lo, hi), (s, k, lo, hi)
+
+
+def _mean_lean(p):
+    """Length of the mean of the normals' xy: how coherently the pile leans."""
+    R = quat_to_matrix(p["basis"])
+    return float(np.linalg.norm(R[..., :2, 2].reshape(-1, 2).mean(0)))
+
+
+def test_suede_states_are_separate_textures_of_different_levels(suede150):
+    # the real states' log ks luminances are uncorrelated texel by texel (0.01 between top_left
+    # and bottom_right): each suede state draws its own texture
+    for a, b in (("top_left", "bottom_right"), ("center_left", "center_right"), ("top_center", "top_right")):
+        c = np.corrcoef(log_ks(suede150[a]).ravel(), log_ks(suede150[b]).ravel())[0, 1]
+        assert abs(c) < 0.1, (a, b, c)
+    # and its own levels: ks medians and contrasts spread as over the real patches (0.23-0.31
+    # and 0.39-1.34), every state in range
+    st = [fabric_statistics(p) for p in suede150.values()]
+    ks, cv = [x["ks_median"] for x in st], [x["ks_cv"] for x in st]
+    assert max(ks) / min(ks) > 1.15 and all(_within(v, 0.23, 0.31) for v in ks), ks
+    assert max(cv) / min(cv) > 1.3 and all(_within(v, *KS_CV) for v in cv), cv
+    # the same seed and state give the same state; another seed other levels
+    again = synthetic_params(150, 150, "center_left", 0, fabric="suede")
+    assert _digest(again) == _digest(suede150["center_left"])
+    other = fabric_statistics(synthetic_params(150, 150, "center_left", 1, fabric="suede"))
+    assert abs(other["ks_median"] - st[0]["ks_median"]) > 1e-3
 
 
 # --- the statistics in closed form ------------------------------------------------------------

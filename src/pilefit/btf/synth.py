@@ -177,8 +177,15 @@ _SUEDE_CORR = np.array([
     [-0.36, 0.65, 0.32, 0.47, 1.00],
 ])
 #: ``suede``: weight of the fabric's own fields (the same white noise in every state) against
-#: the state's fields in each of the maps above.
-_SUEDE_FABRIC_WEIGHT = 0.9
+#: the state's fields in each of the maps above. 0: each state draws its own texture, as in the
+#: real fits, whose states' log ks luminances are uncorrelated texel by texel (0.01 between
+#: top_left and bottom_right, at most 0.07 at any shift of up to 3 texels).
+_SUEDE_FABRIC_WEIGHT = 0.0
+#: ``suede``: log-normal spread across states of (ks level, ks contrast, kd / ks, sy): the real
+#: states differ (top_left against bottom_right: ks median 0.236 / 0.274, ks contrast 1.34 /
+#: 0.52, kd / ks 0.045 / 0.026, sy 0.579 / 0.648; over the eight patches ks medians 0.23-0.31
+#: and contrasts 0.39-1.34), each state draws its factors from the seed.
+_SUEDE_STATE_SPREAD = np.array([0.08, 0.30, 0.20, 0.03])
 
 
 def _streaks(white, direction, along, across):
@@ -206,14 +213,16 @@ def _suede_params(width, height, state, seed, tilt_deg):
     """``fabric="suede"`` of :func:`synthetic_params` (sizes and state already checked).
 
     Every map derives from fields of :func:`_streaks` elongated along the state's brushing
-    direction; the fabric's white noise is the same in every state (only its streaks turn),
-    mixed with a state's own. Marginals from the real fits (``docs/textures.md``): log ks
-    luminance median log 0.25, 0.45 per unit above and a long dark tail below; log kd median
-    log 0.010, 2.3 per unit below and saturating at ~+2.4 above; sx median 0.40 (log std 0.22),
-    sy median 0.61 (log 0.23 above, 0.33 below) with ``sy >= 1.02 sx``; one chromaticity per
-    texel (log spread 0.0045); normal slopes ``0.08`` against the brushing direction plus a
-    heavy-tailed spread (Gaussian times log-normal); tangent along the texture's y axis turned
-    about the normal by a heavy-tailed angle (~17 deg at the quartiles).
+    direction, from the fabric's white noise (the same in every state, weight
+    :data:`_SUEDE_FABRIC_WEIGHT`) mixed with the state's own; each state scales its levels by
+    its own factors (:data:`_SUEDE_STATE_SPREAD`, drawn from ``seed`` and the state). Marginals
+    from the real fits (``docs/textures.md``), before those factors: log ks luminance median
+    log 0.25, 0.45 per unit above and a long dark tail below; log kd median log 0.009, 2.3 per
+    unit below and saturating at ~+2.4 above; sx median 0.40 (log std 0.22), sy median 0.61
+    (log 0.23 above, 0.33 below) with ``sy >= 1.02 sx``; one chromaticity per texel (log spread
+    0.0045); normal slopes ``0.109`` against the brushing direction plus a heavy-tailed spread
+    (Gaussian times log-normal); tangent along the texture's y axis turned about the normal by
+    a heavy-tailed angle (~17 deg at the quartiles).
     """
     shape = (height, width)
     si = state_index(state)
@@ -224,18 +233,20 @@ def _suede_params(width, height, state, seed, tilt_deg):
     def streaks(rng, k=1.0):
         return _streaks(rng.standard_normal(shape), u, k * _SUEDE_ALONG, k * _SUEDE_ACROSS)
 
+    levels = np.random.default_rng([seed, 200 + si]).standard_normal(4)
+    f_ks, f_contrast, f_kd, f_sy = np.exp(_SUEDE_STATE_SPREAD * levels)
     L = np.linalg.cholesky(_SUEDE_CORR)
     zf = np.tensordot(L, np.stack([streaks(fab) for _ in range(5)]), 1)
     zs = np.tensordot(L, np.stack([streaks(st) for _ in range(5)]), 1)
     w = _SUEDE_FABRIC_WEIGHT
     a_kd, a_ks, a_sx, a_sy, a_spread = w * zf + math.sqrt(1.0 - w * w) * zs
     chroma_field = streaks(fab)
-    lks = np.where(a_ks > 0, 0.45 * a_ks, 0.2 * a_ks - 0.7 * a_ks ** 2)
-    lum_ks = np.clip(0.25 * np.exp(lks), 1e-4, 20.0)
+    lks = f_contrast * np.where(a_ks > 0, 0.45 * a_ks, 0.2 * a_ks - 0.7 * a_ks ** 2)
+    lum_ks = np.clip(0.25 * f_ks * np.exp(lks), 1e-4, 20.0)
     lkd = np.where(a_kd > 0, 2.4 * np.tanh(0.75 * a_kd), 2.3 * a_kd)
-    lum_kd = np.clip(0.010 * np.exp(lkd), 5e-6, 0.25)
+    lum_kd = np.clip(0.0090 * f_ks * f_kd * np.exp(lkd), 5e-6, 0.25)
     sx = np.clip(0.40 * np.exp(0.22 * a_sx), 0.05, 0.9)
-    sy = np.clip(0.61 * np.exp(np.where(a_sy > 0, 0.23, 0.33) * a_sy), 0.08, 3.0)
+    sy = np.clip(0.61 * f_sy * np.exp(np.where(a_sy > 0, 0.23, 0.33) * a_sy), 0.08, 3.0)
     sy = np.maximum(sy, 1.02 * sx)  # stored convention sx <= sy
     chroma = _CHROMA * np.exp(0.0045 * chroma_field[..., None] * np.array([1.0, 0.0, -1.0]))
     chroma = chroma / luminance(chroma)[..., None]
@@ -243,8 +254,8 @@ def _suede_params(width, height, state, seed, tilt_deg):
     k = _SUEDE_ORIENT_SCALE
     d = -u
     e = np.array([-d[1], d[0]])
-    spread = 0.195 * np.exp(1.0 * a_spread)
-    s_along = 0.08 + 0.7 * spread * streaks(st, k)
+    spread = 0.18 * np.exp(1.0 * a_spread)
+    s_along = 0.109 + 0.7 * spread * streaks(st, k)
     s_across = spread * streaks(st, k)
     scale = math.tan(math.radians(tilt_deg)) / math.tan(math.radians(11.5))
     nx = scale * (s_along * d[0] + s_across * e[0])
