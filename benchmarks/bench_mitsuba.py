@@ -14,8 +14,9 @@ texture, exported with ``pilefit export --to mitsuba``:
   footprint; the residual is Monte Carlo noise), plus pilefit's own time at the same size.
 
 ``--figure`` writes Mitsuba's sphere beside pilefit's (tone mapped, same exposure) as a PNG.
-``--convergence`` adds the sphere at 192 x 192 for 16 ... 1024 spp against render_sphere
-supersampled 16 x 16 (the residual should fall toward the reference's own error).
+``--convergence`` adds the sphere at 192 x 192 for 1 ... 1024 spp and each of sphere.xml's
+filters (trilinear, the default; bilinear; nearest) against render_sphere supersampled 16 x 16
+(the residual should fall toward the reference's own error).
 """
 
 from __future__ import annotations
@@ -135,10 +136,14 @@ def main():
                 inner = binary_erosion(m.reshape(n, kk, n, kk).all((1, 3)), iterations=1)
             print(f"convergence, sphere {n} x {n}: reference 4 x 4 vs 16 x 16 supersampled "
                   f"{rel_rmse(refs[4][inner], refs[16][inner]):.4f}")
-            for spp in (16, 64, 256, 1024):
-                scene = mi.load_file(str(tmp / "scene" / "sphere.xml"), spp=spp, resolution=n)
-                img = np.array(mi.render(scene, seed=3))[..., :3]
-                print(f"  {spp:5d} spp: rel. RMSE vs 16 x 16 supersampled {rel_rmse(img[inner], refs[16][inner]):.4f}")
+            print("  rel. RMSE vs 16 x 16 supersampled, per sphere.xml filter:")
+            for spp in (1, 4, 16, 64, 256, 1024):
+                row = []
+                for f in ("trilinear", "bilinear", "nearest"):
+                    scene = mi.load_file(str(tmp / "scene" / "sphere.xml"), spp=spp, resolution=n, filter=f)
+                    img = np.array(mi.render(scene, seed=3))[..., :3]
+                    row.append(f"{f} {rel_rmse(img[inner], refs[16][inner]):.4f}")
+                print(f"  {spp:5d} spp: " + ", ".join(row), flush=True)
 
 
 if __name__ == "__main__":

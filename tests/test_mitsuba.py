@@ -281,6 +281,64 @@ def test_sphere_render_matches_supersampled_pilefit_sphere(tmp_path):
     assert rel_rmse(img[inner], bad.reshape(N, k, N, k, 3).mean((1, 3))[inner]) > 0.15
 
 
+@pytest.mark.slow
+def test_sphere_trilinear_filters_minified_texels(tmp_path):
+    """sphere.xml's default filter, trilinear in the fitted SGGX pyramid, on a minified texture
+    (64 x 64 texels repeated 2 x 1 on a 24 px sphere: about 5 texels per pixel).
+
+    Against the pixels' true average (level 0 alone, ``bilinear``, 2048 spp), measured: 1 spp
+    0.40 against 0.80 for level 0 alone, 4 spp 0.37 / 0.43, 16 spp 0.21 / 0.21, 256 spp 0.055 /
+    0.055 (rel. RMSE, mean of 3 seeds): the pyramid does what one sample per pixel cannot, and
+    the footprint shrinks with ``1 / sqrt(spp)`` so that many samples converge alike. With the
+    footprint of the whole pixel (``spp`` 1 in the plugin) at 1024 spp the image is pilefit
+    render's trilinear one (the same pyramid and level rule), and far from level 0 alone."""
+    use("llvm_ad_rgb")
+    from scipy.ndimage import binary_erosion
+
+    from pilefit.mitsuba.export import export_scene
+    from pilefit.scene_defaults import SPHERE_LIGHT, SPHERE_TILES, SPHERE_VIEW
+
+    p = synthetic_params(64, 64, seed=3)
+    write_texture(tmp_path / "t.exr", p)
+    export_scene(tmp_path / "t.exr", tmp_path / "s")
+    xml, N = tmp_path / "s" / "sphere.xml", 24
+
+    def render(spp, filter, seed=0, path=xml):
+        return np.array(mi.render(mi.load_file(str(path), spp=spp, resolution=N, filter=filter), seed=seed))[..., :3]
+
+    ref = render(2048, "bilinear")
+    inner = binary_erosion(ref.mean(-1) > 0, iterations=2)
+    err = {f: np.mean([rel_rmse(render(1, f, s)[inner], ref[inner]) for s in (1, 2, 3)]) for f in ("trilinear", "bilinear")}
+    assert err["trilinear"] < 0.7 * err["bilinear"], err
+    many = {f: rel_rmse(render(256, f, 1)[inner], ref[inner]) for f in ("trilinear", "bilinear")}
+    assert many["trilinear"] < 1.1 * many["bilinear"], many
+    whole = tmp_path / "s" / "whole.xml"  # the plugin's footprint: the whole pixel
+    whole.write_text(xml.read_text().replace('<integer name="spp" value="$spp"/>', '<integer name="spp" value="1"/>'))
+    assert whole.read_text() != xml.read_text()
+    cpu, _ = render_sphere(p, light=direction(*SPHERE_LIGHT), view=direction(*SPHERE_VIEW), size=N,
+                           tiles=SPHERE_TILES, filter="trilinear")
+    e_tri = rel_rmse(render(1024, "trilinear", path=whole)[inner], cpu[inner])
+    e_level0 = rel_rmse(render(1024, "bilinear")[inner], cpu[inner])
+    print(f"\nminified sphere: 1 spp {err}, 256 spp {many}; against pilefit trilinear: "
+          f"trilinear {e_tri:.3f}, level 0 {e_level0:.3f}")
+    assert e_tri < 0.5 * e_level0, (e_tri, e_level0)
+
+
+def test_trilinear_needs_its_pyramid():
+    pm = use("scalar_rgb")
+    one = {k: bitmap(np.float32(v)[None, None] * np.ones((2, 2, 1), np.float32))
+           for k, v in {"kd": [0.1] * 3, "ks": [0.3] * 3, "sigma": [0.3, 0.5, 1.0], "basis": [0.0] * 3}.items()}
+    with pytest.raises(Exception, match="trilinear.*needs"):
+        mi.load_dict({"type": "pilefit_sggx", **one, "filter": "trilinear"})
+    film = {"film_x": mi.ScalarVector3f(2, 0, 0), "film_y": mi.ScalarVector3f(0, 2, 0), "resolution": 8}
+    with pytest.raises(Exception, match="level 1 of the pyramid lacks"):
+        mi.load_dict({"type": "pilefit_sggx", **one, "filter": "trilinear", "levels": 1, **film})
+    with pytest.raises(Exception, match="filter must be one of"):
+        mi.load_dict({"type": "pilefit_sggx", **one, "filter": "box"})
+    b = mi.load_dict({"type": "pilefit_sggx", **one, "filter": "trilinear", "levels": 0, **film})
+    assert "trilinear" in str(b) and pm is not None
+
+
 # --------------------------------------------------------------------------- plugin vs NumPy model
 
 
@@ -558,7 +616,7 @@ def test_export_command_writes_a_scene_folder(tmp_path, capsys):
     assert main(["export", str(tmp_path / "t.exr"), "--to", "mitsuba", "-o", str(out)]) == 0
     names = sorted(x.name for x in out.iterdir())
     assert names == sorted(["README.md", "basis.exr", "kd.exr", "ks.exr", "pilefit-scene.json", "plane.xml",
-                            "sigma.exr", "sphere.xml"])
+                            "pyramid", "sigma.exr", "sphere.xml"])
     rec = json.loads((out / "pilefit-scene.json").read_text())
     assert (rec["width"], rec["height"]) == (10, 6)
     back = _exported_maps(out)  # the maps read back (standard RGB EXR) give the same S per texel
@@ -592,9 +650,11 @@ def test_export_with_terms_writes_the_terms_map(tmp_path, capsys):
         np.testing.assert_array_equal(ch["R"].pixels, pt["masking"])
         np.testing.assert_array_equal(ch["G"].pixels, pt["multiscatter"])
         np.testing.assert_array_equal(ch["B"].pixels, pt["lobe2"])
-    for xml in ("plane.xml", "sphere.xml"):
+    levels = json.loads((b / "pilefit-scene.json").read_text())["pyramid"]["levels"]
+    for xml, extra in (("plane.xml", 1), ("sphere.xml", 1 + levels)):  # sphere.xml: terms_L of each level
         ta, tb = (a / xml).read_text(), (b / xml).read_text()
-        assert 'name="terms"' in tb and tb.replace(str(b), str(a)).count("<texture") == ta.count("<texture") + 1
+        assert 'name="terms"' in tb and tb.replace(str(b), str(a)).count("<texture") == ta.count("<texture") + extra
+    assert levels > 0 and all((b / "pyramid" / f"terms_{lv}.exr").is_file() for lv in range(1, levels + 1))
     readme = (b / "README.md").read_text()
     assert "terms.exr" in readme and "lobe2" in readme and "terms.exr" not in (a / "README.md").read_text()
     for m in ("kd", "ks", "sigma", "basis"):

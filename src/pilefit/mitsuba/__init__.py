@@ -45,8 +45,9 @@ eight quaternions giving the texel's ``S``, the one with the largest ``w`` is st
 ``w >= 1/2``, so dropping it loses no precision. Because neighbouring texels may store different
 (equivalent) variants, the basis map must be looked up with ``nearest``; the other maps may be
 switched to ``bilinear`` in the XML (the plugin re-normalises whatever it reads). To filter the
-material itself, the plugin's ``filter=bilinear`` (sphere.xml's default) draws one of the four
-nearest texels with its bilinear weight (:mod:`pilefit.mitsuba.bsdf`).
+material itself, the plugin's ``filter=bilinear`` draws one of the four nearest texels with its
+bilinear weight, and ``filter=trilinear`` (sphere.xml's default) does so in one of the two levels
+of the fitted SGGX pyramid around the pixel's footprint (:mod:`pilefit.mitsuba.bsdf`).
 
 Frames
 ------

@@ -11,11 +11,23 @@ Scene parameters (XML / ``mi.load_dict``)
     ``filter_type=nearest``). Without it the plugin evaluates eq. 5 alone (s = m = w = 0), by
     the same code as before; a map written before the second lobe existed has B = 0 (w = 0).
 ``filter``
-    ``nearest`` (the default: the texel under the hit point) or ``bilinear``: one of the four
+    ``nearest`` (the default: the texel under the hit point), ``bilinear``: one of the four
     texels around the hit point, drawn with its bilinear weight by a hash of ``(u, v)``
     (stochastic texture filtering: the samples of a pixel average the bilinear blend of the
-    shaded texels, so texels larger than a pixel show no blocks). Texels smaller than a pixel need
-    neither: the samples per pixel average the footprint.
+    shaded texels, so texels larger than a pixel show no blocks), or ``trilinear``: the same in
+    one of the two levels of the SGGX pyramid around the pixel's footprint, drawn with its
+    linear weight (texels smaller than a pixel then cost no extra samples per pixel: without
+    the pyramid the samples must average the footprint).
+``levels``, ``kd_1``, ``ks_1``, ``sigma_1``, ``basis_1``, ``terms_1``, ... (``trilinear``)
+    The number of pyramid levels above level 0 and their maps, encoded as level 0's.
+``film_x``, ``film_y``, ``resolution``, ``spp`` (``trilinear``)
+    The orthographic camera's film: the world vectors its width and its height span, its side in
+    pixels, and the samples per pixel (default 1). The footprint is that of a primary ray:
+    ``lod = log2(rho)``, ``rho`` the longer of the steps in level-0 texels of one pixel along the
+    image's columns and rows (OpenGL's isotropic rule, as ``pilefit render --filter trilinear``),
+    the hit moved in the plane of the surface along the view ray, scaled by ``max(1/8,
+    1/sqrt(spp))`` as pbrt-v4 scales its camera rays' differentials: each sample filters its
+    share of the pixel, the samples average the rest.
 ``to_uv``
     Optional affine transform applied to the surface's ``(u, v)`` before the lookups and used
     for the texture frame (e.g. ``scale(1, -1)`` then ``translate(0, 1)`` flips rows, a scale
@@ -72,6 +84,8 @@ _INV_PI = 1.0 / math.pi
 _INV_2PI = 0.5 / math.pi
 
 _CLASSES = {}
+#: The plugin's ``filter`` values.
+FILTERS = ("nearest", "bilinear", "trilinear")
 
 
 def _affine_2d(props):
@@ -96,11 +110,9 @@ def make_class():
     F = mi.Float
 
     def _lobe2_sigma(x):
-        """``max(x, TINY) ** LOBE2_EXPONENT`` (:func:`pilefit.terms.lobe2_sigma`), one axis.
-
-        Guard: ``x`` floored at TINY (a 0 would give 0). For the exponent 0.5 the square root
-        (correctly rounded) replaces ``dr.power`` (``exp2(e log2 x)``, a few ulp off).
-        """
+        """``max(x, TINY) ** LOBE2_EXPONENT`` (:func:`pilefit.terms.lobe2_sigma`), one axis. Guard:
+        ``x`` floored at TINY (a 0 would give 0); for 0.5 the (correctly rounded) square root
+        replaces ``dr.power`` (``exp2(e log2 x)``, a few ulp off)."""
         x = dr.maximum(x, TINY)
         return dr.sqrt(x) if LOBE2_EXPONENT == 0.5 else dr.power(x, LOBE2_EXPONENT)
 
@@ -143,11 +155,17 @@ def make_class():
             self.m_sigma = props.get_texture("sigma")
             self.m_basis = props.get_texture("basis")
             self.m_terms = props.get_texture("terms") if "terms" in props else None
+            self.m_names = ("kd", "ks", "sigma", "basis") + (("terms",) if self.m_terms is not None else ())
             self.m_filter = str(props["filter"]) if "filter" in props else "nearest"
-            if self.m_filter not in ("nearest", "bilinear"):
-                raise ValueError(f"pilefit_sggx: filter must be 'nearest' or 'bilinear', got {self.m_filter!r}")
+            if self.m_filter not in FILTERS:
+                raise ValueError(f"pilefit_sggx: filter must be one of {FILTERS}, got {self.m_filter!r}")
             res = self.m_kd.resolution()
             self.m_res = (int(res[0]), int(res[1]))  # (W, H) texels of the maps (all the same size)
+            self.m_levels, self.m_pixel = [], ()
+            if self.m_filter == "trilinear" or "levels" in props:  # read (Mitsuba refuses unread ones)
+                self._init_pyramid(props)
+            if self.m_filter != "trilinear":
+                self.m_levels = []
             A, t = _affine_2d(props)
             self.m_uv = (A, t)
             self.m_uv_identity = bool(np.allclose(A, np.eye(2)) and np.allclose(t, 0))
@@ -159,24 +177,92 @@ def make_class():
             self.m_components = [glossy, diffuse]
             self.m_flags = glossy | diffuse
 
+        def _init_pyramid(self, props):
+            """The ``trilinear`` filter's levels and the camera's one-pixel steps (module docstring)."""
+            need = [k for k in ("levels", "film_x", "film_y", "resolution") if k not in props]
+            if need:
+                raise ValueError(f"pilefit_sggx: filter 'trilinear' needs {need}")
+            names = self.m_names
+            for lv in range(1, int(props["levels"]) + 1):
+                miss = [f"{k}_{lv}" for k in names if f"{k}_{lv}" not in props]
+                if miss:
+                    raise ValueError(f"pilefit_sggx: level {lv} of the pyramid lacks {miss}")
+                maps = {k: props.get_texture(f"{k}_{lv}") for k in names}
+                r = maps["kd"].resolution()
+                self.m_levels.append(((int(r[0]), int(r[1])), maps))
+            n = float(int(props["resolution"]))
+            n *= min(8.0, math.sqrt(max(int(props["spp"]) if "spp" in props else 1, 1)))
+            self.m_pixel = tuple(tuple(float(c) / n for c in props[k]) for k in ("film_x", "film_y"))
+
         # ------------------------------------------------------------------ lookups
+
+        def _maps(self, si, uv, active):
+            """The maps' RGB at ``uv`` (the texel, a bilinear draw, or one in a drawn level)."""
+            names, base = self.m_names, dict(kd=self.m_kd, ks=self.m_ks, sigma=self.m_sigma, basis=self.m_basis,
+                                             terms=self.m_terms)
+            if self.m_filter == "nearest" and self.m_uv_identity:
+                return {k: base[k].eval(si, active) for k in names}
+            si2 = mi.SurfaceInteraction3f(si)
+            if self.m_filter == "nearest":
+                si2.uv = uv
+                return {k: base[k].eval(si2, active) for k in names}
+            si2.uv = self._stochastic_bilinear(uv, self.m_res, self.m_res)
+            out = {k: base[k].eval(si2, active) for k in names}
+            if not self.m_levels:
+                return out
+            level = self._level(si, uv)
+            W, H = self.m_res
+            for lv, (res, maps) in enumerate(self.m_levels, start=1):
+                on = active & (level == lv)
+                if isinstance(on, bool) and not on:  # scalar variants: only the drawn level
+                    continue
+                # a texel of level lv spans 2^lv of level 0 (pilefit.lod.trilinear_taps)
+                si2.uv = self._stochastic_bilinear(uv, (W / 2.0 ** lv, H / 2.0 ** lv), res)
+                for k in names:
+                    out[k] = dr.select(on, maps[k].eval(si2, on), out[k])
+            return out
+
+        def _frame_derivatives(self, si):
+            """``dp/du'``, ``dp/dv'`` (world) of the transformed texture coordinates."""
+            j00, j10, j01, j11 = self.m_jac
+            return si.dp_du * j00 + si.dp_dv * j10, si.dp_du * j01 + si.dp_dv * j11
+
+        def _level(self, si, uv):
+            """The pyramid level drawn at ``si`` (0 .. len(m_levels)) for ``lod = log2(rho)``: a
+            film step ``a`` moves the hit by ``dP = a - d (a . n) / (d . n)`` (``d`` to the camera;
+            guard: ``|d . n| >= 1e-6``, grazing hits take the top level), solved on ``dp/du'``,
+            ``dp/dv'`` (guard: singular -> 0); ``floor(lod)`` or the next by a hash of ``uv``."""
+            dpdu, dpdv = self._frame_derivatives(si)
+            d, n = si.to_world(si.wi), si.n
+            dn = dr.dot(d, n)
+            dn = dr.select(dn >= 0.0, dr.maximum(dn, 1e-6), dr.minimum(dn, -1e-6))
+            a11, a12, a22 = dr.dot(dpdu, dpdu), dr.dot(dpdu, dpdv), dr.dot(dpdv, dpdv)
+            det = a11 * a22 - a12 * a12
+            inv = dr.select(det > TINY, dr.rcp(dr.maximum(det, TINY)), 0.0)
+            W, H = self.m_res
+            rho2 = F(0.0)
+            for step in self.m_pixel:
+                a = mi.Vector3f(*step)
+                dP = a - d * (dr.dot(a, n) / dn)
+                b1, b2 = dr.dot(dpdu, dP), dr.dot(dpdv, dP)
+                du, dv = (a22 * b1 - a12 * b2) * inv, (a11 * b2 - a12 * b1) * inv
+                rho2 = dr.maximum(rho2, du * du * (W * W) + dv * dv * (H * H))
+            lod = dr.clip(0.5 * dr.log2(dr.maximum(rho2, TINY)), 0.0, float(len(self.m_levels)))
+            lo = dr.floor(lod)
+            bu = dr.reinterpret_array(mi.UInt32, mi.Float(uv.x))
+            bv = dr.reinterpret_array(mi.UInt32, mi.Float(uv.y))
+            up = mi.sample_tea_float32(bu ^ mi.UInt32(0x9E3779B9), bv, 8) < lod - lo
+            return dr.minimum(lo + dr.select(up, 1.0, 0.0), float(len(self.m_levels)))
 
         def _lookup(self, si, active):
             """Texel parameters and the texel frame at ``si``."""
-            if self.m_uv_identity and self.m_filter == "nearest":
-                si2 = si
-            else:
-                (A, t) = self.m_uv
-                si2 = mi.SurfaceInteraction3f(si)
-                u, v = si.uv.x, si.uv.y
-                si2.uv = mi.Point2f(float(A[0, 0]) * u + float(A[0, 1]) * v + float(t[0]),
-                                    float(A[1, 0]) * u + float(A[1, 1]) * v + float(t[1]))
-                if self.m_filter == "bilinear":
-                    si2.uv = self._stochastic_bilinear(si2.uv)
-            kd = self.m_kd.eval(si2, active)
-            ks = self.m_ks.eval(si2, active)
-            sg = self.m_sigma.eval(si2, active)
-            qv = self.m_basis.eval(si2, active)
+            (A, t) = self.m_uv
+            u, v = si.uv.x, si.uv.y
+            uv = si.uv if self.m_uv_identity else mi.Point2f(
+                float(A[0, 0]) * u + float(A[0, 1]) * v + float(t[0]),
+                float(A[1, 0]) * u + float(A[1, 1]) * v + float(t[1]))
+            tex = self._maps(si, uv, active)
+            kd, ks, sg, qv = tex["kd"], tex["ks"], tex["sigma"], tex["basis"]
             # quaternion (x, y, z, w = sqrt(1 - |xyz|^2)), normalised; R row-major
             qx, qy, qz = qv.x, qv.y, qv.z
             qw = dr.sqrt(dr.maximum(1.0 - (qx * qx + qy * qy + qz * qz), 0.0))
@@ -188,9 +274,7 @@ def make_class():
             sx = dr.maximum(sg.x, 0.0)
             sy = dr.maximum(sg.y, 0.0)
             # texel frame from the UV derivatives (x along dp/du', y toward -dp/dv')
-            j00, j10, j01, j11 = self.m_jac
-            dpdu = si.dp_du * j00 + si.dp_dv * j10
-            dpdv = si.dp_du * j01 + si.dp_dv * j11
+            dpdu, dpdv = self._frame_derivatives(si)
             xl = si.sh_frame.to_local(dpdu)
             vl = si.sh_frame.to_local(dpdv)
             ln = dr.sqrt(xl.x * xl.x + xl.y * xl.y)
@@ -203,7 +287,7 @@ def make_class():
             md = dr.maximum((kd.x + kd.y + kd.z) / 3.0, 0.0)
             out = dict(kd=kd, ks=ks, sx=sx, sy=sy, r=r, c=c, s=s, h=h)
             if self.m_terms is not None:
-                tm = self.m_terms.eval(si2, active)
+                tm = tex["terms"]
                 out["mask"] = dr.clip(tm.x, 0.0, 1.0)
                 out["ms"] = dr.clip(tm.y, 0.0, MULTISCATTER_MAX)
                 out["w2"] = dr.clip(tm.z, 0.0, 1.0)
@@ -213,8 +297,11 @@ def make_class():
             out["p_spec"] = dr.select(tot > 0.0, ms / dr.maximum(tot, TINY), 0.5)
             return out
 
-        def _stochastic_bilinear(self, uv):
-            """The centre of one of the 4 texels around ``uv``, drawn with its bilinear weight.
+        @staticmethod
+        def _stochastic_bilinear(uv, span, res):
+            """The centre of one of the 4 texels around ``uv``, drawn with its bilinear weight:
+            ``span = (W, H)`` texels across ``uv``'s unit square, the maps ``res`` texels wide and
+            high (the same but in the coarse levels of a texture whose sides are not powers of 2).
 
             Stochastic texture filtering (filtering after shading): the expectation over the draw
             of the shaded value is the bilinear blend of the 4 texels' shaded values, as
@@ -222,8 +309,8 @@ def make_class():
             per pixel average it. The draw is a hash of ``uv`` (Mitsuba's TEA), so ``eval``,
             ``pdf`` and ``sample`` at one interaction agree on the texel.
             """
-            W, H = self.m_res
-            x, y = uv.x * W - 0.5, uv.y * H - 0.5
+            W, H = res
+            x, y = uv.x * span[0] - 0.5, uv.y * span[1] - 0.5
             x0, y0 = dr.floor(x), dr.floor(y)
             bu = dr.reinterpret_array(mi.UInt32, mi.Float(uv.x))
             bv = dr.reinterpret_array(mi.UInt32, mi.Float(uv.y))

@@ -40,7 +40,7 @@ def pick_variant():
 def render_scene(scene_path, spp=64, resolution=None, seed=0, filter=None):
     """Render a ``pilefit_sggx`` scene (plane.xml / sphere.xml): linear RGB (H, W, 3) float32.
 
-    ``resolution`` and ``filter`` (``nearest`` | ``bilinear``) set sphere.xml's parameters of
+    ``resolution`` and ``filter`` (``nearest`` | ``bilinear`` | ``trilinear``) set sphere.xml's parameters of
     those names (None: the file's defaults)."""
     # optional dependency: Mitsuba 3 / Dr.Jit (pip install pilefit[mitsuba])
     import mitsuba as mi
@@ -62,10 +62,11 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     """Mitsuba's sphere | pilefit's sphere | relative difference, as a labelled PNG.
 
     Returns the relative RMSE of Mitsuba against pilefit on the inner sphere pixels. sphere.xml
-    filters its texels bilinearly (the plugin's stochastic filter), pilefit renders with
-    ``--filter trilinear`` (the bilinear blend of the shaded texels where they are larger than a
-    pixel); pilefit shades pixel centres, Mitsuba averages the pixel footprint with ``spp``
-    samples: the residual is that footprint and the sampling noise, which falls with ``spp``.
+    filters its texels trilinearly (the plugin's stochastic filter in the fitted pyramid), pilefit
+    renders with ``--filter trilinear`` (the blend of the shaded taps of the same pyramid);
+    pilefit shades pixel centres, Mitsuba averages the pixel footprint with ``spp`` samples
+    (each filtering its share of it): the residual is that footprint and the sampling noise,
+    which falls with ``spp``.
     """
     # deferred: matplotlib and SciPy's ndimage only for the comparison figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -82,7 +83,7 @@ def sphere_comparison(params, scene_dir, out_png, size=256, spp=64, exposure=1.5
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 3)
     axes[0].imshow(tonemap(mit, exposure))
-    axes[0].set_title(f"Mitsuba 3, bilinear ({spp} spp)")
+    axes[0].set_title(f"Mitsuba 3, trilinear ({spp} spp)")
     axes[1].imshow(tonemap(ref, exposure))
     axes[1].set_title("pilefit render (eq. 5, trilinear)")
     im = axes[2].imshow(diff, cmap="magma", vmin=0, vmax=max(0.05, float(np.nanpercentile(diff, 99))))

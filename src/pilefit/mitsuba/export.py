@@ -59,6 +59,8 @@ __all__ = ["export_command", "export_scene", "write_scene", "plane_camera", "sph
 
 #: File that marks a folder written by this exporter (a later export may replace such a folder).
 MARKER = "pilefit-scene.json"
+#: Subfolder of the pyramid's levels above 0 (``NAME_L.exr``), for sphere.xml's trilinear filter.
+PYRAMID_DIR = "pyramid"
 # The default directions, sphere size and repeats are those of ``pilefit render``
 # (:mod:`pilefit.scene_defaults`, the one place they are written).
 
@@ -140,14 +142,22 @@ def _vec(tag, name, v):
     return _el(tag, name=name, x=v[0], y=v[1], z=v[2])
 
 
-def _bsdf(to_uv, maps=MAPS, filter="nearest"):
+def _bsdf(to_uv, maps=MAPS, filter="nearest", levels=0, film=None):
     """The eq. 5 BSDF with its nearest-neighbour raw maps (``maps``: the four of :data:`MAPS`,
     and ``terms`` where the texture has the light-transport terms); ``to_uv``: transform elements;
-    ``filter``: the plugin's texel filter (``nearest``, ``bilinear`` or a ``$name`` parameter)."""
-    tex = [_el("texture", _value("string", "filename", f"{m}.exr"), _value("boolean", "raw", "true"),
-               _value("string", "filter_type", "nearest"), type_="bitmap", name=m) for m in maps]
-    return _el("bsdf", *tex, _value("string", "filter", filter), _el("transform", *to_uv, name="to_uv"),
-               type_=PLUGIN, id="fabric")
+    ``filter``: the plugin's texel filter (``nearest``, ``bilinear``, ``trilinear`` or a ``$name``
+    parameter); ``levels``: pyramid levels above 0 (maps ``pyramid/NAME_L.exr``) and ``film``: the
+    orthographic film's width and height vectors (world), for ``trilinear``."""
+    def tex(m, folder=""):
+        return _el("texture", _value("string", "filename", f"{folder}{m}.exr"), _value("boolean", "raw", "true"),
+                   _value("string", "filter_type", "nearest"), type_="bitmap", name=m)
+    pyr = [tex(f"{m}_{lv}", f"{PYRAMID_DIR}/") for lv in range(1, levels + 1) for m in maps]
+    if film is not None:
+        pyr += [_value("integer", "levels", str(levels)), _vec("vector", "film_x", film[0]),
+                _vec("vector", "film_y", film[1]), _value("integer", "resolution", "$resolution"),
+                _value("integer", "spp", "$spp")]
+    return _el("bsdf", *(tex(m) for m in maps), *pyr, _value("string", "filter", filter),
+               _el("transform", *to_uv, name="to_uv"), type_=PLUGIN, id="fabric")
 
 
 def _scene_xml(comment, sensor_matrix, far, width, height, light_dir, bsdf, shape, defaults=()):
@@ -216,6 +226,16 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
     names = MAPS + ((TERMS_MAP,) if has_terms(params) else ())
     for name in names:
         _write_rgb_exr(d / f"{name}.exr", maps[name])
+    # sphere.xml's trilinear filter: the fitted SGGX pyramid, each level encoded as level 0
+    # deferred: the refit's imports (the fit's solver) only where a scene is written
+    from ..lod_fit import pyramid
+
+    levels = pyramid(params, "fit")[1:]
+    (d / PYRAMID_DIR).mkdir(exist_ok=True)
+    for lv, level in enumerate(levels, start=1):
+        level_maps = encode_maps({k: v for k, v in level.items() if k != "valid"})
+        for name in names:
+            _write_rgb_exr(d / PYRAMID_DIR / f"{name}_{lv}.exr", level_maps[name])
     pl, pv = _dir(plane_light), _dir(plane_view)
     sl, sv = _dir(sphere_light), _dir(sphere_view)
     fabric = _el("ref", id="fabric")
@@ -226,16 +246,19 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
         _el("shape", _el("transform", _el("scale", x=W / 2, y=H / 2, z="1"), name="to_world"), fabric,
             type_="rectangle"))
     tiles = (_el("scale", x=str(SPHERE_TILES[0]), y=str(SPHERE_TILES[1])),)
+    cam = sphere_camera(sv)
+    film = (-2.0 * cam[:3, 0], 2.0 * cam[:3, 1])  # the film spans [-1, 1] of the camera's x and y
     sphere = _scene_xml(
         f"pilefit texture {W} x {H} texels on a unit sphere, repeated {SPHERE_TILES[0]} x {SPHERE_TILES[1]}.",
-        sphere_camera(sv), 10.0, "$resolution", "$resolution", sl, _bsdf(tiles, names, "$filter"),
+        cam, 10.0, "$resolution", "$resolution", sl, _bsdf(tiles, names, "$filter", len(levels), film),
         _el("shape", fabric, type_="sphere"),
-        defaults=[("resolution", str(int(sphere_resolution))), ("filter", "bilinear")])
+        defaults=[("resolution", str(int(sphere_resolution))), ("filter", "trilinear")])
     (d / "plane.xml").write_text(plane)
     (d / "sphere.xml").write_text(sphere)
     record = {
         "format": "pilefit Mitsuba 3 scene", "plugin": PLUGIN, "source": None if source is None else str(source),
         "width": W, "height": H, "maps": [f"{m}.exr" for m in names],
+        "pyramid": {"method": "fit", "levels": len(levels), "folder": PYRAMID_DIR},
         "plane": {"light": pl.tolist(), "view": pv.tolist()},
         "sphere": {"light": sl.tolist(), "view": sv.tolist(), "tiles": list(SPHERE_TILES)},
     }
@@ -280,14 +303,21 @@ image = mi.render(mi.load_file("sphere.xml", spp=128))
   x along the columns, y toward row 0, z out). Equals `pilefit render` of the same texture,
   light and view.
 - `sphere.xml`: unit sphere, texture repeated {rec['sphere']['tiles'][0]} x {rec['sphere']['tiles'][1]}, orthographic camera;
-  light {ang(rec['sphere']['light'])}, view {ang(rec['sphere']['view'])} (world, z up). Its texels are filtered bilinearly
-  (the plugin's `filter` parameter: one of the four nearest texels drawn with its bilinear
-  weight, averaged by the samples per pixel); `-D filter=nearest` shades the nearest texel.
+  light {ang(rec['sphere']['light'])}, view {ang(rec['sphere']['view'])} (world, z up). Its texels are filtered trilinearly
+  (the plugin's `filter` parameter: one of the two levels of the fitted SGGX pyramid around the
+  pixel's footprint and one of the four nearest texels of it, each drawn with its linear weight,
+  averaged by the samples per pixel); `-D filter=bilinear` uses level 0 alone (then texels
+  smaller than a pixel need the samples to average them), `-D filter=nearest` shades the
+  nearest texel.
 
 Both use a directional light of unit irradiance and the `path` integrator with `max_depth` 2
 (direct light only); pass `-D max_depth=8` for interreflections.
 
 ## Maps (linear float32 RGB OpenEXR, looked up with `nearest`)
+
+`pyramid/NAME_L.exr` ({rec['pyramid']['levels']} levels, L = 1, 2, ...) are level L of the fitted SGGX
+pyramid (each side halved, rounding up; each level's lobe refitted to its footprint), encoded as
+level 0; `sphere.xml`'s trilinear filter reads them.
 
 - `kd.exr`, `ks.exr`: diffuse and specular albedo.
 - `sigma.exr`: R, G = SGGX standard deviations along the tangent and bitangent (B = 1, unused).
@@ -438,6 +468,7 @@ def export_command(texture_path, output, args):
     if not getattr(args, "quiet", False):
         for src, folder in done:
             rec = json.loads((folder / MARKER).read_text())
-            print(f"{src} -> {folder}/ (plane.xml, sphere.xml, {', '.join(rec['maps'])})")
+            print(f"{src} -> {folder}/ (plane.xml, sphere.xml, {', '.join(rec['maps'])}, "
+                  f"{PYRAMID_DIR}/ with {rec['pyramid']['levels']} levels)")
         print(f"render: python -m pilefit.mitsuba {done[0][1]}/sphere.xml -o sphere.png")
     return 0
