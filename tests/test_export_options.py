@@ -7,6 +7,7 @@ import json
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import OpenEXR
 import pytest
 
 from cli_support import one_line_error
@@ -57,6 +58,9 @@ def test_defaults_are_one_set_for_render_and_export():
     assert mexp.SPHERE_SIZE is sd.SPHERE_SIZE
     assert mexp.write_scene.__defaults__[:4] == (sd.PLANE_LIGHT, sd.PLANE_VIEW, sd.SPHERE_LIGHT, sd.SPHERE_VIEW)
     assert mexp.write_scene.__kwdefaults__ is None and mexp.write_scene.__defaults__[-1] is sd.SPHERE_SIZE
+    from pilefit.render.lookup import PYRAMID_METHOD  # sphere.xml's pyramid is pilefit render's
+
+    assert mexp.write_scene.__defaults__[4] == PYRAMID_METHOD
     render_p, export_p = _parsers()
     r = render_p.parse_args(["t.exr", "-o", "x.png", "--geometry", "sphere"])
     e = export_p.parse_args(["t.exr", "--to", "mitsuba", "-o", "d"])
@@ -107,11 +111,35 @@ def test_bad_scene_options_give_one_line_naming_the_option(tmp_path, texture, ca
     assert not out.exists()
 
 
-def test_scene_options_are_refused_for_gltf(tmp_path, texture, capsys):
+@pytest.mark.parametrize("option", [["--view", "10,0"], ["--pyramid", "sggx"]])
+def test_scene_options_are_refused_for_gltf(tmp_path, texture, capsys, option):
     out = tmp_path / "x.glb"
-    assert main(["export", str(texture), "--to", "gltf", "-o", str(out), "--view", "10,0"]) == 2
-    assert "--view" in one_line_error(capsys, "export")
+    assert main(["export", str(texture), "--to", "gltf", "-o", str(out), *option]) == 2
+    assert option[0] in one_line_error(capsys, "export")
     assert not out.exists()
+
+
+def test_pyramid_option_picks_the_level_textures(tmp_path, texture):
+    from pilefit.lod_fit import pyramid
+    from pilefit.mitsuba import encode_maps
+    from pilefit.textures import read_texture
+
+    params = read_texture(texture)
+    for method in ("fit", "sggx"):
+        out = tmp_path / method
+        assert main(["export", str(texture), "--to", "mitsuba", "-o", str(out), "--pyramid", method, "--quiet"]) == 0
+        rec = json.loads((out / "pilefit-scene.json").read_text())
+        levels = pyramid(params, method)
+        assert rec["pyramid"] == {"method": method, "levels": len(levels) - 1, "folder": "pyramid"}
+        want = encode_maps({k: v for k, v in levels[1].items() if k != "valid"})["ks"]
+        with OpenEXR.File(str(out / "pyramid" / "ks_1.exr"), separate_channels=True) as f:
+            got = np.stack([f.channels()[c].pixels for c in "RGB"], -1)
+        np.testing.assert_array_equal(got, want)
+        assert f"`{method}`" in (out / "README.md").read_text()
+    with OpenEXR.File(str(tmp_path / "fit" / "pyramid" / "ks_1.exr"), separate_channels=True) as f:
+        fit_ks = f.channels()["R"].pixels
+    with OpenEXR.File(str(tmp_path / "sggx" / "pyramid" / "ks_1.exr"), separate_channels=True) as f:
+        assert not np.array_equal(fit_ks, f.channels()["R"].pixels)  # the refit moved the levels
 
 
 @pytest.mark.parametrize("to,value,words", [("gltf", "three", "unknown convention 'three'"),

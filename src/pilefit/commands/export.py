@@ -39,6 +39,10 @@ def register(sub):
     p.add_argument("--size", type=int, default=None,
                    help=f"mitsuba: image side of sphere.xml in pixels, its resolution parameter (default "
                         f"{SPHERE_SIZE}, as pilefit render --geometry sphere)")
+    p.add_argument("--pyramid", choices=("fit", "sggx"), default=None,
+                   help="mitsuba: the level-of-detail pyramid sphere.xml's trilinear filter reads: fit "
+                        "(default: each level's lobe refitted to its footprint, as pilefit render) or sggx "
+                        "(the averaged SGGX matrices, 20-30x faster to build for a large texture)")
     p.add_argument("--anisotropy-convention", default=None, metavar="khr|blender",
                    help="gltf: how the anisotropy is written: khr (default, the KHR_materials_anisotropy text; "
                         "three.js agrees) or blender (the same lobe for Blender's glTF importer, whose "
@@ -60,14 +64,14 @@ def run(args):
         if args.anisotropy_convention is not None:
             raise ValueError("--anisotropy-convention sets how the glTF anisotropy is written: only with --to gltf")
     else:
-        given = [o for o in ("light", "view", "size") if getattr(args, o, None) is not None]
+        given = [o for o in ("light", "view", "size", "pyramid") if getattr(args, o, None) is not None]
         if args.anisotropy_convention is not None:
             # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
             from ..gltf.conventions import check_convention
 
             check_convention(args.anisotropy_convention)
         if given:
-            raise ValueError(f"--{given[0]} sets the Mitsuba scene's camera and light: only with --to mitsuba")
+            raise ValueError(f"--{given[0]} sets the Mitsuba scene (camera, light, pyramid): only with --to mitsuba")
     refuse_overwrite(args.output, [args.texture], folder=folder)
     check_writable(args.output, folder=folder, replaced=folder)
     if not folder:  # the extension; the side files (maps, buffer, error map, parameter texture) as -o

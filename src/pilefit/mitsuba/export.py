@@ -197,7 +197,7 @@ def _write_rgb_exr(path, rgb):
 
 
 def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIEW,
-                sphere_light=SPHERE_LIGHT, sphere_view=SPHERE_VIEW, source=None,
+                sphere_light=SPHERE_LIGHT, sphere_view=SPHERE_VIEW, pyramid="fit", source=None,
                 sphere_resolution=SPHERE_SIZE):
     """Write the scene files and maps of a params dict into ``directory`` (created).
 
@@ -212,6 +212,8 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
         checked version).
     plane_light, plane_view : (theta, phi) degrees or 3-vectors in the texture frame.
     sphere_light, sphere_view : (theta, phi) degrees or 3-vectors in the world frame (z up).
+    pyramid : {"fit", "sggx"}   the level-of-detail pyramid of sphere.xml's trilinear filter
+        (:func:`pilefit.lod_fit.pyramid`'s ``method``).
     source : str, optional   recorded in ``pilefit-scene.json``.
     sphere_resolution : int   default image side of ``sphere.xml`` (its ``resolution`` parameter).
 
@@ -228,9 +230,11 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
         _write_rgb_exr(d / f"{name}.exr", maps[name])
     # sphere.xml's trilinear filter: the fitted SGGX pyramid, each level encoded as level 0
     # deferred: the refit's imports (the fit's solver) only where a scene is written
-    from ..lod_fit import pyramid
+    from ..lod_fit import pyramid as build_pyramid
 
-    levels = pyramid(params, "fit")[1:]
+    if pyramid not in ("fit", "sggx"):
+        raise ValueError(f"pyramid must be 'fit' or 'sggx', got {pyramid!r}")
+    levels = build_pyramid(params, pyramid)[1:]
     (d / PYRAMID_DIR).mkdir(exist_ok=True)
     for lv, level in enumerate(levels, start=1):
         level_maps = encode_maps({k: v for k, v in level.items() if k != "valid"})
@@ -258,7 +262,7 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
     record = {
         "format": "pilefit Mitsuba 3 scene", "plugin": PLUGIN, "source": None if source is None else str(source),
         "width": W, "height": H, "maps": [f"{m}.exr" for m in names],
-        "pyramid": {"method": "fit", "levels": len(levels), "folder": PYRAMID_DIR},
+        "pyramid": {"method": pyramid, "levels": len(levels), "folder": PYRAMID_DIR},
         "plane": {"light": pl.tolist(), "view": pv.tolist()},
         "sphere": {"light": sl.tolist(), "view": sv.tolist(), "tiles": list(SPHERE_TILES)},
     }
@@ -315,9 +319,9 @@ Both use a directional light of unit irradiance and the `path` integrator with `
 
 ## Maps (linear float32 RGB OpenEXR, looked up with `nearest`)
 
-`pyramid/NAME_L.exr` ({rec['pyramid']['levels']} levels, L = 1, 2, ...) are level L of the fitted SGGX
-pyramid (each side halved, rounding up; each level's lobe refitted to its footprint), encoded as
-level 0; `sphere.xml`'s trilinear filter reads them.
+`pyramid/NAME_L.exr` ({rec['pyramid']['levels']} levels, L = 1, 2, ...) are level L of the SGGX
+pyramid (each side halved, rounding up; `{rec['pyramid']['method']}`: {"each level's lobe refitted to its footprint" if rec['pyramid']['method'] == "fit" else "the averaged SGGX matrices"}),
+encoded as level 0; `sphere.xml`'s trilinear filter reads them.
 
 - `kd.exr`, `ks.exr`: diffuse and specular albedo.
 - `sigma.exr`: R, G = SGGX standard deviations along the tangent and bitangent (B = 1, unused).
@@ -439,7 +443,7 @@ def export_scene(texture, output, **kw):
 
 
 def scene_options(args):
-    """:func:`write_scene` keywords from ``pilefit export``'s ``--light``, ``--view`` and ``--size``.
+    """:func:`write_scene` keywords from ``pilefit export``'s ``--light``, ``--view``, ``--size`` and ``--pyramid``.
 
     A given ``--light`` / ``--view`` (``THETA,PHI`` degrees, parsed as ``pilefit render`` does)
     sets both scenes (texture frame for the plane, world frame for the sphere, as ``pilefit
@@ -459,6 +463,8 @@ def scene_options(args):
         if size < 1:
             raise ValueError(f"--size must be >= 1, got {size}")
         kw["sphere_resolution"] = int(size)
+    if getattr(args, "pyramid", None) is not None:
+        kw["pyramid"] = args.pyramid
     return kw
 
 
