@@ -35,7 +35,7 @@ from pilefit.bench import best_time  # noqa: E402
 from pilefit.btf.synth import fits_to_params, synthetic_params, synthesize_dataset  # noqa: E402
 from pilefit.lod import build_pyramid  # noqa: E402
 from pilefit.lod_fit import fitted_pyramid  # noqa: E402
-from pilefit.lod_measure import _predict_grid, dome1_pairs, pyramid_psnr  # noqa: E402
+from pilefit.lod_measure import predict_grid, dome1_pairs, pyramid_psnr  # noqa: E402
 from pilefit.textures import read_texture  # noqa: E402
 
 MODEL = ("kd", "ks", "basis", "sigma", "valid", "masking", "multiscatter", "lobe2", "terms")
@@ -81,7 +81,7 @@ def main():
                          "det/uniform": {"weight": "uniform"}, "unit_n/uniform": {"scale": "unit_n", "weight": "uniform"}})
     print(f"median angular PSNR (dB) per level, {len(wi)} Dome 1 light-view pairs")
     for name, p in textures(a.truth).items():
-        f0 = _predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
+        f0 = predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
         med = {}
         for label, kw in variants.items():
             ps = pyramid_psnr(_build(p, 4, kw), wi, wo, reference=f0)

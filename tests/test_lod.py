@@ -255,12 +255,12 @@ def test_fitted_pyramid_claims_on_the_real_fits(alcantara_fits):
     # the must-show of benchmarks/bench_pyramid.py: >= 35 dB median at levels 1-4 on the real fits,
     # >= 6 dB above the naive pyramid (measured 35.6-47.3 dB, 11.7-15.4 dB above naive)
     from pilefit.btf.synth import fits_to_params
-    from pilefit.lod_measure import _predict_grid
+    from pilefit.lod_measure import predict_grid
 
     wi, wo = dome1_pairs(1000, seed=0)
     for name, crop in (("top_left", (0, 0, 64, 64)), ("bottom_right", (40, 40, 64, 64))):
         p = fits_to_params(alcantara_fits[name], crop=crop)
-        f0 = _predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
+        f0 = predict_grid(build_pyramid(p, levels=0)[0], wi, wo)
         med = {m: [float(np.nanmedian(x)) for x in pyramid_psnr(pyramid(p, m, levels=4), wi, wo,
                                                                  reference=f0)[1:]]
                for m in ("fit", "sggx", "naive")}

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from .lod import _box_sum, build_pyramid, level_shapes, sggx_decompose, sggx_matrices
-from .lod_measure import _predict_grid
+from .lod_measure import predict_grid
 
 __all__ = ["REFIT_PAIRS", "refit_pairs", "refit_levels", "fitted_pyramid", "PYRAMID_METHODS", "pyramid"]
 
@@ -96,7 +96,7 @@ def _refit(level, rows, sums, count, wi, wo, options):
     basis, sigma = sggx_decompose(sggx_matrices(out["basis"], out["sigma"], "unit_n"), q_ref=start["basis"])
     new = {"kd": out["kd"], "ks": out["ks"], "basis": basis, "sigma": sigma}
     # guard: keep the moments where the refit is not better on the pairs (a solver failure)
-    grid = lambda p: _predict_grid({k: v[:, None] for k, v in p.items()}, wi, wo)[:, 0]  # noqa: E731
+    grid = lambda p: predict_grid({k: v[:, None] for k, v in p.items()}, wi, wo)[:, 0]  # noqa: E731
     _, rmse_old = psnr_rmse(ref, grid(start), peak=1.0)
     _, rmse_new = psnr_rmse(ref, grid(new), peak=1.0)
     better = np.isfinite(rmse_new) & (rmse_new < rmse_old) & np.all(np.isfinite(sigma), -1)
@@ -142,7 +142,7 @@ def refit_levels(pyramid, from_level=1, n_pairs=REFIT_PAIRS, seed=0):
     for r0 in range(0, H, step):
         r1 = min(H, r0 + step)
         ok = np.asarray(base["valid"])[r0:r1] > 0
-        vals = _predict_grid({key: np.asarray(base[key])[r0:r1] for key in _EQ5}, wi, wo).astype(np.float64)
+        vals = predict_grid({key: np.asarray(base[key])[r0:r1] for key in _EQ5}, wi, wo).astype(np.float64)
         s = np.where(ok[..., None, None], vals, 0.0)
         c = ok.astype(np.float64)
         for lvl in range(1, k + 1):

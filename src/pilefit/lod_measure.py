@@ -1,8 +1,9 @@
 """Measuring a level-of-detail pyramid (:mod:`pilefit.lod`) against the supersampled reference.
 
 * :func:`dome1_pairs` -- the light-view pairs of the Dome 1 sampling (all or a seeded subset);
+* :func:`predict_grid` -- a level's BTF values ``f cos_i`` for given pairs;
 * :func:`pyramid_psnr` -- each level's angular PSNR against the footprint mean of level 0's
-  predictions (:func:`pilefit.lod.footprint_mean`), through :func:`_predict_grid`.
+  predictions (:func:`pilefit.lod.footprint_mean`), through :func:`predict_grid`.
 
 What ``benchmarks/bench_pyramid.py`` and the tests measure the pyramid with (NumPy only).
 """
@@ -16,7 +17,7 @@ from .fit.core import psnr_rmse
 from .lod import footprint_mean
 from .params import flatten, predict
 
-__all__ = ["dome1_pairs", "pyramid_psnr"]
+__all__ = ["dome1_pairs", "predict_grid", "pyramid_psnr"]
 
 
 def dome1_pairs(n_pairs=None, seed=0):
@@ -36,8 +37,13 @@ def dome1_pairs(n_pairs=None, seed=0):
     return d[li], d[vi]
 
 
-def _predict_grid(level, wi, wo, chunk=4096):
-    """``f cos_i`` (h, w, P, C) float32 of a level's texels for the pairs ``wi, wo`` (P, 3)."""
+def predict_grid(level, wi, wo, chunk=4096):
+    """``f cos_i`` (h, w, P, 3) float32 of a level's texels for the pairs ``wi, wo`` (P, 3).
+
+    ``level`` is a params dict of (h, w, ...) maps (a pyramid level; its ``terms`` and ``valid``
+    bookkeeping is ignored, the light-transport channels are used, :func:`pilefit.params.predict`),
+    evaluated in chunks of ``chunk`` texels (memory ``chunk * P * 3`` floats per chunk).
+    """
     flat, shape = flatten({k: v for k, v in level.items() if k != "terms"}, dtype=np.float64)
     n = int(np.prod(shape))
     P = len(wi)
@@ -69,12 +75,12 @@ def pyramid_psnr(pyramid, wi, wo, reference=None):
     list of ndarray (h, w) float64, level 0 first (level 0 against itself: the cap, 200 dB);
     NaN at the invalid texels of the level.
     """
-    f0 = _predict_grid(pyramid[0], wi, wo) if reference is None else reference
+    f0 = predict_grid(pyramid[0], wi, wo) if reference is None else reference
     ok0 = np.asarray(pyramid[0]["valid"]) > 0
     out = []
     for lvl, level in enumerate(pyramid):
         ref, _ = footprint_mean(f0, ok0, lvl)
-        mod = f0 if lvl == 0 else _predict_grid(level, wi, wo)
+        mod = f0 if lvl == 0 else predict_grid(level, wi, wo)
         shp = ref.shape[:2]
         p, _ = psnr_rmse(ref.reshape((-1,) + ref.shape[2:]), mod.reshape((-1,) + mod.shape[2:]))
         p = p.reshape(shp)
