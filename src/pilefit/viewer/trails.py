@@ -61,10 +61,12 @@ def measure(browser, source, start, target, objects):
         for obj in objects:
             page.evaluate(f"(s) => {pf}.reset(s === null ? undefined : s)", start)
             page.evaluate(f"(o) => {pf}.setObject(o)", obj)
-            FW, FH = page.evaluate(f"{pf}.info()")["field"]
+            info = page.evaluate(f"{pf}.info()")
+            FW, FH = info["field"]
+            ss = info["supersampling"]  # the viewer's default samples, restored for the screenshots
             page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart of every pixel centre
             chart = read_chart(page)
-            page.evaluate(f"{pf}.setSupersampling(2, 1)")  # the default samples
+            page.evaluate(f"([a, b]) => {pf}.setSupersampling(a, b)", ss)
             page.wait_for_timeout(300)
             c0 = shot(page)
             s0 = c0.mean(-1)
@@ -113,9 +115,10 @@ def state_means(browser, source, states):
     pf = "window.pilefit"
     server, page = open_page(browser, source)
     try:
+        ss = page.evaluate(f"{pf}.info()")["supersampling"]  # the viewer's default, restored below
         page.evaluate(f"{pf}.setSupersampling(1, 1)")  # the chart: which pixels show the fabric
         hit = read_chart(page)[..., 2] > 0.5
-        page.evaluate(f"{pf}.setSupersampling(2, 1)")
+        page.evaluate(f"([a, b]) => {pf}.setSupersampling(a, b)", ss)
         out, exposure = [], None
         for s in states:
             page.evaluate(f"(s) => {pf}.reset(s)", s)

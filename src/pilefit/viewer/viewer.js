@@ -1007,7 +1007,8 @@
                       exposureHold: ui.exposureHold, exposureMode: exposureMode(), filter: ui.filter, measured: manifest.measured.slice(),
                       target: ui.target,
                       light: ui.light, camera: Object.assign({}, ui.cam), sky: ui.sky, initialState: ui.initialState,
-                      blend: ui.blend, terms: !!manifest.terms, renderer: gl.getParameter(gl.RENDERER) });
+                      blend: ui.blend, terms: !!manifest.terms, supersampling: [ui.ss, ui.ssDrag],
+                      renderer: gl.getParameter(gl.RENDERER) });
 
   // ------------------------------------------------------------------ start
 
