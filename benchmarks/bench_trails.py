@@ -1,12 +1,13 @@
 """Benchmark: does a stroke read as a trail? The viewer at its default view and brush, per object.
 
-Run: ``.venv/bin/python benchmarks/bench_trails.py [--fits DIR]``
+Run: ``.venv/bin/python benchmarks/bench_trails.py [--fits DIR] [--results DIR] [--seed N] [--figure PNG]``
 
 In headless Chromium (Debian's ``chromium`` or ``$PILEFIT_CHROMIUM``, driven by PyPI
 ``playwright``; the viewer served on 127.0.0.1 only), for the built-in
-fabric (the eight suede states of ``make run``, 64 x 64, seed 0; the stroke moves the fibres along
-its direction) and for the two real Alcantara fits (top_left as the start state, bottom_right as
-the stroke's target), on the plane, the sphere and the cloth: one full-strength stroke of the
+fabric (the eight suede states of ``make run``, 64 x 64, seed 0, their ground truth; the stroke moves the fibres along
+its direction), for the textures ``make run`` fitted to it (``--results``, when present: what
+``pilefit view results`` shows) and for the two real Alcantara fits (top_left as the start state,
+bottom_right as the stroke's target), on the plane, the sphere and the cloth: one full-strength stroke of the
 default radius across the view, along the chart's s axis (the texture's columns, the sphere's
 equator) through the field point seen at the centre of the canvas. Printed per case, over the pixels whose texel lies
 within radius / 2 of the stroke (the band; 8-bit sRGB, mean of the channels):
@@ -48,6 +49,9 @@ def main(argv=None):
                     help="folder of the real fits (top_left.npz, bottom_right.npz); skipped when absent")
     ap.add_argument("--objects", default="plane,sphere,cloth")
     ap.add_argument("--seed", type=int, default=0, help="seed of the built-in fabric (make run: 0)")
+    ap.add_argument("--results", default=str(ROOT / "results" / "synthetic" / "svbrdf"),
+                    help="folder of fitted state textures (make run's, what pilefit view results shows); "
+                         "skipped when absent")
     ap.add_argument("--figure", help="write the before / after screenshots of every case as one PNG")
     a = ap.parse_args(argv)
     objects = a.objects.split(",")
@@ -60,6 +64,11 @@ def main(argv=None):
             p["psnr"] = np.full((64, 64), 30.0, np.float32)
             write_texture(built / f"{s}.exr", p)
         cases.append((f"built-in suede, seed {a.seed} (stroke direction)", built, None, None))
+        fitted = Path(a.results)
+        if fitted.is_dir() and any(fitted.glob("*.exr")):
+            cases.append(("fitted by make run (stroke direction)", fitted, None, None))
+        else:
+            print(f"(no fitted textures in {fitted}: run make run to add them)")
         fits = Path(a.fits)
         if (fits / "top_left.npz").is_file() and (fits / "bottom_right.npz").is_file():
             real = Path(work) / "real"
@@ -111,7 +120,8 @@ def _figure(shots, path):
     import matplotlib.pyplot as plt
 
     n = max(len(rows) for _, rows in shots)
-    fig, axes = plt.subplots(2 * len(shots), n, figsize=(4.2 * n, 3.0 * 2 * len(shots) + 0.6), squeeze=False)
+    fig, axes = plt.subplots(2 * len(shots), n, figsize=(4.2 * n, 3.0 * 2 * len(shots) + 0.6), squeeze=False,
+                             layout="constrained")
     for i, (name, rows) in enumerate(shots):
         for j in range(n):
             pair = [axes[2 * i, j], axes[2 * i + 1, j]]
@@ -127,14 +137,14 @@ def _figure(shots, path):
             x0, x1 = max(xs.min() - 8, 0), xs.max() + 9
             for ax, key in zip(pair, ("before", "after")):
                 ax.imshow(np.clip(r[key][y0:y1, x0:x1], 0, 255).astype(np.uint8))
-            pair[0].set_title(f"{r['object']}", fontsize=11)
+            if i == 0:
+                pair[0].set_title(f"{r['object']}", fontsize=12)
             pair[1].set_xlabel(f"after: mean |change| {r['mean_abs_change']:.1f} = {r['ratio']:.2f} x band std "
                                f"{r['band_std']:.1f}", fontsize=9)
             if j == 0:
                 pair[0].set_ylabel(f"{name}\nbefore", fontsize=9)
                 pair[1].set_ylabel("after the stroke", fontsize=9)
     fig.suptitle("One default stroke across the default view (pilefit view, headless Chromium)", fontsize=13)
-    fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
