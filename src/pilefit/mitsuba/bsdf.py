@@ -164,8 +164,7 @@ def make_class():
             self.m_levels, self.m_pixel = [], ()
             if self.m_filter == "trilinear" or "levels" in props:  # read (Mitsuba refuses unread ones)
                 self._init_pyramid(props)
-            if self.m_filter != "trilinear":
-                self.m_levels = []
+            self.m_levels = self.m_levels if self.m_filter == "trilinear" else []
             A, t = _affine_2d(props)
             self.m_uv = (A, t)
             self.m_uv_identity = bool(np.allclose(A, np.eye(2)) and np.allclose(t, 0))
@@ -206,18 +205,19 @@ def make_class():
             if self.m_filter == "nearest":
                 si2.uv = uv
                 return {k: base[k].eval(si2, active) for k in names}
-            si2.uv = self._stochastic_bilinear(uv, self.m_res, self.m_res)
+            xi = self._uv_hash(uv)
+            si2.uv = self._stochastic_bilinear(uv, self.m_res, self.m_res, xi)
             out = {k: base[k].eval(si2, active) for k in names}
             if not self.m_levels:
                 return out
-            level = self._level(si, uv)
+            level = self._level(si, xi[2])
             W, H = self.m_res
             for lv, (res, maps) in enumerate(self.m_levels, start=1):
                 on = active & (level == lv)
                 if isinstance(on, bool) and not on:  # scalar variants: only the drawn level
                     continue
                 # a texel of level lv spans 2^lv of level 0 (pilefit.lod.trilinear_taps)
-                si2.uv = self._stochastic_bilinear(uv, (W / 2.0 ** lv, H / 2.0 ** lv), res)
+                si2.uv = self._stochastic_bilinear(uv, (W / 2.0 ** lv, H / 2.0 ** lv), res, xi)
                 for k in names:
                     out[k] = dr.select(on, maps[k].eval(si2, on), out[k])
             return out
@@ -227,11 +227,19 @@ def make_class():
             j00, j10, j01, j11 = self.m_jac
             return si.dp_du * j00 + si.dp_dv * j10, si.dp_du * j01 + si.dp_dv * j11
 
-        def _level(self, si, uv):
+        @staticmethod
+        def _uv_hash(uv):
+            """Draws for the texel's column, row and level: a TEA hash of ``uv`` (one per hit)."""
+            bu = dr.reinterpret_array(mi.UInt32, mi.Float(uv.x))
+            bv = dr.reinterpret_array(mi.UInt32, mi.Float(uv.y))
+            return (mi.sample_tea_float32(bu, bv, 8), mi.sample_tea_float32(bv, bu, 8),
+                    mi.sample_tea_float32(bu ^ mi.UInt32(0x9E3779B9), bv, 8))
+
+        def _level(self, si, xi):
             """The pyramid level drawn at ``si`` (0 .. len(m_levels)) for ``lod = log2(rho)``: a
             film step ``a`` moves the hit by ``dP = a - d (a . n) / (d . n)`` (``d`` to the camera;
             guard: ``|d . n| >= 1e-6``, grazing hits take the top level), solved on ``dp/du'``,
-            ``dp/dv'`` (guard: singular -> 0); ``floor(lod)`` or the next by a hash of ``uv``."""
+            ``dp/dv'`` (guard: singular -> 0); ``floor(lod)`` or the next by the draw ``xi``."""
             dpdu, dpdv = self._frame_derivatives(si)
             d, n = si.to_world(si.wi), si.n
             dn = dr.dot(d, n)
@@ -249,9 +257,7 @@ def make_class():
                 rho2 = dr.maximum(rho2, du * du * (W * W) + dv * dv * (H * H))
             lod = dr.clip(0.5 * dr.log2(dr.maximum(rho2, TINY)), 0.0, float(len(self.m_levels)))
             lo = dr.floor(lod)
-            bu = dr.reinterpret_array(mi.UInt32, mi.Float(uv.x))
-            bv = dr.reinterpret_array(mi.UInt32, mi.Float(uv.y))
-            up = mi.sample_tea_float32(bu ^ mi.UInt32(0x9E3779B9), bv, 8) < lod - lo
+            up = xi < lod - lo
             return dr.minimum(lo + dr.select(up, 1.0, 0.0), float(len(self.m_levels)))
 
         def _lookup(self, si, active):
@@ -298,7 +304,7 @@ def make_class():
             return out
 
         @staticmethod
-        def _stochastic_bilinear(uv, span, res):
+        def _stochastic_bilinear(uv, span, res, xi):
             """The centre of one of the 4 texels around ``uv``, drawn with its bilinear weight:
             ``span = (W, H)`` texels across ``uv``'s unit square, the maps ``res`` texels wide and
             high (the same but in the coarse levels of a texture whose sides are not powers of 2).
@@ -306,18 +312,13 @@ def make_class():
             Stochastic texture filtering (filtering after shading): the expectation over the draw
             of the shaded value is the bilinear blend of the 4 texels' shaded values, as
             ``pilefit render --filter trilinear`` blends them at level 0; a path tracer's samples
-            per pixel average it. The draw is a hash of ``uv`` (Mitsuba's TEA), so ``eval``,
-            ``pdf`` and ``sample`` at one interaction agree on the texel.
+            per pixel average it. The draw ``xi`` is :meth:`_uv_hash`'s.
             """
             W, H = res
             x, y = uv.x * span[0] - 0.5, uv.y * span[1] - 0.5
             x0, y0 = dr.floor(x), dr.floor(y)
-            bu = dr.reinterpret_array(mi.UInt32, mi.Float(uv.x))
-            bv = dr.reinterpret_array(mi.UInt32, mi.Float(uv.y))
-            xi1 = mi.sample_tea_float32(bu, bv, 8)
-            xi2 = mi.sample_tea_float32(bv, bu, 8)
-            xs = x0 + dr.select(xi1 < x - x0, 1.0, 0.0)
-            ys = y0 + dr.select(xi2 < y - y0, 1.0, 0.0)
+            xs = x0 + dr.select(xi[0] < x - x0, 1.0, 0.0)
+            ys = y0 + dr.select(xi[1] < y - y0, 1.0, 0.0)
             return mi.Point2f((xs + 0.5) / W, (ys + 0.5) / H)  # outside [0, 1): the maps' wrap mode
 
         @staticmethod

@@ -231,9 +231,10 @@ def write_scene(params, directory, plane_light=PLANE_LIGHT, plane_view=PLANE_VIE
     # sphere.xml's trilinear filter: the fitted SGGX pyramid, each level encoded as level 0
     # deferred: the refit's imports (the fit's solver) only where a scene is written
     from ..lod_fit import pyramid as build_pyramid
+    from ..render.lookup import PYRAMIDS
 
-    if pyramid not in ("fit", "sggx"):
-        raise ValueError(f"pyramid must be 'fit' or 'sggx', got {pyramid!r}")
+    if pyramid not in PYRAMIDS:
+        raise ValueError(f"pyramid must be one of {PYRAMIDS}, got {pyramid!r}")
     levels = build_pyramid(params, pyramid)[1:]
     (d / PYRAMID_DIR).mkdir(exist_ok=True)
     for lv, level in enumerate(levels, start=1):
