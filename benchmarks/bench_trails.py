@@ -18,7 +18,7 @@ within radius / 2 of the stroke (the band; 8-bit sRGB, mean of the channels):
 * the band's mean change (a trail may brighten one part and darken another);
 * the largest change of a pixel farther than radius + 1 texel + 3 of its footprints from the
   stroke (0: nothing outside the stroke changes; the trilinear filter's coarser level and its
-  bilinear taps reach this far; the footprint wraps at the field's seam).
+  bilinear taps reach this far; the footprint is pilefit.lod.screen_lod's, wrapped at the seam).
 
 First, per fabric, the mean brightness of the default view in each state with the exposure held
 (metered on the first state): whether the states look different.

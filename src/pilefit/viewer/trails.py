@@ -8,29 +8,19 @@ the centre of the canvas. Over the band (the pixels whose field texel lies withi
 the stroke; 8-bit sRGB, mean of the channels): the band's pixel standard deviation before the
 stroke, the mean absolute change and their ratio (the trail reads when it is at least 1), the
 band's mean change, and the largest change farther than radius + 1 texel + 3 footprints of the
-pixel from the stroke (what the trilinear filter can reach; 0: nothing outside the stroke changes).
+pixel from the stroke (the footprint by the filter's own rule, :func:`pilefit.lod.screen_lod`,
+wrapped at the field's seam; what the trilinear filter can reach; 0: nothing outside the stroke
+changes).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..lod import screen_lod
 from .headless import open_page, read_scene, shot
 
 __all__ = ["measure", "state_means"]
-
-def _footprint(coord, period):
-    """Per pixel: how far (field texels) the periodic field coordinate ``coord`` (h, w) moves to
-    the next pixel: the length of its image gradient (central differences), each difference wrapped to
-    ``(-period / 2, period / 2]`` so that the field's seam is no jump. Where the field is seen at
-    grazing angles, or about a pole of the sphere, it reaches across the whole field (and the
-    trilinear filter there reads the coarse levels the stroke changed)."""
-    out = []
-    for g in np.gradient(np.asarray(coord, np.float64)):
-        g = (2.0 * g + period / 2) % period - period / 2  # a central difference spans two pixels
-        out.append(np.abs(g) / 2.0)
-    return np.hypot(*out)
-
 
 def read_chart(page):
     """Per pixel: the field coordinates (u, v in [0, 1]) it shows and whether it shows the fabric."""
@@ -89,7 +79,9 @@ def measure(browser, source, start, target, objects):
             hit = chart[..., 2] > 0.5
             row = chart[..., 1] * FH  # field rows (texel centres at i + 0.5)
             drow = np.abs((np.floor(row) + 0.5 - y + FH / 2) % FH - FH / 2)
-            foot = _footprint(chart[..., 0] * FW, FW) + _footprint(row, FH)
+            # the pixel's footprint in field texels, by the rule of the filter (wrapped at the seam)
+            with np.errstate(over="ignore"):
+                foot = np.exp2(screen_lod(chart[..., 0] * FW, row, hit, period=(FW, FH)))
             band = hit & (drow < R / 2)
             # the trilinear filter's coarser level has texels of up to 2 footprints and its
             # bilinear taps reach 1.5 of them: a stroke changes what lies within 3 footprints
