@@ -80,8 +80,7 @@ def measure(browser, source, start, target, objects):
             row = chart[..., 1] * FH  # field rows (texel centres at i + 0.5)
             drow = np.abs((np.floor(row) + 0.5 - y + FH / 2) % FH - FH / 2)
             # the pixel's footprint in field texels, by the rule of the filter (wrapped at the seam)
-            with np.errstate(over="ignore"):
-                foot = np.exp2(screen_lod(chart[..., 0] * FW, row, hit, period=(FW, FH)))
+            foot = np.exp2(screen_lod(chart[..., 0] * FW, row, hit, period=(FW, FH)))  # -inf -> 0
             band = hit & (drow < R / 2)
             # the trilinear filter's coarser level has texels of up to 2 footprints and its
             # bilinear taps reach 1.5 of them: a stroke changes what lies within 3 footprints
