@@ -38,6 +38,7 @@ from ..atomic import write_text
 from ..interrupt import deferred_interrupt
 from ..model import luminance, matrix_to_quat, normalize
 from ..states import STATES, brushing_direction, state_index
+from .synth_look import settle_appearance
 from ..textures import write_texture
 from .dfmf_write import btf_file_bytes, check_free_space, write_btf, write_memory
 from .directions import dome1_directions
@@ -186,6 +187,10 @@ _SUEDE_FABRIC_WEIGHT = 0.0
 #: 0.52, kd / ks 0.045 / 0.026, sy 0.579 / 0.648; over the eight patches ks medians 0.23-0.31
 #: and contrasts 0.39-1.34), each state draws its factors from the seed.
 _SUEDE_STATE_SPREAD = np.array([0.08, 0.30, 0.20, 0.03])
+#: ``suede``: scale of the normals' per-texel slope spread before :func:`settle_appearance`,
+#: which straightens the normals where that removes visible speckle (median tilt -1.2 deg):
+#: the start value lands on the real fits' median tilt.
+_SUEDE_SPREAD = 0.22
 
 
 def _streaks(white, direction, along, across):
@@ -209,7 +214,7 @@ def _streaks(white, direction, along, across):
     return g / s if s > 1e-9 else np.zeros_like(g)
 
 
-def _suede_params(width, height, state, seed, tilt_deg):
+def _suede_params(width, height, state, seed, tilt_deg, settle=True):
     """``fabric="suede"`` of :func:`synthetic_params` (sizes and state already checked).
 
     Every map derives from fields of :func:`_streaks` elongated along the state's brushing
@@ -222,7 +227,10 @@ def _suede_params(width, height, state, seed, tilt_deg):
     (log 0.23 above, 0.33 below) with ``sy >= 1.02 sx``; one chromaticity per texel (log spread
     0.0045); normal slopes ``0.109`` against the brushing direction plus a heavy-tailed spread
     (Gaussian times log-normal); tangent along the texture's y axis turned about the normal by
-    a heavy-tailed angle (~17 deg at the quartiles).
+    a heavy-tailed angle (~17 deg at the quartiles). Drawn independently, such maps render as
+    speckle; :func:`pilefit.btf.synth_look.settle_appearance` (``settle``, on by default) then
+    moves each texel along what eq. 5 cannot see until the rendering is streaked and smooth,
+    as the real fits' renderings are.
     """
     shape = (height, width)
     si = state_index(state)
@@ -254,7 +262,7 @@ def _suede_params(width, height, state, seed, tilt_deg):
     k = _SUEDE_ORIENT_SCALE
     d = -u
     e = np.array([-d[1], d[0]])
-    spread = 0.18 * np.exp(1.0 * a_spread)
+    spread = _SUEDE_SPREAD * np.exp(1.0 * a_spread)
     s_along = 0.109 + 0.7 * spread * streaks(st, k)
     s_across = spread * streaks(st, k)
     scale = math.tan(math.radians(tilt_deg)) / math.tan(math.radians(11.5))
@@ -263,7 +271,8 @@ def _suede_params(width, height, state, seed, tilt_deg):
     n = normalize(np.stack([nx, ny, np.ones(shape)], -1))
     # tangent: the texture's y axis turned about n (heavy-tailed)
     ang = np.clip(np.radians(20.0) * streaks(st, k) * np.exp(0.5 * streaks(st, k)), -1.4, 1.4)
-    return _params(lum_kd, lum_ks, chroma, n, ang, sx, sy)
+    p = _params(lum_kd, lum_ks, chroma, n, ang, sx, sy)
+    return settle_appearance(p, u) if settle else p
 
 def fits_to_params(fits, crop=None):
     """A params dict from a fit file of ``shared/data/alcantara-fits`` (or its loaded dict).

@@ -1,0 +1,137 @@
+"""pilefit.btf.synth_look: the built-in suede renders smooth, as the real fits do.
+
+The look is measured at 12 light / view pairs drawn independently of the pairs the settling
+step uses (``LOOK_PAIRS``): eq. 5 x cos_i luminance per texel, over its median, clipped at 4 and
+gamma-encoded (2.2); the coefficient of variation over the texels and the lag-1 correlation of
+its log. Real fits (measured, top_left / bottom_right): CV 0.14 / 0.12, lag-1 0.64-0.71; the
+suede's maps before settling: CV 0.21-0.24, lag-1 0.31-0.34.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pilefit.btf import synth_look
+from pilefit.btf.fabric_stats import lag1_correlation
+from pilefit.btf.synth import _suede_params, fits_to_params, synthetic_params
+from pilefit.model import eval_brdf, luminance
+from pilefit.rotations import quat_to_matrix, so3_exp
+from pilefit.states import brushing_direction
+
+FITS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "alcantara-fits"
+
+
+def _pairs(n=12, seed=1):
+    rng = np.random.default_rng(seed)
+    th = np.radians(rng.uniform(0.0, 65.0, (n, 2)))
+    ph = np.radians(rng.uniform(0.0, 360.0, (n, 2)))
+    w = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    return list(zip(w[:, 0], w[:, 1]))
+
+
+def _look(p, pairs=None):
+    """(median CV, median lag-1 of the log rendering along both axes) over the pairs."""
+    H, W = p["kd"].shape[:2]
+    n = H * W
+    cv, lag = [], []
+    for wi, wo in pairs or _pairs():
+        f = eval_brdf(np.broadcast_to(wi, (n, 3)), np.broadcast_to(wo, (n, 3)),
+                      p["basis"].reshape(n, 4).astype(np.float64), p["sigma"].reshape(n, 2).astype(np.float64),
+                      p["ks"].reshape(n, 3).astype(np.float64), p["kd"].reshape(n, 3).astype(np.float64))
+        y = (luminance(f) * wi[2]).reshape(H, W)
+        g = np.clip(y / np.median(y), 0.0, 4.0) ** (1 / 2.2)
+        cv.append(g.std() / g.mean())
+        z = np.log(y)
+        z = (z - z.mean()) / z.std()
+        lag.append(0.5 * ((z[:, 1:] * z[:, :-1]).mean() + (z[1:] * z[:-1]).mean()))
+    return float(np.median(cv)), float(np.median(lag))
+
+
+@pytest.fixture(scope="module")
+def raw_and_settled():
+    out = {}
+    for s in ("top_left", "center_left"):
+        raw = _suede_params(96, 96, s, 0, 11.5, settle=False)
+        out[s] = raw, synth_look.settle_appearance(raw, brushing_direction(s))
+    return out
+
+
+def test_settling_removes_the_speckle_and_keeps_the_maps(raw_and_settled):
+    for s, (raw, done) in raw_and_settled.items():
+        cv0, lag0 = _look(raw)
+        cv1, lag1 = _look(done)
+        assert cv0 > 0.19 and lag0 < 0.4, (s, cv0, lag0)  # the speckle the step is for
+        assert cv1 < 0.75 * cv0 and cv1 < 0.17, (s, cv0, cv1)
+        assert lag1 > lag0 + 0.15 and lag1 > 0.5, (s, lag0, lag1)
+        # the per-texel maps keep their grain: log ks lag-1 along both axes within 0.05
+        for axis in (0, 1):
+            assert abs(lag1_correlation(done, axis) - lag1_correlation(raw, axis)) < 0.05, (s, axis)
+        # and their medians (sx, sy, ks and kd luminance)
+        for key, f in (("sigma", lambda p: p["sigma"][..., 0]), ("sigma", lambda p: p["sigma"][..., 1]),
+                       ("ks", lambda p: luminance(p["ks"])), ("kd", lambda p: luminance(p["kd"]))):
+            assert np.median(f(done)) == pytest.approx(np.median(f(raw)), rel=2e-3), (s, key)
+
+
+def test_settled_maps_keep_the_conventions(raw_and_settled):
+    for raw, done in raw_and_settled.values():
+        assert set(done) == set(raw)
+        for k, v in done.items():
+            assert v.dtype == np.float32 and v.shape == raw[k].shape and np.isfinite(v).all(), k
+        sx, sy = done["sigma"][..., 0], done["sigma"][..., 1]
+        assert (sx <= sy).all() and sx.min() >= 0.05 * (1 - 1e-6) and sy.max() <= 3.0 * (1 + 1e-6)
+        assert np.allclose(np.linalg.norm(done["basis"], axis=-1), 1.0, atol=1e-5)
+        R = quat_to_matrix(done["basis"].astype(np.float64))
+        assert np.allclose(np.linalg.det(R), 1.0, atol=1e-5)
+        # kd and ks keep one chromaticity per texel, the input's
+        c0 = raw["ks"] / luminance(raw["ks"])[..., None]
+        assert np.allclose(done["ks"] / luminance(done["ks"])[..., None], c0, rtol=1e-4)
+        assert np.allclose(done["kd"] / luminance(done["kd"])[..., None], c0, rtol=1e-4)
+
+
+def test_settling_is_deterministic_and_tiles():
+    raw = _suede_params(48, 40, "top_right", 3, 11.5, settle=False)
+    a = synth_look.settle_appearance(raw, brushing_direction("top_right"))
+    b = synth_look.settle_appearance(raw, brushing_direction("top_right"))
+    for k in a:
+        assert a[k].tobytes() == b[k].tobytes(), k
+    # periodic: rolling the input rolls the output (the target's smoothing wraps)
+    rolled = {k: np.roll(v, (7, 11), axis=(0, 1)) for k, v in raw.items()}
+    c = synth_look.settle_appearance(rolled, brushing_direction("top_right"))
+    for k in a:
+        assert np.allclose(np.roll(a[k], (7, 11), axis=(0, 1)), c[k], atol=1e-5), k
+
+
+def test_streak_smooth_in_closed_form():
+    # a plane wave along the streaks loses exp(-2 pi^2 along^2 f^2), across it exp(... across^2 ...)
+    H = W = 64
+    x = np.arange(W)[None, :] * np.ones((H, 1))
+    wave = np.cos(2 * np.pi * 4 * x / W)
+    f = 4 / W
+    along = synth_look.streak_smooth(wave, (1.0, 0.0), 3.0, 0.5)
+    across = synth_look.streak_smooth(wave, (0.0, 1.0), 3.0, 0.5)
+    assert np.allclose(along, wave * np.exp(-2 * np.pi ** 2 * 9.0 * f * f), atol=1e-12)
+    assert np.allclose(across, wave * np.exp(-2 * np.pi ** 2 * 0.25 * f * f), atol=1e-12)
+
+
+def test_solver_and_turn_match_the_library():
+    rng = np.random.default_rng(0)
+    M = rng.standard_normal((50, 7, 7))
+    A = M @ np.swapaxes(M, 1, 2) + 0.1 * np.eye(7)
+    b = rng.standard_normal((50, 7))
+    assert np.allclose(synth_look._solve_spd(A, b), np.linalg.solve(A, b[..., None])[..., 0], atol=1e-9)
+    w = rng.standard_normal((50, 3)) * np.array([[1.0], [1e-10], [0.3], [2.0], [0.0]] * 10)
+    R = so3_exp(rng.standard_normal((50, 3)))
+    assert np.allclose(synth_look._turn(R, w), R @ so3_exp(w), atol=1e-12)
+
+
+def test_built_in_suede_renders_like_the_real_fits():
+    suede = [_look(synthetic_params(150, 150, s, 0, fabric="suede")) for s in ("top_left", "bottom_right")]
+    for cv, lag in suede:
+        assert cv < 0.17 and lag > 0.5, (cv, lag)
+    if FITS.is_dir():  # against the two real patches: CV 0.14 / 0.12, lag-1 0.70 / 0.68
+        real = [_look(fits_to_params(FITS / f"{s}.npz")) for s in ("top_left", "bottom_right")]
+        for cv, lag in suede:
+            assert cv < 1.25 * max(c for c, _ in real) and lag > min(g for _, g in real) - 0.15, (suede, real)
