@@ -9,6 +9,9 @@ suede's maps before settling: CV 0.21-0.24, lag-1 0.31-0.34.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -135,3 +138,33 @@ def test_built_in_suede_renders_like_the_real_fits():
         real = [_look(fits_to_params(FITS / f"{s}.npz")) for s in ("top_left", "bottom_right")]
         for cv, lag in suede:
             assert cv < 1.25 * max(c for c, _ in real) and lag > min(g for _, g in real) - 0.15, (suede, real)
+
+
+_CHILD = r"""
+import hashlib
+import numpy as np
+from pilefit.btf.synth import synthetic_params
+h = hashlib.sha256()
+for s in ("center_left", "top_right"):
+    p = synthetic_params(40, 32, s, 3, fabric="suede")
+    for k in sorted(p):
+        h.update(np.ascontiguousarray(p[k]).tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_suede_is_the_same_bit_for_bit_without_the_hosts_simd_and_blas_kernels():
+    """The settling step is elementwise NumPy, FFT and einsum (no BLAS / LAPACK call): NumPy's
+    SIMD dispatch limited to its baseline and another OpenBLAS kernel give the same bytes."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    found = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    if not found:
+        pytest.skip("this CPU has no NumPy dispatch target above the baseline")
+    host = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, check=True)
+    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(reversed(found)), OPENBLAS_CORETYPE="Prescott",
+               OPENBLAS_NUM_THREADS="1")
+    check = "import numpy; print(numpy._core._multiarray_umath.__cpu_features__['%s'])" % found[0]
+    assert subprocess.run([sys.executable, "-c", check], env=env, capture_output=True, text=True,
+                          check=True).stdout.strip() == "False"  # the switch took effect
+    other = subprocess.run([sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, check=True)
+    assert other.stdout == host.stdout

@@ -38,7 +38,7 @@ from ..atomic import write_text
 from ..interrupt import deferred_interrupt
 from ..model import luminance, matrix_to_quat, normalize
 from ..states import STATES, brushing_direction, state_index
-from .synth_look import settle_appearance
+from .synth_look import settle_appearance, streak_frequencies
 from ..textures import write_texture
 from .dfmf_write import btf_file_bytes, check_free_space, write_btf, write_memory
 from .directions import dome1_directions
@@ -202,11 +202,7 @@ def _streaks(white, direction, along, across):
     across it: periodic, so the patch tiles. Returns (H, W) float64 with mean 0 and std 1
     (all zeros where the filtered noise is constant, e.g. a 1 x 1 patch).
     """
-    H, W = white.shape
-    fy = -np.fft.fftfreq(H)[:, None]  # cycles per texel along y: rows grow downward
-    fx = np.fft.fftfreq(W)[None, :]
-    ku = fx * direction[0] + fy * direction[1]
-    kv = fy * direction[0] - fx * direction[1]
+    ku, kv = streak_frequencies(white.shape, direction)
     amp = (1.0 + (2.0 * np.pi) ** 2 * ((along * ku) ** 2 + (across * kv) ** 2)) ** -0.75
     g = np.fft.ifft2(np.fft.fft2(white) * amp).real
     g = g - g.mean()

@@ -51,13 +51,21 @@ def streak_smooth(image, direction, along, across):
     ``direction`` is the unit 2-vector (texture ``x``, ``y``; ``y`` up, against the rows)
     of the ``along`` axis. Applied in the Fourier domain, so the result tiles as the input.
     """
-    H, W = image.shape
-    fy = -np.fft.fftfreq(H)[:, None]
-    fx = np.fft.fftfreq(W)[None, :]
-    ku = fx * direction[0] + fy * direction[1]
-    kv = fy * direction[0] - fx * direction[1]
+    ku, kv = streak_frequencies(image.shape, direction)
     g = np.exp(-2.0 * np.pi ** 2 * ((along * ku) ** 2 + (across * kv) ** 2))
     return np.fft.ifft2(np.fft.fft2(image) * g).real
+
+
+def streak_frequencies(shape, direction):
+    """Spatial frequencies (cycles per texel) of an (H, W) FFT grid along and across ``direction``.
+
+    ``direction`` is a unit 2-vector in texture ``x``, ``y`` (``y`` up: rows grow downward, so
+    the row frequency is negated). Returns ``(ku, kv)``, each broadcastable to (H, W).
+    """
+    H, W = shape
+    fy = -np.fft.fftfreq(H)[:, None]
+    fx = np.fft.fftfreq(W)[None, :]
+    return fx * direction[0] + fy * direction[1], fy * direction[0] - fx * direction[1]
 
 
 def _render_log(R, z, chroma):
