@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from pilefit.btf import read_btf
-from pilefit.btf.synth import fits_to_params, synthesize_dataset, write_rendered_btf
+from pilefit.btf.synth import FABRICS, fits_to_params, synthesize_dataset, write_rendered_btf
 from pilefit.btf.effects import resolve_height_field
 from pilefit.btf.synth_height import height_map
 from pilefit.btf.synth_render import DEFAULT_EFFECTS
@@ -81,10 +81,12 @@ def main(argv=None):
                     help="the truth: a --size crop (from the top left) of this real fit file, e.g. "
                          "the Alcantara top_left.npz, instead of the built-in fabric")
     ap.add_argument("--contrast-window", type=float, default=2.0, help="the estimate's contrast_window")
+    ap.add_argument("--fabric", choices=FABRICS, default="blobs",
+                    help="the built-in fabric (make run's dataset is suede)")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         work = a.work or Path(tmp)
-        data = work / f"hf{a.size}-a{a.amplitude:g}-s{a.seed}{'-' + a.real.stem if a.real else ''}"
+        data = work / f"hf{a.size}-a{a.amplitude:g}-s{a.seed}{'-' + a.real.stem if a.real else '-' + a.fabric}"
         btf_path, truth_path = data / f"{a.state}.btf", data / "truth" / f"{a.state}.exr"
         if a.real and not btf_path.exists():  # a real fit's crop under the same height field and effects
             t0 = time.perf_counter()
@@ -98,7 +100,7 @@ def main(argv=None):
             print(f"rendered the {a.size} x {a.size} crop of {a.real} in {time.perf_counter() - t0:.1f} s", flush=True)
         if not btf_path.exists():
             t0 = time.perf_counter()
-            synthesize_dataset(data, width=a.size, height=a.size, states=[a.state], seed=a.seed,
+            synthesize_dataset(data, width=a.size, height=a.size, states=[a.state], seed=a.seed, fabric=a.fabric,
                                effects=dict(DEFAULT_EFFECTS, height_field={"amplitude": a.amplitude, "seed": a.seed}))
             print(f"synthesised {a.size} x {a.size} texels in {time.perf_counter() - t0:.1f} s", flush=True)
         truth = _truth(truth_path)
