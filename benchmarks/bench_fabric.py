@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pilefit.btf.fabric_stats import axis_difference, fabric_statistics
-from pilefit.btf.synth import FABRICS, fits_to_params, synthetic_params
+from pilefit.btf.fabric_stats import axis_difference, fabric_statistics, flat_rendering, random_pairs, rendered_look
+from pilefit.btf.synth import FABRICS, _suede_params, fits_to_params, synthetic_params
 from pilefit.states import STATES, state_angle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,6 +84,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 150])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="write flat renderings of the real fits and of suede before / after its settling step (PNG)")
     args = ap.parse_args(argv)
     print("ranges (lo-hi, +-25 % of the width allowed):",
           "; ".join(f"{k} {lo:g}-{hi:g} ({src})" for k, (lo, hi, src) in RANGES.items()))
@@ -111,7 +113,48 @@ def main(argv=None):
     for size, (ok, follows, n) in tally.items():
         print(f"suede {size}x{size}: {ok}/{n} states with every statistic in range, "
               f"{follows}/{n} streaked along the brushing direction (<= {FOLLOW_DEG:g} deg)")
+    look(args.seed, args.figure)
     return 0
+
+
+def look(seed, figure=None, size=150):
+    """The rendered look (pilefit.btf.fabric_stats.rendered_look) of the real fits and of suede
+    with and without its settling step; optionally a figure of flat renderings at two pairs."""
+    cases = []
+    if FITS.is_dir():
+        cases += [(f"real {s}", fits_to_params(FITS / f"{s}.npz")) for s in ("top_left", "bottom_right")]
+    for s in ("top_left", "bottom_right", "center_left", "top_center"):
+        cases.append((f"suede {s}, before settling", _suede_params(size, size, s, seed, 11.5, settle=False)))
+        cases.append((f"suede {s}", synthetic_params(size, size, s, seed, fabric="suede")))
+    print(f"rendered look, {size} x {size} (eq. 5 x cos_i at 12 random pairs; CV of the gamma-encoded "
+          "rendering over its median, lag-1 of its log; medians over the pairs):")
+    for name, p in cases:
+        cv, lag = rendered_look(p)
+        print(f"  {name:<36} CV {cv:.3f}  lag-1 {lag:.2f}")
+    if figure is None:
+        return
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    shown = [c for c in cases if "top_left" in c[0] or "bottom_right" in c[0]]
+    pairs = random_pairs(2, seed=3)
+    fig, axes = plt.subplots(len(pairs), len(shown), figsize=(2.6 * len(shown), 2.9 * len(pairs)),
+                             layout="constrained", squeeze=False)
+    for r, (wi, wo) in enumerate(pairs):
+        for c, (name, p) in enumerate(shown):
+            y = flat_rendering(p, wi, wo)
+            g = np.clip(y / np.median(y), 0.0, 4.0) ** (1 / 2.2)
+            ax = axes[r, c]
+            ax.imshow(g, cmap="gray", vmin=0.0, vmax=2.0, interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{name}\npair {r + 1}: CV {g.std() / g.mean():.2f}", fontsize=8)
+    fig.suptitle("Flat renderings of eq. 5 x cos_i (gamma 2.2, over the median): real fits and the built-in suede",
+                 fontsize=10)
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure, dpi=90)
+    plt.close(fig)
+    print(f"wrote {figure}")
 
 
 if __name__ == "__main__":

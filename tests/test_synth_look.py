@@ -3,8 +3,9 @@
 The look is measured at 12 light / view pairs drawn independently of the pairs the settling
 step uses (``LOOK_PAIRS``): eq. 5 x cos_i luminance per texel, over its median, clipped at 4 and
 gamma-encoded (2.2); the coefficient of variation over the texels and the lag-1 correlation of
-its log. Real fits (measured, top_left / bottom_right): CV 0.14 / 0.12, lag-1 0.64-0.71; the
-suede's maps before settling: CV 0.21-0.24, lag-1 0.31-0.34.
+its log (pilefit.btf.fabric_stats.rendered_look). Real fits (measured, top_left / bottom_right):
+CV 0.14 / 0.12, lag-1 0.70 / 0.69; the suede's maps before settling (150 x 150): CV 0.22-0.27,
+lag-1 0.30-0.40.
 """
 
 from __future__ import annotations
@@ -18,39 +19,13 @@ import numpy as np
 import pytest
 
 from pilefit.btf import synth_look
-from pilefit.btf.fabric_stats import lag1_correlation
+from pilefit.btf.fabric_stats import lag1_correlation, rendered_look
 from pilefit.btf.synth import _suede_params, fits_to_params, synthetic_params
-from pilefit.model import eval_brdf, luminance
+from pilefit.model import luminance
 from pilefit.rotations import quat_to_matrix, so3_exp
 from pilefit.states import brushing_direction
 
 FITS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "alcantara-fits"
-
-
-def _pairs(n=12, seed=1):
-    rng = np.random.default_rng(seed)
-    th = np.radians(rng.uniform(0.0, 65.0, (n, 2)))
-    ph = np.radians(rng.uniform(0.0, 360.0, (n, 2)))
-    w = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
-    return list(zip(w[:, 0], w[:, 1]))
-
-
-def _look(p, pairs=None):
-    """(median CV, median lag-1 of the log rendering along both axes) over the pairs."""
-    H, W = p["kd"].shape[:2]
-    n = H * W
-    cv, lag = [], []
-    for wi, wo in pairs or _pairs():
-        f = eval_brdf(np.broadcast_to(wi, (n, 3)), np.broadcast_to(wo, (n, 3)),
-                      p["basis"].reshape(n, 4).astype(np.float64), p["sigma"].reshape(n, 2).astype(np.float64),
-                      p["ks"].reshape(n, 3).astype(np.float64), p["kd"].reshape(n, 3).astype(np.float64))
-        y = (luminance(f) * wi[2]).reshape(H, W)
-        g = np.clip(y / np.median(y), 0.0, 4.0) ** (1 / 2.2)
-        cv.append(g.std() / g.mean())
-        z = np.log(y)
-        z = (z - z.mean()) / z.std()
-        lag.append(0.5 * ((z[:, 1:] * z[:, :-1]).mean() + (z[1:] * z[:-1]).mean()))
-    return float(np.median(cv)), float(np.median(lag))
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +39,8 @@ def raw_and_settled():
 
 def test_settling_removes_the_speckle_and_keeps_the_maps(raw_and_settled):
     for s, (raw, done) in raw_and_settled.items():
-        cv0, lag0 = _look(raw)
-        cv1, lag1 = _look(done)
+        cv0, lag0 = rendered_look(raw)
+        cv1, lag1 = rendered_look(done)
         assert cv0 > 0.19 and lag0 < 0.4, (s, cv0, lag0)  # the speckle the step is for
         assert cv1 < 0.75 * cv0 and cv1 < 0.17, (s, cv0, cv1)
         assert lag1 > lag0 + 0.15 and lag1 > 0.5, (s, lag0, lag1)
@@ -131,11 +106,11 @@ def test_solver_and_turn_match_the_library():
 
 
 def test_built_in_suede_renders_like_the_real_fits():
-    suede = [_look(synthetic_params(150, 150, s, 0, fabric="suede")) for s in ("top_left", "bottom_right")]
+    suede = [rendered_look(synthetic_params(150, 150, s, 0, fabric="suede")) for s in ("top_left", "bottom_right")]
     for cv, lag in suede:
         assert cv < 0.17 and lag > 0.5, (cv, lag)
-    if FITS.is_dir():  # against the two real patches: CV 0.14 / 0.12, lag-1 0.70 / 0.68
-        real = [_look(fits_to_params(FITS / f"{s}.npz")) for s in ("top_left", "bottom_right")]
+    if FITS.is_dir():  # against the two real patches: CV 0.14 / 0.12, lag-1 0.70 / 0.69
+        real = [rendered_look(fits_to_params(FITS / f"{s}.npz")) for s in ("top_left", "bottom_right")]
         for cv, lag in suede:
             assert cv < 1.25 * max(c for c, _ in real) and lag > min(g for _, g in real) - 0.15, (suede, real)
 
@@ -168,3 +143,20 @@ def test_suede_is_the_same_bit_for_bit_without_the_hosts_simd_and_blas_kernels()
                           check=True).stdout.strip() == "False"  # the switch took effect
     other = subprocess.run([sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, check=True)
     assert other.stdout == host.stdout
+
+
+def test_rendered_look_in_closed_form():
+    one = synthetic_params(1, 1, "top_left", 0, fabric="suede")
+    flat = {k: np.broadcast_to(v, (8, 8) + v.shape[2:]).copy() for k, v in one.items()}
+    cv, lag = rendered_look(flat)
+    assert cv == pytest.approx(0.0, abs=1e-12) and lag == pytest.approx(0.0, abs=1e-6)  # nothing varies
+    checker = {k: v.copy() for k, v in flat.items()}
+    odd = (np.add.outer(np.arange(8), np.arange(8)) % 2).astype(bool)
+    checker["ks"][odd] *= 3.0  # every neighbour pair differs the same way: lag-1 is -1 exactly
+    cv, lag = rendered_look(checker)
+    assert cv > 0.1 and lag == pytest.approx(-1.0, abs=1e-12)
+    black = {k: v.copy() for k, v in flat.items()}
+    black["ks"][:] = 0.0
+    black["kd"][:] = 0.0
+    with pytest.raises(ValueError, match="black"):
+        rendered_look(black)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import luminance
+from ..model import eval_brdf, luminance
 from ..rotations import quat_to_matrix
 
 __all__ = [
@@ -36,6 +36,9 @@ __all__ = [
     "median_luminance",
     "axis_difference",
     "fabric_statistics",
+    "random_pairs",
+    "flat_rendering",
+    "rendered_look",
 ]
 
 #: Luminances are floored here before ``log`` (a fit's ks can be exactly 0).
@@ -191,3 +194,45 @@ def fabric_statistics(params):
             "kd_ks": median_kd_ks_ratio(params), "kd_median": median_luminance(params, "kd"),
             "ks_median": median_luminance(params, "ks"), "tilt_deg": median_tilt(params),
             "streak_deg": ang, "elongation": el}
+
+
+def random_pairs(n=12, seed=1, max_theta_deg=65.0):
+    """``n`` light / view pairs ``(wi, wo)`` (unit 3-vectors, local frame), uniform in angle up to
+    ``max_theta_deg`` and in azimuth, from ``seed``: the pairs :func:`rendered_look` measures at."""
+    rng = np.random.default_rng(seed)
+    th = np.radians(rng.uniform(0.0, max_theta_deg, (n, 2)))
+    ph = np.radians(rng.uniform(0.0, 360.0, (n, 2)))
+    w = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    return list(zip(w[:, 0], w[:, 1]))
+
+
+def flat_rendering(params, wi, wo):
+    """(H, W) luminance of eq. 5 times ``cos_i`` of every texel, lit from ``wi``, seen from ``wo``."""
+    H, W = params["kd"].shape[:2]
+    n = H * W
+    f = eval_brdf(np.broadcast_to(wi, (n, 3)), np.broadcast_to(wo, (n, 3)),
+                  params["basis"].reshape(n, 4).astype(np.float64), params["sigma"].reshape(n, 2).astype(np.float64),
+                  params["ks"].reshape(n, 3).astype(np.float64), params["kd"].reshape(n, 3).astype(np.float64))
+    return (luminance(f) * wi[2]).reshape(H, W)
+
+
+def rendered_look(params, pairs=None):
+    """How grainy the fabric *renders*: (CV, lag-1), medians over ``pairs``.
+
+    Per pair (default :func:`random_pairs`), the :func:`flat_rendering` over its median, clipped
+    at 4 and gamma-encoded (1 / 2.2): its coefficient of variation over the texels; and the lag-1
+    correlation of its log (floored at :data:`LUM_FLOOR` times the median), the mean of the two
+    axes. The real Alcantara fits: CV 0.12-0.14, lag-1 0.64-0.71 (``docs/textures.md``).
+    """
+    cv, lag = [], []
+    for wi, wo in pairs or random_pairs():
+        y = flat_rendering(params, wi, wo)
+        m = np.median(y)
+        if not m > 0:
+            raise ValueError("rendered_look: the median rendering is not positive (a black fabric)")
+        g = np.clip(y / m, 0.0, 4.0) ** (1 / 2.2)
+        cv.append(g.std() / g.mean())
+        z = np.log(np.maximum(y, LUM_FLOOR * m))
+        z = (z - z.mean()) / max(z.std(), 1e-12)
+        lag.append(0.5 * ((z[:, 1:] * z[:, :-1]).mean() + (z[1:] * z[:-1]).mean()))
+    return float(np.median(cv)), float(np.median(lag))

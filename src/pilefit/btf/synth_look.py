@@ -22,19 +22,12 @@ import numpy as np
 
 from ..model import eval_brdf_gradient, luminance, matrix_to_quat, quat_to_matrix
 from ..rotations import so3_hat
+from .fabric_stats import random_pairs
 
 
-def _look_pairs(n=32, max_theta_deg=65.0):
-    """``n`` fixed light / view pairs, uniform in angle up to ``max_theta_deg`` (unit vectors)."""
-    rng = np.random.default_rng(7)
-    th = np.radians(rng.uniform(0.0, max_theta_deg, (n, 2)))
-    ph = np.radians(rng.uniform(0.0, 360.0, (n, 2)))
-    w = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
-    return w[:, 0], w[:, 1]
-
-
-#: Light and view directions (each (32, 3), local frame) at which appearance is compared.
-LOOK_PAIRS = _look_pairs()
+#: Light and view directions (each (32, 3), local frame) at which appearance is compared
+#: (:func:`pilefit.btf.fabric_stats.random_pairs`, seed 7: not the pairs that measure the look).
+LOOK_PAIRS = tuple(np.array(w) for w in zip(*random_pairs(32, seed=7)))
 
 #: Scale of each parameter in the distance :func:`settle_appearance` minimises: the local
 #: rotation about t, b, n (radians), log sx, log sy, log ks, log kd luminance. kd is held
