@@ -160,3 +160,36 @@ def test_rendered_look_in_closed_form():
     black["kd"][:] = 0.0
     with pytest.raises(ValueError, match="black"):
         rendered_look(black)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (5, 1), (2, 2)])
+def test_settling_tiny_textures(shape):
+    raw = _suede_params(shape[1], shape[0], "top_left", 0, 11.5, settle=False)
+    done = synth_look.settle_appearance(raw, brushing_direction("top_left"))
+    assert all(v.shape[:2] == shape and np.isfinite(v).all() for v in done.values())
+
+
+def test_settling_at_the_extremes_stays_valid():
+    # steep pile: no normal is turned onto or below the plane
+    raw = _suede_params(24, 24, "top_left", 0, 80.0, settle=False)
+    done = synth_look.settle_appearance(raw, brushing_direction("top_left"))
+    nz0 = quat_to_matrix(raw["basis"].astype(np.float64))[..., 2, 2]
+    nz1 = quat_to_matrix(done["basis"].astype(np.float64))[..., 2, 2]
+    assert (nz1 > 0).all() and (nz1 >= np.minimum(nz0, np.cos(np.radians(89.0))) - 1e-6).all()
+    # parameters at and beyond the bounds come back inside them, finite
+    raw = _suede_params(16, 16, "top_left", 0, 11.5, settle=False)
+    raw["sigma"][:] = [0.05, 3.0]
+    raw["ks"] *= 1e3
+    raw["kd"][:] = 1e-9
+    done = synth_look.settle_appearance(raw, brushing_direction("top_left"))
+    assert all(np.isfinite(v).all() for v in done.values())
+    assert done["sigma"].min() >= 0.05 * (1 - 1e-6) and done["sigma"].max() <= 3.0 * (1 + 1e-6)
+    assert luminance(done["ks"]).max() <= 20.0 * (1 + 1e-5) and luminance(done["kd"]).min() >= 5e-6 * (1 - 1e-5)
+
+
+@pytest.mark.parametrize("key, value", [("kd", 0.0), ("ks", np.nan), ("sigma", -0.1)])
+def test_settling_refuses_maps_it_cannot_take_the_log_of(key, value):
+    raw = _suede_params(8, 8, "top_left", 0, 11.5, settle=False)
+    raw[key][3, 4] = value
+    with pytest.raises(ValueError, match="1 of 64 texels"):
+        synth_look.settle_appearance(raw, brushing_direction("top_left"))

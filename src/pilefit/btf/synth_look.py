@@ -34,6 +34,10 @@ LOOK_PAIRS = tuple(np.array(w) for w in zip(*random_pairs(32, seed=7)))
 #: stiffer than its own spread: otherwise dark texels fill in with diffuse light.
 METRIC = np.array([0.12, 0.12, 0.40, 0.18, 0.24, 0.90, 0.40])
 
+#: Least z component of a normal after a turn (cos 89 deg): a turn that would lay the normal
+#: on or below the plane is not taken.
+_MIN_NZ = float(np.cos(np.radians(89.0)))
+
 #: Parameter bounds after each step (those of the ``suede`` fabric): sx, sy, ks, kd luminance.
 _BOUNDS = {"sx": (0.05, 0.9), "sy": (0.08, 3.0), "ks": (1e-4, 20.0), "kd": (5e-6, 0.25)}
 
@@ -141,15 +145,26 @@ def settle_appearance(params, direction, *, along=3.5, across=0.8, gain=0.35, we
     -------
     dict of float32 maps like ``params``, with the input's medians of sx, sy, ks and kd
     luminance (each map rescaled after the steps), ``sigma_x <= sigma_y`` (swapped with a quarter turn
-    of the tangent where a step crossed them), every value inside the ``suede`` bounds.
+    of the tangent where a step crossed them), every value inside the ``suede`` bounds, and no
+    normal turned past 89 deg from the macro normal (such a turn is not taken).
+
+    Raises
+    ------
+    ValueError
+        Where sigma or the kd or ks luminance is not finite and > 0 (the step works in logs).
     """
     H, W = params["kd"].shape[:2]
     n = H * W
     ks0 = params["ks"].reshape(n, 3).astype(np.float64)
     chroma = ks0 / luminance(ks0)[:, None]
     R = quat_to_matrix(params["basis"].reshape(n, 4).astype(np.float64))
-    z0 = np.log(np.stack([params["sigma"][..., 0].ravel(), params["sigma"][..., 1].ravel(), luminance(ks0),
-                          luminance(params["kd"].reshape(n, 3).astype(np.float64))], 1).astype(np.float64))
+    levels = np.stack([params["sigma"][..., 0].ravel(), params["sigma"][..., 1].ravel(), luminance(ks0),
+                       luminance(params["kd"].reshape(n, 3).astype(np.float64))], 1).astype(np.float64)
+    bad = ~(np.isfinite(levels) & (levels > 0)).all(1)
+    if bad.any():  # guard: the step works in logs of these (and f > 0 needs kd > 0)
+        raise ValueError(f"settle_appearance: sigma and the kd and ks luminances must be finite and > 0; "
+                         f"{int(bad.sum())} of {n} texels are not")
+    z0 = np.log(levels)
     F0, _ = _render_log(R, z0, chroma)
     img = F0.T.reshape(-1, H, W)
     mean = img.mean((1, 2), keepdims=True)
@@ -167,7 +182,10 @@ def settle_appearance(params, direction, *, along=3.5, across=0.8, gain=0.35, we
         A = np.einsum("npi,npj->nij", J, J) + lam * np.eye(7)
         g = np.einsum("npi,np->ni", J, F - target) + lam * u
         du = np.clip(-_solve_spd(A, g), -0.5, 0.5) * METRIC
-        R = _turn(R, du[:, :3])
+        turned_R = _turn(R, du[:, :3])
+        keep = turned_R[:, 2, 2] < _MIN_NZ  # guard: n stays above the plane
+        du[keep, :3] = 0.0
+        R = np.where(keep[:, None, None], R, turned_R)
         turned += du[:, :3]
         z = np.clip(z + du[:, 3:], lo, hi)
     # the levels stay: sx, sy, ks, kd keep their medians (a common factor per map, which
