@@ -56,7 +56,7 @@ MODEL = ("kd", "ks", "basis", "sigma")
 class FormationRead(RegisteredBTF):
     """:class:`RegisteredBTF` reads deblended by an estimate's eq. 5 (and the truncation undone)."""
 
-    def __init__(self, source, height, estimate, min_own=0.2, compression=False):
+    def __init__(self, source, height, estimate, min_own=0.2, compression=False, gain=1.0):
         super().__init__(source, height, mode="wrap")
         H, W = height.shape
         self.est = {k: np.asarray(estimate[k], np.float64).reshape(H * W, -1) for k in MODEL}
@@ -64,7 +64,7 @@ class FormationRead(RegisteredBTF):
         hx, hy = ray_hits(height, self._t, xx.ravel().astype(float), yy.ravel().astype(float))
         self.hit_idx, self.hit_w = bilinear_taps(hx, hy, W, H, "wrap")  # (V, HW, 4) each
         self.min_own = float(min_own)
-        self.correction = self._truncated_part() if compression else None
+        self.correction = gain * self._truncated_part() if compression else None
 
     def _modelled_rows(self):
         """The estimate's BTF value of every rectified texel at every pair, through its surface taps."""
@@ -131,6 +131,11 @@ def main(argv=None):
     ap.add_argument("--min-own", type=float, default=0.2)
     ap.add_argument("--preset", default="balanced")
     ap.add_argument("--work", type=Path, default=None, help="keep the synthetic data here (reused when present)")
+    ap.add_argument("--gain", type=float, default=1.0,
+                    help="scale of the truncation's correction in the iterations (1: as modelled; the first "
+                         "fit's parameters predict about half of the true truncated part)")
+    ap.add_argument("--iterations-only", action="store_true",
+                    help="only the bilinear read and the iterations of deblended + compression (no TRUTH rows)")
     a = ap.parse_args(argv)
     K = None if a.compression == "none" else int(a.compression)
     with tempfile.TemporaryDirectory() as tmp:
@@ -150,15 +155,20 @@ def main(argv=None):
         fit, _ = fit_btf(RegisteredBTF(src, h, mode="wrap"), opts)
         _line("bilinear read", fit, truth, time.perf_counter() - t0)
         variants = [("deblended", False)] + ([("deblended + compression", True)] if K is not None else [])
+        if a.iterations_only:
+            variants = variants[-1:]
         for label, comp in variants:
-            t0 = time.perf_counter()
-            p, _ = fit_btf(FormationRead(src, h, truth, a.min_own, comp), opts)
-            _line(f"{label}, by the TRUTH", p, truth, time.perf_counter() - t0)
+            if not a.iterations_only:
+                t0 = time.perf_counter()
+                p, _ = fit_btf(FormationRead(src, h, truth, a.min_own, comp), opts)
+                _line(f"{label}, by the TRUTH", p, truth, time.perf_counter() - t0)
             p = fit
+            g = a.gain if comp else 1.0
             for it in range(a.iterations):
                 t0 = time.perf_counter()
-                p, _ = fit_btf(FormationRead(src, h, p, a.min_own, comp), opts)
-                _line(f"{label}, iteration {it + 1}", p, truth, time.perf_counter() - t0)
+                p, _ = fit_btf(FormationRead(src, h, p, a.min_own, comp, gain=g), opts)
+                _line(f"{label}, iteration {it + 1}" + (f" (gain {g:g})" if g != 1.0 else ""), p, truth,
+                      time.perf_counter() - t0)
 
 
 if __name__ == "__main__":
