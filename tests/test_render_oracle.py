@@ -16,7 +16,7 @@ import pytest
 from pilefit import kernels, model, render
 from pilefit.btf import synth_render
 from pilefit.rotations import normalize
-from pilefit.testing import direction
+from pilefit.testing import direction, random_lobes
 
 #: float64 paths: the kernels reorder the arithmetic of the model (same formula and guards).
 RTOL64 = 1e-10
@@ -31,10 +31,7 @@ def texels():
     """T texels of random and extreme parameters: quaternions (T, 4), sigma (T, 2), ks, kd (T, 3)."""
     rng = np.random.default_rng(2016)
     T = 40
-    q = unit(rng.normal(size=(T, 4)))
-    sigma = np.exp(rng.uniform(np.log(1e-3), np.log(10.0), size=(T, 2)))
-    ks = rng.uniform(0, 2, size=(T, 3))
-    kd = rng.uniform(0, 1, size=(T, 3))
+    q, sigma, ks, kd = random_lobes(rng, T)
     extremes = [((0, 0, 0, 1), (1e-4, 1e-4)), ((0, 0, 0, 1), (1e-3, 3.0)), ((0.3, 0, 0, 0.95), (10.0, 0.01)),
                 ((0, 0, 0, 1), (1.0, 1.0)), ((0, 0.7, 0, 0.7), (10.0, 10.0)), ((0, 0, 0, -1), (0.05, 0.2))]
     for i, (qi, si) in enumerate(extremes):

@@ -21,7 +21,7 @@ from pilefit.states import STATES
 from pilefit.textures import load_params, read_texture, save_params, write_texture
 from pilefit.tiles import merge_tiles
 from pilefit.rotations import normalize
-from pilefit.testing import direction
+from pilefit.testing import direction, random_lobes
 
 RTOL = 1e-12
 #: compiled loops vs the NumPy model (the eq. 5 core reorders the arithmetic, as tests/test_render_oracle.py)
@@ -37,10 +37,7 @@ def texels():
     """T texels: quaternions, sigma, ks, kd and term weights (s, m, w), with the extremes of s, m, w."""
     rng = np.random.default_rng(14)
     T = 24
-    q = unit(rng.normal(size=(T, 4)))
-    sigma = np.exp(rng.uniform(np.log(1e-3), np.log(10.0), size=(T, 2)))
-    ks = rng.uniform(0, 2, size=(T, 3))
-    kd = rng.uniform(0, 1, size=(T, 3))
+    q, sigma, ks, kd = random_lobes(rng, T)
     s = rng.uniform(0, 1, T)
     m = rng.uniform(0, terms.MULTISCATTER_MAX, T)
     w = rng.uniform(0, 1, T)

@@ -17,7 +17,7 @@ import numpy as np
 from .post import QUARTER_N, TURN_N, TURN_T
 from .rotations import matrix_to_quat, normalize, quat_multiply, so3_exp
 
-__all__ = ["synthetic_truth", "inject", "random_texture", "direction"]
+__all__ = ["synthetic_truth", "inject", "random_texture", "random_lobes", "direction"]
 
 
 def synthetic_truth(H=48, W=48, phi0=np.radians(30), wobble=np.radians(25), noise_deg=0.0, seed=0):
@@ -99,6 +99,17 @@ def random_texture(H=12, W=16, seed=3):
         "sigma": np.stack([sx, sy], -1).astype(np.float32),
         "psnr": np.full((H, W), 30.0, np.float32),
     }
+
+
+def random_lobes(rng, T):
+    """``T`` texels of random parameters over wide ranges, drawn from ``rng`` in this order:
+    unit quaternions (T, 4) (any rotation), sigma (T, 2) log-uniform in [1e-3, 10], ks (T, 3)
+    uniform in [0, 2), kd (T, 3) uniform in [0, 1). Float64; for oracle tests of eq. 5."""
+    q = normalize(rng.normal(size=(T, 4)))
+    sigma = np.exp(rng.uniform(np.log(1e-3), np.log(10.0), size=(T, 2)))
+    ks = rng.uniform(0, 2, size=(T, 3))
+    kd = rng.uniform(0, 1, size=(T, 3))
+    return q, sigma, ks, kd
 
 
 def direction(theta_deg, phi_deg):
