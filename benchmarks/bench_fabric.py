@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pilefit.btf.fabric_stats import axis_difference, fabric_statistics, flat_rendering, random_pairs, rendered_look
+from pilefit.btf.fabric_stats import (axis_difference, encode_rendering, fabric_statistics, flat_rendering,
+                                      random_pairs, rendered_look)
 from pilefit.btf.synth import FABRICS, _suede_params, fits_to_params, synthetic_params
 from pilefit.states import STATES, state_angle
 
@@ -142,8 +143,7 @@ def look(seed, figure=None, size=150):
                              layout="constrained", squeeze=False)
     for r, (wi, wo) in enumerate(pairs):
         for c, (name, p) in enumerate(shown):
-            y = flat_rendering(p, wi, wo)
-            g = np.clip(y / np.median(y), 0.0, 4.0) ** (1 / 2.2)
+            g, _ = encode_rendering(flat_rendering(p, wi, wo))
             ax = axes[r, c]
             ax.imshow(g, cmap="gray", vmin=0.0, vmax=2.0, interpolation="nearest")
             ax.set_xticks([])

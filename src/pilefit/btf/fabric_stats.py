@@ -38,6 +38,7 @@ __all__ = [
     "fabric_statistics",
     "random_pairs",
     "flat_rendering",
+    "encode_rendering",
     "rendered_look",
 ]
 
@@ -216,21 +217,27 @@ def flat_rendering(params, wi, wo):
     return (luminance(f) * wi[2]).reshape(H, W)
 
 
+def encode_rendering(y):
+    """A :func:`flat_rendering` ``y`` over its median, clipped at 4 and gamma-encoded (1 / 2.2):
+    ``(encoded, median)``; ValueError when the median is not positive (a black fabric)."""
+    m = np.median(y)
+    if not m > 0:
+        raise ValueError("rendered_look: the median rendering is not positive (a black fabric)")
+    return np.clip(y / m, 0.0, 4.0) ** (1 / 2.2), m
+
+
 def rendered_look(params, pairs=None):
     """How grainy the fabric *renders*: (CV, lag-1), medians over ``pairs``.
 
-    Per pair (default :func:`random_pairs`), the :func:`flat_rendering` over its median, clipped
-    at 4 and gamma-encoded (1 / 2.2): its coefficient of variation over the texels; and the lag-1
+    Per pair (default :func:`random_pairs`), the :func:`flat_rendering` as :func:`encode_rendering`
+    encodes it: its coefficient of variation over the texels; and the lag-1
     correlation of its log (floored at :data:`LUM_FLOOR` times the median), the mean of the two
     axes. The real Alcantara fits: CV 0.12-0.14, lag-1 0.64-0.71 (``docs/textures.md``).
     """
     cv, lag = [], []
     for wi, wo in pairs or random_pairs():
         y = flat_rendering(params, wi, wo)
-        m = np.median(y)
-        if not m > 0:
-            raise ValueError("rendered_look: the median rendering is not positive (a black fabric)")
-        g = np.clip(y / m, 0.0, 4.0) ** (1 / 2.2)
+        g, m = encode_rendering(y)
         cv.append(g.std() / g.mean())
         z = np.log(np.maximum(y, LUM_FLOOR * m))
         z = (z - z.mean()) / max(z.std(), 1e-12)

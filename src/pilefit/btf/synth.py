@@ -38,7 +38,7 @@ from ..atomic import write_text
 from ..interrupt import deferred_interrupt
 from ..model import luminance, matrix_to_quat, normalize
 from ..states import STATES, brushing_direction, state_index
-from .synth_look import settle_appearance, streak_frequencies
+from .synth_look import SUEDE_BOUNDS, settle_appearance, streak_frequencies
 from ..textures import write_texture
 from .dfmf_write import btf_file_bytes, check_free_space, write_btf, write_memory
 from .directions import dome1_directions
@@ -246,11 +246,11 @@ def _suede_params(width, height, state, seed, tilt_deg, settle=True):
     a_kd, a_ks, a_sx, a_sy, a_spread = w * zf + math.sqrt(1.0 - w * w) * zs
     chroma_field = streaks(fab)
     lks = f_contrast * np.where(a_ks > 0, 0.45 * a_ks, 0.2 * a_ks - 0.7 * a_ks ** 2)
-    lum_ks = np.clip(0.25 * f_ks * np.exp(lks), 1e-4, 20.0)
+    lum_ks = np.clip(0.25 * f_ks * np.exp(lks), *SUEDE_BOUNDS["ks"])
     lkd = np.where(a_kd > 0, 2.4 * np.tanh(0.75 * a_kd), 2.3 * a_kd)
-    lum_kd = np.clip(0.0090 * f_ks * f_kd * np.exp(lkd), 5e-6, 0.25)
-    sx = np.clip(0.40 * np.exp(0.22 * a_sx), 0.05, 0.9)
-    sy = np.clip(0.61 * f_sy * np.exp(np.where(a_sy > 0, 0.23, 0.33) * a_sy), 0.08, 3.0)
+    lum_kd = np.clip(0.0090 * f_ks * f_kd * np.exp(lkd), *SUEDE_BOUNDS["kd"])
+    sx = np.clip(0.40 * np.exp(0.22 * a_sx), *SUEDE_BOUNDS["sx"])
+    sy = np.clip(0.61 * f_sy * np.exp(np.where(a_sy > 0, 0.23, 0.33) * a_sy), *SUEDE_BOUNDS["sy"])
     sy = np.maximum(sy, 1.02 * sx)  # stored convention sx <= sy
     chroma = _CHROMA * np.exp(0.0045 * chroma_field[..., None] * np.array([1.0, 0.0, -1.0]))
     chroma = chroma / luminance(chroma)[..., None]

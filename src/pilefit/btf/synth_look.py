@@ -38,8 +38,9 @@ METRIC = np.array([0.12, 0.12, 0.40, 0.18, 0.24, 0.90, 0.40])
 #: on or below the plane is not taken.
 _MIN_NZ = float(np.cos(np.radians(89.0)))
 
-#: Parameter bounds after each step (those of the ``suede`` fabric): sx, sy, ks, kd luminance.
-_BOUNDS = {"sx": (0.05, 0.9), "sy": (0.08, 3.0), "ks": (1e-4, 20.0), "kd": (5e-6, 0.25)}
+#: Bounds of the ``suede`` fabric's sx, sy, ks and kd luminance (:mod:`pilefit.btf.synth` draws
+#: inside them), kept after each step.
+SUEDE_BOUNDS = {"sx": (0.05, 0.9), "sy": (0.08, 3.0), "ks": (1e-4, 20.0), "kd": (5e-6, 0.25)}
 
 
 def streak_smooth(image, direction, along, across):
@@ -165,19 +166,20 @@ def settle_appearance(params, direction, *, along=3.5, across=0.8, gain=0.35, we
         raise ValueError(f"settle_appearance: sigma and the kd and ks luminances must be finite and > 0; "
                          f"{int(bad.sum())} of {n} texels are not")
     z0 = np.log(levels)
-    F0, _ = _render_log(R, z0, chroma)
-    img = F0.T.reshape(-1, H, W)
+    F, J = _render_log(R, z0, chroma)  # also the first step's
+    img = F.T.reshape(-1, H, W)
     mean = img.mean((1, 2), keepdims=True)
     smooth = np.stack([streak_smooth(im, direction, along, across) for im in img]) - mean
     spread = smooth.std((1, 2), keepdims=True)
     smooth = mean + smooth * np.where(spread > 0, gain * img.std((1, 2), keepdims=True) / np.maximum(spread, 1e-300), 0.0)
     target = ((1.0 - weight) * img + weight * smooth).reshape(len(img), n).T
-    lo = np.log([_BOUNDS[k][0] for k in ("sx", "sy", "ks", "kd")])
-    hi = np.log([_BOUNDS[k][1] for k in ("sx", "sy", "ks", "kd")])
+    lo = np.log([SUEDE_BOUNDS[k][0] for k in ("sx", "sy", "ks", "kd")])
+    hi = np.log([SUEDE_BOUNDS[k][1] for k in ("sx", "sy", "ks", "kd")])
     z, turned = z0.copy(), np.zeros((n, 3))
-    lam = damping * F0.shape[1]
-    for _ in range(steps):
-        F, J = _render_log(R, z, chroma)
+    lam = damping * F.shape[1]
+    for step in range(steps):
+        if step:
+            F, J = _render_log(R, z, chroma)
         u = np.concatenate([turned, z - z0], 1) / METRIC
         A = np.einsum("npi,npj->nij", J, J) + lam * np.eye(7)
         g = np.einsum("npi,np->ni", J, F - target) + lam * u
