@@ -151,6 +151,33 @@ def test_truncated_svd_is_near_optimal(tmp_path):
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-6)
 
 
+def test_truncated_texels_keep_their_own_values(tmp_path):
+    """Each texel's coefficients are its own values projected on the file's pair basis (B U U^T),
+    as an exact truncated SVD's are: no texel's values leak into another's. The range finder's
+    own coefficients (Q Q^T B U) mix them: in a texture that is half one BRDF, half another,
+    a texel of one half would carry the other half's values."""
+    d = small_dirs()
+    v = smooth_values(12, 10, 25, 25, seed=3)
+    v = v + 0.05 * np.random.default_rng(5).random(v.shape).astype(np.float32)  # full rank
+    K = 6
+    p = tmp_path / "k.btf"
+    write_btf(p, v, d, d, n_components=K, power_iterations=0, oversample=2)
+    b = read_btf(p)
+    got = b.block(0, 0, 10, 12)
+    U = b._u32().astype(np.float64)
+    for c in range(3):
+        B = v[..., c].reshape(120, 625).astype(np.float64)
+        Uc = U[c][:, :K]
+        np.testing.assert_allclose(Uc.T @ Uc, np.eye(K), atol=1e-5)
+        np.testing.assert_allclose(got[..., c].reshape(120, 625), (B @ Uc) @ Uc.T, rtol=0,
+                                   atol=2e-5 * np.abs(B).max())
+        # the closest texel-by-texel approximation with that basis: a perturbed coefficient
+        # vector of any texel is farther from the texel's values
+        e0 = np.linalg.norm(got[..., c].reshape(120, 625) - B, axis=1)
+        e1 = np.linalg.norm((B @ Uc + 1e-3 * np.abs(B).max()) @ Uc.T - B, axis=1)
+        assert np.all(e0 <= e1 + 1e-6)
+
+
 def test_callable_and_iterator_values(tmp_path):
     d = small_dirs()
     v = smooth_values(9, 11, 25, 25, seed=7)

@@ -27,13 +27,14 @@ def noisy_lowrank(H, W, L, V, rank=4, noise=0.02, seed=0):
 
 def reference_rsvd(B, K, oversample, q, omega):
     """Halko, Martinsson & Tropp (2011) alg. 4.4 on a dense matrix with LAPACK QR and SVD:
-    an oracle for the block-by-block writer (the same Gaussian test matrix ``omega``)."""
+    an oracle for the block-by-block writer (the same Gaussian test matrix ``omega``), each
+    texel then projected on the pair basis found: ``B V_K V_K^T``."""
     B = B.astype(np.float64)
     Q = np.linalg.qr(B @ omega)[0]
     for _ in range(q):
         Q = np.linalg.qr(B @ np.linalg.qr(B.T @ Q)[0])[0]
     ub, s, vt = np.linalg.svd(Q.T @ B, full_matrices=False)
-    return (Q @ ub[:, :K]) * s[:K] @ vt[:K]
+    return (B @ vt[:K].T) @ vt[:K]
 
 
 def _blocks_of(v):
@@ -50,7 +51,7 @@ def _blocks_of(v):
 
 
 def test_blockwise_writer_matches_dense_oracle(tmp_path):
-    """Rank K < full: the file written from 5 x 5 blocks (4 passes) holds the rank-K
+    """Rank K < full: the file written from 5 x 5 blocks (5 passes) holds the rank-K
     approximation of an independent dense randomised SVD with the same test matrix, and
     of the in-memory writer, to float32 rounding."""
     d = dome1_directions()[:20]
@@ -59,7 +60,7 @@ def test_blockwise_writer_matches_dense_oracle(tmp_path):
     f, calls = _blocks_of(v)
     write_btf(tmp_path / "b.btf", f, d, d, n_components=K, width=W, height=H, block_size=5, seed=seed)
     write_btf(tmp_path / "a.btf", v, d, d, n_components=K, seed=seed)
-    assert len(calls) == 4 * 9 and {c[2] for c in calls} == {5, 1}  # 2 + 2 q passes over 9 blocks
+    assert len(calls) == 5 * 9 and {c[2] for c in calls} == {5, 1}  # 3 + 2 q passes over 9 blocks
     got = read_btf(tmp_path / "b.btf").block(0, 0, W, H)
     dense = read_btf(tmp_path / "a.btf").block(0, 0, W, H)
     rng = np.random.default_rng(seed)
@@ -330,20 +331,20 @@ def _channel_major_blocks(v):
 
 @pytest.mark.parametrize("layout", ["channel_major", "plain"])
 def test_kept_blocks_are_computed_once_and_give_the_same_file(tmp_path, layout, roomy_disk):
-    """``keep_blocks``: the randomised SVD's 4 passes call the callable once per block (9, not
-    36) and the file is the same bit for bit; the temporary file of the blocks has no name."""
+    """``keep_blocks``: the randomised SVD's 5 passes call the callable once per block (9, not
+    45) and the file is the same bit for bit; the temporary file of the blocks has no name."""
     d = dome1_directions()[:20]
     H, W, K = 13, 11, 6
     v = noisy_lowrank(H, W, 20, 20, rank=5, noise=0.05)
     make = _channel_major_blocks if layout == "channel_major" else _blocks_of
     f, calls = make(v)
     write_btf(tmp_path / "a.btf", f, d, d, n_components=K, width=W, height=H, block_size=5, seed=3)
-    assert len(calls) == 36
+    assert len(calls) == 45
     g, kept_calls = make(v)
     res = write_btf(tmp_path / "out" / "b.btf", g, d, d, n_components=K, width=W, height=H, block_size=5,
                     seed=3, keep_blocks=True)
     assert len(kept_calls) == 9 and sorted(kept_calls) == sorted(set(calls))
-    assert res["blocks"] == {"computed": 9, "kept": 9, "read": 27, "kept_bytes": v.nbytes}
+    assert res["blocks"] == {"computed": 9, "kept": 9, "read": 36, "kept_bytes": v.nbytes}
     assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "out" / "b.btf").read_bytes()
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["b.btf"]
 
@@ -369,7 +370,7 @@ def test_kept_blocks_on_a_full_disk_are_computed_again(tmp_path, monkeypatch, ro
     res = write_btf(tmp_path / "out" / "b.btf", g, d, d, n_components=K, width=W, height=H, block_size=5,
                     seed=3, keep_blocks=True)
     monkeypatch.undo()
-    assert res["blocks"]["kept"] == 3 and res["blocks"]["read"] == 9 and len(kept_calls) == 9 + 3 * 6
+    assert res["blocks"]["kept"] == 3 and res["blocks"]["read"] == 12 and len(kept_calls) == 9 + 4 * 6
     assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "out" / "b.btf").read_bytes()
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["b.btf"]
     # no room at all beyond the output's reserve: nothing kept, every pass computes (as before)
@@ -379,7 +380,7 @@ def test_kept_blocks_on_a_full_disk_are_computed_again(tmp_path, monkeypatch, ro
                         _i(self, values, path, reserve=1 << 62))
     res = write_btf(tmp_path / "c.btf", h, d, d, n_components=K, width=W, height=H, block_size=5,
                     seed=3, keep_blocks=True)
-    assert res["blocks"]["kept"] == 0 and len(none_calls) == 36
+    assert res["blocks"]["kept"] == 0 and len(none_calls) == 45
     assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "c.btf").read_bytes()
 
 
@@ -404,7 +405,7 @@ def test_kept_blocks_error_leaves_nothing(tmp_path):
 
 def test_synthesis_block_by_block_renders_each_block_once(tmp_path, monkeypatch, roomy_disk):
     """``write_rendered_btf`` block by block: one render per block with ``keep_blocks`` (the
-    default) against four without, the same file bit for bit and the same psnr."""
+    default) against five without, the same file bit for bit and the same psnr."""
     from pilefit.btf import synth
 
     d = dome1_directions()[::8]
@@ -420,10 +421,10 @@ def test_synthesis_block_by_block_renders_each_block_once(tmp_path, monkeypatch,
     monkeypatch.setattr(synth, "_BLOCK", 8)  # 3 x 2 blocks
     a = write_rendered_btf(tmp_path / "a.btf", p, d, d, DEFAULT_EFFECTS, seed=2, n_components=10, max_bytes=0,
                            keep_blocks=False)
-    assert len(renders) == 4 * 6
+    assert len(renders) == 5 * 6
     renders.clear()
     b = write_rendered_btf(tmp_path / "b.btf", p, d, d, DEFAULT_EFFECTS, seed=2, n_components=10, max_bytes=0)
-    assert len(renders) == 6 and b["blocks"]["computed"] == 6 and b["blocks"]["read"] == 18
+    assert len(renders) == 6 and b["blocks"]["computed"] == 6 and b["blocks"]["read"] == 24
     np.testing.assert_array_equal(a["psnr"], b["psnr"])
     assert (tmp_path / "a.btf").read_bytes() == (tmp_path / "b.btf").read_bytes()
     assert sorted(q.name for q in tmp_path.iterdir()) == ["a.btf", "b.btf"]

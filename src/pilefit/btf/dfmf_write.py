@@ -320,7 +320,9 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
         copy fits ``EXACT_SVD_BYTES`` and it passes the :data:`LOSSLESS_RTOL` check; else
         the exact factorisation ``U = I`` or ``SxV = I`` (as large as the data), streamed.
         Otherwise a randomised SVD (Halko et al. 2011, ``oversample`` extra columns,
-        ``power_iterations`` subspace iterations, :func:`pilefit.btf.lowrank.randomized_svd`),
+        ``power_iterations`` subspace iterations, :func:`pilefit.btf.lowrank.randomized_svd`;
+        each texel's coefficients are then its own values projected on the pair basis, as an
+        exact truncated SVD's are, so no texel's values leak into another's),
         seeded by ``seed``: the same numbers (to float32 rounding) whether ``values`` is an
         array or a callable.
     colour_model : 0 or 11   plain RGB, or btflib's log-YUV (luminance below 0 is raised to 0).
@@ -333,7 +335,7 @@ def write_btf(path, values, lights, views, n_components=None, colour_model=0, sc
         ``ppmm``, ``rgb_scale``, ``xml``.
     keep_blocks : bool
         For a callable that is expensive to call (a renderer) and a randomised SVD (which
-        reads the values ``2 + 2 power_iterations`` times): call it once per block and read the
+        reads the values ``3 + 2 power_iterations`` times): call it once per block and read the
         block back from a temporary file beside ``path`` on the later passes
         (:class:`KeptBlocks`: the same numbers, no more memory; blocks that do not fit on the
         disk are computed again). Ignored for arrays, iterators and lossless writes (one pass).

@@ -14,7 +14,8 @@ block. Results are lists over channels of ``(s (k,), U (rows, k), SxV (cols, k))
 ``B_c ~= SxV U^T`` (S folded into SxV), k <= K; an all-zero channel gives ``k = 1`` zeros.
 
 * :func:`randomized_svd`: Halko, Martinsson & Tropp (2011), alg. 4.4 (range finder with
-  ``q`` subspace iterations), 2 + 2 q passes;
+  ``q`` subspace iterations), then each texel projected on the pair basis
+  (:func:`project_texels`), 3 + 2 q passes;
 * :func:`one_pass_svd`: Tropp, Yurtsever, Udell & Cevher (2017), one pass, less accurate;
 * :func:`exact_svd`: the full-rank SVD of one dense matrix through its small Gram matrix;
 * :func:`orth`, :func:`svd_wide`: the Gram-matrix kernels these use.
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["orth", "svd_wide", "randomized_svd", "one_pass_svd", "exact_svd", "zero_factors"]
+__all__ = ["orth", "svd_wide", "randomized_svd", "project_texels", "one_pass_svd", "exact_svd", "zero_factors"]
 
 
 def orth(a, rtol=1e-10):
@@ -89,7 +90,7 @@ def randomized_svd(passes, C, rows, cols, K, oversample, power_iterations, rng):
     Parameters
     ----------
     passes : callable -> iterable of ``(t, blk (C, n, rows) float32)`` (module docstring);
-        called ``2 + 2 power_iterations`` times.
+        called ``3 + 2 power_iterations`` times.
     C, rows, cols : int   channels and the matrix shape.
     K : int               components kept (fewer if the matrix has lower numerical rank).
     oversample : int      extra sketch columns, ``l = min(K + oversample, rows, cols)``.
@@ -101,7 +102,8 @@ def randomized_svd(passes, C, rows, cols, K, oversample, power_iterations, rng):
     list of C tuples ``(s (k,), U (rows, k), SxV (cols, k))``, float64.
 
     Memory: ``Y`` (C x cols x l, float32), ``Q`` (C x cols x l, float64) and the Gram
-    temporaries of :func:`orth` on one channel: about ``52 cols l`` bytes for C = 3.
+    temporaries of :func:`orth` on one channel: about ``52 cols l`` bytes for C = 3 (the
+    final coefficients, C x cols x K float64, replace ``Q``).
     """
     ell = min(K + oversample, rows, cols)
 
@@ -132,8 +134,30 @@ def randomized_svd(passes, C, rows, cols, K, oversample, power_iterations, rng):
         if k == 0:  # all-zero channel
             out.append(zero_factors(rows, cols))
             continue
-        out.append((s[:k], vt[:k].T, (Q[c] @ ub[:, :k]) * s[:k]))
-    return out
+        out.append((s[:k], vt[:k].T, None))
+    del Q, Z  # the texel basis is not needed any more: the projection's coefficients replace it
+    return project_texels(passes, out, cols)
+
+
+def project_texels(passes, factors, cols):
+    """Each texel's coefficients as its own values projected on the pair basis: ``SxV_c = B_c U_c``.
+
+    One pass over the matrix. ``factors``: a list over channels of ``(s, U (rows, k), SxV)``;
+    a channel whose ``SxV`` is None gets it (the others are kept). The sketch's own
+    coefficients, ``Q Q^T B_c U_c`` with the range finder's texel basis ``Q``, mix every
+    texel's values with the others' (on a 32 x 32 state with a pile height field, 4.5 % of
+    the values: what a texel shows would then partly be its neighbours' and far texels'
+    appearance); ``B_c U_c`` is the closest approximation with the row space of ``U_c``,
+    texel by texel, as an exact truncated SVD is.
+    """
+    todo = [c for c, f in enumerate(factors) if f[2] is None]
+    if not todo:
+        return factors
+    sxv = {c: np.zeros((cols, factors[c][1].shape[1])) for c in todo}
+    for t, blk in passes():
+        for c in todo:
+            sxv[c][t] = blk[c].astype(np.float64) @ factors[c][1]
+    return [(f[0], f[1], sxv[c]) if c in sxv else f for c, f in enumerate(factors)]
 
 
 def one_pass_svd(blocks, C, rows, cols, K, rng):
