@@ -7,7 +7,7 @@ import pytest
 
 from pilefit.cli import build_parser, main
 
-SUBCOMMANDS = {"brush", "export", "fit", "info", "post", "register", "render", "synth", "tile", "view"}
+SUBCOMMANDS = {"brush", "export", "fit", "info", "post", "refine", "register", "render", "synth", "tile", "view"}
 
 
 def test_every_subcommand_is_registered():

@@ -1,0 +1,82 @@
+"""``pilefit refine IN.btf --fit FIT.exr --height HEIGHT.exr -o OUT.exr [--steps 6]``: the joint refinement.
+
+Refines a fit of a compressed BTF with a pile height field jointly, every texel against the
+file's coefficients of every rectified texel its views show it in (:func:`pilefit.fit.joint.refine_jointly`):
+the fit texel by texel through the height map cannot undo the compression of the unregistered
+views, this can. An experimental step after ``pilefit fit --height``: slow (about a minute per
+step on 32 x 32 texels on 2 cores) and memory-hungry (the Jacobian, ``W H V K C 11`` float32
+numbers), for crops and small states.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def register(sub):
+    p = sub.add_parser("refine", help="refine a fit jointly against the file's coefficients (pile height field)",
+                       description="Refine a fit of a compressed BTF whose pile stands above the plane: every "
+                                   "texel's parameters at once against the file's coefficients of every rectified "
+                                   "texel that shows it, through the height map. Writes an EXR texture in the "
+                                   "fit's layout.")
+    p.add_argument("btf", help="input .btf (DFMF, linear colour model)")
+    p.add_argument("--fit", required=True, metavar="FIT.exr", help="the fit to start from (pilefit fit --height)")
+    p.add_argument("--height", required=True, metavar="HEIGHT.exr", help="the height map (pilefit register)")
+    p.add_argument("-o", "--output", required=True, help="output .exr")
+    p.add_argument("--steps", type=int, default=6, help="Levenberg-Marquardt steps (default 6)")
+    p.add_argument("--lsmr", type=int, default=40, help="LSMR iterations per step (default 40)")
+    p.add_argument("--max-gib", type=float, default=8.0, help="largest Jacobian allowed, GiB (default 8)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    # deferred: the library loads when the command runs (pilefit --help and the parser stay fast)
+    import numpy as np
+
+    from ..btf import read_btf
+    from ..fit.joint import PEAK_PER_JACOBIAN, jacobian_bytes, refine_jointly
+    from ..parallax import read_height_map
+    from ..textures import read_texture, write_texture
+
+    from ._guards import check_memory, check_suffix, check_writable, refuse_overwrite
+
+    if args.steps < 0 or args.lsmr < 1 or not args.max_gib > 0:
+        raise ValueError("--steps must be >= 0, --lsmr >= 1 and --max-gib > 0")
+    refuse_overwrite(args.output, [args.btf, args.fit, args.height])
+    check_writable(args.output)
+    check_suffix(args.output, (".exr",), "an OpenEXR texture")
+    btf = read_btf(args.btf)
+    jac = jacobian_bytes(btf.width * btf.height, len(btf.views), len(btf.lights), max(btf.components),
+                         len(btf.components))
+    check_memory(int(PEAK_PER_JACOBIAN * jac), f"the joint refinement ({btf.width} x {btf.height} texels)")
+    height, view_offset, _ = read_height_map(args.height, btf)
+    if np.any(view_offset != 0):
+        # guard: the image formation here is a height field; per-view shifts (the whole-texel
+        # model) are not one, and the fit through the map already reads those views exactly
+        raise ValueError(f"{args.height}: the map shifts views by per-view offsets (model whole-texel); the joint "
+                         "refinement models a pile height field only: fit through the map instead")
+    fit = read_texture(args.fit)
+    if fit["kd"].shape[:2] != (btf.height, btf.width):
+        raise ValueError(f"{args.fit}: a {fit['kd'].shape[1]} x {fit['kd'].shape[0]} fit does not match {args.btf} "
+                         f"({btf.width} x {btf.height} texels)")
+    attrs = dict(fit.get("_attributes", {}))
+
+    def progress(line):
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    params = {k: v for k, v in fit.items() if not k.startswith("_")}
+    out, rep = refine_jointly(btf, height, params, iterations=args.steps, lsmr_iterations=args.lsmr,
+                              max_jacobian_bytes=int(args.max_gib * 2**30), progress=progress)
+    attrs.update({"pilefit.refine": json.dumps({"steps": args.steps, "lsmr": args.lsmr, "cost": rep["cost"],
+                                                "accepted": rep["accepted"], "height": str(args.height)}),
+                  "pilefit.refine.note": "basis, sigma, ks and kd refined jointly; the diagnostic channels "
+                                         "(psnr, rmse, stderr_*) and the term weights are the start's"})
+    write_texture(args.output, out, attributes=attrs, bases="raw")
+    c0, c1 = rep["cost"][0], rep["cost"][-1]
+    print(f"wrote {args.output}: {sum(rep['accepted'])}/{args.steps} steps accepted, coefficient cost "
+          f"{c0:.6g} -> {c1:.6g} ({100 * (1 - c1 / c0) if c0 > 0 else 0:.1f} % lower), {rep['seconds']:.1f} s; "
+          "bases raw (pilefit post aligns them)")
+    return 0

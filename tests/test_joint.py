@@ -1,0 +1,136 @@
+"""``pilefit.fit.joint``: every texel against the file's coefficients of every rectified texel."""
+
+import numpy as np
+import pytest
+
+from pilefit.btf import dome1_directions, read_btf
+from pilefit.btf.synth import synthesize_dataset
+from pilefit.diagnostics import parameter_errors
+from pilefit.fit.joint import FormationModel, JointError, jacobian_bytes, refine_jointly
+from pilefit.rotations import matrix_to_quat, quat_to_matrix, so3_exp
+from pilefit.textures import read_texture
+
+MODEL = ("kd", "ks", "basis", "sigma")
+
+
+@pytest.fixture(scope="module")
+def pile(tmp_path_factory):
+    """10 x 10 texels under a 0.25-1 texel pile height field, 1 % noise, K = 12 components written
+    before any registration (the rows mix neighbouring surface texels view by view)."""
+    d = tmp_path_factory.mktemp("joint")
+    eff = {"noise": 0.01, "compression": 12, "height_field": {"amplitude": 1.0, "seed": 0}}
+    res = synthesize_dataset(d, width=10, height=10, states=["center_right"], seed=0, effects=eff,
+                             directions=dome1_directions()[::3])
+    truth = read_texture(res["states"]["center_right"]["truth"])
+    return read_btf(res["states"]["center_right"]["btf"]), {k: np.asarray(truth[k]) for k in MODEL + ("height",)}
+
+
+def _perturbed(truth, seed=3):
+    rng = np.random.default_rng(seed)
+    H, W = truth["kd"].shape[:2]
+    R = quat_to_matrix(truth["basis"].reshape(-1, 4)) @ so3_exp(rng.normal(0, 0.08, (H * W, 3)))
+    return {"basis": matrix_to_quat(R).reshape(H, W, 4),
+            "sigma": truth["sigma"] * np.exp(rng.normal(0, 0.15, truth["sigma"].shape)),
+            "ks": truth["ks"] * np.exp(rng.normal(0, 0.2, truth["ks"].shape)),
+            "kd": truth["kd"] * np.exp(rng.normal(0, 0.2, truth["kd"].shape))}
+
+
+def _median_errors(p, truth):
+    e = parameter_errors({k: p[k] for k in MODEL}, {k: truth[k] for k in MODEL})
+    return np.median(e["normal_deg"]), np.median(e["tangent_deg"]), np.median(e["sigma_rel"])
+
+
+def test_the_model_reproduces_the_file_at_the_truth(pile):
+    """At the true parameters and height, the modelled coefficients are the file's to the noise
+    (the writer keeps each texel's own projection); a flat height map instead is far off."""
+    btf, truth = pile
+    P = {k: truth[k].reshape(100, -1) for k in MODEL}
+    m = FormationModel(btf, truth["height"])
+    rel = np.linalg.norm(m.residual(m.per_view(P))) / np.linalg.norm(m.Z)
+    flat = FormationModel(btf, np.zeros_like(truth["height"]))
+    rel_flat = np.linalg.norm(flat.residual(flat.per_view(P))) / np.linalg.norm(flat.Z)
+    assert rel < 0.01 and rel_flat > 5 * rel, (rel, rel_flat)
+    # the blend and its adjoint are transposes of each other
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((100, m.V * m.K * m.C)), rng.standard_normal((100, m.K * m.C))
+    np.testing.assert_allclose(np.sum(m.blend(a) * b), np.sum(a * m.blend_adjoint(b)), rtol=1e-10)
+
+
+def test_joint_refinement_recovers_the_truth(pile):
+    """From a start 5 degrees off, eight steps bring every median close to the truth, and the
+    cost never rises; the same start fitted with a flat height map does not get there."""
+    btf, truth = pile
+    start = _perturbed(truth)
+    n0, t0, s0 = _median_errors(start, truth)
+    lines = []
+    out, rep = refine_jointly(btf, truth["height"], start, iterations=8, progress=lines.append)
+    n1, t1, s1 = _median_errors(out, truth)
+    # measured 5.47 / 5.28 deg / 12.2 % -> 0.49 / 1.22 deg / 2.0 % (12 steps: 0.39 / 0.83 / 1.6 %)
+    assert n0 > 3 and n1 < 0.15 * n0 and t1 < 0.3 * t0 and s1 < 0.25 * s0, (n0, t0, s0, n1, t1, s1)
+    assert np.all(np.diff(rep["cost"]) <= 0) and rep["cost"][-1] < 0.05 * rep["cost"][0], rep["cost"]
+    assert len(lines) == 8 and "joint step 1/8" in lines[0]
+    assert out["basis"].shape == (10, 10, 4) and np.all(np.isfinite(out["sigma"])) and np.all(out["ks"] >= 0)
+    np.testing.assert_allclose(np.linalg.norm(out["basis"], axis=-1), 1, atol=1e-9)
+    flat, _ = refine_jointly(btf, np.zeros_like(truth["height"]), start, iterations=8)
+    assert _median_errors(flat, truth)[0] > 2 * n1
+    # zero steps: the start comes back unchanged
+    same, rep0 = refine_jointly(btf, truth["height"], start, iterations=0)
+    np.testing.assert_array_equal(same["sigma"], start["sigma"])
+    assert len(rep0["cost"]) == 1 and rep0["accepted"] == []
+
+
+def test_bad_input_is_named(pile, tmp_path):
+    btf, truth = pile
+    start = _perturbed(truth)
+    with pytest.raises(JointError, match="height map"):
+        refine_jointly(btf, truth["height"][:5], start)
+    bad = np.array(truth["height"])
+    bad[2, 3] = np.nan
+    with pytest.raises(JointError, match="finite"):
+        refine_jointly(btf, bad, start)
+    with pytest.raises(JointError, match="finite"):
+        refine_jointly(btf, truth["height"], dict(start, sigma=np.full_like(start["sigma"], np.inf)))
+    with pytest.raises(JointError, match="missing ks"):
+        refine_jointly(btf, truth["height"], {k: v for k, v in start.items() if k != "ks"})
+    with pytest.raises(JointError, match="GiB"):
+        refine_jointly(btf, truth["height"], start, max_jacobian_bytes=1000)
+    with pytest.raises(JointError, match="iterations"):
+        refine_jointly(btf, truth["height"], start, iterations=-1)
+    assert jacobian_bytes(32 * 32, 151, 151, 64) == 32 * 32 * 151 * 64 * 3 * 11 * 4
+
+
+def test_refine_command_beats_the_fit_through_the_map(pile, tmp_path, capsys):
+    """``pilefit fit --height`` then ``pilefit refine``: the refined texture is closer to the truth."""
+    from pilefit.cli import main
+    from pilefit.parallax import source_record
+    from pilefit.textures import write_texture
+
+    btf, truth = pile
+    V = len(btf.views)
+    rec = {f"pilefit.register.source_{k}": str(v) for k, v in source_record(btf.path).items()}
+    hpath = tmp_path / "h.exr"
+    write_texture(hpath, {"height": truth["height"].astype(np.float32)}, require=(),
+                  attributes={**rec, "pilefit.register.view_offsets": " ".join(["0.0"] * (2 * V))})
+    fit, out = tmp_path / "fit.exr", tmp_path / "refined.exr"
+    assert main(["fit", str(btf.path), "-o", str(fit), "--height", str(hpath), "--preset", "fast", "--raw",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["refine", str(btf.path), "--fit", str(fit), "--height", str(hpath), "-o", str(out),
+                 "--steps", "8", "--quiet"]) == 0
+    line = capsys.readouterr().out
+    assert "steps accepted" in line and "lower" in line, line
+    before, after = read_texture(fit), read_texture(out)
+    n0, t0, _ = _median_errors({k: before[k] for k in MODEL}, truth)
+    n1, t1, _ = _median_errors({k: after[k] for k in MODEL}, truth)
+    assert n1 < 0.6 * n0 and t1 < 0.8 * t0, (n0, t0, n1, t1)
+    assert "pilefit.refine" in after["_attributes"] and after["psnr"].shape == (10, 10)
+    # the output is never an input; a map with per-view offsets (whole-texel) is refused by name
+    assert main(["refine", str(btf.path), "--fit", str(fit), "--height", str(hpath), "-o", str(fit)]) == 2
+    assert "fit.exr" in capsys.readouterr().err
+    shifted = tmp_path / "whole.exr"
+    write_texture(shifted, {"height": np.full((10, 10), 0.5, np.float32)}, require=(),
+                  attributes={**rec, "pilefit.register.view_offsets": " ".join(["1.0"] * (2 * V))})
+    assert main(["refine", str(btf.path), "--fit", str(fit), "--height", str(shifted), "-o",
+                 str(tmp_path / "x.exr")]) == 2
+    err = capsys.readouterr().err
+    assert "whole.exr" in err and "per-view offsets" in err and not (tmp_path / "x.exr").exists()
