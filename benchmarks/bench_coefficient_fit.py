@@ -44,15 +44,12 @@ from scipy.optimize import least_squares
 
 from pilefit.btf import read_btf
 from pilefit.btf.synth import synthesize_dataset
-from pilefit.btf.synth_height import ray_hits
 from pilefit.btf.synth_render import DEFAULT_EFFECTS
 from pilefit.diagnostics import parameter_errors
 from pilefit.fit import fit_btf
-from pilefit.fit.joint import refine_jointly
+from pilefit.fit.joint import FormationModel, refine_jointly
 from pilefit.fit.options import resolve_options
-from pilefit.parallax import RegisteredBTF, view_shifts
-from pilefit.parallax.taps import bilinear_taps
-from pilefit.params import predict
+from pilefit.parallax import RegisteredBTF
 from pilefit.rotations import matrix_to_quat, quat_to_matrix, so3_exp
 from pilefit.textures import read_texture
 
@@ -81,70 +78,30 @@ def _params(x, q0):
             "kd": x[8:11][None]}
 
 
-class Problem:
-    """The file's basis, coefficients and the pairs of one synthetic state."""
-
-    def __init__(self, src, height):
-        self.src = src
-        L, V = len(src.lights), len(src.views)
-        self.L, self.V = L, V
-        self.wi = np.repeat(src.lights[None], V, 0).reshape(-1, 3)  # row v L + l
-        self.wo = np.repeat(src.views, L, 0)
-        U = src._u32().astype(np.float64)
-        Q, R = zip(*(np.linalg.qr(U[c]) for c in range(len(U))))
-        self.Q = np.stack(Q)  # (C, rows, K) orthonormal
-        self.Qv = self.Q.reshape(len(U), V, L, -1)
-        HW = src.width * src.height
-        S = src.coefficients(np.arange(HW)).astype(np.float64)
-        self.Z = np.stack([S[c] @ R[c].T for c in range(len(U))], -1)  # (HW, K, C) in the Q basis
-        yy, xx = np.mgrid[0:src.height, 0:src.width]
-        hx, hy = ray_hits(height, view_shifts(src.views), xx.ravel().astype(float), yy.ravel().astype(float))
-        self.idx, self.w = bilinear_taps(hx, hy, src.width, src.height, "wrap")  # (V, HW, 4)
-
-    def values(self, p):
-        """eq. 5 at every pair of one texel's params dict: (rows, C)."""
-        return predict(self.wi[None], self.wo[None], p)[0]
-
-    def per_view(self, f):
-        """Coefficients of each view's part of row vectors ``f`` (n, rows, C): (n, V, K, C)."""
-        return np.einsum("cvlk,nvlc->nvkc", self.Qv, f.reshape(len(f), self.V, self.L, -1))
-
-    def all_per_view(self, P, chunk=16):
-        HW = len(P["kd"])
-        out = np.empty((HW, self.V, self.Q.shape[-1], self.Q.shape[0]))
-        for i in range(0, HW, chunk):
-            sl = slice(i, min(i + chunk, HW))
-            n = sl.stop - sl.start
-            f = predict(np.broadcast_to(self.wi, (n,) + self.wi.shape), np.broadcast_to(self.wo, (n,) + self.wo.shape),
-                        {m: P[m][sl] for m in MODEL})
-            out[sl] = self.per_view(f)
-        return out
+def _own_coefficients(model, f):
+    """All-pair row vectors (rows, C) -> their coefficients in the file's basis (K C,)."""
+    return model.project(f[None])[0].reshape(model.V, -1).sum(0)
 
 
-def fit_own_projected(prob, read, x0, q0):
+def fit_own_projected(model, read, x0, q0):
     """``min || Q^T (read - f(theta)) ||``: the own texel's model projected on the file's basis."""
-    z = np.einsum("crk,rc->kc", prob.Q, read)
-    s = least_squares(lambda x: (np.einsum("crk,rc->kc", prob.Q, prob.values(_params(x, q0))) - z).ravel(),
+    z = _own_coefficients(model, read)
+    s = least_squares(lambda x: _own_coefficients(model, model.values(_params(x, q0))[0]) - z,
                       x0, bounds=(LOWER, UPPER), x_scale="jac", max_nfev=60)
     return _params(s.x, q0)
 
 
-def fit_in_rectified(prob, X, qa, x0, q0):
+def fit_in_rectified(model, X, qa, x0, q0):
     """``min sum_x || z_x - Q^T m_x ||`` over the rectified texels ``x`` that show ``X``, the
-    other texels' share from ``qa`` (their per-view coefficients, :meth:`Problem.all_per_view`)."""
-    idx, w, V = prob.idx, prob.w, prob.V
-    vv, xs, ks = np.nonzero(idx == X)
-    xu, inv = np.unique(xs, return_inverse=True)
-    own = np.zeros((len(xu), V))
-    np.add.at(own, (inv, vv), w[vv, xs, ks])
-    others = np.zeros((len(xu),) + qa.shape[2:])
-    for v in range(V):
-        ii, ww = idx[v, xu], w[v, xu] * (idx[v, xu] != X)
-        others += np.einsum("nk,nkac->nac", ww, qa[ii, v])
-    c0 = prob.Z[xu] - others
+    other texels' share from ``qa`` (their per-view coefficients, ``FormationModel.per_view``)."""
+    xu, own = model.own_taps(X)
+    V = model.V
+    others = model.taps[xu] @ qa.reshape(model.n_texels * V, -1) - own @ qa[X].reshape(V, -1)
+    c0 = model.Z[xu] - others
 
     def resid(x):
-        return (c0 - np.einsum("nv,vac->nac", own, prob.per_view(prob.values(_params(x, q0))[None])[0])).ravel()
+        q = model.project(model.values(_params(x, q0)))[0].reshape(V, -1)
+        return (c0 - own @ q).ravel()
 
     s = least_squares(resid, x0, bounds=(LOWER, UPPER), x_scale="jac", max_nfev=80)
     return _params(s.x, q0)
@@ -201,7 +158,7 @@ def main(argv=None):
         reg = RegisteredBTF(src, h, mode="wrap")
         fit, _ = fit_btf(reg, resolve_options("balanced"))
         B = {m: np.asarray(fit[m], np.float64).reshape(HW, -1) for m in MODEL}
-        prob = Problem(src, h)
+        prob = FormationModel(src, h)
         tex = np.random.default_rng(1).choice(HW, min(a.texels, HW), replace=False)
         print(f"{a.size} x {a.size} texels, {a.effects} effects + height field, K = 64, the TRUE height; "
               f"{len(tex)} texels\n")
@@ -226,7 +183,7 @@ def main(argv=None):
             _row("the same, the sampled texels", [{m: J[m][[X]] for m in MODEL} for X in tex], T, tex, 0)
         if a.only_joint:
             return
-        rows = np.arange(prob.L * prob.V)
+        rows = np.arange(prob.L * prob.V)  # every pair of the file
         for label, start in (("own texel, projected", B), ("own texel, projected, from the truth", T)):
             t0, got = time.perf_counter(), []
             for X in tex:
@@ -236,7 +193,7 @@ def main(argv=None):
         for label, others in (("texel in every rectified texel it enters, the others at the TRUTH", T),
                               ("the same, the others at the pipeline's fit", B)):
             t0 = time.perf_counter()
-            qa = prob.all_per_view(others)
+            qa = prob.per_view(others)
             got = [fit_in_rectified(prob, X, qa, *_state(B, X)) for X in tex]
             _row(label, got, T, tex, time.perf_counter() - t0)
         if a.effects == "clean":

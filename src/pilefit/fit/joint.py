@@ -133,15 +133,33 @@ class FormationModel:
         ``params``: flat arrays over the texels (``basis`` (HW, 4), ``sigma`` (HW, 2), ``ks``,
         ``kd`` (HW, C) and any term channels).
         """
-        n_all, V, K, C = self.n_texels, self.V, self.K, self.C
-        out = np.empty((n_all, V, K, C))
+        n_all = self.n_texels
+        out = np.empty((n_all, self.V * self.K * self.C))
         for i in range(0, n_all, chunk):
             sl = slice(i, min(i + chunk, n_all))
-            n = sl.stop - sl.start
-            f = predict(np.broadcast_to(self.wi, (n,) + self.wi.shape), np.broadcast_to(self.wo, (n,) + self.wo.shape),
-                        {k: a[sl] for k, a in params.items()})
-            out[sl] = np.einsum("cvlk,nvlc->nvkc", self._Qv[:, :, :, :K], f.reshape(n, V, self.L, -1)[..., :C])
-        return out.reshape(n_all, -1)
+            out[sl] = self.project(self.values({k: a[sl] for k, a in params.items()}))
+        return out
+
+    def values(self, params):
+        """The BTF values of texels' params (flat arrays over n texels) at every pair: (n, rows, C)."""
+        n = len(params["kd"])
+        return predict(np.broadcast_to(self.wi, (n,) + self.wi.shape), np.broadcast_to(self.wo, (n,) + self.wo.shape),
+                       params)
+
+    def project(self, f):
+        """Per-view coefficients of row vectors ``f`` (n, rows, C): (n, V K C), ``Q_v^T f_v`` per channel."""
+        n = len(f)
+        q = np.einsum("cvlk,nvlc->nvkc", self._Qv, f.reshape(n, self.V, self.L, -1)[..., :self.C])
+        return q.reshape(n, -1)
+
+    def own_taps(self, texel):
+        """The rectified texels that show surface texel ``texel`` and its weight there per view:
+        ``(x (m,) int, w (m, V))``."""
+        cols = self.taps[:, texel * self.V:(texel + 1) * self.V].tocoo()
+        xs, inv = np.unique(cols.row, return_inverse=True)
+        w = np.zeros((len(xs), self.V))
+        np.add.at(w, (inv, cols.col), cols.data)
+        return xs, w
 
     def blend(self, q):
         """The rectified texels' modelled coefficients from per-view ones: (HW, K C)."""
