@@ -33,7 +33,8 @@ Jacobian takes ``HW V K C 11`` float32 numbers (1.3 GB for 32 x 32 texels, K = 6
 Dome 1 views): an experiment's tool, not yet a pipeline stage.
 
 Scope: the linear colour model (``colour_model`` 0), periodic textures (the rays are marched
-with periodic borders).
+with periodic borders). Not bit for bit across machines: LSMR's sums and the QR of the basis go
+through BLAS / LAPACK (the pipeline's promise of the same bytes does not cover this step).
 """
 
 from __future__ import annotations
