@@ -6,7 +6,7 @@ import pytest
 from pilefit.btf import dome1_directions, read_btf
 from pilefit.btf.synth import synthesize_dataset
 from pilefit.diagnostics import parameter_errors
-from pilefit.fit.joint import FormationModel, JointError, jacobian_bytes, refine_jointly
+from pilefit.fit.joint import MAX_RELATIVE_RESIDUAL, FormationModel, JointError, jacobian_bytes, refine_jointly
 from pilefit.rotations import matrix_to_quat, quat_to_matrix, so3_exp
 from pilefit.textures import read_texture
 
@@ -134,3 +134,37 @@ def test_refine_command_beats_the_fit_through_the_map(pile, tmp_path, capsys):
                  str(tmp_path / "x.exr")]) == 2
     err = capsys.readouterr().err
     assert "whole.exr" in err and "per-view offsets" in err and not (tmp_path / "x.exr").exists()
+
+
+def test_refine_command_refuses_a_refinement_the_file_disowns(pile, tmp_path, capsys):
+    """Through a height map 0.2 texel off (noise), the joint model fits a wrong image formation:
+    the coefficient cost falls while the parameters leave the truth. Its residual stays far above
+    what the right model leaves, and the command does not write the result unless forced."""
+    from pilefit.cli import main
+    from pilefit.parallax import source_record
+    from pilefit.textures import write_texture
+
+    btf, truth = pile
+    V = len(btf.views)
+    noisy = truth["height"] + np.random.default_rng(0).normal(0, 0.2, truth["height"].shape)
+    start = _perturbed(truth)
+    out, rep = refine_jointly(btf, noisy, start, iterations=8)
+    assert _median_errors(out, truth)[0] > 2 * _median_errors(start, truth)[0]  # worse: 5.5 -> 15.9 deg
+    _, rep_true = refine_jointly(btf, truth["height"], start, iterations=8)
+    # measured 0.0026 (true height) against 0.100 (0.2 texel noise); 0.044 at 0.1 texel
+    assert rep_true["relative_residual"][-1] < 0.3 * MAX_RELATIVE_RESIDUAL
+    assert rep["relative_residual"][-1] > 2 * MAX_RELATIVE_RESIDUAL, rep["relative_residual"]
+    assert np.all(np.diff(rep["relative_residual"]) <= 0)  # the cost still falls: it cannot judge
+    rec = {f"pilefit.register.source_{k}": str(v) for k, v in source_record(btf.path).items()}
+    hpath, fit = tmp_path / "noisy.exr", tmp_path / "start.exr"
+    write_texture(hpath, {"height": noisy.astype(np.float32)}, require=(),
+                  attributes={**rec, "pilefit.register.view_offsets": " ".join(["0.0"] * (2 * V))})
+    write_texture(fit, {**start, "psnr": np.full((10, 10), 30.0, np.float32)})
+    out_path = tmp_path / "refined.exr"
+    args = ["refine", str(btf.path), "--fit", str(fit), "--height", str(hpath), "-o", str(out_path), "--steps", "8",
+            "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "not written" in err and "relative residual" in err and "noisy.exr" in err and not out_path.exists(), err
+    assert main(args + ["--force"]) == 0 and out_path.exists()
+    assert "relative residual" in capsys.readouterr().out

@@ -5,7 +5,8 @@ file's coefficients of every rectified texel its views show it in (:func:`pilefi
 the fit texel by texel through the height map cannot undo the compression of the unregistered
 views, this can. An experimental step after ``pilefit fit --height``: slow (about a minute per
 step on 32 x 32 texels on 2 cores) and memory-hungry (the Jacobian, ``W H V K C 11`` float32
-numbers), for crops and small states.
+numbers), for crops and small states. It needs an accurate height map (better than 0.1 texel):
+a result the joint model does not explain (coefficient residual above 3 %) is not written.
 """
 
 from __future__ import annotations
@@ -27,6 +28,9 @@ def register(sub):
     p.add_argument("--steps", type=int, default=6, help="Levenberg-Marquardt steps (default 6)")
     p.add_argument("--lsmr", type=int, default=40, help="LSMR iterations per step (default 40)")
     p.add_argument("--max-gib", type=float, default=8.0, help="largest Jacobian allowed, GiB (default 8)")
+    p.add_argument("--force", action="store_true",
+                   help="write the refined fit even where the joint model does not explain the file (a residual "
+                        "above 3 %%: by default it is then not written)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -36,7 +40,7 @@ def run(args):
     import numpy as np
 
     from ..btf import read_btf
-    from ..fit.joint import PEAK_PER_JACOBIAN, jacobian_bytes, refine_jointly
+    from ..fit.joint import MAX_RELATIVE_RESIDUAL, PEAK_PER_JACOBIAN, jacobian_bytes, refine_jointly
     from ..parallax import read_height_map
     from ..textures import read_texture, write_texture
 
@@ -70,13 +74,23 @@ def run(args):
     params = {k: v for k, v in fit.items() if not k.startswith("_")}
     out, rep = refine_jointly(btf, height, params, iterations=args.steps, lsmr_iterations=args.lsmr,
                               max_jacobian_bytes=int(args.max_gib * 2**30), progress=progress)
+    # the judge: where the image formation (the height map) is right, the joint model explains the
+    # file's coefficients to about 1 %; through a map 0.1 texel off the residual stays at 4 % or
+    # more while the parameters leave the truth (the cost still falls, so it cannot judge)
+    res = rep["relative_residual"]
+    verdict = f"relative residual of the file's coefficients {res[0]:.4f} -> {res[-1]:.4f}"
+    if res[-1] > MAX_RELATIVE_RESIDUAL and not args.force:
+        raise ValueError(f"{args.output}: not written: {verdict}, above {MAX_RELATIVE_RESIDUAL:g}: the joint model "
+                         f"does not explain the file through {args.height} (a height map even 0.1 texel off is "
+                         "enough); --force writes it anyway")
     attrs.update({"pilefit.refine": json.dumps({"steps": args.steps, "lsmr": args.lsmr, "cost": rep["cost"],
-                                                "accepted": rep["accepted"], "height": str(args.height)}),
+                                                "accepted": rep["accepted"], "height": str(args.height),
+                                                "relative_residual": res}),
                   "pilefit.refine.note": "basis, sigma, ks and kd refined jointly; the diagnostic channels "
                                          "(psnr, rmse, stderr_*) and the term weights are the start's"})
     write_texture(args.output, out, attributes=attrs, bases="raw")
     c0, c1 = rep["cost"][0], rep["cost"][-1]
     print(f"wrote {args.output}: {sum(rep['accepted'])}/{args.steps} steps accepted, coefficient cost "
           f"{c0:.6g} -> {c1:.6g} ({100 * (1 - c1 / c0) if c0 > 0 else 0:.1f} % lower), {rep['seconds']:.1f} s; "
-          "bases raw (pilefit post aligns them)")
+          f"bases raw (pilefit post aligns them); {verdict}")
     return 0

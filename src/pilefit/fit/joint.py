@@ -47,7 +47,8 @@ from ..params import predict
 from ..rotations import matrix_to_quat, quat_to_matrix, so3_exp
 from ..terms import TERM_CHANNELS
 
-__all__ = ["FormationModel", "refine_jointly", "jacobian_bytes", "JointError", "STATE", "PEAK_PER_JACOBIAN"]
+__all__ = ["FormationModel", "refine_jointly", "jacobian_bytes", "JointError", "STATE", "PEAK_PER_JACOBIAN",
+           "MAX_RELATIVE_RESIDUAL"]
 
 #: Per texel: rotation (3, local), log sigma_x, log sigma_y, ks (3), kd (3).
 STATE = 11
@@ -64,6 +65,11 @@ MAX_TURN, MAX_LOG_SIGMA = 0.5, 1.0
 #: sigma stays in the fit's bounds (:data:`pilefit.fit.options.DEFAULTS` ``sigma_bounds``).
 SIGMA_BOUNDS = (1e-3, 1e3)
 MODEL = ("kd", "ks", "basis", "sigma")
+#: The judge of a refinement: where the joint model is right it explains the file's coefficients
+#: to 0.3-1.3 % (relative RMS) after the steps; through a height map 0.1 texel or more off it
+#: stays at 4.4-16 % while the parameters leave the truth (``docs/registration.md``). A result
+#: above this is not to be trusted.
+MAX_RELATIVE_RESIDUAL = 0.03
 
 
 class JointError(ValueError):
@@ -236,6 +242,8 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
     -------
     (params, report): the refined maps (the input's shapes; other keys kept) and a dict with
     ``cost`` (the cost before and after each step, 0.5 sum of squared coefficient residuals),
+    ``relative_residual`` (the same as the RMS residual over the file's coefficients' RMS; above
+    :data:`MAX_RELATIVE_RESIDUAL` the image formation, i.e. the height map, is not right),
     ``accepted`` (per step), ``seconds``.
     """
     from scipy.sparse.linalg import LinearOperator, lsmr
@@ -262,6 +270,7 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
     r = model.residual(q)
     cost = 0.5 * float(np.sum(r * r))
     report = {"cost": [cost], "accepted": [], "seconds": 0.0}
+    norm = float(np.linalg.norm(model.Z))
     lam = float(damping)
     cw = np.asarray(model._tapsT.multiply(model._tapsT).sum(1)).reshape(n, model.V)  # sum_x w^2 per (s, v)
     for it in range(int(iterations)):
@@ -295,7 +304,10 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
                      f"damping {lam:.3g}, {time.perf_counter() - t0:.0f} s")
         del J
     report["seconds"] = time.perf_counter() - t0
+    # relative RMS of the coefficient residual: the judge (MAX_RELATIVE_RESIDUAL); 0 for an empty file
+    report["relative_residual"] = [float(np.sqrt(2.0 * c) / norm) if norm > 0 else 0.0 for c in report["cost"]]
     out = dict(params)
     for k in MODEL:
         out[k] = P[k].reshape(np.shape(params[k])).astype(np.asarray(params[k]).dtype)
     return out, report
+
