@@ -101,6 +101,11 @@ class FormationModel:
         where = getattr(btf, "path", "BTF")
         if getattr(btf, "format", None) != "DFMF" or getattr(btf, "colour_model", None) != 0:
             raise JointError(f"{where}: the joint refinement needs a DFMF file with the linear colour model")
+        if len(set(btf.components)) != 1:
+            # guard: the coefficients are stacked channel by channel at one K; a channel with fewer
+            # components would leave basis directions the file does not hold, biasing the residual
+            raise JointError(f"{where}: the joint refinement needs the same number of components in every "
+                             f"channel, got {list(btf.components)}")
         H, W = btf.height, btf.width
         h = np.asarray(height, dtype=np.float64)
         if h.shape != (H, W) or not np.all(np.isfinite(h)):
@@ -273,12 +278,14 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
     norm = float(np.linalg.norm(model.Z))
     lam = float(damping)
     cw = np.asarray(model._tapsT.multiply(model._tapsT).sum(1)).reshape(n, model.V)  # sum_x w^2 per (s, v)
+    J = D = None
     for it in range(int(iterations)):
-        J = _jacobian(model, P, q)
-        # column scales: each parameter's Jacobian norm, the cross terms of a rectified texel's
-        # views left out (a scale, not the solution: it only conditions LSMR)
-        norms = np.einsum("svkj,sv->sj", np.square(J.reshape(n, model.V, -1, STATE), dtype=np.float64), cw)
-        D = np.sqrt(np.maximum(norms, 1e-300))
+        if J is None:  # after a rejected step the state, hence the Jacobian and its scales, are the same
+            J = _jacobian(model, P, q)
+            # column scales: each parameter's Jacobian norm, the cross terms of a rectified texel's
+            # views left out (a scale, not the solution: it only conditions LSMR)
+            norms = np.einsum("svkj,sv->sj", np.square(J.reshape(n, model.V, -1, STATE), dtype=np.float64), cw)
+            D = np.sqrt(np.maximum(norms, 1e-300))
 
         def mv(x, J=J, D=D):
             return model.blend(np.einsum("spj,sj->sp", J, x.reshape(n, STATE) / D)).ravel()
@@ -295,6 +302,7 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
         ok = bool(np.isfinite(cn) and cn < cost)
         if ok:
             P, q, r, cost, lam = Pn, qn, rn, cn, max(lam / 3.0, 1e-8)
+            J = D = None  # a new state: linearise again
         else:
             lam *= 10.0
         report["cost"].append(cost)
@@ -302,7 +310,6 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
         if progress is not None:
             progress(f"joint step {it + 1}/{iterations}: cost {cost:.6g} ({'accepted' if ok else 'rejected'}), "
                      f"damping {lam:.3g}, {time.perf_counter() - t0:.0f} s")
-        del J
     report["seconds"] = time.perf_counter() - t0
     # relative RMS of the coefficient residual: the judge (MAX_RELATIVE_RESIDUAL); 0 for an empty file
     report["relative_residual"] = [float(np.sqrt(2.0 * c) / norm) if norm > 0 else 0.0 for c in report["cost"]]
