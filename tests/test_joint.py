@@ -56,6 +56,30 @@ def test_the_model_reproduces_the_file_at_the_truth(pile):
     np.testing.assert_allclose(np.sum(m.blend(a) * b), np.sum(a * m.blend_adjoint(b)), rtol=1e-10)
 
 
+def test_the_height_derivative_is_the_hits_motion(pile):
+    """The modelled coefficients' change for a small height change is the linearisation
+    :meth:`FormationModel.height_product` (the hits move along the view's shift), and
+    :meth:`FormationModel.height_adjoint` is its transpose."""
+    btf, truth = pile
+    P = {k: truth[k].reshape(100, -1) for k in MODEL}
+    m = FormationModel(btf, truth["height"])
+    q = m.per_view(P)
+    a = m.height_slopes(q)
+    rng = np.random.default_rng(1)
+    dh = 1e-4 * rng.standard_normal(100)
+    before = m.geometry()
+    m.set_height(truth["height"] + dh.reshape(10, 10))
+    moved = m.blend(q)
+    m.restore(before)
+    change = moved - m.blend(q)
+    # measured 0.27 % at 1e-4 texel (1 % at 1e-3; at 1e-2 rays flip to another fibre)
+    assert np.linalg.norm(change - m.height_product(a, dh)) < 0.02 * np.linalg.norm(change)
+    r = rng.standard_normal(change.shape)
+    g = rng.standard_normal(100)
+    np.testing.assert_allclose(np.sum(m.height_product(a, g) * r), np.sum(g * m.height_adjoint(a, r)), rtol=1e-10)
+    assert np.all(m.height_scales(a) > 0)
+
+
 def test_joint_refinement_recovers_the_truth(pile):
     """From a start 5 degrees off, eight steps bring every median close to the truth, and the
     cost never rises; the same start fitted with a flat height map does not get there."""
@@ -96,6 +120,14 @@ def test_bad_input_is_named(pile, tmp_path):
         refine_jointly(btf, truth["height"], start, max_jacobian_bytes=1000)
     with pytest.raises(JointError, match="iterations"):
         refine_jointly(btf, truth["height"], start, iterations=-1)
+    with pytest.raises(JointError, match="nothing to refine"):
+        refine_jointly(btf, truth["height"], start, fit_params=False)
+    with pytest.raises(JointError, match="height_bounds"):
+        refine_jointly(btf, truth["height"], start, fit_height=True, height_bounds=(2.0, 1.0))
+    with pytest.raises(JointError, match="height_bounds"):
+        refine_jointly(btf, truth["height"], start, fit_height=True, height_bounds=(0.0, np.inf))
+    with pytest.raises(JointError, match="outside height_bounds"):
+        refine_jointly(btf, truth["height"], start, fit_height=True, height_bounds=(0.5, 3.0))
     assert jacobian_bytes(32 * 32, 151, 151, 64) == 32 * 32 * 151 * 64 * 3 * 11 * 4
 
 
@@ -168,3 +200,48 @@ def test_refine_command_refuses_a_refinement_the_file_disowns(pile, tmp_path, ca
     assert "not written" in err and "relative residual" in err and "noisy.exr" in err and not out_path.exists(), err
     assert main(args + ["--force"]) == 0 and out_path.exists()
     assert "relative residual" in capsys.readouterr().out
+
+
+def test_refine_command_refines_the_height_map(pile, tmp_path, capsys):
+    """``pilefit refine --height-out``: from a height map 0.2 texel off (noise), the height and the
+    parameters refined together, then the parameters again from the start through the refined
+    height. The map comes much closer to the true height and reads back as a register map; the
+    parameters come closer to the truth, where through the noisy map they leave it (the judge's
+    test below: 5.5 -> 15.9 deg)."""
+    from pilefit.cli import main
+    from pilefit.parallax import read_height_map, source_record
+    from pilefit.textures import write_texture
+
+    btf, truth = pile
+    V = len(btf.views)
+    noisy = truth["height"] + np.random.default_rng(0).normal(0, 0.2, truth["height"].shape)
+    rec = {f"pilefit.register.source_{k}": str(v) for k, v in source_record(btf.path).items()}
+    hpath, start, h2, out = tmp_path / "noisy.exr", tmp_path / "start.exr", tmp_path / "h2.exr", tmp_path / "r.exr"
+    write_texture(hpath, {"height": noisy.astype(np.float32)}, require=(),
+                  attributes={**rec, "pilefit.register.view_offsets": " ".join(["0.0"] * (2 * V))})
+    p0 = _perturbed(truth)
+    write_texture(start, {**p0, "psnr": np.full((10, 10), 30.0, np.float32)})
+    assert main(["refine", str(btf.path), "--fit", str(start), "--height", str(hpath), "--height-out", str(h2),
+                 "-o", str(out), "--height-steps", "0", "--steps", "12"]) == 0
+    cap = capsys.readouterr()
+    lines = cap.err.splitlines()
+    assert "wrote" in cap.out and h2.exists() and out.exists()
+    assert any("the fit again from the start" in ln for ln in lines), lines
+    refined, offsets, attrs = read_height_map(h2, btf)
+    e0 = np.median(np.abs(noisy - truth["height"]))
+    e1 = np.median(np.abs(refined - truth["height"]))
+    # measured 0.127 -> 0.008 texel (the truth's own spread is 0.19)
+    assert e1 < 0.2 * e0 and e1 < 0.03, (e0, e1)
+    assert np.all(offsets == 0) and "pilefit.refine" in attrs
+    conf = read_texture(h2, require=("height", "confidence"))["confidence"]
+    assert np.all((conf >= 0) & (conf <= 1)) and conf.max() == 1
+    # the parameters: measured 5.47 / 5.28 deg -> 2.78 / 5.19 deg (through the true height 0.49 / 1.22)
+    n0, t0, _ = _median_errors(p0, truth)
+    n1, t1, _ = _median_errors({k: read_texture(out)[k] for k in MODEL}, truth)
+    assert n1 < 0.6 * n0 and t1 < 1.1 * t0, (n0, t0, n1, t1)
+    # nothing to write, or the same file twice, is refused
+    assert main(["refine", str(btf.path), "--fit", str(start), "--height", str(hpath)]) == 2
+    assert "nothing to write" in capsys.readouterr().err
+    assert main(["refine", str(btf.path), "--fit", str(start), "--height", str(hpath), "-o", str(tmp_path / "a.exr"),
+                 "--height-out", str(tmp_path / "a.exr")]) == 2
+    assert "different files" in capsys.readouterr().err

@@ -48,12 +48,13 @@ def height_map(width, height, amplitude=2.0, seed=0, tilt=(0.0, 0.0), offset=0.0
             + float(amplitude) * (0.25 + 0.75 * u))
 
 
-def ray_hits(hmap, t, xs, ys, dz=None):
+def ray_hits(hmap, t, xs, ys, dz=None, bisections=10):
     """Surface points seen at rectified positions ``(xs, ys)`` along shifts ``t`` (V, 2).
 
     Marches ``z`` from ``max(h)`` down to ``min(h)`` in steps of at most 0.25 texel along the
     image and 0.1 in height (or ``dz``) until ``h(x + z t) >= z`` (periodic, bilinear ``h``),
-    then bisects 10 times. Returns the columns and rows of the hits, each (V, n) float64.
+    then bisects ``bisections`` times (10: the hit's height to ``dz / 1024``). Returns the columns
+    and rows of the hits, each (V, n) float64.
     """
     H, W = hmap.shape
     zmax, zmin = float(hmap.max()), float(hmap.min())
@@ -84,7 +85,7 @@ def ray_hits(hmap, t, xs, ys, dz=None):
         prev = zz
         if found.all():
             break
-    for _ in range(10):
+    for _ in range(int(bisections)):
         mid = 0.5 * (lo + hi)
         above = h_at(mid) >= mid
         lo = np.where(above, mid, lo)

@@ -1,5 +1,9 @@
 """``pilefit refine IN.btf --fit FIT.exr --height HEIGHT.exr -o OUT.exr [--steps 6]``: the joint refinement.
 
+With ``--height-out H.exr`` the height map is refined too: ``--height-steps`` steps of the
+height alone (the fit held), then the ``--steps`` refine the height and the parameters together;
+the refined map is written in the ``register`` stage's layout (``pilefit fit --height`` reads it).
+
 Refines a fit of a compressed BTF with a pile height field jointly, every texel against the
 file's coefficients of every rectified texel its views show it in (:func:`pilefit.fit.joint.refine_jointly`):
 the fit texel by texel through the height map cannot undo the compression of the unregistered
@@ -24,7 +28,14 @@ def register(sub):
     p.add_argument("btf", help="input .btf (DFMF, linear colour model)")
     p.add_argument("--fit", required=True, metavar="FIT.exr", help="the fit to start from (pilefit fit --height)")
     p.add_argument("--height", required=True, metavar="HEIGHT.exr", help="the height map (pilefit register)")
-    p.add_argument("-o", "--output", required=True, help="output .exr")
+    p.add_argument("-o", "--output", help="output .exr: the refined fit (this, --height-out or both)")
+    p.add_argument("--height-out", metavar="H.exr",
+                   help="refine the height map too and write it here (the register stage's layout)")
+    p.add_argument("--height-steps", type=int, default=20,
+                   help="with --height-out: steps of the height alone first, the fit held (default 20)")
+    p.add_argument("--smoothness", type=float, default=0.0,
+                   help="with --height-out: weight of the heights' smoothness (default 0: off; it pulls the "
+                        "heights the data barely see toward their neighbours, and flattens fine pile too)")
     p.add_argument("--steps", type=int, default=6, help="Levenberg-Marquardt steps (default 6)")
     p.add_argument("--lsmr", type=int, default=40, help="LSMR iterations per step (default 40)")
     p.add_argument("--max-gib", type=float, default=8.0, help="largest Jacobian allowed, GiB (default 8)")
@@ -46,16 +57,23 @@ def run(args):
 
     from ._guards import check_memory, check_suffix, check_writable, refuse_overwrite
 
-    if args.steps < 0 or args.lsmr < 1 or not args.max_gib > 0:
-        raise ValueError("--steps must be >= 0, --lsmr >= 1 and --max-gib > 0")
-    refuse_overwrite(args.output, [args.btf, args.fit, args.height])
-    check_writable(args.output)
-    check_suffix(args.output, (".exr",), "an OpenEXR texture")
+    if args.steps < 0 or args.lsmr < 1 or not args.max_gib > 0 or args.height_steps < 0 or not args.smoothness >= 0:
+        raise ValueError("--steps and --height-steps must be >= 0, --lsmr >= 1, --max-gib > 0 and --smoothness >= 0")
+    outputs = [o for o in (args.output, args.height_out) if o]
+    if not outputs:
+        raise ValueError("nothing to write: give -o OUT.exr (the refined fit), --height-out H.exr or both")
+    if args.output and args.output == args.height_out:
+        raise ValueError(f"{args.output}: -o and --height-out must be different files")
+    for o in outputs:
+        refuse_overwrite(o, [args.btf, args.fit, args.height])
+        check_writable(o)
+        check_suffix(o, (".exr",), "an OpenEXR texture")
     btf = read_btf(args.btf)
     jac = jacobian_bytes(btf.width * btf.height, len(btf.views), len(btf.lights), max(btf.components),
                          len(btf.components))
     check_memory(int(PEAK_PER_JACOBIAN * jac), f"the joint refinement ({btf.width} x {btf.height} texels)")
-    height, view_offset, _ = read_height_map(args.height, btf)
+    height, view_offset, hattrs = read_height_map(args.height, btf)
+    height_in = height
     if np.any(view_offset != 0):
         # guard: the image formation here is a height field; per-view shifts (the whole-texel
         # model) are not one, and the fit through the map already reads those views exactly
@@ -72,25 +90,71 @@ def run(args):
             print(line, file=sys.stderr, flush=True)
 
     params = {k: v for k, v in fit.items() if not k.startswith("_")}
-    out, rep = refine_jointly(btf, height, params, iterations=args.steps, lsmr_iterations=args.lsmr,
-                              max_jacobian_bytes=int(args.max_gib * 2**30), progress=progress)
+    common = dict(lsmr_iterations=args.lsmr, max_jacobian_bytes=int(args.max_gib * 2**30), progress=progress)
+    hrep = None
+    if args.height_out:
+        # bounds: the input map's range widened by a texel each way, fixed for both stages
+        bounds = (float(height.min()) - 1.0, float(height.max()) + 1.0)
+        common.update(fit_height=True, height_bounds=bounds, height_smoothness=args.smoothness)
+        if args.height_steps:
+            _, hrep = refine_jointly(btf, height, params, iterations=args.height_steps, fit_params=False, **common)
+            height = hrep["height"]
+            progress(f"height alone: {args.height_steps} steps, relative residual "
+                     f"{hrep['relative_residual'][0]:.4f} -> {hrep['relative_residual'][-1]:.4f}")
+    out, rep = refine_jointly(btf, height, params, iterations=args.steps, **common)
+    if args.height_out and args.output:
+        # the joint stage's parameters absorbed the height's error while it was still wrong: the
+        # parameters start again from the fit, through the refined height (measured on a 10 x 10
+        # pile: 3.87 / 8.58 deg after the joint steps, 2.78 / 5.19 deg restarted)
+        hmap = rep
+        progress(f"height and fit together: relative residual {rep['relative_residual'][0]:.4f} -> "
+                 f"{rep['relative_residual'][-1]:.4f}; the fit again from the start through the refined height")
+        out, rep = refine_jointly(btf, hmap["height"], params, iterations=args.steps, lsmr_iterations=args.lsmr,
+                                  max_jacobian_bytes=int(args.max_gib * 2**30), progress=progress)
+        rep["height"], rep["height_information"] = hmap["height"], hmap["height_information"]
+    if hrep is not None:  # the judge's figures span the stages
+        rep["relative_residual"] = hrep["relative_residual"][:1] + rep["relative_residual"]
     # the judge: where the image formation (the height map) is right, the joint model explains the
     # file's coefficients to about 1 %; through a map 0.1 texel off the residual stays at 4 % or
     # more while the parameters leave the truth (the cost still falls, so it cannot judge)
     res = rep["relative_residual"]
     verdict = f"relative residual of the file's coefficients {res[0]:.4f} -> {res[-1]:.4f}"
-    if res[-1] > MAX_RELATIVE_RESIDUAL and not args.force:
-        raise ValueError(f"{args.output}: not written: {verdict}, above {MAX_RELATIVE_RESIDUAL:g}: the joint model "
-                         f"does not explain the file through {args.height} (a height map even 0.1 texel off is "
-                         "enough); --force writes it anyway")
-    attrs.update({"pilefit.refine": json.dumps({"steps": args.steps, "lsmr": args.lsmr, "cost": rep["cost"],
-                                                "accepted": rep["accepted"], "height": str(args.height),
-                                                "relative_residual": res}),
+    if args.output and res[-1] > MAX_RELATIVE_RESIDUAL and not args.force:
+        raise ValueError(f"{args.output}: not written (nor anything else): {verdict}, above "
+                         f"{MAX_RELATIVE_RESIDUAL:g}: the joint model does not explain the file through "
+                         f"{args.height if not args.height_out else 'the refined height'} (a height map even 0.1 "
+                         "texel off is enough; --height-out refines it); --force writes it anyway")
+    record = {"steps": args.steps, "lsmr": args.lsmr, "cost": rep["cost"], "accepted": rep["accepted"],
+              "height": str(args.height), "relative_residual": res}
+    if args.height_out:
+        record.update(height_steps=args.height_steps, smoothness=args.smoothness, height_out=str(args.height_out))
+        info, hr = rep["height_information"], rep["height"]
+        # the plane of the register stage's layout (offset + tilt . (position - centre)), least squares
+        yy, xx = np.mgrid[0:hr.shape[0], 0:hr.shape[1]]
+        A = np.stack([np.ones(hr.size), (xx - (hr.shape[1] - 1) / 2.0).ravel(),
+                      (yy - (hr.shape[0] - 1) / 2.0).ravel()], -1)
+        coef = np.linalg.lstsq(A, hr.ravel(), rcond=None)[0]
+        hattrs = {k: v for k, v in hattrs.items() if k.startswith("pilefit.register.")}
+        hattrs.update({"pilefit.register.model": "height", "pilefit.refine": json.dumps(record),
+                       "pilefit.register.offset": repr(float(coef[0])),
+                       "pilefit.register.tilt": " ".join(repr(float(a)) for a in coef[1:]),
+                       "pilefit.register.note": f"refined by pilefit refine from {args.height} and {args.fit} "
+                                                "against the file's coefficients"})
+        write_texture(args.height_out, {"height": rep["height"].astype(np.float32),
+                                        "relative": (hr - (A @ coef).reshape(hr.shape)).astype(np.float32),
+                                        "confidence": (info / max(float(info.max()), 1e-30)).astype(np.float32)},
+                      attributes=hattrs, require=())
+        print(f"wrote {args.height_out}: median height {np.median(rep['height']):.3f} texels "
+              f"(the input's {np.median(height_in):.3f}), mean change {np.mean(np.abs(rep['height'] - height_in)):.3f}")
+    if not args.output:
+        print(f"relative residual of the file's coefficients {res[0]:.4f} -> {res[-1]:.4f}")
+        return 0
+    attrs.update({"pilefit.refine": json.dumps(record),
                   "pilefit.refine.note": "basis, sigma, ks and kd refined jointly; the diagnostic channels "
                                          "(psnr, rmse, stderr_*) and the term weights are the start's"})
     write_texture(args.output, out, attributes=attrs, bases="raw")
     c0, c1 = rep["cost"][0], rep["cost"][-1]
-    print(f"wrote {args.output}: {sum(rep['accepted'])}/{args.steps} steps accepted, coefficient cost "
+    print(f"wrote {args.output}: {sum(rep['accepted'])}/{len(rep['accepted'])} steps accepted, coefficient cost "
           f"{c0:.6g} -> {c1:.6g} ({100 * (1 - c1 / c0) if c0 > 0 else 0:.1f} % lower), {rep['seconds']:.1f} s; "
           f"bases raw (pilefit post aligns them); {verdict}")
     return 0

@@ -24,11 +24,22 @@ kd (3)]``; the rotation is local (``R' = R expm([omega]_x)``), the derivatives o
 geometric parameters are forward differences, those of ``ks`` and ``kd`` exact (the values are
 linear in them). The light-transport terms' weights are held.
 
+With ``fit_height`` the height map is one more unknown per texel: the rays' hits move with it
+(:meth:`FormationModel.height_slopes`, four heights per ray and view, analytic), the blend is
+traced again after each step, a step changes a height by at most :data:`MAX_DH`, and an optional
+smoothness term (``height_smoothness``) ties neighbours. ``fit_params=False`` refines the height
+alone (no Jacobian of eq. 5: a step costs a trace and a blend). The heights are far better
+determined by the file than by the register stage's estimate (a few hundredths of a texel
+change the residual), but the parameters are that sensitive to them too: while the height is
+wrong the parameters absorb its error, so ``pilefit refine`` starts the parameters again from
+the fit once the height is refined.
+
 Measured (``benchmarks/bench_coefficient_fit.py``; ``docs/registration.md``, "Fitting in the
 file's coefficient space"): on a compressed 32 x 32 pile height field, clean data, from the
 pipeline's fit through the true height, the medians fall from 7.25 / 7.88 degrees (normal /
 tangent) to 0.85 / 1.88 in 3 steps; with the default effects eq. 5 alone absorbs the unmodelled
-shadowing into the lobe (the normal improves, the tangent does not). Cost: about 60-90 s per step on 32 x 32 texels on 2 cores, and the
+shadowing into the lobe (the normal improves, the tangent does not). Cost: about 60-90 s per
+step on 32 x 32 texels on 2 cores, and the
 Jacobian takes ``HW V K C 11`` float32 numbers (1.3 GB for 32 x 32 texels, K = 64, the 151
 Dome 1 views): an experiment's tool, not yet a pipeline stage.
 
@@ -43,9 +54,9 @@ import time
 
 import numpy as np
 
-from ..params import predict
 from ..rotations import matrix_to_quat, quat_to_matrix, so3_exp
 from ..terms import TERM_CHANNELS
+from .formation import FormationModel, JointError
 
 __all__ = ["FormationModel", "refine_jointly", "jacobian_bytes", "JointError", "STATE", "PEAK_PER_JACOBIAN",
            "MAX_RELATIVE_RESIDUAL"]
@@ -64,6 +75,10 @@ FD_STEP = 1e-4
 MAX_TURN, MAX_LOG_SIGMA = 0.5, 1.0
 #: sigma stays in the fit's bounds (:data:`pilefit.fit.options.DEFAULTS` ``sigma_bounds``).
 SIGMA_BOUNDS = (1e-3, 1e3)
+#: Largest height change per step (texels), as MAX_TURN for the rotation.
+MAX_DH = 0.5
+#: Damping past which the steps are too short to matter (the column-scaled problem): stop.
+MAX_DAMPING = 1e3
 MODEL = ("kd", "ks", "basis", "sigma")
 #: The judge of a refinement: where the joint model is right it explains the file's coefficients
 #: to 0.3-1.3 % (relative RMS) after the steps; through a height map 0.1 texel or more off it
@@ -72,117 +87,10 @@ MODEL = ("kd", "ks", "basis", "sigma")
 MAX_RELATIVE_RESIDUAL = 0.03
 
 
-class JointError(ValueError):
-    """Input the joint refinement cannot take (names the file and the problem)."""
-
-
 def jacobian_bytes(n_texels, n_views, n_lights, components, channels=3):
     """Bytes of the float32 Jacobian blocks: ``n_texels n_views components channels 11 4``."""
     del n_lights  # the blocks are per view: the lights are summed into the coefficients
     return int(n_texels) * int(n_views) * int(components) * int(channels) * STATE * 4
-
-
-class FormationModel:
-    """The file's coefficients and the image formation of its rectified texels.
-
-    Parameters
-    ----------
-    btf : pilefit.btf.BTF   a DFMF file, linear colour model, ``W x H`` texels.
-    height : (H, W) float   the pile's height above the rectification plane, texels.
-    """
-
-    def __init__(self, btf, height):
-        from scipy.sparse import csr_matrix
-
-        from ..btf.synth_height import ray_hits
-        from ..parallax import view_shifts
-        from ..parallax.taps import bilinear_taps
-
-        where = getattr(btf, "path", "BTF")
-        if getattr(btf, "format", None) != "DFMF" or getattr(btf, "colour_model", None) != 0:
-            raise JointError(f"{where}: the joint refinement needs a DFMF file with the linear colour model")
-        if len(set(btf.components)) != 1:
-            # guard: the coefficients are stacked channel by channel at one K; a channel with fewer
-            # components would leave basis directions the file does not hold, biasing the residual
-            raise JointError(f"{where}: the joint refinement needs the same number of components in every "
-                             f"channel, got {list(btf.components)}")
-        H, W = btf.height, btf.width
-        h = np.asarray(height, dtype=np.float64)
-        if h.shape != (H, W) or not np.all(np.isfinite(h)):
-            raise JointError(f"{where}: the height map must be a finite ({H}, {W}) array, got shape {h.shape}")
-        self.btf, self.shape = btf, (H, W)
-        L, V = len(btf.lights), len(btf.views)
-        self.L, self.V = L, V
-        self.wi = np.repeat(btf.lights[None], V, 0).reshape(-1, 3)  # row v L + l
-        self.wo = np.repeat(btf.views, L, 0)
-        U = btf._u32().astype(np.float64)  # (C', rows, Kmax), zero-padded
-        S = btf.coefficients(np.arange(H * W)).astype(np.float64)  # (C', HW, Kmax)
-        K = U.shape[2]
-        self.Q = np.zeros(U.shape)
-        Z = np.zeros((H * W, K, len(U)))
-        for c in range(len(U)):
-            q, r = np.linalg.qr(U[c])  # U = Q R: a value U s = Q (R s)
-            self.Q[c], Z[..., c] = q, S[c] @ r.T
-        self.K, self.C = K, len(U)
-        self.Z = Z.reshape(H * W, -1)  # (HW, K C)
-        self._Qv = self.Q.reshape(self.C, V, L, K)
-        yy, xx = np.mgrid[0:H, 0:W]
-        hx, hy = ray_hits(h, view_shifts(btf.views), xx.ravel().astype(float), yy.ravel().astype(float))
-        idx, w = bilinear_taps(hx, hy, W, H, "wrap")  # (V, HW, 4)
-        vv = np.broadcast_to(np.arange(V)[:, None, None], idx.shape)
-        xs = np.broadcast_to(np.arange(H * W)[None, :, None], idx.shape)
-        #: (HW, HW V) sparse: rectified texel x <- surface texel s in view v (column s V + v)
-        self.taps = csr_matrix((w.ravel(), (xs.ravel(), (idx * V + vv).ravel())), shape=(H * W, H * W * V))
-        self._tapsT = self.taps.T.tocsr()
-
-    @property
-    def n_texels(self):
-        return self.shape[0] * self.shape[1]
-
-    def per_view(self, params, chunk=16):
-        """Every texel's per-view coefficients ``q_s[v] = Q_v^T f_v(theta_s)``: (HW, V K C) float64.
-
-        ``params``: flat arrays over the texels (``basis`` (HW, 4), ``sigma`` (HW, 2), ``ks``,
-        ``kd`` (HW, C) and any term channels).
-        """
-        n_all = self.n_texels
-        out = np.empty((n_all, self.V * self.K * self.C))
-        for i in range(0, n_all, chunk):
-            sl = slice(i, min(i + chunk, n_all))
-            out[sl] = self.project(self.values({k: a[sl] for k, a in params.items()}))
-        return out
-
-    def values(self, params):
-        """The BTF values of texels' params (flat arrays over n texels) at every pair: (n, rows, C)."""
-        n = len(params["kd"])
-        return predict(np.broadcast_to(self.wi, (n,) + self.wi.shape), np.broadcast_to(self.wo, (n,) + self.wo.shape),
-                       params)
-
-    def project(self, f):
-        """Per-view coefficients of row vectors ``f`` (n, rows, C): (n, V K C), ``Q_v^T f_v`` per channel."""
-        n = len(f)
-        q = np.einsum("cvlk,nvlc->nvkc", self._Qv, f.reshape(n, self.V, self.L, -1)[..., :self.C])
-        return q.reshape(n, -1)
-
-    def own_taps(self, texel):
-        """The rectified texels that show surface texel ``texel`` and its weight there per view:
-        ``(x (m,) int, w (m, V))``."""
-        cols = self.taps[:, texel * self.V:(texel + 1) * self.V].tocoo()
-        xs, inv = np.unique(cols.row, return_inverse=True)
-        w = np.zeros((len(xs), self.V))
-        np.add.at(w, (inv, cols.col), cols.data)
-        return xs, w
-
-    def blend(self, q):
-        """The rectified texels' modelled coefficients from per-view ones: (HW, K C)."""
-        return self.taps @ q.reshape(self.n_texels * self.V, -1)
-
-    def blend_adjoint(self, r):
-        """The transpose of :meth:`blend`: (HW, K C) -> (HW, V K C)."""
-        return (self._tapsT @ r).reshape(self.n_texels, -1)
-
-    def residual(self, q):
-        return self.Z - self.blend(q)
 
 
 def _flat(params, n):
@@ -228,7 +136,8 @@ def _jacobian(model, P, q0):
 
 
 def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, damping=1e-2,
-                   max_jacobian_bytes=MAX_JACOBIAN_BYTES, progress=None):
+                   max_jacobian_bytes=MAX_JACOBIAN_BYTES, progress=None, fit_height=False, height_bounds=None,
+                   fit_params=True, height_smoothness=0.0):
     """Refine every texel's parameters jointly against the file's coefficients (module docstring).
 
     Parameters
@@ -237,19 +146,31 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
     height : (H, W) float     the pile's height (texels), e.g. ``pilefit register``'s map.
     params : dict             a fit's maps: ``basis`` (H, W, 4), ``sigma`` (H, W, 2), ``ks``,
         ``kd`` (H, W, 3), optional term channels (held); the start.
-    iterations : int >= 0     Levenberg-Marquardt steps (accepted or not).
+    iterations : int >= 0     Levenberg-Marquardt steps at most (accepted or not; it stops early
+        once the damping passes :data:`MAX_DAMPING`).
     lsmr_iterations : int >= 1   LSMR iterations per step.
     damping : float > 0       the starting damping (relative to the column-scaled problem).
     max_jacobian_bytes : int  refuse larger problems (:func:`jacobian_bytes`).
     progress : callable(str) or None   one line per step.
+    fit_height : bool         refine the height map too (one more unknown per texel: the hits
+        move with it, :meth:`FormationModel.height_slopes`); the blend is re-traced per step.
+    height_smoothness : float >= 0   weight of ``0.5 mu sum (h_i - h_j)^2`` over the 4-neighbours
+        (periodic), ``mu`` this times the median height column's squared norm at the start: keeps
+        the heights that the data barely see (hidden, or behind taller pile) from drifting.
+    fit_params : bool         refine the texels' parameters (False with ``fit_height``: the
+        height alone, the parameters held; no Jacobian of eq. 5 is built).
+    height_bounds : (lo, hi) or None   the heights' bounds (texels); by default the start's
+        range widened by 1 texel each way.
 
     Returns
     -------
     (params, report): the refined maps (the input's shapes; other keys kept) and a dict with
-    ``cost`` (the cost before and after each step, 0.5 sum of squared coefficient residuals),
+    ``cost`` (the objective before and after each step: ``data_cost``, 0.5 sum of squared
+    coefficient residuals, plus the heights' smoothness term),
     ``relative_residual`` (the same as the RMS residual over the file's coefficients' RMS; above
     :data:`MAX_RELATIVE_RESIDUAL` the image formation, i.e. the height map, is not right),
-    ``accepted`` (per step), ``seconds``.
+    ``accepted`` (per step), ``seconds`` and, with ``fit_height``, ``height`` (H, W), the
+    refined map, and ``height_information`` (H, W), its Jacobian column norms (a confidence).
     """
     from scipy.sparse.linalg import LinearOperator, lsmr
 
@@ -270,49 +191,115 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
         raise JointError(f"{where}: the joint refinement of {W} x {H} texels needs {need / 2**30:.1f} GiB for its "
                          f"Jacobian, more than the {max_jacobian_bytes / 2**30:.1f} GiB allowed")
     model = FormationModel(btf, height)
+    if height_bounds is None:
+        height_bounds = (float(model.height.min()) - 1.0, float(model.height.max()) + 1.0)
+    lo_h, hi_h = (float(b) for b in height_bounds)
+    if not (np.isfinite(lo_h) and np.isfinite(hi_h) and lo_h < hi_h):
+        raise JointError(f"{where}: height_bounds must be finite with lo < hi, got {height_bounds}")
+    if fit_height and (model.height.min() < lo_h or model.height.max() > hi_h):
+        raise JointError(f"{where}: the start's heights {model.height.min():.3g} .. {model.height.max():.3g} lie "
+                         f"outside height_bounds {lo_h:g} .. {hi_h:g}")
+    nh = n if fit_height else 0
+    ns = n * STATE if fit_params else 0
+    if not (nh or ns):
+        raise JointError(f"{where}: nothing to refine: fit_params and fit_height are both off")
     t0 = time.perf_counter()
     q = model.per_view(P)
     r = model.residual(q)
-    cost = 0.5 * float(np.sum(r * r))
-    report = {"cost": [cost], "accepted": [], "seconds": 0.0}
+    cost = data = 0.5 * float(np.sum(r * r))
+    report = {"cost": [cost], "data_cost": [data], "accepted": [], "seconds": 0.0}
     norm = float(np.linalg.norm(model.Z))
     lam = float(damping)
     cw = np.asarray(model._tapsT.multiply(model._tapsT).sum(1)).reshape(n, model.V)  # sum_x w^2 per (s, v)
-    J = D = None
+    J = D = A = Dh = None
+    mu = None
+    H_, W_ = model.shape
+
+    def rough(h):  # the smoothness rows: differences to the right and down neighbours, (2 HW,)
+        h = np.reshape(h, (H_, W_))
+        return np.concatenate([(np.roll(h, -1, 1) - h).ravel(), (np.roll(h, -1, 0) - h).ravel()])
+
+    def rough_adjoint(g):
+        gx, gy = g[:n].reshape(H_, W_), g[n:].reshape(H_, W_)
+        return (np.roll(gx, 1, 1) - gx + np.roll(gy, 1, 0) - gy).ravel()
+
+    def smooth_cost(h):
+        return 0.5 * mu * float(np.sum(rough(h) ** 2)) if mu else 0.0
     for it in range(int(iterations)):
-        if J is None:  # after a rejected step the state, hence the Jacobian and its scales, are the same
+        if ns and J is None:  # after a rejected step the state, hence the Jacobian and its scales, are the same
             J = _jacobian(model, P, q)
             # column scales: each parameter's Jacobian norm, the cross terms of a rectified texel's
             # views left out (a scale, not the solution: it only conditions LSMR)
             norms = np.einsum("svkj,sv->sj", np.square(J.reshape(n, model.V, -1, STATE), dtype=np.float64), cw)
             D = np.sqrt(np.maximum(norms, 1e-300))
+        if nh and A is None:
+            A = model.height_slopes(q)
+            Dh = np.maximum(model.height_scales(A), 1e-12)  # guard: a height no view sees moves nothing
+            if mu is None:
+                mu = float(height_smoothness) * float(np.median(Dh)) ** 2
+                cost += smooth_cost(model.height)
+                report["cost"][0] = cost
+            Dh = np.sqrt(Dh ** 2 + 8.0 * mu)  # the smoothness rows' share of each column's norm
 
-        def mv(x, J=J, D=D):
-            return model.blend(np.einsum("spj,sj->sp", J, x.reshape(n, STATE) / D)).ravel()
+        def mv(x, J=J, D=D, A=A, Dh=Dh):
+            out = np.zeros_like(r)
+            if ns:
+                out += model.blend(np.einsum("spj,sj->sp", J, x[:ns].reshape(n, STATE) / D))
+            if nh:
+                out += model.height_product(A, x[ns:] / Dh)
+            out = out.ravel()
+            return np.concatenate([out, np.sqrt(mu) * rough(x[ns:] / Dh)]) if mu else out
 
-        def rmv(y, J=J, D=D):
-            return (np.einsum("spj,sp->sj", J, model.blend_adjoint(y.reshape(n, -1))) / D).ravel()
+        def rmv(y, J=J, D=D, A=A, Dh=Dh):
+            ys = y[r.size:]
+            y = y[:r.size].reshape(n, -1)
+            g = (np.einsum("spj,sp->sj", J, model.blend_adjoint(y)) / D).ravel() if ns else np.zeros(0)
+            if not nh:
+                return g
+            gh = model.height_adjoint(A, y)
+            if mu:
+                gh = gh + np.sqrt(mu) * rough_adjoint(ys)
+            return np.concatenate([g, gh / Dh])
 
-        op = LinearOperator((r.size, n * STATE), matvec=mv, rmatvec=rmv, dtype=np.float64)
-        d = lsmr(op, r.ravel(), damp=np.sqrt(lam), maxiter=int(lsmr_iterations))[0].reshape(n, STATE) / D
-        Pn = _moved(P, d)
-        qn = model.per_view(Pn)
+        rhs = r.ravel()
+        if nh and mu:
+            rhs = np.concatenate([rhs, -np.sqrt(mu) * rough(model.height)])
+        op = LinearOperator((rhs.size, ns + nh), matvec=mv, rmatvec=rmv, dtype=np.float64)
+        x = lsmr(op, rhs, damp=np.sqrt(lam), maxiter=int(lsmr_iterations))[0]
+        Pn = _moved(P, x[:ns].reshape(n, STATE) / D) if ns else P
+        before = model.geometry()
+        if nh:  # a step past its validity is cut; the heights stay in their bounds
+            dh = np.clip(x[ns:] / Dh, -MAX_DH, MAX_DH).reshape(model.shape)
+            model.set_height(np.clip(model.height + dh, lo_h, hi_h))
+        qn = model.per_view(Pn) if ns else q  # the parameters held: the same per-view coefficients
         rn = model.residual(qn)
-        cn = 0.5 * float(np.sum(rn * rn))
+        dn = 0.5 * float(np.sum(rn * rn))
+        cn = dn + smooth_cost(model.height)
         ok = bool(np.isfinite(cn) and cn < cost)
         if ok:
-            P, q, r, cost, lam = Pn, qn, rn, cn, max(lam / 3.0, 1e-8)
-            J = D = None  # a new state: linearise again
+            P, q, r, cost, data, lam = Pn, qn, rn, cn, dn, max(lam / 3.0, 1e-8)
+            J = D = A = Dh = None  # a new state: linearise again
         else:
+            model.restore(before)
             lam *= 10.0
         report["cost"].append(cost)
+        report["data_cost"].append(data)
         report["accepted"].append(ok)
         if progress is not None:
-            progress(f"joint step {it + 1}/{iterations}: cost {cost:.6g} ({'accepted' if ok else 'rejected'}), "
-                     f"damping {lam:.3g}, {time.perf_counter() - t0:.0f} s")
+            progress(f"{'joint' if ns else 'height'} step {it + 1}/{iterations}: cost {cost:.6g} "
+                     f"({'accepted' if ok else 'rejected'}), damping {lam:.3g}, {time.perf_counter() - t0:.0f} s")
+        if lam > MAX_DAMPING:  # guard: no step this short lowers the cost: a (local) minimum
+            if progress is not None:
+                progress(f"stopped after step {it + 1}: the damping passed {MAX_DAMPING:g} (a minimum)")
+            break
     report["seconds"] = time.perf_counter() - t0
     # relative RMS of the coefficient residual: the judge (MAX_RELATIVE_RESIDUAL); 0 for an empty file
-    report["relative_residual"] = [float(np.sqrt(2.0 * c) / norm) if norm > 0 else 0.0 for c in report["cost"]]
+    report["relative_residual"] = [float(np.sqrt(2.0 * c) / norm) if norm > 0 else 0.0 for c in report["data_cost"]]
+    if fit_height:
+        report["height"] = model.height.copy()
+        # how strongly the file's coefficients constrain each height at the end (the column norm
+        # of the height's Jacobian, coefficient units per texel of height): a confidence
+        report["height_information"] = model.height_scales(model.height_slopes(q)).reshape(model.shape)
     out = dict(params)
     for k in MODEL:
         out[k] = P[k].reshape(np.shape(params[k])).astype(np.asarray(params[k]).dtype)
