@@ -2,7 +2,8 @@
 
 With ``--height-out H.exr`` the height map is refined too: ``--height-steps`` steps of the
 height alone (the fit held), then the ``--steps`` refine the height and the parameters together;
-the refined map is written in the ``register`` stage's layout (``pilefit fit --height`` reads it).
+the refined map is written in the ``register`` stage's layout (``pilefit fit --height`` reads it),
+and with ``-o`` the parameters of those joint steps.
 
 Refines a fit of a compressed BTF with a pile height field jointly, every texel against the
 file's coefficients of every rectified texel its views show it in (:func:`pilefit.fit.joint.refine_jointly`):
@@ -102,16 +103,6 @@ def run(args):
             progress(f"height alone: {args.height_steps} steps, relative residual "
                      f"{hrep['relative_residual'][0]:.4f} -> {hrep['relative_residual'][-1]:.4f}")
     out, rep = refine_jointly(btf, height, params, iterations=args.steps, **common)
-    if args.height_out and args.output:
-        # the joint stage's parameters absorbed the height's error while it was still wrong: the
-        # parameters start again from the fit, through the refined height (measured on a 10 x 10
-        # pile: 3.87 / 8.58 deg after the joint steps, 2.78 / 5.19 deg restarted)
-        hmap = rep
-        progress(f"height and fit together: relative residual {rep['relative_residual'][0]:.4f} -> "
-                 f"{rep['relative_residual'][-1]:.4f}; the fit again from the start through the refined height")
-        out, rep = refine_jointly(btf, hmap["height"], params, iterations=args.steps, lsmr_iterations=args.lsmr,
-                                  max_jacobian_bytes=int(args.max_gib * 2**30), progress=progress)
-        rep["height"], rep["height_information"] = hmap["height"], hmap["height_information"]
     if hrep is not None:  # the judge's figures span the stages
         rep["relative_residual"] = hrep["relative_residual"][:1] + rep["relative_residual"]
     # the judge: where the image formation (the height map) is right, the joint model explains the

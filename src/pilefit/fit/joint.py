@@ -31,8 +31,7 @@ smoothness term (``height_smoothness``) ties neighbours. ``fit_params=False`` re
 alone (no Jacobian of eq. 5: a step costs a trace and a blend). The heights are far better
 determined by the file than by the register stage's estimate (a few hundredths of a texel
 change the residual), but the parameters are that sensitive to them too: while the height is
-wrong the parameters absorb its error, so ``pilefit refine`` starts the parameters again from
-the fit once the height is refined.
+wrong the parameters absorb its error (``docs/registration.md``, "The height in the joint fit").
 
 Measured (``benchmarks/bench_coefficient_fit.py``; ``docs/registration.md``, "Fitting in the
 file's coefficient space"): on a compressed 32 x 32 pile height field, clean data, from the
@@ -210,7 +209,6 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
     report = {"cost": [cost], "data_cost": [data], "accepted": [], "seconds": 0.0}
     norm = float(np.linalg.norm(model.Z))
     lam = float(damping)
-    cw = np.asarray(model._tapsT.multiply(model._tapsT).sum(1)).reshape(n, model.V)  # sum_x w^2 per (s, v)
     J = D = A = Dh = None
     mu = None
     H_, W_ = model.shape
@@ -225,9 +223,11 @@ def refine_jointly(btf, height, params, iterations=4, lsmr_iterations=40, dampin
 
     def smooth_cost(h):
         return 0.5 * mu * float(np.sum(rough(h) ** 2)) if mu else 0.0
+
     for it in range(int(iterations)):
         if ns and J is None:  # after a rejected step the state, hence the Jacobian and its scales, are the same
             J = _jacobian(model, P, q)
+            cw = np.asarray(model._tapsT.multiply(model._tapsT).sum(1)).reshape(n, model.V)  # sum_x w^2 per (s, v)
             # column scales: each parameter's Jacobian norm, the cross terms of a rectified texel's
             # views left out (a scale, not the solution: it only conditions LSMR)
             norms = np.einsum("svkj,sv->sj", np.square(J.reshape(n, model.V, -1, STATE), dtype=np.float64), cw)
