@@ -248,3 +248,6 @@ def test_refine_command_refines_the_height_map(pile, tmp_path, capsys):
     assert main(["refine", str(btf.path), "--fit", str(start), "--height", str(hpath), "-o", str(tmp_path / "a.exr"),
                  "--height-out", str(tmp_path / "a.exr")]) == 2
     assert "different files" in capsys.readouterr().err
+    assert main(["refine", str(btf.path), "--fit", str(start), "--height", str(hpath), "-o", str(tmp_path / "b.exr"),
+                 "--height-steps", "5"]) == 2
+    assert "need --height-out" in capsys.readouterr().err and not (tmp_path / "b.exr").exists()

@@ -25,16 +25,16 @@ def register(sub):
                        description="Refine a fit of a compressed BTF whose pile stands above the plane: every "
                                    "texel's parameters at once against the file's coefficients of every rectified "
                                    "texel that shows it, through the height map. Writes an EXR texture in the "
-                                   "fit's layout.")
+                                   "fit's layout and, with --height-out, the height map refined with it.")
     p.add_argument("btf", help="input .btf (DFMF, linear colour model)")
     p.add_argument("--fit", required=True, metavar="FIT.exr", help="the fit to start from (pilefit fit --height)")
     p.add_argument("--height", required=True, metavar="HEIGHT.exr", help="the height map (pilefit register)")
     p.add_argument("-o", "--output", help="output .exr: the refined fit (this, --height-out or both)")
     p.add_argument("--height-out", metavar="H.exr",
                    help="refine the height map too and write it here (the register stage's layout)")
-    p.add_argument("--height-steps", type=int, default=20,
+    p.add_argument("--height-steps", type=int, default=None,
                    help="with --height-out: steps of the height alone first, the fit held (default 20)")
-    p.add_argument("--smoothness", type=float, default=0.0,
+    p.add_argument("--smoothness", type=float, default=None,
                    help="with --height-out: weight of the heights' smoothness (default 0: off; it pulls the "
                         "heights the data barely see toward their neighbours, and flattens fine pile too)")
     p.add_argument("--steps", type=int, default=6, help="Levenberg-Marquardt steps (default 6)")
@@ -58,6 +58,10 @@ def run(args):
 
     from ._guards import check_memory, check_suffix, check_writable, refuse_overwrite
 
+    if not args.height_out and (args.height_steps is not None or args.smoothness is not None):
+        raise ValueError("--height-steps and --smoothness refine the height map: they need --height-out")
+    args.height_steps = 20 if args.height_steps is None else args.height_steps
+    args.smoothness = 0.0 if args.smoothness is None else args.smoothness
     if args.steps < 0 or args.lsmr < 1 or not args.max_gib > 0 or args.height_steps < 0 or not args.smoothness >= 0:
         raise ValueError("--steps and --height-steps must be >= 0, --lsmr >= 1, --max-gib > 0 and --smoothness >= 0")
     outputs = [o for o in (args.output, args.height_out) if o]
@@ -100,7 +104,7 @@ def run(args):
         if args.height_steps:
             _, hrep = refine_jointly(btf, height, params, iterations=args.height_steps, fit_params=False, **common)
             height = hrep["height"]
-            progress(f"height alone: {args.height_steps} steps, relative residual "
+            progress(f"height alone: {len(hrep['accepted'])} steps, relative residual "
                      f"{hrep['relative_residual'][0]:.4f} -> {hrep['relative_residual'][-1]:.4f}")
     out, rep = refine_jointly(btf, height, params, iterations=args.steps, **common)
     if hrep is not None:  # the judge's figures span the stages
