@@ -54,6 +54,7 @@ def run(args):
     from ..btf import read_btf
     from ..fit.joint import MAX_RELATIVE_RESIDUAL, PEAK_PER_JACOBIAN, jacobian_bytes, refine_jointly
     from ..parallax import read_height_map
+    from ..parallax.estimate import fit_plane
     from ..textures import read_texture, write_texture
 
     from ._guards import check_memory, check_suffix, check_writable, refuse_overwrite
@@ -124,25 +125,20 @@ def run(args):
     if args.height_out:
         record.update(height_steps=args.height_steps, smoothness=args.smoothness, height_out=str(args.height_out))
         info, hr = rep["height_information"], rep["height"]
-        # the plane of the register stage's layout (offset + tilt . (position - centre)), least squares
-        yy, xx = np.mgrid[0:hr.shape[0], 0:hr.shape[1]]
-        A = np.stack([np.ones(hr.size), (xx - (hr.shape[1] - 1) / 2.0).ravel(),
-                      (yy - (hr.shape[0] - 1) / 2.0).ravel()], -1)
-        coef = np.linalg.lstsq(A, hr.ravel(), rcond=None)[0]
+        coef, plane = fit_plane(hr, np.ones(hr.shape, bool), np.ones(hr.shape))  # the register stage's plane
         hattrs = {k: v for k, v in hattrs.items() if k.startswith("pilefit.register.")}
         hattrs.update({"pilefit.register.model": "height", "pilefit.refine": json.dumps(record),
                        "pilefit.register.offset": repr(float(coef[0])),
                        "pilefit.register.tilt": " ".join(repr(float(a)) for a in coef[1:]),
                        "pilefit.register.note": f"refined by pilefit refine from {args.height} and {args.fit} "
                                                 "against the file's coefficients"})
-        write_texture(args.height_out, {"height": rep["height"].astype(np.float32),
-                                        "relative": (hr - (A @ coef).reshape(hr.shape)).astype(np.float32),
+        write_texture(args.height_out, {"height": hr.astype(np.float32), "relative": (hr - plane).astype(np.float32),
                                         "confidence": (info / max(float(info.max()), 1e-30)).astype(np.float32)},
                       attributes=hattrs, require=())
-        print(f"wrote {args.height_out}: median height {np.median(rep['height']):.3f} texels "
-              f"(the input's {np.median(height_in):.3f}), mean change {np.mean(np.abs(rep['height'] - height_in)):.3f}")
+        print(f"wrote {args.height_out}: median height {np.median(hr):.3f} texels "
+              f"(the input's {np.median(height_in):.3f}), mean change {np.mean(np.abs(hr - height_in)):.3f}")
     if not args.output:
-        print(f"relative residual of the file's coefficients {res[0]:.4f} -> {res[-1]:.4f}")
+        print(verdict)
         return 0
     attrs.update({"pilefit.refine": json.dumps(record),
                   "pilefit.refine.note": "basis, sigma, ks and kd refined jointly; the diagnostic channels "

@@ -23,6 +23,12 @@ from ..params import predict
 
 __all__ = ["FormationModel", "JointError", "MIN_ENTRY"]
 
+def _cell_gradient(v0, v1, v2, v3, fx, fy):
+    """The gradient (d/dcol, d/drow) of a bilinear blend in its cell, from its four corners
+    (the order of :func:`pilefit.parallax.taps.bilinear_taps`) and the fractions ``fx, fy``."""
+    return (1 - fy) * (v1 - v0) + fy * (v3 - v2), (1 - fx) * (v2 - v0) + fx * (v3 - v1)
+
+
 #: Smallest ``1 - t . grad h`` where a ray enters the pile (caps the hit's derivative at a silhouette).
 MIN_ENTRY = 0.2
 
@@ -78,7 +84,7 @@ class FormationModel:
         """Trace every rectified texel's ray through ``height`` (H, W) and build the blend's taps.
 
         Besides :attr:`taps` it keeps, per view and rectified texel, the hit's four surface
-        texels and weights and ``1 / (1 - t_v . grad h)`` at the hit (:meth:`height_slopes`).
+        texels, its fractions in their cell and ``dz / dh`` of its four heights (:meth:`height_slopes`).
         """
         from scipy.sparse import csr_matrix
 
@@ -98,24 +104,21 @@ class FormationModel:
         #: (HW, HW V) sparse: rectified texel x <- surface texel s in view v (column s V + v)
         self.taps = csr_matrix((w.ravel(), (xs.ravel(), (idx * V + vv).ravel())), shape=(n, n * V))
         self._tapsT = self.taps.T.tocsr()
-        self._idx, self._w = idx, w
+        self._idx = idx
         self._frac = (hx - np.floor(hx), hy - np.floor(hy))
         # the hit z solves z = h(x + z t): dz / dh_j = w_j / (1 - t . grad h); the ray enters the
         # pile from above, so the denominator is >= 0; guard: at a silhouette (grazing entry) it
         # goes to 0 and the derivative is capped at 1 / MIN_ENTRY
-        fx, fy = self._frac
-        hk = h.ravel()[idx]
-        gx = (1 - fy) * (hk[..., 1] - hk[..., 0]) + fy * (hk[..., 3] - hk[..., 2])
-        gy = (1 - fx) * (hk[..., 2] - hk[..., 0]) + fx * (hk[..., 3] - hk[..., 1])
+        gx, gy = _cell_gradient(*np.moveaxis(h.ravel()[idx], -1, 0), *self._frac)
         entry = 1.0 - (self.shifts[:, :1] * gx + self.shifts[:, 1:] * gy)
         self._dz = w / np.maximum(entry, MIN_ENTRY)[..., None]  # (V, HW, 4): d z_xv / d h_(idx)
 
     def geometry(self):
         """The state :meth:`set_height` builds (to restore it with :meth:`restore`)."""
-        return (self.height, self.taps, self._tapsT, self._idx, self._w, self._frac, self._dz)
+        return (self.height, self.taps, self._tapsT, self._idx, self._frac, self._dz)
 
     def restore(self, geometry):
-        (self.height, self.taps, self._tapsT, self._idx, self._w, self._frac, self._dz) = geometry
+        (self.height, self.taps, self._tapsT, self._idx, self._frac, self._dz) = geometry
 
     def height_slopes(self, q):
         """``a_xv = t_v . grad m_v`` at each hit: how rectified texel ``x``'s coefficients in view
@@ -130,8 +133,7 @@ class FormationModel:
         fx, fy = self._frac
         for v in range(V):
             qk = q3[self._idx[v], v]  # (HW, 4, K C)
-            gx = (1 - fy[v])[:, None] * (qk[:, 1] - qk[:, 0]) + fy[v][:, None] * (qk[:, 3] - qk[:, 2])
-            gy = (1 - fx[v])[:, None] * (qk[:, 2] - qk[:, 0]) + fx[v][:, None] * (qk[:, 3] - qk[:, 1])
+            gx, gy = _cell_gradient(*np.moveaxis(qk, 1, 0), fx[v][:, None], fy[v][:, None])
             a[:, v] = self.shifts[v, 0] * gx + self.shifts[v, 1] * gy
         return a
 

@@ -56,7 +56,30 @@ from .sampling import _tap, view_images
 from .taps import RegistrationError, view_shifts
 from .visibility import visible_views
 
-__all__ = ["estimate_height", "estimate_memory", "local_contrast", "gaussian_smooth", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights"]
+__all__ = ["estimate_height", "estimate_memory", "local_contrast", "gaussian_smooth", "cost_volume", "subtexel_minimum", "cost_confidence", "smooth_heights", "fit_plane"]
+
+
+def fit_plane(z, good, weights):
+    """The weighted least-squares plane of a height map: ``offset + tilt . ((col, row) - centre)``.
+
+    Parameters
+    ----------
+    z : (H, W) float        heights, texels.
+    good : (H, W) bool      the texels that take part.
+    weights : (H, W) float  their weights (e.g. the estimate's confidence).
+
+    Returns
+    -------
+    coef : (3,) float64     ``offset, tilt_col, tilt_row`` (texels, texels per texel).
+    plane : (H, W) float64  the plane at every texel.
+    """
+    H, W = z.shape
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
+    A = np.stack([np.ones(good.sum()), xx[good] - cx, yy[good] - cy], -1)
+    wts = weights[good]
+    coef, *_ = np.linalg.lstsq(A * wts[:, None], z[good] * wts, rcond=None)
+    return coef, coef[0] + coef[1] * (xx - cx) + coef[2] * (yy - cy)
 
 
 def gaussian_smooth(a, sigma, wrap):
@@ -330,7 +353,6 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     norm = (feat - feat.reshape(len(feat), -1).mean(1)[:, None, None]) / fstd[:, None, None]
     tu = np.ascontiguousarray(t[use], dtype=np.float64)
     zs = np.arange(zmin, zmax + 0.5 * z_step, z_step)
-    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
     norm = np.ascontiguousarray(norm, dtype=np.float64)
     wrap = mode == "wrap"
 
@@ -361,11 +383,7 @@ def estimate_height(images, views, max_tan=2.0, z_range=(-1.0, 5.0), z_step=0.1,
     conf2 = cost_confidence(cost2, k2)
     if (conf2 >= min_confidence).sum() >= 3:  # guard: else the masked pass found nothing confident
         z, conf, good = z2, conf2, conf2 >= min_confidence
-    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
-    A = np.stack([np.ones(good.sum()), xx[good] - cx, yy[good] - cy], -1)
-    wts = conf[good]
-    coef, *_ = np.linalg.lstsq(A * wts[:, None], z[good] * wts, rcond=None)
-    plane = coef[0] + coef[1] * (xx - cx) + coef[2] * (yy - cy)
+    coef, plane = fit_plane(z, good, conf)
     if smoothness > 0:
         height = smooth_heights(z, np.where(good, conf, 0.0), smoothness, wrap)
         fill = "take their neighbours' heights (smoothness prior)"
