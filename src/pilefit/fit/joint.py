@@ -31,7 +31,9 @@ smoothness term (``height_smoothness``) ties neighbours. ``fit_params=False`` re
 alone (no Jacobian of eq. 5: a step costs a trace and a blend). The heights are far better
 determined by the file than by the register stage's estimate (a few hundredths of a texel
 change the residual), but the parameters are that sensitive to them too: while the height is
-wrong the parameters absorb its error (``docs/registration.md``, "The height in the joint fit").
+wrong the parameters absorb its error (``docs/registration.md``, "The height in the joint fit"):
+about 1 degree of normal and 2 of tangent per 0.01 texel of height error, started at the truth
+(``benchmarks/bench_height_sensitivity.py``, "How exact the height must be").
 
 Measured (``benchmarks/bench_coefficient_fit.py``; ``docs/registration.md``, "Fitting in the
 file's coefficient space"): on a compressed 32 x 32 pile height field, clean data, from the
