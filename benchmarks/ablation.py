@@ -5,7 +5,9 @@ One command regenerates ``docs/ablation.md`` (also ``make ablation``)::
     .venv/bin/python benchmarks/ablation.py
 
 (``--size N``: texels per side, default :data:`SIZE`; ``--quick``: a tiny version for the tests, written to
-``OUT/ablation.md``; ``--out``: the data cache and the CSV, default ``benchmarks/out/ablation``.)
+``OUT/ablation.md``; ``--out``: the data cache and the CSV, default ``benchmarks/out/ablation``;
+``--datasets A,B``: only these of :data:`DATASETS`, e.g. the pile height field at the issue's
+64 x 64 texels, ``--size 64 --datasets "default + height field" --docs docs/ablation-64.md``.)
 
 Rows (:data:`CONFIGS`) are fit configurations, each the ``balanced`` preset plus option
 overrides and, for the registration rows, :mod:`pilefit.parallax` before the fit:
@@ -124,6 +126,20 @@ MUST_SHOW = [
 #: Datasets the must-show is checked on: the issue's (the default data) and the physical parallax.
 MUST_SHOW_DATA = ("default", "default + height field")
 
+#: The targets for a pile that stands above the plane, on the everything-on row of the
+#: **default + height field** data (the registration's height estimate against the truth too).
+MUST_SHOW_PILE = [
+    ("normal_deg_median", "<=", 2.0, "median normal error <= 2 deg"),
+    ("tangent_deg_median", "<=", 3.0, "median tangent error <= 3 deg"),
+    ("sigma_rel_median", "<=", 0.06, "median sigma error <= 6 %"),
+    ("ks_rel_median", "<=", 0.12, "median ks error <= 12 %"),
+    ("psnr_holdout_median", ">=", 30.0, "held-out PSNR median >= 30 dB"),
+    ("holdout_20db_share", ">=", 0.99, ">= 99 % of texels with held-out PSNR >= 20 dB"),
+    ("height_err_median", "<=", 0.15, "height error median <= 0.15 texel"),
+    ("cost_ratio", "<=", 2.0, "cost <= 2x balanced (registration + fit against today's fit)"),
+]
+PILE_DATA = "default + height field"
+
 #: Clean data: a configuration keeps the clean-data accuracy when each median parameter error is
 #: at most CLEAN_FACTOR x today's + CLEAN_SLACK (same units) and the held-out PSNR median is at
 #: most CLEAN_DB below today's.
@@ -134,10 +150,11 @@ CLEAN_SLACK = {"normal_deg_median": 0.01, "tangent_deg_median": 0.01, "sigma_rel
 COLUMNS = ["label", "normal_deg_median", "normal_deg_p95", "tangent_deg_median", "sigma_rel_median",
            "ks_rel_median", "kd_rel_median", "psnr_median", "psnr_holdout_median", "holdout_20db_share",
            "masking_share", "multiscatter_share", "lobe2_share", "masking_median", "multiscatter_median",
-           "lobe2_median", "ms_per_texel", "register_ms_per_texel"]
+           "lobe2_median", "ms_per_texel", "register_ms_per_texel", "height_err_median"]
 HEADERS = ["configuration", "normal deg", "normal p95", "tangent deg", "sigma rel", "ks rel", "kd rel",
            "fit PSNR", "held-out PSNR", "held-out >= 20 dB", "masking share", "multiscatter share",
-           "lobe2 share", "s median", "m median", "w median", "ms/texel/core", "of which registration"]
+           "lobe2 share", "s median", "m median", "w median", "ms/texel/core", "of which registration",
+           "height error"]
 
 
 def available(cfg):
@@ -170,7 +187,7 @@ def metrics(fit, truth):
 
 
 def registration(src_path):
-    """Registration as the pipeline does it: ``(the BTF to fit, CPU s, note)``.
+    """Registration as the pipeline does it: ``(the BTF to fit, CPU s, note, height (H, W))``.
 
     The height is estimated from the file's view images (:func:`pilefit.parallax.btf_view_images`,
     computed on the factors) and the fit reads the source through it
@@ -183,10 +200,10 @@ def registration(src_path):
     est = estimate_height(btf_view_images(btf), btf.views, mode="wrap")
     cpu = time.process_time() - c0
     if not np.any(est["height"]) and not np.any(est["view_offset"]):
-        return btf, cpu, est["note"]
+        return btf, cpu, est["note"], est["height"]
     note = (f"height median {np.median(est['height']):.3f} texels, "
             f"plane offset {est['offset']:.3f}; {est['note']}")
-    return RegisteredBTF(btf, est["height"], est["view_offset"], mode="wrap"), cpu, note
+    return RegisteredBTF(btf, est["height"], est["view_offset"], mode="wrap"), cpu, note, est["height"]
 
 
 def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, repeat=1, log=print):
@@ -203,7 +220,9 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
     rows, notes = [], {}
     base = {"threads": 1, "seed": seed}
     # warm-up (not timed): every compiled kernel of every available configuration, on 2 x 2 texels
-    path, _ = make_synthetic(out / "data" / f"clean-{size}-seed{seed}-{state}", size, seed, state, CLEAN_EFFECTS)
+    # (of a file of at most 24 x 24: a lossless 64 x 64 one would take minutes to write)
+    warm = min(size, SIZE)
+    path, _ = make_synthetic(out / "data" / f"clean-{warm}-seed{seed}-{state}", warm, seed, state, CLEAN_EFFECTS)
     btf = read_btf(path)
     for cfg in configs:
         if available(cfg):
@@ -214,6 +233,7 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
         tag = "".join(c if c.isalnum() else "-" for c in name)
         path, truth = make_synthetic(out / "data" / f"{tag}-{size}-seed{seed}-{state}", size, seed, state,
                                      eff)
+        true_height = _true_height(path, state)
         n = size * size
         live = [cfg for cfg in configs if available(cfg)]
         fits, cpu = {}, {cfg["label"]: math.inf for cfg in live}
@@ -247,11 +267,21 @@ def run(size, state, seed, out, preset="balanced", datasets=None, configs=None, 
             r_cpu = reg_cpu if cfg["register"] else 0.0
             row["ms_per_texel"] = 1e3 * (cpu[cfg["label"]] + r_cpu) / n
             row["register_ms_per_texel"] = 1e3 * r_cpu / n
+            if cfg["register"] and true_height is not None:  # the estimate against the pile's truth
+                row["height_err_median"] = float(np.median(np.abs(reg[3] - true_height)))
             rows.append(row)
             log(f"[{name}] {cfg['label']:<24} normal {row['normal_deg_median']:6.2f} deg  "
                 f"tangent {row['tangent_deg_median']:6.2f}  held-out {row['psnr_holdout_median']:6.2f} dB  "
                 f"{row['ms_per_texel']:6.2f} ms/texel", flush=True)
     return rows, notes
+
+
+def _true_height(btf_path, state):
+    """The truth's ``height`` map beside a synthetic file (the pile height field), or None."""
+    from pilefit.textures import read_texture
+
+    truth = read_texture(Path(btf_path).parent / "truth" / f"{state}.exr")
+    return np.asarray(truth["height"], dtype=np.float64) if "height" in truth else None
 
 
 def _passes(value, op, bound):
@@ -263,8 +293,9 @@ def _passes(value, op, bound):
 def verdicts(rows):
     """The must-show checks of the everything-on row, and the clean-data checks.
 
-    Returns ``(must, clean)``: ``must`` maps each of :data:`MUST_SHOW_DATA` measured to a list of
-    ``(text, value, passed)``; ``clean`` a list of ``(configuration, what got worse, kept)``.
+    Returns ``(must, clean, pile)``: ``must`` maps each of :data:`MUST_SHOW_DATA` measured to a list of
+    ``(text, value, passed)``; ``clean`` a list of ``(configuration, what got worse, kept)``;
+    ``pile`` the same list for :data:`MUST_SHOW_PILE` on :data:`PILE_DATA` (empty: not measured).
     """
     by = {(r["dataset"], r["label"]): r for r in rows if r.get("available")}
     must = {}
@@ -284,13 +315,20 @@ def verdicts(rows):
             if not _passes(r["psnr_holdout_median"], ">=", ref["psnr_holdout_median"] - CLEAN_DB):
                 bad.append("held-out PSNR")
             clean.append((r["label"], ", ".join(bad) or "-", not bad))
-    return must, clean
+    top, today = by.get((PILE_DATA, CONFIGS[-1]["label"])), by.get((PILE_DATA, CONFIGS[0]["label"]))
+    pile = []
+    if top is not None and today is not None:
+        top = dict(top, cost_ratio=top["ms_per_texel"] / today["ms_per_texel"])
+        pile = [(text, top.get(key, float("nan")), _passes(top.get(key), op, bound))
+                for key, op, bound, text in MUST_SHOW_PILE]
+    return must, clean, pile
 
 
 #: Cell formats of the tables (others: 3 significant digits).
 _FORMATS = {"normal_deg_median": ".2f", "normal_deg_p95": ".1f", "tangent_deg_median": ".2f", "psnr_median": ".1f",
             "psnr_holdout_median": ".1f", "holdout_20db_share": ".3f", "masking_share": ".3f",
-            "multiscatter_share": ".3f", "lobe2_share": ".3f", "ms_per_texel": ".2f", "register_ms_per_texel": ".2f"}
+            "multiscatter_share": ".3f", "lobe2_share": ".3f", "ms_per_texel": ".2f", "register_ms_per_texel": ".2f",
+            "height_err_median": ".3f"}
 
 
 def _cells(row):
@@ -303,7 +341,7 @@ def _cells(row):
 
 
 def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=1):
-    must, clean = verdicts(rows)
+    must, clean, pile = verdicts(rows)
     kd_true = next((r["truth_kd_median"] for r in rows if "truth_kd_median" in r), None)
     ks_true = next((r["truth_ks_median"] for r in rows if "truth_ks_median" in r), None)
     n_avail = sum(1 for c in CONFIGS if available(c))
@@ -375,6 +413,14 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
                   "measured data.", ""]
     else:
         L += ["Not measured: the everything-on configuration is not available in this version.", ""]
+    if pile:
+        L += ["## Must-show for a pile above the plane (everything on, default + height field)", "",
+              "The targets for pile that stands above the plane, on the everything-on row of the "
+              "**default + height field** data; *height error*: median over the texels of the "
+              "registration's estimate against the true height map (texels).", "",
+              "| target | value | verdict |", "|---|---|---|"]
+        L += [f"| {t} | {v:.4f} | {'pass' if ok else '**FAIL**'} |" for t, v, ok in pile]
+        L.append("")
     L += ["## Clean data: accuracy kept", "",
           f"A configuration keeps the clean-data accuracy when each median parameter error is at most "
           f"{CLEAN_FACTOR} x today's + a small slack ({', '.join(f'{k[:-7]} {v:g}' for k, v in CLEAN_SLACK.items())}) "
@@ -383,8 +429,10 @@ def write_docs(path, command, rows, notes, size, state, seconds, preset, repeat=
         L += ["| configuration | worse than allowed | verdict |", "|---|---|---|"]
         L += [f"| {lab} | {bad} | {'kept' if ok else 'LOST'} |" for lab, bad, ok in clean]
         L.append("")
+    else:
+        L += ["Not measured: the **clean** dataset is not in this run.", ""]
     write_text(path, "\n".join(L) + "\n")
-    return must, clean
+    return must, clean, pile
 
 
 def main(argv=None):
@@ -399,6 +447,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=None,
                     help="rounds on the must-show datasets (every configuration fitted once per round), "
                          "the shortest CPU time of each counts (default 4; 1 with --quick)")
+    ap.add_argument("--datasets", default=None,
+                    help=f"comma-separated datasets of the study (default all: {', '.join(DATASETS)})")
     ap.add_argument("--quick", action="store_true",
                     help="tiny version for the tests: 6 x 6 texels, the fast preset, default and clean data")
     a = ap.parse_args(argv)
@@ -408,10 +458,17 @@ def main(argv=None):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     preset = "fast" if a.quick else "balanced"
-    datasets = {k: DATASETS[k] for k in ("default", "clean")} if a.quick else DATASETS
+    names = ["default", "clean"] if a.quick else list(DATASETS)
+    if a.datasets is not None:
+        names = [x.strip() for x in a.datasets.split(",") if x.strip()]
+        unknown = [x for x in names if x not in DATASETS]
+        if unknown or not names:
+            ap.error(f"--datasets: unknown {unknown or 'empty list'}; known: {', '.join(DATASETS)}")
+    datasets = {k: DATASETS[k] for k in names}
     doc = Path(a.docs) if a.docs else (out / "ablation.md" if a.quick else ROOT / "docs" / "ablation.md")
     command = ".venv/bin/python benchmarks/ablation.py" + (f" --size {size}" if a.size is not None else "") + (
-        " --quick" if a.quick else "")
+        " --quick" if a.quick else "") + (f' --datasets "{a.datasets}"' if a.datasets is not None else "") + (
+        f" --docs {a.docs}" if a.docs else "") + (f" --repeat {a.repeat}" if a.repeat is not None else "")
     t0 = time.perf_counter()
     repeat = a.repeat if a.repeat is not None else (1 if a.quick else 4)
     if repeat < 1:
@@ -423,12 +480,16 @@ def main(argv=None):
         return 2
     seconds = time.perf_counter() - t0
     bench.write_csv(rows, out / "ablation.csv")
-    must, clean = write_docs(doc, command, rows, notes, size, a.state, seconds, preset, repeat)
+    must, clean, pile = write_docs(doc, command, rows, notes, size, a.state, seconds, preset, repeat)
     if not must:
         print("must-show: the everything-on configuration is not available in this version")
     for name, checks in must.items():
         print(f"must-show (everything on, {name} data):")
         for t, v, ok in checks:
+            print(f"  {'pass' if ok else 'FAIL'}  {t}: {v:.4f}")
+    if pile:
+        print(f"must-show for a pile above the plane (everything on, {PILE_DATA} data):")
+        for t, v, ok in pile:
             print(f"  {'pass' if ok else 'FAIL'}  {t}: {v:.4f}")
     for lab, bad, ok in clean:
         print(f"  clean data, {lab}: {'kept' if ok else 'LOST (' + bad + ')'}")

@@ -54,7 +54,10 @@ def test_quick_numbers_are_finite(quick):
     assert {r["label"] for r in measured} == {c["label"] for c in ablation.CONFIGS if ablation.available(c)}
     assert {"today", "+ registration"} <= {r["label"] for r in measured}
     for r in measured:
+        assert r.get("height_err_median", "") == ""  # no pile height field in these data: no height error
         for col in ablation.COLUMNS[1:]:
+            if col == "height_err_median":
+                continue
             if col.startswith(("masking", "multiscatter", "lobe2")):
                 if "terms" not in next(c for c in ablation.CONFIGS if c["label"] == r["label"])["overrides"]:
                     assert r[col] == "", (r["label"], col)  # not fitted: empty
@@ -88,11 +91,39 @@ def test_verdicts_on_synthetic_rows():
              dict(clean_ref, dataset="clean", label="+ registration", available=True),
              dict(clean_ref, dataset="clean", label="+ masking", available=True, normal_deg_median=0.5,
                   psnr_holdout_median=52.0)]
-    must, clean = ablation.verdicts(rows)
-    assert list(must) == ["default"]
+    must, clean, pile = ablation.verdicts(rows)
+    assert list(must) == ["default"] and pile == []  # no pile height field data: its targets not measured
     assert all(ok for _, _, ok in must["default"])
     assert dict((t, v) for t, v, _ in must["default"])[ablation.MUST_SHOW[-1][3]] == pytest.approx(1.5)
     rows[1]["ms_per_texel"] = 5.0  # 2.5x today: the cost target fails, nothing else
-    must, _ = ablation.verdicts(rows)
+    must, _, _ = ablation.verdicts(rows)
     assert [ok for _, _, ok in must["default"]] == [True] * (len(ablation.MUST_SHOW) - 1) + [False]
     assert clean == [("+ registration", "-", True), ("+ masking", "normal_deg, held-out PSNR", False)]
+
+
+def test_pile_verdicts_judge_the_height_too():
+    """The targets for a pile above the plane: each on its own bound, the height estimate's error
+    among them; a row without a height error fails that target instead of passing it."""
+    base = {k: 1.0 for k in ablation.COLUMNS[1:]}
+    good = dict(base, normal_deg_median=1.9, tangent_deg_median=2.9, sigma_rel_median=0.059, ks_rel_median=0.119,
+                psnr_holdout_median=30.1, holdout_20db_share=0.991, height_err_median=0.149, ms_per_texel=3.9)
+    today = dict(base, ms_per_texel=2.0)
+    name, top = ablation.PILE_DATA, ablation.CONFIGS[-1]["label"]
+    rows = [dict(today, dataset=name, label="today", available=True), dict(good, dataset=name, label=top, available=True)]
+    _, _, pile = ablation.verdicts(rows)
+    assert [t for t, _, _ in pile] == [m[3] for m in ablation.MUST_SHOW_PILE] and all(ok for _, _, ok in pile)
+    for key, _, bound, _ in ablation.MUST_SHOW_PILE:
+        if key == "cost_ratio":
+            continue
+        bad = dict(good, **{key: bound * (0.9 if key.startswith(("psnr", "holdout")) else 1.1)})
+        _, _, pile = ablation.verdicts([rows[0], dict(bad, dataset=name, label=top, available=True)])
+        assert [t for t, _, ok in pile if not ok] == [next(m[3] for m in ablation.MUST_SHOW_PILE if m[0] == key)]
+    del good["height_err_median"]
+    _, _, pile = ablation.verdicts([rows[0], dict(good, dataset=name, label=top, available=True)])
+    assert [t for t, _, ok in pile if not ok] == ["height error median <= 0.15 texel"]
+
+
+def test_unknown_datasets_are_refused(capsys):
+    with pytest.raises(SystemExit):
+        ablation.main(["--quick", "--datasets", "default,velvet"])
+    assert "velvet" in capsys.readouterr().err
