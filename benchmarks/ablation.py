@@ -110,17 +110,23 @@ DATASETS = {
     "default + height field": dict(DEFAULT_EFFECTS, height_field={"amplitude": HEIGHT_AMPLITUDE}),
 }
 
+# the targets both lists share: (row key, comparison, bound, text)
+_NORMAL = ("normal_deg_median", "<=", 2.0, "median normal error <= 2 deg")
+_TANGENT = ("tangent_deg_median", "<=", 3.0, "median tangent error <= 3 deg")
+_SHARE_20DB = ("holdout_20db_share", ">=", 0.99, ">= 99 % of texels with held-out PSNR >= 20 dB")
+_COST = ("cost_ratio", "<=", 2.0, "cost <= 2x balanced (registration + fit against today's fit)")
+
 #: The issue's must-show targets of the everything-on row on the default data:
 #: (row key, comparison, bound, text).
 MUST_SHOW = [
-    ("normal_deg_median", "<=", 2.0, "median normal error <= 2 deg"),
-    ("tangent_deg_median", "<=", 3.0, "median tangent error <= 3 deg"),
+    _NORMAL,
+    _TANGENT,
     ("sigma_rel_median", "<=", 0.05, "median sigma error <= 5 %"),
     ("ks_rel_median", "<=", 0.10, "median ks error <= 10 %"),
     ("kd_rel_median", "<=", 0.25, "median kd error <= 25 %"),
     ("psnr_holdout_median", ">=", 28.0, "held-out PSNR median >= 28 dB"),
-    ("holdout_20db_share", ">=", 0.99, ">= 99 % of texels with held-out PSNR >= 20 dB"),
-    ("cost_ratio", "<=", 2.0, "cost <= 2x balanced (registration + fit against today's fit)"),
+    _SHARE_20DB,
+    _COST,
 ]
 
 #: Datasets the must-show is checked on: the issue's (the default data) and the physical parallax.
@@ -129,14 +135,14 @@ MUST_SHOW_DATA = ("default", "default + height field")
 #: The targets for a pile that stands above the plane, on the everything-on row of the
 #: **default + height field** data (the registration's height estimate against the truth too).
 MUST_SHOW_PILE = [
-    ("normal_deg_median", "<=", 2.0, "median normal error <= 2 deg"),
-    ("tangent_deg_median", "<=", 3.0, "median tangent error <= 3 deg"),
+    _NORMAL,
+    _TANGENT,
     ("sigma_rel_median", "<=", 0.06, "median sigma error <= 6 %"),
     ("ks_rel_median", "<=", 0.12, "median ks error <= 12 %"),
     ("psnr_holdout_median", ">=", 30.0, "held-out PSNR median >= 30 dB"),
-    ("holdout_20db_share", ">=", 0.99, ">= 99 % of texels with held-out PSNR >= 20 dB"),
+    _SHARE_20DB,
     ("height_err_median", "<=", 0.15, "height error median <= 0.15 texel"),
-    ("cost_ratio", "<=", 2.0, "cost <= 2x balanced (registration + fit against today's fit)"),
+    _COST,
 ]
 PILE_DATA = "default + height field"
 
@@ -290,6 +296,16 @@ def _passes(value, op, bound):
     return value <= bound if op == "<=" else value >= bound
 
 
+def _judge(by, name, targets):
+    """``(text, value, passed)`` per target for the everything-on row of dataset ``name`` (its
+    cost against the same dataset's ``today`` row); None where either row was not measured."""
+    top, today = by.get((name, CONFIGS[-1]["label"])), by.get((name, CONFIGS[0]["label"]))
+    if top is None or today is None:
+        return None
+    top = dict(top, cost_ratio=top["ms_per_texel"] / today["ms_per_texel"])
+    return [(text, top.get(key, float("nan")), _passes(top.get(key), op, bound)) for key, op, bound, text in targets]
+
+
 def verdicts(rows):
     """The must-show checks of the everything-on row, and the clean-data checks.
 
@@ -298,12 +314,8 @@ def verdicts(rows):
     ``pile`` the same list for :data:`MUST_SHOW_PILE` on :data:`PILE_DATA` (empty: not measured).
     """
     by = {(r["dataset"], r["label"]): r for r in rows if r.get("available")}
-    must = {}
-    for name in MUST_SHOW_DATA:
-        top, today = by.get((name, CONFIGS[-1]["label"])), by.get((name, CONFIGS[0]["label"]))
-        if top is not None and today is not None:
-            top = dict(top, cost_ratio=top["ms_per_texel"] / today["ms_per_texel"])
-            must[name] = [(text, top[key], _passes(top[key], op, bound)) for key, op, bound, text in MUST_SHOW]
+    must = {name: _judge(by, name, MUST_SHOW) for name in MUST_SHOW_DATA}
+    must = {name: checks for name, checks in must.items() if checks is not None}
     clean = []
     ref = by.get(("clean", CONFIGS[0]["label"]))
     if ref is not None:
@@ -315,13 +327,7 @@ def verdicts(rows):
             if not _passes(r["psnr_holdout_median"], ">=", ref["psnr_holdout_median"] - CLEAN_DB):
                 bad.append("held-out PSNR")
             clean.append((r["label"], ", ".join(bad) or "-", not bad))
-    top, today = by.get((PILE_DATA, CONFIGS[-1]["label"])), by.get((PILE_DATA, CONFIGS[0]["label"]))
-    pile = []
-    if top is not None and today is not None:
-        top = dict(top, cost_ratio=top["ms_per_texel"] / today["ms_per_texel"])
-        pile = [(text, top.get(key, float("nan")), _passes(top.get(key), op, bound))
-                for key, op, bound, text in MUST_SHOW_PILE]
-    return must, clean, pile
+    return must, clean, _judge(by, PILE_DATA, MUST_SHOW_PILE) or []
 
 
 #: Cell formats of the tables (others: 3 significant digits).
