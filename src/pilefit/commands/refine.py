@@ -53,7 +53,7 @@ def run(args):
 
     from ..btf import read_btf
     from ..fit.joint import MAX_RELATIVE_RESIDUAL, PEAK_PER_JACOBIAN, jacobian_bytes, refine_jointly
-    from ..parallax import read_height_map
+    from ..parallax import read_height_map, save_height_map
     from ..parallax.estimate import fit_plane
     from ..textures import read_texture, write_texture
 
@@ -126,15 +126,14 @@ def run(args):
         record.update(height_steps=args.height_steps, smoothness=args.smoothness, height_out=str(args.height_out))
         info, hr = rep["height_information"], rep["height"]
         coef, plane = fit_plane(hr, np.ones(hr.shape, bool), np.ones(hr.shape))  # the register stage's plane
-        hattrs = {k: v for k, v in hattrs.items() if k.startswith("pilefit.register.")}
-        hattrs.update({"pilefit.register.model": "height", "pilefit.refine": json.dumps(record),
-                       "pilefit.register.offset": repr(float(coef[0])),
-                       "pilefit.register.tilt": " ".join(repr(float(a)) for a in coef[1:]),
-                       "pilefit.register.note": f"refined by pilefit refine from {args.height} and {args.fit} "
-                                                "against the file's coefficients"})
-        write_texture(args.height_out, {"height": hr.astype(np.float32), "relative": (hr - plane).astype(np.float32),
-                                        "confidence": (info / max(float(info.max()), 1e-30)).astype(np.float32)},
-                      attributes=hattrs, require=())
+        src = "pilefit.register.source_"  # the input map's record of its BTF, kept
+        est = {"height": hr, "relative": hr - plane, "confidence": info / max(float(info.max()), 1e-30),
+               "offset": coef[0], "tilt": coef[1:], "model": "height", "view_offset": view_offset,
+               "note": f"refined by pilefit refine from {args.height} and {args.fit} against the file's coefficients"}
+        if "pilefit.register.views_used" in hattrs:
+            est["views_used"] = hattrs["pilefit.register.views_used"]
+        save_height_map(args.height_out, est, {k[len(src):]: v for k, v in hattrs.items() if k.startswith(src)},
+                        extra={"pilefit.refine": json.dumps(record)})
         print(f"wrote {args.height_out}: median height {np.median(hr):.3f} texels "
               f"(the input's {np.median(height_in):.3f}), mean change {np.mean(np.abs(hr - height_in)):.3f}")
     if not args.output:

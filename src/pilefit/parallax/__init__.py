@@ -11,7 +11,7 @@ One package, three jobs:
   height (:func:`view_shifts`), the bilinear taps at the displaced positions, whole-texel views;
 * the estimate -- :mod:`~pilefit.parallax.estimate` (the plane sweep of :func:`estimate_height`),
   :mod:`~pilefit.parallax.refine` (each view's own shift, :func:`refine_view_shifts`),
-  :mod:`~pilefit.parallax.resample` (:func:`write_height_map`, :func:`register_block`);
+  :mod:`~pilefit.parallax.resample` (:func:`write_height_map`, :func:`save_height_map`, :func:`register_block`);
 * the read -- :mod:`~pilefit.parallax.read`: a BTF read through its height map
   (:class:`RegisteredBTF`, :func:`open_fitted`), without the views in which a texel is hidden
   (:mod:`~pilefit.parallax.visibility`, :func:`visible_views`), with the map files of
@@ -29,7 +29,7 @@ _WHERE = {
     "estimate_height": "estimate", "estimate_memory": "estimate",
     "refine_view_shifts": "refine", "MIN_VIEW_GAIN": "refine",
     "register_values": "resample", "register_block": "resample", "btf_view_images": "resample",
-    "write_height_map": "resample", "register_btf_file": "resample",
+    "write_height_map": "resample", "save_height_map": "resample", "register_btf_file": "resample",
     "detect_parallax": "resample", "describe_registration": "resample",
     "read_height_map": "heightmap", "check_height_map": "heightmap", "source_record": "heightmap",
     "height_bound": "heightmap", "HeightMapWarning": "heightmap", "SOURCE_HEAD_BYTES": "heightmap",

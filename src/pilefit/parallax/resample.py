@@ -22,7 +22,7 @@ from .read import RegisteredBTF, open_fitted
 from .sampling import _check_height, view_images
 from .taps import RegistrationError, registration_taps, view_shifts, whole_views
 
-__all__ = ["register_values", "register_block", "btf_view_images", "write_height_map", "register_btf_file"]
+__all__ = ["register_values", "register_block", "btf_view_images", "write_height_map", "save_height_map", "register_btf_file"]
 
 
 def register_block(values, views, height, mode="nearest", out=None, view_offset=None):
@@ -134,15 +134,34 @@ def write_height_map(btf, out_height, progress=None, select=None, **estimate_kw)
     (progress or (lambda s: None))(
         f"height: median {np.median(est['height']):.3f} texels, plane offset {est['offset']:.3f}, "
         f"tilt {est['tilt'][0]:+.4f} {est['tilt'][1]:+.4f}; {est['note']}")
-    attrs = {f"pilefit.register.source_{k}": str(v) for k, v in source_record(src.path).items()}
-    attrs.update({"pilefit.register.offset": repr(est["offset"]),
-             "pilefit.register.tilt": " ".join(repr(float(a)) for a in est["tilt"]),
-             "pilefit.register.note": est["note"], "pilefit.register.views_used": str(est["views_used"]),
-             "pilefit.register.model": est["model"],
-             "pilefit.register.view_offsets": " ".join(repr(round(float(a), 9)) for a in est["view_offset"].ravel())})
-    write_texture(out_height, {k: est[k].astype(np.float32) for k in ("height", "relative", "confidence")},
-                  attributes=attrs, require=())
+    save_height_map(out_height, est, source_record(src.path))
     return est
+
+
+def save_height_map(path, est, source, extra=None):
+    """Write a height map in the ``register`` stage's layout (:func:`write_height_map`), atomically.
+
+    Parameters
+    ----------
+    path : path             the OpenEXR texture.
+    est : dict              ``height``, ``relative``, ``confidence`` (H, W) float; ``offset``
+        (texels) and ``tilt`` (2,) of the plane; ``note``, ``model``, ``view_offset`` (V, 2)
+        texels and, optionally, ``views_used`` (as :func:`estimate_height` returns them).
+    source : dict           the source BTF's record (:func:`pilefit.parallax.source_record`).
+    extra : dict, optional  further header attributes.
+    """
+    attrs = {f"pilefit.register.source_{k}": str(v) for k, v in source.items()}
+    attrs.update({"pilefit.register.offset": repr(float(est["offset"])),
+                  "pilefit.register.tilt": " ".join(repr(float(a)) for a in est["tilt"]),
+                  "pilefit.register.note": est["note"]})
+    if "views_used" in est:  # the estimate's count; a map refined from one without it has none
+        attrs["pilefit.register.views_used"] = str(est["views_used"])
+    attrs.update({"pilefit.register.model": est["model"],
+                  "pilefit.register.view_offsets": " ".join(repr(round(float(a), 9))
+                                                            for a in np.ravel(est["view_offset"]))})
+    attrs.update(extra or {})
+    write_texture(path, {k: np.asarray(est[k]).astype(np.float32) for k in ("height", "relative", "confidence")},
+                  attributes=attrs, require=())
 
 
 def describe_registration(model, note, median_height=None):
