@@ -37,7 +37,7 @@ import pilefit.btf.synth_height as synth_height
 from pilefit.btf import dome1_directions, read_btf
 from pilefit.btf.synth import synthesize_dataset
 from pilefit.diagnostics import parameter_errors
-from pilefit.fit.formation import MIN_ENTRY
+from pilefit.fit.formation import MIN_ENTRY, cell_gradient
 from pilefit.fit.joint import refine_jointly
 from pilefit.parallax.taps import bilinear_taps
 from pilefit.textures import read_texture
@@ -67,10 +67,7 @@ def linearised_hits(true_height, error):
         X, Y = exact(true_height, t, xs, ys, dz, bisections)
         idx, w = bilinear_taps(X, Y, W, H, "wrap")
         e = np.sum(w * error.ravel()[idx], -1)
-        v = true_height.ravel()[idx]
-        fx, fy = X - np.floor(X), Y - np.floor(Y)
-        gx = (1 - fy) * (v[..., 1] - v[..., 0]) + fy * (v[..., 3] - v[..., 2])
-        gy = (1 - fx) * (v[..., 2] - v[..., 0]) + fx * (v[..., 3] - v[..., 1])
+        gx, gy = cell_gradient(*np.moveaxis(true_height.ravel()[idx], -1, 0), X - np.floor(X), Y - np.floor(Y))
         dz = e / np.maximum(1.0 - (t[:, :1] * gx + t[:, 1:] * gy), MIN_ENTRY)
         return X + dz * t[:, :1], Y + dz * t[:, 1:]
 

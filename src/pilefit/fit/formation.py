@@ -21,9 +21,9 @@ import numpy as np
 
 from ..params import predict
 
-__all__ = ["FormationModel", "JointError", "MIN_ENTRY"]
+__all__ = ["FormationModel", "JointError", "MIN_ENTRY", "cell_gradient"]
 
-def _cell_gradient(v0, v1, v2, v3, fx, fy):
+def cell_gradient(v0, v1, v2, v3, fx, fy):
     """The gradient (d/dcol, d/drow) of a bilinear blend in its cell, from its four corners
     (the order of :func:`pilefit.parallax.taps.bilinear_taps`) and the fractions ``fx, fy``."""
     return (1 - fy) * (v1 - v0) + fy * (v3 - v2), (1 - fx) * (v2 - v0) + fx * (v3 - v1)
@@ -109,7 +109,7 @@ class FormationModel:
         # the hit z solves z = h(x + z t): dz / dh_j = w_j / (1 - t . grad h); the ray enters the
         # pile from above, so the denominator is >= 0; guard: at a silhouette (grazing entry) it
         # goes to 0 and the derivative is capped at 1 / MIN_ENTRY
-        gx, gy = _cell_gradient(*np.moveaxis(h.ravel()[idx], -1, 0), *self._frac)
+        gx, gy = cell_gradient(*np.moveaxis(h.ravel()[idx], -1, 0), *self._frac)
         entry = 1.0 - (self.shifts[:, :1] * gx + self.shifts[:, 1:] * gy)
         self._dz = w / np.maximum(entry, MIN_ENTRY)[..., None]  # (V, HW, 4): d z_xv / d h_(idx)
 
@@ -133,7 +133,7 @@ class FormationModel:
         fx, fy = self._frac
         for v in range(V):
             qk = q3[self._idx[v], v]  # (HW, 4, K C)
-            gx, gy = _cell_gradient(*np.moveaxis(qk, 1, 0), fx[v][:, None], fy[v][:, None])
+            gx, gy = cell_gradient(*np.moveaxis(qk, 1, 0), fx[v][:, None], fy[v][:, None])
             a[:, v] = self.shifts[v, 0] * gx + self.shifts[v, 1] * gy
         return a
 
